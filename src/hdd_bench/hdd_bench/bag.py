@@ -1,0 +1,160 @@
+"""Run bags: rosbag2 directories with MCAP storage, written and read with rosbags.
+
+A run bag holds every sample of every sample topic (:mod:`hdd_bench.topics`),
+the run's full configuration as a ``std_msgs/String`` JSON message at t = 0
+and in ``metadata.yaml``'s ``custom_data``, and a status message at the end
+saying how the run ended.  Reading decodes each topic in bulk into numpy
+arrays (:mod:`hdd_bench.cdr`).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag2 import Reader, Writer
+from rosbags.rosbag2.enums import StoragePlugin
+from rosbags.typesys import Stores, get_typestore
+
+from .cdr import CdrLayoutError
+from .topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, Topic
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+STRING = "std_msgs/msg/String"
+BAG_FORMAT = "hdd_bench.run/1"
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be read as a bench run; the message says what is wrong."""
+
+
+def _string_msg(text: str) -> bytes:
+    msg = TYPESTORE.types[STRING](data=text)
+    return bytes(TYPESTORE.serialize_cdr(msg, STRING))
+
+
+class RunBagWriter:
+    """Write one run: ``write_samples`` per block, then ``close(status)``."""
+
+    def __init__(self, path: Path, topics: list[Topic], config: dict):
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"{self.path} exists already; choose another --out or remove it")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.topics = topics
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._conn = {t.name: self._writer.add_connection(t.name, t.msgtype, typestore=TYPESTORE) for t in topics}
+        self._conn[CONFIG_TOPIC] = self._writer.add_connection(CONFIG_TOPIC, STRING, typestore=TYPESTORE)
+        self._conn[STATUS_TOPIC] = self._writer.add_connection(STATUS_TOPIC, STRING, typestore=TYPESTORE)
+        text = json.dumps({"format": BAG_FORMAT, **config}, sort_keys=True)
+        self._writer.set_custom_data("hdd_bench.config", text)
+        self._writer.write(self._conn[CONFIG_TOPIC], 0, _string_msg(text))
+        self.samples = 0
+        self.last_stamp_ns = 0
+        self.closed = False
+
+    def write_samples(self, stamps_ns: np.ndarray, signals: dict[str, np.ndarray]) -> None:
+        """Write one message per topic per stamp, interleaved in time order."""
+        payloads = []
+        for t in self.topics:
+            cols = [signals[s] for s in t.signals]
+            values = np.zeros((stamps_ns.size, len(t.layout.fields)))
+            for j, idx in enumerate(t.columns()):
+                if idx is not None:
+                    values[:, j] = cols[idx]
+            payloads.append((self._conn[t.name], t.layout.encode(stamps_ns, values)))
+        write = self._writer.write
+        for i, stamp in enumerate(stamps_ns.tolist()):
+            for conn, data in payloads:
+                write(conn, stamp, data[i].tobytes())
+        self.samples += stamps_ns.size
+        if stamps_ns.size:
+            self.last_stamp_ns = int(stamps_ns[-1])
+
+    def close(self, status: dict) -> None:
+        """Write the status message and finalize the bag (idempotent)."""
+        if self.closed:
+            return
+        text = json.dumps(status, sort_keys=True)
+        self._writer.set_custom_data("hdd_bench.status", text)
+        self._writer.write(self._conn[STATUS_TOPIC], self.last_stamp_ns, _string_msg(text))
+        self._writer.close()
+        self.closed = True
+
+
+@dataclass
+class RunBag:
+    """A run bag read back: configuration, status and every signal as arrays."""
+
+    path: Path
+    config: dict
+    status: dict
+    stamps_ns: dict[str, np.ndarray] = field(default_factory=dict)   # per topic
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def ts(self) -> float:
+        return self.config["params"]["bench"]["sample_time_s"]
+
+    def signal(self, name: str) -> np.ndarray:
+        if name not in self.signals:
+            raise BagError(f"{self.path}: no signal {name!r}; the bag has {sorted(self.signals)}")
+        return self.signals[name]
+
+
+def read_run_bag(path: Path | str) -> RunBag:
+    """Read a bench run bag; raise :class:`BagError` with a plain reason otherwise."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    if path.is_file():
+        raise BagError(f"{path}: a rosbag2 bag is a directory with metadata.yaml and the .mcap; give the directory")
+    if not (path / "metadata.yaml").exists():
+        raise BagError(f"{path}: no metadata.yaml, so not a rosbag2 bag")
+    try:
+        with Reader(path) as reader:
+            conns = {c.topic: c for c in reader.connections}
+            if CONFIG_TOPIC not in conns:
+                raise BagError(f"{path}: no {CONFIG_TOPIC} topic, so not a bag the bench wrote")
+            raw: dict[str, list[bytes]] = {t: [] for t in conns}
+            stamps: dict[str, list[int]] = {t: [] for t in conns}
+            for conn, stamp, data in reader.messages():
+                raw[conn.topic].append(data)
+                stamps[conn.topic].append(stamp)
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags raises several types for broken files
+        raise BagError(f"{path}: cannot be read as rosbag2/MCAP ({type(exc).__name__}: {exc})") from None
+
+    def text(topic: str) -> str:
+        msg = TYPESTORE.deserialize_cdr(raw[topic][0], STRING)
+        return msg.data
+
+    try:
+        config = json.loads(text(CONFIG_TOPIC))
+    except Exception:
+        raise BagError(f"{path}: {CONFIG_TOPIC} does not hold the bench's JSON configuration") from None
+    if config.get("format") != BAG_FORMAT:
+        raise BagError(f"{path}: configuration format {config.get('format')!r}, expected {BAG_FORMAT!r}")
+    status = json.loads(text(STATUS_TOPIC)) if raw.get(STATUS_TOPIC) else {
+        "status": "failed: bag not finalized (no status record; the bench stopped while writing)"}
+    bag = RunBag(path, config, status)
+    for name, topic in TOPIC_BY_NAME.items():
+        if name not in conns:
+            continue
+        if conns[name].msgtype != topic.msgtype:
+            raise BagError(f"{path}: topic {name} has type {conns[name].msgtype}, expected {topic.msgtype}")
+        try:
+            st, values = topic.layout.decode(raw[name])
+        except CdrLayoutError as exc:
+            raise BagError(f"{path}: topic {name}: {exc}") from None
+        bag.stamps_ns[name] = st
+        for i, sig in enumerate(topic.signals):
+            fld = topic.signals[sig][0]
+            bag.signals[sig] = values[:, topic.layout.fields.index(fld)]
+    missing = [t for t in config.get("topics", []) if t not in bag.stamps_ns]
+    if missing:
+        raise BagError(f"{path}: topics {missing} listed in the configuration are missing from the bag")
+    return bag

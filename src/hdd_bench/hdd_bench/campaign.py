@@ -1,0 +1,185 @@
+"""Campaigns: a YAML list of runs, every run validated before the first starts.
+
+::
+
+    campaign: default
+    defaults:                 # every run inherits these
+      drive: rigid_once
+      bench: {seed: 1}
+      params: {shaker: {washout_hz: 1.0}}
+    runs:
+      - profiles: [sine40, sine60]
+        controllers: [fb]
+      - profiles: [sine40]
+        controllers: [fb]
+        drive: literal
+        tag: literal          # run id sine40_fb@literal
+
+Run ids are ``<profile>_<controller set>`` (EXPERIMENTS.md), with ``@<tag>``
+when a run entry carries a tag.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from hdd_plant.params import ConfigError
+
+from . import __version__
+from .analysis import analyze_run, reduction_pct
+from .bag import BagError, read_run_bag
+from .config import build_run, config_hash, load_yaml
+from .direct import run_direct
+
+TOP_KEYS = {"campaign", "description", "defaults", "runs"}
+DEFAULT_KEYS = {"drive", "bench", "params"}
+RUN_KEYS = {"profiles", "controllers", "drive", "tag", "bench", "params"}
+
+
+def _check_keys(d: dict, allowed: set, where: str) -> None:
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {type(d).__name__}")
+    extra = set(d) - allowed
+    if extra:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(extra))}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _names(value, where: str) -> list[str]:
+    if isinstance(value, str):
+        return [value]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        raise ConfigError(f"{where}: expected a non-empty list of names, got {value!r}")
+    return value
+
+
+def load_campaign(path: Path) -> tuple[dict, list]:
+    """Parse and validate a campaign file; returns (header, [RunConfig])."""
+    path = Path(path)
+    data = load_yaml(path)
+    _check_keys(data, TOP_KEYS, str(path))
+    if "runs" not in data:
+        raise ConfigError(f"{path}: no 'runs' list; a campaign lists its runs under 'runs:'")
+    defaults = data.get("defaults") or {}
+    _check_keys(defaults, DEFAULT_KEYS, f"{path}: defaults")
+    if not isinstance(data["runs"], list) or not data["runs"]:
+        raise ConfigError(f"{path}: 'runs' must be a non-empty list of run entries")
+    runs, seen = [], set()
+    for i, entry in enumerate(data["runs"]):
+        where = f"{path}: runs[{i}]"
+        _check_keys(entry, RUN_KEYS, where)
+        for key in ("profiles", "controllers"):
+            if key not in entry:
+                raise ConfigError(f"{where}: missing '{key}'")
+        tag = entry.get("tag")
+        if tag is not None and (not isinstance(tag, str) or not tag.isidentifier()):
+            raise ConfigError(f"{where}: tag {tag!r} must be a short identifier (letters, digits, _)")
+        layers = []
+        for src, label in ((defaults, "defaults"), (entry, f"runs[{i}]")):
+            params = src.get("params") or {}
+            if not isinstance(params, dict):
+                raise ConfigError(f"{path}: {label}: params must map node names to parameters")
+            layers.append((f"{path}: {label}: params", params))
+        bench = {**(defaults.get("bench") or {}), **(entry.get("bench") or {})}
+        drive = entry.get("drive", defaults.get("drive"))
+        for profile in _names(entry["profiles"], f"{where}: profiles"):
+            for cset in _names(entry["controllers"], f"{where}: controllers"):
+                rid = f"{profile}_{cset}" + (f"@{tag}" if tag else "")
+                if rid in seen:
+                    raise ConfigError(f"{where}: run {rid} appears twice; give one of them a tag")
+                seen.add(rid)
+                try:
+                    runs.append(build_run(profile, cset, drive=drive, layers=layers, bench=bench, run_id=rid))
+                except ConfigError as exc:
+                    raise ConfigError(f"{where} ({rid}): {exc}") from None
+    header = {"campaign": data.get("campaign", path.stem), "description": data.get("description", ""),
+              "config_hash": config_hash([r.to_json() for r in runs]), "version": __version__}
+    return header, runs
+
+
+class Progress:
+    """One status line per run on stderr: run i of n, simulated time, real-time factor, ETA."""
+
+    def __init__(self, n_runs: int, total_sim_s: float, stream=sys.stderr):
+        self.n, self.total = n_runs, total_sim_s
+        self.done_sim = 0.0
+        self.t0 = time.perf_counter()
+        self.stream = stream
+        self.tty = stream.isatty()
+
+    def __call__(self, i: int, run_id: str, sim_s: float, run_sim_s: float, wall_s: float, final=False):
+        rtf = sim_s / wall_s if wall_s > 0 else 0.0
+        elapsed = time.perf_counter() - self.t0
+        done = self.done_sim + sim_s
+        eta = elapsed / done * (self.total - done) if done > 0 else 0.0
+        line = (f"[{i}/{self.n}] {run_id}: {sim_s:.2f}/{run_sim_s:.2f} s simulated, {rtf:.2f}x real time, "
+                f"campaign ETA {eta:.0f} s")
+        if self.tty and not final:
+            self.stream.write("\r" + line.ljust(100))
+        elif final:
+            self.stream.write(("\r" if self.tty else "") + line.ljust(100) + "\n")
+        self.stream.flush()
+
+
+def run_campaign(path: Path, out: Path, quiet: bool = False) -> dict:
+    """Validate, run every run into ``out/<run id>``, write ``out/summary.json``."""
+    header, runs = load_campaign(path)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    clash = [r.run_id for r in runs if (out / r.run_id).exists()]
+    if clash:
+        raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
+                          f"choose another --out or remove them")
+    progress = Progress(len(runs), sum(r.bench["duration_s"] for r in runs))
+    results = {}
+    for i, cfg in enumerate(runs, 1):
+        sim_total = cfg.samples * cfg.ts
+
+        def cb(done, n, wall, i=i, cfg=cfg):
+            if not quiet:
+                progress(i, cfg.run_id, done * cfg.ts, sim_total, wall)
+        res = run_direct(cfg, out / cfg.run_id, progress=cb)
+        if not quiet:
+            progress(i, cfg.run_id, res.samples * cfg.ts, sim_total, res.wall_s, final=True)
+        progress.done_sim += sim_total
+        results[cfg.run_id] = res
+    summary = summarize(out, header)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def summarize(out: Path, header: dict) -> dict:
+    """summary.json of the bags under ``out`` (read back from disk, not from memory)."""
+    from .loop import OpenLoop
+    from .config import build_run as _build
+    runs = {}
+    bags = {}
+    for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists()):
+        try:
+            bag = read_run_bag(d)
+        except BagError as exc:
+            runs[d.name] = {"bag": d.name, "status": f"failed: unreadable bag: {exc}"}
+            continue
+        bags[d.name] = bag
+        m = analyze_run(bag)
+        m["bag"] = d.name
+        runs[d.name] = m
+    for rid, m in runs.items():
+        if "profile" not in m:
+            continue
+        cset = bags[rid].config["controller_set"]
+        tag = rid.split("@", 1)[1] if "@" in rid else None
+        fb_id = f"{m['profile']}_fb" + (f"@{tag}" if tag else "")
+        m["reduction_pct"] = None
+        if cset != "fb" and fb_id in runs and "profile" in runs[fb_id]:
+            m["reduction_pct"] = reduction_pct(m, runs[fb_id])
+    first = next(iter(bags.values()), None)
+    open_loop = None
+    if first is not None:
+        p = first.config["params"]
+        cfg = _build("sine100", "fb", drive=p["bench"]["drive"], layers=[("bag", {"drive_plant": p["drive_plant"]}),
+                                                                         ("bag", {"servo": p["servo"]})])
+        rep = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"]).report()
+        open_loop = {k: rep[k] for k in ("crossover_hz", "gain_margin_db", "phase_margin_deg")}
+    return {**header, "open_loop": open_loop, "runs": runs}

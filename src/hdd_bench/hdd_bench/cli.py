@@ -1,0 +1,225 @@
+"""``hdd-bench``: the bench's command line.
+
+Subcommands: ``loop`` (open loop and margins), ``run`` (one run to a bag),
+``campaign`` (a YAML list of runs, summary.json and a report), ``analyze``
+(metrics of bags), ``report`` (rewrite a campaign's report), ``params``
+(default parameter files and README tables from the schemas).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+# The graph stays on loopback unless the user asks otherwise (before any rclpy context).
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+from hdd_plant.params import ConfigError, markdown_table, render_yaml  # noqa: E402
+
+from .bag import BagError  # noqa: E402
+
+
+def _parse_set(items: list[str]) -> dict[str, dict]:
+    """``node.key=value`` (value parsed as YAML) -> {node: {key: value}}."""
+    import yaml
+    out: dict[str, dict] = {}
+    for item in items or []:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise ConfigError(f"--set {item!r}: expected node.parameter=value, e.g. drive_plant.pes.noise_rms_m=5e-8")
+        key, value = item.split("=", 1)
+        node, param = key.split(".", 1)
+        try:
+            out.setdefault(node, {})[param] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {item!r}: the value is not valid YAML") from None
+    return out
+
+
+def _layers(args) -> list:
+    from .config import load_param_file
+    layers = [(str(f), load_param_file(Path(f))) for f in (args.params or [])]
+    if getattr(args, "set", None):
+        layers.append(("--set", _parse_set(args.set)))
+    return layers
+
+
+def cmd_loop(args) -> int:
+    from .config import build_run
+    from .loop import OpenLoop
+    from .plots import bode_open_loop
+    cfg = build_run("sine100", "fb", drive=args.drive, layers=_layers(args))
+    ol = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"])
+    rep = ol.report()
+    drive = cfg.bench["drive"]
+    png = Path(args.plot or f"bags/loop/open_loop_{Path(drive).stem}.png")
+    bode_open_loop({Path(drive).stem: (ol, rep)}, png)
+    rep["bode_png"] = str(png)
+    if args.json:
+        print(json.dumps(rep, indent=1))
+    else:
+        p = rep["paper"]
+        print(f"open loop, drive {drive}:")
+        print(f"  crossover     {rep['crossover_hz']:8.1f} Hz   (paper {p['crossover_hz']:.0f})")
+        print(f"  gain margin   {rep['gain_margin_db']:8.2f} dB   (paper {p['gain_margin_db']:.0f}) at "
+              f"{rep['phase_crossover_hz']:.0f} Hz")
+        print(f"  phase margin  {rep['phase_margin_deg']:8.1f} deg  (paper {p['phase_margin_deg']:.0f})")
+        print(f"  Bode plot     {png}")
+    return 0
+
+
+def _print_metrics(m: dict) -> None:
+    print(f"  status {m['status']}, {m['samples']} samples")
+    if m.get("pes_amp_um") is not None:
+        print(f"  PES amplitude at {m['drive_freq_hz']:g} Hz: {m['pes_amp_um']:.3f} um "
+              f"(base {m['base_accel_amp_g']:.3f} G)")
+    print(f"  PES RMS {m['pes_rms_um']:.3f} um, peak {m['pes_peak_um']:.3f} um, 3-sigma {m['pes_3sigma_um']:.3f} um, "
+          f"base RMS {m['base_accel_rms_g']:.3f} G")
+
+
+def cmd_run(args) -> int:
+    from .analysis import analyze_run
+    from .bag import read_run_bag
+    from .config import build_run
+    from .direct import run_direct
+    bench = {"seed": args.seed} if args.seed is not None else {}
+    if args.duration is not None:
+        bench["duration_s"] = args.duration
+    cfg = build_run(args.profile, args.controllers, drive=args.drive, layers=_layers(args), bench=bench)
+    path = Path(args.out) / cfg.run_id
+    if path.exists():
+        raise ConfigError(f"{path} exists already; choose another --out or remove it")
+    res = run_direct(cfg, path)
+    m = analyze_run(read_run_bag(path))
+    m["bag"] = str(path)
+    m["wall_s"] = res.wall_s
+    if args.json:
+        print(json.dumps(m, indent=1))
+    else:
+        print(f"{cfg.run_id}: bag {path} ({res.wall_s:.2f} s wall, "
+              f"{res.samples * cfg.ts / res.wall_s:.2f}x real time)")
+        _print_metrics(m)
+    return 0 if m["status"] == "ok" else 1
+
+
+def cmd_campaign(args) -> int:
+    from .campaign import run_campaign
+    from .report import write_report
+    summary = run_campaign(Path(args.file), Path(args.out), quiet=args.quiet)
+    report = write_report(Path(args.out))
+    failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
+    print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
+          f"summary {Path(args.out) / 'summary.json'}, report {report}")
+    for k in failed:
+        print(f"  {k}: {summary['runs'][k].get('status')}")
+    return 0 if not failed else 1
+
+
+def cmd_report(args) -> int:
+    from .report import write_report
+    out = Path(args.dir)
+    if not (out / "summary.json").exists():
+        raise BagError(f"{out}: no summary.json; run 'hdd-bench campaign' into this folder first")
+    print(write_report(out))
+    return 0
+
+
+def cmd_analyze(args) -> int:
+    from .analysis import analyze_run
+    from .bag import read_run_bag
+    path = Path(args.path)
+    if path.is_dir() and not (path / "metadata.yaml").exists():
+        bags = sorted(p for p in path.iterdir() if (p / "metadata.yaml").exists())
+        if not bags:
+            raise BagError(f"{path}: neither a bag nor a folder of bags")
+    else:
+        bags = [path]
+    results = {}
+    for b in bags:
+        results[b.name] = analyze_run(read_run_bag(b))
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        for name, m in results.items():
+            print(name)
+            _print_metrics(m)
+    return 0
+
+
+def cmd_params(args) -> int:
+    from .config import ALL_SCHEMAS
+    if args.write:
+        d = Path(args.write)
+        d.mkdir(parents=True, exist_ok=True)
+        for name, schema in ALL_SCHEMAS.items():
+            (d / f"{name}.yaml").write_text(
+                "# Generated from the declared schema by `hdd-bench params --write`; do not edit, copy.\n"
+                + render_yaml(schema))
+        print(f"wrote {len(ALL_SCHEMAS)} parameter files to {d}")
+    if args.markdown:
+        print("\n".join(markdown_table(s) for s in ALL_SCHEMAS.values()))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hdd-bench", description="Virtual HDD servo test bench")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def config_args(p):
+        p.add_argument("--drive", help="named drive configuration (config/drives/<name>.yaml) or a YAML path")
+        p.add_argument("--params", action="append", metavar="FILE", help="ROS 2 parameter file (repeatable)")
+        p.add_argument("--set", action="append", metavar="NODE.KEY=VALUE", help="override one parameter")
+
+    p = sub.add_parser("loop", help="open loop of the nominal feedback loop: crossover and margins")
+    config_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", help="Bode plot PNG path (default bags/loop/open_loop_<drive>.png)")
+    p.set_defaults(func=cmd_loop)
+
+    p = sub.add_parser("run", help="one run to a bag, then its PES metrics")
+    config_args(p)
+    p.add_argument("--profile", required=True, help="named profile: sine40, random, shock, stepped, ...")
+    p.add_argument("--controllers", default="fb", help="controller set (EXPERIMENTS.md): fb, ...")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the profile's)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--out", default="bags", help="folder; the bag is OUT/<run id>")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("campaign", help="run a campaign file: bags, summary.json, report")
+    p.add_argument("file")
+    p.add_argument("--out", required=True)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_campaign)
+
+    p = sub.add_parser("report", help="rewrite report.md/.html of a campaign folder")
+    p.add_argument("dir")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("analyze", help="PES metrics of a bag or a folder of bags")
+    p.add_argument("path")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("params", help="parameter files and tables from the declared schemas")
+    p.add_argument("--write", metavar="DIR", help="write <node>.yaml default parameter files")
+    p.add_argument("--markdown", action="store_true", help="print the README parameter tables")
+    p.set_defaults(func=cmd_params)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, BagError) as exc:
+        print(f"hdd-bench: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hdd-bench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

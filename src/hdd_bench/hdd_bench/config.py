@@ -1,0 +1,239 @@
+"""Run configuration: schema defaults, a named drive configuration, overrides.
+
+Layers, each validated against the node schemas with the file it came from:
+
+1. the schema defaults (``config/params/defaults.yaml`` is generated from them);
+2. a drive configuration, ``config/drives/<name>.yaml`` (or a path);
+3. campaign defaults, then the run's own overrides.
+
+Nothing runs until every layer of every run has passed.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from hdd_controllers.schema import DISTURBANCE_OBSERVER, FXLMS_FF, SERVO
+from hdd_plant.params import ConfigError, Param, Schema, flatten
+from hdd_plant.schema import ACCEL_PAIR, DRIVE_PLANT
+from hdd_shaker.schema import PROFILES, SHAKER
+
+from . import __version__
+
+BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags", (
+    Param("sample_time_s", "float", 50e-6, "s", "base sample period Ts shared by every node (20 kHz)",
+          min=1e-6, max=1e-3),
+    Param("seed", "int", 1, "1", "run seed; every node's generator is seeded from it", min=0),
+    Param("duration_s", "float", 0.0, "s", "run length in simulated time (0 = the profile's default)", min=0),
+    Param("settle_s", "float", 0.2, "s", "start of the analysed window (transients excluded)", min=0),
+    Param("drive", "str", "rigid_once", "", "named drive configuration: config/drives/<name>.yaml, or a path"),
+    Param("mode", "str", "direct", "", "execution mode (the node graph modes arrive with the graph)",
+          choices=("direct",)),
+))
+
+NODE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR, SERVO, FXLMS_FF,
+                                                         DISTURBANCE_OBSERVER)}
+ALL_SCHEMAS: dict[str, Schema] = {"bench": BENCH, **NODE_SCHEMAS}
+
+# EXPERIMENTS.md controller sets -> active controller nodes
+CONTROLLER_SETS: dict[str, tuple[str, ...]] = {
+    "fb": ("servo",),
+    "iir": ("servo", "iir_ff"),
+    "fxlmsad": ("servo", "fxlms_ff"),
+    "fxlms": ("servo", "fxlms_ff"),
+    "dob": ("servo", "disturbance_observer"),
+    "dobq400": ("servo", "disturbance_observer"),
+    "fxlmsdob": ("servo", "fxlms_ff", "disturbance_observer"),
+}
+IMPLEMENTED_CONTROLLERS = {"servo"}
+SEED_STREAMS = {"shaker": 1, "drive_plant": 2, "accel_pair": 3}
+
+
+def config_dir() -> Path:
+    """The repository's ``config`` folder (``HDD_BENCH_CONFIG`` overrides)."""
+    env = os.environ.get("HDD_BENCH_CONFIG")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "config" / "drives").is_dir():
+            return parent / "config"
+    return Path.cwd() / "config"
+
+
+def load_yaml(path: Path) -> dict:
+    """YAML mapping from ``path``; syntax errors and non-mappings become ConfigError."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ConfigError(f"{path}:{where}: YAML syntax error: {getattr(exc, 'problem', exc)}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+def load_param_file(path: Path) -> dict[str, dict]:
+    """A ROS 2 parameter file -> ``{node: {flat params}}`` (not yet merged)."""
+    data = load_yaml(path)
+    out = {}
+    for node, body in data.items():
+        if node not in ALL_SCHEMAS:
+            raise ConfigError(f"{path}: unknown node {node!r}; known: {', '.join(ALL_SCHEMAS)}")
+        if not isinstance(body, dict) or set(body) != {"ros__parameters"}:
+            raise ConfigError(f"{path}: {node}: expected exactly one key 'ros__parameters' under the node name")
+        out[node] = flatten(body["ros__parameters"] or {})
+    return out
+
+
+def drive_file(name: str) -> Path:
+    """The file of a named drive configuration (or ``name`` itself if it is a path)."""
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml"):
+        return p
+    f = config_dir() / "drives" / f"{name}.yaml"
+    if not f.exists():
+        known = sorted(x.stem for x in (config_dir() / "drives").glob("*.yaml"))
+        raise ConfigError(f"drive {name!r}: no {f}; named drive configurations: {', '.join(known)}")
+    return f
+
+
+def merge_layers(layers: list[tuple[str, dict[str, dict]]]) -> dict[str, dict]:
+    """Validate every layer against the schemas and overlay them in order."""
+    values: dict[str, dict] = {node: {} for node in ALL_SCHEMAS}
+    for where, layer in layers:
+        for node, flat in layer.items():
+            if node not in ALL_SCHEMAS:
+                raise ConfigError(f"{where}: unknown node {node!r}; known: {', '.join(ALL_SCHEMAS)}")
+            ALL_SCHEMAS[node].validate(flat, where)   # checks keys and values of this layer alone
+            values[node].update(flatten(flat))
+    return {node: ALL_SCHEMAS[node].validate(v, "merged configuration") for node, v in values.items()}
+
+
+def node_seed(run_seed: int, node: str) -> int:
+    """A node's generator seed, derived from the run seed (independent streams)."""
+    return int(np.random.SeedSequence([run_seed, SEED_STREAMS[node]]).generate_state(1)[0])
+
+
+@dataclass
+class RunConfig:
+    """Everything a run needs, validated; ``to_json`` is what the bag stores."""
+
+    run_id: str
+    profile: str
+    controller_set: str
+    params: dict[str, dict]
+
+    @property
+    def bench(self) -> dict:
+        return self.params["bench"]
+
+    @property
+    def controllers(self) -> tuple[str, ...]:
+        return CONTROLLER_SETS[self.controller_set]
+
+    @property
+    def ts(self) -> float:
+        return self.bench["sample_time_s"]
+
+    @property
+    def samples(self) -> int:
+        return int(round(self.bench["duration_s"] / self.ts))
+
+    def to_json(self) -> dict:
+        body = {"run_id": self.run_id, "profile": self.profile, "controller_set": self.controller_set,
+                "controllers": list(self.controllers), "version": __version__,
+                "params": {n: self.params[n] for n in ("bench", "shaker", "drive_plant", "accel_pair")
+                           + tuple(c for c in self.controllers if c in self.params)}}
+        body["config_hash"] = config_hash(body)
+        return body
+
+
+def config_hash(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def check_cores(params: dict[str, dict]) -> float | None:
+    """Build every core once so a value the schemas cannot judge alone (a hold
+    period that is not a whole number of samples, a delay shorter than the hold,
+    a band above Nyquist) is refused before any run; returns the profile's own
+    duration, if it has one."""
+    from hdd_controllers.lead_lag import LeadLagServo
+    from hdd_plant.accelerometer import AccelerometerPair
+    from hdd_plant.drive import DrivePlant
+    from hdd_shaker.shaker import Shaker
+    try:
+        shaker = Shaker(params["shaker"])
+        DrivePlant(params["drive_plant"])
+        AccelerometerPair(params["accel_pair"])
+        LeadLagServo(params["servo"])
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return shaker.natural_duration_s()
+
+
+def build_run(profile: str, controller_set: str, *, drive: str | None = None,
+              layers: list[tuple[str, dict[str, dict]]] = (), bench: dict | None = None,
+              run_id: str | None = None) -> RunConfig:
+    """Assemble and validate one run.
+
+    Parameters
+    ----------
+    profile : str
+        A named profile of EXPERIMENTS.md (``sine40``, ``random``, ...).
+    controller_set : str
+        ``fb``, ``iir``, ... (EXPERIMENTS.md).
+    drive : str, optional
+        Named drive configuration or file; default the bench parameter ``drive``.
+    layers : list of (where, {node: params})
+        Overrides after the drive configuration, in order.
+    bench : dict, optional
+        Bench parameters (seed, duration_s, ...), overriding the layers.
+    """
+    if profile not in PROFILES:
+        raise ConfigError(f"profile {profile!r} is not a named profile; known: {', '.join(PROFILES)}")
+    if controller_set not in CONTROLLER_SETS:
+        raise ConfigError(f"controller set {controller_set!r} unknown; known: {', '.join(CONTROLLER_SETS)}")
+    missing = [c for c in CONTROLLER_SETS[controller_set] if c not in IMPLEMENTED_CONTROLLERS]
+    if missing:
+        raise ConfigError(f"controller set {controller_set!r} needs {', '.join(missing)}, which this version of "
+                          f"the bench does not have yet; available sets: "
+                          f"{', '.join(k for k, v in CONTROLLER_SETS.items() if set(v) <= IMPLEMENTED_CONTROLLERS)}")
+    preset = dict(PROFILES[profile])
+    default_duration = preset.pop("duration_s")
+    bench_layer = dict(bench or {})
+    layers = [("profile " + profile, {"shaker": preset})] + list(layers)
+    pre = merge_layers(layers + [("bench options", {"bench": bench_layer})])
+    drive_name = drive or pre["bench"]["drive"]
+    dfile = drive_file(drive_name)
+    all_layers = [(str(dfile), load_param_file(dfile))] + layers + [
+        ("bench options", {"bench": {**bench_layer, "drive": drive_name}})]
+    params = merge_layers(all_layers)
+    b = params["bench"]
+    ts = b["sample_time_s"]
+    for node in ("shaker", "drive_plant", "accel_pair", "servo"):
+        params[node]["sample_time_s"] = ts
+    for node in SEED_STREAMS:
+        params[node]["seed"] = node_seed(b["seed"], node)
+    natural = check_cores(params)
+    if b["duration_s"] == 0.0:
+        b["duration_s"] = natural if natural is not None else default_duration
+    if b["duration_s"] <= b["settle_s"]:
+        raise ConfigError(f"run {profile}_{controller_set}: bench.duration_s = {b['duration_s']} s must exceed "
+                          f"bench.settle_s = {b['settle_s']} s, or nothing is left to analyse")
+    rid = run_id or f"{profile}_{controller_set}"
+    return RunConfig(rid, profile, controller_set, copy.deepcopy(params))

@@ -1,0 +1,111 @@
+"""The direct execution mode: the node cores wired in one loop, no middleware.
+
+This module is the one place where the signal flow of a run is written down
+for the embedded path; the graph modes wire the same cores over topics in the
+same order (ARCHITECTURE.md, lockstep):
+
+    sample k:  shaker -> table_accel[k]
+               plant.output()          PES[k], base accel[k]   (controls <= k-1)
+               accel_pair.step         readings[k]             (base accel <= k-1)
+               servo.step(PES[k])      u_servo[k]
+               plant.update(sum u[k])  advance to k+1
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hdd_controllers.lead_lag import LeadLagServo
+from hdd_plant.accelerometer import AccelerometerPair
+from hdd_plant.drive import DrivePlant
+from hdd_shaker.shaker import Shaker
+
+from .bag import RunBagWriter
+from .config import RunConfig
+from .topics import run_topics
+
+BLOCK = 2000   # samples per bag write / progress report
+
+
+@dataclass
+class RunResult:
+    run_id: str
+    bag: Path
+    samples: int
+    status: str
+    wall_s: float
+    dac_saturations: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class Cores:
+    """The cores of one run, built from its validated parameters."""
+
+    def __init__(self, cfg: RunConfig):
+        p = cfg.params
+        self.shaker = Shaker(p["shaker"])
+        self.plant = DrivePlant(p["drive_plant"])
+        self.accel = AccelerometerPair(p["accel_pair"])
+        self.servo = LeadLagServo(p["servo"])
+
+
+def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[str, np.ndarray]) -> None:
+    """Run ``len(excitation)`` lockstep samples, filling the signal arrays of ``out``."""
+    plant, accel, servo = cores.plant, cores.accel, cores.servo
+    base = target == "base"
+    cols = {k: v for k, v in out.items()}
+    pes_adc, pes, track = cols["pes_adc"], cols["pes"], cols["track"]
+    base_accel, force = cols["base_accel"], cols["force"]
+    acc_a, acc_b, acc_m = cols["accel_a"], cols["accel_b"], cols["base_accel_meas"]
+    u_servo, u_cmd, dac_v = cols["u_servo"], cols["u_cmd"], cols["dac_v"]
+    for i, e in enumerate(excitation.tolist()):
+        y = plant.output()
+        a_a, a_b, a_m = accel.step(y.base_accel)
+        u = servo.step(y.pes_adc_m)
+        v = plant.update(u, e, 0.0) if base else plant.update(u, 0.0, e)
+        pes_adc[i], pes[i], track[i], base_accel[i], force[i] = y.pes_adc_m, y.pes_true_m, y.track_m, y.base_accel, y.force_n
+        acc_a[i], acc_b[i], acc_m[i] = a_a, a_b, a_m
+        u_servo[i], u_cmd[i], dac_v[i] = u, u, v
+
+
+def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
+    """Simulate one run and record it; returns how it went.
+
+    ``progress(samples_done, samples_total, wall_s)`` is called after each block.
+    """
+    t0 = time.perf_counter()
+    cores = Cores(cfg)
+    target = cfg.params["shaker"]["profile.target"]
+    topics = run_topics(target)
+    signals = [s for t in topics for s in t.signals]
+    n = cfg.samples
+    ts_ns = int(round(cfg.ts * 1e9))
+    config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": "direct", "samples": n}
+    bag = RunBagWriter(bag_path, topics, config)
+    status = "ok"
+    done = 0
+    try:
+        for k0 in range(0, n, BLOCK):
+            m = min(BLOCK, n - k0)
+            out = {s: np.zeros(m) for s in signals + ["u_cmd", "dac_v", "force", "u_servo"]}
+            exc = cores.shaker.block(m)
+            out["table_accel" if target == "base" else "injection_v"] = exc
+            simulate_block(cores, exc, target, out)
+            if not np.all(np.isfinite(out["pes"])):
+                status = f"failed: PES not finite at t={(k0 + int(np.argmin(np.isfinite(out['pes'])))) * cfg.ts:.6f} s"
+            bag.write_samples((k0 + np.arange(m, dtype=np.int64)) * ts_ns, out)
+            done += m
+            if progress:
+                progress(done, n, time.perf_counter() - t0)
+            if status != "ok":
+                break
+    except BaseException as exc:
+        status = f"failed: {type(exc).__name__}: {exc}" if not isinstance(exc, KeyboardInterrupt) else "failed: interrupted"
+        raise
+    finally:
+        bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts,
+                   "dac_saturations": cores.plant.dac_saturations})
+    return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0, cores.plant.dac_saturations)

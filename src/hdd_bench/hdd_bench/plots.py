@@ -1,0 +1,97 @@
+"""PNG figures in the style of the dissertation's: log-frequency Bode plots,
+PES time traces in micrometres, PSDs."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .analysis import UM, psd  # noqa: E402
+
+
+def _finish(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def bode_open_loop(loops: dict[str, tuple[object, dict]], path: Path, f_lo=10.0, f_hi=None) -> Path:
+    """Open-loop magnitude and phase (as Fig. 2.12), one curve per reading.
+
+    ``loops`` maps a label to ``(OpenLoop, report dict)``.
+    """
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
+    for label, (ol, rep) in loops.items():
+        f_top = f_hi or 0.999 * 0.5 / ol.plant.ts
+        f = np.geomspace(f_lo, f_top, 3000)
+        L = ol.response(f)
+        ph = np.degrees(np.unwrap(np.angle(L)))
+        # show phase in (-360, 0] around crossover like the paper's plot
+        ph -= 360.0 * np.round((np.interp(rep["crossover_hz"], f, ph) + 180.0) / 360.0)
+        line, = ax_m.semilogx(f, 20 * np.log10(np.abs(L)),
+                              label=f"{label}: {rep['crossover_hz']:.0f} Hz, GM {rep['gain_margin_db']:.1f} dB, "
+                                    f"PM {rep['phase_margin_deg']:.1f} deg")
+        ax_p.semilogx(f, ph, color=line.get_color())
+        ax_m.plot(rep["crossover_hz"], 0.0, "o", color=line.get_color())
+    ax_m.axhline(0.0, color="k", lw=0.7)
+    ax_p.axhline(-180.0, color="k", lw=0.7)
+    ax_m.set_ylabel("magnitude [dB]")
+    ax_p.set_ylabel("phase [deg]")
+    ax_p.set_xlabel("frequency [Hz]")
+    ax_m.set_title("Open loop L = -C P (paper, Fig. 2.12: 635 Hz, GM 5 dB, PM 25 deg)")
+    ax_m.set_ylim(-60, 60)
+    ax_p.set_ylim(-540, 0)
+    for ax in (ax_m, ax_p):
+        ax.grid(True, which="both", alpha=0.3)
+    ax_m.legend(fontsize=8, loc="upper right")
+    return _finish(fig, path)
+
+
+def pes_traces(traces: dict[str, tuple[np.ndarray, float]], title: str, path: Path,
+               last_s: float | None = 0.1) -> Path:
+    """PES [um] against time [s]; ``traces`` maps label -> (pes [m], Ts)."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    for label, (pes, ts) in traces.items():
+        t = np.arange(pes.size) * ts
+        sel = slice(None) if last_s is None else t >= t[-1] - last_s
+        ax.plot(t[sel], pes[sel] * UM, lw=0.8, label=label)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("PES [um]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def pes_psd(traces: dict[str, tuple[np.ndarray, float]], title: str, path: Path, unit: str = "um") -> Path:
+    """Welch PSD, ``unit^2/Hz`` on a log scale against log frequency."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    scale = UM if unit == "um" else 1.0
+    for label, (x, ts) in traces.items():
+        f, p = psd(x * scale, ts)
+        ax.loglog(f[1:], p[1:], lw=0.8, label=label)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"PSD [{unit}^2/Hz]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def frequency_response(curves: dict[str, tuple[list, list]], ylabel: str, title: str, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    for label, (f, g) in curves.items():
+        ax.loglog(f, g, "o-", ms=3, lw=0.9, label=label)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _finish(fig, path)

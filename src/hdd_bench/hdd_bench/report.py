@@ -1,0 +1,165 @@
+"""The campaign report: report.md (and report.html) with tables and figures,
+every number read from the campaign's bags and its summary.json."""
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+from .bag import read_run_bag
+from .config import build_run
+from .loop import PAPER, OpenLoop
+from .plots import bode_open_loop, pes_psd, pes_traces
+
+# Published figures (MODEL.md section 8), feedback only.
+PAPER_SINE_FB_UM = {"sine40": 1.93, "sine60": 2.39, "sine100": 3.19, "sine200": 3.63}
+PAPER_RANDOM_FB = {"pes_rms_um": 1.28, "base_accel_rms_g": 0.53}
+
+READING_NOTE = {
+    "rigid_once": "G_r + G_s, rigid body once, servo gain x2: no 34 Hz antiresonance; fb PES follows "
+                  "l_h theta''/(K |G_c|), largest near the lead-lag's 64-67 Hz zeros",
+    "literal": "G_h + G_r + G_s as printed: the 34 Hz antiresonance of G_Fh raises the 40 Hz PES",
+}
+
+
+def _fmt(x, nd=2):
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def _pct(x):
+    return "-" if x is None else f"{x:.0f} %"
+
+
+def _diff(bench, paper):
+    return "-" if bench is None or not paper else f"{100 * (bench / paper - 1):+.0f} %"
+
+
+def open_loop_section(readings: list[str], fig_dir: Path) -> tuple[list[str], dict]:
+    loops = {}
+    for r in readings:
+        cfg = build_run("sine100", "fb", drive=r)
+        ol = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"])
+        loops[r] = (ol, ol.report())
+    png = bode_open_loop(loops, fig_dir / "open_loop_bode.png")
+    lines = ["## Open loop (Fig. 2.12)", "",
+             "| reading | crossover [Hz] | gain margin [dB] | phase margin [deg] | DAC update delay [us] | servo gain scale |",
+             "|---|---|---|---|---|---|",
+             f"| paper | {PAPER['crossover_hz']:.0f} | {PAPER['gain_margin_db']:.1f} | {PAPER['phase_margin_deg']:.1f} | - | - |"]
+    for r, (_, rep) in loops.items():
+        it = rep["interpretation"]
+        lines.append(f"| {r} | {rep['crossover_hz']:.1f} | {rep['gain_margin_db']:.2f} | {rep['phase_margin_deg']:.1f} | "
+                     f"{it['dac_update_delay_s'] * 1e6:.1f} | {it['servo.gain_scale']:g} |")
+    lines += ["", f"![open loop]({png.relative_to(fig_dir.parent)})", ""]
+    return lines, {r: rep for r, (_, rep) in loops.items()}
+
+
+def write_report(out: Path) -> Path:
+    """Write ``out/report.md`` and ``out/report.html`` from ``out/summary.json`` and the bags."""
+    out = Path(out)
+    summary = json.loads((out / "summary.json").read_text())
+    runs = summary["runs"]
+    fig_dir = out / "figures"
+    lines = [f"# Campaign `{summary['campaign']}`", "", summary.get("description", "").strip(), "",
+             f"bench version {summary['version']}, configuration hash `{summary['config_hash']}`, "
+             f"{len(runs)} runs, {sum(1 for r in runs.values() if r.get('status') == 'ok')} ok.", ""]
+    bags = {rid: read_run_bag(out / m["bag"]) for rid, m in runs.items() if m.get("status") == "ok"}
+    drives = {}
+    for rid, b in bags.items():
+        drives.setdefault(b.config["params"]["bench"]["drive"], []).append(rid)
+    ol_lines, _ = open_loop_section(sorted(drives, key=lambda d: d != "rigid_once") or ["rigid_once"], fig_dir)
+    lines += ol_lines
+
+    lines += ["## Feedback only, sines at 1 G (Chapter 4)", "",
+              "| run | drive reading | paper PES [um] | bench PES [um] | difference | base accel [G] |",
+              "|---|---|---|---|---|---|"]
+    for rid, m in runs.items():
+        prof = m.get("profile")
+        if prof in PAPER_SINE_FB_UM and rid in bags and bags[rid].config["controller_set"] == "fb":
+            drive = bags[rid].config["params"]["drive_plant"]["actuator.reading"]
+            lines.append(f"| {rid} | {drive} | {PAPER_SINE_FB_UM[prof]:.2f} | {_fmt(m['pes_amp_um'])} | "
+                         f"{_diff(m['pes_amp_um'], PAPER_SINE_FB_UM[prof])} | {_fmt(m['base_accel_amp_g'], 3)} |")
+    lines += ["", "Readings in force: "] + [f"- `{d}`: {READING_NOTE.get(d, '')}" for d in
+                                             sorted({b.config['params']['drive_plant']['actuator.reading']
+                                                     for b in bags.values()})] + [""]
+
+    rnd = [(rid, m) for rid, m in runs.items() if m.get("profile") == "random" and rid in bags
+           and bags[rid].config["controller_set"] == "fb"]
+    if rnd:
+        lines += ["## Feedback only, uniform random (Chapter 4)", "",
+                  "| run | paper PES RMS [um] at 0.53 G | bench PES RMS [um] | bench base RMS [G] | "
+                  "bench PES RMS scaled to 0.53 G [um] | difference | hold [ms] |", "|---|---|---|---|---|---|---|"]
+        for rid, m in rnd:
+            scaled = m["pes_rms_um"] * PAPER_RANDOM_FB["base_accel_rms_g"] / m["base_accel_rms_g"]
+            hold = bags[rid].config["params"]["shaker"]["profile.hold_s"] * 1e3
+            lines.append(f"| {rid} | {PAPER_RANDOM_FB['pes_rms_um']:.2f} | {_fmt(m['pes_rms_um'])} | "
+                         f"{_fmt(m['base_accel_rms_g'], 3)} | {scaled:.2f} | {_diff(scaled, PAPER_RANDOM_FB['pes_rms_um'])} | "
+                         f"{hold:g} |")
+        lines.append("")
+
+    lines += ["## All runs", "", "| run | status | samples | PES amp [um] | RMS [um] | peak [um] | 3-sigma [um] | "
+              "base RMS [G] | reduction vs fb |", "|---|---|---|---|---|---|---|---|---|"]
+    for rid, m in runs.items():
+        lines.append(f"| {rid} | {m.get('status')} | {m.get('samples', '-')} | {_fmt(m.get('pes_amp_um'))} | "
+                     f"{_fmt(m.get('pes_rms_um'))} | {_fmt(m.get('pes_peak_um'))} | {_fmt(m.get('pes_3sigma_um'))} | "
+                     f"{_fmt(m.get('base_accel_rms_g'), 3)} | {_pct(m.get('reduction_pct'))} |")
+    lines.append("")
+
+    lines += ["## Figures", ""]
+    for drive, rids in drives.items():
+        sines = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids
+                 if runs[rid].get("profile") in PAPER_SINE_FB_UM}
+        if sines:
+            png = pes_traces(sines, f"PES, feedback only, 1 G sines ({drive})", fig_dir / f"pes_sines_{drive}.png",
+                             last_s=0.05)
+            lines += [f"![PES sines {drive}]({png.relative_to(out)})", ""]
+        rnd = {rid: bags[rid] for rid in rids if runs[rid].get("profile") == "random"}
+        if rnd:
+            png = pes_psd({rid: (b.signal("pes"), b.ts) for rid, b in rnd.items()},
+                          f"PES PSD, random ({drive})", fig_dir / f"psd_pes_random_{drive}.png")
+            png2 = pes_psd({rid: (b.signal("base_accel"), b.ts) for rid, b in rnd.items()},
+                           f"Base angular acceleration PSD, random ({drive})", fig_dir / f"psd_base_random_{drive}.png",
+                           unit="(rad/s^2)")
+            lines += [f"![PES PSD]({png.relative_to(out)})", "", f"![base PSD]({png2.relative_to(out)})", ""]
+        shock = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids if runs[rid].get("profile") == "shock"}
+        if shock:
+            png = pes_traces(shock, f"PES, 2 G 10 ms half-sine shock ({drive})", fig_dir / f"pes_shock_{drive}.png",
+                             last_s=None)
+            lines += [f"![PES shock]({png.relative_to(out)})", ""]
+    md = "\n".join(lines) + "\n"
+    (out / "report.md").write_text(md)
+    (out / "report.html").write_text(markdown_to_html(md, summary["campaign"]))
+    return out / "report.md"
+
+
+def markdown_to_html(md: str, title: str) -> str:
+    """Just enough Markdown (headings, tables, images, paragraphs) for the report."""
+    body, table = [], []
+
+    def flush():
+        if table:
+            rows = [r for r in table if not set(r.replace("|", "").strip()) <= set("-")]
+            cells = [[html.escape(c.strip()) for c in r.strip().strip("|").split("|")] for r in rows]
+            body.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in cells[0]) + "</tr>" +
+                        "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in cells[1:]) +
+                        "</table>")
+            table.clear()
+    for line in md.splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        flush()
+        if line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
+        elif line.startswith("!["):
+            alt, src = line[2:].split("](", 1)
+            body.append(f'<p><img src="{html.escape(src.rstrip(")"))}" alt="{html.escape(alt)}"></p>')
+        elif line.startswith("- "):
+            body.append(f"<li>{html.escape(line[2:])}</li>")
+        elif line.strip():
+            body.append(f"<p>{html.escape(line)}</p>")
+    flush()
+    style = "body{font-family:sans-serif;max-width:60em;margin:auto}table{border-collapse:collapse}" \
+            "td,th{border:1px solid #999;padding:2px 6px;font-size:90%}img{max-width:100%}"
+    return f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>" \
+           f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n"

@@ -1,0 +1,93 @@
+"""The bench's topics: one table that the runners, the bag code, the analysis
+and the README all read.
+
+Each sample topic carries named signals in fields of a standard stamped
+message (SI units on the wire).  ``header.stamp`` of sample k is k * Ts of
+simulated time; the bag's log time equals it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .cdr import FixedLayout
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    msgtype: str
+    frame_id: str
+    signals: dict[str, tuple[str, str]]   # signal name -> (message field, SI unit)
+    producer: str
+    consumers: str
+    description: str
+    when: str = "every run"
+
+    @property
+    def layout(self) -> FixedLayout:
+        return FixedLayout(self.msgtype, self.frame_id)
+
+    def columns(self) -> list[int | None]:
+        """For each message field, the index of the signal stored there (None = zero)."""
+        fields = self.layout.fields
+        by_field = {f: i for i, (f, _) in enumerate(self.signals.values())}
+        return [by_field.get(f) for f in fields]
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic("/shaker/table_accel", "geometry_msgs/msg/AccelStamped", "shaker_table",
+          {"table_accel": ("accel.angular.z", "rad/s^2")},
+          "shaker", "drive_plant", "angular acceleration of the shake table", "base-excitation profiles"),
+    Topic("/shaker/input_injection", "geometry_msgs/msg/Vector3Stamped", "drive",
+          {"injection_v": ("vector.x", "V")},
+          "shaker", "drive_plant", "signal added at the DAC output (plant-input frequency response)",
+          "plant-input profiles (inputfr)"),
+    Topic("/drive/pes", "geometry_msgs/msg/Vector3Stamped", "drive",
+          {"pes_adc": ("vector.x", "m"), "pes": ("vector.y", "m"), "track": ("vector.z", "m")},
+          "drive_plant", "servo, controllers, bench",
+          "x: PES as the servo ADC reads it (noise, 10-bit quantization); y: true head-to-track error "
+          "x_h - x_t; z: track position x_t = l_h theta_base"),
+    Topic("/drive/base_accel", "geometry_msgs/msg/AccelStamped", "drive_base",
+          {"base_accel": ("accel.angular.z", "rad/s^2")},
+          "drive_plant", "accel_pair, bench", "true angular acceleration of the drive base"),
+    Topic("/drive/actuation", "geometry_msgs/msg/Vector3Stamped", "drive",
+          {"dac_v": ("vector.x", "V"), "force": ("vector.y", "N"), "u_cmd": ("vector.z", "V")},
+          "drive_plant", "disturbance_observer, bench",
+          "x: DAC output (quantized, clipped, plus any injection); y: coil force; z: sum of controller commands"),
+    Topic("/accel_pair/base_accel", "geometry_msgs/msg/AccelStamped", "drive_base",
+          {"accel_a": ("accel.linear.x", "m/s^2"), "accel_b": ("accel.linear.y", "m/s^2"),
+           "base_accel_meas": ("accel.angular.z", "rad/s^2")},
+          "accel_pair", "iir_ff, fxlms_ff, bench",
+          "linear.x/y: the two digitized tangential readings; angular.z: their difference over the separation"),
+    Topic("/servo/command", "geometry_msgs/msg/Vector3Stamped", "drive",
+          {"u_servo": ("vector.x", "V")},
+          "servo", "drive_plant", "lead-lag servo output, a DAC command"),
+)
+
+TOPIC_BY_NAME = {t.name: t for t in TOPICS}
+SIGNAL_TOPIC = {s: t for t in TOPICS for s in t.signals}
+
+CONFIG_TOPIC = "/bench/run_config"   # std_msgs/String, JSON, one message at t = 0
+STATUS_TOPIC = "/bench/run_status"   # std_msgs/String, JSON, one message at the end
+
+
+def run_topics(target: str) -> list[Topic]:
+    """The sample topics a run records, given the shaker's target."""
+    skip = "/shaker/input_injection" if target == "base" else "/shaker/table_accel"
+    return [t for t in TOPICS if t.name != skip]
+
+
+def markdown_table() -> str:
+    rows = ["| topic | type | field: signal [SI unit] | rate | producer | consumers | recorded |",
+            "|---|---|---|---|---|---|---|"]
+    for t in TOPICS:
+        fields = "<br>".join(f"`{f}`: {s} [{u}]" for s, (f, u) in t.signals.items())
+        rows.append(f"| `{t.name}` | `{t.msgtype.replace('/msg/', '/')}` | {fields} | 1/Ts (20 kHz) | "
+                    f"{t.producer} | {t.consumers} | {t.when} |")
+    rows.append("| `/clock` | `rosgraph_msgs/Clock` | `clock`: simulated time [s] | 1/Ts | bench | every node "
+                "(`use_sim_time`) | not recorded: replay rebuilds it from the stamps |")
+    rows.append(f"| `{CONFIG_TOPIC}` | `std_msgs/String` | `data`: the run's full configuration (JSON) | once, t = 0 | "
+                "bench | analysis, replay | every run |")
+    rows.append(f"| `{STATUS_TOPIC}` | `std_msgs/String` | `data`: how the run ended (JSON) | once, at the end | "
+                "bench | analysis | every run |")
+    return "\n".join(rows) + "\n"

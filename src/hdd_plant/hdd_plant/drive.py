@@ -1,0 +1,224 @@
+"""The drive plant: a discrete-time block from control voltage and table motion to PES.
+
+The analog chain (VCM low-pass, notches, amplifier, actuator G_Fh, base on
+its shock mounts with the coil's reaction torque, the shaker table) is one
+continuous linear system, discretized exactly with a zero-order hold and the
+loop's fractional delay (modified z-transform).  Around it sit the memoryless
+parts: DAC, PES noise and ADC.
+
+Timing (ARCHITECTURE.md, lockstep): :meth:`DrivePlant.output` at sample k
+depends on control inputs up to k-1 only; :meth:`DrivePlant.update` takes the
+control of sample k and advances to k+1.
+
+Inputs
+    ``u_cmd`` [V]     sum of the active controllers' commands, before the DAC
+    ``table_accel``   shaker-table angular acceleration [rad/s^2], held over the sample
+    ``injection`` [V] signal added at the DAC output (plant-input frequency response)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .actuator import ActuatorParams, actuator_ss
+from .electronics import Converter, lowpass, notch_bank
+from .lti import StateSpace, gain, series, zoh_with_delay
+
+NOISE_BLOCK = 4096  # noise is drawn in fixed blocks so the stream never depends on the caller
+
+
+def actuator_params(p: dict) -> ActuatorParams:
+    """ActuatorParams from a validated ``drive_plant`` parameter dict."""
+    s = p["actuator.arm_mode_scale"]
+    keys = ("l_h", "l_c", "l_gy", "m_h", "b_h", "k_h", "m_g", "J_g", "beta_r", "b_r", "k_r")
+    return ActuatorParams(**{k: p[f"actuator.{k}"] for k in keys},
+                          m_s=p["actuator.m_s"] * s, b_s=p["actuator.b_s"] * s, k_s=p["actuator.k_s"] * s,
+                          reading=p["actuator.reading"])
+
+
+def force_chain(p: dict) -> StateSpace:
+    """DAC output voltage [V] to coil force [N]: K_2 K_3, VCM LPF, notches, K_a K_F."""
+    return series(gain(p["amp.k_2"] * p["amp.k_3"]),
+                  lowpass(p["vcm_lpf.freq_hz"], p["vcm_lpf.zeta"], p["vcm_lpf.order"]),
+                  notch_bank(p["notch.freqs_hz"], p["notch.zeta"]),
+                  gain(p["amp.k_a"] * p["amp.k_f"]))
+
+
+# output rows of the analog model
+X_HEAD, THETA_BASE, ACCEL_BASE, FORCE = range(4)
+
+
+def analog_model(p: dict) -> StateSpace:
+    """Continuous model, inputs ``[v_dac V, table_accel rad/s^2]``.
+
+    Outputs ``[x_h m, theta_base rad, theta_base'' rad/s^2, F_c N]``.  The base
+    obeys ``J_d theta_b'' = -b_sm (theta_b' - theta_s') - k_sm (theta_b - theta_s)
+    - l_c F_c`` (eq. 2.17; the reaction torque opposes the torque on the arm),
+    written in the mount deflection ``z = theta_b - theta_s`` so the table's
+    acceleration is the input.
+    """
+    chain = force_chain(p)
+    act = actuator_ss(actuator_params(p))
+    j, b, k = p["base.J_d"], p["base.b_sm"], p["base.k_sm"]
+    r = p["actuator.l_c"] / j if p["base.reaction_torque"] else 0.0
+    if np.any(chain.D):
+        raise AssertionError("force chain must be strictly proper (the VCM low-pass sees to that)")
+    n1, n2 = chain.n_states, act.n_states
+    n = n1 + n2 + 4
+    A = np.zeros((n, n))
+    B = np.zeros((n, 2))
+    C = np.zeros((4, n))
+    i_act, i_base, i_table = n1, n1 + n2, n1 + n2 + 2
+    A[:n1, :n1] = chain.A
+    B[:n1, :1] = chain.B
+    A[i_act:i_base, :n1] = act.B @ chain.C
+    A[i_act:i_base, i_act:i_base] = act.A
+    # base: z' = z_dot ; z_dot' = -(k/J) z - (b/J) z_dot - (l_c/J) F - theta_s''
+    A[i_base, i_base + 1] = 1.0
+    A[i_base + 1, i_base] = -k / j
+    A[i_base + 1, i_base + 1] = -b / j
+    A[i_base + 1, :n1] = -r * chain.C[0]
+    B[i_base + 1, 1] = -1.0
+    # table: theta_s' = omega_s ; omega_s' = table accel
+    A[i_table, i_table + 1] = 1.0
+    B[i_table + 1, 1] = 1.0
+    C[X_HEAD, i_act:i_base] = act.C[0]
+    C[THETA_BASE, i_base] = 1.0
+    C[THETA_BASE, i_table] = 1.0
+    C[ACCEL_BASE, i_base] = -k / j
+    C[ACCEL_BASE, i_base + 1] = -b / j
+    C[ACCEL_BASE, :n1] = -r * chain.C[0]
+    C[FORCE, :n1] = chain.C[0]
+    return StateSpace(A, B, C, np.zeros((4, 2)))
+
+
+@dataclass
+class PlantOutput:
+    """What the plant emits at one sample (SI units)."""
+
+    pes_adc_m: float       # PES as read by the servo ADC (noise, quantization, clipping)
+    pes_true_m: float      # head-to-track error x_h - x_t
+    track_m: float         # track position x_t = l_h theta_base
+    base_accel: float      # base angular acceleration [rad/s^2]
+    force_n: float         # coil force [N]
+
+
+def dac_update_delay_s(p: dict) -> float:
+    """Time from a PES sample to the DAC update it causes [s] (the delay split)."""
+    delay = p["loop.delay_s"]
+    if p["loop.delay_includes_hold"]:
+        delay -= 0.5 * p["sample_time_s"]
+        if delay < 0:
+            raise ValueError(f"drive_plant: loop.delay_s = {p['loop.delay_s']} s is shorter than the hold's "
+                             f"Ts/2 = {0.5 * p['sample_time_s']} s; set loop.delay_includes_hold false or raise it")
+    return delay
+
+
+class DrivePlant:
+    """Discrete drive plant; see the module docstring for the timing contract."""
+
+    def __init__(self, params: dict):
+        self.p = params
+        ts = params["sample_time_s"]
+        self.ts = ts
+        delay = dac_update_delay_s(params)
+        self.whole_delay = int(math.floor(delay / ts + 1e-9))
+        frac = delay - self.whole_delay * ts
+        if frac < 1e-12:
+            frac = 0.0
+        self.analog = analog_model(params)
+        phi, g0, g1 = zoh_with_delay(self.analog.A, self.analog.B[:, :1], ts, frac)
+        _, ga, _ = zoh_with_delay(self.analog.A, self.analog.B[:, 1:], ts, 0.0)
+        # one matrix: x[k+1] = M @ [x[k], v_now, v_prev, table_accel[k]]
+        self._m = np.hstack([phi, g0, g1, ga])
+        self._c = self.analog.C.copy()
+        self.l_h = params["actuator.l_h"]
+        self.dac = Converter(params["dac.bits"], params["dac.span_v"], params["dac.quantize"])
+        self.adc = Converter(params["adc.bits"], params["adc.span_v"], params["adc.quantize"])
+        self.k_pes = params["pes.k_pes"]
+        self.noise_rms = params["pes.noise_rms_m"]
+        self.reset()
+
+    @property
+    def n_states(self) -> int:
+        return self.analog.n_states
+
+    def reset(self, seed: int | None = None) -> None:
+        """Zero state, empty delay line, noise generator re-seeded."""
+        self._z = np.zeros(self.analog.n_states + 3)
+        self._x = self._z[: self.analog.n_states]   # view: the state lives inside the regressor
+        self._dac_queue = [0.0] * (self.whole_delay + 1)   # DAC values, newest last
+        self._rng = np.random.default_rng(self.p["seed"] if seed is None else seed)
+        self._noise = np.zeros(0)
+        self._noise_i = 0
+        self.k = 0
+        self.dac_saturations = 0
+        self.last_dac_v = 0.0
+
+    def _pes_noise(self) -> float:
+        if self.noise_rms == 0.0:
+            return 0.0
+        if self._noise_i >= self._noise.size:
+            self._noise = self._rng.standard_normal(NOISE_BLOCK) * self.noise_rms
+            self._noise_i = 0
+        v = self._noise[self._noise_i]
+        self._noise_i += 1
+        return float(v)
+
+    def output(self) -> PlantOutput:
+        """Outputs at the current sample k (depend on controls up to k-1)."""
+        y = self._c @ self._x
+        track = self.l_h * y[THETA_BASE]
+        pes = y[X_HEAD] - track
+        v = self.adc.convert(self.k_pes * (pes + self._pes_noise()))
+        return PlantOutput(v / self.k_pes, float(pes), float(track), float(y[ACCEL_BASE]), float(y[FORCE]))
+
+    def update(self, u_cmd: float, table_accel: float, injection: float = 0.0) -> float:
+        """Apply the control of sample k, advance to k+1; returns the DAC output [V]."""
+        if self.dac.saturated(u_cmd):
+            self.dac_saturations += 1
+        v = self.dac.convert(u_cmd) + injection
+        self.last_dac_v = v
+        q = self._dac_queue
+        q.append(v)
+        v_now, v_prev = q[-1 - self.whole_delay], q[-2 - self.whole_delay]
+        del q[0]
+        n = self.analog.n_states
+        z = self._z
+        z[n] = v_now
+        z[n + 1] = v_prev
+        z[n + 2] = table_accel
+        z[:n] = self._m @ z
+        self.k += 1
+        return v
+
+    def loop_model(self) -> StateSpace:
+        """Linear discrete model from the DAC output [V] to the true PES [m].
+
+        The same matrices :meth:`update` uses, with the delay line as extra
+        states; the converters enter the loop analysis as their unit gains.
+        """
+        n = self.analog.n_states
+        d = self.whole_delay
+        phi = self._m[:, :n]
+        g0 = self._m[:, n:n + 1]
+        g1 = self._m[:, n + 1:n + 2]
+        # delay line states w_1 = v[k-1], ..., w_{d+1} = v[k-d-1]
+        nd = d + 1
+        A = np.zeros((n + nd, n + nd))
+        B = np.zeros((n + nd, 1))
+        A[:n, :n] = phi
+        if d == 0:
+            B[:n] = g0
+            A[:n, n:n + 1] = g1
+        else:
+            A[:n, n + d - 1:n + d] = g0
+            A[:n, n + d:n + d + 1] = g1
+        B[n, 0] = 1.0
+        for i in range(1, nd):
+            A[n + i, n + i - 1] = 1.0
+        c_pes = self._c[X_HEAD] - self.l_h * self._c[THETA_BASE]
+        C = np.concatenate([c_pes, np.zeros(nd)])[None, :]
+        return StateSpace(A, B, C, np.zeros((1, 1)), self.ts)

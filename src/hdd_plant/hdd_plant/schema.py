@@ -1,0 +1,103 @@
+"""Declared parameters of the drive plant and accelerometer-pair nodes.
+
+Every ambiguity of MODEL.md section 9 that concerns the drive is a named key
+here, with its default and the reason for it.
+"""
+from .params import Param, Schema
+
+DRIVE_PLANT = Schema("drive_plant", "5.25-inch drive on its shock mounts: actuator, base, track, electronics", (
+    Param("sample_time_s", "float", 50e-6, "s", "base sample period Ts of the servo loop (20 kHz)",
+          min=1e-6, max=1e-3),
+    Param("seed", "int", 1, "1", "seed of the PES-noise generator; the bench sets it per run", min=0),
+    # actuator, eqs. (2.8), (2.13), (2.14)
+    Param("actuator.reading", "str", "rigid_once", "",
+          "rigid_once = G_r + G_s (rigid body once, bearing mode dropped; pair with servo.gain_scale 2); "
+          "literal = printed G_h + G_r + G_s (rigid body twice, 34 Hz antiresonance)",
+          choices=("rigid_once", "literal")),
+    Param("actuator.l_h", "float", 70e-3, "m", "head moment arm", min=0, min_open=True),
+    Param("actuator.l_c", "float", 36e-3, "m", "coil moment arm", min=0, min_open=True),
+    Param("actuator.l_gy", "float", 0.096e-3, "m", "pivot to arm mass centre; the parameter units vary most",
+          min=-10e-3, max=10e-3),
+    Param("actuator.m_h", "float", 0.0121, "kg", "bearing-mode equivalent mass (J = m_h l_h^2 = 59.3e-6 kg m^2)",
+          min=0, min_open=True),
+    Param("actuator.b_h", "float", 1.205, "N s/m", "bearing damping identified from the open loop (Sec. 2.3)",
+          min=0),
+    Param("actuator.k_h", "float", 1080.0, "N/m", "bearing stiffness identified from the open loop (Sec. 2.3)",
+          min=0, min_open=True),
+    Param("actuator.m_g", "float", 116.3e-3, "kg", "actuator mass", min=0, min_open=True),
+    Param("actuator.J_g", "float", 59.194e-6, "kg m^2", "actuator inertia about its mass centre",
+          min=0, min_open=True),
+    Param("actuator.beta_r", "float", 7.0, "1", "fit coefficient of the pivot-bending damping term", min=0),
+    Param("actuator.b_r", "float", 36.0, "N s/m", "pivot bending damping", min=0),
+    Param("actuator.k_r", "float", 20e6, "N/m", "pivot bending stiffness (2.1 kHz mode)", min=0, min_open=True),
+    Param("actuator.m_s", "float", 25e-6, "kg", "arm bending mass as printed (scaled by arm_mode_scale)",
+          min=0, min_open=True),
+    Param("actuator.b_s", "float", 7.0e-3, "N s/m", "arm bending damping as printed (scaled by arm_mode_scale)",
+          min=0),
+    Param("actuator.k_s", "float", 17e3, "N/m", "arm bending stiffness as printed (scaled by arm_mode_scale)",
+          min=0, min_open=True),
+    Param("actuator.arm_mode_scale", "float", 1000.0, "1",
+          "multiplies m_s, b_s, k_s: 1000 gives the same 4.15 kHz, zeta 0.0054 mode at a stable gain; "
+          "1 = as printed (87 dB too much gain, unstable loop)", min=0, min_open=True),
+    # base, eq. (2.17)
+    Param("base.J_d", "float", 10.6e-3, "kg m^2", "drive inertia about the actuator axis", min=0, min_open=True),
+    Param("base.b_sm", "float", 500.0, "N m s/rad", "shock-mount damping as printed (zeta ~ 30: overdamped)",
+          min=0),
+    Param("base.k_sm", "float", 6720.0, "N m/rad", "shock-mount stiffness (sqrt(k_sm/J_d) = 127 Hz)",
+          min=0, min_open=True),
+    Param("base.reaction_torque", "bool", True, "",
+          "apply the coil's reaction torque -l_c F_c to the base (the feedforward is not pure feedforward)"),
+    # PES sensing
+    Param("pes.k_pes", "float", 0.11e6, "V/m", "PES demodulator gain K_pes = 0.11 V/um", min=0, min_open=True),
+    Param("pes.noise_rms_m", "float", 0.0, "m",
+          "white PES noise before the ADC; off by default, 0.05 um when a run says 'PES noise on'", min=0),
+    Param("adc.bits", "int", 10, "1", "servo ADC bit depth (KAD = 1024/10 count/V)", min=4, max=24),
+    Param("adc.span_v", "float", 10.0, "V", "servo ADC full span (+-5 V; ADGAIN = 10/1024 V/count)",
+          min=0, min_open=True),
+    Param("adc.quantize", "bool", True, "", "quantize the servo ADC (off: ideal converter, still clipped)"),
+    Param("dac.bits", "int", 10, "1", "servo DAC bit depth (KDA = 5/1024 V/count)", min=4, max=24),
+    Param("dac.span_v", "float", 5.0, "V", "servo DAC full span (+-2.5 V; DAGAIN = 1024/5 count/V)",
+          min=0, min_open=True),
+    Param("dac.quantize", "bool", True, "", "quantize the servo DAC (off: ideal converter, still clipped)"),
+    # power amplifier and motor
+    Param("amp.k_2", "float", 0.125, "1", "gain K_2 after the DAC", min=0, min_open=True),
+    Param("amp.k_3", "float", 1.0, "1", "gain K_3 before the power amplifier", min=0, min_open=True),
+    Param("amp.k_a", "float", 2.0, "A/V", "power amplifier transconductance K_a", min=0, min_open=True),
+    Param("amp.k_f", "float", 2.8, "N/A", "VCM force constant K_F", min=0, min_open=True),
+    Param("vcm_lpf.freq_hz", "float", 2800.0, "Hz", "VCM command low-pass natural frequency", min=0,
+          min_open=True),
+    Param("vcm_lpf.zeta", "float", 0.7071, "1",
+          "VCM low-pass damping (unstated in the paper; Butterworth)", min=0, min_open=True),
+    Param("vcm_lpf.order", "int", 2, "1", "VCM low-pass order (the paper: 2nd order)", min=1, max=2),
+    Param("notch.freqs_hz", "float_list", [2100.0, 4100.0, 20000.0], "Hz",
+          "analog notch centre frequencies, eq. (2.18)", min=0, min_open=True),
+    Param("notch.zeta", "float", 0.4, "1", "damping of each notch's poles", min=0, min_open=True),
+    Param("loop.delay_s", "float", 40e-6, "s",
+          "the paper's 'about 40 us' of conversion and computation delay", min=0, max=500e-6),
+    Param("loop.delay_includes_hold", "bool", True, "",
+          "true: the 40 us is the whole effective delay, the DAC hold's Ts/2 inside it (DAC updates 15 us after "
+          "the sample); false: the DAC updates 40 us after the sample and the hold adds Ts/2 on top"),
+))
+
+ACCEL_PAIR = Schema("accel_pair", "two tangential accelerometers on the base, combined into base angular acceleration", (
+    Param("sample_time_s", "float", 50e-6, "s", "sample period of the accelerometer channel", min=1e-6, max=1e-3),
+    Param("seed", "int", 2, "1", "seed of the sensor-noise generator; the bench sets it per run", min=0),
+    Param("radius_a_m", "float", 45e-3, "m", "signed distance of sensor A from the actuator axis (assumed)",
+          min=-0.2, max=0.2),
+    Param("radius_b_m", "float", -45e-3, "m", "signed distance of sensor B from the actuator axis (assumed)",
+          min=-0.2, max=0.2),
+    Param("gain_error_a", "float", 0.0425, "1", "relative gain error of sensor A (bench tests: 1.6-7.9 %, mean 4.25 %)",
+          min=-0.5, max=0.5),
+    Param("gain_error_b", "float", 0.0425, "1", "relative gain error of sensor B", min=-0.5, max=0.5),
+    Param("noise_density", "float", 1.96e-3, "m/s^2/sqrt(Hz)",
+          "white noise of each sensor (200 ug/sqrt(Hz), a low-cost sensor of the period; assumed)", min=0),
+    Param("sensitivity_v_per_mps2", "float", 0.051, "V/(m/s^2)", "sensor output per acceleration (0.5 V/g; assumed)",
+          min=0, min_open=True),
+    Param("lpf.freq_hz", "float", 1000.0, "Hz", "anti-alias low-pass before the feedforward (-3 dB at 1 kHz)",
+          min=0, min_open=True),
+    Param("lpf.zeta", "float", 0.7071, "1", "low-pass damping (Butterworth)", min=0, min_open=True),
+    Param("lpf.order", "int", 2, "1", "low-pass order", min=1, max=2),
+    Param("adc.bits", "int", 12, "1", "accelerometer ADC bit depth (KAD2 = 4096/5 count/V)", min=4, max=24),
+    Param("adc.span_v", "float", 5.0, "V", "accelerometer ADC full span (+-2.5 V)", min=0, min_open=True),
+    Param("adc.quantize", "bool", True, "", "quantize the accelerometer ADC"),
+))

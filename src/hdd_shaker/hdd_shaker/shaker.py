@@ -1,0 +1,44 @@
+"""The rotary shake table: a profile, then the table's stroke-limiting washout.
+
+A real table cannot hold a net velocity, so the commanded angular
+acceleration passes a 2nd-order Butterworth high-pass (``washout_hz``, 1 Hz by
+default): two zeros at DC keep the table's velocity and angle bounded under
+any profile (a sine started at zero phase has a mean velocity, a held random
+signal a random-walk velocity).  At 10 Hz it changes the level by 0.005 %.
+The plant-input target (injected volts) is not washed out.
+
+This block has no feedback through it, so it runs block-wise.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+from .profiles import make_profile
+
+
+class Shaker:
+    """``block(n)`` -> next ``n`` samples of table acceleration [rad/s^2] or injection [V]."""
+
+    def __init__(self, params: dict):
+        self.p = params
+        self.ts = params["sample_time_s"]
+        self.target = params["profile.target"]
+        self.sos = None
+        if self.target == "base" and params["washout_hz"] > 0:
+            self.sos = signal.butter(2, params["washout_hz"], btype="highpass", fs=1.0 / self.ts, output="sos")
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self.profile = make_profile(self.p, self.p["seed"] if seed is None else seed)
+        self.zi = None if self.sos is None else np.zeros((self.sos.shape[0], 2))
+
+    def natural_duration_s(self) -> float | None:
+        return self.profile.natural_duration_s()
+
+    def block(self, n: int) -> np.ndarray:
+        x = self.profile.block(n)
+        if self.sos is None:
+            return x
+        y, self.zi = signal.sosfilt(self.sos, x, zi=self.zi)
+        return y
