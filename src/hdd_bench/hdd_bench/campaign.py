@@ -122,15 +122,58 @@ class Progress:
         self.stream.flush()
 
 
-def run_campaign(path: Path, out: Path, quiet: bool = False) -> dict:
-    """Validate, run every run into ``out/<run id>``, write ``out/summary.json``."""
+def _finished(path: Path, cfg) -> bool | None:
+    """True: a finished, ok bag of this very configuration; False: unfinished or failed; None: another config."""
+    try:
+        bag = read_run_bag(path)
+    except BagError:
+        return False
+    if bag.config.get("config_hash") != cfg.to_json()["config_hash"]:
+        return None
+    return bag.status.get("status") == "ok"
+
+
+def plan_resume(runs: list, out: Path) -> tuple[list, list]:
+    """Split runs into (to run, already done); unfinished bags are moved aside, never deleted."""
+    todo, done = [], []
+    for cfg in runs:
+        path = out / cfg.run_id
+        if not path.exists():
+            todo.append(cfg)
+            continue
+        state = _finished(path, cfg)
+        if state is None:
+            raise ConfigError(f"{path}: exists with another configuration than the campaign's run {cfg.run_id}; "
+                              f"resume only continues the same campaign (choose another --out)")
+        if state:
+            done.append(cfg)
+        else:
+            n = 1
+            while path.with_name(f"{path.name}.failed-{n}").exists():
+                n += 1
+            path.rename(path.with_name(f"{path.name}.failed-{n}"))
+            todo.append(cfg)
+    return todo, done
+
+
+def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False) -> dict:
+    """Validate, run every run into ``out/<run id>``, write ``out/summary.json``.
+
+    With ``resume``, runs whose bag is finished and ok with the same configuration
+    are kept and skipped; an unfinished or failed bag is moved to ``<run id>.failed-N``.
+    """
     header, runs = load_campaign(path)
     out = Path(out)
+    if resume:
+        runs, done = plan_resume(runs, out) if out.exists() else (runs, [])
+        if done and not quiet:
+            print(f"resume: {len(done)} finished run(s) kept, {len(runs)} to run", file=sys.stderr)
+    else:
+        clash = [r.run_id for r in runs if (out / r.run_id).exists()]
+        if clash:
+            raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
+                              f"choose another --out, remove them, or add --resume to keep finished runs")
     out.mkdir(parents=True, exist_ok=True)
-    clash = [r.run_id for r in runs if (out / r.run_id).exists()]
-    if clash:
-        raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
-                          f"choose another --out or remove them")
     progress = Progress(len(runs), sum(r.bench["duration_s"] for r in runs))
     results = {}
     for i, cfg in enumerate(runs, 1):
@@ -155,7 +198,7 @@ def summarize(out: Path, header: dict) -> dict:
     from .config import build_run as _build
     runs = {}
     bags = {}
-    for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists()):
+    for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists() and ".failed-" not in p.name):
         try:
             bag = read_run_bag(d)
         except BagError as exc:

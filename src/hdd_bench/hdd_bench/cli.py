@@ -106,7 +106,7 @@ def cmd_run(args) -> int:
 def cmd_campaign(args) -> int:
     from .campaign import run_campaign
     from .report import write_report
-    summary = run_campaign(Path(args.file), Path(args.out), quiet=args.quiet)
+    summary = run_campaign(Path(args.file), Path(args.out), quiet=args.quiet, resume=args.resume)
     report = write_report(Path(args.out))
     failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
     print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
@@ -158,8 +158,31 @@ def cmd_params(args) -> int:
                 + render_yaml(schema))
         print(f"wrote {len(ALL_SCHEMAS)} parameter files to {d}")
     if args.markdown:
-        print("\n".join(markdown_table(s) for s in ALL_SCHEMAS.values()))
+        print(readme_blocks()["params"])
+    if args.readme:
+        path = Path(args.readme)
+        text = path.read_text()
+        for name, body in readme_blocks().items():
+            text = replace_block(text, name, body)
+        path.write_text(text)
+        print(f"updated the generated tables in {path}")
     return 0
+
+
+def readme_blocks() -> dict[str, str]:
+    """The README's generated sections: parameter tables and the topic table."""
+    from .config import ALL_SCHEMAS
+    from .topics import markdown_table as topic_table
+    return {"params": "\n".join(markdown_table(s) for s in ALL_SCHEMAS.values()), "topics": topic_table()}
+
+
+def replace_block(text: str, name: str, body: str) -> str:
+    begin, end = f"<!-- {name}:begin (generated: hdd-bench params --readme README.md) -->", f"<!-- {name}:end -->"
+    if begin not in text or end not in text:
+        raise ConfigError(f"README has no generated block {name!r} ({begin} ... {end})")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n{body}{end}{tail}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -191,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file")
     p.add_argument("--out", required=True)
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--resume", action="store_true",
+                   help="keep finished runs already in --out, redo unfinished ones (moved aside), then report")
     p.set_defaults(func=cmd_campaign)
 
     p = sub.add_parser("report", help="rewrite report.md/.html of a campaign folder")
@@ -205,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("params", help="parameter files and tables from the declared schemas")
     p.add_argument("--write", metavar="DIR", help="write <node>.yaml default parameter files")
     p.add_argument("--markdown", action="store_true", help="print the README parameter tables")
+    p.add_argument("--readme", metavar="README", help="rewrite the generated tables of this README")
     p.set_defaults(func=cmd_params)
     return ap
 

@@ -14,6 +14,7 @@ import copy
 import hashlib
 import json
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,6 +69,20 @@ def config_dir() -> Path:
     return Path.cwd() / "config"
 
 
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``5e-05`` as a number (YAML 1.2), as people write it."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
 def load_yaml(path: Path) -> dict:
     """YAML mapping from ``path``; syntax errors and non-mappings become ConfigError."""
     try:
@@ -75,7 +90,7 @@ def load_yaml(path: Path) -> dict:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -213,10 +228,11 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
         raise ConfigError(f"controller set {controller_set!r} needs {', '.join(missing)}, which this version of "
                           f"the bench does not have yet; available sets: "
                           f"{', '.join(k for k, v in CONTROLLER_SETS.items() if set(v) <= IMPLEMENTED_CONTROLLERS)}")
-    preset = dict(PROFILES[profile])
-    default_duration = preset.pop("duration_s")
+    preset = PROFILES[profile]
+    preset_bench = {k: v for k, v in preset["bench"].items() if v is not None}
+    default_duration = preset["bench"]["duration_s"]
     bench_layer = dict(bench or {})
-    layers = [("profile " + profile, {"shaker": preset})] + list(layers)
+    layers = [("profile " + profile, {"shaker": preset["shaker"], "bench": preset_bench})] + list(layers)
     pre = merge_layers(layers + [("bench options", {"bench": bench_layer})])
     drive_name = drive or pre["bench"]["drive"]
     dfile = drive_file(drive_name)

@@ -9,7 +9,7 @@ from pathlib import Path
 from .bag import read_run_bag
 from .config import build_run
 from .loop import PAPER, OpenLoop
-from .plots import bode_open_loop, pes_psd, pes_traces
+from .plots import bode_open_loop, frequency_response, pes_psd, pes_traces
 
 # Published figures (MODEL.md section 8), feedback only.
 PAPER_SINE_FB_UM = {"sine40": 1.93, "sine60": 2.39, "sine100": 3.19, "sine200": 3.63}
@@ -32,6 +32,22 @@ def _pct(x):
 
 def _diff(bench, paper):
     return "-" if bench is None or not paper else f"{100 * (bench / paper - 1):+.0f} %"
+
+
+def predicted_pes_per_g(bag) -> tuple[list, list]:
+    """Feedback-only PES per G of base acceleration from the loop model alone.
+
+    The track moves by ``l_h theta_b``; the loop leaves ``S = 1 / (1 + L)`` of
+    it as PES, so |PES| / |theta_b''| = |S| l_h / w^2 (reaction torque ignored).
+    """
+    import numpy as np
+    from hdd_shaker.profiles import G0
+    p = bag.config["params"]
+    ol = OpenLoop(p["drive_plant"], p["servo"])
+    f = np.geomspace(p["shaker"]["profile.f_start_hz"], p["shaker"]["profile.f_stop_hz"], 200)
+    s_mag = np.abs(1.0 / (1.0 + ol.response(f)))
+    rad_per_g = G0 / p["shaker"]["g_radius_m"]
+    return f.tolist(), (s_mag * p["drive_plant"]["actuator.l_h"] * rad_per_g / (2 * np.pi * f) ** 2 * 1e6).tolist()
 
 
 def open_loop_section(readings: list[str], fig_dir: Path) -> tuple[list[str], dict]:
@@ -72,9 +88,13 @@ def write_report(out: Path) -> Path:
     lines += ["## Feedback only, sines at 1 G (Chapter 4)", "",
               "| run | drive reading | paper PES [um] | bench PES [um] | difference | base accel [G] |",
               "|---|---|---|---|---|---|"]
-    for rid, m in runs.items():
-        prof = m.get("profile")
-        if prof in PAPER_SINE_FB_UM and rid in bags and bags[rid].config["controller_set"] == "fb":
+    order = list(PAPER_SINE_FB_UM)
+    sine_rows = sorted((rid for rid, m in runs.items() if m.get("profile") in PAPER_SINE_FB_UM),
+                       key=lambda r: (order.index(runs[r]["profile"]), r))
+    for rid in sine_rows:
+        m = runs[rid]
+        prof = m["profile"]
+        if rid in bags and bags[rid].config["controller_set"] == "fb":
             drive = bags[rid].config["params"]["drive_plant"]["actuator.reading"]
             lines.append(f"| {rid} | {drive} | {PAPER_SINE_FB_UM[prof]:.2f} | {_fmt(m['pes_amp_um'])} | "
                          f"{_diff(m['pes_amp_um'], PAPER_SINE_FB_UM[prof])} | {_fmt(m['base_accel_amp_g'], 3)} |")
@@ -120,6 +140,16 @@ def write_report(out: Path) -> Path:
                            f"Base angular acceleration PSD, random ({drive})", fig_dir / f"psd_base_random_{drive}.png",
                            unit="(rad/s^2)")
             lines += [f"![PES PSD]({png.relative_to(out)})", "", f"![base PSD]({png2.relative_to(out)})", ""]
+        fr = {rid: (runs[rid]["freq_hz"], runs[rid]["pes_per_g_um"]) for rid in rids
+              if runs[rid].get("profile") == "stepped" and runs[rid].get("pes_per_g_um")}
+        if fr:
+            first = bags[next(iter(fr))]
+            f_model, g_model = predicted_pes_per_g(first)
+            fr[f"model |S| l_h / w^2 ({drive})"] = (f_model, g_model)
+            png = frequency_response(fr, "PES per base acceleration [um/G]",
+                                     f"Frequency response, base acceleration to PES, feedback only ({drive})",
+                                     fig_dir / f"fr_stepped_{drive}.png")
+            lines += [f"![frequency response]({png.relative_to(out)})", ""]
         shock = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids if runs[rid].get("profile") == "shock"}
         if shock:
             png = pes_traces(shock, f"PES, 2 G 10 ms half-sine shock ({drive})", fig_dir / f"pes_shock_{drive}.png",

@@ -199,12 +199,16 @@ class DrivePlant:
 
         The same matrices :meth:`update` uses, with the delay line as extra
         states; the converters enter the loop analysis as their unit gains.
+        The table's two integrator states are left out: the control cannot
+        reach them (they are the shaker's), and their poles at z = 1 would
+        only blur the loop's.
         """
-        n = self.analog.n_states
+        full = self.analog.n_states
+        n = full - 2                       # table states are the last two
         d = self.whole_delay
-        phi = self._m[:, :n]
-        g0 = self._m[:, n:n + 1]
-        g1 = self._m[:, n + 1:n + 2]
+        phi = self._m[:n, :n]
+        g0 = self._m[:n, full:full + 1]
+        g1 = self._m[:n, full + 1:full + 2]
         # delay line states w_1 = v[k-1], ..., w_{d+1} = v[k-d-1]
         nd = d + 1
         A = np.zeros((n + nd, n + nd))
@@ -219,6 +223,6 @@ class DrivePlant:
         B[n, 0] = 1.0
         for i in range(1, nd):
             A[n + i, n + i - 1] = 1.0
-        c_pes = self._c[X_HEAD] - self.l_h * self._c[THETA_BASE]
+        c_pes = (self._c[X_HEAD] - self.l_h * self._c[THETA_BASE])[:n]
         C = np.concatenate([c_pes, np.zeros(nd)])[None, :]
         return StateSpace(A, B, C, np.zeros((1, 1)), self.ts)

@@ -187,7 +187,11 @@ def _yaml_scalar(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
-        return repr(v)
+        text = repr(v)
+        if "e" in text and "." not in text.split("e")[0]:   # YAML 1.1 floats need a dot: 5.0e-05
+            mant, exp = text.split("e")
+            text = f"{mant}.0e{exp}"
+        return text
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_yaml_scalar(x) for x in v) + "]"
     if isinstance(v, str):
@@ -208,8 +212,7 @@ def render_yaml(schema: Schema) -> str:
         for h in head[common:]:
             lines.append("    " + "  " * len(opened) + f"{h}:")
             opened.append(h)
-        unit = f" [{p.unit}]" if p.unit not in ("", "1") else ""
-        lines.append("    " + "  " * len(opened) + f"# {p.description}{unit}; allowed: {p.allowed()}")
+        lines.append("    " + "  " * len(opened) + f"# {p.description}; allowed: {p.allowed()}")
         lines.append("    " + "  " * len(opened) + f"{last}: {_yaml_scalar(p.default)}")
     return "\n".join(lines) + "\n"
 

@@ -38,18 +38,22 @@ SHAKER = Schema("shaker", "rotary shake table: test signal in G of tangential ba
     Param("profile.quiet_s", "float", 0.2, "s", "quiet period before the sine of quiet_then_sine", min=0),
 ))
 
-# Named profiles of EXPERIMENTS.md: shaker parameters plus the run's default duration [s].
+# Named profiles of EXPERIMENTS.md: shaker parameters, plus the run's default length and
+# analysed window (bench.duration_s, bench.settle_s; None = the profile's own length).
 PROFILES: dict[str, dict] = {
-    **{f"sine{f}": {"profile.kind": "sine", "profile.freq_hz": float(f), "duration_s": 1.0}
+    **{f"sine{f}": {"shaker": {"profile.kind": "sine", "profile.freq_hz": float(f)}, "bench": {"duration_s": 1.0}}
        for f in (40, 60, 100, 200)},
-    "random": {"profile.kind": "random_uniform", "duration_s": 4.0},
-    "random_band": {"profile.kind": "random_band", "duration_s": 4.0},
-    "multisine": {"profile.kind": "multisine", "duration_s": 1.0},
-    "shock": {"profile.kind": "shock", "duration_s": 0.3},
-    "stepped": {"profile.kind": "stepped", "duration_s": None},
-    "sweep": {"profile.kind": "sweep", "duration_s": 2.0},
-    "inputfr": {"profile.kind": "stepped", "profile.target": "plant_input", "duration_s": None},
-    "converge40": {"profile.kind": "quiet_then_sine", "profile.freq_hz": 40.0, "duration_s": 2.0},
-    "converge100": {"profile.kind": "quiet_then_sine", "profile.freq_hz": 100.0, "duration_s": 2.0},
-    "train": {"profile.kind": "random_uniform", "duration_s": 20.0},
+    "random": {"shaker": {"profile.kind": "random_uniform"}, "bench": {"duration_s": 4.0}},
+    "random_band": {"shaker": {"profile.kind": "random_band"}, "bench": {"duration_s": 4.0}},
+    "multisine": {"shaker": {"profile.kind": "multisine"}, "bench": {"duration_s": 1.0}},
+    # the drive sits still until the pulse, so the window starts at 0 and holds the whole event
+    "shock": {"shaker": {"profile.kind": "shock"}, "bench": {"duration_s": 0.3, "settle_s": 0.0}},
+    "stepped": {"shaker": {"profile.kind": "stepped"}, "bench": {"duration_s": None}},
+    "sweep": {"shaker": {"profile.kind": "sweep"}, "bench": {"duration_s": 2.2}},
+    "inputfr": {"shaker": {"profile.kind": "stepped", "profile.target": "plant_input"}, "bench": {"duration_s": None}},
+    "converge40": {"shaker": {"profile.kind": "quiet_then_sine", "profile.freq_hz": 40.0},
+                   "bench": {"duration_s": 2.0, "settle_s": 0.0}},
+    "converge100": {"shaker": {"profile.kind": "quiet_then_sine", "profile.freq_hz": 100.0},
+                    "bench": {"duration_s": 2.0, "settle_s": 0.0}},
+    "train": {"shaker": {"profile.kind": "random_uniform"}, "bench": {"duration_s": 20.0}},
 }

@@ -1,0 +1,15 @@
+# Generated from the declared schema by `hdd-bench params --write`; do not edit, copy.
+bench:
+  ros__parameters:
+    # base sample period Ts shared by every node (20 kHz); allowed: a number >= 1e-06 and <= 0.001 [s]
+    sample_time_s: 5.0e-05
+    # run seed; every node's generator is seeded from it; allowed: an integer >= 0
+    seed: 1
+    # run length in simulated time (0 = the profile's default); allowed: a number >= 0 [s]
+    duration_s: 0.0
+    # start of the analysed window (transients excluded); allowed: a number >= 0 [s]
+    settle_s: 0.2
+    # named drive configuration: config/drives/<name>.yaml, or a path; allowed: a string
+    drive: rigid_once
+    # execution mode (the node graph modes arrive with the graph); allowed: one of 'direct'
+    mode: direct

@@ -1,0 +1,123 @@
+"""Bag round trip: what the bench writes is read back the same by rosbags, by the mcap
+library with rclpy's own CDR decoder, and by the bench's bulk reader."""
+import importlib
+import json
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message
+
+from hdd_bench.bag import BagError, RunBagWriter, read_run_bag
+from hdd_bench.config import build_run
+from hdd_bench.direct import run_direct
+from hdd_bench.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, run_topics
+
+
+@pytest.fixture(scope="module")
+def short_bag(tmp_path_factory):
+    cfg = build_run("sine100", "fb", bench={"duration_s": 0.25, "settle_s": 0.05})
+    path = tmp_path_factory.mktemp("bags") / cfg.run_id
+    res = run_direct(cfg, path)
+    return cfg, path, res
+
+
+def get_message(msgtype):
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def field(msg, dotted):
+    for part in dotted.split("."):
+        msg = getattr(msg, part)
+    return msg
+
+
+def test_mcap_library_and_rclpy_decode_the_same_samples(short_bag):
+    cfg, path, res = short_bag
+    bag = read_run_bag(path)
+    (mcap_file,) = path.glob("*.mcap")
+    seen = {}
+    with open(mcap_file, "rb") as fh:
+        reader = make_reader(fh)
+        for schema, channel, message in reader.iter_messages():
+            seen.setdefault(channel.topic, []).append((schema.name, message.log_time, message.data))
+    n = cfg.samples
+    for topic in run_topics("base"):
+        msgs = seen[topic.name]
+        assert len(msgs) == n, topic.name                      # one message per sample, none lost
+        cls = get_message(topic.msgtype)
+        assert msgs[0][0] == topic.msgtype
+        stamps = [m[1] for m in msgs]
+        assert stamps == [k * 50_000 for k in range(n)]        # log time = k Ts
+        decoded = [deserialize_message(m[2], cls) for m in msgs]
+        assert [d.header.stamp.sec * 10**9 + d.header.stamp.nanosec for d in decoded] == stamps
+        assert all(d.header.frame_id == topic.frame_id for d in decoded)
+        for sig, (fld, _) in topic.signals.items():
+            np.testing.assert_array_equal([field(d, fld) for d in decoded], bag.signal(sig))
+
+
+def test_rosbags_sees_config_and_status(short_bag):
+    cfg, path, res = short_bag
+    bag = read_run_bag(path)
+    assert bag.config["run_id"] == "sine100_fb"
+    assert bag.config["params"]["drive_plant"] == cfg.params["drive_plant"]
+    assert bag.config["topics"] == [t.name for t in run_topics("base")]
+    assert bag.status["status"] == "ok" and bag.status["samples"] == cfg.samples
+    meta = (path / "metadata.yaml").read_text()
+    assert "hdd_bench.config" in meta and "hdd_bench.status" in meta
+
+
+def test_same_config_same_samples(short_bag, tmp_path):
+    cfg, path, _ = short_bag
+    run_direct(cfg, tmp_path / "again")
+    a, b = read_run_bag(path), read_run_bag(tmp_path / "again")
+    for sig in a.signals:
+        np.testing.assert_array_equal(a.signals[sig], b.signals[sig])
+
+
+def test_refuses_what_is_not_a_bench_bag(tmp_path):
+    with pytest.raises(BagError, match="no such bag"):
+        read_run_bag(tmp_path / "nothing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError, match="no metadata.yaml"):
+        read_run_bag(tmp_path / "empty")
+    f = tmp_path / "file.mcap"
+    f.write_bytes(b"")
+    with pytest.raises(BagError, match="directory"):
+        read_run_bag(f)
+
+
+def test_truncated_mcap_is_refused_with_a_message(short_bag, tmp_path):
+    import shutil
+    _, path, _ = short_bag
+    copy = tmp_path / "cut"
+    shutil.copytree(path, copy)
+    (mcap_file,) = copy.glob("*.mcap")
+    data = mcap_file.read_bytes()
+    mcap_file.write_bytes(data[: len(data) // 3])
+    with pytest.raises(BagError, match="cut"):
+        read_run_bag(copy)
+
+
+def test_foreign_bag_is_refused(tmp_path):
+    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.enums import StoragePlugin
+    from hdd_bench.bag import TYPESTORE, _string_msg
+    with Writer(tmp_path / "foreign", version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/chatter", "std_msgs/msg/String", typestore=TYPESTORE)
+        w.write(c, 0, _string_msg("hello"))
+    with pytest.raises(BagError, match=f"no {CONFIG_TOPIC} topic"):
+        read_run_bag(tmp_path / "foreign")
+
+
+def test_unfinished_bag_reads_as_failed(tmp_path):
+    topics = [TOPIC_BY_NAME["/drive/pes"]]
+    w = RunBagWriter(tmp_path / "b", topics, {"run_id": "x", "params": {"bench": {"sample_time_s": 5e-5}}})
+    w.write_samples(np.arange(3, dtype=np.int64) * 50_000, {"pes_adc": np.zeros(3), "pes": np.ones(3), "track": np.zeros(3)})
+    w._writer.close()   # finalize the file but skip the status record, as a crash after the last chunk would
+    bag = read_run_bag(tmp_path / "b")
+    assert bag.status["status"].startswith("failed")
+    np.testing.assert_array_equal(bag.signal("pes"), np.ones(3))
+    assert json.loads(json.dumps(bag.config))["run_id"] == "x"
+    assert STATUS_TOPIC not in bag.stamps_ns

@@ -1,0 +1,108 @@
+"""Declared parameters: validation with the schema's words, generated files in step."""
+from pathlib import Path
+
+import pytest
+
+from hdd_bench.config import ALL_SCHEMAS, build_run, load_param_file
+from hdd_plant.params import ConfigError, render_yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def write(tmp_path, text, name="p.yaml"):
+    f = tmp_path / name
+    f.write_text(text)
+    return f
+
+
+def test_generated_parameter_files_are_up_to_date():
+    for name, schema in ALL_SCHEMAS.items():
+        text = (ROOT / "config" / "params" / f"{name}.yaml").read_text()
+        assert text.split("\n", 1)[1] == render_yaml(schema), f"run: hdd-bench params --write config/params ({name})"
+
+
+def test_generated_files_load_back_to_the_defaults():
+    for name, schema in ALL_SCHEMAS.items():
+        loaded = load_param_file(ROOT / "config" / "params" / f"{name}.yaml")
+        assert schema.validate(loaded[name], name) == schema.defaults()
+
+
+def test_every_model_ambiguity_is_a_named_key():
+    # MODEL.md section 9
+    keys = {f"{n}.{p}" for n, s in ALL_SCHEMAS.items() for p in s.defaults()}
+    for key in ["servo.gain_scale", "drive_plant.actuator.arm_mode_scale", "drive_plant.actuator.reading",
+                "drive_plant.loop.delay_s", "drive_plant.loop.delay_includes_hold", "drive_plant.vcm_lpf.order",
+                "drive_plant.vcm_lpf.zeta", "accel_pair.lpf.order", "drive_plant.base.b_sm",
+                "shaker.g_radius_m", "shaker.profile.hold_s", "disturbance_observer.rho",
+                "fxlms_ff.sample_time_s", "fxlms_ff.mu"]:
+        assert key in keys
+
+
+def test_unknown_key_is_named_with_a_suggestion(tmp_path):
+    f = write(tmp_path, "drive_plant:\n  ros__parameters:\n    actuator:\n      l_hh: 0.07\n")
+    with pytest.raises(ConfigError) as e:
+        build_run("sine40", "fb", layers=[(str(f), load_param_file(f))])
+    msg = str(e.value)
+    assert str(f) in msg and "actuator.l_hh" in msg and "actuator.l_h" in msg
+
+
+def test_wrong_type_and_range_name_the_key_and_the_allowed_range(tmp_path):
+    f = write(tmp_path, "servo:\n  ros__parameters:\n    k_1: four\n")
+    with pytest.raises(ConfigError, match=r"k_1 = 'four': wrong type; allowed: a number > 0"):
+        build_run("sine40", "fb", layers=[(str(f), load_param_file(f))])
+    f = write(tmp_path, "drive_plant:\n  ros__parameters:\n    adc:\n      bits: 40\n")
+    with pytest.raises(ConfigError, match=r"adc.bits = 40: above the allowed range; allowed: an integer >= 4 and <= 24"):
+        build_run("sine40", "fb", layers=[(str(f), load_param_file(f))])
+    f = write(tmp_path, "servo:\n  ros__parameters:\n    loopgain: 3.1\n")
+    with pytest.raises(ConfigError, match="loopgain"):
+        build_run("sine40", "fb", layers=[(str(f), load_param_file(f))])
+
+
+def test_yaml_syntax_error_names_file_and_line(tmp_path):
+    f = write(tmp_path, "servo:\n  ros__parameters:\n    k_1: [4.0\n")
+    with pytest.raises(ConfigError, match=r"p.yaml: line \d+, column \d+: YAML syntax error"):
+        load_param_file(f)
+
+
+def test_unknown_node_and_missing_ros_parameters(tmp_path):
+    with pytest.raises(ConfigError, match="unknown node 'plant'"):
+        load_param_file(write(tmp_path, "plant:\n  ros__parameters: {}\n"))
+    with pytest.raises(ConfigError, match="ros__parameters"):
+        load_param_file(write(tmp_path, "servo:\n  k_1: 4.0\n"))
+
+
+def test_values_only_the_cores_can_judge_are_refused_before_a_run():
+    with pytest.raises(ConfigError, match="hold_s"):
+        build_run("random", "fb", layers=[("cli", {"shaker": {"profile.hold_s": 1.23e-4}})])
+    with pytest.raises(ConfigError, match="delay_s"):
+        build_run("sine40", "fb", layers=[("cli", {"drive_plant": {"loop.delay_s": 10e-6}})])
+
+
+def test_controller_sets_not_yet_built_are_refused_plainly():
+    with pytest.raises(ConfigError, match="'dob' needs disturbance_observer"):
+        build_run("sine40", "dob")
+
+
+def test_unknown_profile_and_drive():
+    with pytest.raises(ConfigError, match="sine45.*known: sine40"):
+        build_run("sine45", "fb")
+    with pytest.raises(ConfigError, match="named drive configurations: literal, rigid_once"):
+        build_run("sine40", "fb", drive="rigid_twice")
+
+
+def test_run_records_every_parameter_and_seed():
+    cfg = build_run("random", "fb", bench={"seed": 5})
+    j = cfg.to_json()
+    assert j["params"]["drive_plant"]["actuator.reading"] == "rigid_once"
+    assert j["params"]["servo"]["gain_scale"] == 2.0
+    assert j["params"]["bench"]["seed"] == 5
+    assert len({j["params"][n]["seed"] for n in ("shaker", "drive_plant", "accel_pair")}) == 3
+    assert build_run("random", "fb", bench={"seed": 5}).to_json() == j
+    assert build_run("random", "fb", bench={"seed": 6}).to_json()["config_hash"] != j["config_hash"]
+
+
+def test_readme_tables_are_generated_from_the_schemas():
+    from hdd_bench.cli import readme_blocks, replace_block
+    text = (ROOT / "README.md").read_text()
+    for name, body in readme_blocks().items():
+        assert replace_block(text, name, body) == text, "run: hdd-bench params --readme README.md"
