@@ -11,7 +11,7 @@ from rclpy.serialization import deserialize_message
 from hdd_bench.bag import BagError, RunBagWriter, read_run_bag
 from hdd_bench.config import build_run
 from hdd_bench.direct import run_direct
-from hdd_bench.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, run_topics
+from hdd_plant.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, run_topics
 
 
 @pytest.fixture(scope="module")

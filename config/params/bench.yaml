@@ -11,5 +11,3 @@ bench:
     settle_s: 0.2
     # named drive configuration: config/drives/<name>.yaml, or a path; allowed: a string
     drive: rigid_once
-    # execution mode (the node graph modes arrive with the graph); allowed: one of 'direct'
-    mode: direct

@@ -73,6 +73,15 @@ def stepped_response(bag: RunBag, source: str, scale: float) -> tuple[list[float
     return freqs, gains
 
 
+def dac_saturations(bag: RunBag) -> int:
+    """Samples whose controller command lay beyond the DAC's range (half an LSB of slack)."""
+    p = bag.config["params"]["drive_plant"]
+    lsb = p["dac.span_v"] / 2 ** p["dac.bits"]
+    lo, hi = -2 ** (p["dac.bits"] - 1) * lsb, (2 ** (p["dac.bits"] - 1) - 1) * lsb
+    u = bag.signal("u_cmd")
+    return int(np.count_nonzero((u < lo - lsb / 2) | (u > hi + lsb / 2)))
+
+
 def analyze_run(bag: RunBag) -> dict:
     """Metrics of one run bag, in the units of summary.json."""
     cfg = bag.config
@@ -88,7 +97,7 @@ def analyze_run(bag: RunBag) -> dict:
            "pes_3sigma_um": float(3 * np.std(pes) * UM) if pes.size else None,
            "base_accel_rms_g": float(np.sqrt(np.mean(base_g ** 2))) if base_g.size else None,
            "base_accel_amp_g": None, "pes_amp_um": None, "drive_freq_hz": None,
-           "dac_saturations": bag.status.get("dac_saturations")}
+           "dac_saturations": dac_saturations(bag)}
     kind = sp["profile.kind"]
     if kind in ("sine", "quiet_then_sine") and pes.size:
         f = sp["profile.freq_hz"]

@@ -1,10 +1,10 @@
 """Run bags: rosbag2 directories with MCAP storage, written and read with rosbags.
 
-A run bag holds every sample of every sample topic (:mod:`hdd_bench.topics`),
+A run bag holds every sample of every sample topic (:mod:`hdd_plant.topics`),
 the run's full configuration as a ``std_msgs/String`` JSON message at t = 0
 and in ``metadata.yaml``'s ``custom_data``, and a status message at the end
 saying how the run ended.  Reading decodes each topic in bulk into numpy
-arrays (:mod:`hdd_bench.cdr`).
+arrays (:mod:`hdd_plant.cdr`).
 """
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ from rosbags.rosbag2 import Reader, Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
-from .cdr import CdrLayoutError
-from .topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, Topic
+from hdd_plant.cdr import CdrLayoutError
+from hdd_plant.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, Topic
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 STRING = "std_msgs/msg/String"

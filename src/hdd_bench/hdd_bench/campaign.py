@@ -156,7 +156,8 @@ def plan_resume(runs: list, out: Path) -> tuple[list, list]:
     return todo, done
 
 
-def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False) -> dict:
+def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False, mode: str = "direct",
+                 window: int = 1) -> dict:
     """Validate, run every run into ``out/<run id>``, write ``out/summary.json``.
 
     With ``resume``, runs whose bag is finished and ok with the same configuration
@@ -174,6 +175,19 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
             raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
                               f"choose another --out, remove them, or add --resume to keep finished runs")
     out.mkdir(parents=True, exist_ok=True)
+    if mode == "direct":
+        execute(runs, run_direct, out, quiet)
+    else:
+        from .graph import GraphRunner
+        with GraphRunner(mode, out / "logs", window=window) as graph:
+            execute(runs, graph.run, out, quiet)
+    summary = summarize(out, header)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
+    """Run each run with ``runner(cfg, bag_path, progress)``, reporting progress."""
     progress = Progress(len(runs), sum(r.bench["duration_s"] for r in runs))
     results = {}
     for i, cfg in enumerate(runs, 1):
@@ -182,14 +196,14 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
         def cb(done, n, wall, i=i, cfg=cfg):
             if not quiet:
                 progress(i, cfg.run_id, done * cfg.ts, sim_total, wall)
-        res = run_direct(cfg, out / cfg.run_id, progress=cb)
+        res = runner(cfg, out / cfg.run_id, progress=cb)
         if not quiet:
             progress(i, cfg.run_id, res.samples * cfg.ts, sim_total, res.wall_s, final=True)
+            if res.status != "ok":
+                print(f"  {cfg.run_id}: {res.status}", file=sys.stderr)
         progress.done_sim += sim_total
         results[cfg.run_id] = res
-    summary = summarize(out, header)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    return summary
+    return results
 
 
 def summarize(out: Path, header: dict) -> dict:

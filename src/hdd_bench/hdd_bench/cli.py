@@ -74,6 +74,8 @@ def _print_metrics(m: dict) -> None:
     if m.get("pes_amp_um") is not None:
         print(f"  PES amplitude at {m['drive_freq_hz']:g} Hz: {m['pes_amp_um']:.3f} um "
               f"(base {m['base_accel_amp_g']:.3f} G)")
+    if m.get("pes_rms_um") is None:
+        return
     print(f"  PES RMS {m['pes_rms_um']:.3f} um, peak {m['pes_peak_um']:.3f} um, 3-sigma {m['pes_3sigma_um']:.3f} um, "
           f"base RMS {m['base_accel_rms_g']:.3f} G")
 
@@ -90,7 +92,12 @@ def cmd_run(args) -> int:
     path = Path(args.out) / cfg.run_id
     if path.exists():
         raise ConfigError(f"{path} exists already; choose another --out or remove it")
-    res = run_direct(cfg, path)
+    if args.mode == "direct":
+        res = run_direct(cfg, path)
+    else:
+        from .graph import GraphRunner
+        with GraphRunner(args.mode, path.parent / "logs", window=args.window) as graph:
+            res = graph.run(cfg, path)
     m = analyze_run(read_run_bag(path))
     m["bag"] = str(path)
     m["wall_s"] = res.wall_s
@@ -106,7 +113,8 @@ def cmd_run(args) -> int:
 def cmd_campaign(args) -> int:
     from .campaign import run_campaign
     from .report import write_report
-    summary = run_campaign(Path(args.file), Path(args.out), quiet=args.quiet, resume=args.resume)
+    summary = run_campaign(Path(args.file), Path(args.out), quiet=args.quiet, resume=args.resume, mode=args.mode,
+                           window=args.window)
     report = write_report(Path(args.out))
     failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
     print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
@@ -172,7 +180,7 @@ def cmd_params(args) -> int:
 def readme_blocks() -> dict[str, str]:
     """The README's generated sections: parameter tables and the topic table."""
     from .config import ALL_SCHEMAS
-    from .topics import markdown_table as topic_table
+    from hdd_plant.topics import markdown_table as topic_table
     return {"params": "\n".join(markdown_table(s) for s in ALL_SCHEMAS.values()), "topics": topic_table()}
 
 
@@ -188,6 +196,13 @@ def replace_block(text: str, name: str, body: str) -> str:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hdd-bench", description="Virtual HDD servo test bench")
     sub = ap.add_subparsers(dest="command", required=True)
+
+    def mode_args(p):
+        p.add_argument("--mode", choices=("direct", "single", "processes"), default="direct",
+                       help="direct: the cores in one loop (fastest); single: every node in this process over "
+                            "rclpy; processes: one process per node over Fast DDS. Same samples in all three.")
+        p.add_argument("--window", type=int, default=1,
+                       help="graph modes: samples a node may run ahead of /clock (1 = strict lockstep)")
 
     def config_args(p):
         p.add_argument("--drive", help="named drive configuration (config/drives/<name>.yaml) or a YAML path")
@@ -206,6 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", default="fb", help="controller set (EXPERIMENTS.md): fb, ...")
     p.add_argument("--duration", type=float, help="simulated seconds (default: the profile's)")
     p.add_argument("--seed", type=int)
+    mode_args(p)
     p.add_argument("--out", default="bags", help="folder; the bag is OUT/<run id>")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_run)
@@ -214,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file")
     p.add_argument("--out", required=True)
     p.add_argument("--quiet", action="store_true")
+    mode_args(p)
     p.add_argument("--resume", action="store_true",
                    help="keep finished runs already in --out, redo unfinished ones (moved aside), then report")
     p.set_defaults(func=cmd_campaign)
@@ -239,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, BagError) as exc:
+    except (ConfigError, BagError, RuntimeError) as exc:
         print(f"hdd-bench: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

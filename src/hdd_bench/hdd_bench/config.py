@@ -35,8 +35,6 @@ BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags"
     Param("duration_s", "float", 0.0, "s", "run length in simulated time (0 = the profile's default)", min=0),
     Param("settle_s", "float", 0.2, "s", "start of the analysed window (transients excluded)", min=0),
     Param("drive", "str", "rigid_once", "", "named drive configuration: config/drives/<name>.yaml, or a path"),
-    Param("mode", "str", "direct", "", "execution mode (the node graph modes arrive with the graph)",
-          choices=("direct",)),
 ))
 
 NODE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR, SERVO, FXLMS_FF,

@@ -13,19 +13,19 @@ same order (ARCHITECTURE.md, lockstep):
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hdd_controllers.lead_lag import LeadLagServo
 from hdd_plant.accelerometer import AccelerometerPair
-from hdd_plant.drive import DrivePlant
+from hdd_plant.drive import DrivePlant, sum_commands
 from hdd_shaker.shaker import Shaker
 
 from .bag import RunBagWriter
 from .config import RunConfig
-from .topics import run_topics
+from hdd_plant.topics import run_topics
 
 BLOCK = 2000   # samples per bag write / progress report
 
@@ -37,8 +37,6 @@ class RunResult:
     samples: int
     status: str
     wall_s: float
-    dac_saturations: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class Cores:
@@ -64,11 +62,12 @@ def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[
     for i, e in enumerate(excitation.tolist()):
         y = plant.output()
         a_a, a_b, a_m = accel.step(y.base_accel)
-        u = servo.step(y.pes_adc_m)
+        us = servo.step(y.pes_adc_m)
+        u = sum_commands({"servo": us})
         v = plant.update(u, e, 0.0) if base else plant.update(u, 0.0, e)
         pes_adc[i], pes[i], track[i], base_accel[i], force[i] = y.pes_adc_m, y.pes_true_m, y.track_m, y.base_accel, y.force_n
         acc_a[i], acc_b[i], acc_m[i] = a_a, a_b, a_m
-        u_servo[i], u_cmd[i], dac_v[i] = u, u, v
+        u_servo[i], u_cmd[i], dac_v[i] = us, u, v
 
 
 def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
@@ -106,6 +105,5 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         status = f"failed: {type(exc).__name__}: {exc}" if not isinstance(exc, KeyboardInterrupt) else "failed: interrupted"
         raise
     finally:
-        bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts,
-                   "dac_saturations": cores.plant.dac_saturations})
-    return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0, cores.plant.dac_saturations)
+        bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct"})
+    return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0)

@@ -105,6 +105,12 @@ class PlantOutput:
     force_n: float         # coil force [N]
 
 
+def sum_commands(commands: dict[str, float]) -> float:
+    """The DAC command: the active controllers' contributions [V], summed in name order so
+    every execution mode adds the same floats in the same order."""
+    return sum(commands[name] for name in sorted(commands))
+
+
 def dac_update_delay_s(p: dict) -> float:
     """Time from a PES sample to the DAC update it causes [s] (the delay split)."""
     delay = p["loop.delay_s"]

@@ -10,6 +10,7 @@ No ROS here: :mod:`hdd_plant.ros_params` adapts a schema to rclpy.
 """
 from __future__ import annotations
 
+import array
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,7 +21,7 @@ class ConfigError(ValueError):
 
 
 _TYPES = {"float": (float, int), "int": (int,), "bool": (bool,), "str": (str,),
-          "float_list": (list, tuple)}
+          "float_list": (list, tuple, array.array)}   # rclpy hands double arrays over as array('d')
 
 
 @dataclass(frozen=True)

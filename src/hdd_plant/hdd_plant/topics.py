@@ -65,6 +65,8 @@ TOPICS: tuple[Topic, ...] = (
 )
 
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
+# the command topic each controller publishes and the plant sums
+COMMAND_TOPICS = {"servo": "/servo/command"}
 SIGNAL_TOPIC = {s: t for t in TOPICS for s in t.signals}
 
 CONFIG_TOPIC = "/bench/run_config"   # std_msgs/String, JSON, one message at t = 0
@@ -91,3 +93,46 @@ def markdown_table() -> str:
     rows.append(f"| `{STATUS_TOPIC}` | `std_msgs/String` | `data`: how the run ended (JSON) | once, at the end | "
                 "bench | analysis | every run |")
     return "\n".join(rows) + "\n"
+
+
+def message_class(topic: Topic):
+    """The rclpy message class of a topic (imported on demand: this module needs no ROS)."""
+    import importlib
+    pkg, _, name = topic.msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def _setter(path: str):
+    head, last = path.rsplit(".", 1)
+    parts = head.split(".")
+
+    def set_(msg, value):
+        for p in parts:
+            msg = getattr(msg, p)
+        setattr(msg, last, value)
+    return set_
+
+
+def _getter(path: str):
+    parts = path.split(".")
+
+    def get(msg):
+        for p in parts:
+            msg = getattr(msg, p)
+        return msg
+    return get
+
+
+_SETTERS = {t.name: [_setter(f) for f, _ in t.signals.values()] for t in TOPICS}
+_GETTERS = {t.name: [_getter(f) for f, _ in t.signals.values()] for t in TOPICS}
+
+
+def set_signals(msg, topic: Topic, values) -> None:
+    """Write the topic's signals (in table order) into a message."""
+    for setter, v in zip(_SETTERS[topic.name], values):
+        setter(msg, float(v))
+
+
+def get_signals(msg, topic: Topic) -> tuple:
+    """Read the topic's signals (in table order) from a message."""
+    return tuple(g(msg) for g in _GETTERS[topic.name])

@@ -1,0 +1,361 @@
+"""The node-graph execution modes: ``single`` (every node in this process, one executor)
+and ``processes`` (one OS process per node, over Fast DDS).
+
+The bench node owns ``/clock`` and records: it publishes ``/clock = m Ts`` once every
+topic's samples below m are recorded, and the nodes may compute up to
+``m + run.window - 1`` (lockstep; the window only bounds how far ahead they may run,
+never what a sample contains).  Between runs the bench reconfigures the nodes through
+their standard parameter and lifecycle services, as ros2_control's controller manager
+switches controllers: set parameters, configure, activate; after the run deactivate
+and clean up (a fresh core, fresh topics, no state carried over).
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hdd_plant.ros_node import CLOCK_QOS, index, localhost_env, sample_qos, stamp
+from hdd_plant.topics import COMMAND_TOPICS, TOPIC_BY_NAME, get_signals, message_class, run_topics
+
+from .bag import RunBagWriter
+from .config import RunConfig
+from .direct import BLOCK, RunResult
+from .domain import claim_domain, release_domain
+
+localhost_env()
+
+import rclpy  # noqa: E402
+from lifecycle_msgs.msg import State, Transition  # noqa: E402
+from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+
+BASE_NODES = ("shaker", "drive_plant", "accel_pair")
+NODE_MODULES = {"shaker": "hdd_shaker.shaker_node", "drive_plant": "hdd_plant.drive_plant_node",
+                "accel_pair": "hdd_plant.accel_pair_node", "servo": "hdd_controllers.servo_node"}
+NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
+                "drive_plant": ("hdd_plant.drive_plant_node", "DrivePlantNode"),
+                "accel_pair": ("hdd_plant.accel_pair_node", "AccelPairNode"),
+                "servo": ("hdd_controllers.servo_node", "ServoNode")}
+# who subscribes to what (besides the bench, which records every sample topic)
+CONSUMERS = {"/shaker/table_accel": ["drive_plant"], "/shaker/input_injection": ["drive_plant"],
+             "/drive/pes": ["servo"], "/drive/base_accel": ["accel_pair"], "/drive/actuation": [],
+             "/accel_pair/base_accel": [], **{t: ["drive_plant"] for t in COMMAND_TOPICS.values()}}
+
+
+class GraphError(RuntimeError):
+    """The graph could not do what a run needs; the message says which node and what."""
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the bench dies, so no node outlives it."""
+    try:
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class NodeProcesses:
+    """The launcher's process table: one OS process per node, logs under ``log_dir``."""
+
+    def __init__(self, log_dir: Path):
+        self.log_dir = Path(log_dir)
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str) -> None:
+        if name in self.procs and self.procs[name].poll() is None:
+            return
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log = open(self.log_dir / f"{name}.log", "ab")
+        cmd = [sys.executable, "-m", NODE_MODULES[name], "--ros-args", "-r", f"__node:={name}",
+               "-p", "use_sim_time:=true"]
+        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                            env=dict(os.environ), preexec_fn=_die_with_parent)
+        log.close()
+
+    def alive(self, name: str) -> bool:
+        return name in self.procs and self.procs[name].poll() is None
+
+    def pids(self) -> dict[str, int]:
+        return {n: p.pid for n, p in self.procs.items() if p.poll() is None}
+
+    def stop(self, name: str, timeout: float = 5.0) -> None:
+        p = self.procs.pop(name, None)
+        if p is None or p.poll() is not None:
+            return
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+    def stop_all(self) -> None:
+        for name in list(self.procs):
+            self.stop(name)
+
+
+class Recorder:
+    """Collects every sample of every run topic; tells the clock when a sample is complete."""
+
+    def __init__(self, topics, samples: int, ts_ns: int, bag: RunBagWriter, publish_clock, window: int):
+        self.topics = topics
+        self.n, self.ts_ns, self.bag = samples, ts_ns, bag
+        self.publish_clock = publish_clock
+        self.clock_step = max(1, window // 2)
+        self.rows = {t.name: [] for t in topics}
+        self.flushed = 0          # samples written to the bag
+        self.complete = 0         # every topic recorded below this sample
+        self.clock = 0
+        self.error: str | None = None
+        self.done = threading.Event()
+        self.lock = threading.Lock()
+
+    def on_message(self, topic, msg) -> None:
+        with self.lock:
+            if self.done.is_set():
+                return
+            k = index(msg.header.stamp, self.ts_ns)
+            rows = self.rows[topic.name]
+            expected = self.flushed + len(rows)
+            if k != expected:
+                self.error = f"{topic.name}: sample {k} arrived while {expected} was expected"
+                self.done.set()
+                return
+            rows.append(get_signals(msg, topic))
+            m = self.flushed + min(len(r) for r in self.rows.values())
+            if m <= self.complete:
+                return
+            self.complete = m
+            if m - self.flushed >= BLOCK or m == self.n:
+                self.flush()
+            if m == self.n:
+                self.done.set()
+            elif m - self.clock >= self.clock_step:
+                self.clock = m
+                self.publish_clock(m)
+
+    def flush(self) -> None:
+        m = self.complete
+        count = m - self.flushed
+        if count <= 0:
+            return
+        signals = {}
+        for t in self.topics:
+            arr = np.array(self.rows[t.name][:count], dtype=float).reshape(count, len(t.signals))
+            del self.rows[t.name][:count]
+            for i, s in enumerate(t.signals):
+                signals[s] = arr[:, i]
+        self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
+        self.flushed = m
+
+    def waiting_for(self) -> list[str]:
+        return [t.name for t in self.topics if self.flushed + len(self.rows[t.name]) <= self.complete]
+
+
+class BenchNode(Node):
+    """Owns /clock, records the run topics, drives the other nodes' lifecycles."""
+
+    def __init__(self, **kwargs):
+        super().__init__("bench", **kwargs)
+        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self._service_clients = {}
+        self._subs = []
+
+    def publish_clock(self, k: int, ts_ns: int) -> None:
+        self.clock_pub.publish(Clock(clock=stamp(k, ts_ns)))
+
+    def _call(self, srv_type, name: str, request, timeout: float):
+        cli = self._service_clients.get(name)
+        if cli is None:
+            cli = self._service_clients[name] = self.create_client(srv_type, name)
+        if not cli.wait_for_service(timeout_sec=timeout):
+            raise GraphError(f"{name}: service not available after {timeout:.0f} s (is the node running?)")
+        fut = cli.call_async(request)
+        ev = threading.Event()
+        fut.add_done_callback(lambda _f: ev.set())
+        if not ev.wait(timeout):
+            raise GraphError(f"{name}: no answer in {timeout:.0f} s")
+        return fut.result()
+
+    def set_parameters(self, node: str, values: dict, timeout: float = 10.0) -> None:
+        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        res = self._call(SetParameters, f"/{node}/set_parameters", req, timeout)
+        for (k, _), r in zip(values.items(), res.results):
+            if not r.successful:
+                raise GraphError(f"{node}: parameter {k} refused: {r.reason}")
+
+    def state(self, node: str, timeout: float = 10.0) -> int:
+        return self._call(GetState, f"/{node}/get_state", GetState.Request(), timeout).current_state.id
+
+    def transition(self, node: str, transition_id: int, timeout: float = 10.0) -> None:
+        req = ChangeState.Request(transition=Transition(id=transition_id))
+        if not self._call(ChangeState, f"/{node}/change_state", req, timeout).success:
+            raise GraphError(f"{node}: lifecycle transition {transition_id} failed (see the node's log)")
+
+    def to_unconfigured(self, node: str, timeout: float = 10.0) -> None:
+        s = self.state(node, timeout)
+        if s == State.PRIMARY_STATE_ACTIVE:
+            self.transition(node, Transition.TRANSITION_DEACTIVATE, timeout)
+            s = State.PRIMARY_STATE_INACTIVE
+        if s == State.PRIMARY_STATE_INACTIVE:
+            self.transition(node, Transition.TRANSITION_CLEANUP, timeout)
+
+    def record(self, recorder: Recorder, window: int) -> None:
+        qos = sample_qos(window)
+        for t in recorder.topics:
+            self._subs.append(self.create_subscription(message_class(t), t.name,
+                                                       lambda m, t=t: recorder.on_message(t, m), qos))
+
+    def stop_recording(self) -> None:
+        for s in self._subs:
+            self.destroy_subscription(s)
+        self._subs = []
+
+
+class GraphRunner:
+    """Runs bench runs on a node graph; use as a context manager around a campaign."""
+
+    def __init__(self, mode: str, log_dir: Path, window: int = 1, stall_s: float = 20.0,
+                 controller_processes: str = "campaign"):
+        if mode not in ("single", "processes"):
+            raise ValueError(f"graph mode {mode!r}")
+        self.mode, self.window, self.stall_s = mode, window, stall_s
+        self.log_dir = Path(log_dir)
+        self.controller_processes = controller_processes   # 'campaign' keeps them, 'run' starts/stops per run
+        self.nodes = {}
+        self.procs = NodeProcesses(self.log_dir) if mode == "processes" else None
+
+    def __enter__(self):
+        self.domain = claim_domain()
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=self.domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.bench = BenchNode(context=self.context)
+        self.executor.add_node(self.bench)
+        self.spinning = True
+        self.thread = threading.Thread(target=self._spin, name="bench-executor", daemon=True)
+        self.thread.start()
+        return self
+
+    def _spin(self) -> None:
+        while self.spinning and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # a callback raised: the run that owns it fails on the stall check
+                self.bench.get_logger().error(f"executor: {type(exc).__name__}: {exc}")
+
+    def ensure_nodes(self, names) -> None:
+        """Start (processes) or create (single) the nodes a run needs."""
+        for name in names:
+            if self.mode == "processes":
+                self.procs.start(name)
+            elif name not in self.nodes:
+                module, cls = NODE_CLASSES[name]
+                node = getattr(__import__(module, fromlist=[cls]), cls)(
+                    context=self.context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+                self.nodes[name] = node
+                self.executor.add_node(node)
+
+    def retire_controllers(self, keep) -> None:
+        if self.mode == "processes" and self.controller_processes == "run":
+            for name in list(self.procs.procs):
+                if name not in BASE_NODES and name not in keep:
+                    self.procs.stop(name)
+
+    def _wait_matched(self, topics, nodes, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        want = {t.name: 1 + sum(1 for c in CONSUMERS[t.name] if c in nodes) for t in topics}
+        want["/clock"] = 2   # shaker and plant (the nodes' time sources add more)
+        while True:
+            missing = [f"{name} ({self.bench.count_subscribers(name)}/{n} subscribers)" for name, n in want.items()
+                       if self.bench.count_subscribers(name) < n or
+                       (name != "/clock" and self.bench.count_publishers(name) < 1)]
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise GraphError(f"topics not connected after {timeout:.0f} s: {', '.join(missing)}")
+            time.sleep(0.02)
+
+    def run(self, cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
+        t0 = time.perf_counter()
+        nodes = list(BASE_NODES) + list(cfg.controllers)
+        self.retire_controllers(cfg.controllers)
+        self.ensure_nodes(nodes)
+        target = cfg.params["shaker"]["profile.target"]
+        topics = run_topics(target)
+        n, ts_ns = cfg.samples, int(round(cfg.ts * 1e9))
+        config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": self.mode, "samples": n,
+                  "window": self.window}
+        bag = RunBagWriter(bag_path, topics, config)
+        rec = Recorder(topics, n, ts_ns, bag, lambda k: self.bench.publish_clock(k, ts_ns), self.window)
+        status = "ok"
+        try:
+            run_params = {"run.samples": n, "run.window": self.window, "run.controllers": list(cfg.controllers),
+                          "run.excitation": target}
+            for name in nodes:
+                self.bench.to_unconfigured(name, timeout=30.0)
+                self.bench.set_parameters(name, {**cfg.params[name], **run_params})
+            for name in nodes:
+                self.bench.transition(name, Transition.TRANSITION_CONFIGURE)
+            for name in nodes:
+                self.bench.transition(name, Transition.TRANSITION_ACTIVATE)
+            self.bench.record(rec, self.window)
+            self._wait_matched(topics, nodes)
+            self.bench.publish_clock(0, ts_ns)
+            last, last_t = -1, time.monotonic()
+            while not rec.done.wait(0.25):
+                if rec.complete != last:
+                    last, last_t = rec.complete, time.monotonic()
+                    if progress:
+                        progress(rec.complete, n, time.perf_counter() - t0)
+                dead = [p for p in nodes if self.procs is not None and not self.procs.alive(p)]
+                if dead:
+                    status = f"failed: {dead[0]} stopped at t={rec.complete * cfg.ts:.6f} s"
+                    break
+                if time.monotonic() - last_t > self.stall_s:
+                    status = (f"failed: stalled at t={rec.complete * cfg.ts:.6f} s, no sample for {self.stall_s:.0f} s; "
+                              f"waiting for {', '.join(rec.waiting_for())}")
+                    break
+            if rec.error:
+                status = f"failed: {rec.error}"
+        except GraphError as exc:
+            status = f"failed: {exc}"
+        finally:
+            with rec.lock:
+                rec.done.set()
+                rec.flush()
+            self.bench.stop_recording()
+            bag.close({"status": status, "samples": rec.flushed, "sim_time_s": rec.flushed * cfg.ts, "mode": self.mode})
+            for name in nodes:
+                try:
+                    self.bench.to_unconfigured(name, timeout=5.0)
+                except GraphError:
+                    pass
+        if progress:
+            progress(rec.flushed, n, time.perf_counter() - t0)
+        return RunResult(cfg.run_id, bag_path, rec.flushed, status, time.perf_counter() - t0)
+
+    def __exit__(self, *exc):
+        if self.procs is not None:
+            self.procs.stop_all()
+        self.spinning = False
+        self.thread.join(timeout=5.0)
+        for node in list(self.nodes.values()) + [self.bench]:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+        release_domain(self.domain)
+        return False

@@ -1,0 +1,80 @@
+"""Drive plant node: publishes PES and base motion of sample k, takes the controls of k.
+
+Lockstep: outputs of k go out once the plant has advanced to k and the bench's clock
+allows it (``k < clock + run.window``); the plant advances to k+1 only when the
+excitation of k and the command of k of every active controller have arrived.
+"""
+from hdd_plant.ros_node import CLOCK_QOS, SampleNode, index, spin_main
+from hdd_plant.topics import COMMAND_TOPICS, TOPIC_BY_NAME, get_signals, message_class
+from rosgraph_msgs.msg import Clock
+
+from .drive import DrivePlant, sum_commands
+from .schema import DRIVE_PLANT
+
+
+class DrivePlantNode(SampleNode):
+    schema = DRIVE_PLANT
+
+    def __init__(self, **kwargs):
+        super().__init__("drive_plant", **kwargs)
+
+    def make_core(self, params):
+        return DrivePlant(params)
+
+    def setup_topics(self):
+        self.controllers = sorted(self.run_value("run.controllers"))
+        unknown = [c for c in self.controllers if c not in COMMAND_TOPICS]
+        if "servo" not in self.controllers or unknown:
+            raise ValueError(f"run.controllers = {self.controllers}: the servo is required; known: {list(COMMAND_TOPICS)}")
+        self.base_excited = self.run_value("run.excitation") == "base"
+        self.send_pes = self.publisher_for(TOPIC_BY_NAME["/drive/pes"])
+        self.send_base = self.publisher_for(TOPIC_BY_NAME["/drive/base_accel"])
+        self.send_act = self.publisher_for(TOPIC_BY_NAME["/drive/actuation"])
+        exc = TOPIC_BY_NAME["/shaker/table_accel" if self.base_excited else "/shaker/input_injection"]
+        self.sub(message_class(exc), exc.name, lambda m, t=exc: self.on_input(None, m, t))
+        for c in self.controllers:
+            t = TOPIC_BY_NAME[COMMAND_TOPICS[c]]
+            self.sub(message_class(t), t.name, lambda m, c=c, t=t: self.on_input(c, m, t))
+        self.sub(Clock, "/clock", self.on_clock, CLOCK_QOS)
+        self.k = 0                 # the plant's state is at sample k
+        self.sent = -1             # outputs published up to this sample
+        self.clock = -1
+        self.excitation = {}
+        self.commands = {c: {} for c in self.controllers}
+        self.last = None
+
+    def on_clock(self, msg: Clock):
+        self.clock = max(self.clock, index(msg.clock, self.ts_ns))
+        self.advance()
+
+    def on_input(self, controller, msg, topic):
+        k = index(msg.header.stamp, self.ts_ns)
+        (self.excitation if controller is None else self.commands[controller])[k] = get_signals(msg, topic)[0]
+        self.advance()
+
+    def advance(self):
+        while self.active and self.k < self.samples:
+            k = self.k
+            if self.sent < k:
+                if k >= self.clock + self.window:
+                    return
+                y = self.core.output()
+                self.send_pes(k, (y.pes_adc_m, y.pes_true_m, y.track_m))
+                self.send_base(k, (y.base_accel,))
+                self.last = y
+                self.sent = k
+            if k not in self.excitation or any(k not in self.commands[c] for c in self.controllers):
+                return
+            e = self.excitation.pop(k)
+            u = sum_commands({c: self.commands[c].pop(k) for c in self.controllers})
+            v = self.core.update(u, e, 0.0) if self.base_excited else self.core.update(u, 0.0, e)
+            self.send_act(k, (v, self.last.force_n, u))
+            self.k += 1
+
+
+def main(args=None):
+    return spin_main(DrivePlantNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,202 @@
+"""What every bench node shares on the ROS side (not a core: this module uses rclpy).
+
+- :func:`localhost_env`: the graph stays on loopback unless the user asked otherwise.
+- :class:`SampleNode`: a managed (lifecycle) node whose parameters are declared from its
+  schema, that builds its core on *configure*, computes only while *active*, and drops its
+  core and topics on *cleanup* (ros2_control's controller lifecycle).
+- The lockstep conventions: sample k is stamped k Ts; ``run.window`` bounds how far a
+  node may run ahead of the bench's ``/clock`` (1 = strict lockstep).
+"""
+from __future__ import annotations
+
+import os
+
+from .params import ConfigError, Schema
+
+
+def localhost_env() -> None:
+    """Default ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` before any rclpy context."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+localhost_env()
+
+import rclpy  # noqa: E402
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult  # noqa: E402
+from builtin_interfaces.msg import Time  # noqa: E402
+
+RUN_PARAMS = {
+    "run.samples": (0, "samples in the run (set by the bench)"),
+    "run.window": (1, "samples a node may run ahead of /clock (1 = strict lockstep)"),
+    "run.controllers": (["servo"], "controllers whose commands the plant sums (set by the bench)"),
+    "run.excitation": ("base", "what the shaker drives: base (table acceleration) or plant_input (volts)"),
+}
+
+
+def sample_qos(window: int) -> QoSProfile:
+    """Reliable, and deep enough that lockstep never overwrites an unread sample; transient-local
+    so a subscription matched a moment late still receives what was already sent."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(16, 2 * window + 8),
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def stamp(k: int, ts_ns: int) -> Time:
+    t = k * ts_ns
+    return Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)
+
+
+def index(t: Time, ts_ns: int) -> int:
+    """Sample index of a stamp (stamps are exact multiples of Ts)."""
+    return (t.sec * 1_000_000_000 + t.nanosec) // ts_ns
+
+
+def _ros_value(p, value):
+    if p.type == "float_list":
+        return [float(v) for v in value]
+    return value
+
+
+class SampleNode(LifecycleNode):
+    """Lifecycle node with schema-declared parameters; subclasses set up topics and a core."""
+
+    schema: Schema
+
+    def __init__(self, node_name: str, **kwargs):
+        super().__init__(node_name, **kwargs)
+        for p in self.schema.params:
+            desc = ParameterDescriptor(description=f"{p.description} [{p.unit}]; allowed: {p.allowed()}")
+            self.declare_parameter(p.name, _ros_value(p, p.default), desc)
+        for name, (default, text) in RUN_PARAMS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=text))
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.core = None
+        self.active = False
+        self._entities = []
+
+    def _check_parameters(self, params) -> SetParametersResult:
+        """Refuse a value outside the schema in the schema's own words."""
+        known = {p.name: p for p in self.schema.params}
+        for prm in params:
+            if prm.name in known:
+                try:
+                    known[prm.name].check(prm.value, self.get_name())
+                except ConfigError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def schema_values(self) -> dict:
+        values = {p.name: self.get_parameter(p.name).value for p in self.schema.params}
+        return self.schema.validate(values, self.get_name())
+
+    def run_value(self, name: str):
+        return self.get_parameter(name).value
+
+    # lifecycle -------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            params = self.schema_values()
+            self.ts_ns = int(round(params["sample_time_s"] * 1e9))
+            self.samples = int(self.run_value("run.samples"))
+            self.window = max(1, int(self.run_value("run.window")))
+            self.qos = sample_qos(self.window)
+            self.core = self.make_core(params)
+            self.setup_topics()
+        except (ConfigError, ValueError) as exc:
+            self.get_logger().error(f"configure refused: {exc}")
+            self._destroy_entities()
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._destroy_entities()
+        self.core = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._destroy_entities()
+        return TransitionCallbackReturn.SUCCESS
+
+    # helpers for subclasses -------------------------------------------------
+    def publisher_for(self, topic):
+        """Publisher of a :class:`hdd_plant.topics.Topic` and a function that sends one sample."""
+        from .topics import message_class, set_signals
+        pub = self.pub(message_class(topic), topic.name)
+        cls, ts_ns = message_class(topic), self.ts_ns
+
+        def send(k: int, values: tuple) -> None:
+            msg = cls()
+            msg.header.stamp = stamp(k, ts_ns)
+            msg.header.frame_id = topic.frame_id
+            set_signals(msg, topic, values)
+            pub.publish(msg)
+        return send
+
+    def pub(self, msg_type, topic: str, qos=None):
+        p = self.create_publisher(msg_type, topic, qos or self.qos)
+        self._entities.append(p)
+        return p
+
+    def sub(self, msg_type, topic: str, callback, qos=None):
+        s = self.create_subscription(msg_type, topic, callback, qos or self.qos)
+        self._entities.append(s)
+        return s
+
+    def _destroy_entities(self) -> None:
+        for e in self._entities:
+            if hasattr(e, "publish"):
+                self.destroy_publisher(e)
+            else:
+                self.destroy_subscription(e)
+        self._entities = []
+
+    def make_core(self, params: dict):
+        raise NotImplementedError
+
+    def setup_topics(self) -> None:
+        raise NotImplementedError
+
+
+def make_executor():
+    """The executor every bench process spins (one per process)."""
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
+def spin_main(node_class, args=None) -> int:
+    """``main()`` of a node console script: init, spin, shut down cleanly (ros2/examples)."""
+    localhost_env()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_class()
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return 0
+
+
+__all__ = ["SampleNode", "spin_main", "stamp", "index", "sample_qos", "CLOCK_QOS", "localhost_env", "Parameter"]
