@@ -20,6 +20,8 @@ setup(
     entry_points={
         "console_scripts": [
             "hdd-bench = hdd_bench.cli:main",
+            "hdd-launch = hdd_bench.launcher:main",
+            "bench_node = hdd_bench.launcher:bench_main",
         ],
     },
 )

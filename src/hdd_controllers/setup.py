@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "servo_node = hdd_controllers.servo_node:main",
         ],
     },
 )

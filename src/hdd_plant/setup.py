@@ -19,7 +19,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "drive_plant_node = hdd_plant.drive_plant_node:main",
+            "accel_pair_node = hdd_plant.accel_pair_node:main",
         ],
     },
 )

@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "shaker_node = hdd_shaker.shaker_node:main",
         ],
     },
 )

@@ -107,6 +107,7 @@ class Progress:
         self.t0 = time.perf_counter()
         self.stream = stream
         self.tty = stream.isatty()
+        self.last_line = 0.0
 
     def __call__(self, i: int, run_id: str, sim_s: float, run_sim_s: float, wall_s: float, final=False):
         rtf = sim_s / wall_s if wall_s > 0 else 0.0
@@ -117,6 +118,9 @@ class Progress:
                 f"campaign ETA {eta:.0f} s")
         if self.tty and not final:
             self.stream.write("\r" + line.ljust(100))
+        elif not final and time.perf_counter() - self.last_line > 2.0:   # a log, not a terminal: a line now and then
+            self.last_line = time.perf_counter()
+            self.stream.write(line + "\n")
         elif final:
             self.stream.write(("\r" if self.tty else "") + line.ljust(100) + "\n")
         self.stream.flush()
@@ -157,7 +161,7 @@ def plan_resume(runs: list, out: Path) -> tuple[list, list]:
 
 
 def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False, mode: str = "direct",
-                 window: int = 1) -> dict:
+                 window: int = 1, controller_processes: str = "campaign") -> dict:
     """Validate, run every run into ``out/<run id>``, write ``out/summary.json``.
 
     With ``resume``, runs whose bag is finished and ok with the same configuration
@@ -179,7 +183,7 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
         execute(runs, run_direct, out, quiet)
     else:
         from .graph import GraphRunner
-        with GraphRunner(mode, out / "logs", window=window) as graph:
+        with GraphRunner(mode, out / "logs", window=window, controller_processes=controller_processes) as graph:
             execute(runs, graph.run, out, quiet)
     summary = summarize(out, header)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -212,7 +216,8 @@ def summarize(out: Path, header: dict) -> dict:
     from .config import build_run as _build
     runs = {}
     bags = {}
-    for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists() and ".failed-" not in p.name):
+    for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists() and ".failed-" not in p.name
+                    and p.name != "logs"):
         try:
             bag = read_run_bag(d)
         except BagError as exc:

@@ -92,12 +92,18 @@ def cmd_run(args) -> int:
     path = Path(args.out) / cfg.run_id
     if path.exists():
         raise ConfigError(f"{path} exists already; choose another --out or remove it")
+    from .campaign import Progress
+    bar = Progress(1, cfg.samples * cfg.ts)
+
+    def progress(done, n, wall):
+        bar(1, cfg.run_id, done * cfg.ts, n * cfg.ts, wall)
     if args.mode == "direct":
-        res = run_direct(cfg, path)
+        res = run_direct(cfg, path, progress=progress)
     else:
         from .graph import GraphRunner
         with GraphRunner(args.mode, path.parent / "logs", window=args.window) as graph:
-            res = graph.run(cfg, path)
+            res = graph.run(cfg, path, progress=progress)
+    bar(1, cfg.run_id, res.samples * cfg.ts, cfg.samples * cfg.ts, res.wall_s, final=True)
     m = analyze_run(read_run_bag(path))
     m["bag"] = str(path)
     m["wall_s"] = res.wall_s
@@ -252,11 +258,25 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _graph_errors():
+    """GraphError and DomainError, without importing rclpy for the direct mode."""
+    import sys as _sys
+    mods = [_sys.modules.get("hdd_bench.graph"), _sys.modules.get("hdd_bench.domain")]
+    errs = tuple(e for e in (getattr(mods[0], "GraphError", None), getattr(mods[1], "DomainError", None)) if e)
+    return errs
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt   # same clean stop as Ctrl-C: bags finalized, node processes ended
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    signal.signal(signal.SIGTERM, _sigterm)
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, BagError, RuntimeError) as exc:
+    except (ConfigError, BagError) + _graph_errors() as exc:
         print(f"hdd-bench: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

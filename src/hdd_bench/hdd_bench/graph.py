@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_plant.ros_node import CLOCK_QOS, index, localhost_env, sample_qos, stamp
+from hdd_plant.ros_node import CLOCK_QOS, index, localhost_env, make_executor, sample_qos, stamp
 from hdd_plant.topics import COMMAND_TOPICS, TOPIC_BY_NAME, get_signals, message_class, run_topics
 
 from .bag import RunBagWriter
@@ -36,7 +36,6 @@ import rclpy  # noqa: E402
 from lifecycle_msgs.msg import State, Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -52,6 +51,12 @@ NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
 CONSUMERS = {"/shaker/table_accel": ["drive_plant"], "/shaker/input_injection": ["drive_plant"],
              "/drive/pes": ["servo"], "/drive/base_accel": ["accel_pair"], "/drive/actuation": [],
              "/accel_pair/base_accel": [], **{t: ["drive_plant"] for t in COMMAND_TOPICS.values()}}
+
+
+GOAL_STATE = {Transition.TRANSITION_CONFIGURE: State.PRIMARY_STATE_INACTIVE,
+              Transition.TRANSITION_ACTIVATE: State.PRIMARY_STATE_ACTIVE,
+              Transition.TRANSITION_DEACTIVATE: State.PRIMARY_STATE_INACTIVE,
+              Transition.TRANSITION_CLEANUP: State.PRIMARY_STATE_UNCONFIGURED}
 
 
 class GraphError(RuntimeError):
@@ -180,14 +185,20 @@ class BenchNode(Node):
         cli = self._service_clients.get(name)
         if cli is None:
             cli = self._service_clients[name] = self.create_client(srv_type, name)
+        deadline = time.monotonic() + timeout
         if not cli.wait_for_service(timeout_sec=timeout):
             raise GraphError(f"{name}: service not available after {timeout:.0f} s (is the node running?)")
-        fut = cli.call_async(request)
-        ev = threading.Event()
-        fut.add_done_callback(lambda _f: ev.set())
-        if not ev.wait(timeout):
-            raise GraphError(f"{name}: no answer in {timeout:.0f} s")
-        return fut.result()
+        # A request sent while discovery still lists a server that has gone (a node of an
+        # earlier graph in this domain) is never answered: ask again until the deadline.
+        while True:
+            fut = cli.call_async(request)
+            ev = threading.Event()
+            fut.add_done_callback(lambda _f: ev.set())
+            if ev.wait(min(2.0, max(0.0, deadline - time.monotonic()))):
+                return fut.result()
+            cli.remove_pending_request(fut)
+            if time.monotonic() >= deadline:
+                raise GraphError(f"{name}: no answer in {timeout:.0f} s")
 
     def set_parameters(self, node: str, values: dict, timeout: float = 10.0) -> None:
         req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
@@ -202,7 +213,9 @@ class BenchNode(Node):
     def transition(self, node: str, transition_id: int, timeout: float = 10.0) -> None:
         req = ChangeState.Request(transition=Transition(id=transition_id))
         if not self._call(ChangeState, f"/{node}/change_state", req, timeout).success:
-            raise GraphError(f"{node}: lifecycle transition {transition_id} failed (see the node's log)")
+            # a repeated request finds the transition already made
+            if self.state(node, timeout) != GOAL_STATE.get(transition_id):
+                raise GraphError(f"{node}: lifecycle transition {transition_id} failed (see the node's log)")
 
     def to_unconfigured(self, node: str, timeout: float = 10.0) -> None:
         s = self.state(node, timeout)
@@ -229,7 +242,7 @@ class GraphRunner:
 
     def __init__(self, mode: str, log_dir: Path, window: int = 1, stall_s: float = 20.0,
                  controller_processes: str = "campaign"):
-        if mode not in ("single", "processes"):
+        if mode not in ("single", "processes", "external"):
             raise ValueError(f"graph mode {mode!r}")
         self.mode, self.window, self.stall_s = mode, window, stall_s
         self.log_dir = Path(log_dir)
@@ -241,24 +254,33 @@ class GraphRunner:
         self.domain = claim_domain()
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(self.context)
         self.bench = BenchNode(context=self.context)
         self.executor.add_node(self.bench)
+        if self.mode == "single":
+            # every node exists before the executor spins (an events executor does not
+            # pick up nodes added while it spins); unconfigured nodes cost nothing per sample
+            self.ensure_nodes(NODE_CLASSES)
         self.spinning = True
         self.thread = threading.Thread(target=self._spin, name="bench-executor", daemon=True)
         self.thread.start()
         return self
 
     def _spin(self) -> None:
+        # spin_once, so the loop can stop between callbacks when the runner exits
         while self.spinning and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.1)
+            except rclpy.executors.ExternalShutdownException:
+                return
             except Exception as exc:  # a callback raised: the run that owns it fails on the stall check
                 self.bench.get_logger().error(f"executor: {type(exc).__name__}: {exc}")
 
     def ensure_nodes(self, names) -> None:
         """Start (processes) or create (single) the nodes a run needs."""
         for name in names:
+            if self.mode == "external":
+                continue       # started by the user (their console scripts); the bench waits for their services
             if self.mode == "processes":
                 self.procs.start(name)
             elif name not in self.nodes:
@@ -268,10 +290,11 @@ class GraphRunner:
                 self.nodes[name] = node
                 self.executor.add_node(node)
 
-    def retire_controllers(self, keep) -> None:
+    def retire_controllers(self) -> None:
+        """With ``controller_processes='run'``, controller processes live for one run only."""
         if self.mode == "processes" and self.controller_processes == "run":
             for name in list(self.procs.procs):
-                if name not in BASE_NODES and name not in keep:
+                if name not in BASE_NODES:
                     self.procs.stop(name)
 
     def _wait_matched(self, topics, nodes, timeout: float = 30.0) -> None:
@@ -291,8 +314,8 @@ class GraphRunner:
     def run(self, cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         t0 = time.perf_counter()
         nodes = list(BASE_NODES) + list(cfg.controllers)
-        self.retire_controllers(cfg.controllers)
         self.ensure_nodes(nodes)
+        pids = self.procs.pids() if self.procs else {}
         target = cfg.params["shaker"]["profile.target"]
         topics = run_topics(target)
         n, ts_ns = cfg.samples, int(round(cfg.ts * 1e9))
@@ -332,17 +355,22 @@ class GraphRunner:
                 status = f"failed: {rec.error}"
         except GraphError as exc:
             status = f"failed: {exc}"
+        except KeyboardInterrupt:
+            status = f"failed: interrupted at t={rec.complete * cfg.ts:.6f} s"
+            raise
         finally:
             with rec.lock:
                 rec.done.set()
                 rec.flush()
             self.bench.stop_recording()
-            bag.close({"status": status, "samples": rec.flushed, "sim_time_s": rec.flushed * cfg.ts, "mode": self.mode})
+            bag.close({"status": status, "samples": rec.flushed, "sim_time_s": rec.flushed * cfg.ts, "mode": self.mode,
+                       "ros_domain_id": self.domain, "node_pids": pids})
             for name in nodes:
                 try:
                     self.bench.to_unconfigured(name, timeout=5.0)
                 except GraphError:
                     pass
+            self.retire_controllers()
         if progress:
             progress(rec.flushed, n, time.perf_counter() - t0)
         return RunResult(cfg.run_id, bag_path, rec.flushed, status, time.perf_counter() - t0)
@@ -351,11 +379,10 @@ class GraphRunner:
         if self.procs is not None:
             self.procs.stop_all()
         self.spinning = False
+        rclpy.try_shutdown(context=self.context)   # wakes and ends the executor's spin
         self.thread.join(timeout=5.0)
-        for node in list(self.nodes.values()) + [self.bench]:
-            self.executor.remove_node(node)
-            node.destroy_node()
         self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        for node in list(self.nodes.values()) + [self.bench]:
+            node.destroy_node()
         release_domain(self.domain)
         return False

@@ -173,10 +173,15 @@ class SampleNode(LifecycleNode):
         raise NotImplementedError
 
 
-def make_executor():
-    """The executor every bench process spins (one per process)."""
+def make_executor(context=None):
+    """The executor every bench process spins (one per process).
+
+    The SingleThreadedExecutor: rclpy's experimental EventsExecutor has far less overhead
+    per message, but (Jazzy wheels, 7.1.6) a node process spinning it neither ends on
+    SIGTERM nor sees entities created while it spins, so it is not used yet.
+    """
     from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor()
+    return SingleThreadedExecutor(context=context)
 
 
 def spin_main(node_class, args=None) -> int:

@@ -1,0 +1,177 @@
+"""The node graph: the same samples in every execution mode, none lost, isolated domains,
+clean shutdown, nodes started alone, controller processes swapped between runs."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+
+from hdd_bench.bag import read_run_bag
+
+BIN = Path(sys.executable).parent
+CAMPAIGN = """campaign: modes
+runs:
+  - profiles: [sine100, random]
+    controllers: [fb]
+    bench: {duration_s: 0.06, settle_s: 0.01, seed: 4}
+  - profiles: [inputfr]
+    controllers: [fb]
+    params: {shaker: {profile.points: 2, profile.f_start_hz: 200.0, profile.f_stop_hz: 400.0,
+                      profile.dwell_s: 0.02}}
+    bench: {settle_s: 0.005}
+"""
+
+
+def env_without_domain():
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
+
+
+def campaign(tmp_path, mode, name, extra=(), env=None, text=CAMPAIGN):
+    f = tmp_path / "c.yaml"
+    f.write_text(text)
+    out = tmp_path / name
+    r = subprocess.run([sys.executable, "-m", "hdd_bench.cli", "campaign", str(f), "--out", str(out), "--mode", mode,
+                        *extra], capture_output=True, text=True, timeout=900, env=env or env_without_domain())
+    return r, out
+
+
+@pytest.fixture(scope="module")
+def three_modes(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("modes")
+    return {mode: campaign(tmp, mode, mode) for mode in ("direct", "single", "processes")}
+
+
+def test_every_mode_records_the_same_samples(three_modes):
+    for mode, (r, out) in three_modes.items():
+        assert r.returncode == 0, f"{mode}: {r.stderr[-2000:]}"
+    direct = three_modes["direct"][1]
+    for run in ("sine100_fb", "random_fb", "inputfr_fb"):
+        ref = read_run_bag(direct / run)
+        for mode in ("single", "processes"):
+            bag = read_run_bag(three_modes[mode][1] / run)
+            assert bag.status["status"] == "ok" and bag.config["mode"] == mode
+            assert bag.config["config_hash"] == ref.config["config_hash"]
+            assert set(bag.signals) == set(ref.signals)
+            for sig, values in ref.signals.items():
+                np.testing.assert_array_equal(bag.signals[sig], values, err_msg=f"{mode} {run} {sig}")
+
+
+def test_no_sample_is_lost_in_the_graph(three_modes):
+    for mode in ("single", "processes"):
+        out = three_modes[mode][1]
+        for run in ("sine100_fb", "random_fb"):
+            bag = read_run_bag(out / run)
+            n = bag.config["samples"]
+            assert n == 1200
+            for topic, stamps in bag.stamps_ns.items():
+                if topic.startswith("/bench"):
+                    continue
+                np.testing.assert_array_equal(stamps, np.arange(n) * 50_000, err_msg=f"{mode} {run} {topic}")
+
+
+def test_campaign_shows_progress(three_modes):
+    r, _ = three_modes["processes"]
+    assert "[1/3] sine100_fb" in r.stderr and "real time" in r.stderr and "ETA" in r.stderr
+
+
+def test_two_benches_side_by_side_stay_apart(tmp_path):
+    text = "campaign: twin\nruns:\n  - profiles: [sine200]\n    controllers: [fb]\n" \
+           "    bench: {duration_s: 0.1, settle_s: 0.01}\n"
+    procs = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        f = tmp_path / name / "c.yaml"
+        f.write_text(text)
+        procs.append(subprocess.Popen([sys.executable, "-m", "hdd_bench.cli", "campaign", str(f), "--out",
+                                       str(tmp_path / name / "out"), "--mode", "processes", "--quiet"],
+                                      env=env_without_domain(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True))
+    results = [p.communicate(timeout=600) for p in procs]
+    assert all(p.returncode == 0 for p in procs), results
+    bags = [read_run_bag(tmp_path / n / "out" / "sine200_fb") for n in ("a", "b")]
+    domains = {b.status["ros_domain_id"] for b in bags}
+    assert len(domains) == 2
+    # had they shared a graph, each recorder would have seen the other's samples twice over
+    for b in bags:
+        assert b.status["status"] == "ok"
+        assert all(len(s) == 2000 for t, s in b.stamps_ns.items() if not t.startswith("/bench"))
+
+
+def test_interrupt_finalizes_the_bag_and_leaves_no_node_process(tmp_path):
+    out = tmp_path / "out"
+    log = tmp_path / "stderr.log"
+    with open(log, "w") as err:
+        p = subprocess.Popen([sys.executable, "-m", "hdd_bench.cli", "run", "--profile", "sine100", "--duration", "20",
+                              "--mode", "processes", "--out", str(out)], env=env_without_domain(),
+                             stdout=subprocess.PIPE, stderr=err, text=True)
+    me = psutil.Process(p.pid)
+    deadline = time.monotonic() + 120
+    children = []
+    while time.monotonic() < deadline:           # until samples flow: a progress line with time > 0
+        children = me.children(recursive=True) or children
+        lines = [x for x in log.read_text().splitlines() if "s simulated" in x and not x.split(": ")[1].startswith("0.00/")]
+        if lines:
+            break
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    p.communicate(timeout=60)
+    assert len(children) >= 4
+    gone, alive = psutil.wait_procs(children, timeout=10)
+    assert not alive, [c.cmdline() for c in alive]
+    bag = read_run_bag(out / "sine100_fb")
+    assert bag.status["status"].startswith("failed: interrupted at t=")
+    n = bag.status["samples"]
+    assert n > 0 and all(len(s) == n for t, s in bag.stamps_ns.items() if not t.startswith("/bench"))
+
+
+def test_nodes_started_alone_with_ros_args(tmp_path):
+    env = env_without_domain()
+    env["ROS_DOMAIN_ID"] = str(150 + os.getpid() % 50)
+    params = Path(__file__).resolve().parents[1] / "config" / "params"
+    nodes = [subprocess.Popen([str(BIN / f"{n}_node"), "--ros-args", "--params-file", str(params / f"{n}.yaml"),
+                               "-p", "use_sim_time:=true"], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+             for n in ("shaker", "drive_plant", "accel_pair", "servo")]
+    try:
+        f = tmp_path / "c.yaml"
+        f.write_text("campaign: alone\nruns:\n  - profiles: [sine100]\n    controllers: [fb]\n"
+                     "    bench: {duration_s: 0.03, settle_s: 0.01}\n")
+        r = subprocess.run([str(BIN / "bench_node"), "--ros-args", "-p", f"campaign:={f}", "-p",
+                            f"out:={tmp_path / 'out'}"], env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+    finally:
+        for n in nodes:
+            n.send_signal(signal.SIGINT)
+        for n in nodes:
+            n.wait(timeout=20)
+    bag = read_run_bag(tmp_path / "out" / "sine100_fb")
+    assert bag.status["status"] == "ok" and bag.status["samples"] == 600
+    assert json.loads(json.dumps(bag.config))["params"]["servo"]["gain_scale"] == 2.0
+
+
+def test_controller_processes_can_live_for_one_run(tmp_path):
+    text = "campaign: swap\nruns:\n  - profiles: [sine100, sine200]\n    controllers: [fb]\n" \
+           "    bench: {duration_s: 0.03, settle_s: 0.01}\n"
+    r, out = campaign(tmp_path, "processes", "out", extra=("--quiet",), text=text)
+    assert r.returncode == 0, r.stderr
+    # the launcher keeps controllers for the campaign by default
+    a, b = (read_run_bag(out / x).status["node_pids"] for x in ("sine100_fb", "sine200_fb"))
+    assert a == b
+    f = tmp_path / "c2.yaml"
+    f.write_text(text)
+    r = subprocess.run([str(BIN / "hdd-launch"), "--mode", "processes", "--campaign", str(f), "--out",
+                        str(tmp_path / "swap"), "--controller-processes", "run"], env=env_without_domain(),
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    a, b = (read_run_bag(tmp_path / "swap" / x).status["node_pids"] for x in ("sine100_fb", "sine200_fb"))
+    assert a["servo"] != b["servo"]                       # a fresh servo process for each run
+    assert a["drive_plant"] == b["drive_plant"]           # the plant stays up
