@@ -173,6 +173,35 @@ class SampleNode(LifecycleNode):
         raise NotImplementedError
 
 
+class SampleFilterNode(SampleNode):
+    """A node that turns each sample of one topic into a sample of another, in order
+    (the servo, the accelerometer pair): subclasses name the topics and ``compute``."""
+
+    input_topic: str
+    output_topic: str
+
+    def setup_topics(self):
+        from .topics import TOPIC_BY_NAME, get_signals, message_class
+        self.send = self.publisher_for(TOPIC_BY_NAME[self.output_topic])
+        t = TOPIC_BY_NAME[self.input_topic]
+        self._get = lambda m: get_signals(m, t)
+        self.sub(message_class(t), t.name, self.on_sample)
+        self.k = 0
+
+    def on_sample(self, msg):
+        if not self.active:
+            return
+        k = index(msg.header.stamp, self.ts_ns)
+        if k != self.k:
+            self.get_logger().error(f"{self.input_topic}: sample {k} while expecting {self.k}")
+            return
+        self.send(k, self.compute(self._get(msg)))
+        self.k += 1
+
+    def compute(self, values: tuple) -> tuple:
+        raise NotImplementedError
+
+
 def make_executor(context=None):
     """The executor every bench process spins (one per process).
 
@@ -204,4 +233,4 @@ def spin_main(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ["SampleNode", "spin_main", "stamp", "index", "sample_qos", "CLOCK_QOS", "localhost_env", "Parameter"]
+__all__ = ["SampleNode", "SampleFilterNode", "spin_main", "stamp", "index", "sample_qos", "CLOCK_QOS", "localhost_env", "Parameter"]
