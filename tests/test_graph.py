@@ -1,5 +1,6 @@
-"""The node graph: the same samples in every execution mode, none lost, isolated domains,
-clean shutdown, nodes started alone, controller processes swapped between runs."""
+"""The node graph: the same samples in every execution mode (with the controller set swapped
+between runs), none lost, isolated domains, clean shutdown, nodes started alone, controller
+processes started and stopped around runs."""
 import json
 import os
 import signal
@@ -18,7 +19,7 @@ BIN = Path(sys.executable).parent
 CAMPAIGN = """campaign: modes
 runs:
   - profiles: [sine100, random]
-    controllers: [fb]
+    controllers: [fb, iir]
     bench: {duration_s: 0.06, settle_s: 0.01, seed: 4}
   - profiles: [inputfr]
     controllers: [fb]
@@ -54,7 +55,7 @@ def test_every_mode_records_the_same_samples(three_modes):
     for mode, (r, out) in three_modes.items():
         assert r.returncode == 0, f"{mode}: {r.stderr[-2000:]}"
     direct = three_modes["direct"][1]
-    for run in ("sine100_fb", "random_fb", "inputfr_fb"):
+    for run in ("sine100_fb", "sine100_iir", "random_fb", "random_iir", "inputfr_fb"):
         ref = read_run_bag(direct / run)
         for mode in ("single", "processes"):
             bag = read_run_bag(three_modes[mode][1] / run)
@@ -68,7 +69,7 @@ def test_every_mode_records_the_same_samples(three_modes):
 def test_no_sample_is_lost_in_the_graph(three_modes):
     for mode in ("single", "processes"):
         out = three_modes[mode][1]
-        for run in ("sine100_fb", "random_fb"):
+        for run in ("sine100_fb", "sine100_iir", "random_fb", "random_iir"):
             bag = read_run_bag(out / run)
             n = bag.config["samples"]
             assert n == 1200
@@ -78,9 +79,20 @@ def test_no_sample_is_lost_in_the_graph(three_modes):
                 np.testing.assert_array_equal(stamps, np.arange(n) * 50_000, err_msg=f"{mode} {run} {topic}")
 
 
+def test_controller_sets_swap_between_runs(three_modes):
+    for mode in ("single", "processes"):
+        out = three_modes[mode][1]
+        fb, iir = read_run_bag(out / "sine100_fb"), read_run_bag(out / "sine100_iir")
+        assert "/iir_ff/command" not in fb.stamps_ns and "/iir_ff/command" in iir.stamps_ns
+        assert fb.config["controllers"] == ["servo"] and iir.config["controllers"] == ["servo", "iir_ff"]
+        # the feedforward run that follows an fb run (and precedes another fb run) really acts
+        assert np.std(iir.signal("pes")) < 0.6 * np.std(fb.signal("pes"))
+        assert read_run_bag(out / "random_fb").config["controllers"] == ["servo"]
+
+
 def test_campaign_shows_progress(three_modes):
     r, _ = three_modes["processes"]
-    assert "[1/3] sine100_fb" in r.stderr and "real time" in r.stderr and "ETA" in r.stderr
+    assert "[1/5] sine100_fb" in r.stderr and "real time" in r.stderr and "ETA" in r.stderr
 
 
 def test_two_benches_side_by_side_stay_apart(tmp_path):
@@ -159,12 +171,12 @@ def test_nodes_started_alone_with_ros_args(tmp_path):
 
 
 def test_controller_processes_can_live_for_one_run(tmp_path):
-    text = "campaign: swap\nruns:\n  - profiles: [sine100, sine200]\n    controllers: [fb]\n" \
+    text = "campaign: swap\nruns:\n  - profiles: [sine100, sine200]\n    controllers: [iir]\n" \
            "    bench: {duration_s: 0.03, settle_s: 0.01}\n"
     r, out = campaign(tmp_path, "processes", "out", extra=("--quiet",), text=text)
     assert r.returncode == 0, r.stderr
     # the launcher keeps controllers for the campaign by default
-    a, b = (read_run_bag(out / x).status["node_pids"] for x in ("sine100_fb", "sine200_fb"))
+    a, b = (read_run_bag(out / x).status["node_pids"] for x in ("sine100_iir", "sine200_iir"))
     assert a == b
     f = tmp_path / "c2.yaml"
     f.write_text(text)
@@ -172,6 +184,6 @@ def test_controller_processes_can_live_for_one_run(tmp_path):
                         str(tmp_path / "swap"), "--controller-processes", "run"], env=env_without_domain(),
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
-    a, b = (read_run_bag(tmp_path / "swap" / x).status["node_pids"] for x in ("sine100_fb", "sine200_fb"))
-    assert a["servo"] != b["servo"]                       # a fresh servo process for each run
+    a, b = (read_run_bag(tmp_path / "swap" / x).status["node_pids"] for x in ("sine100_iir", "sine200_iir"))
+    assert a["servo"] != b["servo"] and a["iir_ff"] != b["iir_ff"]   # fresh controller processes each run
     assert a["drive_plant"] == b["drive_plant"]           # the plant stays up

@@ -20,6 +20,7 @@ setup(
     entry_points={
         "console_scripts": [
             "servo_node = hdd_controllers.servo_node:main",
+            "iir_ff_node = hdd_controllers.iir_ff_node:main",
         ],
     },
 )

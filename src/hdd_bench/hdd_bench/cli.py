@@ -69,6 +69,39 @@ def cmd_loop(args) -> int:
     return 0
 
 
+def cmd_iir_design(args) -> int:
+    import numpy as np
+    from hdd_controllers.feedforward import design_iir, g_ref
+    from .config import build_run
+    from .plots import frequency_response_with_phase
+    cfg = build_run("sine100", "iir", drive=args.drive, layers=_layers(args))
+    ff, drive = cfg.params["iir_ff"], cfg.params["drive_plant"]
+    d = design_iir(drive, ff["sample_time_s"], ff["fit_low_hz"], ff["fit_high_hz"])
+    f = np.geomspace(5.0, 0.45 / ff["sample_time_s"], 400)
+    zinv = np.exp(-2j * np.pi * f * ff["sample_time_s"])
+    disc = np.polyval(d.b[::-1], zinv) / np.polyval(d.a[::-1], zinv)
+    png = Path(args.plot or f"bags/loop/iir_design_{Path(cfg.bench['drive']).stem}.png")
+    frequency_response_with_phase({"G_ref (eq. 3.1)": (f, g_ref(drive, f)), "3rd-order IIR, bilinear": (f, disc)},
+                                  "feedforward [V/(rad/s^2)]",
+                                  f"G_ref and its IIR fit, {d.f_lo:g}-{d.f_hi:g} Hz ({cfg.bench['drive']})", png,
+                                  band=(d.f_lo, d.f_hi))
+    out = {"drive": cfg.bench["drive"], "band_hz": [d.f_lo, d.f_hi], "num_s": d.num.tolist(), "den_s": d.den.tolist(),
+           "b_z": d.b.tolist(), "a_z": d.a.tolist(), "poles_hz": (np.roots(d.den) / (2 * np.pi)).tolist(),
+           "max_mag_err_db": d.max_mag_err_db, "rms_mag_err_db": d.rms_mag_err_db,
+           "max_phase_err_deg": d.max_phase_err_deg, "plot": str(png)}
+    if args.json:
+        print(json.dumps(out, indent=1, default=str))
+    else:
+        print(f"IIR feedforward fit to G_ref, drive {out['drive']}, {d.f_lo:g}-{d.f_hi:g} Hz:")
+        print(f"  B(s) = {np.array2string(d.num, precision=6)}")
+        print(f"  A(s) = {np.array2string(d.den, precision=6)}")
+        print(f"  b(z^-1) = {np.array2string(d.b, precision=8)}")
+        print(f"  a(z^-1) = {np.array2string(d.a, precision=8)}")
+        print(f"  fit error: max {d.max_mag_err_db:.4f} dB (RMS {d.rms_mag_err_db:.4f} dB), max {d.max_phase_err_deg:.3f} deg")
+        print(f"  plot {png}")
+    return 0
+
+
 def _print_metrics(m: dict) -> None:
     print(f"  status {m['status']}, {m['samples']} samples")
     if m.get("pes_amp_um") is not None:
@@ -220,6 +253,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", help="Bode plot PNG path (default bags/loop/open_loop_<drive>.png)")
     p.set_defaults(func=cmd_loop)
+
+    p = sub.add_parser("iir-design", help="fit the fixed IIR feedforward to G_ref (eq. 3.1) and plot it")
+    config_args(p)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", help="PNG path (default bags/loop/iir_design_<drive>.png)")
+    p.set_defaults(func=cmd_iir_design)
 
     p = sub.add_parser("run", help="one run to a bag, then its PES metrics")
     config_args(p)

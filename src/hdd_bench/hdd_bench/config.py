@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hdd_controllers.schema import DISTURBANCE_OBSERVER, FXLMS_FF, SERVO
+from hdd_controllers.schema import DISTURBANCE_OBSERVER, FXLMS_FF, IIR_FF, SERVO
 from hdd_plant.params import ConfigError, Param, Schema, flatten
 from hdd_plant.schema import ACCEL_PAIR, DRIVE_PLANT
 from hdd_shaker.schema import PROFILES, SHAKER
@@ -37,7 +37,7 @@ BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags"
     Param("drive", "str", "rigid_once", "", "named drive configuration: config/drives/<name>.yaml, or a path"),
 ))
 
-NODE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR, SERVO, FXLMS_FF,
+NODE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR, SERVO, IIR_FF, FXLMS_FF,
                                                          DISTURBANCE_OBSERVER)}
 ALL_SCHEMAS: dict[str, Schema] = {"bench": BENCH, **NODE_SCHEMAS}
 
@@ -51,7 +51,7 @@ CONTROLLER_SETS: dict[str, tuple[str, ...]] = {
     "dobq400": ("servo", "disturbance_observer"),
     "fxlmsdob": ("servo", "fxlms_ff", "disturbance_observer"),
 }
-IMPLEMENTED_CONTROLLERS = {"servo"}
+IMPLEMENTED_CONTROLLERS = {"servo", "iir_ff"}
 SEED_STREAMS = {"shaker": 1, "drive_plant": 2, "accel_pair": 3}
 
 
@@ -180,11 +180,24 @@ def config_hash(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def design_feedforward(params: dict[str, dict]) -> None:
+    """Fit the IIR feedforward to G_ref of the run's drive unless coefficients were given."""
+    ff = params["iir_ff"]
+    if ff["b"] and ff["a"]:
+        return
+    if bool(ff["b"]) != bool(ff["a"]):
+        raise ConfigError("iir_ff: give both b and a, or neither (then the bench designs them)")
+    from hdd_controllers.feedforward import design_iir
+    d = design_iir(params["drive_plant"], ff["sample_time_s"], ff["fit_low_hz"], ff["fit_high_hz"])
+    ff.update(d.to_params())
+
+
 def check_cores(params: dict[str, dict]) -> float | None:
     """Build every core once so a value the schemas cannot judge alone (a hold
     period that is not a whole number of samples, a delay shorter than the hold,
     a band above Nyquist) is refused before any run; returns the profile's own
     duration, if it has one."""
+    from hdd_controllers.feedforward import IirFeedforward
     from hdd_controllers.lead_lag import LeadLagServo
     from hdd_plant.accelerometer import AccelerometerPair
     from hdd_plant.drive import DrivePlant
@@ -194,6 +207,8 @@ def check_cores(params: dict[str, dict]) -> float | None:
         DrivePlant(params["drive_plant"])
         AccelerometerPair(params["accel_pair"])
         LeadLagServo(params["servo"])
+        if params["iir_ff"]["b"]:
+            IirFeedforward(params["iir_ff"])
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     return shaker.natural_duration_s()
@@ -239,8 +254,10 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
     params = merge_layers(all_layers)
     b = params["bench"]
     ts = b["sample_time_s"]
-    for node in ("shaker", "drive_plant", "accel_pair", "servo"):
+    for node in ("shaker", "drive_plant", "accel_pair", "servo", "iir_ff"):
         params[node]["sample_time_s"] = ts
+    if "iir_ff" in CONTROLLER_SETS[controller_set]:
+        design_feedforward(params)
     for node in SEED_STREAMS:
         params[node]["seed"] = node_seed(b["seed"], node)
     natural = check_cores(params)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hdd_controllers.feedforward import IirFeedforward
 from hdd_controllers.lead_lag import LeadLagServo
 from hdd_plant.accelerometer import AccelerometerPair
 from hdd_plant.drive import DrivePlant, sum_commands
@@ -48,26 +49,30 @@ class Cores:
         self.plant = DrivePlant(p["drive_plant"])
         self.accel = AccelerometerPair(p["accel_pair"])
         self.servo = LeadLagServo(p["servo"])
+        self.iir = IirFeedforward(p["iir_ff"]) if "iir_ff" in cfg.controllers else None
 
 
 def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[str, np.ndarray]) -> None:
     """Run ``len(excitation)`` lockstep samples, filling the signal arrays of ``out``."""
-    plant, accel, servo = cores.plant, cores.accel, cores.servo
+    plant, accel, servo, iir = cores.plant, cores.accel, cores.servo, cores.iir
     base = target == "base"
     cols = {k: v for k, v in out.items()}
     pes_adc, pes, track = cols["pes_adc"], cols["pes"], cols["track"]
     base_accel, force = cols["base_accel"], cols["force"]
     acc_a, acc_b, acc_m = cols["accel_a"], cols["accel_b"], cols["base_accel_meas"]
     u_servo, u_cmd, dac_v = cols["u_servo"], cols["u_cmd"], cols["dac_v"]
+    u_iir = cols.get("u_iir")
     for i, e in enumerate(excitation.tolist()):
         y = plant.output()
         a_a, a_b, a_m = accel.step(y.base_accel)
-        us = servo.step(y.pes_adc_m)
-        u = sum_commands({"servo": us})
+        commands = {"servo": servo.step(y.pes_adc_m)}
+        if iir is not None:
+            commands["iir_ff"] = u_iir[i] = iir.step(a_m)
+        u = sum_commands(commands)
         v = plant.update(u, e, 0.0) if base else plant.update(u, 0.0, e)
         pes_adc[i], pes[i], track[i], base_accel[i], force[i] = y.pes_adc_m, y.pes_true_m, y.track_m, y.base_accel, y.force_n
         acc_a[i], acc_b[i], acc_m[i] = a_a, a_b, a_m
-        u_servo[i], u_cmd[i], dac_v[i] = us, u, v
+        u_servo[i], u_cmd[i], dac_v[i] = commands["servo"], u, v
 
 
 def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
@@ -78,7 +83,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
     t0 = time.perf_counter()
     cores = Cores(cfg)
     target = cfg.params["shaker"]["profile.target"]
-    topics = run_topics(target)
+    topics = run_topics(target, cfg.controllers)
     signals = [s for t in topics for s in t.signals]
     n = cfg.samples
     ts_ns = int(round(cfg.ts * 1e9))

@@ -42,15 +42,17 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 
 BASE_NODES = ("shaker", "drive_plant", "accel_pair")
 NODE_MODULES = {"shaker": "hdd_shaker.shaker_node", "drive_plant": "hdd_plant.drive_plant_node",
-                "accel_pair": "hdd_plant.accel_pair_node", "servo": "hdd_controllers.servo_node"}
+                "accel_pair": "hdd_plant.accel_pair_node", "servo": "hdd_controllers.servo_node",
+                "iir_ff": "hdd_controllers.iir_ff_node"}
 NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
                 "drive_plant": ("hdd_plant.drive_plant_node", "DrivePlantNode"),
                 "accel_pair": ("hdd_plant.accel_pair_node", "AccelPairNode"),
-                "servo": ("hdd_controllers.servo_node", "ServoNode")}
+                "servo": ("hdd_controllers.servo_node", "ServoNode"),
+                "iir_ff": ("hdd_controllers.iir_ff_node", "IirFeedforwardNode")}
 # who subscribes to what (besides the bench, which records every sample topic)
 CONSUMERS = {"/shaker/table_accel": ["drive_plant"], "/shaker/input_injection": ["drive_plant"],
              "/drive/pes": ["servo"], "/drive/base_accel": ["accel_pair"], "/drive/actuation": [],
-             "/accel_pair/base_accel": [], **{t: ["drive_plant"] for t in COMMAND_TOPICS.values()}}
+             "/accel_pair/base_accel": ["iir_ff"], **{t: ["drive_plant"] for t in COMMAND_TOPICS.values()}}
 
 
 GOAL_STATE = {Transition.TRANSITION_CONFIGURE: State.PRIMARY_STATE_INACTIVE,
@@ -317,7 +319,7 @@ class GraphRunner:
         self.ensure_nodes(nodes)
         pids = self.procs.pids() if self.procs else {}
         target = cfg.params["shaker"]["profile.target"]
-        topics = run_topics(target)
+        topics = run_topics(target, cfg.controllers)
         n, ts_ns = cfg.samples, int(round(cfg.ts * 1e9))
         config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": self.mode, "samples": n,
                   "window": self.window}

@@ -95,3 +95,23 @@ def frequency_response(curves: dict[str, tuple[list, list]], ylabel: str, title:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     return _finish(fig, path)
+
+
+def frequency_response_with_phase(curves: dict[str, tuple], ylabel: str, title: str, path: Path,
+                                  band: tuple[float, float] | None = None) -> Path:
+    """Magnitude (dB) and phase (deg) of complex responses; ``curves`` maps label -> (f, H)."""
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    for label, (f, h) in curves.items():
+        line, = ax_m.semilogx(f, 20 * np.log10(np.abs(h)), label=label)
+        ax_p.semilogx(f, np.degrees(np.angle(h)), color=line.get_color(), ls=line.get_linestyle())
+    if band:
+        for ax in (ax_m, ax_p):
+            ax.axvspan(*band, color="0.9", zorder=0)
+    ax_m.set_ylabel(f"magnitude [dB re 1 {ylabel.split('[')[-1].rstrip(']')}]")
+    ax_p.set_ylabel("phase [deg]")
+    ax_p.set_xlabel("frequency [Hz]")
+    ax_m.set_title(title)
+    for ax in (ax_m, ax_p):
+        ax.grid(True, which="both", alpha=0.3)
+    ax_m.legend(fontsize=8)
+    return _finish(fig, path)

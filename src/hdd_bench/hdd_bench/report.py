@@ -116,6 +116,27 @@ def write_report(out: Path) -> Path:
                          f"{hold:g} |")
         lines.append("")
 
+    ff_rows = [(rid, m) for rid, m in runs.items() if rid in bags and bags[rid].config["controller_set"] != "fb"]
+    if ff_rows:
+        lines += ["## With feedforward or observer: reduction against feedback only (Chapter 6)", "",
+                  "| run | drive reading | metric | feedback only | with controller | reduction |",
+                  "|---|---|---|---|---|---|"]
+        for rid, m in sorted(ff_rows, key=lambda x: x[0]):
+            tag = rid.split("@", 1)[1] if "@" in rid else None
+            fb = runs.get(f"{m['profile']}_fb" + (f"@{tag}" if tag else ""))
+            if not fb or fb.get("status") != "ok":
+                continue
+            if m.get("pes_amp_um") is not None:
+                metric, a, b = "PES amplitude [um]", fb["pes_amp_um"], m["pes_amp_um"]
+            elif m["profile"].startswith("shock"):
+                metric, a, b = "PES peak [um]", fb["pes_peak_um"], m["pes_peak_um"]
+            else:
+                metric, a, b = "PES RMS [um] per base RMS [G]", fb["pes_rms_um"] / fb["base_accel_rms_g"], \
+                    m["pes_rms_um"] / m["base_accel_rms_g"]
+            drive = bags[rid].config["params"]["drive_plant"]["actuator.reading"]
+            lines.append(f"| {rid} | {drive} | {metric} | {a:.3f} | {b:.3f} | {_pct(m.get('reduction_pct'))} |")
+        lines.append("")
+
     lines += ["## All runs", "", "| run | status | samples | PES amp [um] | RMS [um] | peak [um] | 3-sigma [um] | "
               "base RMS [G] | reduction vs fb |", "|---|---|---|---|---|---|---|---|---|"]
     for rid, m in runs.items():
@@ -127,11 +148,16 @@ def write_report(out: Path) -> Path:
     lines += ["## Figures", ""]
     for drive, rids in drives.items():
         sines = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids
-                 if runs[rid].get("profile") in PAPER_SINE_FB_UM}
+                 if runs[rid].get("profile") in PAPER_SINE_FB_UM and bags[rid].config["controller_set"] == "fb"}
         if sines:
             png = pes_traces(sines, f"PES, feedback only, 1 G sines ({drive})", fig_dir / f"pes_sines_{drive}.png",
                              last_s=0.05)
             lines += [f"![PES sines {drive}]({png.relative_to(out)})", ""]
+        pair = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids if runs[rid].get("profile") == "sine100"}
+        if len(pair) > 1:
+            png = pes_traces(pair, f"PES at 100 Hz, 1 G, with and without each controller ({drive})",
+                             fig_dir / f"pes_sine100_controllers_{drive}.png", last_s=0.05)
+            lines += [f"![PES sine100 controllers {drive}]({png.relative_to(out)})", ""]
         rnd = {rid: bags[rid] for rid in rids if runs[rid].get("profile") == "random"}
         if rnd:
             png = pes_psd({rid: (b.signal("pes"), b.ts) for rid, b in rnd.items()},

@@ -72,7 +72,11 @@ class SampleNode(LifecycleNode):
         super().__init__(node_name, **kwargs)
         for p in self.schema.params:
             desc = ParameterDescriptor(description=f"{p.description} [{p.unit}]; allowed: {p.allowed()}")
-            self.declare_parameter(p.name, _ros_value(p, p.default), desc)
+            if p.type == "float_list" and not p.default:
+                # an empty list would be typed as a byte array; declare the type instead
+                self.declare_parameter(p.name, Parameter.Type.DOUBLE_ARRAY, desc)
+            else:
+                self.declare_parameter(p.name, _ros_value(p, p.default), desc)
         for name, (default, text) in RUN_PARAMS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=text))
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -92,7 +96,13 @@ class SampleNode(LifecycleNode):
         return SetParametersResult(successful=True)
 
     def schema_values(self) -> dict:
-        values = {p.name: self.get_parameter(p.name).value for p in self.schema.params}
+        from rclpy.exceptions import ParameterUninitializedException
+        values = {}
+        for p in self.schema.params:
+            try:
+                values[p.name] = self.get_parameter(p.name).value
+            except ParameterUninitializedException:
+                values[p.name] = p.default
         return self.schema.validate(values, self.get_name())
 
     def run_value(self, name: str):

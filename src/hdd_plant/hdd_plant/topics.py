@@ -62,21 +62,25 @@ TOPICS: tuple[Topic, ...] = (
     Topic("/servo/command", "geometry_msgs/msg/Vector3Stamped", "drive",
           {"u_servo": ("vector.x", "V")},
           "servo", "drive_plant", "lead-lag servo output, a DAC command"),
+    Topic("/iir_ff/command", "geometry_msgs/msg/Vector3Stamped", "drive",
+          {"u_iir": ("vector.x", "V")},
+          "iir_ff", "drive_plant", "fixed IIR acceleration feedforward output, a DAC command", "controller sets with iir_ff"),
 )
 
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 # the command topic each controller publishes and the plant sums
-COMMAND_TOPICS = {"servo": "/servo/command"}
+COMMAND_TOPICS = {"servo": "/servo/command", "iir_ff": "/iir_ff/command"}
 SIGNAL_TOPIC = {s: t for t in TOPICS for s in t.signals}
 
 CONFIG_TOPIC = "/bench/run_config"   # std_msgs/String, JSON, one message at t = 0
 STATUS_TOPIC = "/bench/run_status"   # std_msgs/String, JSON, one message at the end
 
 
-def run_topics(target: str) -> list[Topic]:
-    """The sample topics a run records, given the shaker's target."""
-    skip = "/shaker/input_injection" if target == "base" else "/shaker/table_accel"
-    return [t for t in TOPICS if t.name != skip]
+def run_topics(target: str, controllers=("servo",)) -> list[Topic]:
+    """The sample topics a run records, given the shaker's target and the active controllers."""
+    skip = {"/shaker/input_injection" if target == "base" else "/shaker/table_accel"}
+    skip |= {topic for c, topic in COMMAND_TOPICS.items() if c not in controllers}
+    return [t for t in TOPICS if t.name not in skip]
 
 
 def markdown_table() -> str:
