@@ -63,3 +63,17 @@ def test_stepped_input_injection_records_its_topic(tmp_path):
     bag = read_run_bag(tmp_path / "i")
     assert "/shaker/input_injection" in bag.stamps_ns and "/shaker/table_accel" not in bag.stamps_ns
     assert np.max(np.abs(bag.signal("injection_v"))) == pytest.approx(0.05, rel=1e-3)
+
+
+def test_dac_saturation_is_counted_from_the_recorded_commands(tmp_path):
+    from hdd_bench.analysis import analyze_run
+    calm = build_run("shock", "fb", bench={"duration_s": 0.08})
+    hard = build_run("shock", "fb", bench={"duration_s": 0.08},
+                     layers=[("test", {"shaker": {"profile.peak_g": 20.0}})])   # the non-operating level
+    run_direct(calm, tmp_path / "calm")
+    run_direct(hard, tmp_path / "hard")
+    calm_bag, hard_bag = read_run_bag(tmp_path / "calm"), read_run_bag(tmp_path / "hard")
+    assert analyze_run(calm_bag)["dac_saturations"] == 0
+    n = analyze_run(hard_bag)["dac_saturations"]
+    assert n > 0
+    assert n == np.count_nonzero(np.abs(hard_bag.signal("u_cmd") - hard_bag.signal("dac_v")) > 5 / 1024)

@@ -13,6 +13,7 @@ import math
 import numpy as np
 from scipy import signal as sps
 
+from hdd_plant.electronics import Converter
 from hdd_shaker.profiles import G0, stepped_schedule
 
 from .bag import RunBag
@@ -76,8 +77,8 @@ def stepped_response(bag: RunBag, source: str, scale: float) -> tuple[list[float
 def dac_saturations(bag: RunBag) -> int:
     """Samples whose controller command lay beyond the DAC's range (half an LSB of slack)."""
     p = bag.config["params"]["drive_plant"]
-    lsb = p["dac.span_v"] / 2 ** p["dac.bits"]
-    lo, hi = -2 ** (p["dac.bits"] - 1) * lsb, (2 ** (p["dac.bits"] - 1) - 1) * lsb
+    dac = Converter(p["dac.bits"], p["dac.span_v"])
+    lsb, (lo, hi) = dac.lsb_v, dac.limits_v
     u = bag.signal("u_cmd")
     return int(np.count_nonzero((u < lo - lsb / 2) | (u > hi + lsb / 2)))
 
