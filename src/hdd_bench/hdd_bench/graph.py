@@ -176,7 +176,7 @@ class BenchNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("bench", **kwargs)
-        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.clock_pub = None
         self._service_clients = {}
         self._subs = []
 
@@ -228,6 +228,9 @@ class BenchNode(Node):
             self.transition(node, Transition.TRANSITION_CLEANUP, timeout)
 
     def record(self, recorder: Recorder, window: int) -> None:
+        # a fresh /clock publisher per run: its transient-local history must not hand a node
+        # the last clock of the previous run
+        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         qos = sample_qos(window)
         for t in recorder.topics:
             self._subs.append(self.create_subscription(message_class(t), t.name,
@@ -237,6 +240,9 @@ class BenchNode(Node):
         for s in self._subs:
             self.destroy_subscription(s)
         self._subs = []
+        if self.clock_pub is not None:
+            self.destroy_publisher(self.clock_pub)
+            self.clock_pub = None
 
 
 class GraphRunner:
@@ -332,11 +338,12 @@ class GraphRunner:
             for name in nodes:
                 self.bench.to_unconfigured(name, timeout=30.0)
                 self.bench.set_parameters(name, {**cfg.params[name], **run_params})
+            self.bench.record(rec, self.window)
             for name in nodes:
                 self.bench.transition(name, Transition.TRANSITION_CONFIGURE)
-            for name in nodes:
+            # consumers first, so nothing a node sends on activation finds its reader still inactive
+            for name in reversed(nodes):
                 self.bench.transition(name, Transition.TRANSITION_ACTIVATE)
-            self.bench.record(rec, self.window)
             self._wait_matched(topics, nodes)
             self.bench.publish_clock(0, ts_ns)
             last, last_t = -1, time.monotonic()
@@ -378,6 +385,17 @@ class GraphRunner:
         return RunResult(cfg.run_id, bag_path, rec.flushed, status, time.perf_counter() - t0)
 
     def __exit__(self, *exc):
+        # a second Ctrl-C must not cut the teardown short (that is what leaves orphans)
+        main = threading.current_thread() is threading.main_thread()
+        old = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
+        try:
+            self._teardown()
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+        return False
+
+    def _teardown(self) -> None:
         if self.procs is not None:
             self.procs.stop_all()
         self.spinning = False
