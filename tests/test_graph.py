@@ -135,7 +135,12 @@ def test_interrupt_finalizes_the_bag_and_leaves_no_node_process(tmp_path):
             break
         time.sleep(0.2)
     p.send_signal(signal.SIGINT)
-    p.communicate(timeout=60)
+    try:
+        p.communicate(timeout=60)
+    finally:   # never leave a run behind, whatever the outcome
+        for c in children + [me]:
+            if c.is_running():
+                c.kill()
     assert len(children) >= 4
     gone, alive = psutil.wait_procs(children, timeout=10)
     assert not alive, [c.cmdline() for c in alive]

@@ -312,6 +312,9 @@ def _sigterm(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     import signal
     signal.signal(signal.SIGTERM, _sigterm)
+    # a shell without job control starts background commands with SIGINT ignored, and Python
+    # keeps it so; `kill -INT` must still stop a run cleanly
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

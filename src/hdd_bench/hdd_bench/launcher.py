@@ -34,6 +34,9 @@ def main(argv=None) -> int:
     from .bag import BagError
     from .domain import DomainError
     signal.signal(signal.SIGTERM, _sigterm)
+    # a shell without job control starts background commands with SIGINT ignored, and Python
+    # keeps it so; `kill -INT` must still stop a run cleanly
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     ap = argparse.ArgumentParser(prog="hdd-launch", description=__doc__.split("\n\n")[0])
     ap.add_argument("--mode", choices=("processes", "single", "direct"), default="processes")
     ap.add_argument("--nodes", default="shaker,drive_plant,accel_pair,servo",
