@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_plant.ros_node import CLOCK_QOS, index, localhost_env, make_executor, sample_qos, stamp
-from hdd_plant.topics import COMMAND_TOPICS, TOPIC_BY_NAME, get_signals, message_class, run_topics
+from hdd_plant.topics import COMMAND_TOPICS, get_signals, message_class, run_topics
 
 from .bag import RunBagWriter
 from .config import RunConfig
