@@ -210,6 +210,12 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
     return results
 
 
+def fb_run_id(run_id: str, profile: str) -> str:
+    """The feedback-only run a run is compared with: same profile, same tag."""
+    tag = run_id.split("@", 1)[1] if "@" in run_id else None
+    return f"{profile}_fb" + (f"@{tag}" if tag else "")
+
+
 def summarize(out: Path, header: dict) -> dict:
     """summary.json of the bags under ``out`` (read back from disk, not from memory)."""
     from .loop import OpenLoop
@@ -231,8 +237,7 @@ def summarize(out: Path, header: dict) -> dict:
         if "profile" not in m:
             continue
         cset = bags[rid].config["controller_set"]
-        tag = rid.split("@", 1)[1] if "@" in rid else None
-        fb_id = f"{m['profile']}_fb" + (f"@{tag}" if tag else "")
+        fb_id = fb_run_id(rid, m["profile"])
         m["reduction_pct"] = None
         if cset != "fb" and fb_id in runs and "profile" in runs[fb_id]:
             m["reduction_pct"] = reduction_pct(m, runs[fb_id])

@@ -305,16 +305,9 @@ def _graph_errors():
     return errs
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt   # same clean stop as Ctrl-C: bags finalized, node processes ended
-
-
 def main(argv: list[str] | None = None) -> int:
-    import signal
-    signal.signal(signal.SIGTERM, _sigterm)
-    # a shell without job control starts background commands with SIGINT ignored, and Python
-    # keeps it so; `kill -INT` must still stop a run cleanly
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    from .domain import install_stop_signals
+    install_stop_signals()
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -68,3 +68,17 @@ def release_domain(domain: int) -> None:
     fd = _held.pop(domain, None)
     if fd is not None:
         os.close(fd)
+
+
+def install_stop_signals() -> None:
+    """SIGTERM and SIGINT both stop a bench the way Ctrl-C does (bags finalized, nodes ended).
+
+    SIGINT is set explicitly: a shell without job control starts background commands with
+    it ignored, and Python keeps that, so ``kill -INT`` would otherwise do nothing.
+    """
+    import signal
+
+    def _stop(signum, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -24,19 +23,12 @@ from pathlib import Path
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(argv=None) -> int:
     from hdd_plant.params import ConfigError
 
     from .bag import BagError
-    from .domain import DomainError
-    signal.signal(signal.SIGTERM, _sigterm)
-    # a shell without job control starts background commands with SIGINT ignored, and Python
-    # keeps it so; `kill -INT` must still stop a run cleanly
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    from .domain import DomainError, install_stop_signals
+    install_stop_signals()
     ap = argparse.ArgumentParser(prog="hdd-launch", description=__doc__.split("\n\n")[0])
     ap.add_argument("--mode", choices=("processes", "single", "direct"), default="processes")
     ap.add_argument("--nodes", default="shaker,drive_plant,accel_pair,servo",

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from .bag import read_run_bag
+from .campaign import fb_run_id
 from .config import build_run
 from .loop import PAPER, OpenLoop
 from .plots import bode_open_loop, frequency_response, pes_psd, pes_traces
@@ -122,8 +123,7 @@ def write_report(out: Path) -> Path:
                   "| run | drive reading | metric | feedback only | with controller | reduction |",
                   "|---|---|---|---|---|---|"]
         for rid, m in sorted(ff_rows, key=lambda x: x[0]):
-            tag = rid.split("@", 1)[1] if "@" in rid else None
-            fb = runs.get(f"{m['profile']}_fb" + (f"@{tag}" if tag else ""))
+            fb = runs.get(fb_run_id(rid, m["profile"]))
             if not fb or fb.get("status") != "ok":
                 continue
             if m.get("pes_amp_um") is not None:
