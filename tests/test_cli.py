@@ -41,8 +41,12 @@ def test_bad_input_is_refused_before_anything_runs(tmp_path):
     assert r.returncode == 2
     assert "adc.bits = 40" in r.stderr and "allowed" in r.stderr and "Traceback" not in r.stderr
     assert not list(tmp_path.iterdir())
-    r = bench("run", "--profile", "sine100", "--controllers", "dob", "--out", str(tmp_path))
-    assert r.returncode == 2 and "disturbance_observer" in r.stderr
+    r = bench("run", "--profile", "sine100", "--controllers", "dobb", "--out", str(tmp_path))
+    assert r.returncode == 2 and "dobq400" in r.stderr and "Traceback" not in r.stderr
+    # a frozen FxLMS run without trained weights says how to get them
+    r = bench("run", "--profile", "sine100", "--controllers", "fxlms", "--out", str(tmp_path))
+    assert r.returncode == 2 and "weights_from" in r.stderr and "fxlmsad" in r.stderr
+    assert not list(tmp_path.iterdir())
 
 
 def test_analyze_refuses_garbage_plainly(tmp_path):

@@ -71,3 +71,81 @@ def test_frozen_weights_do_not_move():
     w0 = np.linspace(-0.1, 0.1, TAPS)
     lms = FxLms(TAPS, 1e-2, G_OUT, weights=w0, adapt=False)
     np.testing.assert_array_equal(run(lms, x, d), w0)
+
+
+# --- the feedforward as the bench runs it --------------------------------------------------
+
+def test_multirate_filter_holds_its_command_between_updates():
+    from hdd_controllers.fxlms import FxlmsFeedforward
+    p = {"sample_time_s": 50e-6, "update_period_s": 150e-6, "taps": 3, "mode": "frozen", "mu": 0.0,
+         "weights": [1.0, 0.5, 0.25], "g_out_hat.impulse": [0.0, 1.0], "weight_limit": 10.0,
+         "snapshot_period_s": 0.01}
+    ff = FxlmsFeedforward(p)
+    x = np.arange(1.0, 10.0)
+    out = [ff.step(v, 0.0) for v in x]
+    # new outputs at samples 0, 3, 6 from x = 1, 4, 7; held in between
+    expect_new = [1.0, 4.0 + 0.5 * 1.0, 7.0 + 0.5 * 4.0 + 0.25 * 1.0]
+    np.testing.assert_allclose(out, np.repeat(expect_new, 3))
+
+
+def test_g_out_hat_is_the_closed_loop_at_the_update_period():
+    """The bench's impulse response against P / (1 + L) from the loop model, held over two base
+    periods and sampled every second one (the aliasing sum of a decimated system)."""
+    from hdd_bench.config import build_run
+    from hdd_bench.loop import OpenLoop
+    cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.3})
+    h = np.array(cfg.params["fxlms_ff"]["g_out_hat.impulse"])
+    ts, n = cfg.ts, 2
+    ol = OpenLoop({**cfg.params["drive_plant"], "adc.quantize": False, "dac.quantize": False}, cfg.params["servo"])
+
+    def held(f):
+        g = ol.plant_response(f) / (1 + ol.response(f))
+        return g * sum(np.exp(-2j * np.pi * f * i * ts) for i in range(n))
+    for f in (40.0, 100.0, 400.0, 1500.0):
+        fa = np.array([f, f + 1 / (n * ts)])
+        expect = np.mean(held(fa))
+        got = np.sum(h * np.exp(-2j * np.pi * f * n * ts * np.arange(h.size)))
+        assert abs(got - expect) < 1e-3 * abs(expect), f
+
+
+def test_step_size_is_the_fraction_of_the_bound_and_recorded():
+    from hdd_bench.config import build_run
+    cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.3})
+    p = cfg.params["fxlms_ff"]
+    assert p["step_bound"] > 0 and p["mu"] == pytest.approx(p["step_fraction"] * p["step_bound"], rel=1e-12)
+    assert cfg.to_json()["params"]["fxlms_ff"]["mu"] == p["mu"]
+
+
+def test_divergence_stops_the_run_with_a_readable_bag(tmp_path):
+    from hdd_bench.bag import read_run_bag
+    from hdd_bench.config import build_run
+    from hdd_bench.direct import run_direct
+    cfg = build_run("sine200", "fxlmsad", bench={"duration_s": 1.0, "settle_s": 0.01},
+                    layers=[("test", {"fxlms_ff": {"step_fraction": 1.0}})])
+    res = run_direct(cfg, tmp_path / "bag")
+    assert res.status.startswith("failed: diverged") and 0 < res.samples < cfg.samples
+    bag = read_run_bag(tmp_path / "bag")
+    assert bag.status["status"] == res.status and bag.signal("pes").size == res.samples
+
+
+def test_frozen_run_needs_weights_and_names_the_fix():
+    from hdd_bench.config import build_run
+    from hdd_plant.params import ConfigError
+    with pytest.raises(ConfigError, match="weights_from"):
+        build_run("sine100", "fxlms")
+
+
+def test_frozen_run_loads_and_keeps_the_trained_weights(tmp_path):
+    from hdd_bench.bag import final_weights, read_run_bag
+    from hdd_bench.config import build_run
+    from hdd_bench.direct import run_direct
+    train = build_run("sine100", "fxlmsad", bench={"duration_s": 0.4, "settle_s": 0.01})
+    assert run_direct(train, tmp_path / "train").status == "ok"
+    w = final_weights(tmp_path / "train")
+    assert np.any(w != 0)
+    frozen = build_run("sine100", "fxlms", bench={"duration_s": 0.3, "settle_s": 0.01},
+                       layers=[("test", {"fxlms_ff": {"weights_from": str(tmp_path / "train")}})])
+    assert run_direct(frozen, tmp_path / "frozen").status == "ok"
+    bag = read_run_bag(tmp_path / "frozen")
+    np.testing.assert_array_equal(bag.weights[0], w)
+    np.testing.assert_array_equal(bag.weights[-1], w)

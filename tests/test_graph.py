@@ -26,6 +26,16 @@ runs:
     params: {shaker: {profile.points: 2, profile.f_start_hz: 200.0, profile.f_stop_hz: 400.0,
                       profile.dwell_s: 0.02}}
     bench: {settle_s: 0.005}
+  # the adaptive and observer nodes, and a frozen run that loads the weights a training run saved
+  - profiles: [sine100]
+    controllers: [fxlmsad, dob]
+    bench: {duration_s: 0.06, settle_s: 0.01, seed: 4}
+  - profiles: [train]
+    controllers: [fxlmsad]
+    bench: {duration_s: 0.06, settle_s: 0.01, seed: 4}
+  - profiles: [sine100]
+    controllers: [fxlmsdob]
+    bench: {duration_s: 0.06, settle_s: 0.01, seed: 4}
 """
 
 
@@ -55,7 +65,8 @@ def test_every_mode_records_the_same_samples(three_modes):
     for mode, (r, out) in three_modes.items():
         assert r.returncode == 0, f"{mode}: {r.stderr[-2000:]}"
     direct = three_modes["direct"][1]
-    for run in ("sine100_fb", "sine100_iir", "random_fb", "random_iir", "inputfr_fb"):
+    for run in ("sine100_fb", "sine100_iir", "random_fb", "random_iir", "inputfr_fb", "sine100_fxlmsad",
+                "sine100_dob", "train_fxlmsad", "sine100_fxlmsdob"):
         ref = read_run_bag(direct / run)
         for mode in ("single", "processes"):
             bag = read_run_bag(three_modes[mode][1] / run)
@@ -64,6 +75,13 @@ def test_every_mode_records_the_same_samples(three_modes):
             assert set(bag.signals) == set(ref.signals)
             for sig, values in ref.signals.items():
                 np.testing.assert_array_equal(bag.signals[sig], values, err_msg=f"{mode} {run} {sig}")
+            np.testing.assert_array_equal(bag.weights, ref.weights, err_msg=f"{mode} {run} weights")
+            np.testing.assert_array_equal(bag.weights_stamps_ns, ref.weights_stamps_ns)
+    # the frozen run started from the training run's last weights and kept them
+    train, frozen = read_run_bag(direct / "train_fxlmsad"), read_run_bag(direct / "sine100_fxlmsdob")
+    assert np.any(train.weights[-1] != 0)
+    np.testing.assert_array_equal(frozen.weights[0], train.weights[-1])
+    np.testing.assert_array_equal(frozen.weights[-1], train.weights[-1])
 
 
 def test_no_sample_is_lost_in_the_graph(three_modes):
@@ -92,7 +110,8 @@ def test_controller_sets_swap_between_runs(three_modes):
 
 def test_campaign_shows_progress(three_modes):
     r, _ = three_modes["processes"]
-    assert "[1/5] sine100_fb" in r.stderr and "real time" in r.stderr and "ETA" in r.stderr
+    assert "[1/9] train_fxlmsad" in r.stderr and "[2/9] sine100_fb" in r.stderr   # training first
+    assert "real time" in r.stderr and "ETA" in r.stderr
 
 
 def test_two_benches_side_by_side_stay_apart(tmp_path):

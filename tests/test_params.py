@@ -78,9 +78,15 @@ def test_values_only_the_cores_can_judge_are_refused_before_a_run():
         build_run("sine40", "fb", layers=[("cli", {"drive_plant": {"loop.delay_s": 10e-6}})])
 
 
-def test_controller_sets_not_yet_built_are_refused_plainly():
-    with pytest.raises(ConfigError, match="'dob' needs disturbance_observer"):
-        build_run("sine40", "dob")
+def test_every_controller_set_of_experiments_md_builds():
+    from hdd_bench.config import CONTROLLER_SETS
+    for cset in CONTROLLER_SETS:
+        layers = [("t", {"fxlms_ff": {"weights": [0.0] * 40}})] if cset in ("fxlms", "fxlmsdob") else []
+        cfg = build_run("sine40", cset, layers=layers, bench={"duration_s": 0.3})
+        assert set(cfg.controllers) == set(CONTROLLER_SETS[cset])
+    assert build_run("sine40", "dobq400").params["disturbance_observer"]["q_cutoff_hz"] == 400.0
+    with pytest.raises(ConfigError, match="controller set 'dobb' unknown"):
+        build_run("sine40", "dobb")
 
 
 def test_unknown_profile_and_drive():

@@ -11,3 +11,5 @@ bench:
     settle_s: 0.2
     # named drive configuration: config/drives/<name>.yaml, or a path; allowed: a string
     drive: rigid_once
+    # a |PES| beyond this stops the run as diverged (a track is 12.7 um at 2000 tpi; fb shock peaks ~10 um); allowed: a number > 0 [m]
+    pes_limit_m: 0.0001

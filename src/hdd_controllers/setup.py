@@ -21,6 +21,8 @@ setup(
         "console_scripts": [
             "servo_node = hdd_controllers.servo_node:main",
             "iir_ff_node = hdd_controllers.iir_ff_node:main",
+            "fxlms_ff_node = hdd_controllers.fxlms_ff_node:main",
+            "disturbance_observer_node = hdd_controllers.disturbance_observer_node:main",
         ],
     },
 )

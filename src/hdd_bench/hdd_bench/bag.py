@@ -18,7 +18,7 @@ from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
 from hdd_plant.cdr import CdrLayoutError
-from hdd_plant.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, Topic
+from hdd_plant.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, WEIGHTS_TOPIC, WEIGHTS_TYPE, Topic
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 STRING = "std_msgs/msg/String"
@@ -34,10 +34,21 @@ def _string_msg(text: str) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, STRING))
 
 
+def weights_msg(stamp_ns: int, weights) -> bytes:
+    """CDR of the weights message (sensor_msgs/JointState, names w0..wL, positions the weights)."""
+    T = TYPESTORE.types
+    w = np.asarray(weights, dtype=np.float64)
+    stamp = T["builtin_interfaces/msg/Time"](sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
+    msg = T[WEIGHTS_TYPE](header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="fxlms_ff"),
+                          name=[f"w{i}" for i in range(w.size)], position=w,
+                          velocity=np.zeros(0), effort=np.zeros(0))
+    return bytes(TYPESTORE.serialize_cdr(msg, WEIGHTS_TYPE))
+
+
 class RunBagWriter:
     """Write one run: ``write_samples`` per block, then ``close(status)``."""
 
-    def __init__(self, path: Path, topics: list[Topic], config: dict):
+    def __init__(self, path: Path, topics: list[Topic], config: dict, weights: bool = False):
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path} exists already; choose another --out or remove it")
@@ -48,6 +59,8 @@ class RunBagWriter:
         self._conn = {t.name: self._writer.add_connection(t.name, t.msgtype, typestore=TYPESTORE) for t in topics}
         self._conn[CONFIG_TOPIC] = self._writer.add_connection(CONFIG_TOPIC, STRING, typestore=TYPESTORE)
         self._conn[STATUS_TOPIC] = self._writer.add_connection(STATUS_TOPIC, STRING, typestore=TYPESTORE)
+        if weights:
+            self._conn[WEIGHTS_TOPIC] = self._writer.add_connection(WEIGHTS_TOPIC, WEIGHTS_TYPE, typestore=TYPESTORE)
         text = json.dumps({"format": BAG_FORMAT, **config}, sort_keys=True)
         self._writer.set_custom_data("hdd_bench.config", text)
         self._writer.write(self._conn[CONFIG_TOPIC], 0, _string_msg(text))
@@ -73,6 +86,12 @@ class RunBagWriter:
         if stamps_ns.size:
             self.last_stamp_ns = int(stamps_ns[-1])
 
+    def write_weights(self, stamp_ns: int, data: bytes | np.ndarray) -> None:
+        """One weights snapshot: the CDR a node sent, or the weights themselves."""
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            data = weights_msg(stamp_ns, data)
+        self._writer.write(self._conn[WEIGHTS_TOPIC], int(stamp_ns), bytes(data))
+
     def close(self, status: dict) -> None:
         """Write the status message and finalize the bag (idempotent)."""
         if self.closed:
@@ -93,6 +112,8 @@ class RunBag:
     status: dict
     stamps_ns: dict[str, np.ndarray] = field(default_factory=dict)   # per topic
     signals: dict[str, np.ndarray] = field(default_factory=dict)
+    weights_stamps_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))   # snapshot x tap [V/(rad/s^2)]
 
     @property
     def ts(self) -> float:
@@ -154,7 +175,29 @@ def read_run_bag(path: Path | str) -> RunBag:
         for i, sig in enumerate(topic.signals):
             fld = topic.signals[sig][0]
             bag.signals[sig] = values[:, topic.layout.fields.index(fld)]
-    missing = [t for t in config.get("topics", []) if t not in bag.stamps_ns]
+    if raw.get(WEIGHTS_TOPIC):
+        try:
+            msgs = [TYPESTORE.deserialize_cdr(d, WEIGHTS_TYPE) for d in raw[WEIGHTS_TOPIC]]
+            bag.weights = np.array([m.position for m in msgs], dtype=float)
+        except Exception as exc:
+            raise BagError(f"{path}: topic {WEIGHTS_TOPIC}: not {WEIGHTS_TYPE} weights ({exc})") from None
+        order = np.argsort(np.asarray(stamps[WEIGHTS_TOPIC]), kind="stable")
+        bag.weights_stamps_ns = np.asarray(stamps[WEIGHTS_TOPIC], dtype=np.int64)[order]
+        bag.weights = bag.weights[order]
+    missing = [t for t in config.get("topics", []) if t not in bag.stamps_ns and t != WEIGHTS_TOPIC]
     if missing:
         raise BagError(f"{path}: topics {missing} listed in the configuration are missing from the bag")
     return bag
+
+
+def final_weights(path: Path | str) -> np.ndarray:
+    """The FxLMS weights at the end of a finished, ok run (what a frozen run loads)."""
+    bag = read_run_bag(path)
+    if bag.status.get("status") != "ok":
+        raise BagError(f"{path}: run ended '{bag.status.get('status')}'; its weights are not a trained result")
+    if bag.weights.size == 0:
+        raise BagError(f"{path}: no {WEIGHTS_TOPIC} in this bag (its controller set has no fxlms_ff)")
+    last = int(bag.status.get("samples", 0)) - 1
+    if int(bag.weights_stamps_ns[-1]) != last * int(round(bag.ts * 1e9)):
+        raise BagError(f"{path}: the last weights snapshot is not at the run's last sample")
+    return bag.weights[-1].copy()

@@ -17,6 +17,10 @@
 
 Run ids are ``<profile>_<controller set>`` (EXPERIMENTS.md), with ``@<tag>``
 when a run entry carries a tag.
+
+Frozen FxLMS runs (``fxlms``, ``fxlmsdob``) start from the final weights of the campaign's
+``train_fxlmsad`` run with the same tag unless ``fxlms_ff.weights_from`` names another run or
+a bag; runs are reordered so that every training run comes before the runs that load it.
 """
 from __future__ import annotations
 
@@ -30,7 +34,7 @@ from hdd_plant.params import ConfigError
 from . import __version__
 from .analysis import analyze_run, reduction_pct
 from .bag import BagError, read_run_bag
-from .config import build_run, config_hash, load_yaml
+from .config import build_run, check_cores, config_hash, load_weights_from_bag, load_yaml
 from .direct import run_direct
 
 TOP_KEYS = {"campaign", "description", "defaults", "runs"}
@@ -89,13 +93,62 @@ def load_campaign(path: Path) -> tuple[dict, list]:
                 if rid in seen:
                     raise ConfigError(f"{where}: run {rid} appears twice; give one of them a tag")
                 seen.add(rid)
+                run_layers = layers
+                if cset in FROZEN_SETS:
+                    train = "train_fxlmsad" + (f"@{tag}" if tag else "")
+                    run_layers = [("campaign: frozen runs load the training run", {"fxlms_ff": {"weights_from": train}})
+                                  ] + layers
                 try:
-                    runs.append(build_run(profile, cset, drive=drive, layers=layers, bench=bench, run_id=rid))
+                    runs.append(build_run(profile, cset, drive=drive, layers=run_layers, bench=bench, run_id=rid,
+                                          weights_loader=_defer_run_ids))
                 except ConfigError as exc:
                     raise ConfigError(f"{where} ({rid}): {exc}") from None
+    runs = order_by_weights(runs, path)
     header = {"campaign": data.get("campaign", path.stem), "description": data.get("description", ""),
               "config_hash": config_hash([r.to_json() for r in runs]), "version": __version__}
     return header, runs
+
+
+FROZEN_SETS = ("fxlms", "fxlmsdob")
+
+
+def _weights_ref(cfg) -> str:
+    return cfg.params["fxlms_ff"]["weights_from"] if "fxlms_ff" in cfg.controllers else ""
+
+
+def _defer_run_ids(ref: str):
+    """At validation, a run id is resolved later (its bag does not exist yet); a bag path now."""
+    return load_weights_from_bag(ref) if "/" in ref else None
+
+
+def order_by_weights(runs: list, path: Path) -> list:
+    """Every run whose weights another run loads goes first (stable otherwise)."""
+    ids = {r.run_id for r in runs}
+    needed = set()
+    for r in runs:
+        ref = _weights_ref(r)
+        if ref and "/" not in ref:
+            if ref not in ids:
+                raise ConfigError(f"{path}: run {r.run_id} loads its FxLMS weights from run {ref!r}, which this "
+                                  f"campaign does not have; add 'profiles: [train], controllers: [fxlmsad]' with "
+                                  f"the same tag, or set fxlms_ff.weights_from to a bag directory")
+            if _weights_ref(next(x for x in runs if x.run_id == ref)):
+                raise ConfigError(f"{path}: run {ref} (the weights of {r.run_id}) itself loads weights; "
+                                  f"train from zero weights (controllers: fxlmsad)")
+            needed.add(ref)
+    return [r for r in runs if r.run_id in needed] + [r for r in runs if r.run_id not in needed]
+
+
+def resolve_weights(cfg, out: Path) -> None:
+    """Load the final weights of the campaign run a frozen run names (just before it runs)."""
+    ref = _weights_ref(cfg)
+    if not ref or "/" in ref or cfg.params["fxlms_ff"]["weights"]:
+        return
+    w = load_weights_from_bag(str(out / ref))
+    if len(w) != cfg.params["fxlms_ff"]["taps"]:
+        raise ConfigError(f"{cfg.run_id}: {len(w)} weights from {ref}, but taps = {cfg.params['fxlms_ff']['taps']}")
+    cfg.params["fxlms_ff"]["weights"] = [float(v) for v in w]
+    check_cores(cfg.params)
 
 
 class Progress:
@@ -200,6 +253,13 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
         def cb(done, n, wall, i=i, cfg=cfg):
             if not quiet:
                 progress(i, cfg.run_id, done * cfg.ts, sim_total, wall)
+        try:
+            resolve_weights(cfg, out)
+        except ConfigError as exc:
+            # the training run failed or is missing: this run cannot start; say so and go on
+            print(f"  {cfg.run_id}: not run: {exc}", file=sys.stderr)
+            progress.done_sim += sim_total
+            continue
         res = runner(cfg, out / cfg.run_id, progress=cb)
         if not quiet:
             progress(i, cfg.run_id, res.samples * cfg.ts, sim_total, res.wall_s, final=True)

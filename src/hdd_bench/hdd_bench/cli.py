@@ -1,6 +1,7 @@
 """``hdd-bench``: the bench's command line.
 
-Subcommands: ``loop`` (open loop and margins), ``run`` (one run to a bag),
+Subcommands: ``loop`` (open loop and margins), ``iir-design`` and ``dob-design`` (the
+controllers the bench designs, with their plots), ``run`` (one run to a bag),
 ``campaign`` (a YAML list of runs, summary.json and a report), ``analyze``
 (metrics of bags), ``report`` (rewrite a campaign's report), ``params``
 (default parameter files and README tables from the schemas).
@@ -102,6 +103,72 @@ def cmd_iir_design(args) -> int:
     return 0
 
 
+def cmd_dob_design(args) -> int:
+    import numpy as np
+    from .config import build_run
+    from .design import linear_loop_decays, observer_design
+    from .loop import ObserverOpenLoop, OpenLoop
+    from .plots import bode_open_loop, frequency_response_with_phase
+    cfg = build_run("sine100", args.set_name, drive=args.drive, layers=_layers(args))
+    obs = cfg.params["disturbance_observer"]
+    d = observer_design(cfg.params)
+    name = Path(cfg.bench["drive"]).stem
+    ts = obs["sample_time_s"]
+    f = np.geomspace(5.0, 0.49 / ts, 600)
+    inv_png = Path(args.plot_dir) / f"dob_inverse_{name}.png"
+    frequency_response_with_phase({"exact inverse 1/G_pn": (f, 1.0 / d.nominal_response(f)),
+                                   f"ZPET-like inverse z^d (z^-d G_pn^-1), d = {d.d}": (f, d.inverse_response(f))},
+                                  "inverse [V/m]", f"Inverse of the nominal plant (paper Fig. 5.6), {name}", inv_png)
+    plain = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"])
+    with_obs = ObserverOpenLoop(cfg.params["drive_plant"], cfg.params["servo"], obs)
+    reports = {}
+    for label, ol in (("feedback only", plain), (f"with observer, Q {obs['q_cutoff_hz']:g} Hz", with_obs)):
+        m = ol.margins()
+        reports[label] = (ol, {"crossover_hz": m.crossover_hz, "gain_margin_db": m.gain_margin_db,
+                               "phase_margin_deg": m.phase_margin_deg, "all_crossovers_hz": m.all_crossovers_hz})
+    loop_png = Path(args.plot_dir) / f"dob_open_loop_{name}_q{obs['q_cutoff_hz']:g}.png"
+    bode_open_loop(reports, loop_png, title=f"Open loop with and without the observer (paper Fig. 5.11), {name}")
+    stable, ratio = linear_loop_decays(cfg.params, cfg.controllers)
+    out = {"drive": cfg.bench["drive"], **d.summary(), "q_cutoff_hz": obs["q_cutoff_hz"],
+           "extra_delay_s": obs["extra_delay_s"], "delay_includes_hold": obs["delay_includes_hold"],
+           "inverse_b": d.inv_b.tolist(), "inverse_a": d.inv_a.tolist(),
+           "open_loop": {k: v[1] for k, v in reports.items()},
+           "linear_loop_stable": stable, "impulse_tail_ratio": ratio,
+           "plots": [str(inv_png), str(loop_png)]}
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    fmt = lambda zs: ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-12 else f"{z.real:.4g}" for z in zs)  # noqa: E731
+    print(f"disturbance observer, drive {out['drive']}, Q {obs['q_cutoff_hz']:g} Hz, extra delay "
+          f"{obs['extra_delay_s'] * 1e6:g} us ({'hold inside' if obs['delay_includes_hold'] else 'hold on top'}):")
+    print(f"  rho = {d.rho} (plant delay), sigma = {d.sigma} (uncancellable zeros), d = rho + sigma = {d.d} samples")
+    print(f"  zeros of B: cancellable [{fmt(d.cancellable)}], uncancellable [{fmt(d.uncancellable)}]")
+    for label, (_, r) in reports.items():
+        print(f"  open loop {label}: crossover {r['crossover_hz']:.0f} Hz, GM {r['gain_margin_db']:.2f} dB, "
+              f"PM {r['phase_margin_deg']:.1f} deg (|L| = 1 at "
+              f"{', '.join(f'{x:.0f}' for x in r['all_crossovers_hz'])} Hz)")
+    print(f"  linear loop {'stable' if stable else 'UNSTABLE'} (impulse response tail/peak {ratio:.1e})")
+    print(f"  plots {inv_png}, {loop_png}")
+    return 0
+
+
+def _print_design(cfg) -> None:
+    """What the bench designed for this run's controllers (the numbers the bag records)."""
+    if "fxlms_ff" in cfg.controllers:
+        p = cfg.params["fxlms_ff"]
+        line = f"  fxlms_ff: {p['taps']} taps every {p['update_period_s'] * 1e6:g} us, mode {p['mode']}"
+        if p["mode"] == "adapt":
+            line += (f", mu = {p['mu']:.4g} V^2/(m^2 (rad/s^2)^2)"
+                     + (f" = {p['step_fraction']:g} x bound {p['step_bound']:.4g}" if p["step_bound"] else ""))
+        if p["weights_from"]:
+            line += f", weights from {p['weights_from']}"
+        print(line)
+    if "disturbance_observer" in cfg.controllers:
+        p = cfg.params["disturbance_observer"]
+        print(f"  disturbance_observer: Q {p['q_cutoff_hz']:g} Hz, d = {p['delay_samples']} samples "
+              f"(hdd-bench dob-design shows rho, sigma and the zeros)")
+
+
 def _print_metrics(m: dict) -> None:
     print(f"  status {m['status']}, {m['samples']} samples")
     if m.get("pes_amp_um") is not None:
@@ -145,6 +212,7 @@ def cmd_run(args) -> int:
     else:
         print(f"{cfg.run_id}: bag {path} ({res.wall_s:.2f} s wall, "
               f"{res.samples * cfg.ts / res.wall_s:.2f}x real time)")
+        _print_design(cfg)
         _print_metrics(m)
     return 0 if m["status"] == "ok" else 1
 
@@ -259,6 +327,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", help="PNG path (default bags/loop/iir_design_<drive>.png)")
     p.set_defaults(func=cmd_iir_design)
+
+    p = sub.add_parser("dob-design", help="design the disturbance observer: rho, sigma, d, zeros, Figs. 5.6 and 5.11")
+    config_args(p)
+    p.add_argument("--set-name", default="dob", choices=("dob", "dobq400"), help="controller set whose Q is used")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot-dir", default="bags/loop", help="folder for the two PNGs")
+    p.set_defaults(func=cmd_dob_design)
 
     p = sub.add_parser("run", help="one run to a bag, then its PES metrics")
     config_args(p)

@@ -35,6 +35,9 @@ BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags"
     Param("duration_s", "float", 0.0, "s", "run length in simulated time (0 = the profile's default)", min=0),
     Param("settle_s", "float", 0.2, "s", "start of the analysed window (transients excluded)", min=0),
     Param("drive", "str", "rigid_once", "", "named drive configuration: config/drives/<name>.yaml, or a path"),
+    Param("pes_limit_m", "float", 100e-6, "m",
+          "a |PES| beyond this stops the run as diverged (a track is 12.7 um at 2000 tpi; fb shock peaks ~10 um)",
+          min=0, min_open=True),
 ))
 
 NODE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR, SERVO, IIR_FF, FXLMS_FF,
@@ -51,7 +54,15 @@ CONTROLLER_SETS: dict[str, tuple[str, ...]] = {
     "dobq400": ("servo", "disturbance_observer"),
     "fxlmsdob": ("servo", "fxlms_ff", "disturbance_observer"),
 }
-IMPLEMENTED_CONTROLLERS = {"servo", "iir_ff"}
+# what a controller set sets besides choosing nodes (EXPERIMENTS.md), applied after the drive
+SET_PARAMS: dict[str, dict[str, dict]] = {
+    "fxlmsad": {"fxlms_ff": {"mode": "adapt"}},
+    "fxlms": {"fxlms_ff": {"mode": "frozen"}},
+    "dob": {"disturbance_observer": {"q_cutoff_hz": 5000.0}},
+    "dobq400": {"disturbance_observer": {"q_cutoff_hz": 400.0}, "drive_plant": {"pes.noise_rms_m": 0.05e-6}},
+    "fxlmsdob": {"fxlms_ff": {"mode": "frozen"}, "disturbance_observer": {"q_cutoff_hz": 5000.0}},
+}
+IMPLEMENTED_CONTROLLERS = {"servo", "iir_ff", "fxlms_ff", "disturbance_observer"}
 SEED_STREAMS = {"shaker": 1, "drive_plant": 2, "accel_pair": 3}
 
 
@@ -172,7 +183,13 @@ class RunConfig:
                 "controllers": list(self.controllers), "version": __version__,
                 "params": {n: self.params[n] for n in ("bench", "shaker", "drive_plant", "accel_pair")
                            + tuple(c for c in self.controllers if c in self.params)}}
-        body["config_hash"] = config_hash(body)
+        # weights loaded from another run are that run's result, not this run's configuration:
+        # the hash names their source, so resuming a campaign recognises the run before it loads them
+        view = copy.deepcopy(body)
+        ff = view["params"].get("fxlms_ff")
+        if ff and ff.get("weights_from"):
+            ff["weights"] = f"from {ff['weights_from']}"
+        body["config_hash"] = config_hash(view)
         return body
 
 
@@ -180,24 +197,14 @@ def config_hash(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def design_feedforward(params: dict[str, dict]) -> None:
-    """Fit the IIR feedforward to G_ref of the run's drive unless coefficients were given."""
-    ff = params["iir_ff"]
-    if ff["b"] and ff["a"]:
-        return
-    if bool(ff["b"]) != bool(ff["a"]):
-        raise ConfigError("iir_ff: give both b and a, or neither (then the bench designs them)")
-    from hdd_controllers.feedforward import design_iir
-    d = design_iir(params["drive_plant"], ff["sample_time_s"], ff["fit_low_hz"], ff["fit_high_hz"])
-    ff.update(d.to_params())
-
-
 def check_cores(params: dict[str, dict]) -> float | None:
     """Build every core once so a value the schemas cannot judge alone (a hold
     period that is not a whole number of samples, a delay shorter than the hold,
     a band above Nyquist) is refused before any run; returns the profile's own
     duration, if it has one."""
+    from hdd_controllers.dob import DisturbanceObserver
     from hdd_controllers.feedforward import IirFeedforward
+    from hdd_controllers.fxlms import FxlmsFeedforward
     from hdd_controllers.lead_lag import LeadLagServo
     from hdd_plant.accelerometer import AccelerometerPair
     from hdd_plant.drive import DrivePlant
@@ -207,8 +214,17 @@ def check_cores(params: dict[str, dict]) -> float | None:
         DrivePlant(params["drive_plant"])
         AccelerometerPair(params["accel_pair"])
         LeadLagServo(params["servo"])
-        if params["iir_ff"]["b"]:
+        # designed parts are checked once they are there (the second call, after design)
+        if params["iir_ff"]["b"] and params["iir_ff"]["a"]:
             IirFeedforward(params["iir_ff"])
+        obs = params["disturbance_observer"]
+        if obs["inverse.b"] and obs["inverse.a"] and obs["delay_samples"]:
+            DisturbanceObserver(obs)
+        ff = params["fxlms_ff"]
+        if ff["g_out_hat.impulse"]:
+            # weights a campaign loads later are checked then; stand-ins let the rest be checked now
+            FxlmsFeedforward({**ff, "weights": ff["weights"] or ([0.0] * ff["taps"] if ff["weights_from"] else []),
+                              "mu": ff["mu"] or 1.0})
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     return shaker.natural_duration_s()
@@ -216,7 +232,7 @@ def check_cores(params: dict[str, dict]) -> float | None:
 
 def build_run(profile: str, controller_set: str, *, drive: str | None = None,
               layers: list[tuple[str, dict[str, dict]]] = (), bench: dict | None = None,
-              run_id: str | None = None) -> RunConfig:
+              run_id: str | None = None, weights_loader=None) -> RunConfig:
     """Assemble and validate one run.
 
     Parameters
@@ -231,7 +247,10 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
         Overrides after the drive configuration, in order.
     bench : dict, optional
         Bench parameters (seed, duration_s, ...), overriding the layers.
+    weights_loader : callable, optional
+        ``ref -> weights or None`` for ``fxlms_ff.weights_from``; default: a bag directory.
     """
+    weights_loader = weights_loader or load_weights_from_bag
     if profile not in PROFILES:
         raise ConfigError(f"profile {profile!r} is not a named profile; known: {', '.join(PROFILES)}")
     if controller_set not in CONTROLLER_SETS:
@@ -249,15 +268,14 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
     pre = merge_layers(layers + [("bench options", {"bench": bench_layer})])
     drive_name = drive or pre["bench"]["drive"]
     dfile = drive_file(drive_name)
-    all_layers = [(str(dfile), load_param_file(dfile))] + layers + [
+    set_layer = [(f"controller set {controller_set}", SET_PARAMS[controller_set])] if controller_set in SET_PARAMS else []
+    all_layers = [(str(dfile), load_param_file(dfile))] + set_layer + layers + [
         ("bench options", {"bench": {**bench_layer, "drive": drive_name}})]
     params = merge_layers(all_layers)
     b = params["bench"]
     ts = b["sample_time_s"]
-    for node in ("shaker", "drive_plant", "accel_pair", "servo", "iir_ff"):
+    for node in ("shaker", "drive_plant", "accel_pair", "servo", "iir_ff", "fxlms_ff", "disturbance_observer"):
         params[node]["sample_time_s"] = ts
-    if "iir_ff" in CONTROLLER_SETS[controller_set]:
-        design_feedforward(params)
     for node in SEED_STREAMS:
         params[node]["seed"] = node_seed(b["seed"], node)
     natural = check_cores(params)
@@ -267,4 +285,30 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
         raise ConfigError(f"run {profile}_{controller_set}: bench.duration_s = {b['duration_s']} s must exceed "
                           f"bench.settle_s = {b['settle_s']} s, or nothing is left to analyse")
     rid = run_id or f"{profile}_{controller_set}"
-    return RunConfig(rid, profile, controller_set, copy.deepcopy(params))
+    run = RunConfig(rid, profile, controller_set, copy.deepcopy(params))
+    design_controllers(run, weights_loader)
+    check_cores(run.params)
+    return run
+
+
+def load_weights_from_bag(ref: str):
+    """``weights_from`` as a bag directory: its final weights (None: not a path, a campaign run id)."""
+    from .bag import BagError, final_weights
+    if "/" not in ref and not Path(ref).exists():
+        return None
+    try:
+        return final_weights(ref)
+    except BagError as exc:
+        raise ConfigError(f"fxlms_ff.weights_from: {exc}") from None
+
+
+def design_controllers(run: RunConfig, weights_loader=load_weights_from_bag) -> None:
+    """Design whatever the run's controllers need from its drive (:mod:`hdd_bench.design`)."""
+    from .design import design_disturbance_observer, design_feedforward, design_fxlms
+    c = run.controllers
+    if "iir_ff" in c:
+        design_feedforward(run.params)
+    if "disturbance_observer" in c:
+        design_disturbance_observer(run.params)
+    if "fxlms_ff" in c:
+        design_fxlms(run, weights_loader)

@@ -8,6 +8,9 @@ same order (ARCHITECTURE.md, lockstep):
                plant.output()          PES[k], base accel[k]   (controls <= k-1)
                accel_pair.step         readings[k]             (base accel <= k-1)
                servo.step(PES[k])      u_servo[k]
+               iir_ff.step(readings[k])              u_iir[k]
+               fxlms_ff.step(readings[k], PES[k])    u_fxlms[k]  (new every update period)
+               observer.step(PES[k], u_servo[k-1])   u_dob[k]
                plant.update(sum u[k])  advance to k+1
 """
 from __future__ import annotations
@@ -18,7 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hdd_controllers.dob import DisturbanceObserver
 from hdd_controllers.feedforward import IirFeedforward
+from hdd_controllers.fxlms import Diverged, FxlmsFeedforward, snapshot_due
 from hdd_controllers.lead_lag import LeadLagServo
 from hdd_plant.accelerometer import AccelerometerPair
 from hdd_plant.drive import DrivePlant, sum_commands
@@ -49,30 +54,58 @@ class Cores:
         self.plant = DrivePlant(p["drive_plant"])
         self.accel = AccelerometerPair(p["accel_pair"])
         self.servo = LeadLagServo(p["servo"])
-        self.iir = IirFeedforward(p["iir_ff"]) if "iir_ff" in cfg.controllers else None
+        c = cfg.controllers
+        self.iir = IirFeedforward(p["iir_ff"]) if "iir_ff" in c else None
+        self.fxlms = FxlmsFeedforward(p["fxlms_ff"]) if "fxlms_ff" in c else None
+        self.dob = DisturbanceObserver(p["disturbance_observer"]) if "disturbance_observer" in c else None
+        self.u_servo_prev = 0.0  # the servo's command of the previous sample (the observer's input)
 
 
-def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[str, np.ndarray]) -> None:
-    """Run ``len(excitation)`` lockstep samples, filling the signal arrays of ``out``."""
+def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[str, np.ndarray],
+                   k0: int = 0, samples: int = 0, snapshots: list | None = None) -> None:
+    """Run ``len(excitation)`` lockstep samples from sample ``k0``, filling the signal arrays of ``out``.
+
+    With an FxLMS core, ``(k, weights)`` pairs go to ``snapshots`` on its schedule (``samples``
+    is the run's length, so the last sample is always one).
+    """
     plant, accel, servo, iir = cores.plant, cores.accel, cores.servo, cores.iir
+    fxlms, dob = cores.fxlms, cores.dob
     base = target == "base"
     cols = {k: v for k, v in out.items()}
     pes_adc, pes, track = cols["pes_adc"], cols["pes"], cols["track"]
     base_accel, force = cols["base_accel"], cols["force"]
     acc_a, acc_b, acc_m = cols["accel_a"], cols["accel_b"], cols["base_accel_meas"]
     u_servo, u_cmd, dac_v = cols["u_servo"], cols["u_cmd"], cols["dac_v"]
-    u_iir = cols.get("u_iir")
+    u_iir, u_fxlms, u_dob = cols.get("u_iir"), cols.get("u_fxlms"), cols.get("u_dob")
+    u_servo_prev = cores.u_servo_prev
     for i, e in enumerate(excitation.tolist()):
         y = plant.output()
         a_a, a_b, a_m = accel.step(y.base_accel)
         commands = {"servo": servo.step(y.pes_adc_m)}
         if iir is not None:
             commands["iir_ff"] = u_iir[i] = iir.step(a_m)
+        if fxlms is not None:
+            commands["fxlms_ff"] = u_fxlms[i] = fxlms.step(a_m, y.pes_adc_m)
+            if snapshots is not None and snapshot_due(k0 + i, samples, fxlms.snapshot_every):
+                snapshots.append((k0 + i, fxlms.weights.copy()))
+        if dob is not None:
+            commands["disturbance_observer"] = u_dob[i] = dob.step(y.pes_adc_m, u_servo_prev)
+        u_servo_prev = cores.u_servo_prev = commands["servo"]
         u = sum_commands(commands)
         v = plant.update(u, e, 0.0) if base else plant.update(u, 0.0, e)
         pes_adc[i], pes[i], track[i], base_accel[i], force[i] = y.pes_adc_m, y.pes_true_m, y.track_m, y.base_accel, y.force_n
         acc_a[i], acc_b[i], acc_m[i] = a_a, a_b, a_m
         u_servo[i], u_cmd[i], dac_v[i] = commands["servo"], u, v
+
+
+def pes_limit_status(pes: np.ndarray, k0: int, ts: float, limit_m: float) -> str:
+    """'ok', or why a block of PES shows the loop has run away (not finite, or beyond the limit)."""
+    bad = ~np.isfinite(pes) | (np.abs(np.nan_to_num(pes, nan=np.inf)) > limit_m)
+    if not bad.any():
+        return "ok"
+    i = int(np.argmax(bad))
+    what = "not finite" if not np.isfinite(pes[i]) else f"|PES| = {abs(pes[i]) * 1e6:.1f} um > bench.pes_limit_m"
+    return f"failed: diverged: {what} at t={(k0 + i) * ts:.6f} s"
 
 
 def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
@@ -88,7 +121,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
     n = cfg.samples
     ts_ns = int(round(cfg.ts * 1e9))
     config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": "direct", "samples": n}
-    bag = RunBagWriter(bag_path, topics, config)
+    bag = RunBagWriter(bag_path, topics, config, weights=cores.fxlms is not None)
     status = "ok"
     done = 0
     try:
@@ -97,11 +130,20 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
             out = {s: np.zeros(m) for s in signals + ["u_cmd", "dac_v", "force", "u_servo"]}
             exc = cores.shaker.block(m)
             out["table_accel" if target == "base" else "injection_v"] = exc
-            simulate_block(cores, exc, target, out)
-            if not np.all(np.isfinite(out["pes"])):
-                status = f"failed: PES not finite at t={(k0 + int(np.argmin(np.isfinite(out['pes'])))) * cfg.ts:.6f} s"
-            bag.write_samples((k0 + np.arange(m, dtype=np.int64)) * ts_ns, out)
-            done += m
+            snapshots = []
+            try:
+                simulate_block(cores, exc, target, out, k0, n, snapshots)
+                m_done = m
+            except Diverged as err:
+                # the samples before the one that diverged are valid: keep them
+                m_done = cores.fxlms.k - k0
+                status = f"failed: diverged: fxlms_ff: {err} (t={(k0 + m_done) * cfg.ts:.6f} s)"
+            if status == "ok":
+                status = pes_limit_status(out["pes"], k0, cfg.ts, cfg.bench["pes_limit_m"])
+            bag.write_samples((k0 + np.arange(m_done, dtype=np.int64)) * ts_ns, {k: v[:m_done] for k, v in out.items()})
+            for k, w in snapshots:
+                bag.write_weights(k * ts_ns, w)
+            done += m_done
             if progress:
                 progress(done, n, time.perf_counter() - t0)
             if status != "ok":

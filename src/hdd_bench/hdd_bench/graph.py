@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_plant.ros_node import CLOCK_QOS, index, localhost_env, make_executor, sample_qos, stamp
-from hdd_plant.topics import COMMAND_TOPICS, get_signals, message_class, run_topics
+from hdd_plant.ros_node import CLOCK_QOS, FAULT_QOS, index, localhost_env, make_executor, sample_qos, stamp
+from hdd_plant.topics import COMMAND_TOPICS, FAULT_TOPIC, WEIGHTS_TOPIC, get_signals, message_class, run_topics
 
 from .bag import RunBagWriter
 from .config import RunConfig
-from .direct import BLOCK, RunResult
+from .direct import BLOCK, RunResult, pes_limit_status
 from .domain import claim_domain, release_domain
 
 localhost_env()
@@ -43,16 +43,20 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 BASE_NODES = ("shaker", "drive_plant", "accel_pair")
 NODE_MODULES = {"shaker": "hdd_shaker.shaker_node", "drive_plant": "hdd_plant.drive_plant_node",
                 "accel_pair": "hdd_plant.accel_pair_node", "servo": "hdd_controllers.servo_node",
-                "iir_ff": "hdd_controllers.iir_ff_node"}
+                "iir_ff": "hdd_controllers.iir_ff_node", "fxlms_ff": "hdd_controllers.fxlms_ff_node",
+                "disturbance_observer": "hdd_controllers.disturbance_observer_node"}
 NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
                 "drive_plant": ("hdd_plant.drive_plant_node", "DrivePlantNode"),
                 "accel_pair": ("hdd_plant.accel_pair_node", "AccelPairNode"),
                 "servo": ("hdd_controllers.servo_node", "ServoNode"),
-                "iir_ff": ("hdd_controllers.iir_ff_node", "IirFeedforwardNode")}
+                "iir_ff": ("hdd_controllers.iir_ff_node", "IirFeedforwardNode"),
+                "fxlms_ff": ("hdd_controllers.fxlms_ff_node", "FxlmsFeedforwardNode"),
+                "disturbance_observer": ("hdd_controllers.disturbance_observer_node", "DisturbanceObserverNode")}
 # who subscribes to what (besides the bench, which records every sample topic)
 CONSUMERS = {"/shaker/table_accel": ["drive_plant"], "/shaker/input_injection": ["drive_plant"],
-             "/drive/pes": ["servo"], "/drive/base_accel": ["accel_pair"], "/drive/actuation": [],
-             "/accel_pair/base_accel": ["iir_ff"], **{t: ["drive_plant"] for t in COMMAND_TOPICS.values()}}
+             "/drive/pes": ["servo", "fxlms_ff", "disturbance_observer"], "/drive/base_accel": ["accel_pair"],
+             "/drive/actuation": [], "/accel_pair/base_accel": ["iir_ff", "fxlms_ff"],
+             **{t: ["drive_plant"] for t in COMMAND_TOPICS.values()}, "/servo/command": ["drive_plant", "disturbance_observer"]}
 
 
 GOAL_STATE = {Transition.TRANSITION_CONFIGURE: State.PRIMARY_STATE_INACTIVE,
@@ -116,8 +120,12 @@ class NodeProcesses:
 class Recorder:
     """Collects every sample of every run topic; tells the clock when a sample is complete."""
 
-    def __init__(self, topics, samples: int, ts_ns: int, bag: RunBagWriter, publish_clock, window: int):
+    def __init__(self, topics, samples: int, ts_ns: int, bag: RunBagWriter, publish_clock, window: int,
+                 weights: bool = False, pes_limit_m: float = float("inf")):
         self.topics = topics
+        self.weights = weights           # an FxLMS run: its last weights snapshot completes the run
+        self.weights_done = not weights
+        self.pes_limit_m = pes_limit_m
         self.n, self.ts_ns, self.bag = samples, ts_ns, bag
         self.publish_clock = publish_clock
         self.clock_step = max(1, window // 2)
@@ -147,11 +155,28 @@ class Recorder:
             self.complete = m
             if m - self.flushed >= BLOCK or m == self.n:
                 self.flush()
-            if m == self.n:
+            if m == self.n and self.weights_done:
                 self.done.set()
             elif m - self.clock >= self.clock_step:
                 self.clock = m
                 self.publish_clock(m)
+
+    def on_weights(self, msg) -> None:
+        with self.lock:
+            if self.done.is_set():
+                return
+            k = index(msg.header.stamp, self.ts_ns)
+            self.bag.write_weights(k * self.ts_ns, np.asarray(msg.position, dtype=float))
+            if k == self.n - 1:
+                self.weights_done = True
+                if self.complete == self.n:
+                    self.done.set()
+
+    def on_fault(self, msg) -> None:
+        with self.lock:
+            if self.error is None:
+                self.error = msg.data
+            self.done.set()
 
     def flush(self) -> None:
         m = self.complete
@@ -165,6 +190,11 @@ class Recorder:
             for i, s in enumerate(t.signals):
                 signals[s] = arr[:, i]
         self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
+        if self.error is None and "pes" in signals:
+            st = pes_limit_status(signals["pes"], self.flushed, self.ts_ns * 1e-9, self.pes_limit_m)
+            if st != "ok":
+                self.error = st.removeprefix("failed: ")
+                self.done.set()
         self.flushed = m
 
     def waiting_for(self) -> list[str]:
@@ -203,7 +233,12 @@ class BenchNode(Node):
                 raise GraphError(f"{name}: no answer in {timeout:.0f} s")
 
     def set_parameters(self, node: str, values: dict, timeout: float = 10.0) -> None:
-        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        def param(k, v):
+            # an empty list has no element type; every list parameter of the schemas is float
+            if isinstance(v, list) and not v:
+                return Parameter(k, Parameter.Type.DOUBLE_ARRAY, [])
+            return Parameter(k, value=v)
+        req = SetParameters.Request(parameters=[param(k, v).to_parameter_msg() for k, v in values.items()])
         res = self._call(SetParameters, f"/{node}/set_parameters", req, timeout)
         for (k, _), r in zip(values.items(), res.results):
             if not r.successful:
@@ -235,6 +270,11 @@ class BenchNode(Node):
         for t in recorder.topics:
             self._subs.append(self.create_subscription(message_class(t), t.name,
                                                        lambda m, t=t: recorder.on_message(t, m), qos))
+        from std_msgs.msg import String
+        self._subs.append(self.create_subscription(String, FAULT_TOPIC, recorder.on_fault, FAULT_QOS))
+        if recorder.weights:
+            from sensor_msgs.msg import JointState
+            self._subs.append(self.create_subscription(JointState, WEIGHTS_TOPIC, recorder.on_weights, qos))
 
     def stop_recording(self) -> None:
         for s in self._subs:
@@ -329,8 +369,10 @@ class GraphRunner:
         n, ts_ns = cfg.samples, int(round(cfg.ts * 1e9))
         config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": self.mode, "samples": n,
                   "window": self.window}
-        bag = RunBagWriter(bag_path, topics, config)
-        rec = Recorder(topics, n, ts_ns, bag, lambda k: self.bench.publish_clock(k, ts_ns), self.window)
+        fxlms = "fxlms_ff" in cfg.controllers
+        bag = RunBagWriter(bag_path, topics, config, weights=fxlms)
+        rec = Recorder(topics, n, ts_ns, bag, lambda k: self.bench.publish_clock(k, ts_ns), self.window,
+                       weights=fxlms, pes_limit_m=cfg.bench["pes_limit_m"])
         status = "ok"
         try:
             run_params = {"run.samples": n, "run.window": self.window, "run.controllers": list(cfg.controllers),

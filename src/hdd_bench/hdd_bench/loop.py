@@ -125,3 +125,28 @@ class OpenLoop:
                          "converters at unit gain",
             },
         }
+
+
+class ObserverOpenLoop(OpenLoop):
+    """The open loop at the plant with the disturbance observer on (the paper's Fig. 5.11).
+
+    With ``u = C y + u_dob`` and ``u_dob = -Q (G_inv y - z^-d u_fb)`` the feedback the plant sees is
+    ``u = (C - Q G_inv) / (1 - Q z^-d) y``, so ``L = -P (C - Q G_inv) / (1 - Q z^-d)``; ``G_inv`` is
+    the causal inverse ``z^-d G_pn^-1``.  ``1 - Q z^-d`` vanishes at DC: the observer adds an
+    integrator, which is why it removes a constant disturbance.
+    """
+
+    def __init__(self, plant_params: dict, servo_params: dict, observer_params: dict):
+        from hdd_controllers.dob import q_filter
+        from hdd_controllers.iir import DiscreteFilter
+        super().__init__(plant_params, servo_params)
+        self.inverse = DiscreteFilter(observer_params["inverse.b"], observer_params["inverse.a"])
+        self.q = DiscreteFilter(*q_filter(observer_params["q_cutoff_hz"], observer_params["sample_time_s"]))
+        self.d = int(observer_params["delay_samples"])
+
+    def response(self, f_hz) -> np.ndarray:
+        ts = self.plant.ts
+        zinv = np.exp(-2j * np.pi * np.asarray(f_hz, dtype=float) * ts)
+        q = self.q.freqresp(f_hz, ts)
+        c_eq = (self.servo.freqresp(f_hz) - q * self.inverse.freqresp(f_hz, ts)) / (1.0 - q * zinv ** self.d)
+        return -c_eq * self.plant_response(f_hz)

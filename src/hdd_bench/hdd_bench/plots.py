@@ -22,7 +22,8 @@ def _finish(fig, path: Path) -> Path:
     return path
 
 
-def bode_open_loop(loops: dict[str, tuple[object, dict]], path: Path, f_lo=10.0, f_hi=None) -> Path:
+def bode_open_loop(loops: dict[str, tuple[object, dict]], path: Path, f_lo=10.0, f_hi=None,
+                   title: str = "Open loop L = -C P (paper, Fig. 2.12: 635 Hz, GM 5 dB, PM 25 deg)") -> Path:
     """Open-loop magnitude and phase (as Fig. 2.12), one curve per reading.
 
     ``loops`` maps a label to ``(OpenLoop, report dict)``.
@@ -45,7 +46,7 @@ def bode_open_loop(loops: dict[str, tuple[object, dict]], path: Path, f_lo=10.0,
     ax_m.set_ylabel("magnitude [dB]")
     ax_p.set_ylabel("phase [deg]")
     ax_p.set_xlabel("frequency [Hz]")
-    ax_m.set_title("Open loop L = -C P (paper, Fig. 2.12: 635 Hz, GM 5 dB, PM 25 deg)")
+    ax_m.set_title(title)
     ax_m.set_ylim(-60, 60)
     ax_p.set_ylim(-540, 0)
     for ax in (ax_m, ax_p):
@@ -67,6 +68,30 @@ def pes_traces(traces: dict[str, tuple[np.ndarray, float]], title: str, path: Pa
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def convergence(runs: dict[str, tuple[np.ndarray, float, np.ndarray, np.ndarray]], title: str, path: Path,
+                window_s: float = 0.05) -> Path:
+    """Adaptation over a run: PES RMS per window [um] and the weights [V/(rad/s^2)] against time.
+
+    ``runs`` maps label -> (pes [m], Ts, weight stamps [s], weights [snapshot x tap]).
+    """
+    fig, (ax_p, ax_w) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    for label, (pes, ts, t_w, w) in runs.items():
+        n = max(1, int(round(window_s / ts)))
+        m = pes.size // n
+        rms = np.sqrt(np.mean(pes[: m * n].reshape(m, n) ** 2, axis=1))
+        line, = ax_p.plot((np.arange(m) + 0.5) * n * ts, rms * UM, label=label)
+        if w.size:
+            ax_w.plot(t_w, w, lw=0.6, color=line.get_color(), alpha=0.6)
+    ax_p.set_ylabel(f"PES RMS per {window_s * 1e3:g} ms [um]")
+    ax_w.set_ylabel("weights w_i [V/(rad/s^2)]")
+    ax_w.set_xlabel("time [s]")
+    ax_p.set_title(title)
+    for ax in (ax_p, ax_w):
+        ax.grid(True, alpha=0.3)
+    ax_p.legend(fontsize=8)
     return _finish(fig, path)
 
 

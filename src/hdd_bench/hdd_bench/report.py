@@ -10,11 +10,13 @@ from .bag import read_run_bag
 from .campaign import fb_run_id
 from .config import build_run
 from .loop import PAPER, OpenLoop
-from .plots import bode_open_loop, frequency_response, pes_psd, pes_traces
+from .plots import bode_open_loop, convergence, frequency_response, pes_psd, pes_traces
 
 # Published figures (MODEL.md section 8), feedback only.
 PAPER_SINE_FB_UM = {"sine40": 1.93, "sine60": 2.39, "sine100": 3.19, "sine200": 3.63}
 PAPER_RANDOM_FB = {"pes_rms_um": 1.28, "base_accel_rms_g": 0.53}
+# ... and with the disturbance observer, Q at 5 kHz (the paper's simulation)
+PAPER_SINE_DOB_UM = {"sine40": 0.07, "sine60": 0.12, "sine100": 0.28, "sine200": 0.62}
 
 READING_NOTE = {
     "rigid_once": "G_r + G_s, rigid body once, servo gain x2: no 34 Hz antiresonance; fb PES follows "
@@ -136,6 +138,41 @@ def write_report(out: Path) -> Path:
             drive = bags[rid].config["params"]["drive_plant"]["actuator.reading"]
             lines.append(f"| {rid} | {drive} | {metric} | {a:.3f} | {b:.3f} | {_pct(m.get('reduction_pct'))} |")
         lines.append("")
+
+    dob_rows = [rid for rid in sine_rows if rid in bags and bags[rid].config["controller_set"] == "dob"]
+    if dob_rows:
+        lines += ["## Disturbance observer, Q at 5 kHz, sines at 1 G (paper's simulation, Chapter 6)", "",
+                  "| run | drive reading | rho, sigma, d | paper fb -> dob [um] | bench fb -> dob [um] | "
+                  "paper reduction | bench reduction | DAC saturations |", "|---|---|---|---|---|---|---|---|"]
+        for rid in dob_rows:
+            m, cfg = runs[rid], bags[rid].config["params"]
+            fb = runs.get(fb_run_id(rid, m["profile"]), {})
+            obs = cfg["disturbance_observer"]
+            prof = m["profile"]
+            paper_red = 100 * (1 - PAPER_SINE_DOB_UM[prof] / PAPER_SINE_FB_UM[prof])
+            lines.append(f"| {rid} | {cfg['drive_plant']['actuator.reading']} | "
+                         f"{obs['rho']}, {obs['sigma']}, "
+                         f"{obs['delay_samples']} | {PAPER_SINE_FB_UM[prof]:.2f} -> {PAPER_SINE_DOB_UM[prof]:.2f} | "
+                         f"{_fmt(fb.get('pes_amp_um'))} -> {_fmt(m['pes_amp_um'], 3)} | {paper_red:.0f} % | "
+                         f"{_pct(m.get('reduction_pct'))} | {m.get('dac_saturations', '-')} |")
+        lines += ["", "The observer's reduction is about |1 - Q z^-d| below its bandwidth (d samples of delay "
+                  "cost phase), so d = 5 here against the paper's 4 leaves more at every frequency; the 10-bit "
+                  "PES quantization, amplified by the inverse's differentiators, shows as DAC saturations.", ""]
+
+    trained = [rid for rid in bags if bags[rid].config["controller_set"] == "fxlmsad"]
+    if trained:
+        lines += ["## FxLMS adaptation", "", "| run | taps | update period [us] | step bound | mu used | "
+                  "fraction | final PES RMS [um] |", "|---|---|---|---|---|---|---|"]
+        for rid in trained:
+            ff = bags[rid].config["params"]["fxlms_ff"]
+            lines.append(f"| {rid} | {ff['taps']} | {ff['update_period_s'] * 1e6:g} | {ff['step_bound']:.4g} | "
+                         f"{ff['mu']:.4g} | {ff['mu'] / ff['step_bound'] if ff['step_bound'] else float('nan'):.3g} | "
+                         f"{_fmt(runs[rid].get('pes_rms_um'), 3)} |")
+        lines += ["", "Step sizes in V^2/(m^2 (rad/s^2)^2): PES in m, base acceleration in rad/s^2, command in V.", ""]
+        png = convergence({rid: (bags[rid].signal("pes"), bags[rid].ts, bags[rid].weights_stamps_ns * 1e-9,
+                                 bags[rid].weights) for rid in trained},
+                          "FxLMS from zero weights: PES and weights", fig_dir / "fxlms_convergence.png")
+        lines += [f"![FxLMS convergence]({png.relative_to(out)})", ""]
 
     lines += ["## All runs", "", "| run | status | samples | PES amp [um] | RMS [um] | peak [um] | 3-sigma [um] | "
               "base RMS [G] | reduction vs fb |", "|---|---|---|---|---|---|---|---|---|"]

@@ -12,7 +12,8 @@ command to PES); the paper writes the same update with its own signs.  With an e
 the mean weights converge to the Wiener solution w* = -R^-1 p, R = E[Xf Xf^T], p = E[Xf d], for
 0 < mu < 1 / lambda_max, and lambda_max <= (L+1) mean(xf^2) gives the bound used here.
 
-Not yet wired as a node or a controller set (issue 4).
+:class:`FxlmsFeedforward` runs the filter at its own update period (a multiple of the base
+period Ts), holding its command in between, as the paper's 100 us feedforward did.
 """
 from __future__ import annotations
 
@@ -51,7 +52,14 @@ class FxLms:
     def __init__(self, taps: int, mu: float, g_out_hat: tuple, weights=None, adapt: bool = True,
                  weight_limit: float = 1e6):
         self.taps, self.mu, self.adapting, self.weight_limit = int(taps), float(mu), adapt, weight_limit
-        self.model = DiscreteFilter(*g_out_hat)
+        b, a = (np.atleast_1d(np.asarray(v, dtype=float)) for v in g_out_hat)
+        if a.size == 1:
+            # an FIR estimate (an impulse response): one dot product per sample
+            self.h = b / a[0]
+            self.x_hist = np.zeros(self.h.size)
+            self.model = None
+        else:
+            self.model = DiscreteFilter(b, a)
         self.w = np.zeros(self.taps) if weights is None else np.array(weights, dtype=float)
         if self.w.shape != (self.taps,):
             raise ValueError(f"fxlms: {self.w.size} weights for {self.taps} taps")
@@ -64,7 +72,12 @@ class FxLms:
         self.x = np.roll(self.x, 1)
         self.x[0] = x
         self.xf = np.roll(self.xf, 1)
-        self.xf[0] = self.model.step(x)
+        if self.model is None:
+            self.x_hist = np.roll(self.x_hist, 1)
+            self.x_hist[0] = x
+            self.xf[0] = float(self.h @ self.x_hist)
+        else:
+            self.xf[0] = self.model.step(x)
         return float(self.w @ self.x)
 
     def adapt(self, eps: float) -> None:
@@ -75,3 +88,61 @@ class FxLms:
             if not np.isfinite(norm) or norm > self.weight_limit:
                 raise Diverged(f"fxlms weights diverged at feedforward sample {self.k} (max |w| = {norm:.3g})")
         self.k += 1
+
+
+MODES = ("adapt", "frozen")
+
+
+def snapshot_due(k: int, samples: int, every: int) -> bool:
+    """Whether the weights after base sample ``k`` are recorded: every ``every`` samples and at the end."""
+    return (k + 1) % every == 0 or k == samples - 1
+
+
+class FxlmsFeedforward:
+    """Feedforward core: ``step(base_accel_meas rad/s^2, pes_m) -> command V`` at the base period.
+
+    Every ``update_period_s / sample_time_s`` base samples the filter takes the measured base
+    acceleration and the PES of that sample, computes a new command and (mode ``adapt``)
+    updates its weights; in between it holds the command.  ``g_out_hat.impulse`` is the
+    estimate of the command-to-PES path at the update period (the bench computes it from the
+    run's closed loop); ``mu`` is the resolved step size.
+    """
+
+    def __init__(self, params: dict):
+        ts, period = params["sample_time_s"], params["update_period_s"]
+        every = period / ts
+        if abs(every - round(every)) > 1e-6 or round(every) < 1:
+            raise ValueError(f"fxlms_ff: update_period_s = {period} s is not a whole number of base periods "
+                             f"({ts} s); use a multiple such as {2 * ts:g}")
+        self.every = int(round(every))
+        h = params["g_out_hat.impulse"]
+        if not h:
+            raise ValueError("fxlms_ff: g_out_hat.impulse is empty; the bench computes it from the run's loop")
+        if params["mode"] not in MODES:
+            raise ValueError(f"fxlms_ff: mode {params['mode']!r}; use one of {MODES}")
+        adapt = params["mode"] == "adapt"
+        weights = params["weights"] or None
+        if not adapt and weights is None:
+            raise ValueError("fxlms_ff: mode frozen needs weights; set weights_from to a training run's bag")
+        if adapt and params["mu"] <= 0:
+            raise ValueError("fxlms_ff: mu is 0; the bench sets it from step_fraction of the bound, or give mu")
+        self.lms = FxLms(params["taps"], params["mu"], (h, [1.0]), weights=weights, adapt=adapt,
+                         weight_limit=params["weight_limit"])
+        self.snapshot_every = max(1, int(round(params["snapshot_period_s"] / ts)))
+        self.reset_hold()
+
+    def reset_hold(self) -> None:
+        self.k = 0
+        self.command = 0.0
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self.lms.w
+
+    def step(self, base_accel_meas: float, pes_m: float) -> float:
+        """One base sample; raises :class:`Diverged` when the weights run away."""
+        if self.k % self.every == 0:
+            self.command = self.lms.output(base_accel_meas)
+            self.lms.adapt(pes_m)
+        self.k += 1
+        return self.command

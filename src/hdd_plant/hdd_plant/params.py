@@ -196,7 +196,7 @@ def _yaml_scalar(v: Any) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_yaml_scalar(x) for x in v) + "]"
     if isinstance(v, str):
-        return v
+        return v if v else '""'     # a bare empty value would read back as null
     return str(v)
 
 

@@ -43,6 +43,9 @@ def sample_qos(window: int) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+FAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -117,6 +120,10 @@ class SampleNode(LifecycleNode):
             self.window = max(1, int(self.run_value("run.window")))
             self.qos = sample_qos(self.window)
             self.core = self.make_core(params)
+            from std_msgs.msg import String
+            from .topics import FAULT_TOPIC
+            self._fault_pub = self.pub(String, FAULT_TOPIC, FAULT_QOS)
+            self.failed = False
             self.setup_topics()
         except (ConfigError, ValueError) as exc:
             self.get_logger().error(f"configure refused: {exc}")
@@ -144,6 +151,13 @@ class SampleNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     # helpers for subclasses -------------------------------------------------
+    def fault(self, reason: str) -> None:
+        """Stop computing and tell the bench why (it stops the run and records the reason)."""
+        from std_msgs.msg import String
+        self.failed = True
+        self.get_logger().error(reason)
+        self._fault_pub.publish(String(data=f"{self.get_name()}: {reason}"))
+
     def publisher_for(self, topic):
         """Publisher of a :class:`hdd_plant.topics.Topic` and a function that sends one sample."""
         from .topics import message_class, set_signals
@@ -212,6 +226,45 @@ class SampleFilterNode(SampleNode):
         raise NotImplementedError
 
 
+class SampleJoinNode(SampleNode):
+    """A node whose sample k needs several topics: ``inputs`` lists ``(topic, lag)``, meaning
+    sample ``k - lag`` of that topic (a lag of 1 is the previous sample, absent at k = 0).
+    Samples are joined by stamp, so arrival order across topics does not matter."""
+
+    inputs: tuple[tuple[str, int], ...]
+    output_topic: str
+
+    def setup_topics(self):
+        from .topics import TOPIC_BY_NAME, get_signals, message_class
+        self.send = self.publisher_for(TOPIC_BY_NAME[self.output_topic])
+        self._bufs = [{} for _ in self.inputs]
+        for i, (name, _) in enumerate(self.inputs):
+            t = TOPIC_BY_NAME[name]
+            self.sub(message_class(t), t.name,
+                     lambda m, i=i, t=t: self.on_input(i, index(m.header.stamp, self.ts_ns), get_signals(m, t)))
+        self.k = 0
+
+    def on_input(self, i: int, k: int, values: tuple) -> None:
+        if not self.active or self.failed:
+            return
+        self._bufs[i][k] = values
+        while not self.failed:
+            k = self.k
+            if any(k - lag >= 0 and k - lag not in buf for buf, (_, lag) in zip(self._bufs, self.inputs)):
+                return
+            values = [buf.pop(k - lag) if k - lag >= 0 else None for buf, (_, lag) in zip(self._bufs, self.inputs)]
+            out = self.compute(k, values)
+            if out is None:
+                return
+            self.send(k, out)
+            self.k += 1
+
+    def compute(self, k: int, values: list) -> tuple | None:
+        """Output of sample k from each input's signals (None for a lagged input before it exists);
+        None after :meth:`fault`."""
+        raise NotImplementedError
+
+
 def make_executor(context=None):
     """The executor every bench process spins (one per process).
 
@@ -243,4 +296,4 @@ def spin_main(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ["SampleNode", "SampleFilterNode", "spin_main", "stamp", "index", "sample_qos", "CLOCK_QOS", "localhost_env", "Parameter"]
+__all__ = ["SampleNode", "SampleFilterNode", "SampleJoinNode", "spin_main", "stamp", "index", "sample_qos", "CLOCK_QOS", "localhost_env", "Parameter"]

@@ -52,7 +52,7 @@ TOPICS: tuple[Topic, ...] = (
           "drive_plant", "accel_pair, bench", "true angular acceleration of the drive base"),
     Topic("/drive/actuation", "geometry_msgs/msg/Vector3Stamped", "drive",
           {"dac_v": ("vector.x", "V"), "force": ("vector.y", "N"), "u_cmd": ("vector.z", "V")},
-          "drive_plant", "disturbance_observer, bench",
+          "drive_plant", "bench",
           "x: DAC output (quantized, clipped, plus any injection); y: coil force; z: sum of controller commands"),
     Topic("/accel_pair/base_accel", "geometry_msgs/msg/AccelStamped", "drive_base",
           {"accel_a": ("accel.linear.x", "m/s^2"), "accel_b": ("accel.linear.y", "m/s^2"),
@@ -61,16 +61,33 @@ TOPICS: tuple[Topic, ...] = (
           "linear.x/y: the two digitized tangential readings; angular.z: their difference over the separation"),
     Topic("/servo/command", "geometry_msgs/msg/Vector3Stamped", "drive",
           {"u_servo": ("vector.x", "V")},
-          "servo", "drive_plant", "lead-lag servo output, a DAC command"),
+          "servo", "drive_plant, disturbance_observer", "lead-lag servo output, a DAC command"),
     Topic("/iir_ff/command", "geometry_msgs/msg/Vector3Stamped", "drive",
           {"u_iir": ("vector.x", "V")},
           "iir_ff", "drive_plant", "fixed IIR acceleration feedforward output, a DAC command", "controller sets with iir_ff"),
+    Topic("/fxlms_ff/command", "geometry_msgs/msg/Vector3Stamped", "drive",
+          {"u_fxlms": ("vector.x", "V")},
+          "fxlms_ff", "drive_plant", "filtered-x LMS feedforward output, held over its update period, a DAC command",
+          "controller sets with fxlms_ff"),
+    Topic("/disturbance_observer/command", "geometry_msgs/msg/Vector3Stamped", "drive",
+          {"u_dob": ("vector.x", "V")},
+          "disturbance_observer", "drive_plant", "minus the observer's input-disturbance estimate, a DAC command",
+          "controller sets with disturbance_observer"),
 )
 
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 # the command topic each controller publishes and the plant sums
-COMMAND_TOPICS = {"servo": "/servo/command", "iir_ff": "/iir_ff/command"}
+COMMAND_TOPICS = {"servo": "/servo/command", "iir_ff": "/iir_ff/command", "fxlms_ff": "/fxlms_ff/command",
+                  "disturbance_observer": "/disturbance_observer/command"}
 SIGNAL_TOPIC = {s: t for t in TOPICS for s in t.signals}
+
+# the FxLMS weights w_0..w_L [V/(rad/s^2)] in JointState.position (a standard stamped array),
+# every fxlms_ff.snapshot_period_s and at the run's last sample; the last one is what a later
+# run loads
+WEIGHTS_TOPIC = "/fxlms_ff/weights"
+WEIGHTS_TYPE = "sensor_msgs/msg/JointState"
+# a node that cannot go on (diverged, refused input) says why here; the bench stops the run
+FAULT_TOPIC = "/bench/faults"      # std_msgs/String, "<node>: <reason>"
 
 CONFIG_TOPIC = "/bench/run_config"   # std_msgs/String, JSON, one message at t = 0
 STATUS_TOPIC = "/bench/run_status"   # std_msgs/String, JSON, one message at the end
@@ -90,6 +107,11 @@ def markdown_table() -> str:
         fields = "<br>".join(f"`{f}`: {s} [{u}]" for s, (f, u) in t.signals.items())
         rows.append(f"| `{t.name}` | `{t.msgtype.replace('/msg/', '/')}` | {fields} | 1/Ts (20 kHz) | "
                     f"{t.producer} | {t.consumers} | {t.when} |")
+    rows.append(f"| `{WEIGHTS_TOPIC}` | `{WEIGHTS_TYPE.replace('/msg/', '/')}` | `position`: weights w_0..w_L "
+                "[V/(rad/s^2)], `name`: w0..wL | every fxlms_ff.snapshot_period_s and at the last sample | "
+                "fxlms_ff | bench | controller sets with fxlms_ff |")
+    rows.append(f"| `{FAULT_TOPIC}` | `std_msgs/String` | `data`: `<node>: <reason>` | when a node cannot go on | "
+                "any node | bench (stops the run) | in the run's status |")
     rows.append("| `/clock` | `rosgraph_msgs/Clock` | `clock`: simulated time [s] | 1/Ts | bench | every node "
                 "(`use_sim_time`) | not recorded: replay rebuilds it from the stamps |")
     rows.append(f"| `{CONFIG_TOPIC}` | `std_msgs/String` | `data`: the run's full configuration (JSON) | once, t = 0 | "
