@@ -85,14 +85,15 @@ def test_constant_input_disturbance_is_estimated_exactly(run):
     assert abs(y_fb[-1]) > 1e3 * abs(y[-1]) + 1e-12
 
 
-@pytest.mark.parametrize("f_hz", [30.0, 300.0, 1500.0])
+@pytest.mark.parametrize("f_hz", [5.0, 30.0, 300.0, 1500.0])
 def test_disturbance_to_pes_matches_eq_5_1_in_simulation(run, f_hz):
-    """A plant 20 % off the nominal: the simulated sine response equals the closed form
+    """A plant 20 % off the nominal, a slow (5 Hz) to fast input disturbance: the simulated sine
+    response equals the closed form
     y/d = G_p (1 - Q z^-d) / ((1 - Q z^-d) - C G_p + Q G_inv G_p)."""
     p = run.params
     d = design_observer(p["drive_plant"], TS, 150e-6, True, 0.9)
     gp_num, gp_den = 1.2 * d.num, d.den
-    n = 20000
+    n = 40000
     k = np.arange(n)
     dist = 1e-3 * np.sin(2 * np.pi * f_hz * k * TS)
     y, _ = simulate(d, p, gp_num, gp_den, dist)

@@ -123,7 +123,7 @@ def test_divergence_stops_the_run_with_a_readable_bag(tmp_path):
     cfg = build_run("sine200", "fxlmsad", bench={"duration_s": 1.0, "settle_s": 0.01},
                     layers=[("test", {"fxlms_ff": {"step_fraction": 1.0}})])
     res = run_direct(cfg, tmp_path / "bag")
-    assert res.status.startswith("failed: diverged") and 0 < res.samples < cfg.samples
+    assert "diverged" in res.status and 0 < res.samples < cfg.samples
     bag = read_run_bag(tmp_path / "bag")
     assert bag.status["status"] == res.status and bag.signal("pes").size == res.samples
 
@@ -149,3 +149,22 @@ def test_frozen_run_loads_and_keeps_the_trained_weights(tmp_path):
     bag = read_run_bag(tmp_path / "frozen")
     np.testing.assert_array_equal(bag.weights[0], w)
     np.testing.assert_array_equal(bag.weights[-1], w)
+
+
+def test_campaign_records_why_a_frozen_run_could_not_start(tmp_path):
+    """The training run diverges: it stops with its reason, and the frozen run that needed its
+    weights is recorded as not run, with the reason, instead of vanishing from the summary."""
+    from hdd_bench.campaign import run_campaign
+    f = tmp_path / "c.yaml"
+    f.write_text("campaign: t\nruns:\n"
+                 "  - profiles: [train]\n    controllers: [fxlmsad]\n"
+                 "    params: {fxlms_ff: {weight_limit: 1.0e-9}}\n"
+                 "    bench: {duration_s: 0.2, settle_s: 0.01}\n"
+                 "  - profiles: [sine100]\n    controllers: [fb, fxlms]\n"
+                 "    bench: {duration_s: 0.2, settle_s: 0.01}\n")
+    summary = run_campaign(f, tmp_path / "out", quiet=True)
+    runs = summary["runs"]
+    assert runs["train_fxlmsad"]["status"].startswith("failed: fxlms_ff: diverged")
+    assert runs["sine100_fxlms"]["status"].startswith("failed: not run") and "train_fxlmsad" in \
+        runs["sine100_fxlms"]["status"]
+    assert runs["sine100_fb"]["status"] == "ok"

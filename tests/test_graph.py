@@ -211,3 +211,22 @@ def test_controller_processes_can_live_for_one_run(tmp_path):
     a, b = (read_run_bag(tmp_path / "swap" / x).status["node_pids"] for x in ("sine100_iir", "sine200_iir"))
     assert a["servo"] != b["servo"] and a["iir_ff"] != b["iir_ff"]   # fresh controller processes each run
     assert a["drive_plant"] == b["drive_plant"]           # the plant stays up
+
+
+def test_a_diverging_controller_node_stops_the_run_with_its_reason(tmp_path):
+    """The FxLMS node reports divergence on /bench/faults; the bench ends the run there, with a
+    readable bag holding the same samples the direct mode keeps."""
+    args = ["run", "--profile", "sine100", "--controllers", "fxlmsad", "--duration", "0.05",
+            "--set", "fxlms_ff.weight_limit=1e-6", "--set", "bench.settle_s=0.01"]
+    bags = {}
+    for mode in ("direct", "single"):
+        r = subprocess.run([sys.executable, "-m", "hdd_bench.cli", *args, "--mode", mode,
+                            "--out", str(tmp_path / mode)], capture_output=True, text=True, timeout=300,
+                           env=env_without_domain())
+        assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr[-2000:]
+        bags[mode] = read_run_bag(tmp_path / mode / "sine100_fxlmsad")
+    for b in bags.values():
+        assert b.status["status"].startswith("failed: fxlms_ff: diverged"), b.status
+        assert 0 < b.status["samples"] < 1000
+    assert bags["single"].status["samples"] == bags["direct"].status["samples"]
+    np.testing.assert_array_equal(bags["single"].signal("pes"), bags["direct"].signal("pes"))

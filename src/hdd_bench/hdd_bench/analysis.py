@@ -86,6 +86,9 @@ def dac_saturations(bag: RunBag) -> int:
 def analyze_run(bag: RunBag) -> dict:
     """Metrics of one run bag, in the units of summary.json."""
     cfg = bag.config
+    if "pes" not in bag.signals:      # a run that never started (its record says why)
+        return {"profile": cfg["profile"], "controllers": cfg["controllers"],
+                "status": bag.status.get("status", "?"), "samples": 0}
     sp = cfg["params"]["shaker"]
     radius = sp["g_radius_m"]
     w = window(bag)

@@ -33,7 +33,7 @@ from hdd_plant.params import ConfigError
 
 from . import __version__
 from .analysis import analyze_run, reduction_pct
-from .bag import BagError, read_run_bag
+from .bag import BagError, RunBagWriter, read_run_bag
 from .config import build_run, check_cores, config_hash, load_weights_from_bag, load_yaml
 from .direct import run_direct
 
@@ -256,8 +256,11 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
         try:
             resolve_weights(cfg, out)
         except ConfigError as exc:
-            # the training run failed or is missing: this run cannot start; say so and go on
-            print(f"  {cfg.run_id}: not run: {exc}", file=sys.stderr)
+            # the training run failed: this run cannot start; its bag records why, and the campaign goes on
+            status = f"failed: not run: {exc}"
+            RunBagWriter(out / cfg.run_id, [], {**cfg.to_json(), "topics": [], "samples": 0}).close(
+                {"status": status, "samples": 0, "sim_time_s": 0.0})
+            print(f"  {cfg.run_id}: {status}", file=sys.stderr)
             progress.done_sim += sim_total
             continue
         res = runner(cfg, out / cfg.run_id, progress=cb)
@@ -299,7 +302,7 @@ def summarize(out: Path, header: dict) -> dict:
         cset = bags[rid].config["controller_set"]
         fb_id = fb_run_id(rid, m["profile"])
         m["reduction_pct"] = None
-        if cset != "fb" and fb_id in runs and "profile" in runs[fb_id]:
+        if cset != "fb" and m.get("samples") and fb_id in runs and runs[fb_id].get("samples"):
             m["reduction_pct"] = reduction_pct(m, runs[fb_id])
     first = next(iter(bags.values()), None)
     open_loop = None

@@ -25,6 +25,8 @@ from .bag import BagError  # noqa: E402
 def _parse_set(items: list[str]) -> dict[str, dict]:
     """``node.key=value`` (value parsed as YAML) -> {node: {key: value}}."""
     import yaml
+
+    from .config import _Loader
     out: dict[str, dict] = {}
     for item in items or []:
         if "=" not in item or "." not in item.split("=", 1)[0]:
@@ -32,7 +34,8 @@ def _parse_set(items: list[str]) -> dict[str, dict]:
         key, value = item.split("=", 1)
         node, param = key.split(".", 1)
         try:
-            out.setdefault(node, {})[param] = yaml.safe_load(value)
+            # the campaign files' loader, so 1e-6 is a number here as well
+            out.setdefault(node, {})[param] = yaml.load(value, Loader=_Loader)
         except yaml.YAMLError:
             raise ConfigError(f"--set {item!r}: the value is not valid YAML") from None
     return out

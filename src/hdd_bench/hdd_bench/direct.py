@@ -137,7 +137,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
             except Diverged as err:
                 # the samples before the one that diverged are valid: keep them
                 m_done = cores.fxlms.k - k0
-                status = f"failed: diverged: fxlms_ff: {err} (t={(k0 + m_done) * cfg.ts:.6f} s)"
+                status = f"failed: fxlms_ff: diverged: {err} (t={(k0 + m_done) * cfg.ts:.6f} s)"
             if status == "ok":
                 status = pes_limit_status(out["pes"], k0, cfg.ts, cfg.bench["pes_limit_m"])
             bag.write_samples((k0 + np.arange(m_done, dtype=np.int64)) * ts_ns, {k: v[:m_done] for k, v in out.items()})

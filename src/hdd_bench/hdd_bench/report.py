@@ -155,14 +155,17 @@ def write_report(out: Path) -> Path:
                          f"{obs['delay_samples']} | {PAPER_SINE_FB_UM[prof]:.2f} -> {PAPER_SINE_DOB_UM[prof]:.2f} | "
                          f"{_fmt(fb.get('pes_amp_um'))} -> {_fmt(m['pes_amp_um'], 3)} | {paper_red:.0f} % | "
                          f"{_pct(m.get('reduction_pct'))} | {m.get('dac_saturations', '-')} |")
-        lines += ["", "The observer's reduction is about |1 - Q z^-d| below its bandwidth (d samples of delay "
-                  "cost phase), so d = 5 here against the paper's 4 leaves more at every frequency; the 10-bit "
-                  "PES quantization, amplified by the inverse's differentiators, shows as DAC saturations.", ""]
+        lines += ["", "Below its bandwidth the observer leaves |1 - Q z^-d| of the feedback-only PES, about "
+                  "2 pi f (d Ts + 1.4/(2 pi f_Q)): d samples of delay and the Q filter's lag. The paper's 96 % "
+                  "at 40 Hz would need an effective delay near 0.14 ms, less than its own d = 4 samples (0.2 ms); "
+                  "d here is 5 (rho = 3 with the hold inside the 150 us, sigma = 2 zeros outside the cancellable "
+                  "region). The 10-bit PES quantization, amplified by the inverse's differentiators, shows as DAC "
+                  "saturations.", ""]
 
     trained = [rid for rid in bags if bags[rid].config["controller_set"] == "fxlmsad"]
     if trained:
         lines += ["## FxLMS adaptation", "", "| run | taps | update period [us] | step bound | mu used | "
-                  "fraction | final PES RMS [um] |", "|---|---|---|---|---|---|---|"]
+                  "fraction | PES RMS over the analysed window [um] |", "|---|---|---|---|---|---|---|"]
         for rid in trained:
             ff = bags[rid].config["params"]["fxlms_ff"]
             lines.append(f"| {rid} | {ff['taps']} | {ff['update_period_s'] * 1e6:g} | {ff['step_bound']:.4g} | "
