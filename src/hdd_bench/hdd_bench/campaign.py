@@ -215,7 +215,7 @@ def plan_resume(runs: list, out: Path) -> tuple[list, list]:
 
 def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False, mode: str = "direct",
                  window: int = 1, controller_processes: str = "campaign") -> dict:
-    """Validate, run every run into ``out/<run id>``, write ``out/summary.json``.
+    """Validate, run every run into ``out/<run id>``, write ``out/summary.json`` and the report.
 
     With ``resume``, runs whose bag is finished and ok with the same configuration
     are kept and skipped; an unfinished or failed bag is moved to ``<run id>.failed-N``.
@@ -238,8 +238,11 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
         from .graph import GraphRunner
         with GraphRunner(mode, out / "logs", window=window, controller_processes=controller_processes) as graph:
             execute(runs, graph.run, out, quiet)
-    summary = summarize(out, header)
+    bags: dict = {}
+    summary = summarize(out, header, bags)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    from .report import write_report
+    write_report(out, bags)
     return summary
 
 
@@ -279,8 +282,11 @@ def fb_run_id(run_id: str, profile: str) -> str:
     return f"{profile}_fb" + (f"@{tag}" if tag else "")
 
 
-def summarize(out: Path, header: dict) -> dict:
-    """summary.json of the bags under ``out`` (read back from disk, not from memory)."""
+def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:
+    """summary.json of the bags under ``out`` (read back from disk, not from memory).
+
+    ``bags_read``, if given, receives the bags read, so the report need not read them again.
+    """
     from .loop import OpenLoop
     from .config import build_run as _build
     runs = {}
@@ -304,6 +310,8 @@ def summarize(out: Path, header: dict) -> dict:
         m["reduction_pct"] = None
         if cset != "fb" and m.get("samples") and fb_id in runs and runs[fb_id].get("samples"):
             m["reduction_pct"] = reduction_pct(m, runs[fb_id])
+    if bags_read is not None:
+        bags_read.update(bags)
     first = next(iter(bags.values()), None)
     open_loop = None
     if first is not None:

@@ -222,10 +222,9 @@ def cmd_run(args) -> int:
 
 def cmd_campaign(args) -> int:
     from .campaign import run_campaign
-    from .report import write_report
     summary = run_campaign(Path(args.file), Path(args.out), quiet=args.quiet, resume=args.resume, mode=args.mode,
                            window=args.window)
-    report = write_report(Path(args.out))
+    report = Path(args.out) / "report.md"     # run_campaign wrote it
     failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
     print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
           f"summary {Path(args.out) / 'summary.json'}, report {report}")

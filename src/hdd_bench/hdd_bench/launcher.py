@@ -45,10 +45,8 @@ def main(argv=None) -> int:
             if not args.out:
                 raise ConfigError("--campaign needs --out DIR")
             from .campaign import run_campaign
-            from .report import write_report
             summary = run_campaign(Path(args.campaign), Path(args.out), mode=args.mode, window=args.window,
                                    controller_processes=args.controller_processes)
-            write_report(Path(args.out))
             failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
             print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
                   f"{Path(args.out) / 'summary.json'}")
@@ -103,9 +101,7 @@ def bench_main(args=None) -> int:
         print("bench_node: give -p campaign:=FILE -p out:=DIR", file=sys.stderr)
         return 2
     from .campaign import run_campaign
-    from .report import write_report
     summary = run_campaign(Path(campaign), Path(out), mode="external", window=window)
-    write_report(Path(out))
     return 0 if all(v.get("status") == "ok" for v in summary["runs"].values()) else 1
 
 

@@ -72,8 +72,9 @@ def open_loop_section(readings: list[str], fig_dir: Path) -> tuple[list[str], di
     return lines, {r: rep for r, (_, rep) in loops.items()}
 
 
-def write_report(out: Path) -> Path:
-    """Write ``out/report.md`` and ``out/report.html`` from ``out/summary.json`` and the bags."""
+def write_report(out: Path, bags_read: dict | None = None) -> Path:
+    """Write ``out/report.md`` and ``out/report.html`` from ``out/summary.json`` and the bags
+    (``bags_read``: bags already read, by run id)."""
     out = Path(out)
     summary = json.loads((out / "summary.json").read_text())
     runs = summary["runs"]
@@ -81,7 +82,9 @@ def write_report(out: Path) -> Path:
     lines = [f"# Campaign `{summary['campaign']}`", "", summary.get("description", "").strip(), "",
              f"bench version {summary['version']}, configuration hash `{summary['config_hash']}`, "
              f"{len(runs)} runs, {sum(1 for r in runs.values() if r.get('status') == 'ok')} ok.", ""]
-    bags = {rid: read_run_bag(out / m["bag"]) for rid, m in runs.items() if m.get("status") == "ok"}
+    cache = bags_read or {}
+    bags = {rid: cache.get(m["bag"]) or read_run_bag(out / m["bag"]) for rid, m in runs.items()
+            if m.get("status") == "ok"}
     drives = {}
     for rid, b in bags.items():
         drives.setdefault(b.config["params"]["bench"]["drive"], []).append(rid)

@@ -91,15 +91,18 @@ class FixedLayout:
         CdrLayoutError
             If any message has another length, encapsulation or frame_id.
         """
+        dtype = self.dtype()
+        size = dtype.itemsize
         if isinstance(raw, (list, tuple)):
-            if any(len(r) != self.size for r in raw):
-                bad = next(len(r) for r in raw if len(r) != self.size)
-                raise CdrLayoutError(f"{self.msgtype}: a message of {bad} bytes where {self.size} were expected "
+            lengths = set(map(len, raw))
+            if lengths - {size}:
+                bad = min(lengths - {size})
+                raise CdrLayoutError(f"{self.msgtype}: a message of {bad} bytes where {size} were expected "
                                      f"(frame_id {self.frame_id!r})")
             raw = b"".join(raw)
-        if len(raw) % self.size:
-            raise CdrLayoutError(f"{self.msgtype}: {len(raw)} bytes is not a whole number of {self.size}-byte messages")
-        rec = np.frombuffer(raw, dtype=self.dtype())
+        if len(raw) % size:
+            raise CdrLayoutError(f"{self.msgtype}: {len(raw)} bytes is not a whole number of {size}-byte messages")
+        rec = np.frombuffer(raw, dtype=dtype)
         if rec.size:
             if np.any(rec["encap"] != np.frombuffer(ENCAPSULATION, dtype="V4")[0]):
                 raise CdrLayoutError(f"{self.msgtype}: not little-endian CDR")
