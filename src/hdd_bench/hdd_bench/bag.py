@@ -125,8 +125,13 @@ class RunBag:
         return self.signals[name]
 
 
-def read_run_bag(path: Path | str) -> RunBag:
-    """Read a bench run bag; raise :class:`BagError` with a plain reason otherwise."""
+def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
+    """Read a bench run bag; raise :class:`BagError` with a plain reason otherwise.
+
+    ``topics`` limits the reading to those topics (besides configuration and status): the
+    MCAP index lets the reader skip the rest, e.g. the weights of a 20 s run in a tenth of
+    the time.
+    """
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -141,7 +146,9 @@ def read_run_bag(path: Path | str) -> RunBag:
                 raise BagError(f"{path}: no {CONFIG_TOPIC} topic, so not a bag the bench wrote")
             raw: dict[str, list[bytes]] = {t: [] for t in conns}
             stamps: dict[str, list[int]] = {t: [] for t in conns}
-            for conn, stamp, data in reader.messages():
+            wanted = None if topics is None else [c for t, c in conns.items()
+                                                  if t in topics or t in (CONFIG_TOPIC, STATUS_TOPIC)]
+            for conn, stamp, data in reader.messages(connections=wanted):
                 raw[conn.topic].append(data)
                 stamps[conn.topic].append(stamp)
     except BagError:
@@ -163,7 +170,7 @@ def read_run_bag(path: Path | str) -> RunBag:
         "status": "failed: bag not finalized (no status record; the bench stopped while writing)"}
     bag = RunBag(path, config, status)
     for name, topic in TOPIC_BY_NAME.items():
-        if name not in conns:
+        if name not in conns or (topics is not None and name not in topics):
             continue
         if conns[name].msgtype != topic.msgtype:
             raise BagError(f"{path}: topic {name} has type {conns[name].msgtype}, expected {topic.msgtype}")
@@ -184,7 +191,8 @@ def read_run_bag(path: Path | str) -> RunBag:
         order = np.argsort(np.asarray(stamps[WEIGHTS_TOPIC]), kind="stable")
         bag.weights_stamps_ns = np.asarray(stamps[WEIGHTS_TOPIC], dtype=np.int64)[order]
         bag.weights = bag.weights[order]
-    missing = [t for t in config.get("topics", []) if t not in bag.stamps_ns and t != WEIGHTS_TOPIC]
+    missing = [t for t in config.get("topics", []) if t not in bag.stamps_ns and t != WEIGHTS_TOPIC
+               and (topics is None or t in topics)]
     if missing:
         raise BagError(f"{path}: topics {missing} listed in the configuration are missing from the bag")
     return bag
@@ -192,7 +200,7 @@ def read_run_bag(path: Path | str) -> RunBag:
 
 def final_weights(path: Path | str) -> np.ndarray:
     """The FxLMS weights at the end of a finished, ok run (what a frozen run loads)."""
-    bag = read_run_bag(path)
+    bag = read_run_bag(path, topics={WEIGHTS_TOPIC})
     if bag.status.get("status") != "ok":
         raise BagError(f"{path}: run ended '{bag.status.get('status')}'; its weights are not a trained result")
     if bag.weights.size == 0:
