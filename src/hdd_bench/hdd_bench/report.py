@@ -72,6 +72,35 @@ def open_loop_section(readings: list[str], fig_dir: Path) -> tuple[list[str], di
     return lines, {r: rep for r, (_, rep) in loops.items()}
 
 
+MATRIX_PROFILES = ("sine40", "sine60", "sine100", "sine200", "random", "shock")
+MATRIX_SETS = ("iir", "fxlms", "dob", "dobq400", "fxlmsdob", "fxlmsad")
+
+
+def reduction_matrix(runs: dict, bags: dict) -> list[str]:
+    """Reduction against feedback only [%], controller set x profile, one table per drive tag."""
+    lines = []
+    tags = sorted({rid.split("@", 1)[1] if "@" in rid else "" for rid in bags})
+    for tag in tags:
+        suffix = f"@{tag}" if tag else ""
+        sets = [c for c in MATRIX_SETS if any(f"{p}_{c}{suffix}" in runs for p in MATRIX_PROFILES)]
+        if not sets:
+            continue
+        reading = next(b.config["params"]["drive_plant"]["actuator.reading"] for rid, b in bags.items()
+                       if rid.endswith(suffix) or not tag)
+        lines += [f"Reduction against feedback only, drive reading `{reading}` (sines: amplitude; random: RMS per "
+                  "base RMS; shock: peak):", "",
+                  "| set | " + " | ".join(MATRIX_PROFILES) + " |", "|---|" + "---|" * len(MATRIX_PROFILES)]
+        for c in sets:
+            cells = []
+            for p in MATRIX_PROFILES:
+                m = runs.get(f"{p}_{c}{suffix}")
+                cells.append("-" if m is None else (_pct(m.get("reduction_pct")) if m.get("status") == "ok"
+                                                    else "failed"))
+            lines.append(f"| {c} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 def write_report(out: Path, bags_read: dict | None = None) -> Path:
     """Write ``out/report.md`` and ``out/report.html`` from ``out/summary.json`` and the bags
     (``bags_read``: bags already read, by run id)."""
@@ -124,7 +153,9 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
 
     ff_rows = [(rid, m) for rid, m in runs.items() if rid in bags and bags[rid].config["controller_set"] != "fb"]
     if ff_rows:
-        lines += ["## With feedforward or observer: reduction against feedback only (Chapter 6)", "",
+        lines += ["## With feedforward or observer: reduction against feedback only (Chapter 6)", ""]
+        lines += reduction_matrix(runs, bags)
+        lines += ["Per run:", "",
                   "| run | drive reading | metric | feedback only | with controller | reduction |",
                   "|---|---|---|---|---|---|"]
         for rid, m in sorted(ff_rows, key=lambda x: x[0]):
