@@ -112,3 +112,24 @@ def test_readme_tables_are_generated_from_the_schemas():
     text = (ROOT / "README.md").read_text()
     for name, body in readme_blocks().items():
         assert replace_block(text, name, body) == text, "run: hdd-bench params --readme README.md"
+
+
+def test_every_campaign_file_in_the_repo_validates():
+    """The shipped campaigns (paper, the mass-centre example) load without error, and the
+    paper campaign holds every run id EXPERIMENTS.md lists."""
+    from pathlib import Path
+
+    from hdd_bench.campaign import load_campaign
+    files = sorted((Path(__file__).resolve().parents[1] / "config" / "campaigns").glob("*.yaml"))
+    assert {f.stem for f in files} >= {"paper", "example_mass_centre"}
+    for f in files:
+        load_campaign(f)
+    _, runs = load_campaign(files[[f.stem for f in files].index("paper")])
+    ids = {r.run_id for r in runs}
+    sines = [f"sine{f}" for f in (40, 60, 100, 200)]
+    want = {f"{p}_{c}" for p in sines for c in ("fb", "iir", "fxlms", "dob", "dobq400", "fxlmsdob")}
+    want |= {f"random_{c}" for c in ("fb", "fxlms", "dob", "fxlmsdob")}
+    want |= {f"shock_{c}" for c in ("fb", "iir", "fxlms", "dob", "fxlmsdob")}
+    want |= {f"stepped_{c}" for c in ("fb", "iir", "fxlms", "dob")} | {"inputfr_fb", "inputfr_dobq400"}
+    want |= {"converge40_fxlmsad", "converge100_fxlmsad", "train_fxlmsad"}
+    assert want <= ids

@@ -3,7 +3,8 @@
 Subcommands: ``loop`` (open loop and margins), ``iir-design`` and ``dob-design`` (the
 controllers the bench designs, with their plots), ``run`` (one run to a bag),
 ``campaign`` (a YAML list of runs, summary.json and a report), ``analyze``
-(metrics of bags), ``report`` (rewrite a campaign's report), ``params``
+(metrics of bags), ``report`` (rewrite a campaign's report), ``replay`` (a bag back onto the
+ROS graph), ``params``
 (default parameter files and README tables from the schemas).
 """
 from __future__ import annotations
@@ -242,6 +243,19 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_replay(args) -> int:
+    from .replay import replay
+    try:
+        n = replay(Path(args.bag), rate=args.rate, loop=args.loop, wait_subscribers=args.wait_subscribers,
+                   log=lambda text: print(text, file=sys.stderr))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    except KeyboardInterrupt:
+        return 130
+    print(f"replayed {n} messages from {args.bag}", file=sys.stderr)
+    return 0
+
+
 def cmd_analyze(args) -> int:
     from .analysis import analyze_run
     from .bag import read_run_bag
@@ -360,6 +374,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="rewrite report.md/.html of a campaign folder")
     p.add_argument("dir")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("replay", help="publish a run bag back onto the ROS graph with /clock from its stamps")
+    p.add_argument("bag")
+    p.add_argument("--rate", type=float, default=1.0, help="times real time in simulated seconds (default 1)")
+    p.add_argument("--loop", action="store_true", help="start again at the end until Ctrl-C")
+    p.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
+                   help="start once N subscribers have matched every sample topic")
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("analyze", help="PES metrics of a bag or a folder of bags")
     p.add_argument("path")

@@ -4,9 +4,9 @@ Starts a node set in a layout and either keeps it up for you (Ctrl-C stops it) o
 campaign on it::
 
     hdd-launch --mode processes                       # shaker, drive_plant, accel_pair, servo
-    hdd-launch --mode processes --campaign config/campaigns/default.yaml --out bags/graph
+    hdd-launch --mode processes --campaign config/campaigns/paper.yaml --out bags/graph
     hdd-launch --mode single --nodes shaker,drive_plant,accel_pair,servo
-    hdd-launch --mode direct --campaign config/campaigns/default.yaml --out bags/direct
+    hdd-launch --mode direct --campaign config/campaigns/paper.yaml --out bags/direct
 
 ``bench_node`` runs a campaign against nodes started some other way (each node's own
 console script, e.g. ``drive_plant_node --ros-args -p use_sim_time:=true``), in the

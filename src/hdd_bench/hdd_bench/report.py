@@ -206,10 +206,15 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
                          f"{ff['mu']:.4g} | {ff['mu'] / ff['step_bound'] if ff['step_bound'] else float('nan'):.3g} | "
                          f"{_fmt(runs[rid].get('pes_rms_um'), 3)} |")
         lines += ["", "Step sizes in V^2/(m^2 (rad/s^2)^2): PES in m, base acceleration in rad/s^2, command in V.", ""]
-        png = convergence({rid: (bags[rid].signal("pes"), bags[rid].ts, bags[rid].weights_stamps_ns * 1e-9,
-                                 bags[rid].weights) for rid in trained},
-                          "FxLMS from zero weights: PES and weights", fig_dir / "fxlms_convergence.png")
-        lines += [f"![FxLMS convergence]({png.relative_to(out)})", ""]
+        groups = {}
+        for rid in trained:
+            groups.setdefault(runs[rid]["profile"], []).append(rid)
+        for prof, rids in groups.items():
+            png = convergence({rid: (bags[rid].signal("pes"), bags[rid].ts, bags[rid].weights_stamps_ns * 1e-9,
+                                     bags[rid].weights) for rid in rids},
+                              f"FxLMS from zero weights, {prof}: PES and weights", fig_dir / f"fxlms_{prof}.png",
+                              window_s=0.05 if bags[rids[0]].status.get("sim_time_s", 0) > 5 else 0.01)
+            lines += [f"![FxLMS {prof}]({png.relative_to(out)})", ""]
 
     lines += ["## All runs", "", "| run | status | samples | PES amp [um] | RMS [um] | peak [um] | 3-sigma [um] | "
               "base RMS [G] | reduction vs fb |", "|---|---|---|---|---|---|---|---|---|"]
@@ -247,7 +252,7 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
             f_model, g_model = predicted_pes_per_g(first)
             fr[f"model |S| l_h / w^2 ({drive})"] = (f_model, g_model)
             png = frequency_response(fr, "PES per base acceleration [um/G]",
-                                     f"Frequency response, base acceleration to PES, feedback only ({drive})",
+                                     f"Frequency response, base acceleration to PES, each controller ({drive})",
                                      fig_dir / f"fr_stepped_{drive}.png")
             lines += [f"![frequency response]({png.relative_to(out)})", ""]
         shock = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids if runs[rid].get("profile") == "shock"}

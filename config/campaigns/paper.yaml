@@ -1,0 +1,52 @@
+# The paper campaign (EXPERIMENTS.md): every simulation test of the dissertation's Chapters 4
+# and 6 and the added combinations, on the default drive reading (rigid_once) and, tagged
+# @literal, on the printed sum G_h + G_r + G_s (MODEL.md section 1).  Frozen FxLMS runs load
+# train_fxlmsad of the same tag; the bench runs the training first.
+campaign: paper
+description: >
+  The dissertation's simulation tests: 1 G sines at 40/60/100/200 Hz with every controller set,
+  0.53 G RMS random, the 2 G 10 ms shock, stepped-sine frequency responses from the base and at
+  the plant input, FxLMS convergence from zero weights and its training run; both readings of
+  the actuator model.
+defaults:
+  drive: rigid_once
+  bench:
+    seed: 1
+runs:
+  - profiles: [sine40, sine60, sine100, sine200]
+    controllers: [fb, iir, fxlms, dob, dobq400, fxlmsdob]
+  - profiles: [random]
+    controllers: [fb, fxlms, dob, fxlmsdob]
+  - profiles: [shock]
+    controllers: [fb, iir, fxlms, dob, fxlmsdob]
+  - profiles: [stepped]
+    controllers: [fb, iir, fxlms, dob]
+  - profiles: [inputfr]
+    controllers: [fb, dobq400]
+  - profiles: [converge40, converge100, train]
+    controllers: [fxlmsad]
+  # the same on the literal reading
+  - profiles: [sine40, sine60, sine100, sine200]
+    controllers: [fb, iir, fxlms, dob, dobq400, fxlmsdob]
+    drive: literal
+    tag: literal
+  - profiles: [random]
+    controllers: [fb, fxlms, dob, fxlmsdob]
+    drive: literal
+    tag: literal
+  - profiles: [shock]
+    controllers: [fb, iir, fxlms, dob, fxlmsdob]
+    drive: literal
+    tag: literal
+  - profiles: [stepped]
+    controllers: [fb, iir, fxlms, dob]
+    drive: literal
+    tag: literal
+  - profiles: [inputfr]
+    controllers: [fb, dobq400]
+    drive: literal
+    tag: literal
+  - profiles: [converge40, converge100, train]
+    controllers: [fxlmsad]
+    drive: literal
+    tag: literal
