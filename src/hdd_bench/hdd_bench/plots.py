@@ -113,7 +113,9 @@ def pes_psd(traces: dict[str, tuple[np.ndarray, float]], title: str, path: Path,
 def frequency_response(curves: dict[str, tuple[list, list]], ylabel: str, title: str, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
     for label, (f, g) in curves.items():
-        ax.loglog(f, g, "o-", ms=3, lw=0.9, label=label)
+        # a prediction is a line, so the measured points on it stay visible
+        style = dict(ls="--", color="k", lw=1.0) if label.startswith("model") else dict(marker="o", ms=3, lw=0.9)
+        ax.loglog(f, g, label=label, **style)
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
