@@ -3,6 +3,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 
@@ -102,3 +103,22 @@ def test_resume_keeps_finished_runs_and_redoes_broken_ones(tmp_path):
     assert (out / "sine200_fb.failed-1").exists()
     s = json.loads((out / "summary.json").read_text())
     assert set(s["runs"]) == {"sine100_fb", "sine200_fb"} and s["runs"]["sine200_fb"]["status"] == "ok"
+
+
+def test_analyze_a_folder_gives_reductions_psd_and_weight_convergence(tmp_path):
+    from hdd_bench.bag import read_run_bag
+    from hdd_bench.config import build_run
+    from hdd_bench.direct import run_direct
+    for cset in ("fb", "dob", "fxlmsad"):
+        run_direct(build_run("sine100", cset, bench={"duration_s": 0.4, "settle_s": 0.1}), tmp_path / f"sine100_{cset}")
+    r = bench("analyze", str(tmp_path), "--json", "--psd")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    fb, dob, ad = out["sine100_fb"], out["sine100_dob"], out["sine100_fxlmsad"]
+    assert dob["reduction_pct"] == pytest.approx(100 * (1 - dob["pes_amp_um"] / fb["pes_amp_um"]))
+    assert "reduction_pct" not in fb
+    assert fb["psd"]["pes_peak_hz"] == pytest.approx(100.0, abs=5.0)
+    w = read_run_bag(tmp_path / "sine100_fxlmsad").weights
+    conv = ad["fxlms_weights"]
+    assert conv["snapshots"] == w.shape[0] and conv["final_norm"] == pytest.approx(float(np.linalg.norm(w[-1])))
+    assert 0.0 <= conv["settling_time_s"] < 0.4

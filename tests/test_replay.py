@@ -19,7 +19,7 @@ SUBSCRIBER = textwrap.dedent("""
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from hdd_plant.topics import TOPIC_BY_NAME, message_class
-    topics, expected, out = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+    topics, expected, out, n_clock = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
     rclpy.init()
     node = rclpy.create_node("replay_listener")
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
@@ -30,7 +30,8 @@ SUBSCRIBER = textwrap.dedent("""
             lambda m, t=t: got[t].append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec), qos)
     node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
     deadline = time.monotonic() + 120
-    while sum(map(len, got.values())) < expected and time.monotonic() < deadline:
+    # topics are independent streams: wait for all of each, /clock included
+    while (sum(map(len, got.values())) < expected or len(clocks) < n_clock) and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
     json.dump({"got": got, "clocks": clocks}, open(out, "w"))
 """)
@@ -46,7 +47,7 @@ def test_replay_delivers_every_message_in_order_with_its_stamp(tmp_path):
     try:
         env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         listener = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, json.dumps(topics), str(expected),
-                                     str(tmp_path / "got.json")], env=env)
+                                     str(tmp_path / "got.json"), str(bag.stamps_ns["/drive/pes"].size)], env=env)
         r = subprocess.run([sys.executable, "-m", "hdd_bench.cli", "replay", str(tmp_path / "bag"), "--rate", "0.5",
                             "--wait-subscribers", "1"], env=env, capture_output=True, text=True, timeout=180)
         assert r.returncode == 0, r.stderr[-2000:]

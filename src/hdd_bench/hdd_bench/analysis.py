@@ -102,6 +102,9 @@ def analyze_run(bag: RunBag) -> dict:
            "base_accel_rms_g": float(np.sqrt(np.mean(base_g ** 2))) if base_g.size else None,
            "base_accel_amp_g": None, "pes_amp_um": None, "drive_freq_hz": None,
            "dac_saturations": dac_saturations(bag)}
+    conv = weights_convergence(bag)
+    if conv is not None:
+        out["fxlms_weights"] = {k: v for k, v in conv.items() if k != "final_weights"}
     kind = sp["profile.kind"]
     if kind in ("sine", "quiet_then_sine") and pes.size:
         f = sp["profile.freq_hz"]
@@ -124,6 +127,33 @@ def analyze_run(bag: RunBag) -> dict:
         out["freq_hz"] = f[band].tolist()
         out["pes_per_g_um"] = np.abs(pxy[band] / pxx[band]).tolist()
     return out
+
+
+def weights_convergence(bag: RunBag, tolerance: float = 0.1) -> dict | None:
+    """How an FxLMS run's weights settled: the final weights, their norm, and the time after which
+    ``||w(t) - w_final|| <= tolerance ||w_final||`` for good [s] (None without weights)."""
+    if bag.weights.size == 0:
+        return None
+    w, t = bag.weights, bag.weights_stamps_ns * 1e-9
+    final = w[-1]
+    norm = float(np.linalg.norm(final))
+    dist = np.linalg.norm(w - final, axis=1)
+    outside = np.flatnonzero(dist > tolerance * norm) if norm > 0 else np.zeros(0, dtype=int)
+    settle = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else float(t[0])
+    return {"snapshots": int(t.size), "final_weights": final.tolist(), "final_norm": norm,
+            "settling_time_s": settle, "tolerance": tolerance}
+
+
+def psd_summary(bag: RunBag, points: int = 60) -> dict:
+    """Welch PSDs over the analysed window, on a log grid of ``points`` frequencies: PES [um^2/Hz]
+    and base acceleration [G^2/Hz], and the frequency of the PES peak."""
+    w = window(bag)
+    radius = bag.config["params"]["shaker"]["g_radius_m"]
+    f, p_pes = psd(bag.signal("pes")[w] * UM, bag.ts)
+    _, p_base = psd(to_g(bag.signal("base_accel")[w], radius), bag.ts)
+    grid = np.geomspace(max(f[1], 1.0), f[-1], points)
+    return {"freq_hz": grid.tolist(), "pes_um2_per_hz": np.interp(grid, f, p_pes).tolist(),
+            "base_g2_per_hz": np.interp(grid, f, p_base).tolist(), "pes_peak_hz": float(f[1:][np.argmax(p_pes[1:])])}
 
 
 def psd(x: np.ndarray, ts: float, seconds: float = 0.1) -> tuple[np.ndarray, np.ndarray]:

@@ -266,15 +266,32 @@ def cmd_analyze(args) -> int:
             raise BagError(f"{path}: neither a bag nor a folder of bags")
     else:
         bags = [path]
+    from .analysis import psd_summary, reduction_pct
+    from .campaign import fb_run_id
     results = {}
     for b in bags:
-        results[b.name] = analyze_run(read_run_bag(b))
+        bag = read_run_bag(b)
+        results[b.name] = m = analyze_run(bag)
+        if args.psd and m.get("samples"):
+            m["psd"] = psd_summary(bag)
+    for name, m in results.items():
+        fb = results.get(fb_run_id(name, m["profile"])) if m.get("profile") else None
+        if fb is not None and fb is not m and m.get("samples") and fb.get("samples"):
+            m["reduction_pct"] = reduction_pct(m, fb)
     if args.json:
         print(json.dumps(results, indent=1))
     else:
         for name, m in results.items():
             print(name)
             _print_metrics(m)
+            if m.get("reduction_pct") is not None:
+                print(f"  reduction against {fb_run_id(name, m['profile'])}: {m['reduction_pct']:.1f} %")
+            if m.get("fxlms_weights"):
+                c = m["fxlms_weights"]
+                print(f"  FxLMS weights: {c['snapshots']} snapshots, final |w| = {c['final_norm']:.4g} V/(rad/s^2), "
+                      f"within {100 * c['tolerance']:g} % of the final weights from t = {c['settling_time_s']:.3f} s")
+            if m.get("psd"):
+                print(f"  PES PSD peak at {m['psd']['pes_peak_hz']:.0f} Hz (--json for the spectra)")
     return 0
 
 
@@ -386,6 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="PES metrics of a bag or a folder of bags")
     p.add_argument("path")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--psd", action="store_true", help="add Welch PSDs of PES and base acceleration")
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("params", help="parameter files and tables from the declared schemas")
