@@ -68,26 +68,23 @@ def g_out_impulse(params: dict[str, dict], controllers, update_every: int, lengt
     excitation), so it is the actual closed loop of eq. (3.2) for whichever feedback
     controllers are active, with every delay and mode of the plant model.
     """
-    from hdd_controllers.dob import DisturbanceObserver
-    from hdd_controllers.lead_lag import LeadLagServo
-    from hdd_plant.drive import DrivePlant, sum_commands
+    from .config import RunConfig
+    from .direct import Cores, simulate_block
     lin = _linear(params)
-    plant, servo = DrivePlant(lin["drive_plant"]), LeadLagServo(lin["servo"])
-    dob = DisturbanceObserver(lin["disturbance_observer"]) if "disturbance_observer" in controllers else None
+    cset = "dob" if "disturbance_observer" in controllers else "fb"
+    cores = Cores(RunConfig("g_out_hat", "sine100", cset, lin))
     ts = lin["drive_plant"]["sample_time_s"]
     n_slow = max(2, int(round(length_s / (update_every * ts))))
     pulse = 1e-3       # V; small enough that nothing clips
-    h = np.zeros(n_slow)
-    u_servo_prev = 0.0
-    for k in range(n_slow * update_every):
-        y = plant.output()
-        if k % update_every == 0:
-            h[k // update_every] = y.pes_true_m / pulse
-        commands = {"servo": servo.step(y.pes_adc_m)}
-        if dob is not None:
-            commands["disturbance_observer"] = dob.step(y.pes_adc_m, u_servo_prev)
-        u_servo_prev = commands["servo"]
-        plant.update(sum_commands(commands) + (pulse if k < update_every else 0.0), 0.0, 0.0)
+    # the pulse enters at the DAC output (the plant-input path of the direct loop); with ideal
+    # converters that is the command sum itself
+    exc = np.zeros(n_slow * update_every)
+    exc[:update_every] = pulse
+    names = ("pes_adc", "pes", "track", "base_accel", "force", "accel_a", "accel_b", "base_accel_meas",
+             "u_servo", "u_cmd", "dac_v", "u_dob")
+    out = {k: np.zeros(exc.size) for k in names}
+    simulate_block(cores, exc, "plant_input", out)
+    h = out["pes"][::update_every] / pulse
     return h
 
 
