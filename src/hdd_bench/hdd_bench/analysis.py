@@ -101,7 +101,7 @@ def analyze_run(bag: RunBag) -> dict:
            "pes_3sigma_um": float(3 * np.std(pes) * UM) if pes.size else None,
            "base_accel_rms_g": float(np.sqrt(np.mean(base_g ** 2))) if base_g.size else None,
            "base_accel_amp_g": None, "pes_amp_um": None, "drive_freq_hz": None,
-           "dac_saturations": dac_saturations(bag)}
+           "dac_saturations": dac_saturations(bag), "wall_s": bag.status.get("wall_s")}
     conv = weights_convergence(bag)
     if conv is not None:
         out["fxlms_weights"] = {k: v for k, v in conv.items() if k != "final_weights"}
@@ -163,7 +163,12 @@ def psd(x: np.ndarray, ts: float, seconds: float = 0.1) -> tuple[np.ndarray, np.
 
 
 def reduction_pct(run: dict, fb: dict) -> float | None:
-    """100 (1 - m / m_fb): amplitude for sines, RMS per base RMS for random, peak for shock."""
+    """100 (1 - m / m_fb): amplitude for sines, RMS per base RMS for random, peak for shock; for
+    frequency-response runs, m / m_fb is the geometric mean of the magnitude ratio over the grid."""
+    for key in ("pes_per_g_um", "pes_per_v_um"):
+        if run.get(key) and fb.get(key) and len(run[key]) == len(fb[key]):
+            ratio = np.asarray(run[key]) / np.asarray(fb[key])
+            return 100.0 * (1.0 - float(np.exp(np.mean(np.log(ratio)))))
     kind_amp = run.get("pes_amp_um"), fb.get("pes_amp_um")
     if None not in kind_amp and fb["pes_amp_um"] > 0:
         return 100.0 * (1.0 - kind_amp[0] / kind_amp[1])

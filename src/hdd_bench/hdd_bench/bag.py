@@ -144,6 +144,11 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
             conns = {c.topic: c for c in reader.connections}
             if CONFIG_TOPIC not in conns:
                 raise BagError(f"{path}: no {CONFIG_TOPIC} topic, so not a bag the bench wrote")
+            expected = {**{n: t.msgtype for n, t in TOPIC_BY_NAME.items()}, CONFIG_TOPIC: STRING,
+                        STATUS_TOPIC: STRING, WEIGHTS_TOPIC: WEIGHTS_TYPE}
+            for name, conn in conns.items():
+                if name in expected and conn.msgtype != expected[name]:
+                    raise BagError(f"{path}: topic {name} has type {conn.msgtype}, expected {expected[name]}")
             raw: dict[str, list[bytes]] = {t: [] for t in conns}
             stamps: dict[str, list[int]] = {t: [] for t in conns}
             wanted = None if topics is None else [c for t, c in conns.items()
@@ -172,8 +177,6 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
     for name, topic in TOPIC_BY_NAME.items():
         if name not in conns or (topics is not None and name not in topics):
             continue
-        if conns[name].msgtype != topic.msgtype:
-            raise BagError(f"{path}: topic {name} has type {conns[name].msgtype}, expected {topic.msgtype}")
         try:
             st, values = topic.layout.decode(raw[name])
         except CdrLayoutError as exc:
@@ -191,8 +194,7 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
         order = np.argsort(np.asarray(stamps[WEIGHTS_TOPIC]), kind="stable")
         bag.weights_stamps_ns = np.asarray(stamps[WEIGHTS_TOPIC], dtype=np.int64)[order]
         bag.weights = bag.weights[order]
-    missing = [t for t in config.get("topics", []) if t not in bag.stamps_ns and t != WEIGHTS_TOPIC
-               and (topics is None or t in topics)]
+    missing = [t for t in config.get("topics", []) if t not in conns and t != WEIGHTS_TOPIC]
     if missing:
         raise BagError(f"{path}: topics {missing} listed in the configuration are missing from the bag")
     return bag

@@ -220,6 +220,7 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
     With ``resume``, runs whose bag is finished and ok with the same configuration
     are kept and skipped; an unfinished or failed bag is moved to ``<run id>.failed-N``.
     """
+    t0 = time.perf_counter()
     header, runs = load_campaign(path)
     out = Path(out)
     if resume:
@@ -239,6 +240,8 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
         with GraphRunner(mode, out / "logs", window=window, controller_processes=controller_processes) as graph:
             execute(runs, graph.run, out, quiet)
     bags: dict = {}
+    # this invocation only: with --resume, the kept runs' own wall times are in their bags
+    header = {**header, "wall_s": {"campaign_runs": round(time.perf_counter() - t0, 1), "mode": mode}}
     summary = summarize(out, header, bags)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     from .report import write_report

@@ -108,37 +108,22 @@ def cmd_iir_design(args) -> int:
 
 
 def cmd_dob_design(args) -> int:
-    import numpy as np
     from .config import build_run
     from .design import linear_loop_decays, observer_design
-    from .loop import ObserverOpenLoop, OpenLoop
-    from .plots import bode_open_loop, frequency_response_with_phase
+    from .observer_figures import observer_figures, open_loop_reports
     cfg = build_run("sine100", args.set_name, drive=args.drive, layers=_layers(args))
     obs = cfg.params["disturbance_observer"]
     d = observer_design(cfg.params)
-    name = Path(cfg.bench["drive"]).stem
-    ts = obs["sample_time_s"]
-    f = np.geomspace(5.0, 0.49 / ts, 600)
-    inv_png = Path(args.plot_dir) / f"dob_inverse_{name}.png"
-    frequency_response_with_phase({"exact inverse 1/G_pn": (f, 1.0 / d.nominal_response(f)),
-                                   f"ZPET-like inverse z^d (z^-d G_pn^-1), d = {d.d}": (f, d.inverse_response(f))},
-                                  "inverse [V/m]", f"Inverse of the nominal plant (paper Fig. 5.6), {name}", inv_png)
-    plain = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"])
-    with_obs = ObserverOpenLoop(cfg.params["drive_plant"], cfg.params["servo"], obs)
-    reports = {}
-    for label, ol in (("feedback only", plain), (f"with observer, Q {obs['q_cutoff_hz']:g} Hz", with_obs)):
-        m = ol.margins()
-        reports[label] = (ol, {"crossover_hz": m.crossover_hz, "gain_margin_db": m.gain_margin_db,
-                               "phase_margin_deg": m.phase_margin_deg, "all_crossovers_hz": m.all_crossovers_hz})
-    loop_png = Path(args.plot_dir) / f"dob_open_loop_{name}_q{obs['q_cutoff_hz']:g}.png"
-    bode_open_loop(reports, loop_png, title=f"Open loop with and without the observer (paper Fig. 5.11), {name}")
+    figs = observer_figures({f"Q {obs['q_cutoff_hz']:g} Hz": cfg.params}, Path(args.plot_dir),
+                            Path(cfg.bench["drive"]).stem)
+    reports = {label: rep for label, (_, rep) in open_loop_reports(cfg.params).items()}
     stable, ratio = linear_loop_decays(cfg.params, cfg.controllers)
     out = {"drive": cfg.bench["drive"], **d.summary(), "q_cutoff_hz": obs["q_cutoff_hz"],
            "extra_delay_s": obs["extra_delay_s"], "delay_includes_hold": obs["delay_includes_hold"],
            "inverse_b": d.inv_b.tolist(), "inverse_a": d.inv_a.tolist(),
-           "open_loop": {k: v[1] for k, v in reports.items()},
+           "open_loop": reports,
            "linear_loop_stable": stable, "impulse_tail_ratio": ratio,
-           "plots": [str(inv_png), str(loop_png)]}
+           "plots": [str(p) for p in figs.values()]}
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
@@ -147,12 +132,12 @@ def cmd_dob_design(args) -> int:
           f"{obs['extra_delay_s'] * 1e6:g} us ({'hold inside' if obs['delay_includes_hold'] else 'hold on top'}):")
     print(f"  rho = {d.rho} (plant delay), sigma = {d.sigma} (uncancellable zeros), d = rho + sigma = {d.d} samples")
     print(f"  zeros of B: cancellable [{fmt(d.cancellable)}], uncancellable [{fmt(d.uncancellable)}]")
-    for label, (_, r) in reports.items():
+    for label, r in reports.items():
         print(f"  open loop {label}: crossover {r['crossover_hz']:.0f} Hz, GM {r['gain_margin_db']:.2f} dB, "
               f"PM {r['phase_margin_deg']:.1f} deg (|L| = 1 at "
               f"{', '.join(f'{x:.0f}' for x in r['all_crossovers_hz'])} Hz)")
     print(f"  linear loop {'stable' if stable else 'UNSTABLE'} (impulse response tail/peak {ratio:.1e})")
-    print(f"  plots {inv_png}, {loop_png}")
+    print(f"  plots {', '.join(str(p) for p in figs.values())}")
     return 0
 
 
@@ -235,11 +220,16 @@ def cmd_campaign(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from .campaign import summarize
     from .report import write_report
     out = Path(args.dir)
     if not (out / "summary.json").exists():
         raise BagError(f"{out}: no summary.json; run 'hdd-bench campaign' into this folder first")
-    print(write_report(out))
+    # the bags are the record: summary.json is rebuilt from them, keeping the campaign's header
+    header = {k: v for k, v in json.loads((out / "summary.json").read_text()).items() if k not in ("runs", "open_loop")}
+    bags: dict = {}
+    (out / "summary.json").write_text(json.dumps(summarize(out, header, bags), indent=1))
+    print(write_report(out, bags))
     return 0
 
 
@@ -263,7 +253,7 @@ def cmd_analyze(args) -> int:
     if path.is_dir() and not (path / "metadata.yaml").exists():
         bags = sorted(p for p in path.iterdir() if (p / "metadata.yaml").exists())
         if not bags:
-            raise BagError(f"{path}: neither a bag nor a folder of bags")
+            raise BagError(f"{path}: neither a bag (no metadata.yaml) nor a folder of bags")
     else:
         bags = [path]
     from .analysis import psd_summary, reduction_pct

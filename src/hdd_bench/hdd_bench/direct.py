@@ -152,5 +152,6 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         status = f"failed: {type(exc).__name__}: {exc}" if not isinstance(exc, KeyboardInterrupt) else "failed: interrupted"
         raise
     finally:
-        bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct"})
+        bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct",
+                   "wall_s": round(time.perf_counter() - t0, 3)})
     return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0)

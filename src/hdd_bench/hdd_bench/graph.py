@@ -415,7 +415,8 @@ class GraphRunner:
                 rec.flush()
             self.bench.stop_recording()
             bag.close({"status": status, "samples": rec.flushed, "sim_time_s": rec.flushed * cfg.ts, "mode": self.mode,
-                       "ros_domain_id": self.domain, "node_pids": pids})
+                       "ros_domain_id": self.domain, "node_pids": pids,
+                       "wall_s": round(time.perf_counter() - t0, 3)})
             for name in nodes:
                 try:
                     self.bench.to_unconfigured(name, timeout=5.0)

@@ -134,7 +134,8 @@ def frequency_response_with_phase(curves: dict[str, tuple], ylabel: str, title: 
     if band:
         for ax in (ax_m, ax_p):
             ax.axvspan(*band, color="0.9", zorder=0)
-    ax_m.set_ylabel(f"magnitude [dB re 1 {ylabel.split('[')[-1].rstrip(']')}]")
+    unit = ylabel.split("[")[-1].rstrip("]")
+    ax_m.set_ylabel("magnitude [dB]" if unit == "1" else f"magnitude [dB re 1 {unit}]")
     ax_p.set_ylabel("phase [deg]")
     ax_p.set_xlabel("frequency [Hz]")
     ax_m.set_title(title)

@@ -1,28 +1,23 @@
 """The campaign report: report.md (and report.html) with tables and figures,
-every number read from the campaign's bags and its summary.json."""
+every number read from the campaign's bags and its summary.json.
+
+The comparison with the paper, chapter by chapter, is :mod:`hdd_bench.paper`; this module lays
+out the document and draws its figures.
+"""
 from __future__ import annotations
 
 import html
 import json
 from pathlib import Path
 
+import numpy as np
+
 from .bag import read_run_bag
 from .campaign import fb_run_id
-from .config import build_run
-from .loop import PAPER, OpenLoop
+from .loop import OpenLoop
+from .observer_figures import observer_figures
+from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown
 from .plots import bode_open_loop, convergence, frequency_response, pes_psd, pes_traces
-
-# Published figures (MODEL.md section 8), feedback only.
-PAPER_SINE_FB_UM = {"sine40": 1.93, "sine60": 2.39, "sine100": 3.19, "sine200": 3.63}
-PAPER_RANDOM_FB = {"pes_rms_um": 1.28, "base_accel_rms_g": 0.53}
-# ... and with the disturbance observer, Q at 5 kHz (the paper's simulation)
-PAPER_SINE_DOB_UM = {"sine40": 0.07, "sine60": 0.12, "sine100": 0.28, "sine200": 0.62}
-
-READING_NOTE = {
-    "rigid_once": "G_r + G_s, rigid body once, servo gain x2: no 34 Hz antiresonance; fb PES follows "
-                  "l_h theta''/(K |G_c|), largest near the lead-lag's 64-67 Hz zeros",
-    "literal": "G_h + G_r + G_s as printed: the 34 Hz antiresonance of G_Fh raises the 40 Hz PES",
-}
 
 
 def _fmt(x, nd=2):
@@ -33,71 +28,180 @@ def _pct(x):
     return "-" if x is None else f"{x:.0f} %"
 
 
-def _diff(bench, paper):
-    return "-" if bench is None or not paper else f"{100 * (bench / paper - 1):+.0f} %"
+def _tag(run_id: str) -> str:
+    return run_id.split("@", 1)[1] if "@" in run_id else ""
 
 
-def predicted_pes_per_g(bag) -> tuple[list, list]:
-    """Feedback-only PES per G of base acceleration from the loop model alone.
-
-    The track moves by ``l_h theta_b``; the loop leaves ``S = 1 / (1 + L)`` of
-    it as PES, so |PES| / |theta_b''| = |S| l_h / w^2 (reaction torque ignored).
-    """
-    import numpy as np
-    from hdd_shaker.profiles import G0
-    p = bag.config["params"]
-    ol = OpenLoop(p["drive_plant"], p["servo"])
-    f = np.geomspace(p["shaker"]["profile.f_start_hz"], p["shaker"]["profile.f_stop_hz"], 200)
-    s_mag = np.abs(1.0 / (1.0 + ol.response(f)))
-    rad_per_g = G0 / p["shaker"]["g_radius_m"]
-    return f.tolist(), (s_mag * p["drive_plant"]["actuator.l_h"] * rad_per_g / (2 * np.pi * f) ** 2 * 1e6).tolist()
-
-
-def open_loop_section(readings: list[str], fig_dir: Path) -> tuple[list[str], dict]:
-    loops = {}
-    for r in readings:
-        cfg = build_run("sine100", "fb", drive=r)
-        ol = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"])
-        loops[r] = (ol, ol.report())
-    png = bode_open_loop(loops, fig_dir / "open_loop_bode.png")
-    lines = ["## Open loop (Fig. 2.12)", "",
-             "| reading | crossover [Hz] | gain margin [dB] | phase margin [deg] | DAC update delay [us] | servo gain scale |",
-             "|---|---|---|---|---|---|",
-             f"| paper | {PAPER['crossover_hz']:.0f} | {PAPER['gain_margin_db']:.1f} | {PAPER['phase_margin_deg']:.1f} | - | - |"]
-    for r, (_, rep) in loops.items():
-        it = rep["interpretation"]
-        lines.append(f"| {r} | {rep['crossover_hz']:.1f} | {rep['gain_margin_db']:.2f} | {rep['phase_margin_deg']:.1f} | "
-                     f"{it['dac_update_delay_s'] * 1e6:.1f} | {it['servo.gain_scale']:g} |")
-    lines += ["", f"![open loop]({png.relative_to(fig_dir.parent)})", ""]
-    return lines, {r: rep for r, (_, rep) in loops.items()}
-
-
-MATRIX_PROFILES = ("sine40", "sine60", "sine100", "sine200", "random", "shock")
+MATRIX_PROFILES = ("sine40", "sine60", "sine100", "sine200", "random", "shock", "stepped", "inputfr")
 MATRIX_SETS = ("iir", "fxlms", "dob", "dobq400", "fxlmsdob", "fxlmsad")
+FR_KEYS = ("pes_per_g_um", "pes_per_v_um")
 
 
-def reduction_matrix(runs: dict, bags: dict) -> list[str]:
+def reduction_matrix(runs: dict, labels: dict[str, str]) -> list[str]:
     """Reduction against feedback only [%], controller set x profile, one table per drive tag."""
     lines = []
-    tags = sorted({rid.split("@", 1)[1] if "@" in rid else "" for rid in bags})
-    for tag in tags:
+    for tag, label in labels.items():
         suffix = f"@{tag}" if tag else ""
-        sets = [c for c in MATRIX_SETS if any(f"{p}_{c}{suffix}" in runs for p in MATRIX_PROFILES)]
+        profiles = [p for p in MATRIX_PROFILES if any(f"{p}_{c}{suffix}" in runs for c in MATRIX_SETS)]
+        sets = [c for c in MATRIX_SETS if any(f"{p}_{c}{suffix}" in runs for p in profiles)]
         if not sets:
             continue
-        reading = next(b.config["params"]["drive_plant"]["actuator.reading"] for rid, b in bags.items()
-                       if rid.endswith(suffix) or not tag)
-        lines += [f"Reduction against feedback only, drive reading `{reading}` (sines: amplitude; random: RMS per "
-                  "base RMS; shock: peak):", "",
-                  "| set | " + " | ".join(MATRIX_PROFILES) + " |", "|---|" + "---|" * len(MATRIX_PROFILES)]
+        lines += [f"Drive `{label}`:", "", "| set | " + " | ".join(profiles) + " |", "|---|" + "---|" * len(profiles)]
         for c in sets:
             cells = []
-            for p in MATRIX_PROFILES:
+            for p in profiles:
                 m = runs.get(f"{p}_{c}{suffix}")
                 cells.append("-" if m is None else (_pct(m.get("reduction_pct")) if m.get("status") == "ok"
                                                     else "failed"))
             lines.append(f"| {c} | " + " | ".join(cells) + " |")
         lines.append("")
+    return lines
+
+
+def per_run_table(runs: dict, bags: dict, labels: dict[str, str]) -> list[str]:
+    lines = ["| run | drive | metric | feedback only | with controller | reduction |", "|---|---|---|---|---|---|"]
+    for rid in sorted(r for r in bags if bags[r].config["controller_set"] != "fb"):
+        m = runs[rid]
+        fb = runs.get(fb_run_id(rid, m["profile"]))
+        if not fb or fb.get("status") != "ok" or m.get("reduction_pct") is None:
+            continue
+        if any(m.get(k) for k in FR_KEYS):
+            key = next(k for k in FR_KEYS if m.get(k))
+            unit = "um/G" if key == "pes_per_g_um" else "um/V"
+            metric = f"frequency response [{unit}], geometric mean over {len(m[key])} points"
+            a, b = (float(np.exp(np.mean(np.log(x[key])))) for x in (fb, m))
+        elif m.get("pes_amp_um") is not None:
+            metric, a, b = "PES amplitude [um]", fb["pes_amp_um"], m["pes_amp_um"]
+        elif m["profile"].startswith("shock"):
+            metric, a, b = "PES peak [um]", fb["pes_peak_um"], m["pes_peak_um"]
+        else:
+            metric, a, b = "PES RMS [um] per base RMS [G]", fb["pes_rms_um"] / fb["base_accel_rms_g"], \
+                m["pes_rms_um"] / m["base_accel_rms_g"]
+        lines.append(f"| {rid} | {labels[_tag(rid)]} | {metric} | {a:.3f} | {b:.3f} | {_pct(m['reduction_pct'])} |")
+    return lines + [""]
+
+
+def open_loop_section(params: dict[str, dict], labels: dict[str, str], fig_dir: Path) -> tuple[list[str], dict]:
+    """The open loop of each drive in the campaign (from the bags' own parameters)."""
+    loops = {}
+    for tag, p in params.items():
+        ol = OpenLoop(p["drive_plant"], p["servo"])
+        loops[labels[tag]] = (ol, ol.report())
+    png = bode_open_loop(loops, fig_dir / "open_loop_bode.png")
+    lines = ["## Open loop (Fig. 2.12)", "",
+             "| drive | crossover [Hz] | gain margin [dB] | phase margin [deg] | gain decrease to instability [dB] | "
+             "DAC update delay [us] | servo gain scale |", "|---|---|---|---|---|---|---|"]
+    for label, (_, rep) in loops.items():
+        it = rep["interpretation"]
+        lines.append(f"| {label} | {rep['crossover_hz']:.1f} | {rep['gain_margin_db']:.2f} | "
+                     f"{rep['phase_margin_deg']:.1f} | {_fmt(rep['lower_gain_margin_db'])} | "
+                     f"{it['dac_update_delay_s'] * 1e6:.1f} | {it['servo.gain_scale']:g} |")
+    lines += ["", f"![open loop]({png.relative_to(fig_dir.parent)})", ""]
+    return lines, {tag: loops[labels[tag]][1] for tag in params}
+
+
+def observer_section(bags: dict, labels: dict[str, str], out: Path) -> list[str]:
+    """Q filter, inverse and open loop of every observer design the campaign ran, per drive."""
+    lines = []
+    for tag, label in labels.items():
+        designs = {}
+        for rid in sorted(bags):
+            b = bags[rid]
+            if _tag(rid) == tag and "disturbance_observer" in b.config["controllers"]:
+                p = b.config["params"]
+                designs.setdefault(f"Q {p['disturbance_observer']['q_cutoff_hz']:g} Hz", p)
+        if not designs:
+            continue
+        figs = observer_figures(designs, out / "figures", label.split()[0] if not tag else tag)
+        rows = [f"| {q} | {p['disturbance_observer']['rho']} | {p['disturbance_observer']['sigma']} | "
+                f"{p['disturbance_observer']['delay_samples']} |" for q, p in designs.items()]
+        lines += [f"Drive `{label}`:", "", "| design | rho | sigma | d |", "|---|---|---|---|", *rows, ""]
+        lines += [f"![observer {kind} {label}]({png.relative_to(out)})" + "\n" for kind, png in figs.items()]
+    if lines:
+        lines = ["## Disturbance observer design (Figs. 5.6, 5.11)", "",
+                 "Below its bandwidth the observer leaves |1 - Q z^-d| of the feedback-only PES: d samples of delay "
+                 "and the Q filter's lag set the floor, which the Q-filter figure shows directly.", ""] + lines
+    return lines
+
+
+def fxlms_section(runs: dict, bags: dict, out: Path) -> list[str]:
+    trained = [rid for rid in sorted(bags) if bags[rid].config["controller_set"] == "fxlmsad"]
+    if not trained:
+        return []
+    lines = ["## FxLMS adaptation", "", "| run | taps | update period [us] | step bound | mu used | "
+             "fraction | PES RMS over the analysed window [um] | weights within 10 % of final from [s] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for rid in trained:
+        ff = bags[rid].config["params"]["fxlms_ff"]
+        settle = (runs[rid].get("fxlms_weights") or {}).get("settling_time_s")
+        lines.append(f"| {rid} | {ff['taps']} | {ff['update_period_s'] * 1e6:g} | {ff['step_bound']:.4g} | "
+                     f"{ff['mu']:.4g} | {ff['mu'] / ff['step_bound'] if ff['step_bound'] else float('nan'):.3g} | "
+                     f"{_fmt(runs[rid].get('pes_rms_um'), 3)} | {_fmt(settle, 3)} |")
+    lines += ["", "Step sizes in V^2/(m^2 (rad/s^2)^2): PES in m, base acceleration in rad/s^2, command in V.", ""]
+    groups = {}
+    for rid in trained:
+        groups.setdefault(runs[rid]["profile"], []).append(rid)
+    for prof, rids in groups.items():
+        png = convergence({rid: (bags[rid].signal("pes"), bags[rid].ts, bags[rid].weights_stamps_ns * 1e-9,
+                                 bags[rid].weights) for rid in rids},
+                          f"FxLMS from zero weights, {prof}: PES and weights", out / "figures" / f"fxlms_{prof}.png",
+                          window_s=0.05 if bags[rids[0]].status.get("sim_time_s", 0) > 5 else 0.01)
+        lines += [f"![FxLMS {prof}]({png.relative_to(out)})", ""]
+    return lines
+
+
+def figures_section(runs: dict, bags: dict, labels: dict[str, str], out: Path) -> list[str]:
+    """Time traces, PSDs and frequency responses, per drive, with and without each controller."""
+    fig_dir = out / "figures"
+    lines = ["## Figures", ""]
+    for tag, label in labels.items():
+        name = tag or next(iter(label.split()))
+        rids = [r for r in bags if _tag(r) == tag]
+
+        def pick(profile, fb_only=False):
+            return [r for r in rids if runs[r].get("profile") == profile
+                    and (not fb_only or bags[r].config["controller_set"] == "fb")]
+        sines = {r: (bags[r].signal("pes"), bags[r].ts) for p in SINES for r in pick(p, fb_only=True)}
+        if sines:
+            png = pes_traces(sines, f"PES, feedback only, 1 G sines ({label})", fig_dir / f"pes_sines_{name}.png",
+                             last_s=0.05)
+            lines += [f"![PES sines {label}]({png.relative_to(out)})", ""]
+        for prof in ("sine40", "sine200"):
+            group = {r: (bags[r].signal("pes"), bags[r].ts) for r in sorted(pick(prof))}
+            if len(group) > 1:
+                png = pes_traces(group, f"PES at {prof[4:]} Hz, 1 G, with and without each controller ({label})",
+                                 fig_dir / f"pes_{prof}_controllers_{name}.png", last_s=0.05)
+                lines += [f"![PES {prof} controllers {label}]({png.relative_to(out)})", ""]
+        rnd = {r: bags[r] for r in sorted(pick("random"))}
+        if rnd:
+            png = pes_psd({r: (b.signal("pes"), b.ts) for r, b in rnd.items()},
+                          f"PES PSD, random ({label})", fig_dir / f"psd_pes_random_{name}.png")
+            png2 = pes_psd({r: (b.signal("base_accel"), b.ts) for r, b in rnd.items()},
+                           f"Base angular acceleration PSD, random ({label})",
+                           fig_dir / f"psd_base_random_{name}.png", unit="(rad/s^2)")
+            lines += [f"![PES PSD]({png.relative_to(out)})", "", f"![base PSD]({png2.relative_to(out)})", ""]
+        fr = {r: (runs[r]["freq_hz"], runs[r]["pes_per_g_um"]) for r in sorted(pick("stepped"))
+              if runs[r].get("pes_per_g_um")}
+        if fr:
+            p = bags[next(iter(fr))].config["params"]
+            f_model = np.geomspace(p["shaker"]["profile.f_start_hz"], p["shaker"]["profile.f_stop_hz"], 200)
+            fr["model |S| l_h / w^2, feedback only"] = (f_model, [fb_pes_model_um(p, f) for f in f_model])
+            png = frequency_response(fr, "PES per base acceleration [um/G]",
+                                     f"Base acceleration to PES, each controller ({label})",
+                                     fig_dir / f"fr_stepped_{name}.png")
+            lines += [f"![frequency response]({png.relative_to(out)})", ""]
+        fr_in = {r: (runs[r]["freq_hz"], runs[r]["pes_per_v_um"]) for r in sorted(pick("inputfr"))
+                 if runs[r].get("pes_per_v_um")}
+        if fr_in:
+            png = frequency_response(fr_in, "PES per input voltage [um/V]",
+                                     f"Plant-input disturbance to PES (paper Fig. 6.15) ({label})",
+                                     fig_dir / f"fr_inputfr_{name}.png")
+            lines += [f"![input frequency response]({png.relative_to(out)})", ""]
+        shock = {r: (bags[r].signal("pes"), bags[r].ts) for r in sorted(pick("shock"))}
+        if shock:
+            png = pes_traces(shock, f"PES, 2 G 10 ms half-sine shock ({label})", fig_dir / f"pes_shock_{name}.png",
+                             last_s=None)
+            lines += [f"![PES shock]({png.relative_to(out)})", ""]
     return lines
 
 
@@ -107,159 +211,51 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
     out = Path(out)
     summary = json.loads((out / "summary.json").read_text())
     runs = summary["runs"]
-    fig_dir = out / "figures"
-    lines = [f"# Campaign `{summary['campaign']}`", "", summary.get("description", "").strip(), "",
-             f"bench version {summary['version']}, configuration hash `{summary['config_hash']}`, "
-             f"{len(runs)} runs, {sum(1 for r in runs.values() if r.get('status') == 'ok')} ok.", ""]
     cache = bags_read or {}
     bags = {rid: cache.get(m["bag"]) or read_run_bag(out / m["bag"]) for rid, m in runs.items()
             if m.get("status") == "ok"}
-    drives = {}
-    for rid, b in bags.items():
-        drives.setdefault(b.config["params"]["bench"]["drive"], []).append(rid)
-    ol_lines, _ = open_loop_section(sorted(drives, key=lambda d: d != "rigid_once") or ["rigid_once"], fig_dir)
-    lines += ol_lines
-
-    lines += ["## Feedback only, sines at 1 G (Chapter 4)", "",
-              "| run | drive reading | paper PES [um] | bench PES [um] | difference | base accel [G] |",
-              "|---|---|---|---|---|---|"]
-    order = list(PAPER_SINE_FB_UM)
-    sine_rows = sorted((rid for rid, m in runs.items() if m.get("profile") in PAPER_SINE_FB_UM),
-                       key=lambda r: (order.index(runs[r]["profile"]), r))
-    for rid in sine_rows:
-        m = runs[rid]
-        prof = m["profile"]
-        if rid in bags and bags[rid].config["controller_set"] == "fb":
-            drive = bags[rid].config["params"]["drive_plant"]["actuator.reading"]
-            lines.append(f"| {rid} | {drive} | {PAPER_SINE_FB_UM[prof]:.2f} | {_fmt(m['pes_amp_um'])} | "
-                         f"{_diff(m['pes_amp_um'], PAPER_SINE_FB_UM[prof])} | {_fmt(m['base_accel_amp_g'], 3)} |")
-    lines += ["", "Readings in force: "] + [f"- `{d}`: {READING_NOTE.get(d, '')}" for d in
-                                             sorted({b.config['params']['drive_plant']['actuator.reading']
-                                                     for b in bags.values()})] + [""]
-
-    rnd = [(rid, m) for rid, m in runs.items() if m.get("profile") == "random" and rid in bags
-           and bags[rid].config["controller_set"] == "fb"]
-    if rnd:
-        lines += ["## Feedback only, uniform random (Chapter 4)", "",
-                  "| run | paper PES RMS [um] at 0.53 G | bench PES RMS [um] | bench base RMS [G] | "
-                  "bench PES RMS scaled to 0.53 G [um] | difference | hold [ms] |", "|---|---|---|---|---|---|---|"]
-        for rid, m in rnd:
-            scaled = m["pes_rms_um"] * PAPER_RANDOM_FB["base_accel_rms_g"] / m["base_accel_rms_g"]
-            hold = bags[rid].config["params"]["shaker"]["profile.hold_s"] * 1e3
-            lines.append(f"| {rid} | {PAPER_RANDOM_FB['pes_rms_um']:.2f} | {_fmt(m['pes_rms_um'])} | "
-                         f"{_fmt(m['base_accel_rms_g'], 3)} | {scaled:.2f} | {_diff(scaled, PAPER_RANDOM_FB['pes_rms_um'])} | "
-                         f"{hold:g} |")
-        lines.append("")
-
-    ff_rows = [(rid, m) for rid, m in runs.items() if rid in bags and bags[rid].config["controller_set"] != "fb"]
-    if ff_rows:
-        lines += ["## With feedforward or observer: reduction against feedback only (Chapter 6)", ""]
-        lines += reduction_matrix(runs, bags)
-        lines += ["Per run:", "",
-                  "| run | drive reading | metric | feedback only | with controller | reduction |",
-                  "|---|---|---|---|---|---|"]
-        for rid, m in sorted(ff_rows, key=lambda x: x[0]):
-            fb = runs.get(fb_run_id(rid, m["profile"]))
-            if not fb or fb.get("status") != "ok":
-                continue
-            if m.get("pes_amp_um") is not None:
-                metric, a, b = "PES amplitude [um]", fb["pes_amp_um"], m["pes_amp_um"]
-            elif m["profile"].startswith("shock"):
-                metric, a, b = "PES peak [um]", fb["pes_peak_um"], m["pes_peak_um"]
-            else:
-                metric, a, b = "PES RMS [um] per base RMS [G]", fb["pes_rms_um"] / fb["base_accel_rms_g"], \
-                    m["pes_rms_um"] / m["base_accel_rms_g"]
-            drive = bags[rid].config["params"]["drive_plant"]["actuator.reading"]
-            lines.append(f"| {rid} | {drive} | {metric} | {a:.3f} | {b:.3f} | {_pct(m.get('reduction_pct'))} |")
-        lines.append("")
-
-    dob_rows = [rid for rid in sine_rows if rid in bags and bags[rid].config["controller_set"] == "dob"]
-    if dob_rows:
-        lines += ["## Disturbance observer, Q at 5 kHz, sines at 1 G (paper's simulation, Chapter 6)", "",
-                  "| run | drive reading | rho, sigma, d | paper fb -> dob [um] | bench fb -> dob [um] | "
-                  "paper reduction | bench reduction | DAC saturations |", "|---|---|---|---|---|---|---|---|"]
-        for rid in dob_rows:
-            m, cfg = runs[rid], bags[rid].config["params"]
-            fb = runs.get(fb_run_id(rid, m["profile"]), {})
-            obs = cfg["disturbance_observer"]
-            prof = m["profile"]
-            paper_red = 100 * (1 - PAPER_SINE_DOB_UM[prof] / PAPER_SINE_FB_UM[prof])
-            lines.append(f"| {rid} | {cfg['drive_plant']['actuator.reading']} | "
-                         f"{obs['rho']}, {obs['sigma']}, "
-                         f"{obs['delay_samples']} | {PAPER_SINE_FB_UM[prof]:.2f} -> {PAPER_SINE_DOB_UM[prof]:.2f} | "
-                         f"{_fmt(fb.get('pes_amp_um'))} -> {_fmt(m['pes_amp_um'], 3)} | {paper_red:.0f} % | "
-                         f"{_pct(m.get('reduction_pct'))} | {m.get('dac_saturations', '-')} |")
-        lines += ["", "Below its bandwidth the observer leaves |1 - Q z^-d| of the feedback-only PES, about "
-                  "2 pi f (d Ts + 1.4/(2 pi f_Q)): d samples of delay and the Q filter's lag. The paper's 96 % "
-                  "at 40 Hz would need an effective delay near 0.14 ms, less than its own d = 4 samples (0.2 ms); "
-                  "d here is 5 (rho = 3 with the hold inside the 150 us, sigma = 2 zeros outside the cancellable "
-                  "region). The 10-bit PES quantization, amplified by the inverse's differentiators, shows as DAC "
-                  "saturations.", ""]
-
-    trained = [rid for rid in bags if bags[rid].config["controller_set"] == "fxlmsad"]
-    if trained:
-        lines += ["## FxLMS adaptation", "", "| run | taps | update period [us] | step bound | mu used | "
-                  "fraction | PES RMS over the analysed window [um] |", "|---|---|---|---|---|---|---|"]
-        for rid in trained:
-            ff = bags[rid].config["params"]["fxlms_ff"]
-            lines.append(f"| {rid} | {ff['taps']} | {ff['update_period_s'] * 1e6:g} | {ff['step_bound']:.4g} | "
-                         f"{ff['mu']:.4g} | {ff['mu'] / ff['step_bound'] if ff['step_bound'] else float('nan'):.3g} | "
-                         f"{_fmt(runs[rid].get('pes_rms_um'), 3)} |")
-        lines += ["", "Step sizes in V^2/(m^2 (rad/s^2)^2): PES in m, base acceleration in rad/s^2, command in V.", ""]
-        groups = {}
-        for rid in trained:
-            groups.setdefault(runs[rid]["profile"], []).append(rid)
-        for prof, rids in groups.items():
-            png = convergence({rid: (bags[rid].signal("pes"), bags[rid].ts, bags[rid].weights_stamps_ns * 1e-9,
-                                     bags[rid].weights) for rid in rids},
-                              f"FxLMS from zero weights, {prof}: PES and weights", fig_dir / f"fxlms_{prof}.png",
-                              window_s=0.05 if bags[rids[0]].status.get("sim_time_s", 0) > 5 else 0.01)
-            lines += [f"![FxLMS {prof}]({png.relative_to(out)})", ""]
-
+    failed = {rid: m for rid, m in runs.items() if m.get("status") != "ok"}
+    wall = summary.get("wall_s") or {}
+    run_wall = sum(m.get("wall_s") or 0.0 for m in runs.values())
+    lines = [f"# Campaign `{summary['campaign']}`", "", summary.get("description", "").strip(), "",
+             f"bench version {summary['version']}, configuration hash `{summary['config_hash']}`, "
+             f"{len(runs)} runs, {len(runs) - len(failed)} ok, {len(failed)} failed. Wall time: "
+             + (f"runs {run_wall:.0f} s in all (from their bags)" if run_wall else "not in these bags")
+             + (f"; the last invocation {wall['campaign_runs']:.0f} s in `{wall['mode']}` mode" if wall else "")
+             + ".", ""]
+    if failed:
+        lines += ["## Failed runs", "", "The rest of the report leaves them out.", "", "| run | status | samples |",
+                  "|---|---|---|"] + [f"| {rid} | {m.get('status')} | {m.get('samples', '-')} |"
+                                      for rid, m in failed.items()] + [""]
+    tags = sorted({_tag(r) for r in bags}, key=lambda t: (t != "", t))
+    params = {t: next(bags[r].config["params"] for r in sorted(bags) if _tag(r) == t) for t in tags}
+    labels = {t: drive_label(t, params[t]) for t in tags}
+    if not bags:
+        lines += ["No run finished ok, so there is nothing to compare.", ""]
+    else:
+        ol_lines, open_loops = open_loop_section(params, labels, out / "figures")
+        lines += ["## Paper against bench", "",
+                  "The paper's published value (MODEL.md), the bench's from this campaign's bags, and the "
+                  "interpretation in force, with what the bench's own model predicts.", ""]
+        lines += markdown(chapter_tables(runs, bags, open_loops))
+        lines += ol_lines
+        lines += ["## Reduction against feedback only", "",
+                  "Sines: amplitude at the drive frequency; random: RMS per base RMS; shock: peak; stepped and "
+                  "inputfr: geometric mean of the frequency-response ratio over the grid.", ""]
+        lines += reduction_matrix(runs, labels) + ["Per run:", ""] + per_run_table(runs, bags, labels)
+        lines += observer_section(bags, labels, out)
+        lines += fxlms_section(runs, bags, out)
     lines += ["## All runs", "", "| run | status | samples | PES amp [um] | RMS [um] | peak [um] | 3-sigma [um] | "
-              "base RMS [G] | reduction vs fb |", "|---|---|---|---|---|---|---|---|---|"]
+              "base RMS [G] | reduction vs fb | DAC saturations | wall [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for rid, m in runs.items():
         lines.append(f"| {rid} | {m.get('status')} | {m.get('samples', '-')} | {_fmt(m.get('pes_amp_um'))} | "
                      f"{_fmt(m.get('pes_rms_um'))} | {_fmt(m.get('pes_peak_um'))} | {_fmt(m.get('pes_3sigma_um'))} | "
-                     f"{_fmt(m.get('base_accel_rms_g'), 3)} | {_pct(m.get('reduction_pct'))} |")
+                     f"{_fmt(m.get('base_accel_rms_g'), 3)} | {_pct(m.get('reduction_pct'))} | "
+                     f"{m.get('dac_saturations', '-')} | {_fmt(m.get('wall_s'), 1)} |")
     lines.append("")
-
-    lines += ["## Figures", ""]
-    for drive, rids in drives.items():
-        sines = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids
-                 if runs[rid].get("profile") in PAPER_SINE_FB_UM and bags[rid].config["controller_set"] == "fb"}
-        if sines:
-            png = pes_traces(sines, f"PES, feedback only, 1 G sines ({drive})", fig_dir / f"pes_sines_{drive}.png",
-                             last_s=0.05)
-            lines += [f"![PES sines {drive}]({png.relative_to(out)})", ""]
-        pair = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids if runs[rid].get("profile") == "sine100"}
-        if len(pair) > 1:
-            png = pes_traces(pair, f"PES at 100 Hz, 1 G, with and without each controller ({drive})",
-                             fig_dir / f"pes_sine100_controllers_{drive}.png", last_s=0.05)
-            lines += [f"![PES sine100 controllers {drive}]({png.relative_to(out)})", ""]
-        rnd = {rid: bags[rid] for rid in rids if runs[rid].get("profile") == "random"}
-        if rnd:
-            png = pes_psd({rid: (b.signal("pes"), b.ts) for rid, b in rnd.items()},
-                          f"PES PSD, random ({drive})", fig_dir / f"psd_pes_random_{drive}.png")
-            png2 = pes_psd({rid: (b.signal("base_accel"), b.ts) for rid, b in rnd.items()},
-                           f"Base angular acceleration PSD, random ({drive})", fig_dir / f"psd_base_random_{drive}.png",
-                           unit="(rad/s^2)")
-            lines += [f"![PES PSD]({png.relative_to(out)})", "", f"![base PSD]({png2.relative_to(out)})", ""]
-        fr = {rid: (runs[rid]["freq_hz"], runs[rid]["pes_per_g_um"]) for rid in rids
-              if runs[rid].get("profile") == "stepped" and runs[rid].get("pes_per_g_um")}
-        if fr:
-            first = bags[next(iter(fr))]
-            f_model, g_model = predicted_pes_per_g(first)
-            fr[f"model |S| l_h / w^2 ({drive})"] = (f_model, g_model)
-            png = frequency_response(fr, "PES per base acceleration [um/G]",
-                                     f"Frequency response, base acceleration to PES, each controller ({drive})",
-                                     fig_dir / f"fr_stepped_{drive}.png")
-            lines += [f"![frequency response]({png.relative_to(out)})", ""]
-        shock = {rid: (bags[rid].signal("pes"), bags[rid].ts) for rid in rids if runs[rid].get("profile") == "shock"}
-        if shock:
-            png = pes_traces(shock, f"PES, 2 G 10 ms half-sine shock ({drive})", fig_dir / f"pes_shock_{drive}.png",
-                             last_s=None)
-            lines += [f"![PES shock]({png.relative_to(out)})", ""]
+    if bags:
+        lines += figures_section(runs, bags, labels, out)
     md = "\n".join(lines) + "\n"
     (out / "report.md").write_text(md)
     (out / "report.html").write_text(markdown_to_html(md, summary["campaign"]))
