@@ -121,3 +121,33 @@ def test_unfinished_bag_reads_as_failed(tmp_path):
     np.testing.assert_array_equal(bag.signal("pes"), np.ones(3))
     assert json.loads(json.dumps(bag.config))["run_id"] == "x"
     assert STATUS_TOPIC not in bag.stamps_ns
+
+
+def test_bulk_reader_agrees_with_the_mcap_library_message_for_message(tmp_path):
+    """Fixed-size blocks, single messages of varying size between them (weights) and a channel
+    added after messages (as a rosbags writer does when a topic appears late)."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.enums import StoragePlugin
+    from hdd_bench.bag import TYPESTORE, _string_msg, weights_msg
+    from hdd_bench.mcap_bulk import read_mcap
+    cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.12, "settle_s": 0.02})
+    run_direct(cfg, tmp_path / "fx")
+    late = tmp_path / "late"
+    with Writer(late, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        a = w.add_connection("/a", "std_msgs/msg/String", typestore=TYPESTORE)
+        for k in range(5):
+            w.write(a, k, _string_msg("x" * k))
+        b = w.add_connection("/b", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
+        w.write(b, 7, weights_msg(7, [1.0, 2.0]))
+    for path in (tmp_path / "fx", late):
+        (mcap_file,) = path.glob("*.mcap")
+        want = {}
+        with open(mcap_file, "rb") as fh:
+            for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+                want.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
+        got = read_mcap(mcap_file)
+        assert set(got) == set(want)
+        for topic, msgs in want.items():
+            payload = got[topic].payload()
+            assert got[topic].times().tolist() == [t for t, _ in msgs], topic
+            assert [bytes(p) for p in payload] == [d for _, d in msgs], topic

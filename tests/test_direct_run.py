@@ -69,7 +69,7 @@ def test_dac_saturation_is_counted_from_the_recorded_commands(tmp_path):
     from hdd_bench.analysis import analyze_run
     calm = build_run("shock", "fb", bench={"duration_s": 0.08})
     hard = build_run("shock", "fb", bench={"duration_s": 0.08},
-                     layers=[("test", {"shaker": {"profile.peak_g": 20.0}})])   # the non-operating level
+                     layers=[("test", {"shaker": {"profile.peak_g": 20.0, "profile.accept_shock_g": 20.0}})])   # non-operating
     run_direct(calm, tmp_path / "calm")
     run_direct(hard, tmp_path / "hard")
     calm_bag, hard_bag = read_run_bag(tmp_path / "calm"), read_run_bag(tmp_path / "hard")

@@ -13,3 +13,11 @@ bench:
     drive: rigid_once
     # a |PES| beyond this stops the run as diverged (a track is 12.7 um at 2000 tpi; fb shock peaks ~10 um); allowed: a number > 0 [m]
     pes_limit_m: 0.0001
+    # graph modes: a run with no new sample for this long (wall time) stops as stalled, naming the node; allowed: a number >= 0.5 [s]
+    stall_timeout_s: 10.0
+    # what a campaign does after a failed run: go on with the next run, or stop (the rest are recorded as not run); allowed: one of 'continue', 'stop'
+    on_failure: continue
+    # a run whose DAC clipped: 'warn' names it in the status record, 'fail' fails the run; allowed: one of 'warn', 'fail'
+    dac_saturation: warn
+    # run a configuration whose linearized closed loop is unstable (refused before the run otherwise); the PES limit then stops it; allowed: true or false
+    allow_unstable: false

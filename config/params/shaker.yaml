@@ -52,3 +52,7 @@ shaker:
       start_s: 0.05
       # quiet period before the sine of quiet_then_sine; allowed: a number >= 0 [s]
       quiet_s: 0.2
+      # highest vibration level run without complaint (0-to-peak; sqrt(2) x RMS for random): the drive's operating spec is 0.25 G, the paper tested at 1 G; raise it to run beyond on purpose; allowed: a number >= 0 [G]
+      accept_level_g: 1.0
+      # highest shock peak run without complaint (operating spec 2 G, non-operating 20 G); allowed: a number >= 0 [G]
+      accept_shock_g: 2.0

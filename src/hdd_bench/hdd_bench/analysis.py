@@ -77,10 +77,7 @@ def stepped_response(bag: RunBag, source: str, scale: float) -> tuple[list[float
 def dac_saturations(bag: RunBag) -> int:
     """Samples whose controller command lay beyond the DAC's range (half an LSB of slack)."""
     p = bag.config["params"]["drive_plant"]
-    dac = Converter(p["dac.bits"], p["dac.span_v"])
-    lsb, (lo, hi) = dac.lsb_v, dac.limits_v
-    u = bag.signal("u_cmd")
-    return int(np.count_nonzero((u < lo - lsb / 2) | (u > hi + lsb / 2)))
+    return int(np.count_nonzero(Converter(p["dac.bits"], p["dac.span_v"]).saturated(bag.signal("u_cmd"))))
 
 
 def analyze_run(bag: RunBag) -> dict:
@@ -101,7 +98,8 @@ def analyze_run(bag: RunBag) -> dict:
            "pes_3sigma_um": float(3 * np.std(pes) * UM) if pes.size else None,
            "base_accel_rms_g": float(np.sqrt(np.mean(base_g ** 2))) if base_g.size else None,
            "base_accel_amp_g": None, "pes_amp_um": None, "drive_freq_hz": None,
-           "dac_saturations": dac_saturations(bag), "wall_s": bag.status.get("wall_s")}
+           "dac_saturations": dac_saturations(bag), "wall_s": bag.status.get("wall_s"),
+           "warnings": bag.status.get("warnings", [])}
     conv = weights_convergence(bag)
     if conv is not None:
         out["fxlms_weights"] = {k: v for k, v in conv.items() if k != "final_weights"}

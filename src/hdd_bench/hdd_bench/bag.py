@@ -17,6 +17,8 @@ from rosbags.rosbag2 import Reader, Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
+from .mcap_bulk import bulk_storage_class
+
 from hdd_plant.cdr import CdrLayoutError
 from hdd_plant.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, WEIGHTS_TOPIC, WEIGHTS_TYPE, Topic
 
@@ -45,6 +47,12 @@ def weights_msg(stamp_ns: int, weights) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, WEIGHTS_TYPE))
 
 
+class _BulkWriter(Writer):
+    """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`)."""
+
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: bulk_storage_class()}
+
+
 class RunBagWriter:
     """Write one run: ``write_samples`` per block, then ``close(status)``."""
 
@@ -54,7 +62,7 @@ class RunBagWriter:
             raise BagError(f"{self.path} exists already; choose another --out or remove it")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.topics = topics
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer = _BulkWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         self._conn = {t.name: self._writer.add_connection(t.name, t.msgtype, typestore=TYPESTORE) for t in topics}
         self._conn[CONFIG_TOPIC] = self._writer.add_connection(CONFIG_TOPIC, STRING, typestore=TYPESTORE)
@@ -70,18 +78,18 @@ class RunBagWriter:
 
     def write_samples(self, stamps_ns: np.ndarray, signals: dict[str, np.ndarray]) -> None:
         """Write one message per topic per stamp, interleaved in time order."""
-        payloads = []
+        channels = []
         for t in self.topics:
             cols = [signals[s] for s in t.signals]
             values = np.zeros((stamps_ns.size, len(t.layout.fields)))
             for j, idx in enumerate(t.columns()):
                 if idx is not None:
                     values[:, j] = cols[idx]
-            payloads.append((self._conn[t.name], t.layout.encode(stamps_ns, values)))
-        write = self._writer.write
-        for i, stamp in enumerate(stamps_ns.tolist()):
-            for conn, data in payloads:
-                write(conn, stamp, data[i].tobytes())
+            conn = self._conn[t.name]
+            channels.append((conn.id, t.layout.encode(stamps_ns, values)))
+            self._writer.counts[conn.id] += stamps_ns.size
+        # one chunk per block, sample by sample in topic order, as a node graph would have sent them
+        self._writer.storage.write_block(np.asarray(stamps_ns, dtype=np.int64), channels)
         self.samples += stamps_ns.size
         if stamps_ns.size:
             self.last_stamp_ns = int(stamps_ns[-1])
@@ -138,6 +146,9 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
     if path.is_file():
         raise BagError(f"{path}: a rosbag2 bag is a directory with metadata.yaml and the .mcap; give the directory")
     if not (path / "metadata.yaml").exists():
+        if unfinished_mcap(path) is not None:
+            raise BagError(f"{path}: not finalized (no metadata.yaml: the writer stopped before closing it); "
+                           f"`hdd-bench recover {path}` rebuilds it from the MCAP's complete chunks")
         raise BagError(f"{path}: no metadata.yaml, so not a rosbag2 bag")
     try:
         with Reader(path) as reader:
@@ -149,20 +160,15 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
             for name, conn in conns.items():
                 if name in expected and conn.msgtype != expected[name]:
                     raise BagError(f"{path}: topic {name} has type {conn.msgtype}, expected {expected[name]}")
-            raw: dict[str, list[bytes]] = {t: [] for t in conns}
-            stamps: dict[str, list[int]] = {t: [] for t in conns}
-            wanted = None if topics is None else [c for t, c in conns.items()
-                                                  if t in topics or t in (CONFIG_TOPIC, STATUS_TOPIC)]
-            for conn, stamp, data in reader.messages(connections=wanted):
-                raw[conn.topic].append(data)
-                stamps[conn.topic].append(stamp)
+            wanted = None if topics is None else {t for t in conns if t in topics or t in (CONFIG_TOPIC, STATUS_TOPIC)}
+            raw, stamps = _messages(path, reader, conns, wanted)
     except BagError:
         raise
     except Exception as exc:  # rosbags raises several types for broken files
         raise BagError(f"{path}: cannot be read as rosbag2/MCAP ({type(exc).__name__}: {exc})") from None
 
     def text(topic: str) -> str:
-        msg = TYPESTORE.deserialize_cdr(raw[topic][0], STRING)
+        msg = TYPESTORE.deserialize_cdr(bytes(raw[topic][0]), STRING)
         return msg.data
 
     try:
@@ -171,23 +177,24 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
         raise BagError(f"{path}: {CONFIG_TOPIC} does not hold the bench's JSON configuration") from None
     if config.get("format") != BAG_FORMAT:
         raise BagError(f"{path}: configuration format {config.get('format')!r}, expected {BAG_FORMAT!r}")
-    status = json.loads(text(STATUS_TOPIC)) if raw.get(STATUS_TOPIC) else {
+    status = json.loads(text(STATUS_TOPIC)) if len(raw.get(STATUS_TOPIC, ())) else {
         "status": "failed: bag not finalized (no status record; the bench stopped while writing)"}
     bag = RunBag(path, config, status)
     for name, topic in TOPIC_BY_NAME.items():
         if name not in conns or (topics is not None and name not in topics):
             continue
         try:
-            st, values = topic.layout.decode(raw[name])
+            data = raw[name]
+            st, values = topic.layout.decode(data)
         except CdrLayoutError as exc:
             raise BagError(f"{path}: topic {name}: {exc}") from None
         bag.stamps_ns[name] = st
         for i, sig in enumerate(topic.signals):
             fld = topic.signals[sig][0]
             bag.signals[sig] = values[:, topic.layout.fields.index(fld)]
-    if raw.get(WEIGHTS_TOPIC):
+    if len(raw.get(WEIGHTS_TOPIC, ())):
         try:
-            msgs = [TYPESTORE.deserialize_cdr(d, WEIGHTS_TYPE) for d in raw[WEIGHTS_TOPIC]]
+            msgs = [TYPESTORE.deserialize_cdr(bytes(d), WEIGHTS_TYPE) for d in raw[WEIGHTS_TOPIC]]
             bag.weights = np.array([m.position for m in msgs], dtype=float)
         except Exception as exc:
             raise BagError(f"{path}: topic {WEIGHTS_TOPIC}: not {WEIGHTS_TYPE} weights ({exc})") from None
@@ -211,3 +218,102 @@ def final_weights(path: Path | str) -> np.ndarray:
     if int(bag.weights_stamps_ns[-1]) != last * int(round(bag.ts * 1e9)):
         raise BagError(f"{path}: the last weights snapshot is not at the run's last sample")
     return bag.weights[-1].copy()
+
+
+def _messages(path: Path, reader, conns: dict, wanted: set[str] | None) -> tuple[dict, dict]:
+    """Payloads and log times per topic: in bulk from the MCAP (:mod:`hdd_bench.mcap_bulk`), or
+    one message at a time through rosbags when the file is something the bulk reader does not walk."""
+    from .mcap_bulk import McapFormatError, read_mcap
+    files = sorted(path.glob("*.mcap"))
+    if len(files) == 1:
+        try:
+            channels = read_mcap(files[0], wanted)
+            raw = {t: channels[t].payload() if t in channels else [] for t in conns}
+            stamps = {t: channels[t].times() if t in channels else np.zeros(0, np.int64) for t in conns}
+            return raw, stamps
+        except McapFormatError:
+            pass
+    raw: dict[str, list] = {t: [] for t in conns}
+    stamps: dict[str, list] = {t: [] for t in conns}
+    for conn, stamp, data in reader.messages(connections=None if wanted is None else
+                                             [c for t, c in conns.items() if t in wanted]):
+        raw[conn.topic].append(data)
+        stamps[conn.topic].append(stamp)
+    return raw, stamps
+
+
+def unfinished_mcap(path: Path) -> Path | None:
+    """The MCAP file of a bag directory that has no metadata.yaml (a writer that was killed)."""
+    files = sorted(Path(path).glob("*.mcap")) if Path(path).is_dir() else []
+    return files[0] if files and not (Path(path) / "metadata.yaml").exists() else None
+
+
+def recover_run_bag(path: Path | str) -> dict:
+    """Rebuild a bag whose writer was killed: every message of the MCAP's complete chunks, cut to
+    whole samples (every sample topic present), re-written as a finalized bag with a status record
+    saying so.  The original file stays beside it as ``<name>.mcap.unfinished``.  Returns the status.
+    """
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Message, Schema
+    path = Path(path)
+    mcap = unfinished_mcap(path)
+    if mcap is None:
+        raise BagError(f"{path}: nothing to recover (it is finalized, or holds no .mcap file)")
+    schemas, channels, messages = {}, {}, []
+    with open(mcap, "rb") as fh:
+        try:
+            for rec in StreamReader(fh, record_size_limit=1 << 30).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = (rec.topic, rec.schema_id)
+                elif isinstance(rec, Message):
+                    messages.append((rec.channel_id, rec.log_time, rec.data))
+        except Exception:  # the cut: a record or chunk the killed writer never finished
+            pass
+    by_topic: dict[str, list] = {}
+    for cid, stamp, data in messages:
+        by_topic.setdefault(channels[cid][0], []).append((stamp, data))
+    if CONFIG_TOPIC not in by_topic:
+        raise BagError(f"{path}: the MCAP holds no complete {CONFIG_TOPIC} message; nothing the bench can rebuild")
+    text = TYPESTORE.deserialize_cdr(by_topic[CONFIG_TOPIC][0][1], STRING).data
+    config = json.loads(text)
+    ts_ns = int(round(config["params"]["bench"]["sample_time_s"] * 1e9))
+    sample_topics = [t for t in config.get("topics", []) if t in TOPIC_BY_NAME]
+    samples = min((len(by_topic.get(t, [])) for t in sample_topics), default=0)
+    work = path.with_name(f".{path.name}.recovering")
+    if work.exists():
+        raise BagError(f"{work} exists (an earlier recovery stopped?); remove it and recover again")
+    work.mkdir()
+    tmp = work / path.name          # so the rebuilt MCAP keeps the bag's own name
+    writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    conns = {}
+    for cid, (topic, sid) in channels.items():
+        if topic != STATUS_TOPIC:
+            conns[topic] = writer.add_connection(topic, schemas[sid], typestore=TYPESTORE)
+    status_conn = writer.add_connection(STATUS_TOPIC, STRING, typestore=TYPESTORE)
+    writer.set_custom_data("hdd_bench.config", text)
+    keep = []
+    for topic, msgs in by_topic.items():
+        if topic in sample_topics:
+            msgs = msgs[:samples]
+        elif topic == WEIGHTS_TOPIC:
+            msgs = [m for m in msgs if m[0] < samples * ts_ns]
+        keep += [(stamp, topic, data) for stamp, data in msgs if topic != STATUS_TOPIC]
+    for stamp, topic, data in sorted(keep, key=lambda m: m[0]):
+        writer.write(conns[topic], stamp, data)
+    status = {"status": f"failed: the bench stopped while writing this bag; recovered {samples} whole samples "
+                        f"(t < {samples * ts_ns * 1e-9:.6f} s) from the MCAP's complete chunks",
+              "samples": samples, "sim_time_s": samples * ts_ns * 1e-9, "recovered_from": mcap.name}
+    status_text = json.dumps(status, sort_keys=True)
+    writer.set_custom_data("hdd_bench.status", status_text)
+    writer.write(status_conn, max(0, (samples - 1) * ts_ns), _string_msg(status_text))
+    writer.close()
+    mcap.rename(tmp / f"{mcap.name}.unfinished")
+    for leftover in path.iterdir():
+        raise BagError(f"{path}: unexpected file {leftover.name} beside the MCAP; the recovered bag is {tmp}")
+    path.rmdir()
+    tmp.rename(path)
+    work.rmdir()
+    return status

@@ -33,7 +33,7 @@ from hdd_plant.params import ConfigError
 
 from . import __version__
 from .analysis import analyze_run, reduction_pct
-from .bag import BagError, RunBagWriter, read_run_bag
+from .bag import BagError, RunBagWriter, read_run_bag, recover_run_bag, unfinished_mcap
 from .config import build_run, check_cores, config_hash, load_weights_from_bag, load_yaml
 from .direct import run_direct
 
@@ -198,6 +198,12 @@ def plan_resume(runs: list, out: Path) -> tuple[list, list]:
         if not path.exists():
             todo.append(cfg)
             continue
+        if unfinished_mcap(path) is not None:
+            # the bench was killed while writing it: rebuild what its complete chunks hold, then move it aside
+            try:
+                recover_run_bag(path)
+            except BagError as exc:
+                print(f"resume: {exc}", file=sys.stderr)
         state = _finished(path, cfg)
         if state is None:
             raise ConfigError(f"{path}: exists with another configuration than the campaign's run {cfg.run_id}; "
@@ -253,8 +259,13 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
     """Run each run with ``runner(cfg, bag_path, progress)``, reporting progress."""
     progress = Progress(len(runs), sum(r.bench["duration_s"] for r in runs))
     results = {}
+    stopped_by = None
     for i, cfg in enumerate(runs, 1):
         sim_total = cfg.samples * cfg.ts
+        if stopped_by is not None:
+            not_run_bag(cfg, out, f"failed: not run: the campaign stopped after {stopped_by} failed "
+                                  "(bench.on_failure: stop)")
+            continue
 
         def cb(done, n, wall, i=i, cfg=cfg):
             if not quiet:
@@ -263,10 +274,7 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
             resolve_weights(cfg, out)
         except ConfigError as exc:
             # the training run failed: this run cannot start; its bag records why, and the campaign goes on
-            status = f"failed: not run: {exc}"
-            RunBagWriter(out / cfg.run_id, [], {**cfg.to_json(), "topics": [], "samples": 0}).close(
-                {"status": status, "samples": 0, "sim_time_s": 0.0})
-            print(f"  {cfg.run_id}: {status}", file=sys.stderr)
+            print(f"  {cfg.run_id}: {not_run_bag(cfg, out, f'failed: not run: {exc}')}", file=sys.stderr)
             progress.done_sim += sim_total
             continue
         res = runner(cfg, out / cfg.run_id, progress=cb)
@@ -276,7 +284,16 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
                 print(f"  {cfg.run_id}: {res.status}", file=sys.stderr)
         progress.done_sim += sim_total
         results[cfg.run_id] = res
+        if res.status != "ok" and cfg.bench["on_failure"] == "stop":
+            stopped_by = cfg.run_id
     return results
+
+
+def not_run_bag(cfg, out: Path, status: str) -> str:
+    """A bag for a run that could not start, so the campaign folder records why; returns ``status``."""
+    RunBagWriter(out / cfg.run_id, [], {**cfg.to_json(), "topics": [], "samples": 0}).close(
+        {"status": status, "samples": 0, "sim_time_s": 0.0})
+    return status
 
 
 def fb_run_id(run_id: str, profile: str) -> str:
@@ -291,7 +308,6 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:
     ``bags_read``, if given, receives the bags read, so the report need not read them again.
     """
     from .loop import OpenLoop
-    from .config import build_run as _build
     runs = {}
     bags = {}
     for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists() and ".failed-" not in p.name
@@ -315,12 +331,14 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:
             m["reduction_pct"] = reduction_pct(m, runs[fb_id])
     if bags_read is not None:
         bags_read.update(bags)
-    first = next(iter(bags.values()), None)
+    # the open loop of the campaign's first drive, from the parameters its bag recorded
+    first = next((b for b in bags.values() if b.status.get("status") == "ok"), next(iter(bags.values()), None))
     open_loop = None
     if first is not None:
         p = first.config["params"]
-        cfg = _build("sine100", "fb", drive=p["bench"]["drive"], layers=[("bag", {"drive_plant": p["drive_plant"]}),
-                                                                         ("bag", {"servo": p["servo"]})])
-        rep = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"]).report()
-        open_loop = {k: rep[k] for k in ("crossover_hz", "gain_margin_db", "phase_margin_deg")}
+        try:
+            rep = OpenLoop(p["drive_plant"], p["servo"]).report()
+            open_loop = {k: rep[k] for k in ("crossover_hz", "gain_margin_db", "phase_margin_deg")}
+        except (KeyError, ValueError):
+            open_loop = None
     return {**header, "open_loop": open_loop, "runs": runs}

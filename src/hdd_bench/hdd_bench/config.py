@@ -38,6 +38,18 @@ BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags"
     Param("pes_limit_m", "float", 100e-6, "m",
           "a |PES| beyond this stops the run as diverged (a track is 12.7 um at 2000 tpi; fb shock peaks ~10 um)",
           min=0, min_open=True),
+    Param("stall_timeout_s", "float", 10.0, "s",
+          "graph modes: a run with no new sample for this long (wall time) stops as stalled, naming the node",
+          min=0.5),
+    Param("on_failure", "str", "continue", "",
+          "what a campaign does after a failed run: go on with the next run, or stop (the rest are recorded "
+          "as not run)", choices=("continue", "stop")),
+    Param("dac_saturation", "str", "warn", "",
+          "a run whose DAC clipped: 'warn' names it in the status record, 'fail' fails the run",
+          choices=("warn", "fail")),
+    Param("allow_unstable", "bool", False, "",
+          "run a configuration whose linearized closed loop is unstable (refused before the run otherwise); "
+          "the PES limit then stops it", ),
 ))
 
 NODE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR, SERVO, IIR_FF, FXLMS_FF,
@@ -146,6 +158,23 @@ def merge_layers(layers: list[tuple[str, dict[str, dict]]]) -> dict[str, dict]:
             ALL_SCHEMAS[node].validate(flat, where)   # checks keys and values of this layer alone
             values[node].update(flatten(flat))
     return {node: ALL_SCHEMAS[node].validate(v, "merged configuration") for node, v in values.items()}
+
+
+def _origins(layers: list[tuple[str, dict[str, dict]]]) -> dict[tuple[str, str], str]:
+    """(node, key) -> the last layer that set it, so an error found later can name the file."""
+    out = {}
+    for where, layer in layers:
+        for node, flat in layer.items():
+            for key in flatten(flat or {}):
+                out[(node, key)] = where
+    return out
+
+
+def _name_origin(exc: ConfigError, origins: dict[tuple[str, str], str]) -> ConfigError:
+    """Prefix a core's ``node: key = value ...`` message with where the value came from."""
+    m = re.match(r"(\w+): ([\w.]+) = ", str(exc))
+    where = origins.get((m.group(1), m.group(2))) if m else None
+    return ConfigError(f"{where}: {exc}") if where else exc
 
 
 def node_seed(run_seed: int, node: str) -> int:
@@ -278,7 +307,11 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
         params[node]["sample_time_s"] = ts
     for node in SEED_STREAMS:
         params[node]["seed"] = node_seed(b["seed"], node)
-    natural = check_cores(params)
+    origins = _origins(all_layers)
+    try:
+        natural = check_cores(params)
+    except ConfigError as exc:
+        raise _name_origin(exc, origins) from None
     if b["duration_s"] == 0.0:
         b["duration_s"] = natural if natural is not None else default_duration
     if b["duration_s"] <= b["settle_s"]:
@@ -286,9 +319,58 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
                           f"bench.settle_s = {b['settle_s']} s, or nothing is left to analyse")
     rid = run_id or f"{profile}_{controller_set}"
     run = RunConfig(rid, profile, controller_set, copy.deepcopy(params))
-    design_controllers(run, weights_loader)
-    check_cores(run.params)
+    check_feedback_stable(run, origins)
+    try:
+        design_controllers(run, weights_loader)
+        check_cores(run.params)
+    except ConfigError as exc:
+        raise _name_origin(exc, origins) from None
+    check_observer_loop_stable(run)
     return run
+
+
+def _unstable(run: RunConfig, what: str, detail: str) -> ConfigError:
+    return ConfigError(f"run {run.run_id}: {what} is unstable ({detail}); check the drive_plant and servo values "
+                       "(e.g. servo.gain_scale, the drive file), or set bench.allow_unstable: true to run it anyway "
+                       "and let bench.pes_limit_m stop it")
+
+
+def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
+    """Refuse a drive and servo whose feedback loop, linearized, has a pole on or outside |z| = 1."""
+    from .loop import OpenLoop
+    p = run.params
+    if p["bench"]["allow_unstable"]:
+        return
+    try:
+        ol = OpenLoop(p["drive_plant"], p["servo"])
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    poles = ol.closed_loop_poles()
+    z = poles[np.argmax(np.abs(poles))]
+    if abs(z) >= 1.0:
+        f = abs(np.angle(z)) / (2 * np.pi * p["bench"]["sample_time_s"])
+        wheres = sorted({w for (node, _), w in (origins or {}).items() if node in ("drive_plant", "servo")})
+        raise _unstable(run, "the feedback loop of this drive and servo",
+                        f"closed-loop pole at |z| = {abs(z):.4f}, {f:.0f} Hz; values from {', '.join(wheres)}")
+
+
+_OBSERVER_LOOP: dict[str, tuple[bool, float]] = {}   # the linear loop depends on these keys only
+
+
+def check_observer_loop_stable(run: RunConfig) -> None:
+    """With the disturbance observer, the linearized loop's impulse response must die out."""
+    from .design import linear_loop_decays
+    p = run.params
+    if p["bench"]["allow_unstable"] or "disturbance_observer" not in run.controllers:
+        return
+    key = json.dumps([p["bench"]["sample_time_s"], p["drive_plant"], p["servo"], p["disturbance_observer"]],
+                     sort_keys=True)
+    if key not in _OBSERVER_LOOP:
+        _OBSERVER_LOOP[key] = linear_loop_decays(p, ("servo", "disturbance_observer"))
+    stable, ratio = _OBSERVER_LOOP[key]
+    if not stable:
+        raise _unstable(run, "the loop with the disturbance observer", f"its impulse response does not die out: "
+                        f"tail/peak {ratio:.2g} after 0.2 s; `hdd-bench dob-design` shows the margins")
 
 
 def load_weights_from_bag(ref: str):
@@ -299,7 +381,7 @@ def load_weights_from_bag(ref: str):
     try:
         return final_weights(ref)
     except BagError as exc:
-        raise ConfigError(f"fxlms_ff.weights_from: {exc}") from None
+        raise ConfigError(f"fxlms_ff: weights_from = {ref}: {exc}") from None
 
 
 def design_controllers(run: RunConfig, weights_loader=load_weights_from_bag) -> None:

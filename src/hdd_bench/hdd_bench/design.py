@@ -144,13 +144,22 @@ def design_fxlms(run, weights_loader=None) -> None:
     if not p["g_out_hat.impulse"]:
         loop = run.controllers if p["g_out_hat.model"] == "active" else ("servo",)
         p["g_out_hat.impulse"] = [float(v) for v in g_out_impulse(params, loop, every, p["g_out_hat.length_s"])]
-    if p["mode"] == "adapt" and p["mu"] == 0.0:
+    if p["mode"] == "adapt" and p["step_bound"] == 0.0:
         h = np.asarray(p["g_out_hat.impulse"])
         power = regressor_power(run, h, every)
         if power <= 0:
-            raise ConfigError(f"run {run.run_id}: the profile gives the FxLMS no reference signal; give fxlms_ff.mu")
+            if p["mu"] == 0.0:
+                raise ConfigError(f"run {run.run_id}: the profile gives the FxLMS no reference signal; "
+                                  "give fxlms_ff.mu")
+            return
         p["step_bound"] = 1.0 / (p["taps"] * power)
-        p["mu"] = p["step_fraction"] * p["step_bound"]
+        if p["mu"] == 0.0:
+            p["mu"] = p["step_fraction"] * p["step_bound"]
+        elif p["mu"] > p["step_bound"] and not params["bench"]["allow_unstable"]:
+            raise ConfigError(f"fxlms_ff: mu = {p['mu']:g} is above this run's stability bound "
+                              f"1/((L+1) mean(xf^2)) = {p['step_bound']:.4g} V^2/(m^2 (rad/s^2)^2); allowed: > 0 "
+                              f"and <= {p['step_bound']:.4g}, or leave mu at 0 and set step_fraction (<= 1); "
+                              "bench.allow_unstable: true runs it anyway")
 
 
 def linear_loop_decays(params: dict[str, dict], controllers, seconds: float = 0.2) -> tuple[bool, float]:

@@ -98,14 +98,69 @@ def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[
         u_servo[i], u_cmd[i], dac_v[i] = commands["servo"], u, v
 
 
-def pes_limit_status(pes: np.ndarray, k0: int, ts: float, limit_m: float) -> str:
-    """'ok', or why a block of PES shows the loop has run away (not finite, or beyond the limit)."""
-    bad = ~np.isfinite(pes) | (np.abs(np.nan_to_num(pes, nan=np.inf)) > limit_m)
-    if not bad.any():
+class RunWatch:
+    """What the bench checks on every recorded block of a run, whichever mode produced it: a PES
+    that ran away (not finite, or beyond ``bench.pes_limit_m``) fails the run; a DAC command beyond
+    the converter's range is counted and, with ``bench.dac_saturation: fail``, fails it too."""
+
+    # A loop oscillating against the DAC's limits (unstable, or driven beyond what it can follow)
+    # keeps the PES bounded; the status names it when the DAC railed in half of some 50 ms.  It is
+    # not called diverged: a legitimate run can rail as long (the frozen FxLMS on a 1 G stepped sine
+    # near 1 kHz: 60 %), as can a limit cycle (55-81 % for servo gains of 4-8 x).
+    RAILED_WINDOW_S = 0.05
+    RAILED_FRACTION = 0.5
+
+    def __init__(self, cfg: RunConfig):
+        from hdd_plant.electronics import Converter
+        p = cfg.params["drive_plant"]
+        self.ts, self.limit_m = cfg.ts, cfg.bench["pes_limit_m"]
+        self.dac = Converter(p["dac.bits"], p["dac.span_v"])
+        self.fail_on_saturation = cfg.bench["dac_saturation"] == "fail"
+        self.saturated, self.first_saturated_k = 0, None
+        self.window = max(1, int(round(self.RAILED_WINDOW_S / self.ts)))
+        self.recent = np.zeros(0, dtype=bool)      # the last window - 1 saturation flags
+        self.railed, self.railed_k = 0.0, None      # the largest fraction railed in a window, and where
+
+    def block(self, signals: dict[str, np.ndarray], k0: int) -> str:
+        """'ok', or the failed status of the first bad sample of this block."""
+        pes = signals["pes"]
+        bad = ~np.isfinite(pes) | (np.abs(np.nan_to_num(pes, nan=np.inf)) > self.limit_m)
+        if bad.any():
+            i = int(np.argmax(bad))
+            what = "not finite" if not np.isfinite(pes[i]) else f"|PES| = {abs(pes[i]) * 1e6:.1f} um > bench.pes_limit_m"
+            return f"failed: diverged: {what} at t={(k0 + i) * self.ts:.6f} s"
+        sat = self.dac.saturated(signals["u_cmd"])
+        flags = np.concatenate([self.recent, sat])
+        if flags.size >= self.window and sat.any():
+            c = np.concatenate([[0], np.cumsum(flags)])
+            frac = (c[self.window:] - c[:-self.window]) / self.window
+            i = int(np.argmax(frac))
+            if frac[i] > self.railed:
+                self.railed, self.railed_k = float(frac[i]), k0 - self.recent.size + i + self.window - 1
+        self.recent = flags[-(self.window - 1):] if self.window > 1 else flags[:0]
+        if sat.any():
+            if self.first_saturated_k is None:
+                self.first_saturated_k = k0 + int(np.argmax(sat))
+            self.saturated += int(np.count_nonzero(sat))
+            if self.fail_on_saturation:
+                return f"failed: {self.warnings()[0]} (bench.dac_saturation: fail)"
         return "ok"
-    i = int(np.argmax(bad))
-    what = "not finite" if not np.isfinite(pes[i]) else f"|PES| = {abs(pes[i]) * 1e6:.1f} um > bench.pes_limit_m"
-    return f"failed: diverged: {what} at t={(k0 + i) * ts:.6f} s"
+
+    def warnings(self) -> list[str]:
+        if not self.saturated:
+            return []
+        lo, hi = self.dac.limits_v
+        text = (f"DAC saturated: {self.saturated} samples beyond {lo:g}..{hi:g} V, the first at "
+                f"t={self.first_saturated_k * self.ts:.6f} s")
+        if self.railed >= self.RAILED_FRACTION:
+            text += (f"; railed in {100 * self.railed:.0f} % of the {self.RAILED_WINDOW_S * 1e3:g} ms before "
+                     f"t={self.railed_k * self.ts:.6f} s: the loop oscillates against the DAC's limits "
+                     "(unstable, or driven beyond what it can follow)")
+        return [text]
+
+    def record(self) -> dict:
+        """The status record's part: the warnings and the count."""
+        return {"warnings": self.warnings(), "dac_saturated_samples": self.saturated}
 
 
 def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
@@ -124,6 +179,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
     bag = RunBagWriter(bag_path, topics, config, weights=cores.fxlms is not None)
     status = "ok"
     done = 0
+    watch = RunWatch(cfg)
     try:
         for k0 in range(0, n, BLOCK):
             m = min(BLOCK, n - k0)
@@ -139,7 +195,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
                 m_done = cores.fxlms.k - k0
                 status = f"failed: fxlms_ff: diverged: {err} (t={(k0 + m_done) * cfg.ts:.6f} s)"
             if status == "ok":
-                status = pes_limit_status(out["pes"], k0, cfg.ts, cfg.bench["pes_limit_m"])
+                status = watch.block({k: v[:m_done] for k, v in out.items()}, k0)
             bag.write_samples((k0 + np.arange(m_done, dtype=np.int64)) * ts_ns, {k: v[:m_done] for k, v in out.items()})
             for k, w in snapshots:
                 bag.write_weights(k * ts_ns, w)
@@ -153,5 +209,5 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         raise
     finally:
         bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct",
-                   "wall_s": round(time.perf_counter() - t0, 3)})
+                   "wall_s": round(time.perf_counter() - t0, 3), **watch.record()})
     return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0)

@@ -27,7 +27,7 @@ from hdd_plant.topics import COMMAND_TOPICS, FAULT_TOPIC, WEIGHTS_TOPIC, get_sig
 
 from .bag import RunBagWriter
 from .config import RunConfig
-from .direct import BLOCK, RunResult, pes_limit_status
+from .direct import BLOCK, RunResult, RunWatch
 from .domain import claim_domain, release_domain
 
 localhost_env()
@@ -101,6 +101,13 @@ class NodeProcesses:
     def pids(self) -> dict[str, int]:
         return {n: p.pid for n, p in self.procs.items() if p.poll() is None}
 
+    def kill(self, name: str) -> None:
+        """End a node that stopped answering (SIGKILL works on a stopped process too)."""
+        p = self.procs.pop(name, None)
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait()
+
     def stop(self, name: str, timeout: float = 5.0) -> None:
         p = self.procs.pop(name, None)
         if p is None or p.poll() is not None:
@@ -121,11 +128,11 @@ class Recorder:
     """Collects every sample of every run topic; tells the clock when a sample is complete."""
 
     def __init__(self, topics, samples: int, ts_ns: int, bag: RunBagWriter, publish_clock, window: int,
-                 weights: bool = False, pes_limit_m: float = float("inf")):
+                 weights: bool = False, watch: RunWatch | None = None):
         self.topics = topics
         self.weights = weights           # an FxLMS run: its last weights snapshot completes the run
         self.weights_done = not weights
-        self.pes_limit_m = pes_limit_m
+        self.watch = watch
         self.n, self.ts_ns, self.bag = samples, ts_ns, bag
         self.publish_clock = publish_clock
         self.clock_step = max(1, window // 2)
@@ -190,8 +197,8 @@ class Recorder:
             for i, s in enumerate(t.signals):
                 signals[s] = arr[:, i]
         self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
-        if self.error is None and "pes" in signals:
-            st = pes_limit_status(signals["pes"], self.flushed, self.ts_ns * 1e-9, self.pes_limit_m)
+        if self.error is None and self.watch is not None:
+            st = self.watch.block(signals, self.flushed)
             if st != "ok":
                 self.error = st.removeprefix("failed: ")
                 self.done.set()
@@ -199,6 +206,14 @@ class Recorder:
 
     def waiting_for(self) -> list[str]:
         return [t.name for t in self.topics if self.flushed + len(self.rows[t.name]) <= self.complete]
+
+    def stalled_nodes(self) -> list[str]:
+        """The nodes that stopped: producers of topics the lockstep waits for that do not
+        themselves wait for one of those topics (in lockstep the others are only blocked)."""
+        waiting = self.waiting_for()
+        producers = {t.producer for t in self.topics if t.name in waiting}
+        blocked = {c for name in waiting for c in CONSUMERS.get(name, [])}
+        return sorted(producers - blocked) or sorted(producers)
 
 
 class BenchNode(Node):
@@ -288,7 +303,7 @@ class BenchNode(Node):
 class GraphRunner:
     """Runs bench runs on a node graph; use as a context manager around a campaign."""
 
-    def __init__(self, mode: str, log_dir: Path, window: int = 1, stall_s: float = 20.0,
+    def __init__(self, mode: str, log_dir: Path, window: int = 1, stall_s: float | None = None,
                  controller_processes: str = "campaign"):
         if mode not in ("single", "processes", "external"):
             raise ValueError(f"graph mode {mode!r}")
@@ -372,8 +387,10 @@ class GraphRunner:
         fxlms = "fxlms_ff" in cfg.controllers
         bag = RunBagWriter(bag_path, topics, config, weights=fxlms)
         rec = Recorder(topics, n, ts_ns, bag, lambda k: self.bench.publish_clock(k, ts_ns), self.window,
-                       weights=fxlms, pes_limit_m=cfg.bench["pes_limit_m"])
+                       weights=fxlms, watch=RunWatch(cfg))
         status = "ok"
+        detected = None
+        stall_s = self.stall_s if self.stall_s is not None else cfg.bench["stall_timeout_s"]
         try:
             run_params = {"run.samples": n, "run.window": self.window, "run.controllers": list(cfg.controllers),
                           "run.excitation": target}
@@ -396,11 +413,21 @@ class GraphRunner:
                         progress(rec.complete, n, time.perf_counter() - t0)
                 dead = [p for p in nodes if self.procs is not None and not self.procs.alive(p)]
                 if dead:
-                    status = f"failed: {dead[0]} stopped at t={rec.complete * cfg.ts:.6f} s"
+                    proc = self.procs.procs.get(dead[0])
+                    code = proc.poll() if proc is not None else None
+                    how = "gone" if code is None else f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+                    status = f"failed: {dead[0]} stopped at t={rec.complete * cfg.ts:.6f} s ({how})"
+                    detected = time.monotonic() - last_t
                     break
-                if time.monotonic() - last_t > self.stall_s:
-                    status = (f"failed: stalled at t={rec.complete * cfg.ts:.6f} s, no sample for {self.stall_s:.0f} s; "
-                              f"waiting for {', '.join(rec.waiting_for())}")
+                if time.monotonic() - last_t > stall_s:
+                    with rec.lock:
+                        who, waiting = rec.stalled_nodes(), rec.waiting_for()
+                    status = (f"failed: {', '.join(who) or 'a node'} stalled at t={rec.complete * cfg.ts:.6f} s: "
+                              f"no new sample for {stall_s:g} s, waiting for {', '.join(waiting)}")
+                    detected = time.monotonic() - last_t
+                    if self.procs is not None:
+                        for name in who:       # alive but not answering: the next run starts it afresh
+                            self.procs.kill(name)
                     break
             if rec.error:
                 status = f"failed: {rec.error}"
@@ -416,8 +443,11 @@ class GraphRunner:
             self.bench.stop_recording()
             bag.close({"status": status, "samples": rec.flushed, "sim_time_s": rec.flushed * cfg.ts, "mode": self.mode,
                        "ros_domain_id": self.domain, "node_pids": pids,
-                       "wall_s": round(time.perf_counter() - t0, 3)})
+                       "wall_s": round(time.perf_counter() - t0, 3), **rec.watch.record(),
+                       **({"detected_after_s": round(detected, 3)} if detected is not None else {})})
             for name in nodes:
+                if self.procs is not None and not self.procs.alive(name):
+                    continue       # dead or killed: the next run starts it afresh
                 try:
                     self.bench.to_unconfigured(name, timeout=5.0)
                 except GraphError:

@@ -98,6 +98,14 @@ class OpenLoop:
     def response(self, f_hz) -> np.ndarray:
         return -self.servo.freqresp(f_hz) * self.plant_response(f_hz)
 
+    def closed_loop_poles(self) -> np.ndarray:
+        """Poles (z-plane) of the loop closed through the servo: plant ``y = P u``, servo ``u = C y``."""
+        from scipy import signal
+        pm = self.plant_model
+        sa, sb, sc, sd = signal.tf2ss(self.servo.input_gain * self.servo.filter.b, self.servo.filter.a)
+        A = np.block([[pm.A + pm.B @ (sd * pm.C), pm.B @ sc], [sb @ pm.C, sa]])
+        return np.linalg.eigvals(A)
+
     def margins(self) -> Margins:
         nyq = 0.5 / self.plant.ts
         return margins(self.response, 1.0, 0.999 * nyq)

@@ -249,7 +249,8 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
               "base RMS [G] | reduction vs fb | DAC saturations | wall [s] |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for rid, m in runs.items():
-        lines.append(f"| {rid} | {m.get('status')} | {m.get('samples', '-')} | {_fmt(m.get('pes_amp_um'))} | "
+        status = m.get("status") + "".join(f" ({w})" for w in m.get("warnings") or [])
+        lines.append(f"| {rid} | {status} | {m.get('samples', '-')} | {_fmt(m.get('pes_amp_um'))} | "
                      f"{_fmt(m.get('pes_rms_um'))} | {_fmt(m.get('pes_peak_um'))} | {_fmt(m.get('pes_3sigma_um'))} | "
                      f"{_fmt(m.get('base_accel_rms_g'), 3)} | {_pct(m.get('reduction_pct'))} | "
                      f"{m.get('dac_saturations', '-')} | {_fmt(m.get('wall_s'), 1)} |")

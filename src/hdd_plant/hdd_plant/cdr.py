@@ -83,8 +83,9 @@ class FixedLayout:
                 rec[f"f{i}"] = values[:, i]
         return rec.view(np.uint8).reshape(stamps_ns.size, self.size)
 
-    def decode(self, raw: list[bytes] | bytes) -> tuple[np.ndarray, np.ndarray]:
-        """Messages -> ``(stamps_ns int64 (n,), values float64 (n, len(fields)))``.
+    def decode(self, raw: list[bytes] | bytes | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Messages (a list, their concatenation, or an ``(n, size)`` uint8 array) ->
+        ``(stamps_ns int64 (n,), values float64 (n, len(fields)))``.
 
         Raises
         ------
@@ -100,6 +101,11 @@ class FixedLayout:
                 raise CdrLayoutError(f"{self.msgtype}: a message of {bad} bytes where {size} were expected "
                                      f"(frame_id {self.frame_id!r})")
             raw = b"".join(raw)
+        if isinstance(raw, np.ndarray):
+            if raw.ndim != 2 or raw.shape[1] != size:
+                raise CdrLayoutError(f"{self.msgtype}: messages of {raw.shape[-1]} bytes where {size} were expected "
+                                     f"(frame_id {self.frame_id!r})")
+            raw = np.ascontiguousarray(raw).reshape(-1)
         if len(raw) % size:
             raise CdrLayoutError(f"{self.msgtype}: {len(raw)} bytes is not a whole number of {size}-byte messages")
         rec = np.frombuffer(raw, dtype=dtype)
@@ -111,5 +117,10 @@ class FixedLayout:
                 if np.any(rec["strlen"] != len(frame)) or np.any(rec["frame"] != np.frombuffer(frame, f"V{len(frame)}")[0]):
                     raise CdrLayoutError(f"{self.msgtype}: frame_id differs from {self.frame_id!r}")
         stamps = rec["sec"].astype(np.int64) * 1_000_000_000 + rec["nanosec"].astype(np.int64)
-        values = np.stack([rec[f"f{i}"] for i in range(len(self.fields))], axis=1) if self.fields else np.zeros((rec.size, 0))
-        return stamps, values
+        if not self.fields:
+            return stamps, np.zeros((rec.size, 0))
+        # the doubles are adjacent in every message: one strided view, one copy
+        first = dtype.fields["f0"][1]
+        width = len(self.fields) * 8
+        values = np.ndarray(shape=(rec.size,), dtype=f"V{width}", buffer=raw, offset=first, strides=(size,))
+        return stamps, np.array(values).view("<f8").reshape(rec.size, len(self.fields))

@@ -77,6 +77,7 @@ class Converter:
             v = math.floor(v / self.lsb_v + 0.5) * self.lsb_v
         return min(max(v, lo), hi)
 
-    def saturated(self, v: float) -> bool:
+    def saturated(self, v):
+        """Whether ``v`` [V] (a number or an array) lies beyond the range by more than half a count."""
         lo, hi = self.limits_v
-        return v < lo - 0.5 * self.lsb_v or v > hi + 0.5 * self.lsb_v
+        return (v < lo - 0.5 * self.lsb_v) | (v > hi + 0.5 * self.lsb_v)

@@ -100,7 +100,7 @@ class MultiSine(Profile):
         f = np.asarray(p["profile.freqs_hz"])
         a = np.asarray(p["profile.amplitudes_g"])
         if a.size != f.size:
-            raise ValueError("profile.amplitudes_g needs one level per entry of profile.freqs_hz")
+            raise ValueError("shaker: profile.amplitudes_g = ... needs one level per entry of profile.freqs_hz")
         self.f = f
         self.a = a * self.scale if p["profile.target"] == "base" else a
         # random phases keep the crest factor down; seeded, so reproducible
@@ -155,7 +155,8 @@ class RandomUniform(Profile):
         super().__init__(p, ts, seed)
         self.hold = int(round(p["profile.hold_s"] / ts))
         if self.hold < 1 or abs(self.hold * ts - p["profile.hold_s"]) > 1e-9:
-            raise ValueError(f"profile.hold_s = {p['profile.hold_s']} s must be a whole multiple of Ts = {ts} s")
+            raise ValueError(f"shaker: profile.hold_s = {p['profile.hold_s']} s must be a whole multiple of Ts = {ts} s "
+                             f"(e.g. {max(1, round(p['profile.hold_s'] / ts)) * ts:g})")
         self.rng = np.random.default_rng(seed)
         self.values = np.zeros(0)
         self.a = math.sqrt(3.0) * self.level("profile.rms_g", "profile.rms_v")
@@ -180,7 +181,7 @@ class RandomBand(Profile):
         lo, hi = p["profile.band_hz"]
         nyq = 0.5 / ts
         if not 0 < lo < hi < nyq:
-            raise ValueError(f"profile.band_hz = {p['profile.band_hz']}: need 0 < low < high < Nyquist {nyq:g} Hz")
+            raise ValueError(f"shaker: profile.band_hz = {p['profile.band_hz']}: need 0 < low < high < Nyquist {nyq:g} Hz")
         self.sos = signal.butter(4, [lo, hi], btype="bandpass", fs=1.0 / ts, output="sos")
         impulse = signal.sosfilt(self.sos, np.r_[1.0, np.zeros(int(20.0 / (lo * ts)))])
         self.gain = self.level("profile.rms_g", "profile.rms_v") / math.sqrt(float(np.sum(impulse ** 2)))
@@ -209,6 +210,55 @@ class Shock(Profile):
 _CLASSES = {"sine": Sine, "multisine": MultiSine, "stepped": Stepped, "sweep": Sweep,
             "random_uniform": RandomUniform, "random_band": RandomBand, "shock": Shock,
             "quiet_then_sine": QuietThenSine}
+
+
+# The drive's specification (MODEL.md section 7): vibration 5-500 Hz and half-sine shock, operating.
+OPERATING_VIBRATION_G = 0.25
+OPERATING_SHOCK_G = 2.0
+
+
+def check_frequencies(p: dict) -> None:
+    """The profile's frequencies must lie below Nyquist, and a stepped or swept range must rise."""
+    nyq = 0.5 / p["sample_time_s"]
+    kind = p["profile.kind"]
+    keys = {"sine": ["profile.freq_hz"], "quiet_then_sine": ["profile.freq_hz"], "multisine": ["profile.freqs_hz"],
+            "stepped": ["profile.f_start_hz", "profile.f_stop_hz"],
+            "sweep": ["profile.f_start_hz", "profile.f_stop_hz"]}.get(kind, [])
+    for key in keys:
+        top = float(np.max(p[key]))
+        if top >= nyq:
+            raise ValueError(f"shaker: {key} = {p[key]} Hz is not below Nyquist ({nyq:g} Hz at Ts = "
+                             f"{p['sample_time_s']:g} s); allowed: > 0 and < {nyq:g}")
+    if kind in ("stepped", "sweep") and not p["profile.f_start_hz"] < p["profile.f_stop_hz"]:
+        raise ValueError(f"shaker: profile.f_start_hz = {p['profile.f_start_hz']} Hz must be below "
+                         f"profile.f_stop_hz = {p['profile.f_stop_hz']} Hz")
+
+
+def check_level(p: dict) -> None:
+    """Refuse a base excitation beyond the drive's operating spec and beyond the level the
+    configuration accepts (``profile.accept_level_g``, ``profile.accept_shock_g``)."""
+    check_frequencies(p)
+    if p["profile.target"] != "base":
+        return
+    kind = p["profile.kind"]
+    if kind == "shock":
+        if p["profile.peak_g"] > max(OPERATING_SHOCK_G, p["profile.accept_shock_g"]):
+            raise ValueError(f"shaker: profile.peak_g = {p['profile.peak_g']:g} G is beyond the drive's operating "
+                             f"shock spec ({OPERATING_SHOCK_G:g} G; non-operating 20 G) and beyond "
+                             f"profile.accept_shock_g = {p['profile.accept_shock_g']:g} G; set "
+                             f"shaker.profile.accept_shock_g: {p['profile.peak_g']:g} to run it on purpose")
+        return
+    if kind in ("random_uniform", "random_band"):
+        key, level = "profile.rms_g", np.sqrt(2) * p["profile.rms_g"]
+    elif kind == "multisine":
+        key, level = "profile.amplitudes_g", float(np.sum(p["profile.amplitudes_g"]))
+    else:
+        key, level = "profile.amplitude_g", p["profile.amplitude_g"]
+    if level > max(OPERATING_VIBRATION_G, p["profile.accept_level_g"]) * (1 + 1e-9):
+        raise ValueError(f"shaker: {key} = {p[key]} G gives a level of {level:.3g} G, beyond the drive's operating "
+                         f"vibration spec ({OPERATING_VIBRATION_G:g} G, 5-500 Hz) and beyond "
+                         f"profile.accept_level_g = {p['profile.accept_level_g']:g} G (the paper's test level); set "
+                         f"shaker.profile.accept_level_g: {level:.3g} to run it on purpose")
 
 
 def make_profile(p: dict, seed: int) -> Profile:

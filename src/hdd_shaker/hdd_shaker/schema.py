@@ -36,6 +36,11 @@ SHAKER = Schema("shaker", "rotary shake table: test signal in G of tangential ba
     Param("profile.pulse_s", "float", 10e-3, "s", "half-sine shock duration", min=0, min_open=True),
     Param("profile.start_s", "float", 0.05, "s", "time of the shock's onset", min=0),
     Param("profile.quiet_s", "float", 0.2, "s", "quiet period before the sine of quiet_then_sine", min=0),
+    Param("profile.accept_level_g", "float", 1.0, "G",
+          "highest vibration level run without complaint (0-to-peak; sqrt(2) x RMS for random): the drive's "
+          "operating spec is 0.25 G, the paper tested at 1 G; raise it to run beyond on purpose", min=0),
+    Param("profile.accept_shock_g", "float", 2.0, "G",
+          "highest shock peak run without complaint (operating spec 2 G, non-operating 20 G)", min=0),
 ))
 
 # Named profiles of EXPERIMENTS.md: shaker parameters, plus the run's default length and

@@ -14,13 +14,14 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
-from .profiles import make_profile
+from .profiles import check_level, make_profile
 
 
 class Shaker:
     """``block(n)`` -> next ``n`` samples of table acceleration [rad/s^2] or injection [V]."""
 
     def __init__(self, params: dict):
+        check_level(params)
         self.p = params
         self.ts = params["sample_time_s"]
         self.target = params["profile.target"]

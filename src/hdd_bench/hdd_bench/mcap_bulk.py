@@ -1,0 +1,289 @@
+"""Bulk reading of an MCAP file: every message's log time and payload, per channel, gathered
+with numpy through the chunks' message indexes instead of one Python object per message.
+
+The bench's sample topics have a fixed payload size per topic, so a chunk's messages of one
+channel are a fancy-indexed gather from the chunk's bytes: a bag of a million messages reads in
+well under a second.  Messages of varying size (the configuration, the status, the weights) come
+back as a list of ``bytes``.  Only what the MCAP specification defines is read
+(https://mcap.dev/spec): records, chunks, message indexes; compressed chunks are decompressed
+with the ``mcap`` library's own decoders.  A file cut short yields the complete chunks before the
+cut.
+"""
+from __future__ import annotations
+
+import mmap
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F
+MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8      # opcode, length, channel id, sequence, log time, publish time
+INDEX_ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
+
+
+class McapFormatError(ValueError):
+    """Bytes that are not an MCAP file the bulk reader can walk."""
+
+
+@dataclass
+class ChannelData:
+    """One channel's messages: where they lie in which chunk, read out on demand."""
+
+    topic: str
+    schema: str
+    parts: list = field(default_factory=list)     # per chunk: (records uint8, offsets int64, log times, sizes)
+
+    def times(self) -> np.ndarray:
+        if not self.parts:
+            return np.zeros(0, np.int64)
+        return np.concatenate([p[2] for p in self.parts]).astype(np.int64)
+
+    def payload(self) -> np.ndarray | list[bytes]:
+        """``(n, size)`` uint8 when every message has one size, else a list of ``bytes``."""
+        sizes = {int(s) for p in self.parts for s in np.unique(p[3])}
+        if len(sizes) == 1:
+            (size,) = sizes
+            out = np.empty((sum(p[1].size for p in self.parts), size), dtype=np.uint8)
+            i = 0
+            for records, offsets, _, _ in self.parts:
+                _rows(records, offsets + MESSAGE_HEADER, size, out[i:i + offsets.size])
+                i += offsets.size
+            return out
+        return [records[o + MESSAGE_HEADER:o + MESSAGE_HEADER + s].tobytes()
+                for records, offsets, _, sizes in self.parts for o, s in zip(offsets, sizes)]
+
+
+def _string(buf, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, pos)
+    return bytes(buf[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "zstd":
+        import zstandard
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    raise McapFormatError(f"chunk compression {compression!r} is not supported")
+
+
+class _Chunk:
+    def __init__(self, records: np.ndarray):
+        self.records = records          # uint8 view of the uncompressed records
+
+
+def read_mcap(path: Path | str, topics: set[str] | None = None) -> dict[str, ChannelData]:
+    """Every message of every channel (or of ``topics``), by topic, from the complete chunks."""
+    path = Path(path)
+    with open(path, "rb") as fh:
+        if path.stat().st_size < len(MAGIC) * 2:
+            raise McapFormatError(f"{path}: {path.stat().st_size} bytes is too short for an MCAP file")
+        # not closed here: the mapping goes when the last view of it does (the results are copies)
+        mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    return _walk(memoryview(mm), topics)
+
+
+def _walk(buf: memoryview, topics: set[str] | None) -> dict[str, ChannelData]:
+    if bytes(buf[:8]) != MAGIC:
+        raise McapFormatError("not an MCAP file (no magic bytes)")
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, int]] = {}
+    out: dict[int, ChannelData] = {}
+    chunk: _Chunk | None = None
+    pos, end = 8, len(buf)
+    try:
+        while pos + 9 <= end:
+            op = buf[pos]
+            (length,) = struct.unpack_from("<Q", buf, pos + 1)
+            body = pos + 9
+            if body + length > end:
+                break                                   # cut short: stop at the last whole record
+            if op == OP_SCHEMA:
+                (sid,) = struct.unpack_from("<H", buf, body)
+                schemas[sid], _ = _string(buf, body + 2)
+            elif op == OP_CHANNEL:
+                cid, sid = struct.unpack_from("<HH", buf, body)
+                topic, _ = _string(buf, body + 4)
+                channels[cid] = (topic, sid)
+            elif op == OP_CHUNK:
+                _, _, size, _ = struct.unpack_from("<QQQI", buf, body)
+                compression, p = _string(buf, body + 28)
+                (n,) = struct.unpack_from("<Q", buf, p)
+                raw = buf[p + 8:p + 8 + n]
+                data = _decompress(compression, bytes(raw), size) if compression else raw
+                chunk = _Chunk(np.frombuffer(data, dtype=np.uint8))
+                _scan_definitions(chunk.records, schemas, channels)
+            elif op == OP_MESSAGE_INDEX and chunk is not None:
+                (cid,) = struct.unpack_from("<H", buf, body)
+                (n,) = struct.unpack_from("<I", buf, body + 2)
+                entries = np.frombuffer(buf[body + 6:body + 6 + n], dtype=INDEX_ENTRY)
+                if entries.size and cid not in channels:
+                    _scan_definitions(chunk.records, schemas, channels, whole=True)
+                if entries.size and cid in channels:
+                    topic, sid = channels[cid]
+                    if topics is None or topic in topics:
+                        ch = out.setdefault(cid, ChannelData(topic, schemas.get(sid, "")))
+                        _gather(chunk.records, entries, ch)
+            elif op == OP_DATA_END:
+                break
+            pos = body + length
+    except struct.error:
+        pass                                            # a record header cut in half: the same as a cut
+    result = {}
+    for ch in out.values():
+        result[ch.topic] = ch
+    return result
+
+
+def _scan_definitions(records: np.ndarray, schemas: dict, channels: dict, whole: bool = False) -> None:
+    """Schemas and channels written inside a chunk: those before its first message, or with
+    ``whole`` every one (a channel added after messages; one Python step per record)."""
+    buf = memoryview(records)
+    pos = 0
+    while pos + 9 <= len(buf):
+        op = buf[pos]
+        (length,) = struct.unpack_from("<Q", buf, pos + 1)
+        if op == OP_SCHEMA:
+            (sid,) = struct.unpack_from("<H", buf, pos + 9)
+            schemas[sid], _ = _string(buf, pos + 11)
+        elif op == OP_CHANNEL:
+            cid, sid = struct.unpack_from("<HH", buf, pos + 9)
+            channels[cid] = (_string(buf, pos + 13)[0], sid)
+        elif not whole:
+            return                                      # definitions usually come first; the rest are messages
+        pos += 9 + length
+
+
+def _rows(records: np.ndarray, offsets: np.ndarray, width: int, out: np.ndarray) -> None:
+    """Copy ``width`` bytes from each offset into the rows of ``out``.  The bench writes every
+    sample's topics in one order, so the offsets come in runs of one step: each run is one
+    strided copy, not a gather."""
+    n = offsets.size
+    if n == 0:
+        return
+    step = np.diff(offsets)
+    change = np.flatnonzero(step[1:] != step[:-1]) + 1 if n > 2 else np.zeros(0, np.int64)
+    bounds = [0, *change.tolist(), n - 1]
+    rows = out.view(f"V{width}").reshape(n)      # whole messages as items: a memcpy each, not byte loops
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if b > a:
+            rows[a:b] = strided_items(records, int(offsets[a]), b - a, int(step[a]), width)
+    out[n - 1] = records[offsets[-1]:offsets[-1] + width]
+
+
+def strided_items(buf: np.ndarray, start: int, count: int, step: int, width: int) -> np.ndarray:
+    """``count`` items of ``width`` bytes, ``step`` bytes apart from ``start`` in ``buf``, as a view."""
+    return np.ndarray(shape=(count,), dtype=f"V{width}", buffer=buf, offset=start, strides=(step,))
+
+
+def _gather(records: np.ndarray, entries: np.ndarray, ch: ChannelData) -> None:
+    offsets = entries["offset"].astype(np.int64)
+    if offsets.min() < 0 or offsets.max() + MESSAGE_HEADER > records.size:
+        raise McapFormatError("a message index points past its chunk")
+    head = np.empty((offsets.size, 9), dtype=np.uint8)
+    _rows(records, offsets, 9, head)
+    if np.any(head[:, 0] != OP_MESSAGE):
+        raise McapFormatError("a message index points at something that is not a message")
+    sizes = head[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64) - (MESSAGE_HEADER - 9)
+    if np.any(offsets + MESSAGE_HEADER + sizes > records.size):
+        raise McapFormatError("a message runs past its chunk")
+    ch.parts.append((records, offsets, entries["log_time"], sizes))
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing: whole blocks of fixed-size messages as one chunk, laid out with numpy.
+
+def message_records(stamps_ns: np.ndarray, channels: list[tuple[int, np.ndarray]],
+                    first_sequence: dict[int, int] | None = None) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """The MCAP message records of a block, sample by sample in the given channel order.
+
+    ``channels`` is ``[(channel id, (m, size) uint8 payloads)]``; returns the records as one
+    ``(m * row,)`` uint8 array and, per channel, each message's offset in it.
+    """
+    m = stamps_ns.size
+    sizes = [p.shape[1] for _, p in channels]
+    row = sum(MESSAGE_HEADER + s for s in sizes)
+    out = np.zeros((m, row), dtype=np.uint8)
+    offsets, col = {}, 0
+    stamps = np.ascontiguousarray(stamps_ns, dtype="<u8")
+    for (cid, payload), size in zip(channels, sizes):
+        head = np.zeros(m, dtype=np.dtype({"names": ["op", "len", "ch", "seq", "log", "pub"],
+                                           "formats": ["u1", "<u8", "<u2", "<u4", "<u8", "<u8"],
+                                           "offsets": [0, 1, 9, 11, 15, 23], "itemsize": MESSAGE_HEADER}))
+        head["op"] = OP_MESSAGE
+        head["len"] = MESSAGE_HEADER - 9 + size
+        head["ch"] = cid
+        head["log"] = stamps
+        head["pub"] = stamps
+        out[:, col:col + MESSAGE_HEADER] = head.view(np.uint8).reshape(m, MESSAGE_HEADER)
+        out[:, col + MESSAGE_HEADER:col + MESSAGE_HEADER + size] = payload
+        offsets[cid] = np.arange(m, dtype=np.int64) * row + col
+        col += MESSAGE_HEADER + size
+    return out.reshape(-1), offsets
+
+
+def bulk_storage_class():
+    """rosbags' MCAP storage writer with one more method, ``write_block``: a block of samples
+    becomes one chunk with its message indexes in a few numpy operations.  Everything else
+    (schemas, channels, summary, statistics, metadata.yaml) stays rosbags' own."""
+    from rosbags.rosbag2.storage_mcap import McapWriter, write_record, write_string, write_uint32, write_uint64
+    from io import BytesIO
+
+    class BulkMcapStorage(McapWriter):
+        def write_block(self, stamps_ns: np.ndarray, channels: list[tuple[int, np.ndarray]]) -> None:
+            if stamps_ns.size == 0:
+                return
+            if self.chunk.bio.tell():
+                self.close_chunk()              # whatever single messages came before, in order
+            records, offsets = message_records(stamps_ns, channels)
+            t0, t1 = int(stamps_ns[0]), int(stamps_ns[-1])
+            # schema and channel records written so far sit in the pending chunk: keep them first
+            rec = BytesIO()
+            write_uint64(rec, t0)
+            write_uint64(rec, t1)
+            write_uint64(rec, records.size)
+            write_uint32(rec, 0)
+            write_string(rec, self.compression)
+            write_uint64(rec, records.size)
+            chunk_start = self.bio.tell()
+            self.bio.write(bytes([OP_CHUNK]))
+            self.bio.write((rec.tell() + records.size).to_bytes(8, "little"))
+            self.bio.write(rec.getvalue())
+            self.bio.write(memoryview(records))
+            chunk_end = self.bio.tell()
+            index = []
+            pair = np.empty(stamps_ns.size, dtype=INDEX_ENTRY)
+            pair["log_time"] = stamps_ns
+            for cid, offs in offsets.items():
+                index.append((cid, self.bio.tell()))
+                pair["offset"] = offs
+                body = pair.tobytes()
+                self.bio.write(bytes([OP_MESSAGE_INDEX]))
+                self.bio.write((2 + 4 + len(body)).to_bytes(8, "little"))
+                self.bio.write(cid.to_bytes(2, "little"))
+                self.bio.write(len(body).to_bytes(4, "little"))
+                self.bio.write(body)
+                self.channel_stats[cid] += stamps_ns.size
+            ci = BytesIO()
+            write_uint64(ci, t0)
+            write_uint64(ci, t1)
+            write_uint64(ci, chunk_start)
+            write_uint64(ci, chunk_end - chunk_start)
+            write_uint32(ci, len(index) * 10)
+            for cid, off in index:
+                ci.write(cid.to_bytes(2, "little"))
+                write_uint64(ci, off)
+            write_uint64(ci, self.bio.tell() - chunk_end)
+            write_string(ci, self.compression)
+            write_uint64(ci, records.size)
+            write_uint64(ci, records.size)
+            self.chunks.append(ci)
+            self.message_start_time = min(t0, self.message_start_time)
+            self.message_end_time = max(t1, self.message_end_time)
+
+    _ = write_record
+    return BulkMcapStorage

@@ -1,0 +1,7 @@
+# campaign
+# expect: tag
+campaign: bad
+runs:
+  - profiles: [sine100]
+    controllers: [fb]
+    tag: "two words"

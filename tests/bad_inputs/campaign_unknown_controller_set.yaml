@@ -1,0 +1,6 @@
+# campaign
+# expect: lqg | known
+campaign: bad
+runs:
+  - profiles: [sine100]
+    controllers: [lqg]

@@ -1,0 +1,6 @@
+# campaign
+# expect: campaing
+campaing: typo
+runs:
+  - profiles: [sine100]
+    controllers: [fb]

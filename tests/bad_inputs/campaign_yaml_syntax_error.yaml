@@ -1,0 +1,6 @@
+# campaign
+# expect: line
+campaign: bad
+runs:
+  - profiles: [sine100
+    controllers: [fb]

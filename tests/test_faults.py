@@ -1,0 +1,232 @@
+"""Faults provoked on purpose, and what the bench keeps: a node killed or stalled mid-run, the
+bench itself killed, a campaign told to stop at the first failure, numerical faults named in the
+run's status, isolation from other benches and the network, and determinism under load."""
+import json
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from hdd_bench.bag import read_run_bag
+from hdd_bench.campaign import run_campaign, summarize
+from hdd_bench.config import build_run
+from hdd_bench.direct import run_direct
+
+SHORT = {"duration_s": 0.1, "settle_s": 0.01}
+
+
+def _assert_every_sample_kept(path, at_least):
+    """The bag reads with rosbags and with the mcap library, each topic holds the same whole samples."""
+    bag = read_run_bag(path)
+    n = bag.status["samples"]
+    assert n >= at_least, bag.status
+    for topic, stamps in bag.stamps_ns.items():
+        if not topic.startswith("/bench") and topic != "/fxlms_ff/weights":
+            np.testing.assert_array_equal(stamps, np.arange(n) * 50_000, err_msg=topic)
+    (mcap,) = path.glob("*.mcap")
+    with open(mcap, "rb") as fh:
+        counts = {}
+        for _, channel, _ in make_reader(fh).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts["/drive/pes"] == n
+    return bag
+
+
+def _kill_when(runner, node, sig, after_samples):
+    state = {}
+
+    def progress(done, n, wall):
+        if done >= after_samples and "t" not in state:
+            os.kill(runner.procs.procs[node].pid, sig)
+            state["t"] = time.monotonic()
+    return progress, state
+
+
+# each node in turn, in a controller set that has it
+KILLS = [("shaker", "fb"), ("drive_plant", "fb"), ("accel_pair", "iir"), ("servo", "fb"), ("iir_ff", "iir"),
+         ("fxlms_ff", "fxlmsad"), ("disturbance_observer", "dob")]
+
+
+@pytest.fixture(scope="module")
+def graph():
+    from hdd_bench.graph import GraphRunner
+    import tempfile
+    from pathlib import Path
+    logs = Path(tempfile.mkdtemp())
+    with GraphRunner("processes", logs) as runner:
+        yield runner
+
+
+def test_a_killed_node_fails_its_run_keeps_its_samples_and_the_next_run_goes_on(graph, tmp_path):
+    detections = []
+    for node, cset in KILLS:
+        cfg = build_run("sine100", cset, bench=SHORT)
+        progress, state = _kill_when(graph, node, signal.SIGKILL, 300)
+        res = graph.run(cfg, tmp_path / node, progress=progress)
+        assert res.status.startswith(f"failed: {node} stopped at t="), res.status
+        assert "killed by signal 9" in res.status
+        bag = _assert_every_sample_kept(tmp_path / node, 300)
+        assert bag.status["status"] == res.status
+        detections.append(bag.status["detected_after_s"])
+    # after seven deaths the graph is whole again: the next run is complete
+    res = graph.run(build_run("sine100", "fxlmsdob", bench=SHORT,
+                              layers=[("test", {"fxlms_ff": {"mode": "adapt"}})]), tmp_path / "after")
+    assert res.status == "ok"
+    _assert_every_sample_kept(tmp_path / "after", 2000)
+    assert max(detections) < 3.0, detections
+    summary = summarize(tmp_path, {"campaign": "kills"})
+    assert summary["runs"]["servo"]["status"].startswith("failed: servo stopped at t=")
+    print(f"worst detection of a killed node: {max(detections):.2f} s")
+
+
+@pytest.mark.parametrize("node, cset", [("servo", "fb"), ("fxlms_ff", "fxlmsad")])
+def test_a_stalled_node_is_named_and_replaced(graph, tmp_path, node, cset):
+    cfg = build_run("sine100", cset, bench={**SHORT, "stall_timeout_s": 2.0})
+    progress, state = _kill_when(graph, node, signal.SIGSTOP, 300)
+    res = graph.run(cfg, tmp_path / "stalled", progress=progress)
+    assert res.status.startswith(f"failed: {node} stalled at t="), res.status
+    bag = _assert_every_sample_kept(tmp_path / "stalled", 300)
+    assert 2.0 <= bag.status["detected_after_s"] < 4.0
+    res = graph.run(build_run("sine100", cset, bench=SHORT), tmp_path / "next")
+    assert res.status == "ok"
+
+
+def test_nodes_run_with_localhost_discovery_and_the_bench_domain(graph):
+    pids = graph.procs.pids()                       # the live ones (earlier tests killed some)
+    assert {"shaker", "drive_plant", "servo"} <= set(pids)
+    for name, pid in pids.items():
+        env = dict(line.split("=", 1) for line in open(f"/proc/{pid}/environ").read().split("\0") if "=" in line)
+        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST", name
+        assert env["ROS_DOMAIN_ID"] == str(graph.domain), name
+
+
+def _multicast_sent():
+    lines = open("/proc/net/netstat").read().splitlines()
+    names, values = (line.split() for line in lines if line.startswith("IpExt:"))
+    row = dict(zip(names, values))
+    return int(row["OutMcastPkts"]) + int(row["OutBcastPkts"])
+
+
+def test_a_graph_run_sends_no_multicast_or_broadcast(graph, tmp_path):
+    before = _multicast_sent()
+    assert graph.run(build_run("sine200", "fb", bench=SHORT), tmp_path / "quiet").status == "ok"
+    assert _multicast_sent() == before
+
+
+def _burn(stop):
+    while not stop.is_set():
+        sum(i * i for i in range(10000))
+
+
+def test_the_same_run_is_bit_identical_with_both_cores_busy(graph, tmp_path):
+    cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.05, "settle_s": 0.01})
+    assert graph.run(cfg, tmp_path / "idle").status == "ok"
+    stop = multiprocessing.Event()
+    burners = [multiprocessing.Process(target=_burn, args=(stop,)) for _ in range(2)]
+    for b in burners:
+        b.start()
+    try:
+        assert graph.run(cfg, tmp_path / "busy").status == "ok"
+    finally:
+        stop.set()
+        for b in burners:
+            b.join()
+    idle, busy = read_run_bag(tmp_path / "idle"), read_run_bag(tmp_path / "busy")
+    for sig, values in idle.signals.items():
+        np.testing.assert_array_equal(busy.signals[sig], values, err_msg=sig)
+    np.testing.assert_array_equal(busy.weights, idle.weights)
+
+
+def test_killing_the_bench_keeps_finished_bags_and_resume_recovers_the_rest(tmp_path):
+    camp = tmp_path / "c.yaml"
+    camp.write_text("campaign: k\nruns:\n  - profiles: [sine100, sine200, sine40]\n    controllers: [fb]\n"
+                    "    bench: {duration_s: 1.5, settle_s: 0.1}\n")
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "hdd_bench.cli", "campaign", str(camp), "--out", str(out), "--quiet"])
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        mcaps = list((out / "sine200_fb").glob("*.mcap")) if (out / "sine200_fb").exists() else []
+        if mcaps and mcaps[0].stat().st_size > 2_000_000:
+            break
+        time.sleep(0.02)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    first = read_run_bag(out / "sine100_fb")            # finished before the kill: intact
+    assert first.status["status"] == "ok" and first.status["samples"] == 30000
+    assert not (out / "sine200_fb" / "metadata.yaml").exists()
+    summary = run_campaign(camp, out, quiet=True, resume=True)
+    assert all(m["status"] == "ok" for m in summary["runs"].values() if "failed-" not in m["bag"])
+    recovered = read_run_bag(out / "sine200_fb.failed-1")
+    assert recovered.status["status"].startswith("failed: the bench stopped while writing this bag; recovered")
+    n = recovered.status["samples"]
+    assert n > 1000
+    np.testing.assert_array_equal(recovered.signal("pes"), read_run_bag(out / "sine200_fb").signal("pes")[:n])
+    assert (out / "sine200_fb.failed-1" / "sine200_fb.mcap.unfinished").exists()
+    # the finished run was kept, not rerun
+    assert read_run_bag(out / "sine100_fb").status["wall_s"] == first.status["wall_s"]
+
+
+def test_a_campaign_can_stop_at_its_first_failure(tmp_path):
+    camp = tmp_path / "c.yaml"
+    camp.write_text("campaign: s\ndefaults:\n  bench: {on_failure: stop, duration_s: 0.2, settle_s: 0.01}\nruns:\n"
+                    "  - profiles: [sine100]\n    controllers: [fb]\n    tag: unstable\n"
+                    "    params: {servo: {gain_scale: 0.01}}\n    bench: {allow_unstable: true}\n"
+                    "  - profiles: [sine200, sine40]\n    controllers: [fb]\n")
+    summary = run_campaign(camp, tmp_path / "out", quiet=True)
+    runs = summary["runs"]
+    assert runs["sine100_fb@unstable"]["status"].startswith("failed: diverged: |PES| = ")
+    for rid in ("sine200_fb", "sine40_fb"):
+        assert runs[rid]["status"] == ("failed: not run: the campaign stopped after sine100_fb@unstable failed "
+                                       "(bench.on_failure: stop)")
+    assert "3 failed" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_dac_saturation_is_named_in_the_status_and_can_fail_the_run(tmp_path):
+    layers = [("test", {"shaker": {"profile.amplitude_g": 4.0, "profile.accept_level_g": 4.0,
+                                   "profile.freq_hz": 20.0}})]
+    cfg = build_run("sine100", "dob", bench={"duration_s": 0.2, "settle_s": 0.01}, layers=layers)
+    res = run_direct(cfg, tmp_path / "warn")
+    bag = read_run_bag(tmp_path / "warn")
+    assert res.status == "ok"
+    (warning,) = bag.status["warnings"]
+    assert warning.startswith("DAC saturated: ") and f"{bag.status['dac_saturated_samples']} samples" in warning
+    assert bag.status["dac_saturated_samples"] == summarize(tmp_path, {})["runs"]["warn"]["dac_saturations"]
+    cfg = build_run("sine100", "dob", bench={"duration_s": 0.2, "settle_s": 0.01, "dac_saturation": "fail"},
+                    layers=layers)
+    res = run_direct(cfg, tmp_path / "fail")
+    assert res.status.startswith("failed: DAC saturated: ") and res.status.endswith("(bench.dac_saturation: fail)")
+    assert 0 < res.samples < cfg.samples
+
+
+@pytest.mark.parametrize("gain_scale, pole, caught", [
+    # a limit cycle at the DAC's rails: the PES stays bounded, the status names the railing
+    (8.0, "1.1101, 1130 Hz", "ok"),
+    # a slow runaway: the PES limit stops it
+    (0.01, "1.0019, 25 Hz", "failed: diverged: |PES| = "),
+])
+def test_an_unstable_drive_is_refused_before_the_run_and_caught_at_run_time_if_run(tmp_path, gain_scale, pole, caught):
+    from hdd_plant.params import ConfigError
+    layers = [("unstable.yaml", {"servo": {"gain_scale": gain_scale}})]
+    with pytest.raises(ConfigError, match=rf"feedback loop .* unstable \(closed-loop pole at \|z\| = {pole}; "
+                                          r"values from .*unstable.yaml"):
+        build_run("sine100", "fb", layers=layers)
+    cfg = build_run("sine100", "fb", layers=layers, bench={"allow_unstable": True, "duration_s": 0.5})
+    res = run_direct(cfg, tmp_path / "warn")
+    assert res.status.startswith(caught), res.status
+    status = read_run_bag(tmp_path / "warn").status
+    assert status["status"] == res.status
+    if caught == "ok":
+        (warning,) = status["warnings"]
+        assert "railed in 8" in warning and "the loop oscillates against the DAC's limits" in warning
+        cfg = build_run("sine100", "fb", layers=layers,
+                        bench={"allow_unstable": True, "duration_s": 0.5, "dac_saturation": "fail"})
+        res = run_direct(cfg, tmp_path / "fail")
+        assert res.status.startswith("failed: DAC saturated: ") and res.samples < cfg.samples
+    else:
+        assert res.samples < cfg.samples
