@@ -233,6 +233,18 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_benchmark(args) -> int:
+    from .benchmark import main as benchmark_main
+    return benchmark_main(args.rest)
+
+
+def cmd_recover(args) -> int:
+    from .bag import recover_run_bag
+    status = recover_run_bag(Path(args.bag))
+    print(f"{args.bag}: {status['status']}")
+    return 0
+
+
 def cmd_replay(args) -> int:
     from .replay import replay
     try:
@@ -248,9 +260,9 @@ def cmd_replay(args) -> int:
 
 def cmd_analyze(args) -> int:
     from .analysis import analyze_run
-    from .bag import read_run_bag
+    from .bag import read_run_bag, unfinished_mcap
     path = Path(args.path)
-    if path.is_dir() and not (path / "metadata.yaml").exists():
+    if path.is_dir() and not (path / "metadata.yaml").exists() and unfinished_mcap(path) is None:
         bags = sorted(p for p in path.iterdir() if (p / "metadata.yaml").exists())
         if not bags:
             raise BagError(f"{path}: neither a bag (no metadata.yaml) nor a folder of bags")
@@ -389,6 +401,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
                    help="start once N subscribers have matched every sample topic")
     p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("benchmark", help="every execution mode with the full node set, beside the middleware "
+                                         "floor; prints ratios measured in this one run (--json, --help)",
+                       add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=cmd_benchmark)
+
+    p = sub.add_parser("recover", help="rebuild a bag whose writer was killed (no metadata.yaml) from its MCAP")
+    p.add_argument("bag")
+    p.set_defaults(func=cmd_recover)
 
     p = sub.add_parser("analyze", help="PES metrics of a bag or a folder of bags")
     p.add_argument("path")

@@ -1,0 +1,253 @@
+"""The performance benchmark (issue 7): the full node set in every execution mode, measured in one
+invocation, beside the middleware floor of the same layout.
+
+Each measurement runs in a fresh child process, so its peak memory is its own:
+
+- a run with the full node set (shaker, plant, accelerometer pair, servo, FxLMS adapting, disturbance
+  observer, the bench recording every topic) for a fixed simulated duration, per mode;
+- the floor: a lockstep ring with the same message types and the same number of messages on the
+  critical path per base sample, and no work in the callbacks (one executor in one process for
+  ``single``, one process per ring node for ``processes``);
+- the analysis of the bag just written: messages decoded into arrays and analysed per second.
+
+``hdd-bench benchmark [--json]`` prints the table; speed is only ever measured here, never asserted
+in a test.
+"""
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# The messages in series per base sample with run.window = 1, full node set: the bench's clock
+# releases the shaker, whose table sample the plant needs for the base motion, whose base
+# acceleration the accelerometer pair reads, whose reading the feedforward needs, whose command
+# the plant needs before it publishes the sample's actuation, which the bench records last.
+CRITICAL_PATH = [("/clock", "rosgraph_msgs/msg/Clock"),
+                 ("/shaker/table_accel", "geometry_msgs/msg/AccelStamped"),
+                 ("/drive/base_accel", "geometry_msgs/msg/AccelStamped"),
+                 ("/accel_pair/base_accel", "geometry_msgs/msg/AccelStamped"),
+                 ("/fxlms_ff/command", "geometry_msgs/msg/Vector3Stamped"),
+                 ("/drive/actuation", "geometry_msgs/msg/Vector3Stamped")]
+FULL_SET = "fxlmsdob"
+
+
+def full_run_config(duration_s: float):
+    from .config import build_run
+    return build_run("sine100", FULL_SET, bench={"duration_s": duration_s, "settle_s": 0.0},
+                     layers=[("benchmark: the FxLMS adapts", {"fxlms_ff": {"mode": "adapt"}})])
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
+    """One run of the full node set; wall time excludes process start and discovery."""
+    from .analysis import analyze_run
+    from .bag import read_run_bag
+    from .direct import run_direct
+    cfg = full_run_config(duration_s)
+    path = out / mode
+    if mode == "direct":
+        t0 = time.perf_counter()
+        res = run_direct(cfg, path)
+        wall = time.perf_counter() - t0
+    else:
+        from .graph import GraphRunner
+        with GraphRunner(mode, out / "logs") as graph:
+            t0 = time.perf_counter()
+            res = graph.run(cfg, path)
+            wall = time.perf_counter() - t0
+    if res.status != "ok":
+        raise RuntimeError(f"{mode}: the benchmark run ended {res.status}")
+    bag_bytes = sum(f.stat().st_size for f in path.glob("*.mcap"))
+    t1 = time.perf_counter()
+    bag = read_run_bag(path)
+    analyze_run(bag)
+    analysis_s = time.perf_counter() - t1
+    msgs = sum(s.size for s in bag.stamps_ns.values()) + bag.weights.shape[0]
+    return {"mode": mode, "samples": res.samples, "sim_s": res.samples * cfg.ts, "wall_s": wall,
+            "rtf": res.samples * cfg.ts / wall, "us_per_sample": wall / res.samples * 1e6,
+            "peak_rss_mb": _peak_rss_mb(), "bag_mb": bag_bytes / 1e6, "bag_write_mb_per_s": bag_bytes / 1e6 / wall,
+            "bag_messages": msgs, "bag_write_msgs_per_s": msgs / wall,
+            "analysis_msgs_per_s": msgs / analysis_s, "analysis_s": analysis_s}
+
+
+# ---- the floor: a lockstep ring of forwarding nodes with no work in the callbacks ----
+
+def _msg_class(msgtype: str):
+    import importlib
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def _ring_node(i: int, context=None):
+    """Node ``i`` of the ring: takes hop i's message, sends hop i+1's (the same stamp)."""
+    from rclpy.node import Node
+    from hdd_plant.ros_node import CLOCK_QOS, sample_qos
+    topic_in, type_in = CRITICAL_PATH[i]
+    topic_out, type_out = CRITICAL_PATH[i + 1]
+    node = Node(f"ring_{i}", context=context, start_parameter_services=False, enable_rosout=False)
+    out_cls = _msg_class(type_out)
+    pub = node.create_publisher(out_cls, topic_out, sample_qos(1))
+
+    def forward(msg):
+        m = out_cls()
+        m.header.stamp = msg.clock if i == 0 else msg.header.stamp
+        pub.publish(m)
+    node.create_subscription(_msg_class(type_in), topic_in, forward, CLOCK_QOS if i == 0 else sample_qos(1))
+    return node
+
+
+def ring_node_main(i: int) -> int:
+    """A ring node in its own process (``processes`` floor)."""
+    import rclpy
+    from hdd_plant.ros_node import localhost_env, make_executor
+    localhost_env()
+    rclpy.init()
+    node = _ring_node(i)
+    ex = make_executor()
+    ex.add_node(node)
+    try:
+        ex.spin()
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def measure_floor(mode: str, samples: int) -> dict:
+    import threading
+    import rclpy
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from hdd_plant.ros_node import CLOCK_QOS, localhost_env, make_executor, sample_qos, stamp
+    from .domain import claim_domain, release_domain
+    localhost_env()
+    domain = claim_domain()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    hops = len(CRITICAL_PATH) - 1
+    procs, ring = [], []
+    try:
+        if mode == "processes":
+            env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
+            procs = [subprocess.Popen([sys.executable, "-m", "hdd_bench.benchmark", "--ring-node", str(i)], env=env)
+                     for i in range(hops)]
+        else:
+            ring = [_ring_node(i, ctx) for i in range(hops)]
+        bench = Node("ring_bench", context=ctx, start_parameter_services=False, enable_rosout=False)
+        clock = bench.create_publisher(Clock, "/clock", CLOCK_QOS)
+        done = threading.Event()
+        state = {"k": 0}
+        ts_ns = 50_000
+
+        def closed(msg):
+            state["k"] += 1
+            if state["k"] >= samples:
+                done.set()
+            else:
+                clock.publish(Clock(clock=stamp(state["k"], ts_ns)))
+        last_topic, last_type = CRITICAL_PATH[-1]
+        bench.create_subscription(_msg_class(last_type), last_topic, closed, sample_qos(1))
+        ex = make_executor(ctx)
+        for n in ring + [bench]:
+            ex.add_node(n)
+        def spin():
+            while not done.is_set():
+                ex.spin_once(timeout_sec=0.05)
+        spinning = threading.Thread(target=spin, daemon=True)
+        spinning.start()
+        deadline = time.monotonic() + 60
+        while bench.count_subscribers(CRITICAL_PATH[0][0]) < 1 or bench.count_publishers(last_topic) < 1:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the floor ring did not connect in 60 s")
+            time.sleep(0.05)
+        time.sleep(0.5)          # every hop matched, not only the ends
+        t0 = time.perf_counter()
+        clock.publish(Clock(clock=stamp(0, ts_ns)))
+        if not done.wait(600):
+            raise RuntimeError("the floor ring stalled")
+        wall = time.perf_counter() - t0
+        spinning.join(2)
+    finally:
+        for p in procs:
+            p.terminate()
+            p.wait(10)
+        rclpy.try_shutdown(context=ctx)
+        release_domain(domain)
+    return {"mode": mode, "samples": samples, "hops_per_sample": hops + 1, "wall_s": wall,
+            "us_per_sample": wall / samples * 1e6}
+
+
+def _child(kind: str, mode: str, value: float) -> dict:
+    """Run one measurement in a fresh process and return its JSON."""
+    r = subprocess.run([sys.executable, "-m", "hdd_bench.benchmark", f"--{kind}", mode, str(value)],
+                       capture_output=True, text=True, timeout=3600)
+    if r.returncode != 0:
+        raise RuntimeError(f"benchmark {kind} {mode} failed:\n{r.stderr[-3000:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def run_benchmark(direct_s: float = 1.0, graph_s: float = 0.05, floor_samples: int = 2000) -> dict:
+    rows = {m: _child("mode", m, direct_s if m == "direct" else graph_s) for m in ("direct", "single", "processes")}
+    floors = {m: _child("floor", m, floor_samples) for m in ("single", "processes")}
+    for m, f in floors.items():
+        rows[m]["floor_us_per_sample"] = f["us_per_sample"]
+        rows[m]["ratio_to_floor"] = rows[m]["us_per_sample"] / f["us_per_sample"]
+    return {"full_set": FULL_SET, "critical_path": [t for t, _ in CRITICAL_PATH],
+            "rows": list(rows.values()), "floors": list(floors.values()),
+            "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
+
+
+def print_table(result: dict) -> None:
+    print(f"full node set ({result['full_set']}, FxLMS adapting), 20 kHz; critical path per sample: "
+          f"{' -> '.join(result['critical_path'])}")
+    print(f"{'mode':<10} {'sim s':>6} {'RTF':>9} {'us/sample':>10} {'floor us':>9} {'x floor':>8} "
+          f"{'peak MB':>8} {'bag MB/s':>9} {'bag msg/s':>10} {'analysis msg/s':>15}")
+    for r in result["rows"]:
+        floor = f"{r['floor_us_per_sample']:9.0f} {r['ratio_to_floor']:8.2f}" if "floor_us_per_sample" in r else \
+            f"{'-':>9} {'-':>8}"
+        print(f"{r['mode']:<10} {r['sim_s']:6.2f} {r['rtf']:9.3f} {r['us_per_sample']:10.1f} {floor} "
+              f"{r['peak_rss_mb']:8.0f} {r['bag_write_mb_per_s']:9.1f} {r['bag_write_msgs_per_s']:10.3g} "
+              f"{r['analysis_msgs_per_s']:15.3g}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    ap = argparse.ArgumentParser(prog="hdd-bench benchmark", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--direct-s", type=float, default=1.0, help="simulated seconds in direct mode (default 1)")
+    ap.add_argument("--graph-s", type=float, default=0.05, help="simulated seconds in the graph modes")
+    ap.add_argument("--floor-samples", type=int, default=2000, help="ring round trips per floor measurement")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
+    ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)
+    ap.add_argument("--ring-node", type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.ring_node is not None:
+        return ring_node_main(args.ring_node)
+    if args.mode:
+        with tempfile.TemporaryDirectory() as tmp:
+            print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp))))
+        return 0
+    if args.floor:
+        print(json.dumps(measure_floor(args.floor[0], int(float(args.floor[1])))))
+        return 0
+    result = run_benchmark(args.direct_s, args.graph_s, args.floor_samples)
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print_table(result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,16 @@
+"""The benchmark's parts run and report consistent quantities (its speeds are never asserted)."""
+from hdd_bench.benchmark import CRITICAL_PATH, measure_floor, measure_mode
+
+
+def test_direct_measurement_reports_what_it_wrote_and_read(tmp_path):
+    row = measure_mode("direct", 0.02, tmp_path)
+    assert row["samples"] == 400 and row["sim_s"] == 400 * 50e-6
+    # the full node set records eight sample topics, plus the weights snapshots
+    assert row["bag_messages"] >= 8 * 400
+    assert row["rtf"] > 0 and row["analysis_msgs_per_s"] > 0 and row["peak_rss_mb"] > 0
+
+
+def test_floor_ring_closes_once_per_sample():
+    row = measure_floor("single", 50)
+    assert row["samples"] == 50 and row["hops_per_sample"] == len(CRITICAL_PATH)
+    assert row["us_per_sample"] > 0
