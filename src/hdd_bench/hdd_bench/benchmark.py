@@ -64,6 +64,7 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
             t0 = time.perf_counter()
             res = graph.run(cfg, path)
             wall = time.perf_counter() - t0
+    run_rss = _peak_rss_mb()          # recording only; the analysis below holds the whole bag in memory
     if res.status != "ok":
         raise RuntimeError(f"{mode}: the benchmark run ended {res.status}")
     bag_bytes = sum(f.stat().st_size for f in path.glob("*.mcap"))
@@ -74,7 +75,7 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
     msgs = sum(s.size for s in bag.stamps_ns.values()) + bag.weights.shape[0]
     return {"mode": mode, "samples": res.samples, "sim_s": res.samples * cfg.ts, "wall_s": wall,
             "rtf": res.samples * cfg.ts / wall, "us_per_sample": wall / res.samples * 1e6,
-            "peak_rss_mb": _peak_rss_mb(), "bag_mb": bag_bytes / 1e6, "bag_write_mb_per_s": bag_bytes / 1e6 / wall,
+            "peak_rss_mb": run_rss, "analysis_peak_rss_mb": _peak_rss_mb(), "bag_mb": bag_bytes / 1e6, "bag_write_mb_per_s": bag_bytes / 1e6 / wall,
             "bag_messages": msgs, "bag_write_msgs_per_s": msgs / wall,
             "analysis_msgs_per_s": msgs / analysis_s, "analysis_s": analysis_s}
 
@@ -212,12 +213,12 @@ def print_table(result: dict) -> None:
     print(f"full node set ({result['full_set']}, FxLMS adapting), 20 kHz; critical path per sample: "
           f"{' -> '.join(result['critical_path'])}")
     print(f"{'mode':<10} {'sim s':>6} {'RTF':>9} {'us/sample':>10} {'floor us':>9} {'x floor':>8} "
-          f"{'peak MB':>8} {'bag MB/s':>9} {'bag msg/s':>10} {'analysis msg/s':>15}")
+          f"{'run MB':>7} {'bag MB/s':>9} {'bag msg/s':>10} {'analysis msg/s':>15}")
     for r in result["rows"]:
         floor = f"{r['floor_us_per_sample']:9.0f} {r['ratio_to_floor']:8.2f}" if "floor_us_per_sample" in r else \
             f"{'-':>9} {'-':>8}"
         print(f"{r['mode']:<10} {r['sim_s']:6.2f} {r['rtf']:9.3f} {r['us_per_sample']:10.1f} {floor} "
-              f"{r['peak_rss_mb']:8.0f} {r['bag_write_mb_per_s']:9.1f} {r['bag_write_msgs_per_s']:10.3g} "
+              f"{r['peak_rss_mb']:7.0f} {r['bag_write_mb_per_s']:9.1f} {r['bag_write_msgs_per_s']:10.3g} "
               f"{r['analysis_msgs_per_s']:15.3g}")
 
 
