@@ -109,11 +109,11 @@ def _ring_node(i: int, context=None):
 def ring_node_main(i: int) -> int:
     """A ring node in its own process (``processes`` floor)."""
     import rclpy
-    from hdd_plant.ros_node import localhost_env, make_executor
+    from hdd_plant.ros_node import localhost_env
     localhost_env()
     rclpy.init()
     node = _ring_node(i)
-    ex = make_executor()
+    ex = _executor(os.environ.get("HDD_BENCH_FLOOR_EXECUTOR", "default"))
     ex.add_node(node)
     try:
         ex.spin()
@@ -125,12 +125,30 @@ def ring_node_main(i: int) -> int:
     return 0
 
 
-def measure_floor(mode: str, samples: int) -> dict:
+def _die_with_parent() -> None:
+    """In a ring child: SIGKILL when the benchmark dies, so no ring node outlives it."""
+    import ctypes
+    import signal
+    try:
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _executor(kind: str, context=None):
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    from hdd_plant.ros_node import make_executor
+    return make_executor(context)
+
+
+def measure_floor(mode: str, samples: int, executor: str = "default") -> dict:
     import threading
     import rclpy
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
-    from hdd_plant.ros_node import CLOCK_QOS, localhost_env, make_executor, sample_qos, stamp
+    from hdd_plant.ros_node import CLOCK_QOS, localhost_env, sample_qos, stamp
     from .domain import claim_domain, release_domain
     localhost_env()
     domain = claim_domain()
@@ -140,9 +158,9 @@ def measure_floor(mode: str, samples: int) -> dict:
     procs, ring = [], []
     try:
         if mode == "processes":
-            env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
-            procs = [subprocess.Popen([sys.executable, "-m", "hdd_bench.benchmark", "--ring-node", str(i)], env=env)
-                     for i in range(hops)]
+            env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "HDD_BENCH_FLOOR_EXECUTOR": executor}
+            procs = [subprocess.Popen([sys.executable, "-m", "hdd_bench.benchmark", "--ring-node", str(i)], env=env,
+                                      preexec_fn=_die_with_parent) for i in range(hops)]
         else:
             ring = [_ring_node(i, ctx) for i in range(hops)]
         bench = Node("ring_bench", context=ctx, start_parameter_services=False, enable_rosout=False)
@@ -159,39 +177,44 @@ def measure_floor(mode: str, samples: int) -> dict:
                 clock.publish(Clock(clock=stamp(state["k"], ts_ns)))
         last_topic, last_type = CRITICAL_PATH[-1]
         bench.create_subscription(_msg_class(last_type), last_topic, closed, sample_qos(1))
-        ex = make_executor(ctx)
+        ex = _executor(executor, ctx)
         for n in ring + [bench]:
             ex.add_node(n)
-        def spin():
-            while not done.is_set():
-                ex.spin_once(timeout_sec=0.05)
-        spinning = threading.Thread(target=spin, daemon=True)
-        spinning.start()
-        deadline = time.monotonic() + 60
-        while bench.count_subscribers(CRITICAL_PATH[0][0]) < 1 or bench.count_publishers(last_topic) < 1:
-            if time.monotonic() > deadline:
-                raise RuntimeError("the floor ring did not connect in 60 s")
-            time.sleep(0.05)
-        time.sleep(0.5)          # every hop matched, not only the ends
-        t0 = time.perf_counter()
-        clock.publish(Clock(clock=stamp(0, ts_ns)))
-        if not done.wait(600):
-            raise RuntimeError("the floor ring stalled")
-        wall = time.perf_counter() - t0
-        spinning.join(2)
+        # the first clock goes out from a timer once the ring is connected, so everything spins in
+        # this thread (the events executor does not like being spun from another)
+        start = {}
+
+        def kick():
+            connected = bench.count_subscribers(CRITICAL_PATH[0][0]) >= 1 and bench.count_publishers(last_topic) >= 1
+            if connected and "t0" not in start:
+                start.setdefault("seen", time.monotonic())
+                if time.monotonic() - start["seen"] > 0.5:      # every hop matched, not only the ends
+                    start["t0"] = time.perf_counter()
+                    clock.publish(Clock(clock=stamp(0, ts_ns)))
+        bench.create_timer(0.1, kick)
+        deadline = time.monotonic() + 600
+        while not done.is_set():
+            if time.monotonic() > deadline or ("t0" not in start and time.monotonic() > deadline - 540):
+                raise RuntimeError("the floor ring did not connect or stalled")
+            ex.spin_once(timeout_sec=0.05)
+        wall = time.perf_counter() - start["t0"]
     finally:
         for p in procs:
             p.terminate()
-            p.wait(10)
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
         rclpy.try_shutdown(context=ctx)
         release_domain(domain)
-    return {"mode": mode, "samples": samples, "hops_per_sample": hops + 1, "wall_s": wall,
+    return {"mode": mode, "executor": executor, "samples": samples, "hops_per_sample": hops + 1, "wall_s": wall,
             "us_per_sample": wall / samples * 1e6}
 
 
-def _child(kind: str, mode: str, value: float) -> dict:
+def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     """Run one measurement in a fresh process and return its JSON."""
-    r = subprocess.run([sys.executable, "-m", "hdd_bench.benchmark", f"--{kind}", mode, str(value)],
+    r = subprocess.run([sys.executable, "-m", "hdd_bench.benchmark", f"--{kind}", mode, str(value), *extra],
                        capture_output=True, text=True, timeout=3600)
     if r.returncode != 0:
         raise RuntimeError(f"benchmark {kind} {mode} failed:\n{r.stderr[-3000:]}")
@@ -204,6 +227,13 @@ def run_benchmark(direct_s: float = 1.0, graph_s: float = 0.05, floor_samples: i
     for m, f in floors.items():
         rows[m]["floor_us_per_sample"] = f["us_per_sample"]
         rows[m]["ratio_to_floor"] = rows[m]["us_per_sample"] / f["us_per_sample"]
+    # what the experimental events executor would allow on the same ring (the nodes do not use it yet);
+    # in one process only: a ring of processes spinning it never closed here (rclpy 7.1.6 wheels)
+    events = {m: _child("floor", m, floor_samples, "--executor", "events") for m in ("single",)}
+    for m, f in events.items():
+        rows[m]["events_floor_us_per_sample"] = f["us_per_sample"]
+        rows[m]["events_floor_rtf"] = 50e-6 / (f["us_per_sample"] * 1e-6)
+    floors.update({f"{m}_events": f for m, f in events.items()})
     return {"full_set": FULL_SET, "critical_path": [t for t, _ in CRITICAL_PATH],
             "rows": list(rows.values()), "floors": list(floors.values()),
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
@@ -220,6 +250,11 @@ def print_table(result: dict) -> None:
         print(f"{r['mode']:<10} {r['sim_s']:6.2f} {r['rtf']:9.3f} {r['us_per_sample']:10.1f} {floor} "
               f"{r['peak_rss_mb']:7.0f} {r['bag_write_mb_per_s']:9.1f} {r['bag_write_msgs_per_s']:10.3g} "
               f"{r['analysis_msgs_per_s']:15.3g}")
+    for r in result["rows"]:
+        if "events_floor_us_per_sample" in r:
+            print(f"  {r['mode']}: the same ring with rclpy's EventsExecutor: {r['events_floor_us_per_sample']:.0f} us "
+                  f"per sample, at most {r['events_floor_rtf']:.2f}x real time with {len(result['critical_path'])} "
+                  "messages in series per sample")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -232,6 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)
     ap.add_argument("--ring-node", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--executor", default="default", choices=("default", "events"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node is not None:
         return ring_node_main(args.ring_node)
@@ -240,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp))))
         return 0
     if args.floor:
-        print(json.dumps(measure_floor(args.floor[0], int(float(args.floor[1])))))
+        print(json.dumps(measure_floor(args.floor[0], int(float(args.floor[1])), args.executor)))
         return 0
     result = run_benchmark(args.direct_s, args.graph_s, args.floor_samples)
     if args.json:
