@@ -303,11 +303,17 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
     params = merge_layers(all_layers)
     b = params["bench"]
     ts = b["sample_time_s"]
+    origins = _origins(all_layers)
     for node in ("shaker", "drive_plant", "accel_pair", "servo", "iir_ff", "fxlms_ff", "disturbance_observer"):
+        where = origins.get((node, "sample_time_s"))
+        if where is not None and abs(params[node]["sample_time_s"] - ts) > 1e-15:
+            # every node runs at the base period; a node's own value would be silently replaced
+            raise ConfigError(f"{where}: {node}: sample_time_s = {params[node]['sample_time_s']} s differs from "
+                              f"bench.sample_time_s = {ts} s; every node runs at the base period: set "
+                              f"bench.sample_time_s instead (or remove the key)")
         params[node]["sample_time_s"] = ts
     for node in SEED_STREAMS:
         params[node]["seed"] = node_seed(b["seed"], node)
-    origins = _origins(all_layers)
     try:
         natural = check_cores(params)
     except ConfigError as exc:
