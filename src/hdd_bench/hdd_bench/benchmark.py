@@ -125,16 +125,6 @@ def ring_node_main(i: int) -> int:
     return 0
 
 
-def _die_with_parent() -> None:
-    """In a ring child: SIGKILL when the benchmark dies, so no ring node outlives it."""
-    import ctypes
-    import signal
-    try:
-        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
 def _executor(kind: str, context=None):
     if kind == "events":
         from rclpy.experimental import EventsExecutor
@@ -150,6 +140,7 @@ def measure_floor(mode: str, samples: int, executor: str = "default") -> dict:
     from rosgraph_msgs.msg import Clock
     from hdd_plant.ros_node import CLOCK_QOS, localhost_env, sample_qos, stamp
     from .domain import claim_domain, release_domain
+    from .graph import _die_with_parent      # the launcher's own: children end with their parent
     localhost_env()
     domain = claim_domain()
     ctx = rclpy.Context()

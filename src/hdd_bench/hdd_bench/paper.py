@@ -40,7 +40,8 @@ def _points(bench: float | None, paper: float | None) -> str:
     return "-" if bench is None or paper is None else f"{bench - paper:+.0f} points"
 
 
-def _tag(run_id: str) -> str:
+def run_tag(run_id: str) -> str:
+    """The campaign tag of a run id (``sine40_fb@literal`` -> ``literal``), or ''."""
     return run_id.split("@", 1)[1] if "@" in run_id else ""
 
 
@@ -71,8 +72,9 @@ def observer_ratio(params: dict, f_hz: float) -> float:
 
 
 def _lowpass(f_hz: float, fn_hz: float, zeta: float, order: int) -> complex:
-    w, wn = 2 * np.pi * f_hz, 2 * np.pi * fn_hz
-    return wn / (1j * w + wn) if order == 1 else wn ** 2 / (-w ** 2 + 2j * zeta * wn * w + wn ** 2)
+    """The plant's own low-pass model (:func:`hdd_plant.electronics.lowpass`) at ``f_hz``."""
+    from hdd_plant.electronics import lowpass
+    return complex(lowpass(fn_hz, zeta, order).freqresp([f_hz])[0, 0, 0])
 
 
 def feedforward_chain_residual(params: dict, f_hz: float, delay_s: float = 0.0) -> float:
@@ -118,8 +120,8 @@ def _first_worse(runs: dict, rid: str, fb: str, key: str) -> float | None:
 def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, list[Row]]]:
     """The comparison tables, one per chapter; ``open_loops`` maps tag -> OpenLoop.report()."""
     ok = {rid: m for rid, m in runs.items() if m.get("status") == "ok" and rid in bags}
-    tags = sorted({_tag(r) for r in ok}, key=lambda t: (t != "", t))
-    params = {t: next(bags[r].config["params"] for r in ok if _tag(r) == t) for t in tags}
+    tags = sorted({run_tag(r) for r in ok}, key=lambda t: (t != "", t))
+    params = {t: next(bags[r].config["params"] for r in ok if run_tag(r) == t) for t in tags}
     label = {t: drive_label(t, params[t]) for t in tags}
     tables = []
 

@@ -16,7 +16,7 @@ from .bag import read_run_bag
 from .campaign import fb_run_id
 from .loop import OpenLoop
 from .observer_figures import observer_figures
-from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown
+from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
 from .plots import bode_open_loop, convergence, frequency_response, pes_psd, pes_traces
 
 
@@ -26,10 +26,6 @@ def _fmt(x, nd=2):
 
 def _pct(x):
     return "-" if x is None else f"{x:.0f} %"
-
-
-def _tag(run_id: str) -> str:
-    return run_id.split("@", 1)[1] if "@" in run_id else ""
 
 
 MATRIX_PROFILES = ("sine40", "sine60", "sine100", "sine200", "random", "shock", "stepped", "inputfr")
@@ -77,7 +73,7 @@ def per_run_table(runs: dict, bags: dict, labels: dict[str, str]) -> list[str]:
         else:
             metric, a, b = "PES RMS [um] per base RMS [G]", fb["pes_rms_um"] / fb["base_accel_rms_g"], \
                 m["pes_rms_um"] / m["base_accel_rms_g"]
-        lines.append(f"| {rid} | {labels[_tag(rid)]} | {metric} | {a:.3f} | {b:.3f} | {_pct(m['reduction_pct'])} |")
+        lines.append(f"| {rid} | {labels[run_tag(rid)]} | {metric} | {a:.3f} | {b:.3f} | {_pct(m['reduction_pct'])} |")
     return lines + [""]
 
 
@@ -107,7 +103,7 @@ def observer_section(bags: dict, labels: dict[str, str], out: Path) -> list[str]
         designs = {}
         for rid in sorted(bags):
             b = bags[rid]
-            if _tag(rid) == tag and "disturbance_observer" in b.config["controllers"]:
+            if run_tag(rid) == tag and "disturbance_observer" in b.config["controllers"]:
                 p = b.config["params"]
                 designs.setdefault(f"Q {p['disturbance_observer']['q_cutoff_hz']:g} Hz", p)
         if not designs:
@@ -156,7 +152,7 @@ def figures_section(runs: dict, bags: dict, labels: dict[str, str], out: Path) -
     lines = ["## Figures", ""]
     for tag, label in labels.items():
         name = tag or next(iter(label.split()))
-        rids = [r for r in bags if _tag(r) == tag]
+        rids = [r for r in bags if run_tag(r) == tag]
 
         def pick(profile, fb_only=False):
             return [r for r in rids if runs[r].get("profile") == profile
@@ -227,8 +223,8 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
         lines += ["## Failed runs", "", "The rest of the report leaves them out.", "", "| run | status | samples |",
                   "|---|---|---|"] + [f"| {rid} | {m.get('status')} | {m.get('samples', '-')} |"
                                       for rid, m in failed.items()] + [""]
-    tags = sorted({_tag(r) for r in bags}, key=lambda t: (t != "", t))
-    params = {t: next(bags[r].config["params"] for r in sorted(bags) if _tag(r) == t) for t in tags}
+    tags = sorted({run_tag(r) for r in bags}, key=lambda t: (t != "", t))
+    params = {t: next(bags[r].config["params"] for r in sorted(bags) if run_tag(r) == t) for t in tags}
     labels = {t: drive_label(t, params[t]) for t in tags}
     if not bags:
         lines += ["No run finished ok, so there is nothing to compare.", ""]
