@@ -17,7 +17,7 @@ from rosbags.rosbag2 import Reader, Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
-from .mcap_bulk import bulk_storage_class
+from .mcap_bulk import BlockRecords, bulk_storage_class, channel_records
 
 from hdd_plant.cdr import CdrLayoutError
 from hdd_plant.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, WEIGHTS_TOPIC, WEIGHTS_TYPE, Topic
@@ -45,6 +45,30 @@ def weights_msg(stamp_ns: int, weights) -> bytes:
                           name=[f"w{i}" for i in range(w.size)], position=w,
                           velocity=np.zeros(0), effort=np.zeros(0))
     return bytes(TYPESTORE.serialize_cdr(msg, WEIGHTS_TYPE))
+
+
+class WeightsLayout:
+    """The CDR of weights messages of ``taps`` weights, as a template: every snapshot of a run has
+    the same names and so the same bytes but for its stamp and its positions."""
+
+    def __init__(self, taps: int):
+        probe = np.arange(1.0, taps + 1.0)
+        self.template = np.frombuffer(weights_msg(0, probe), dtype=np.uint8).copy()
+        self.positions = self.template.tobytes().find(probe.astype("<f8").tobytes())
+        if self.positions < 0:
+            raise AssertionError("weights message: positions not found in its CDR")
+        self.taps = taps
+
+    def encode(self, stamps_ns: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """``(n,)`` stamps and ``(n, taps)`` weights -> ``(n, size)`` uint8 CDR."""
+        n = stamps_ns.size
+        out = np.tile(self.template, (n, 1))
+        sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), 1_000_000_000)
+        out[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
+        out[:, 8:12] = nanosec.astype("<u4").view(np.uint8).reshape(n, 4)
+        p = self.positions
+        out[:, p:p + 8 * self.taps] = np.ascontiguousarray(weights, dtype="<f8").view(np.uint8).reshape(n, -1)
+        return out
 
 
 class _BulkWriter(Writer):
@@ -75,24 +99,38 @@ class RunBagWriter:
         self.samples = 0
         self.last_stamp_ns = 0
         self.closed = False
+        self._records = None       # the block layout, made on the first block
+        self._weights_layout = None
 
     def write_samples(self, stamps_ns: np.ndarray, signals: dict[str, np.ndarray]) -> None:
         """Write one message per topic per stamp, interleaved in time order."""
-        channels = []
+        stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        if self._records is None or self._records.capacity < stamps_ns.size:
+            self._records = BlockRecords([(self._conn[t.name].id, t.layout) for t in self.topics], stamps_ns.size)
+        values = {}
         for t in self.topics:
-            cols = [signals[s] for s in t.signals]
-            values = np.zeros((stamps_ns.size, len(t.layout.fields)))
-            for j, idx in enumerate(t.columns()):
-                if idx is not None:
-                    values[:, j] = cols[idx]
-            conn = self._conn[t.name]
-            channels.append((conn.id, t.layout.encode(stamps_ns, values)))
-            self._writer.counts[conn.id] += stamps_ns.size
+            cid = self._conn[t.name].id
+            names = list(t.signals)
+            values[cid] = {j: signals[names[idx]] for j, idx in enumerate(t.columns()) if idx is not None}
+            self._writer.counts[cid] += stamps_ns.size
         # one chunk per block, sample by sample in topic order, as a node graph would have sent them
-        self._writer.storage.write_block(np.asarray(stamps_ns, dtype=np.int64), channels)
+        records, offsets = self._records.fill(stamps_ns, values)
+        self._writer.storage.write_block(stamps_ns, records, offsets)
         self.samples += stamps_ns.size
         if stamps_ns.size:
             self.last_stamp_ns = int(stamps_ns[-1])
+
+    def write_weights_block(self, stamps_ns: np.ndarray, weights: np.ndarray) -> None:
+        """Snapshots ``weights[i]`` at ``stamps_ns[i]`` as one chunk (the direct mode's, per block)."""
+        if not len(stamps_ns):
+            return
+        stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        if self._weights_layout is None or self._weights_layout.taps != weights.shape[1]:
+            self._weights_layout = WeightsLayout(weights.shape[1])
+        conn = self._conn[WEIGHTS_TOPIC]
+        records, offsets = channel_records(conn.id, stamps_ns, self._weights_layout.encode(stamps_ns, weights))
+        self._writer.storage.write_block(stamps_ns, records, offsets)
+        self._writer.counts[conn.id] += stamps_ns.size
 
     def write_weights(self, stamp_ns: int, data: bytes | np.ndarray) -> None:
         """One weights snapshot: the CDR a node sent, or the weights themselves."""

@@ -47,13 +47,55 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def measure_simulation(duration_s: float) -> dict:
+    """The direct mode's fused loop alone (no bag): what the compiled cores cost per sample."""
+    import numpy as np
+    from .direct import DIRECT_BLOCK, SIGNALS, Cores, simulate_block
+    cfg = full_run_config(duration_s)
+    cores = Cores(cfg)
+    simulate_block(cores, cores.shaker.block(10), "base", {}, 0, cfg.samples)   # compiled before timing
+    t0 = time.perf_counter()
+    done = 10
+    while done < cfg.samples:
+        m = min(DIRECT_BLOCK, cfg.samples - done)
+        simulate_block(cores, cores.shaker.block(m), "base", {s: np.zeros(m) for s in SIGNALS}, done, cfg.samples)
+        done += m
+    wall = time.perf_counter() - t0
+    return {"samples": done - 10, "wall_s": wall, "rtf": (done - 10) * cfg.ts / wall,
+            "us_per_sample": wall / (done - 10) * 1e6}
+
+
+def measure_disk(folder: Path, megabytes: float) -> float:
+    """MB/s of plain sequential writes of ``megabytes`` to a new file in ``folder`` (the most any
+    recording to that disk can sustain), written in the bag's chunk size and synced."""
+    import numpy as np
+    block = np.random.default_rng(0).integers(0, 255, 1 << 23, dtype=np.uint8)   # 8 MB
+    path = Path(folder) / "disk-probe"
+    t0 = time.perf_counter()
+    with open(path, "wb") as f:
+        for _ in range(max(1, int(megabytes / 8.4))):
+            f.write(memoryview(block))
+        f.flush()
+        os.fsync(f.fileno())
+    wall = time.perf_counter() - t0
+    size = path.stat().st_size / 1e6
+    path.unlink()
+    return size / wall
+
+
 def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
-    """One run of the full node set; wall time excludes process start and discovery."""
+    """One run of the full node set; wall time excludes process start and discovery.
+
+    Dirty pages of earlier measurements are written out first (``os.sync``), so one mode's
+    bag does not slow the next one's writes."""
     from .analysis import analyze_run
     from .bag import read_run_bag
     from .direct import run_direct
     cfg = full_run_config(duration_s)
     path = out / mode
+    if mode == "direct":
+        run_direct(full_run_config(0.01), out / "warm-up")     # compiles the cores (cached on disk)
+    os.sync()
     if mode == "direct":
         t0 = time.perf_counter()
         res = run_direct(cfg, path)
@@ -77,7 +119,8 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
             "rtf": res.samples * cfg.ts / wall, "us_per_sample": wall / res.samples * 1e6,
             "peak_rss_mb": run_rss, "analysis_peak_rss_mb": _peak_rss_mb(), "bag_mb": bag_bytes / 1e6, "bag_write_mb_per_s": bag_bytes / 1e6 / wall,
             "bag_messages": msgs, "bag_write_msgs_per_s": msgs / wall,
-            "analysis_msgs_per_s": msgs / analysis_s, "analysis_s": analysis_s}
+            "analysis_msgs_per_s": msgs / analysis_s, "analysis_s": analysis_s,
+            "bag_mb_per_sim_s": bag_bytes / 1e6 / (res.samples * cfg.ts)}
 
 
 # ---- the floor: a lockstep ring of forwarding nodes with no work in the callbacks ----
@@ -212,8 +255,16 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def run_benchmark(direct_s: float = 1.0, graph_s: float = 0.05, floor_samples: int = 2000) -> dict:
+def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.05, floor_samples: int = 2000) -> dict:
     rows = {m: _child("mode", m, direct_s if m == "direct" else graph_s) for m in ("direct", "single", "processes")}
+    # the direct mode's two floors: the compiled loop without a bag, and the disk the bag goes to
+    sim = _child("simulation", "direct", direct_s)
+    d = rows["direct"]
+    d["simulation_rtf"], d["simulation_us_per_sample"] = sim["rtf"], sim["us_per_sample"]
+    with tempfile.TemporaryDirectory() as tmp:
+        os.sync()
+        d["disk_mb_per_s"] = measure_disk(Path(tmp), d["bag_mb"])
+    d["disk_rtf"] = d["disk_mb_per_s"] / d["bag_mb_per_sim_s"]
     floors = {m: _child("floor", m, floor_samples) for m in ("single", "processes")}
     for m, f in floors.items():
         rows[m]["floor_us_per_sample"] = f["us_per_sample"]
@@ -241,6 +292,11 @@ def print_table(result: dict) -> None:
         print(f"{r['mode']:<10} {r['sim_s']:6.2f} {r['rtf']:9.3f} {r['us_per_sample']:10.1f} {floor} "
               f"{r['peak_rss_mb']:7.0f} {r['bag_write_mb_per_s']:9.1f} {r['bag_write_msgs_per_s']:10.3g} "
               f"{r['analysis_msgs_per_s']:15.3g}")
+    d = next(r for r in result["rows"] if r["mode"] == "direct")
+    print(f"  direct: the fused loop alone (no bag) {d['simulation_rtf']:.0f}x real time "
+          f"({d['simulation_us_per_sample'] * 1e3:.0f} ns per sample); the bag takes {d['bag_mb_per_sim_s']:.1f} MB "
+          f"per simulated second, and this disk writes {d['disk_mb_per_s']:.0f} MB/s synced: recording every topic "
+          f"cannot beat {d['disk_rtf']:.0f}x real time here")
     for r in result["rows"]:
         if "events_floor_us_per_sample" in r:
             print(f"  {r['mode']}: the same ring with rclpy's EventsExecutor: {r['events_floor_us_per_sample']:.0f} us "
@@ -251,12 +307,13 @@ def print_table(result: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     import argparse
     ap = argparse.ArgumentParser(prog="hdd-bench benchmark", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--direct-s", type=float, default=1.0, help="simulated seconds in direct mode (default 1)")
+    ap.add_argument("--direct-s", type=float, default=10.0, help="simulated seconds in direct mode (default 10)")
     ap.add_argument("--graph-s", type=float, default=0.05, help="simulated seconds in the graph modes")
     ap.add_argument("--floor-samples", type=int, default=2000, help="ring round trips per floor measurement")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)
+    ap.add_argument("--simulation", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--ring-node", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--executor", default="default", choices=("default", "events"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -265,6 +322,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.mode:
         with tempfile.TemporaryDirectory() as tmp:
             print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp))))
+        return 0
+    if args.simulation:
+        print(json.dumps(measure_simulation(float(args.simulation[1]))))
         return 0
     if args.floor:
         print(json.dumps(measure_floor(args.floor[0], int(float(args.floor[1])), args.executor)))

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hdd_plant.jit import njit
+
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F
 MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8      # opcode, length, channel id, sequence, log time, publish time
@@ -197,33 +199,111 @@ def _gather(records: np.ndarray, entries: np.ndarray, ch: ChannelData) -> None:
 # ---------------------------------------------------------------------------------------------
 # Writing: whole blocks of fixed-size messages as one chunk, laid out with numpy.
 
-def message_records(stamps_ns: np.ndarray, channels: list[tuple[int, np.ndarray]],
-                    first_sequence: dict[int, int] | None = None) -> tuple[np.ndarray, dict[int, np.ndarray]]:
-    """The MCAP message records of a block, sample by sample in the given channel order.
+@njit
+def fill_rows(records, row, stamp_offsets, sec_offsets, nanosec_offsets, field_offsets,
+              stamps, secs, nanosecs, values) -> None:
+    """Write each sample's varying bytes into its row of ``records`` (uint8, ``row`` bytes a
+    sample): the 8 bytes of its stamp at every ``stamp_offsets``, of its seconds and nanoseconds
+    at ``sec_offsets`` / ``nanosec_offsets``, and of its doubles at ``field_offsets``.  The
+    sources are the uint8 views ``(samples, 8 | 4 | 4 | 8 fields)``.  Row by row, so the block
+    is written in one pass however large it is."""
+    for i in range(stamps.shape[0]):
+        base = i * row
+        for o in stamp_offsets:
+            for b in range(8):
+                records[base + o + b] = stamps[i, b]
+        for o in sec_offsets:
+            for b in range(4):
+                records[base + o + b] = secs[i, b]
+        for o in nanosec_offsets:
+            for b in range(4):
+                records[base + o + b] = nanosecs[i, b]
+        for f in range(field_offsets.size):
+            o = base + field_offsets[f]
+            for b in range(8):
+                records[o + b] = values[i, 8 * f + b]
 
-    ``channels`` is ``[(channel id, (m, size) uint8 payloads)]``; returns the records as one
-    ``(m * row,)`` uint8 array and, per channel, each message's offset in it.
+
+class BlockRecords:
+    """The MCAP message records of blocks of samples, one message per channel per sample, in a
+    buffer laid out once: every constant byte (opcodes, lengths, channel ids, CDR encapsulation,
+    frame ids) is written when the buffer is made, and a block only fills in its stamps and its
+    doubles (:func:`fill_rows`).
+
+    ``channels`` is ``[(channel id, FixedLayout)]`` in the order the messages of a sample follow
+    each other; ``capacity`` the largest block.
     """
-    m = stamps_ns.size
-    sizes = [p.shape[1] for _, p in channels]
-    row = sum(MESSAGE_HEADER + s for s in sizes)
-    out = np.zeros((m, row), dtype=np.uint8)
-    offsets, col = {}, 0
-    stamps = np.ascontiguousarray(stamps_ns, dtype="<u8")
-    for (cid, payload), size in zip(channels, sizes):
-        head = np.zeros(m, dtype=np.dtype({"names": ["op", "len", "ch", "seq", "log", "pub"],
-                                           "formats": ["u1", "<u8", "<u2", "<u4", "<u8", "<u8"],
-                                           "offsets": [0, 1, 9, 11, 15, 23], "itemsize": MESSAGE_HEADER}))
-        head["op"] = OP_MESSAGE
-        head["len"] = MESSAGE_HEADER - 9 + size
-        head["ch"] = cid
-        head["log"] = stamps
-        head["pub"] = stamps
-        out[:, col:col + MESSAGE_HEADER] = head.view(np.uint8).reshape(m, MESSAGE_HEADER)
-        out[:, col + MESSAGE_HEADER:col + MESSAGE_HEADER + size] = payload
-        offsets[cid] = np.arange(m, dtype=np.int64) * row + col
-        col += MESSAGE_HEADER + size
-    return out.reshape(-1), offsets
+
+    HEAD = (("op", "u1", 0), ("len", "<u8", 1), ("ch", "<u2", 9), ("seq", "<u4", 11), ("log", "<u8", 15),
+            ("pub", "<u8", 23))
+
+    def __init__(self, channels, capacity: int):
+        names, formats, offsets, col = [], [], [], 0
+        self.columns = {}
+        for cid, layout in channels:
+            payload = layout.dtype()
+            for name, fmt, off in self.HEAD:
+                names.append(f"{cid}.{name}"), formats.append(fmt), offsets.append(col + off)
+            for name in payload.names:
+                fmt, off = payload.fields[name][:2]
+                names.append(f"{cid}.{name}"), formats.append(fmt), offsets.append(col + MESSAGE_HEADER + off)
+            self.columns[cid] = (col, layout, payload.itemsize)
+            col += MESSAGE_HEADER + payload.itemsize
+        self.row = col
+        self.records = np.zeros(capacity, dtype=np.dtype({"names": names, "formats": formats, "offsets": offsets,
+                                                           "itemsize": col}))
+        for cid, (_, layout, size) in self.columns.items():
+            r = self.records
+            r[f"{cid}.op"], r[f"{cid}.len"], r[f"{cid}.ch"] = OP_MESSAGE, MESSAGE_HEADER - 9 + size, cid
+            template = layout.encode(np.zeros(1, dtype=np.int64), np.zeros((1, len(layout.fields))))[0]
+            r[f"{cid}.encap"] = template[:4].tobytes()
+            if layout.has_header:
+                r[f"{cid}.strlen"] = len(layout.frame_id.encode()) + 1
+                r[f"{cid}.frame"] = layout.frame_id.encode() + b"\x00"
+
+    @property
+    def capacity(self) -> int:
+        return self.records.size
+
+    def fill(self, stamps_ns: np.ndarray, values: dict[int, dict[int, np.ndarray]]) -> tuple[np.ndarray, dict]:
+        """Records of the samples at ``stamps_ns``; ``values[channel id][field index]`` is that
+        field's column (fields left out stay zero).  Returns the records as uint8 and each
+        channel's message offsets in them; both are valid until the next ``fill``."""
+        m = stamps_ns.size
+        r = self.records[:m]
+        fields = self.records.dtype.fields
+        at = lambda name: fields[name][1]      # noqa: E731  (byte offset in a row)
+        stamp_offsets = np.array([at(f"{cid}.{h}") for cid in self.columns for h in ("log", "pub")], dtype=np.int64)
+        sec_offsets = np.array([at(f"{cid}.sec") for cid in self.columns], dtype=np.int64)
+        nanosec_offsets = np.array([at(f"{cid}.nanosec") for cid in self.columns], dtype=np.int64)
+        given = [(at(f"{cid}.f{j}"), column) for cid, cols in values.items() for j, column in cols.items()]
+        field_offsets = np.array([o for o, _ in given], dtype=np.int64)
+        columns = np.empty((m, len(given)), dtype="<f8")
+        for f, (_, column) in enumerate(given):
+            columns[:, f] = column
+        sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), 1_000_000_000)
+        u8 = lambda a, width: np.ascontiguousarray(a).view(np.uint8).reshape(m, width)   # noqa: E731
+        fill_rows(r.view(np.uint8).reshape(-1), self.row, stamp_offsets, sec_offsets, nanosec_offsets, field_offsets,
+                  u8(stamps_ns.astype("<u8"), 8), u8(sec.astype("<i4"), 4), u8(nanosec.astype("<u4"), 4),
+                  u8(columns, 8 * len(given)))
+        offsets = {cid: np.arange(m, dtype=np.int64) * self.row + col for cid, (col, _, _) in self.columns.items()}
+        return r.view(np.uint8).reshape(-1), offsets
+
+
+def channel_records(cid: int, stamps_ns: np.ndarray, payloads: np.ndarray) -> tuple[np.ndarray, dict]:
+    """The message records of one channel's messages of equal size: ``payloads`` is ``(n, size)``
+    uint8; returns the records as uint8 and the messages' offsets, as :meth:`BlockRecords.fill`."""
+    n, size = payloads.shape
+    row = MESSAGE_HEADER + size
+    head = np.zeros(n, dtype=np.dtype({"names": [h[0] for h in BlockRecords.HEAD],
+                                       "formats": [h[1] for h in BlockRecords.HEAD],
+                                       "offsets": [h[2] for h in BlockRecords.HEAD], "itemsize": MESSAGE_HEADER}))
+    head["op"], head["len"], head["ch"] = OP_MESSAGE, MESSAGE_HEADER - 9 + size, cid
+    head["log"] = head["pub"] = stamps_ns
+    out = np.empty((n, row), dtype=np.uint8)
+    out[:, :MESSAGE_HEADER] = head.view(np.uint8).reshape(n, MESSAGE_HEADER)
+    out[:, MESSAGE_HEADER:] = payloads
+    return out.reshape(-1), {cid: np.arange(n, dtype=np.int64) * row}
 
 
 def bulk_storage_class():
@@ -234,12 +314,13 @@ def bulk_storage_class():
     from io import BytesIO
 
     class BulkMcapStorage(McapWriter):
-        def write_block(self, stamps_ns: np.ndarray, channels: list[tuple[int, np.ndarray]]) -> None:
+        def write_block(self, stamps_ns: np.ndarray, records: np.ndarray, offsets: dict[int, np.ndarray]) -> None:
+            """One chunk: the message ``records`` (uint8) of the samples at ``stamps_ns``, with
+            each channel's message ``offsets`` in them (:meth:`BlockRecords.fill`)."""
             if stamps_ns.size == 0:
                 return
             if self.chunk.bio.tell():
                 self.close_chunk()              # whatever single messages came before, in order
-            records, offsets = message_records(stamps_ns, channels)
             t0, t1 = int(stamps_ns[0]), int(stamps_ns[-1])
             # schema and channel records written so far sit in the pending chunk: keep them first
             rec = BytesIO()

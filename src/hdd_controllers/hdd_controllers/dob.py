@@ -31,8 +31,9 @@ from hdd_plant.actuator import bearing_tf, rigid_body, quadratic_mode
 from hdd_plant.drive import actuator_params
 from hdd_plant.electronics import lowpass
 from hdd_plant.lti import StateSpace, gain, parallel, series, zoh_with_delay
+from hdd_plant.jit import njit
 
-from .iir import DiscreteFilter
+from .iir import DiscreteFilter, tdf2_step
 
 # relative size below which a leading numerator coefficient counts as zero (the delay's)
 _LEADING_ZERO = 1e-9
@@ -186,6 +187,22 @@ def q_filter(cutoff_hz: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
     return b, a
 
 
+@njit
+def dob_step(obs: tuple, pes_m: float, u_servo_prev_v: float) -> float:
+    """The observer's command of this sample [V]: ``-Q (z^-d G_pn^-1 pes - u(k-d))``.
+
+    ``obs`` is :attr:`DisturbanceObserver.kernel`; ``u_hist`` holds u(k-1) ... u(k-d) after the
+    shift, ``command`` (one element) the observer's previous command.
+    """
+    inv_b, inv_a, inv_z, q_b, q_a, q_z, u_hist, command = obs
+    d = u_hist.size
+    for i in range(d - 1, 0, -1):
+        u_hist[i] = u_hist[i - 1]
+    u_hist[0] = u_servo_prev_v + command[0]
+    command[0] = -tdf2_step(q_b, q_a, q_z, tdf2_step(inv_b, inv_a, inv_z, pes_m) - u_hist[d - 1])
+    return command[0]
+
+
 class DisturbanceObserver:
     """Observer core: ``step(pes_m, u_servo_prev_v) -> command V`` once per sample.
 
@@ -209,12 +226,17 @@ class DisturbanceObserver:
     def reset(self) -> None:
         self.inverse.reset()
         self.q.reset()
-        self.u_hist = [0.0] * (self.d - 1)     # u(k-2) ... u(k-d) between steps
-        self.command = 0.0
+        self.u_hist = np.zeros(self.d)     # u(k-1) ... u(k-d) once a step has shifted it
+        self._command = np.zeros(1)
+
+    @property
+    def command(self) -> float:
+        return float(self._command[0])
+
+    @property
+    def kernel(self) -> tuple:
+        """What :func:`dob_step` takes: the inverse and Q with their states, the command history."""
+        return (*self.inverse.kernel, *self.q.kernel, self.u_hist, self._command)
 
     def step(self, pes_m: float, u_servo_prev_v: float) -> float:
-        h = self.u_hist
-        h.insert(0, u_servo_prev_v + self.command)   # now u(k-1) ... u(k-d)
-        u_d = h.pop()                                 # u(k-d), aligned with z^-d G_pn^-1 pes(k)
-        self.command = -self.q.step(self.inverse.step(pes_m) - u_d)
-        return self.command
+        return dob_step(self.kernel, float(pes_m), float(u_servo_prev_v))

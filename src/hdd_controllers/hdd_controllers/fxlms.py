@@ -17,9 +17,10 @@ period Ts), holding its command in between, as the paper's 100 us feedforward di
 """
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from .iir import DiscreteFilter
+import numpy as np
+from hdd_plant.jit import njit
 
 
 def step_bound(xf: np.ndarray, taps: int) -> float:
@@ -34,6 +35,81 @@ class Diverged(RuntimeError):
     """The weights grew without bound; the message says when and how large."""
 
 
+@njit
+def dot(a, b) -> float:
+    """``sum(a * b)`` in four interleaved partial sums (a fixed order, so every mode gets the same
+    float; four chains instead of one keep a long FIR off the adder's latency)."""
+    n = a.size
+    s0 = s1 = s2 = s3 = 0.0
+    i = 0
+    while i + 4 <= n:
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+        i += 4
+    while i < n:
+        s0 += a[i] * b[i]
+        i += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit
+def shift_in(history, value) -> None:
+    """``history`` (newest first) moves back one sample and takes ``value`` in front.  (A
+    plain move measured faster here than a ring buffer: the compiler turns it into a memmove.)"""
+    for i in range(history.size - 1, 0, -1):
+        history[i] = history[i - 1]
+    history[0] = value
+
+
+@njit
+def fxlms_output(lms: tuple, x_new: float) -> float:
+    """Take the reference sample x(k); return y(k) = w^T X(k) [V] (eq. 3.7).
+
+    ``lms`` is :attr:`FxLms.kernel`.  The regressor X, the estimate's input history and the
+    filtered regressor Xf = G_out_hat X (all newest first) shift by one sample.
+    """
+    w, x, xf, x_hist, h, _ = lms
+    shift_in(x_hist, x_new)
+    shift_in(x, x_new)
+    shift_in(xf, dot(h, x_hist))
+    return dot(w, x)
+
+
+@njit
+def fxlms_adapt(lms: tuple, eps: float) -> float:
+    """w <- w - 2 mu eps Xf (eq. 3.10); returns max |w| (NaN when a weight is not finite)."""
+    w, _, xf, _, _, mu = lms
+    g = 2.0 * mu * eps
+    norm = 0.0
+    finite = True
+    for i in range(w.size):
+        w[i] -= g * xf[i]
+        a = abs(w[i])
+        finite = finite and math.isfinite(a)
+        norm = max(norm, a)
+    return norm if finite else math.nan
+
+
+@njit
+def fxlms_ff_step(ff: tuple, k: int, base_accel_meas: float, pes_m: float):
+    """Base sample ``k`` of the multirate feedforward: ``(command V, ok)``.
+
+    ``ff`` is :attr:`FxlmsFeedforward.kernel`.  Every ``every`` base samples the filter takes
+    the sample, computes a new command and (adapting) updates its weights; in between it holds
+    the command.  ``ok`` is False when max |w| went beyond the limit or is not finite.
+    """
+    lms, every, adapting, limit, hold = ff
+    if k % every == 0:
+        hold[0] = fxlms_output(lms, base_accel_meas)
+        if adapting:
+            norm = fxlms_adapt(lms, pes_m)
+            if not norm <= limit:
+                return hold[0], False
+    return hold[0], True
+
+
 class FxLms:
     """Filtered-x LMS FIR: ``output(x)`` then ``adapt(eps)`` once per feedforward sample.
 
@@ -44,7 +120,8 @@ class FxLms:
     mu : float
         Step size, in 1 / ((units of eps) (units of xf)).
     g_out_hat : (b, a)
-        The estimate of the command-to-PES path, in z^-1 at the feedforward rate.
+        The estimate of the command-to-PES path in z^-1 at the feedforward rate, an FIR
+        (``a = [a0]``): the bench gives its impulse response.
     weight_limit : float
         |w| beyond this counts as divergence.
     """
@@ -53,13 +130,10 @@ class FxLms:
                  weight_limit: float = 1e6):
         self.taps, self.mu, self.adapting, self.weight_limit = int(taps), float(mu), adapt, weight_limit
         b, a = (np.atleast_1d(np.asarray(v, dtype=float)) for v in g_out_hat)
-        if a.size == 1:
-            # an FIR estimate (an impulse response): one dot product per sample
-            self.h = b / a[0]
-            self.x_hist = np.zeros(self.h.size)
-            self.model = None
-        else:
-            self.model = DiscreteFilter(b, a)
+        if a.size != 1:
+            raise ValueError("fxlms: g_out_hat must be an FIR estimate (its impulse response, a = [1])")
+        self.h = b / a[0]
+        self.x_hist = np.zeros(self.h.size)
         self.w = np.zeros(self.taps) if weights is None else np.array(weights, dtype=float)
         if self.w.shape != (self.taps,):
             raise ValueError(f"fxlms: {self.w.size} weights for {self.taps} taps")
@@ -67,27 +141,26 @@ class FxLms:
         self.xf = np.zeros(self.taps)    # filtered regressor Xf(k)
         self.k = 0
 
+    @property
+    def kernel(self) -> tuple:
+        """What :func:`fxlms_output` and :func:`fxlms_adapt` take: weights, histories, G_out_hat, mu."""
+        return (self.w, self.x, self.xf, self.x_hist, self.h, self.mu)
+
     def output(self, x: float) -> float:
         """Take the reference sample x(k); return the command y(k) [V]."""
-        self.x = np.roll(self.x, 1)
-        self.x[0] = x
-        self.xf = np.roll(self.xf, 1)
-        if self.model is None:
-            self.x_hist = np.roll(self.x_hist, 1)
-            self.x_hist[0] = x
-            self.xf[0] = float(self.h @ self.x_hist)
-        else:
-            self.xf[0] = self.model.step(x)
-        return float(self.w @ self.x)
+        return fxlms_output(self.kernel, float(x))
 
     def adapt(self, eps: float) -> None:
         """Update with the error eps(k) that followed y(k) (eq. 3.10)."""
         if self.adapting:
-            self.w -= 2.0 * self.mu * eps * self.xf
-            norm = float(np.max(np.abs(self.w)))
-            if not np.isfinite(norm) or norm > self.weight_limit:
-                raise Diverged(f"fxlms weights diverged at feedforward sample {self.k} (max |w| = {norm:.3g})")
+            norm = fxlms_adapt(self.kernel, float(eps))
+            if not norm <= self.weight_limit:
+                raise Diverged(diverged_message(self.k, self.w))
         self.k += 1
+
+
+def diverged_message(k: int, w: np.ndarray) -> str:
+    return f"fxlms weights diverged at feedforward sample {k} (max |w| = {float(np.max(np.abs(w))):.3g})"
 
 
 MODES = ("adapt", "frozen")
@@ -133,16 +206,29 @@ class FxlmsFeedforward:
 
     def reset_hold(self) -> None:
         self.k = 0
-        self.command = 0.0
+        self._hold = np.zeros(1)     # the command held between updates [V]
+
+    @property
+    def command(self) -> float:
+        return float(self._hold[0])
 
     @property
     def weights(self) -> np.ndarray:
         return self.lms.w
 
+    @property
+    def kernel(self) -> tuple:
+        """What :func:`fxlms_ff_step` takes."""
+        return (self.lms.kernel, self.every, bool(self.lms.adapting), float(self.lms.weight_limit), self._hold)
+
+    def diverged(self, k: int) -> Diverged:
+        """The error for a divergence at base sample ``k``."""
+        return Diverged(diverged_message(k // self.every, self.weights))
+
     def step(self, base_accel_meas: float, pes_m: float) -> float:
         """One base sample; raises :class:`Diverged` when the weights run away."""
-        if self.k % self.every == 0:
-            self.command = self.lms.output(base_accel_meas)
-            self.lms.adapt(pes_m)
+        command, ok = fxlms_ff_step(self.kernel, self.k, float(base_accel_meas), float(pes_m))
+        if not ok:
+            raise self.diverged(self.k)
         self.k += 1
-        return self.command
+        return command

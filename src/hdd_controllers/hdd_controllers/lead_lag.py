@@ -12,10 +12,19 @@ negative) and filtered by G_c; the result is the DAC command in volts.
 from __future__ import annotations
 
 import numpy as np
+from hdd_plant.jit import njit
 
 from hdd_plant.lti import bilinear_first_order
 
-from .iir import DiscreteFilter
+from .iir import DiscreteFilter, tdf2_step
+
+
+@njit
+def servo_step(servo: tuple, pes_m: float) -> float:
+    """PES reading [m] to DAC command [V]: the input gain, then G_c (``servo`` is
+    :attr:`LeadLagServo.kernel`)."""
+    b, a, z, input_gain = servo
+    return tdf2_step(b, a, z, input_gain * pes_m)
 
 
 def lead_lag_tustin(zeros_hz, poles_hz, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -59,9 +68,14 @@ class LeadLagServo:
     def reset(self) -> None:
         self.filter.reset()
 
+    @property
+    def kernel(self) -> tuple:
+        """What :func:`servo_step` takes."""
+        return (*self.filter.kernel, float(self.input_gain))
+
     def step(self, pes_m: float) -> float:
         """PES reading [m] of sample k to DAC command [V] of sample k."""
-        return self.filter.step(self.input_gain * pes_m)
+        return servo_step(self.kernel, float(pes_m))
 
     def freqresp(self, f_hz) -> np.ndarray:
         """Response from PES [m] to command [V] (negative: the feedback sign)."""

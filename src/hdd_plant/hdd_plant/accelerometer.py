@@ -13,11 +13,43 @@ k-1 (no algebraic loop through the reaction-torque path).
 from __future__ import annotations
 
 import numpy as np
+from hdd_plant.jit import njit
 
-from .electronics import Converter, lowpass
+from .electronics import Converter, convert_v, lowpass
 from .lti import zoh_integrals
 
 NOISE_BLOCK = 4096
+
+
+@njit
+def accel_step(pair: tuple, base_accel: float, noise_a: float, noise_b: float):
+    """``(a_a, a_b, theta_ddot)`` of this sample, then take in ``base_accel`` [rad/s^2].
+
+    ``pair`` is :attr:`AccelerometerPair.kernel`; ``noise_a``, ``noise_b`` the sensors' noise
+    of this sample [m/s^2].  Each sensor's low-pass state advances with
+    ``x <- phi x + gam (gain base_accel + noise)``.
+    """
+    phi, gam, c, x, x_next, gain, sens, adc, r_a, r_b = pair
+    n = c.size
+    f_a = f_b = 0.0
+    for j in range(n):
+        f_a += x[0, j] * c[j]
+        f_b += x[1, j] * c[j]
+    a_a = convert_v(f_a * sens, adc[0], adc[1], adc[2], adc[3]) / sens
+    a_b = convert_v(f_b * sens, adc[0], adc[1], adc[2], adc[3]) / sens
+    sensed_a = gain[0] * base_accel + noise_a
+    sensed_b = gain[1] * base_accel + noise_b
+    for i in range(n):
+        acc_a = acc_b = 0.0
+        for j in range(n):
+            acc_a += x[0, j] * phi[i, j]
+            acc_b += x[1, j] * phi[i, j]
+        x_next[0, i] = acc_a + sensed_a * gam[i]
+        x_next[1, i] = acc_b + sensed_b * gam[i]
+    for i in range(n):
+        x[0, i] = x_next[0, i]
+        x[1, i] = x_next[1, i]
+    return a_a, a_b, (a_a - a_b) / (r_a - r_b)
 
 
 class AccelerometerPair:
@@ -33,7 +65,7 @@ class AccelerometerPair:
         self.noise_sigma = params["noise_density"] * np.sqrt(0.5 / ts)  # white over the Nyquist band
         lpf = lowpass(params["lpf.freq_hz"], params["lpf.zeta"], params["lpf.order"])
         phi, gam = zoh_integrals(lpf.A, lpf.B, ts)
-        self._phi, self._gam, self._c = phi, gam[:, 0], lpf.C[0]
+        self._phi, self._gam, self._c = np.ascontiguousarray(phi), np.ascontiguousarray(gam[:, 0]), np.ascontiguousarray(lpf.C[0])
         self.sens = params["sensitivity_v_per_mps2"]
         self.adc = Converter(params["adc.bits"], params["adc.span_v"], params["adc.quantize"])
         self.reset()
@@ -41,17 +73,31 @@ class AccelerometerPair:
     def reset(self, seed: int | None = None) -> None:
         n = self._phi.shape[0]
         self._x = np.zeros((2, n))
+        self._x_next = np.zeros((2, n))
         self._rng = np.random.default_rng(self.p["seed"] if seed is None else seed)
         self._noise = np.zeros((0, 2))
         self._noise_i = 0
 
-    def _next_noise(self) -> np.ndarray:
-        if self._noise_i >= self._noise.shape[0]:
-            self._noise = self._rng.standard_normal((NOISE_BLOCK, 2)) * self.noise_sigma
-            self._noise_i = 0
-        v = self._noise[self._noise_i]
-        self._noise_i += 1
-        return v
+    def noise(self, n: int) -> np.ndarray:
+        """The sensors' next ``n`` noise samples, shape ``(n, 2)`` [m/s^2], from one stream drawn
+        in fixed blocks (the same samples however they are taken)."""
+        out = np.zeros((n, 2))
+        i = 0
+        while i < n:
+            if self._noise_i >= self._noise.shape[0]:
+                self._noise = self._rng.standard_normal((NOISE_BLOCK, 2)) * self.noise_sigma
+                self._noise_i = 0
+            take = min(n - i, self._noise.shape[0] - self._noise_i)
+            out[i:i + take] = self._noise[self._noise_i:self._noise_i + take]
+            self._noise_i += take
+            i += take
+        return out
+
+    @property
+    def kernel(self) -> tuple:
+        """What :func:`accel_step` takes: the low-pass, its state, gains, the ADC, the radii."""
+        return (self._phi, self._gam, self._c, self._x, self._x_next, self.gain, float(self.sens),
+                self.adc.kernel, float(self.r[0]), float(self.r[1]))
 
     def step(self, base_accel: float) -> tuple[float, float, float]:
         """Readings at this sample, then take in ``base_accel`` [rad/s^2] of this sample.
@@ -63,9 +109,5 @@ class AccelerometerPair:
         theta_ddot : float
             Combined base angular acceleration [rad/s^2].
         """
-        filt = self._x @ self._c
-        a_a = self.adc.convert(filt[0] * self.sens) / self.sens
-        a_b = self.adc.convert(filt[1] * self.sens) / self.sens
-        sensed = self.gain * base_accel + self._next_noise()
-        self._x = self._x @ self._phi.T + np.outer(sensed, self._gam)
-        return a_a, a_b, (a_a - a_b) / (self.r[0] - self.r[1])
+        noise = self.noise(1)[0]
+        return accel_step(self.kernel, float(base_accel), noise[0], noise[1])

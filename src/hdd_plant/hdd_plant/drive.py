@@ -21,9 +21,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from hdd_plant.jit import njit
 
 from .actuator import ActuatorParams, actuator_ss
-from .electronics import Converter, lowpass, notch_bank
+from .electronics import Converter, convert_v, lowpass, notch_bank
 from .lti import StateSpace, gain, series, zoh_with_delay
 
 NOISE_BLOCK = 4096  # noise is drawn in fixed blocks so the stream never depends on the caller
@@ -122,6 +123,60 @@ def dac_update_delay_s(p: dict) -> float:
     return delay
 
 
+@njit
+def plant_output(plant: tuple, noise_m: float):
+    """``(pes_adc_m, pes_true_m, track_m, base_accel, force_n)`` of the current sample.
+
+    ``plant`` is :attr:`DrivePlant.kernel`; ``noise_m`` the PES noise of this sample [m].
+    """
+    _, c, z, _, x_next, l_h, k_pes, adc, _ = plant
+    n = x_next.size
+    x_head = theta_base = accel = force = 0.0
+    for j in range(n):
+        x_head += c[X_HEAD, j] * z[j]
+        theta_base += c[THETA_BASE, j] * z[j]
+        accel += c[ACCEL_BASE, j] * z[j]
+        force += c[FORCE, j] * z[j]
+    track = l_h * theta_base
+    pes = x_head - track
+    v = convert_v(k_pes * (pes + noise_m), adc[0], adc[1], adc[2], adc[3])
+    return v / k_pes, pes, track, accel, force
+
+
+@njit
+def plant_update(plant: tuple, u_cmd: float, table_accel: float, injection: float) -> float:
+    """Apply the command of sample k [V] and the table acceleration [rad/s^2] held over it, and
+    advance the state to k+1; returns the DAC output [V] (converter plus injection).
+
+    The DAC value reaches the analog chain after the delay line (whole samples) and, within
+    the sample, the fractional delay: ``x[k+1] = M [x[k], v_now, v_prev, table_accel[k]]``.
+    """
+    m_t, _, z, queue, x_next, _, _, _, dac = plant
+    v = convert_v(u_cmd, dac[0], dac[1], dac[2], dac[3]) + injection
+    d1 = queue.size                       # whole delay + 1
+    v_prev = queue[0]
+    v_now = queue[1] if d1 > 1 else v
+    for i in range(d1 - 1):
+        queue[i] = queue[i + 1]
+    queue[d1 - 1] = v
+    n = x_next.size
+    z[n] = v_now
+    z[n + 1] = v_prev
+    z[n + 2] = table_accel
+    # column by column: each state's sum still runs over j in order, and the rows advance
+    # together (independent lanes the compiler vectorizes; skipping the zeros of the block
+    # triangular M measured slower)
+    for i in range(n):
+        x_next[i] = 0.0
+    for j in range(n + 3):
+        zj = z[j]
+        for i in range(n):
+            x_next[i] += m_t[j, i] * zj
+    for i in range(n):
+        z[i] = x_next[i]
+    return v
+
+
 class DrivePlant:
     """Discrete drive plant; see the module docstring for the timing contract."""
 
@@ -139,6 +194,7 @@ class DrivePlant:
         _, ga, _ = zoh_with_delay(self.analog.A, self.analog.B[:, 1:], ts, 0.0)
         # one matrix: x[k+1] = M @ [x[k], v_now, v_prev, table_accel[k]]
         self._m = np.hstack([phi, g0, g1, ga])
+        self._m_t = np.ascontiguousarray(self._m.T)
         self._c = self.analog.C.copy()
         self.l_h = params["actuator.l_h"]
         self.dac = Converter(params["dac.bits"], params["dac.span_v"], params["dac.quantize"])
@@ -154,49 +210,43 @@ class DrivePlant:
     def reset(self, seed: int | None = None) -> None:
         """Zero state, empty delay line, noise generator re-seeded."""
         self._z = np.zeros(self.analog.n_states + 3)
-        self._x = self._z[: self.analog.n_states]   # view: the state lives inside the regressor
-        self._dac_queue = [0.0] * (self.whole_delay + 1)   # DAC values, newest last
+        self._x_next = np.zeros(self.analog.n_states)
+        self._dac_queue = np.zeros(self.whole_delay + 1)   # DAC values, newest last
         self._rng = np.random.default_rng(self.p["seed"] if seed is None else seed)
         self._noise = np.zeros(0)
         self._noise_i = 0
         self.k = 0
-        self.dac_saturations = 0
-        self.last_dac_v = 0.0
 
-    def _pes_noise(self) -> float:
+    def pes_noise(self, n: int) -> np.ndarray:
+        """The next ``n`` samples of PES noise [m], from one stream drawn in fixed blocks (the
+        same samples whether they are taken one at a time or a block at a time)."""
+        out = np.zeros(n)
         if self.noise_rms == 0.0:
-            return 0.0
-        if self._noise_i >= self._noise.size:
-            self._noise = self._rng.standard_normal(NOISE_BLOCK) * self.noise_rms
-            self._noise_i = 0
-        v = self._noise[self._noise_i]
-        self._noise_i += 1
-        return float(v)
+            return out
+        i = 0
+        while i < n:
+            if self._noise_i >= self._noise.size:
+                self._noise = self._rng.standard_normal(NOISE_BLOCK) * self.noise_rms
+                self._noise_i = 0
+            take = min(n - i, self._noise.size - self._noise_i)
+            out[i:i + take] = self._noise[self._noise_i:self._noise_i + take]
+            self._noise_i += take
+            i += take
+        return out
+
+    @property
+    def kernel(self) -> tuple:
+        """What :func:`plant_output` and :func:`plant_update` take: matrices, state, converters."""
+        return (self._m_t, self._c, self._z, self._dac_queue, self._x_next, self.l_h, self.k_pes,
+                self.adc.kernel, self.dac.kernel)
 
     def output(self) -> PlantOutput:
         """Outputs at the current sample k (depend on controls up to k-1)."""
-        y = self._c @ self._x
-        track = self.l_h * y[THETA_BASE]
-        pes = y[X_HEAD] - track
-        v = self.adc.convert(self.k_pes * (pes + self._pes_noise()))
-        return PlantOutput(v / self.k_pes, float(pes), float(track), float(y[ACCEL_BASE]), float(y[FORCE]))
+        return PlantOutput(*plant_output(self.kernel, self.pes_noise(1)[0]))
 
     def update(self, u_cmd: float, table_accel: float, injection: float = 0.0) -> float:
         """Apply the control of sample k, advance to k+1; returns the DAC output [V]."""
-        if self.dac.saturated(u_cmd):
-            self.dac_saturations += 1
-        v = self.dac.convert(u_cmd) + injection
-        self.last_dac_v = v
-        q = self._dac_queue
-        q.append(v)
-        v_now, v_prev = q[-1 - self.whole_delay], q[-2 - self.whole_delay]
-        del q[0]
-        n = self.analog.n_states
-        z = self._z
-        z[n] = v_now
-        z[n + 1] = v_prev
-        z[n + 2] = table_accel
-        z[:n] = self._m @ z
+        v = plant_update(self.kernel, float(u_cmd), float(table_accel), float(injection))
         self.k += 1
         return v
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
+from hdd_plant.jit import njit
 
 from .actuator import normalized_mode
 from .lti import StateSpace, series, ss
@@ -48,6 +49,16 @@ def notch_bank(freqs_hz, zeta: float) -> StateSpace:
     return series(*[notch(f, zeta) for f in freqs_hz])
 
 
+@njit
+def convert_v(v: float, lsb_v: float, lo_v: float, hi_v: float, quantize: bool) -> float:
+    """A converter's output [V] for input ``v`` [V]: rounded to a code of ``lsb_v`` (when
+    ``quantize``) and clipped to ``[lo_v, hi_v]``.  Compiled: the plant and the sensors call it
+    from their own compiled steps."""
+    if quantize:
+        v = math.floor(v / lsb_v + 0.5) * lsb_v
+    return min(max(v, lo_v), hi_v)
+
+
 @dataclass(frozen=True)
 class Converter:
     """Bipolar mid-tread converter of ``bits`` over a full span ``span_v`` [V].
@@ -70,12 +81,15 @@ class Converter:
         half = 2 ** (self.bits - 1)
         return -half * self.lsb_v, (half - 1) * self.lsb_v
 
+    @property
+    def kernel(self) -> tuple:
+        """``(lsb_v, lo_v, hi_v, quantize)``: the arguments :func:`convert_v` takes after ``v``."""
+        lo, hi = self.limits_v
+        return (float(self.lsb_v), float(lo), float(hi), bool(self.quantize))
+
     def convert(self, v: float) -> float:
         """Volts in, volts out (quantized to a code and clipped to the range)."""
-        lo, hi = self.limits_v
-        if self.quantize:
-            v = math.floor(v / self.lsb_v + 0.5) * self.lsb_v
-        return min(max(v, lo), hi)
+        return convert_v(float(v), *self.kernel)
 
     def saturated(self, v):
         """Whether ``v`` [V] (a number or an array) lies beyond the range by more than half a count."""

@@ -1,0 +1,101 @@
+"""The compiler every core's step goes through: numba's ``njit``, with an on-disk cache that
+cannot go stale.
+
+Numba keys a cached function on its own source file only: change :func:`hdd_plant.drive.plant_update`
+and the fused loop of :mod:`hdd_bench.direct`, which inlines it, would load its old machine code.
+So the cache lives in a folder named after a hash of every module that holds a compiled step
+(:data:`KERNEL_MODULES`) and of the numba version; editing any of them starts a fresh folder.
+The folder is under the Python environment (``<sys.prefix>/var/cache/hdd-bench-numba``), or
+``$HDD_BENCH_JIT_CACHE`` when set.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+import numba
+from numba import carray, errors, types
+from numba import njit as _njit
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
+
+# every module with an @njit function (a test checks the list against the sources)
+KERNEL_MODULES = ("hdd_plant.jit", "hdd_plant.electronics", "hdd_plant.drive", "hdd_plant.accelerometer",
+                  "hdd_controllers.iir", "hdd_controllers.lead_lag", "hdd_controllers.fxlms",
+                  "hdd_controllers.dob", "hdd_bench.direct", "hdd_bench.mcap_bulk")
+
+
+def _source_hash() -> str:
+    h = hashlib.sha256(numba.__version__.encode())
+    for name in KERNEL_MODULES:
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.origin:
+            h.update(Path(spec.origin).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("HDD_BENCH_JIT_CACHE") or os.path.join(sys.prefix, "var", "cache", "hdd-bench-numba")
+    return Path(root) / _source_hash()
+
+
+def _configure() -> None:
+    path = cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return          # read-only environment: numba falls back to its own locations
+    numba.config.CACHE_DIR = str(path)
+
+
+_configure()
+
+
+def njit(fn):
+    """Compile ``fn`` in nopython mode, cached (see the module docstring); no fastmath, so the
+    floats are the same in every mode and on every run.  Compiled code releases the interpreter
+    lock, so the direct mode records one block while it simulates the next.
+
+    Steps are inlined into the compiled functions that call them (the fused loop, a step that
+    uses another): a call between compiled functions would count references to every array it
+    passes, which costs more than a small filter's arithmetic.
+    """
+    return _njit(cache=True, nogil=True, inline="always")(fn)
+
+
+@intrinsic
+def _address_as_pointer(typingctx, address):
+    sig = types.voidptr(address)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+    return sig, codegen
+
+
+def borrow(value):
+    """Inside compiled code: ``value`` with every array in it (nested tuples too) replaced by a
+    view that does no reference counting.
+
+    Numba counts references to each array a compiled step takes from its state tuple, with an
+    atomic operation per array per call; in a loop of small steps that costs more than their
+    arithmetic (3x for the fused loop).  A loop that borrows the states once up front runs
+    without it.  The views are valid while the caller holds the arrays (for the whole call).
+    """
+    raise TypeError("borrow is only available inside compiled code")
+
+
+@overload(borrow)
+def _borrow(value):
+    if isinstance(value, types.Array):
+        if value.layout != "C":
+            raise errors.TypingError(f"borrow: a core's state array must be C-contiguous, not {value}")
+        return lambda value: carray(_address_as_pointer(value.ctypes.data), value.shape, value.dtype)
+    if isinstance(value, types.BaseTuple):
+        items = "".join(f"borrow(value[{i}]), " for i in range(len(value)))
+        scope = {"borrow": borrow}
+        exec(f"def impl(value):\n    return ({items})\n", scope)
+        return scope["impl"]
+    return lambda value: value
