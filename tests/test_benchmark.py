@@ -1,5 +1,5 @@
 """The benchmark's parts run and report consistent quantities (its speeds are never asserted)."""
-from hdd_bench.benchmark import CRITICAL_PATH, measure_floor, measure_mode
+from hdd_bench.benchmark import deliveries_per_sample, measure_floor, measure_mode
 
 
 def test_direct_measurement_reports_what_it_wrote_and_read(tmp_path):
@@ -12,5 +12,6 @@ def test_direct_measurement_reports_what_it_wrote_and_read(tmp_path):
 
 def test_floor_ring_closes_once_per_sample():
     row = measure_floor("single", 50)
-    assert row["samples"] == 50 and row["hops_per_sample"] == len(CRITICAL_PATH)
+    # the full set's deliveries: table 2, PES 4, base 2, actuation 1, readings 2, servo 3, FxLMS 2, observer 2
+    assert row["samples"] == 50 and row["messages_per_sample"] == len(deliveries_per_sample()) == 18
     assert row["us_per_sample"] > 0

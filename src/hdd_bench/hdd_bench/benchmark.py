@@ -5,9 +5,10 @@ Each measurement runs in a fresh child process, so its peak memory is its own:
 
 - a run with the full node set (shaker, plant, accelerometer pair, servo, FxLMS adapting, disturbance
   observer, the bench recording every topic) for a fixed simulated duration, per mode;
-- the floor: a lockstep ring with the same message types and the same number of messages on the
-  critical path per base sample, and no work in the callbacks (one executor in one process for
-  ``single``, one process per ring node for ``processes``);
+- the floor: a ring of the same message types closed once per base sample, with no work in the
+  callbacks: in one executor, every delivery of a sample (``single``: one thread makes them one
+  after another); across processes, the loop's messages in series (``processes``);
+- for ``direct``, its two floors: the fused loop without a bag, and the disk's synced write rate;
 - the analysis of the bag just written: messages decoded into arrays and analysed per second.
 
 ``hdd-bench benchmark [--json]`` prints the table; speed is only ever measured here, never asserted
@@ -24,17 +25,34 @@ import tempfile
 import time
 from pathlib import Path
 
-# The messages in series per base sample with run.window = 1, full node set: the bench's clock
-# releases the shaker, whose table sample the plant needs for the base motion, whose base
-# acceleration the accelerometer pair reads, whose reading the feedforward needs, whose command
-# the plant needs before it publishes the sample's actuation, which the bench records last.
-CRITICAL_PATH = [("/clock", "rosgraph_msgs/msg/Clock"),
-                 ("/shaker/table_accel", "geometry_msgs/msg/AccelStamped"),
-                 ("/drive/base_accel", "geometry_msgs/msg/AccelStamped"),
-                 ("/accel_pair/base_accel", "geometry_msgs/msg/AccelStamped"),
-                 ("/fxlms_ff/command", "geometry_msgs/msg/Vector3Stamped"),
-                 ("/drive/actuation", "geometry_msgs/msg/Vector3Stamped")]
 FULL_SET = "fxlmsdob"
+FULL_SET_NODES = ("shaker", "drive_plant", "accel_pair", "servo", "fxlms_ff", "disturbance_observer")
+
+# The messages in series per base sample when the nodes run ahead of the bench's clock (the
+# window): the plant's PES, then a controller's command; the three controllers answer in
+# parallel, the accelerometers send the next sample's reading ahead, the shaker streams ahead.
+LOOP_PATH = [("/drive/pes", "geometry_msgs/msg/Vector3Stamped"),
+             ("/fxlms_ff/command", "geometry_msgs/msg/Vector3Stamped")]
+
+
+def deliveries_per_sample() -> list[tuple[str, str]]:
+    """Every delivery of one base sample of the full set: each run topic to each of its readers,
+    the bench included.  In one process one executor makes them one after another, so for the
+    ``single`` mode all of them are in series."""
+    from hdd_plant.topics import COMMAND_TOPICS, run_topics
+    from .graph import CONSUMERS
+    controllers = [c for c in COMMAND_TOPICS if c in FULL_SET_NODES]
+    out = []
+    for t in run_topics("base", controllers):
+        readers = [c for c in CONSUMERS[t.name] if c in FULL_SET_NODES] + ["bench"]
+        out += [(t.name, t.msgtype)] * len(readers)
+    return out
+
+
+def floor_path(mode: str) -> list[tuple[str, str]]:
+    return deliveries_per_sample() if mode == "single" else LOOP_PATH
+
+
 
 
 def full_run_config(duration_s: float):
@@ -84,7 +102,9 @@ def measure_disk(folder: Path, megabytes: float) -> float:
 
 
 def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
-    """One run of the full node set; wall time excludes process start and discovery.
+    """One run of the full node set.  The graph modes are timed from the first /clock to the last
+    recorded sample (the bag's ``lockstep_wall_s``), after a short warm-up run that starts the
+    nodes; the direct mode over the whole run.
 
     Dirty pages of earlier measurements are written out first (``os.sync``), so one mode's
     bag does not slow the next one's writes."""
@@ -103,9 +123,9 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
     else:
         from .graph import GraphRunner
         with GraphRunner(mode, out / "logs") as graph:
-            t0 = time.perf_counter()
+            graph.run(full_run_config(0.005), out / "warm-up")     # starts the nodes, loads their compiled steps
             res = graph.run(cfg, path)
-            wall = time.perf_counter() - t0
+        wall = read_run_bag(path, topics=set()).status["lockstep_wall_s"]
     run_rss = _peak_rss_mb()          # recording only; the analysis below holds the whole bag in memory
     if res.status != "ok":
         raise RuntimeError(f"{mode}: the benchmark run ended {res.status}")
@@ -123,7 +143,7 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
             "bag_mb_per_sim_s": bag_bytes / 1e6 / (res.samples * cfg.ts)}
 
 
-# ---- the floor: a lockstep ring of forwarding nodes with no work in the callbacks ----
+# ---- the floor: a ring of forwarding nodes with no work in the callbacks ----
 
 def _msg_class(msgtype: str):
     import importlib
@@ -131,35 +151,32 @@ def _msg_class(msgtype: str):
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
-def _ring_node(i: int, context=None):
-    """Node ``i`` of the ring: takes hop i's message, sends hop i+1's (the same stamp)."""
+def _ring_node(i: int, path: list[tuple[str, str]], context=None):
+    """Node ``i`` of the ring: on hop i's message it sends hop i+1's, a CDR made once (no work in
+    the callback; raw subscriptions, as the bench's nodes have)."""
     from rclpy.node import Node
-    from hdd_plant.ros_node import CLOCK_QOS, sample_qos
-    topic_in, type_in = CRITICAL_PATH[i]
-    topic_out, type_out = CRITICAL_PATH[i + 1]
+    from rclpy.serialization import serialize_message
+    from hdd_plant.ros_node import sample_qos
     node = Node(f"ring_{i}", context=context, start_parameter_services=False, enable_rosout=False)
-    out_cls = _msg_class(type_out)
-    pub = node.create_publisher(out_cls, topic_out, sample_qos(1))
-
-    def forward(msg):
-        m = out_cls()
-        m.header.stamp = msg.clock if i == 0 else msg.header.stamp
-        pub.publish(m)
-    node.create_subscription(_msg_class(type_in), topic_in, forward, CLOCK_QOS if i == 0 else sample_qos(1))
+    out_type = _msg_class(path[(i + 1) % len(path)][1])
+    pub = node.create_publisher(out_type, f"/floor/hop{(i + 1) % len(path)}", sample_qos(1))
+    data = bytes(serialize_message(out_type()))
+    node.create_subscription(_msg_class(path[i][1]), f"/floor/hop{i}", lambda _m: pub.publish(data), sample_qos(1),
+                             raw=True)
     return node
 
 
-def ring_node_main(i: int) -> int:
+def ring_node_main(i: int, mode: str) -> int:
     """A ring node in its own process (``processes`` floor)."""
     import rclpy
-    from hdd_plant.ros_node import localhost_env
+    from hdd_plant.ros_node import localhost_env, make_executor, spin_until_shutdown
     localhost_env()
     rclpy.init()
-    node = _ring_node(i)
-    ex = _executor(os.environ.get("HDD_BENCH_FLOOR_EXECUTOR", "default"))
+    node = _ring_node(i, floor_path(mode))
+    ex = make_executor()
     ex.add_node(node)
     try:
-        ex.spin()
+        spin_until_shutdown(ex)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
@@ -168,64 +185,58 @@ def ring_node_main(i: int) -> int:
     return 0
 
 
-def _executor(kind: str, context=None):
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    from hdd_plant.ros_node import make_executor
-    return make_executor(context)
-
-
-def measure_floor(mode: str, samples: int, executor: str = "default") -> dict:
+def measure_floor(mode: str, samples: int) -> dict:
+    """The middleware floor of ``mode``: a ring of :func:`floor_path` messages closed once per
+    sample.  The bench is hop 0 (it takes the last message and sends the first); ring nodes 1 ..
+    N-1 forward, all in this process and executor (``single``) or one process each (``processes``)."""
     import threading
     import rclpy
     from rclpy.node import Node
-    from rosgraph_msgs.msg import Clock
-    from hdd_plant.ros_node import CLOCK_QOS, localhost_env, sample_qos, stamp
+    from rclpy.serialization import serialize_message
+    from hdd_plant.ros_node import localhost_env, make_executor, sample_qos
     from .domain import claim_domain, release_domain
     from .graph import _die_with_parent      # the launcher's own: children end with their parent
     localhost_env()
+    path = floor_path(mode)
+    hops = len(path)
     domain = claim_domain()
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
-    hops = len(CRITICAL_PATH) - 1
     procs, ring = [], []
     try:
         if mode == "processes":
-            env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "HDD_BENCH_FLOOR_EXECUTOR": executor}
-            procs = [subprocess.Popen([sys.executable, "-m", "hdd_bench.benchmark", "--ring-node", str(i)], env=env,
-                                      preexec_fn=_die_with_parent) for i in range(hops)]
+            env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
+            procs = [subprocess.Popen([sys.executable, "-m", "hdd_bench.benchmark", "--ring-node", str(i), mode],
+                                      env=env, preexec_fn=_die_with_parent) for i in range(1, hops)]
         else:
-            ring = [_ring_node(i, ctx) for i in range(hops)]
+            ring = [_ring_node(i, path, ctx) for i in range(1, hops)]
         bench = Node("ring_bench", context=ctx, start_parameter_services=False, enable_rosout=False)
-        clock = bench.create_publisher(Clock, "/clock", CLOCK_QOS)
+        out_type = _msg_class(path[1][1])
+        pub = bench.create_publisher(out_type, "/floor/hop1", sample_qos(1))
+        data = bytes(serialize_message(out_type()))
         done = threading.Event()
         state = {"k": 0}
-        ts_ns = 50_000
 
-        def closed(msg):
+        def closed(_data):
             state["k"] += 1
             if state["k"] >= samples:
                 done.set()
             else:
-                clock.publish(Clock(clock=stamp(state["k"], ts_ns)))
-        last_topic, last_type = CRITICAL_PATH[-1]
-        bench.create_subscription(_msg_class(last_type), last_topic, closed, sample_qos(1))
-        ex = _executor(executor, ctx)
+                pub.publish(data)
+        bench.create_subscription(_msg_class(path[0][1]), "/floor/hop0", closed, sample_qos(1), raw=True)
+        ex = make_executor(ctx)
         for n in ring + [bench]:
             ex.add_node(n)
-        # the first clock goes out from a timer once the ring is connected, so everything spins in
-        # this thread (the events executor does not like being spun from another)
         start = {}
 
-        def kick():
-            connected = bench.count_subscribers(CRITICAL_PATH[0][0]) >= 1 and bench.count_publishers(last_topic) >= 1
+        def kick_off():
+            connected = bench.count_subscribers("/floor/hop1") >= 1 and bench.count_publishers("/floor/hop0") >= 1
             if connected and "t0" not in start:
                 start.setdefault("seen", time.monotonic())
                 if time.monotonic() - start["seen"] > 0.5:      # every hop matched, not only the ends
                     start["t0"] = time.perf_counter()
-                    clock.publish(Clock(clock=stamp(0, ts_ns)))
-        bench.create_timer(0.1, kick)
+                    pub.publish(data)
+        bench.create_timer(0.1, kick_off)
         deadline = time.monotonic() + 600
         while not done.is_set():
             if time.monotonic() > deadline or ("t0" not in start and time.monotonic() > deadline - 540):
@@ -242,8 +253,8 @@ def measure_floor(mode: str, samples: int, executor: str = "default") -> dict:
                 p.wait()
         rclpy.try_shutdown(context=ctx)
         release_domain(domain)
-    return {"mode": mode, "executor": executor, "samples": samples, "hops_per_sample": hops + 1, "wall_s": wall,
-            "us_per_sample": wall / samples * 1e6}
+    return {"mode": mode, "samples": samples, "messages_per_sample": hops, "path": [t for t, _ in path],
+            "wall_s": wall, "us_per_sample": wall / samples * 1e6}
 
 
 def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
@@ -268,22 +279,16 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.05, floor_samples: 
     floors = {m: _child("floor", m, floor_samples) for m in ("single", "processes")}
     for m, f in floors.items():
         rows[m]["floor_us_per_sample"] = f["us_per_sample"]
+        rows[m]["floor_messages_per_sample"] = f["messages_per_sample"]
         rows[m]["ratio_to_floor"] = rows[m]["us_per_sample"] / f["us_per_sample"]
-    # what the experimental events executor would allow on the same ring (the nodes do not use it yet);
-    # in one process only: a ring of processes spinning it never closed here (rclpy 7.1.6 wheels)
-    events = {m: _child("floor", m, floor_samples, "--executor", "events") for m in ("single",)}
-    for m, f in events.items():
-        rows[m]["events_floor_us_per_sample"] = f["us_per_sample"]
-        rows[m]["events_floor_rtf"] = 50e-6 / (f["us_per_sample"] * 1e-6)
-    floors.update({f"{m}_events": f for m, f in events.items()})
-    return {"full_set": FULL_SET, "critical_path": [t for t, _ in CRITICAL_PATH],
+    return {"full_set": FULL_SET, "loop_path": [t for t, _ in LOOP_PATH],
+            "deliveries_per_sample": len(deliveries_per_sample()),
             "rows": list(rows.values()), "floors": list(floors.values()),
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
 def print_table(result: dict) -> None:
-    print(f"full node set ({result['full_set']}, FxLMS adapting), 20 kHz; critical path per sample: "
-          f"{' -> '.join(result['critical_path'])}")
+    print(f"full node set ({result['full_set']}, FxLMS adapting), 20 kHz, bench recording every topic")
     print(f"{'mode':<10} {'sim s':>6} {'RTF':>9} {'us/sample':>10} {'floor us':>9} {'x floor':>8} "
           f"{'run MB':>7} {'bag MB/s':>9} {'bag msg/s':>10} {'analysis msg/s':>15}")
     for r in result["rows"]:
@@ -297,11 +302,12 @@ def print_table(result: dict) -> None:
           f"({d['simulation_us_per_sample'] * 1e3:.0f} ns per sample); the bag takes {d['bag_mb_per_sim_s']:.1f} MB "
           f"per simulated second, and this disk writes {d['disk_mb_per_s']:.0f} MB/s synced: recording every topic "
           f"cannot beat {d['disk_rtf']:.0f}x real time here")
-    for r in result["rows"]:
-        if "events_floor_us_per_sample" in r:
-            print(f"  {r['mode']}: the same ring with rclpy's EventsExecutor: {r['events_floor_us_per_sample']:.0f} us "
-                  f"per sample, at most {r['events_floor_rtf']:.2f}x real time with {len(result['critical_path'])} "
-                  "messages in series per sample")
+    print(f"  single: floor = a ring of {result['deliveries_per_sample']} messages in one executor (every delivery "
+          "of a sample, to every reader and the bench: one thread makes them one after another)")
+    print(f"  processes: floor = a ring of {' -> '.join(result['loop_path'])} across processes (the loop's messages "
+          "in series; the other deliveries run beside it, on the same two cores)")
+    print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
+          "without process start, discovery and lifecycle transitions")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -314,11 +320,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)
     ap.add_argument("--simulation", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
-    ap.add_argument("--ring-node", type=int, help=argparse.SUPPRESS)
-    ap.add_argument("--executor", default="default", choices=("default", "events"), help=argparse.SUPPRESS)
+    ap.add_argument("--ring-node", nargs=2, metavar=("INDEX", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node is not None:
-        return ring_node_main(args.ring_node)
+        return ring_node_main(int(args.ring_node[0]), args.ring_node[1])
     if args.mode:
         with tempfile.TemporaryDirectory() as tmp:
             print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp))))
@@ -327,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(measure_simulation(float(args.simulation[1]))))
         return 0
     if args.floor:
-        print(json.dumps(measure_floor(args.floor[0], int(float(args.floor[1])), args.executor)))
+        print(json.dumps(measure_floor(args.floor[0], int(float(args.floor[1])))))
         return 0
     result = run_benchmark(args.direct_s, args.graph_s, args.floor_samples)
     if args.json:

@@ -220,7 +220,7 @@ def plan_resume(runs: list, out: Path) -> tuple[list, list]:
 
 
 def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False, mode: str = "direct",
-                 window: int = 1, controller_processes: str = "campaign") -> dict:
+                 window: int = 16, controller_processes: str = "campaign") -> dict:
     """Validate, run every run into ``out/<run id>``, write ``out/summary.json`` and the report.
 
     With ``resume``, runs whose bag is finished and ok with the same configuration

@@ -343,8 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--mode", choices=("direct", "single", "processes"), default="direct",
                        help="direct: the cores in one loop (fastest); single: every node in this process over "
                             "rclpy; processes: one process per node over Fast DDS. Same samples in all three.")
-        p.add_argument("--window", type=int, default=1,
-                       help="graph modes: samples a node may run ahead of /clock (1 = strict lockstep)")
+        p.add_argument("--window", type=int, default=16,
+                       help="graph modes: samples a node may run ahead of the bench's /clock (default 16; the "
+                            "samples are the same for any window, 1 puts the clock on every sample's critical path)")
 
     def config_args(p):
         p.add_argument("--drive", help="named drive configuration (config/drives/<name>.yaml) or a YAML path")

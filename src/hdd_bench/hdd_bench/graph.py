@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_plant.ros_node import CLOCK_QOS, FAULT_QOS, index, localhost_env, make_executor, sample_qos, stamp
-from hdd_plant.topics import COMMAND_TOPICS, FAULT_TOPIC, WEIGHTS_TOPIC, get_signals, message_class, run_topics
+from hdd_plant.topics import COMMAND_TOPICS, FAULT_TOPIC, WEIGHTS_TOPIC, WIRE, message_class, run_topics
 
 from .bag import RunBagWriter
 from .config import RunConfig
@@ -39,6 +39,11 @@ from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
+
+# How far the nodes may run ahead of the bench's recording.  The samples never depend on it;
+# with 1 the bench's clock is on every sample's critical path, with 16 the loop is only
+# plant -> PES -> controllers -> commands -> plant, and the shaker streams ahead.
+DEFAULT_WINDOW = 16
 
 BASE_NODES = ("shaker", "drive_plant", "accel_pair")
 NODE_MODULES = {"shaker": "hdd_shaker.shaker_node", "drive_plant": "hdd_plant.drive_plant_node",
@@ -139,26 +144,33 @@ class Recorder:
         self.rows = {t.name: [] for t in topics}
         self.flushed = 0          # samples written to the bag
         self.complete = 0         # every topic recorded below this sample
+        self.reached = {}         # samples recorded -> topics that have recorded that many (above complete)
         self.clock = 0
         self.error: str | None = None
         self.done = threading.Event()
         self.lock = threading.Lock()
 
-    def on_message(self, topic, msg) -> None:
+    def on_message(self, topic, data: bytes) -> None:
+        """One sample's CDR, as delivered (a raw subscription)."""
+        stamp_ns, values = WIRE[topic.name].unpack(data)
         with self.lock:
             if self.done.is_set():
                 return
-            k = index(msg.header.stamp, self.ts_ns)
+            k = stamp_ns // self.ts_ns
             rows = self.rows[topic.name]
             expected = self.flushed + len(rows)
             if k != expected:
                 self.error = f"{topic.name}: sample {k} arrived while {expected} was expected"
                 self.done.set()
                 return
-            rows.append(get_signals(msg, topic))
-            m = self.flushed + min(len(r) for r in self.rows.values())
-            if m <= self.complete:
+            rows.append(values)
+            self.reached[k + 1] = self.reached.get(k + 1, 0) + 1
+            if self.reached.get(self.complete + 1) != len(self.rows):
                 return
+            m = self.complete
+            while self.reached.get(m + 1) == len(self.rows):
+                del self.reached[m + 1]
+                m += 1
             self.complete = m
             if m - self.flushed >= BLOCK or m == self.n:
                 self.flush()
@@ -284,7 +296,7 @@ class BenchNode(Node):
         qos = sample_qos(window)
         for t in recorder.topics:
             self._subs.append(self.create_subscription(message_class(t), t.name,
-                                                       lambda m, t=t: recorder.on_message(t, m), qos))
+                                                       lambda m, t=t: recorder.on_message(t, m), qos, raw=True))
         from std_msgs.msg import String
         self._subs.append(self.create_subscription(String, FAULT_TOPIC, recorder.on_fault, FAULT_QOS))
         if recorder.weights:
@@ -303,7 +315,7 @@ class BenchNode(Node):
 class GraphRunner:
     """Runs bench runs on a node graph; use as a context manager around a campaign."""
 
-    def __init__(self, mode: str, log_dir: Path, window: int = 1, stall_s: float | None = None,
+    def __init__(self, mode: str, log_dir: Path, window: int = DEFAULT_WINDOW, stall_s: float | None = None,
                  controller_processes: str = "campaign"):
         if mode not in ("single", "processes", "external"):
             raise ValueError(f"graph mode {mode!r}")
@@ -390,6 +402,7 @@ class GraphRunner:
                        weights=fxlms, watch=RunWatch(cfg))
         status = "ok"
         detected = None
+        lockstep_t0 = None
         stall_s = self.stall_s if self.stall_s is not None else cfg.bench["stall_timeout_s"]
         try:
             run_params = {"run.samples": n, "run.window": self.window, "run.controllers": list(cfg.controllers),
@@ -404,6 +417,7 @@ class GraphRunner:
             for name in reversed(nodes):
                 self.bench.transition(name, Transition.TRANSITION_ACTIVATE)
             self._wait_matched(topics, nodes)
+            lockstep_t0 = time.perf_counter()
             self.bench.publish_clock(0, ts_ns)
             last, last_t = -1, time.monotonic()
             while not rec.done.wait(0.25):
@@ -437,6 +451,7 @@ class GraphRunner:
             status = f"failed: interrupted at t={rec.complete * cfg.ts:.6f} s"
             raise
         finally:
+            lockstep_s = time.perf_counter() - lockstep_t0 if lockstep_t0 is not None else None
             with rec.lock:
                 rec.done.set()
                 rec.flush()
@@ -444,6 +459,7 @@ class GraphRunner:
             bag.close({"status": status, "samples": rec.flushed, "sim_time_s": rec.flushed * cfg.ts, "mode": self.mode,
                        "ros_domain_id": self.domain, "node_pids": pids,
                        "wall_s": round(time.perf_counter() - t0, 3), **rec.watch.record(),
+                       **({"lockstep_wall_s": round(lockstep_s, 3)} if lockstep_s is not None else {}),
                        **({"detected_after_s": round(detected, 3)} if detected is not None else {})})
             for name in nodes:
                 if self.procs is not None and not self.procs.alive(name):

@@ -31,7 +31,7 @@ from hdd_plant.actuator import bearing_tf, rigid_body, quadratic_mode
 from hdd_plant.drive import actuator_params
 from hdd_plant.electronics import lowpass
 from hdd_plant.lti import StateSpace, gain, parallel, series, zoh_with_delay
-from hdd_plant.jit import njit
+from hdd_plant.jit import njit, precompile
 
 from .iir import DiscreteFilter, tdf2_step
 
@@ -237,6 +237,9 @@ class DisturbanceObserver:
     def kernel(self) -> tuple:
         """What :func:`dob_step` takes: the inverse and Q with their states, the command history."""
         return (*self.inverse.kernel, *self.q.kernel, self.u_hist, self._command)
+
+    def precompile(self) -> None:
+        precompile(dob_step, self.kernel, 0.0, 0.0)
 
     def step(self, pes_m: float, u_servo_prev_v: float) -> float:
         return dob_step(self.kernel, float(pes_m), float(u_servo_prev_v))

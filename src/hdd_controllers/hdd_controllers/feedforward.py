@@ -23,7 +23,9 @@ from scipy import signal
 from hdd_plant.actuator import actuator_tf_eval
 from hdd_plant.drive import actuator_params
 
-from .iir import DiscreteFilter
+from hdd_plant.jit import precompile
+
+from .iir import DiscreteFilter, tdf2_step
 
 
 def g_ref(drive: dict, f_hz) -> np.ndarray:
@@ -119,6 +121,9 @@ class IirFeedforward:
 
     def reset(self) -> None:
         self.filter.reset()
+
+    def precompile(self) -> None:
+        precompile(tdf2_step, *self.filter.kernel, 0.0)
 
     def step(self, base_accel: float) -> float:
         return self.filter.step(base_accel)

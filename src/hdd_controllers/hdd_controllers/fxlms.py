@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hdd_plant.jit import njit
+from hdd_plant.jit import njit, precompile
 
 
 def step_bound(xf: np.ndarray, taps: int) -> float:
@@ -220,6 +220,9 @@ class FxlmsFeedforward:
     def kernel(self) -> tuple:
         """What :func:`fxlms_ff_step` takes."""
         return (self.lms.kernel, self.every, bool(self.lms.adapting), float(self.lms.weight_limit), self._hold)
+
+    def precompile(self) -> None:
+        precompile(fxlms_ff_step, self.kernel, 0, 0.0, 0.0)
 
     def diverged(self, k: int) -> Diverged:
         """The error for a divergence at base sample ``k``."""

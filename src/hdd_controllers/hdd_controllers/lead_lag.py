@@ -12,7 +12,7 @@ negative) and filtered by G_c; the result is the DAC command in volts.
 from __future__ import annotations
 
 import numpy as np
-from hdd_plant.jit import njit
+from hdd_plant.jit import njit, precompile
 
 from hdd_plant.lti import bilinear_first_order
 
@@ -72,6 +72,9 @@ class LeadLagServo:
     def kernel(self) -> tuple:
         """What :func:`servo_step` takes."""
         return (*self.filter.kernel, float(self.input_gain))
+
+    def precompile(self) -> None:
+        precompile(servo_step, self.kernel, 0.0)
 
     def step(self, pes_m: float) -> float:
         """PES reading [m] of sample k to DAC command [V] of sample k."""

@@ -13,7 +13,7 @@ k-1 (no algebraic loop through the reaction-torque path).
 from __future__ import annotations
 
 import numpy as np
-from hdd_plant.jit import njit
+from hdd_plant.jit import njit, precompile
 
 from .electronics import Converter, convert_v, lowpass
 from .lti import zoh_integrals
@@ -22,21 +22,25 @@ NOISE_BLOCK = 4096
 
 
 @njit
-def accel_step(pair: tuple, base_accel: float, noise_a: float, noise_b: float):
-    """``(a_a, a_b, theta_ddot)`` of this sample, then take in ``base_accel`` [rad/s^2].
-
-    ``pair`` is :attr:`AccelerometerPair.kernel`; ``noise_a``, ``noise_b`` the sensors' noise
-    of this sample [m/s^2].  Each sensor's low-pass state advances with
-    ``x <- phi x + gam (gain base_accel + noise)``.
-    """
-    phi, gam, c, x, x_next, gain, sens, adc, r_a, r_b = pair
-    n = c.size
+def accel_read(pair: tuple):
+    """``(a_a, a_b, theta_ddot)``: the digitized readings of the low-pass states as they are
+    (``pair`` is :attr:`AccelerometerPair.kernel`)."""
+    _, _, c, x, _, _, sens, adc, r_a, r_b = pair
     f_a = f_b = 0.0
-    for j in range(n):
+    for j in range(c.size):
         f_a += x[0, j] * c[j]
         f_b += x[1, j] * c[j]
     a_a = convert_v(f_a * sens, adc[0], adc[1], adc[2], adc[3]) / sens
     a_b = convert_v(f_b * sens, adc[0], adc[1], adc[2], adc[3]) / sens
+    return a_a, a_b, (a_a - a_b) / (r_a - r_b)
+
+
+@njit
+def accel_take(pair: tuple, base_accel: float, noise_a: float, noise_b: float) -> None:
+    """Take in the base acceleration of this sample [rad/s^2] with the sensors' noise [m/s^2]:
+    each low-pass state advances with ``x <- phi x + gam (gain base_accel + noise)``."""
+    phi, gam, c, x, x_next, gain, _, _, _, _ = pair
+    n = c.size
     sensed_a = gain[0] * base_accel + noise_a
     sensed_b = gain[1] * base_accel + noise_b
     for i in range(n):
@@ -49,7 +53,15 @@ def accel_step(pair: tuple, base_accel: float, noise_a: float, noise_b: float):
     for i in range(n):
         x[0, i] = x_next[0, i]
         x[1, i] = x_next[1, i]
-    return a_a, a_b, (a_a - a_b) / (r_a - r_b)
+
+
+@njit
+def accel_step(pair: tuple, base_accel: float, noise_a: float, noise_b: float):
+    """The readings of this sample (:func:`accel_read`), then take in its base acceleration
+    (:func:`accel_take`): a reading depends on the base motion up to the previous sample."""
+    readings = accel_read(pair)
+    accel_take(pair, base_accel, noise_a, noise_b)
+    return readings
 
 
 class AccelerometerPair:
@@ -74,6 +86,8 @@ class AccelerometerPair:
         n = self._phi.shape[0]
         self._x = np.zeros((2, n))
         self._x_next = np.zeros((2, n))
+        self._kernel = (self._phi, self._gam, self._c, self._x, self._x_next, self.gain, float(self.sens),
+                        self.adc.kernel, float(self.r[0]), float(self.r[1]))
         self._rng = np.random.default_rng(self.p["seed"] if seed is None else seed)
         self._noise = np.zeros((0, 2))
         self._noise_i = 0
@@ -96,8 +110,7 @@ class AccelerometerPair:
     @property
     def kernel(self) -> tuple:
         """What :func:`accel_step` takes: the low-pass, its state, gains, the ADC, the radii."""
-        return (self._phi, self._gam, self._c, self._x, self._x_next, self.gain, float(self.sens),
-                self.adc.kernel, float(self.r[0]), float(self.r[1]))
+        return self._kernel
 
     def step(self, base_accel: float) -> tuple[float, float, float]:
         """Readings at this sample, then take in ``base_accel`` [rad/s^2] of this sample.
@@ -111,3 +124,17 @@ class AccelerometerPair:
         """
         noise = self.noise(1)[0]
         return accel_step(self.kernel, float(base_accel), noise[0], noise[1])
+
+    def precompile(self) -> None:
+        for fn in (accel_step, accel_take):
+            precompile(fn, self.kernel, 0.0, 0.0, 0.0)
+        precompile(accel_read, self.kernel)
+
+    def read(self) -> tuple[float, float, float]:
+        """The readings the next :meth:`step` returns, without taking a sample in."""
+        return accel_read(self.kernel)
+
+    def take(self, base_accel: float) -> None:
+        """The second half of :meth:`step`: take in ``base_accel`` [rad/s^2] of this sample."""
+        noise = self.noise(1)[0]
+        accel_take(self.kernel, float(base_accel), noise[0], noise[1])

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from hdd_plant.jit import njit
+from hdd_plant.jit import njit, precompile
 
 from .actuator import ActuatorParams, actuator_ss
 from .electronics import Converter, convert_v, lowpass, notch_bank
@@ -213,6 +213,8 @@ class DrivePlant:
         self._x_next = np.zeros(self.analog.n_states)
         self._dac_queue = np.zeros(self.whole_delay + 1)   # DAC values, newest last
         self._rng = np.random.default_rng(self.p["seed"] if seed is None else seed)
+        self._kernel = (self._m_t, self._c, self._z, self._dac_queue, self._x_next, self.l_h, self.k_pes,
+                        self.adc.kernel, self.dac.kernel)
         self._noise = np.zeros(0)
         self._noise_i = 0
         self.k = 0
@@ -236,9 +238,13 @@ class DrivePlant:
 
     @property
     def kernel(self) -> tuple:
-        """What :func:`plant_output` and :func:`plant_update` take: matrices, state, converters."""
-        return (self._m_t, self._c, self._z, self._dac_queue, self._x_next, self.l_h, self.k_pes,
-                self.adc.kernel, self.dac.kernel)
+        """What :func:`plant_output` and :func:`plant_update` take: matrices, state, converters
+        (the arrays themselves, so the steps update this plant)."""
+        return self._kernel
+
+    def precompile(self) -> None:
+        precompile(plant_output, self.kernel, 0.0)
+        precompile(plant_update, self.kernel, 0.0, 0.0, 0.0)
 
     def output(self) -> PlantOutput:
         """Outputs at the current sample k (depend on controls up to k-1)."""

@@ -5,7 +5,7 @@ allows it (``k < clock + run.window``); the plant advances to k+1 only when the
 excitation of k and the command of k of every active controller have arrived.
 """
 from hdd_plant.ros_node import CLOCK_QOS, SampleNode, index, spin_main
-from hdd_plant.topics import COMMAND_TOPICS, TOPIC_BY_NAME, get_signals, message_class
+from hdd_plant.topics import COMMAND_TOPICS, TOPIC_BY_NAME
 from rosgraph_msgs.msg import Clock
 
 from .drive import DrivePlant, sum_commands
@@ -31,10 +31,9 @@ class DrivePlantNode(SampleNode):
         self.send_base = self.publisher_for(TOPIC_BY_NAME["/drive/base_accel"])
         self.send_act = self.publisher_for(TOPIC_BY_NAME["/drive/actuation"])
         exc = TOPIC_BY_NAME["/shaker/table_accel" if self.base_excited else "/shaker/input_injection"]
-        self.sub(message_class(exc), exc.name, lambda m, t=exc: self.on_input(None, m, t))
+        self.sample_sub(exc, lambda k, values: self.on_input(None, k, values))
         for c in self.controllers:
-            t = TOPIC_BY_NAME[COMMAND_TOPICS[c]]
-            self.sub(message_class(t), t.name, lambda m, c=c, t=t: self.on_input(c, m, t))
+            self.sample_sub(TOPIC_BY_NAME[COMMAND_TOPICS[c]], lambda k, values, c=c: self.on_input(c, k, values))
         self.sub(Clock, "/clock", self.on_clock, CLOCK_QOS)
         self.k = 0                 # the plant's state is at sample k
         self.sent = -1             # outputs published up to this sample
@@ -47,9 +46,8 @@ class DrivePlantNode(SampleNode):
         self.clock = max(self.clock, index(msg.clock, self.ts_ns))
         self.advance()
 
-    def on_input(self, controller, msg, topic):
-        k = index(msg.header.stamp, self.ts_ns)
-        (self.excitation if controller is None else self.commands[controller])[k] = get_signals(msg, topic)[0]
+    def on_input(self, controller, k: int, values: tuple):
+        (self.excitation if controller is None else self.commands[controller])[k] = values[0]
         self.advance()
 
     def advance(self):

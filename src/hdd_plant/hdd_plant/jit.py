@@ -54,6 +54,12 @@ def _configure() -> None:
 _configure()
 
 
+def precompile(fn, *args) -> None:
+    """Compile ``fn`` (or load it from the cache) for the types of ``args``, without running it:
+    a node does this on *configure*, so its first sample does not wait for the compiler."""
+    fn.compile(tuple(numba.typeof(a) for a in args))
+
+
 def njit(fn):
     """Compile ``fn`` in nopython mode, cached (see the module docstring); no fastmath, so the
     floats are the same in every mode and on every run.  Compiled code releases the interpreter

@@ -7,9 +7,10 @@ simulated time; the bag's log time equals it.
 """
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
-from .cdr import FixedLayout
+from .cdr import ENCAPSULATION, FixedLayout
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,45 @@ def markdown_table() -> str:
     rows.append(f"| `{STATUS_TOPIC}` | `std_msgs/String` | `data`: how the run ended (JSON) | once, at the end | "
                 "bench | analysis | every run |")
     return "\n".join(rows) + "\n"
+
+
+class Wire:
+    """One message of a topic as the CDR bytes rclpy publishes and delivers (``publish(bytes)``,
+    ``create_subscription(..., raw=True)``): one ``struct`` call each way instead of a message
+    object, whose conversion costs more than the bench's work on the sample.  The bytes are the
+    type's standard serialization (little-endian CDR, the topic's frame_id), so any subscriber
+    reads them as the message."""
+
+    def __init__(self, topic: Topic):
+        layout = topic.layout
+        dtype = layout.dtype()
+        frame = topic.frame_id.encode() + b"\x00"
+        fields = len(layout.fields)
+        first = dtype.fields["f0"][1] if fields else 16 + len(frame)
+        self.struct = struct.Struct(f"<4siII{len(frame)}s{first - 16 - len(frame)}x{fields}d")
+        if self.struct.size != dtype.itemsize:
+            raise AssertionError(f"{topic.name}: wire layout of {self.struct.size} bytes, CDR {dtype.itemsize}")
+        self.frame = frame
+        self.fields = fields
+        # field index of each signal, in the table's order
+        self.at = [layout.fields.index(f) for f, _ in topic.signals.values()]
+
+    def pack(self, stamp_ns: int, values) -> bytes:
+        """CDR of the sample stamped ``stamp_ns`` whose signals (table order) are ``values``."""
+        doubles = [0.0] * self.fields
+        for j, v in zip(self.at, values):
+            doubles[j] = float(v)
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        return self.struct.pack(ENCAPSULATION, sec, nanosec, len(self.frame), self.frame, *doubles)
+
+    def unpack(self, data: bytes) -> tuple[int, tuple]:
+        """``(stamp_ns, signals in table order)`` of one message's CDR."""
+        items = self.struct.unpack(data)
+        doubles = items[5:]
+        return items[1] * 1_000_000_000 + items[2], tuple(doubles[j] for j in self.at)
+
+
+WIRE = {t.name: Wire(t) for t in TOPICS}
 
 
 def message_class(topic: Topic):

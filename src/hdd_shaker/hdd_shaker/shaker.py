@@ -7,7 +7,9 @@ any profile (a sine started at zero phase has a mean velocity, a held random
 signal a random-walk velocity).  At 10 Hz it changes the level by 0.005 %.
 The plant-input target (injected volts) is not washed out.
 
-This block has no feedback through it, so it runs block-wise.
+This block has no feedback through it, so it runs block-wise: samples are made
+``CHUNK`` at a time and handed out as asked (the graph's shaker node asks for a few
+per clock tick; filtering a chunk costs what filtering one sample does).
 """
 from __future__ import annotations
 
@@ -15,6 +17,8 @@ import numpy as np
 from scipy import signal
 
 from .profiles import check_level, make_profile
+
+CHUNK = 2000   # samples made at a time
 
 
 class Shaker:
@@ -33,11 +37,18 @@ class Shaker:
     def reset(self, seed: int | None = None) -> None:
         self.profile = make_profile(self.p, self.p["seed"] if seed is None else seed)
         self.zi = None if self.sos is None else np.zeros((self.sos.shape[0], 2))
+        self._made = np.zeros(0)    # made, not yet handed out
 
     def natural_duration_s(self) -> float | None:
         return self.profile.natural_duration_s()
 
     def block(self, n: int) -> np.ndarray:
+        if n > self._made.size:
+            self._made = np.concatenate([self._made, self._make(max(CHUNK, n - self._made.size))])
+        out, self._made = self._made[:n], self._made[n:]
+        return out
+
+    def _make(self, n: int) -> np.ndarray:
         x = self.profile.block(n)
         if self.sos is None:
             return x
