@@ -266,7 +266,7 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.05, floor_samples: int = 2000) -> dict:
+def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: int = 4000) -> dict:
     rows = {m: _child("mode", m, direct_s if m == "direct" else graph_s) for m in ("direct", "single", "processes")}
     # the direct mode's two floors: the compiled loop without a bag, and the disk the bag goes to
     sim = _child("simulation", "direct", direct_s)
@@ -314,8 +314,8 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     ap = argparse.ArgumentParser(prog="hdd-bench benchmark", description=__doc__.split("\n\n")[0])
     ap.add_argument("--direct-s", type=float, default=10.0, help="simulated seconds in direct mode (default 10)")
-    ap.add_argument("--graph-s", type=float, default=0.05, help="simulated seconds in the graph modes")
-    ap.add_argument("--floor-samples", type=int, default=2000, help="ring round trips per floor measurement")
+    ap.add_argument("--graph-s", type=float, default=0.2, help="simulated seconds in the graph modes (default 0.2)")
+    ap.add_argument("--floor-samples", type=int, default=4000, help="ring round trips per floor measurement")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)

@@ -438,7 +438,12 @@ def _graph_errors():
 def main(argv: list[str] | None = None) -> int:
     from .domain import install_stop_signals
     install_stop_signals()
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if args.command == "benchmark":
+        args.rest = extra + args.rest       # its own options (argparse's REMAINDER skips a leading --flag)
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return args.func(args)
     except (ConfigError, BagError) + _graph_errors() as exc:
