@@ -15,3 +15,9 @@ def test_floor_ring_closes_once_per_sample():
     # the full set's deliveries: table 2, PES 4, base 2, actuation 1, readings 2, servo 3, FxLMS 2, observer 2
     assert row["samples"] == 50 and row["messages_per_sample"] == len(deliveries_per_sample()) == 18
     assert row["us_per_sample"] > 0
+
+
+def test_population_throughput_counts_its_runs():
+    from hdd_bench.benchmark import measure_population
+    row = measure_population(1, drives=1, duration_s=0.06)
+    assert row["runs"] == 4 and row["failed"] == 0 and row["runs_per_min"] > 0

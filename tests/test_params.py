@@ -120,10 +120,16 @@ def test_every_campaign_file_in_the_repo_validates():
     from pathlib import Path
 
     from hdd_bench.campaign import load_campaign
+    from hdd_bench.population import load_population
     files = sorted((Path(__file__).resolve().parents[1] / "config" / "campaigns").glob("*.yaml"))
-    assert {f.stem for f in files} >= {"paper", "example_mass_centre"}
+    assert {f.stem for f in files} >= {"paper", "example_mass_centre", "population"}
     for f in files:
-        load_campaign(f)
+        if "population:" in f.read_text():
+            with pytest.raises(ConfigError, match="hdd-bench population"):
+                load_campaign(f)
+            load_population(f)
+        else:
+            load_campaign(f)
     _, runs = load_campaign(files[[f.stem for f in files].index("paper")])
     ids = {r.run_id for r in runs}
     sines = [f"sine{f}" for f in (40, 60, 100, 200)]

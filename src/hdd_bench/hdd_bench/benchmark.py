@@ -9,6 +9,7 @@ Each measurement runs in a fresh child process, so its peak memory is its own:
   callbacks: in one executor, every delivery of a sample (``single``: one thread makes them one
   after another); across processes, the loop's messages in series (``processes``);
 - for ``direct``, its two floors: the fused loop without a bag, and the disk's synced write rate;
+- population throughput: runs per minute of a small drive population on 1 and 2 local workers;
 - the analysis of the bag just written: messages decoded into arrays and analysed per second.
 
 ``hdd-bench benchmark [--json]`` prints the table; speed is only ever measured here, never asserted
@@ -257,6 +258,36 @@ def measure_floor(mode: str, samples: int) -> dict:
             "wall_s": wall, "us_per_sample": wall / samples * 1e6}
 
 
+POPULATION = """campaign: benchmark_population
+defaults: {{drive: rigid_once, bench: {{duration_s: {duration}, settle_s: 0.05, seed: 1}}}}
+population:
+  drives: {drives}
+  seed: 1
+  vary:
+    drive_plant.actuator.l_gy: {{normal: [0.096e-3, 0.05e-3]}}
+    drive_plant.actuator.k_h: {{relative: 0.1}}
+  profiles: [random]
+  controllers: [fb, iir, fxlms]
+"""
+
+
+def measure_population(workers: int, drives: int = 8, duration_s: float = 0.5) -> dict:
+    """Runs per minute of a small population (each drive: a training run, fb, iir, frozen fxlms) on
+    ``workers`` local workers, from the first run to the last (validation and summary apart)."""
+    from .population import execute, load_population
+    with tempfile.TemporaryDirectory() as tmp:
+        f = Path(tmp) / "population.yaml"
+        f.write_text(POPULATION.format(drives=drives, duration=duration_s))
+        pop = load_population(f)
+        os.sync()
+        t0 = time.perf_counter()
+        results = execute(pop.runs, Path(tmp) / "out", "direct", workers)
+        wall = time.perf_counter() - t0
+    failed = sum(r["status"] != "ok" for r in results)
+    return {"workers": workers, "runs": len(results), "failed": failed, "sim_s_per_run": duration_s,
+            "wall_s": wall, "runs_per_min": 60 * len(results) / wall}
+
+
 def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     """Run one measurement in a fresh process and return its JSON."""
     r = subprocess.run([sys.executable, "-m", "hdd_bench.benchmark", f"--{kind}", mode, str(value), *extra],
@@ -276,6 +307,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
         os.sync()
         d["disk_mb_per_s"] = measure_disk(Path(tmp), d["bag_mb"])
     d["disk_rtf"] = d["disk_mb_per_s"] / d["bag_mb_per_sim_s"]
+    population = [_child("population", "direct", w) for w in (1, 2)]
     floors = {m: _child("floor", m, floor_samples) for m in ("single", "processes")}
     for m, f in floors.items():
         rows[m]["floor_us_per_sample"] = f["us_per_sample"]
@@ -283,7 +315,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
         rows[m]["ratio_to_floor"] = rows[m]["us_per_sample"] / f["us_per_sample"]
     return {"full_set": FULL_SET, "loop_path": [t for t, _ in LOOP_PATH],
             "deliveries_per_sample": len(deliveries_per_sample()),
-            "rows": list(rows.values()), "floors": list(floors.values()),
+            "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
@@ -306,6 +338,9 @@ def print_table(result: dict) -> None:
           "of a sample, to every reader and the bench: one thread makes them one after another)")
     print(f"  processes: floor = a ring of {' -> '.join(result['loop_path'])} across processes (the loop's messages "
           "in series; the other deliveries run beside it, on the same two cores)")
+    for p in result.get("population", []):
+        print(f"  population: {p['runs']} runs of {p['sim_s_per_run']:g} s on {p['workers']} worker(s): "
+              f"{p['runs_per_min']:.0f} runs per minute ({p['wall_s']:.1f} s, {p['failed']} failed)")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
 
@@ -320,6 +355,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)
     ap.add_argument("--simulation", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
+    ap.add_argument("--population", nargs=2, metavar=("MODE", "WORKERS"), help=argparse.SUPPRESS)
     ap.add_argument("--ring-node", nargs=2, metavar=("INDEX", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node is not None:
@@ -327,6 +363,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.mode:
         with tempfile.TemporaryDirectory() as tmp:
             print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp))))
+        return 0
+    if args.population:
+        print(json.dumps(measure_population(int(float(args.population[1])))))
         return 0
     if args.simulation:
         print(json.dumps(measure_simulation(float(args.simulation[1]))))

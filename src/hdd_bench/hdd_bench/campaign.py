@@ -62,6 +62,9 @@ def load_campaign(path: Path) -> tuple[dict, list]:
     """Parse and validate a campaign file; returns (header, [RunConfig])."""
     path = Path(path)
     data = load_yaml(path)
+    if isinstance(data, dict) and "population" in data:
+        raise ConfigError(f"{path}: a population campaign (it has 'population:'); run it with "
+                          f"hdd-bench population {path} --out DIR")
     _check_keys(data, TOP_KEYS, str(path))
     if "runs" not in data:
         raise ConfigError(f"{path}: no 'runs' list; a campaign lists its runs under 'runs:'")
@@ -309,7 +312,7 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:
     """
     from .loop import OpenLoop
     runs = {}
-    bags = {}
+    meta = {}          # run id -> (controller set, parameters, status): what is kept of each bag
     for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists() and ".failed-" not in p.name
                     and p.name != "logs"):
         try:
@@ -317,25 +320,25 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:
         except BagError as exc:
             runs[d.name] = {"bag": d.name, "status": f"failed: unreadable bag: {exc}"}
             continue
-        bags[d.name] = bag
+        if bags_read is not None:      # the report reads them again otherwise; a population need not hold them
+            bags_read[d.name] = bag
+        meta[d.name] = (bag.config["controller_set"], bag.config.get("params"), bag.status.get("status"))
         m = analyze_run(bag)
         m["bag"] = d.name
         runs[d.name] = m
     for rid, m in runs.items():
         if "profile" not in m:
             continue
-        cset = bags[rid].config["controller_set"]
+        cset = meta[rid][0]
         fb_id = fb_run_id(rid, m["profile"])
         m["reduction_pct"] = None
         if cset != "fb" and m.get("samples") and fb_id in runs and runs[fb_id].get("samples"):
             m["reduction_pct"] = reduction_pct(m, runs[fb_id])
-    if bags_read is not None:
-        bags_read.update(bags)
     # the open loop of the campaign's first drive, from the parameters its bag recorded
-    first = next((b for b in bags.values() if b.status.get("status") == "ok"), next(iter(bags.values()), None))
+    first = next((v for v in meta.values() if v[2] == "ok"), next(iter(meta.values()), None))
     open_loop = None
-    if first is not None:
-        p = first.config["params"]
+    if first is not None and first[1]:
+        p = first[1]
         try:
             rep = OpenLoop(p["drive_plant"], p["servo"]).report()
             open_loop = {k: rep[k] for k in ("crossover_hz", "gain_margin_db", "phase_margin_deg")}

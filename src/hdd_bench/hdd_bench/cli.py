@@ -219,6 +219,25 @@ def cmd_campaign(args) -> int:
     return 0 if not failed else 1
 
 
+def cmd_population(args) -> int:
+    import os
+    from .population import run_population
+    workers = args.workers or os.cpu_count() or 1
+    summary = run_population(Path(args.file), Path(args.out), mode=args.mode, workers=workers,
+                             scheduler=args.scheduler, quiet=args.quiet)
+    stats = summary["population"]["statistics"]
+    for name, s in [(n, s) for n, s in stats["drives"].items()] + [(f"sweep {n}", s) for n, s in stats["sweep"].items()]:
+        p = s["pes_rms_um"]
+        if p["n"]:
+            print(f"{name}: {s['drives']} drives, {s['failed']} failed; PES RMS mean {p['mean']:.3f} um, "
+                  f"3-sigma {p['three_sigma']:.3f} um, worst {p['worst']:.3f} um; yield {100 * s['yield']:.0f} %")
+        else:
+            print(f"{name}: no drive ran ({s['failed']} failed)")
+    print(f"population {summary['campaign']}: {len(summary['runs'])} runs; summary {Path(args.out) / 'summary.json'}, "
+          f"report {Path(args.out) / 'population.md'}")
+    return 0
+
+
 def cmd_report(args) -> int:
     from .campaign import summarize
     from .report import write_report
@@ -390,6 +409,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="keep finished runs already in --out, redo unfinished ones (moved aside), then report")
     p.set_defaults(func=cmd_campaign)
+
+    p = sub.add_parser("population", help="run a population campaign (drives drawn from distributions) on "
+                                          "parallel workers: bags, summary.json, population.md")
+    p.add_argument("file")
+    p.add_argument("--out", required=True)
+    p.add_argument("--workers", type=int, default=0,
+                   help="local worker processes (default: one per CPU; 1 runs them here, one after another)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a Dask scheduler (tcp://host:8786) whose workers run the runs; --out must be visible "
+                        "to them at the same path")
+    p.add_argument("--quiet", action="store_true")
+    mode_args(p)
+    p.set_defaults(func=cmd_population)
 
     p = sub.add_parser("report", help="rewrite report.md/.html of a campaign folder")
     p.add_argument("dir")

@@ -16,9 +16,9 @@ import numpy as np
 from hdd_plant.jit import njit, precompile
 
 from .electronics import Converter, convert_v, lowpass
+from .noise import NoiseStream
 from .lti import zoh_integrals
 
-NOISE_BLOCK = 4096
 
 
 @njit
@@ -88,24 +88,12 @@ class AccelerometerPair:
         self._x_next = np.zeros((2, n))
         self._kernel = (self._phi, self._gam, self._c, self._x, self._x_next, self.gain, float(self.sens),
                         self.adc.kernel, float(self.r[0]), float(self.r[1]))
-        self._rng = np.random.default_rng(self.p["seed"] if seed is None else seed)
-        self._noise = np.zeros((0, 2))
-        self._noise_i = 0
+        self._noise = NoiseStream(np.random.default_rng(self.p["seed"] if seed is None else seed), self.noise_sigma,
+                                  width=2)
 
     def noise(self, n: int) -> np.ndarray:
-        """The sensors' next ``n`` noise samples, shape ``(n, 2)`` [m/s^2], from one stream drawn
-        in fixed blocks (the same samples however they are taken)."""
-        out = np.zeros((n, 2))
-        i = 0
-        while i < n:
-            if self._noise_i >= self._noise.shape[0]:
-                self._noise = self._rng.standard_normal((NOISE_BLOCK, 2)) * self.noise_sigma
-                self._noise_i = 0
-            take = min(n - i, self._noise.shape[0] - self._noise_i)
-            out[i:i + take] = self._noise[self._noise_i:self._noise_i + take]
-            self._noise_i += take
-            i += take
-        return out
+        """The sensors' next ``n`` noise samples, shape ``(n, 2)`` [m/s^2]."""
+        return self._noise.take(n)
 
     @property
     def kernel(self) -> tuple:

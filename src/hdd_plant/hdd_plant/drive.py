@@ -26,8 +26,8 @@ from hdd_plant.jit import njit, precompile
 from .actuator import ActuatorParams, actuator_ss
 from .electronics import Converter, convert_v, lowpass, notch_bank
 from .lti import StateSpace, gain, series, zoh_with_delay
+from .noise import NoiseStream
 
-NOISE_BLOCK = 4096  # noise is drawn in fixed blocks so the stream never depends on the caller
 
 
 def actuator_params(p: dict) -> ActuatorParams:
@@ -212,29 +212,14 @@ class DrivePlant:
         self._z = np.zeros(self.analog.n_states + 3)
         self._x_next = np.zeros(self.analog.n_states)
         self._dac_queue = np.zeros(self.whole_delay + 1)   # DAC values, newest last
-        self._rng = np.random.default_rng(self.p["seed"] if seed is None else seed)
+        self._noise = NoiseStream(np.random.default_rng(self.p["seed"] if seed is None else seed), self.noise_rms)
         self._kernel = (self._m_t, self._c, self._z, self._dac_queue, self._x_next, self.l_h, self.k_pes,
                         self.adc.kernel, self.dac.kernel)
-        self._noise = np.zeros(0)
-        self._noise_i = 0
         self.k = 0
 
     def pes_noise(self, n: int) -> np.ndarray:
-        """The next ``n`` samples of PES noise [m], from one stream drawn in fixed blocks (the
-        same samples whether they are taken one at a time or a block at a time)."""
-        out = np.zeros(n)
-        if self.noise_rms == 0.0:
-            return out
-        i = 0
-        while i < n:
-            if self._noise_i >= self._noise.size:
-                self._noise = self._rng.standard_normal(NOISE_BLOCK) * self.noise_rms
-                self._noise_i = 0
-            take = min(n - i, self._noise.size - self._noise_i)
-            out[i:i + take] = self._noise[self._noise_i:self._noise_i + take]
-            self._noise_i += take
-            i += take
-        return out
+        """The next ``n`` samples of PES noise [m] (:class:`hdd_plant.noise.NoiseStream`)."""
+        return self._noise.take(n)
 
     @property
     def kernel(self) -> tuple:

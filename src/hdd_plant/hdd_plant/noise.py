@@ -1,0 +1,34 @@
+"""Seeded white-noise streams drawn in fixed blocks, so a block's samples never depend on how
+the caller takes them (one at a time in a node, a block at a time in the direct mode)."""
+from __future__ import annotations
+
+import numpy as np
+
+NOISE_BLOCK = 4096
+
+
+class NoiseStream:
+    """Gaussian samples of standard deviation ``sigma`` from ``rng``, ``width`` per sample
+    (``None``: scalars), drawn ``NOISE_BLOCK`` samples at a time; ``sigma = 0`` draws nothing."""
+
+    def __init__(self, rng: np.random.Generator, sigma: float, width: int | None = None):
+        self.rng, self.sigma, self.width = rng, float(sigma), width
+        self._shape = (NOISE_BLOCK,) if width is None else (NOISE_BLOCK, width)
+        self._block = np.zeros((0,) + self._shape[1:])
+        self._i = 0
+
+    def take(self, n: int) -> np.ndarray:
+        """The next ``n`` samples, shape ``(n,)`` or ``(n, width)``."""
+        out = np.zeros((n,) + self._shape[1:])
+        if self.sigma == 0.0:
+            return out
+        i = 0
+        while i < n:
+            if self._i >= self._block.shape[0]:
+                self._block = self.rng.standard_normal(self._shape) * self.sigma
+                self._i = 0
+            take = min(n - i, self._block.shape[0] - self._i)
+            out[i:i + take] = self._block[self._i:self._i + take]
+            self._i += take
+            i += take
+        return out

@@ -1,0 +1,111 @@
+"""Drive populations: seeded draws, the off-track statistics against a closed form, the same
+results serially and on a 2-worker Dask LocalCluster, failed drives recorded and left out."""
+import json
+
+import numpy as np
+import pytest
+
+from hdd_bench.bag import read_run_bag
+from hdd_bench.population import PopulationSpec, draw_drive, load_population, off_track, run_population
+from hdd_plant.params import ConfigError
+
+SMALL = """campaign: pop_test
+defaults: {{drive: rigid_once, bench: {{duration_s: {duration}, settle_s: 0.01, seed: 3}}}}
+population:
+  drives: {drives}
+  seed: 11
+  vary:
+    drive_plant.actuator.l_gy: {{normal: [0.096e-3, 0.1e-3]}}
+    drive_plant.actuator.k_h: {{relative: 0.1}}
+    accel_pair.gain_error_a: {{uniform: [-0.02, 0.02]}}
+  profiles: [random]
+  controllers: {controllers}
+{extra}"""
+
+
+def write(tmp_path, drives=2, duration=0.05, controllers="[fb, iir]", extra=""):
+    f = tmp_path / "pop.yaml"
+    f.write_text(SMALL.format(drives=drives, duration=duration, controllers=controllers, extra=extra))
+    return f
+
+
+def spec(**kw):
+    base = dict(drives=3, seed=5, vary={"drive_plant.a": {"normal": [1.0, 0.1]}, "drive_plant.b": {"relative": 0.2},
+                                        "accel_pair.c": {"uniform": [-1.0, 1.0]}},
+                fixed={}, profiles=["random"], controllers=["fb"], nominal={"drive_plant": {"b": 10.0}})
+    base.update(kw)
+    return PopulationSpec(**base)
+
+
+def test_a_drive_draws_from_its_seed_and_index_only():
+    assert draw_drive(spec(drives=3), 2) == draw_drive(spec(drives=50), 2)
+    assert draw_drive(spec(), 1) != draw_drive(spec(), 2)
+    assert draw_drive(spec(), 1) != draw_drive(spec(seed=6), 1)
+
+
+def test_the_draws_follow_their_distributions():
+    s = spec(drives=4000)
+    d = [draw_drive(s, i) for i in range(4000)]
+    a = np.array([x["drive_plant"]["a"] for x in d])
+    b = np.array([x["drive_plant"]["b"] for x in d])
+    c = np.array([x["accel_pair"]["c"] for x in d])
+    n = a.size
+    assert abs(a.mean() - 1.0) < 4 * 0.1 / np.sqrt(n) and abs(a.std() - 0.1) < 0.01
+    assert abs(b.mean() - 10.0) < 4 * 2.0 / np.sqrt(n) and abs(b.std() - 2.0) < 0.2     # relative 20 % of 10
+    assert c.min() >= -1.0 and c.max() <= 1.0 and abs(c.std() - 2 / np.sqrt(12)) < 0.03
+
+
+def test_off_track_time_and_events_match_a_sine():
+    # |A sin| exceeds T for 1 - (2/pi) asin(T/A) of the time, in two excursions per period
+    amp, thr, periods, per = 2.0, 1.2, 50, 4000
+    t = np.arange(periods * per) / per
+    frac, events = off_track(amp * np.sin(2 * np.pi * t + 0.1), thr)
+    assert frac == pytest.approx(1 - 2 / np.pi * np.arcsin(thr / amp), abs=1e-3)
+    assert events == 2 * periods
+    assert off_track(np.zeros(10), thr) == (0.0, 0)
+
+
+def test_a_bad_distribution_is_refused_with_its_key(tmp_path):
+    f = write(tmp_path)
+    f.write_text(f.read_text().replace("{relative: 0.1}", "{lognormal: 0.1}"))
+    with pytest.raises(ConfigError, match="drive_plant.actuator.k_h.*normal: \\[mean, sd\\]"):
+        load_population(f)
+    f = write(tmp_path)
+    f.write_text(f.read_text().replace("actuator.k_h", "actuator.k_hh"))
+    with pytest.raises(ConfigError, match="actuator.k_hh is not a parameter"):
+        load_population(f)
+
+
+def _without_wall_times(summary: dict) -> dict:
+    s = json.loads(json.dumps(summary))
+    s.pop("wall_s")
+    for m in s["runs"].values():
+        m.pop("wall_s", None)
+    return s
+
+
+def test_serial_and_a_two_worker_cluster_give_the_same_population(tmp_path):
+    f = write(tmp_path, drives=2, controllers="[fb, iir, fxlms]")
+    serial = run_population(f, tmp_path / "serial", workers=1, quiet=True)
+    cluster = run_population(f, tmp_path / "cluster", workers=2, quiet=True)
+    assert _without_wall_times(serial) == _without_wall_times(cluster)
+    st = serial["population"]["statistics"]["drives"]
+    assert set(st) == {"random_fb", "random_iir", "random_fxlms"} and st["random_fb"]["drives"] == 2
+    # the IIR was designed once, on the nominal drive; the FxLMS trained on each drive
+    bags = [read_run_bag(tmp_path / "serial" / f"random_{c}@d00{i}") for c in ("iir", "fxlms") for i in range(2)]
+    iir = [b.config["params"]["iir_ff"]["b"] for b in bags[:2]]
+    assert iir[0] == iir[1]
+    assert not np.array_equal(bags[2].weights[-1], bags[3].weights[-1])
+    assert bags[2].config["params"]["drive_plant"]["actuator.l_gy"] != bags[3].config["params"]["drive_plant"]["actuator.l_gy"]
+    assert (tmp_path / "serial" / "population.md").exists()
+
+
+def test_a_refused_drive_is_recorded_and_left_out_of_the_statistics(tmp_path):
+    extra = "  sweep: {key: servo.gain_scale, values: [2.0, 40.0], controllers: [fb]}\n"
+    f = write(tmp_path, drives=1, controllers="[fb]", extra=extra)
+    summary = run_population(f, tmp_path / "out", workers=1, quiet=True)
+    sweep = summary["population"]["statistics"]["sweep"]["random_fb"]
+    assert sweep["drives"] == 1 and sweep["failed"] == 1
+    (failed,) = sweep["failed_runs"]
+    assert failed["run"] == "random_fb@s001" and "unstable" in failed["status"]
+    assert summary["runs"]["random_fb@s001"]["status"].startswith("failed: not run:")
