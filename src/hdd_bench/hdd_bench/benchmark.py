@@ -271,21 +271,36 @@ population:
 """
 
 
-def measure_population(workers: int, drives: int = 8, duration_s: float = 0.5) -> dict:
-    """Runs per minute of a small population (each drive: a training run, fb, iir, frozen fxlms) on
-    ``workers`` local workers, from the first run to the last (validation and summary apart)."""
+def measure_population(workers: int, drives: int = 16, duration_s: float = 0.5) -> dict:
+    """Runs per minute of a small population (each drive: a training run, fb, iir, frozen fxlms).
+
+    With more than one worker a Dask ``LocalCluster`` is started first and its start-up timed
+    apart (it is paid once per population, however large); the throughput is from the first run
+    submitted to the last result."""
     from .population import execute, load_population
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "population.yaml"
         f.write_text(POPULATION.format(drives=drives, duration=duration_s))
         pop = load_population(f)
+        cluster, startup = None, 0.0
+        if workers > 1:
+            from dask.distributed import LocalCluster
+            t0 = time.perf_counter()
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=40)
+            startup = time.perf_counter() - t0
         os.sync()
-        t0 = time.perf_counter()
-        results = execute(pop.runs, Path(tmp) / "out", "direct", workers)
-        wall = time.perf_counter() - t0
+        try:
+            t0 = time.perf_counter()
+            results = execute(pop.runs, Path(tmp) / "out", "direct", workers,
+                              scheduler=cluster.scheduler_address if cluster else None)
+            wall = time.perf_counter() - t0
+        finally:
+            if cluster is not None:
+                cluster.close()
     failed = sum(r["status"] != "ok" for r in results)
     return {"workers": workers, "runs": len(results), "failed": failed, "sim_s_per_run": duration_s,
-            "wall_s": wall, "runs_per_min": 60 * len(results) / wall}
+            "wall_s": wall, "runs_per_min": 60 * len(results) / wall, "cluster_start_s": startup}
 
 
 def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
@@ -339,8 +354,9 @@ def print_table(result: dict) -> None:
     print(f"  processes: floor = a ring of {' -> '.join(result['loop_path'])} across processes (the loop's messages "
           "in series; the other deliveries run beside it, on the same two cores)")
     for p in result.get("population", []):
+        start = f", after {p['cluster_start_s']:.1f} s starting the cluster" if p["workers"] > 1 else ""
         print(f"  population: {p['runs']} runs of {p['sim_s_per_run']:g} s on {p['workers']} worker(s): "
-              f"{p['runs_per_min']:.0f} runs per minute ({p['wall_s']:.1f} s, {p['failed']} failed)")
+              f"{p['runs_per_min']:.0f} runs per minute ({p['wall_s']:.1f} s{start}; {p['failed']} failed)")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
 
