@@ -109,3 +109,12 @@ def test_a_refused_drive_is_recorded_and_left_out_of_the_statistics(tmp_path):
     (failed,) = sweep["failed_runs"]
     assert failed["run"] == "random_fb@s001" and "unstable" in failed["status"]
     assert summary["runs"]["random_fb@s001"]["status"].startswith("failed: not run:")
+
+
+def test_graph_mode_runs_on_two_workers_take_their_own_domains_and_agree_with_direct(tmp_path):
+    f = write(tmp_path, drives=2, duration=0.03, controllers="[fb, iir]")
+    graph = run_population(f, tmp_path / "single", mode="single", workers=2, quiet=True)
+    direct = run_population(f, tmp_path / "direct", workers=1, quiet=True)
+    assert graph["population"]["statistics"] == direct["population"]["statistics"]
+    domains = {read_run_bag(tmp_path / "single" / rid, topics=set()).status["ros_domain_id"] for rid in graph["runs"]}
+    assert len(domains) >= 2       # each worker's bench claimed its own

@@ -235,9 +235,12 @@ def nominal_designs(spec: PopulationSpec, drive, base: dict, bench: dict, where:
 
 # ---- running: one task per run, on whichever worker ------------------------------------------
 
-def run_task(cfg, out: str, mode: str = "direct", after=None) -> dict:
+def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool = False) -> dict:
     """Run one run into ``out/<run id>`` (in a worker process); ``after`` only orders it after its
-    training run.  Returns what the progress line needs; the bag is the record."""
+    training run.  Returns what the progress line needs; the bag is the record.
+
+    ``own_domain``: runs on other workers run at the same time, so a graph run claims a free ROS
+    domain even if ``ROS_DOMAIN_ID`` names one (they cannot all have it)."""
     out_path = Path(out)
     t0 = time.perf_counter()
     try:
@@ -249,7 +252,10 @@ def run_task(cfg, out: str, mode: str = "direct", after=None) -> dict:
         from .direct import run_direct
         res = run_direct(cfg, out_path / cfg.run_id)
     else:
+        import os
         from .graph import GraphRunner
+        if own_domain:
+            os.environ.pop("ROS_DOMAIN_ID", None)
         with GraphRunner(mode, out_path / "logs" / cfg.run_id) as graph:
             res = graph.run(cfg, out_path / cfg.run_id)
     return {"run_id": cfg.run_id, "status": res.status, "samples": res.samples, "wall_s": res.wall_s}
@@ -298,8 +304,8 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
         futures, trained = [], {}
         for cfg in runs:
             ref = cfg.params["fxlms_ff"]["weights_from"] if "fxlms_ff" in cfg.controllers else ""
-            fut = client.submit(run_task, cfg, str(out), mode, after=trained.get(ref), key=f"run-{cfg.run_id}",
-                                pure=False)
+            fut = client.submit(run_task, cfg, str(out), mode, after=trained.get(ref), own_domain=True,
+                                key=f"run-{cfg.run_id}", pure=False)
             if cfg.controller_set == "fxlmsad" and cfg.profile == "train":
                 trained[cfg.run_id] = fut
             futures.append(fut)
