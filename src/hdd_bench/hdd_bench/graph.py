@@ -14,6 +14,7 @@ from __future__ import annotations
 import ctypes
 import os
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -23,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from hdd_plant.ros_node import CLOCK_QOS, FAULT_QOS, index, localhost_env, make_executor, sample_qos, stamp
-from hdd_plant.topics import COMMAND_TOPICS, FAULT_TOPIC, WEIGHTS_TOPIC, WIRE, message_class, run_topics
+from hdd_plant.cdr import CdrLayoutError
+from hdd_plant.topics import COMMAND_TOPICS, FAULT_TOPIC, WEIGHTS_TOPIC, message_class, run_topics
 
 from .bag import RunBagWriter
 from .config import RunConfig
@@ -129,6 +131,9 @@ class NodeProcesses:
             self.stop(name)
 
 
+_STAMP = struct.Struct("<iI")      # header.stamp, after the 4-byte CDR encapsulation
+
+
 class Recorder:
     """Collects every sample of every run topic; tells the clock when a sample is complete."""
 
@@ -151,19 +156,20 @@ class Recorder:
         self.lock = threading.Lock()
 
     def on_message(self, topic, data: bytes) -> None:
-        """One sample's CDR, as delivered (a raw subscription)."""
-        stamp_ns, values = WIRE[topic.name].unpack(data)
+        """One sample's CDR, as delivered (a raw subscription): kept as bytes, decoded in bulk when a
+        block is flushed; only its stamp is read now."""
+        sec, nanosec = _STAMP.unpack_from(data, 4)
         with self.lock:
             if self.done.is_set():
                 return
-            k = stamp_ns // self.ts_ns
+            k = (sec * 1_000_000_000 + nanosec) // self.ts_ns
             rows = self.rows[topic.name]
             expected = self.flushed + len(rows)
             if k != expected:
                 self.error = f"{topic.name}: sample {k} arrived while {expected} was expected"
                 self.done.set()
                 return
-            rows.append(values)
+            rows.append(data)
             self.reached[k + 1] = self.reached.get(k + 1, 0) + 1
             if self.reached.get(self.complete + 1) != len(self.rows):
                 return
@@ -204,10 +210,17 @@ class Recorder:
             return
         signals = {}
         for t in self.topics:
-            arr = np.array(self.rows[t.name][:count], dtype=float).reshape(count, len(t.signals))
+            try:
+                _, values = t.layout.decode(self.rows[t.name][:count])
+            except CdrLayoutError as exc:
+                self.error = f"{t.name}: {exc}"
+                self.done.set()
+                return
             del self.rows[t.name][:count]
-            for i, s in enumerate(t.signals):
-                signals[s] = arr[:, i]
+            names = list(t.signals)
+            for j, i in enumerate(t.columns()):
+                if i is not None:
+                    signals[names[i]] = values[:, j]
         self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
         if self.error is None and self.watch is not None:
             st = self.watch.block(signals, self.flushed)
@@ -342,8 +355,9 @@ class GraphRunner:
         return self
 
     def _spin(self) -> None:
-        # spin_once, so the loop can stop between callbacks when the runner exits
-        while self.spinning and self.context.ok():
+        # spin_once, so the loop can stop between callbacks when the runner exits (spin_once checks
+        # the context itself: a second check per message cost a tenth of the executor's time)
+        while self.spinning:
             try:
                 self.executor.spin_once(timeout_sec=0.1)
             except rclpy.executors.ExternalShutdownException:

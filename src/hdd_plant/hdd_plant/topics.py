@@ -7,6 +7,7 @@ simulated time; the bag's log time equals it.
 """
 from __future__ import annotations
 
+import operator
 import struct
 from dataclasses import dataclass
 
@@ -142,6 +143,9 @@ class Wire:
         self.fields = fields
         # field index of each signal, in the table's order
         self.at = [layout.fields.index(f) for f, _ in topic.signals.values()]
+        # the signals among struct's items (encapsulation, sec, nanosec, strlen, frame, doubles...)
+        picks = [5 + j for j in self.at]
+        self._pick = operator.itemgetter(*picks) if len(picks) > 1 else (lambda items, i=picks[0]: (items[i],))
 
     def pack(self, stamp_ns: int, values) -> bytes:
         """CDR of the sample stamped ``stamp_ns`` whose signals (table order) are ``values``."""
@@ -154,8 +158,7 @@ class Wire:
     def unpack(self, data: bytes) -> tuple[int, tuple]:
         """``(stamp_ns, signals in table order)`` of one message's CDR."""
         items = self.struct.unpack(data)
-        doubles = items[5:]
-        return items[1] * 1_000_000_000 + items[2], tuple(doubles[j] for j in self.at)
+        return items[1] * 1_000_000_000 + items[2], self._pick(items)
 
 
 WIRE = {t.name: Wire(t) for t in TOPICS}
