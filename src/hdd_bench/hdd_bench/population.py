@@ -23,7 +23,8 @@ drive x profile x controller set a run, fanned out over workers, summarized acro
         controllers: [fb, iir, fxlms]
 
 Drive ``i`` draws from ``numpy.random.default_rng([seed, i])``, keys in sorted order, so a drive's
-values depend on the seed and its index only (not on N, nor on which worker runs it).  The fixed
+values depend on the seed and its index only (not on N, nor on which worker runs it).  Graph-mode
+runs on parallel workers each claim a free ROS domain.  The fixed
 IIR and the observer are designed once, on the nominal drive (the paper's practice); the FxLMS
 estimates its secondary path and trains on each drive.  Run ids carry the drive as a tag:
 ``random_iir@d007``, ``random_fxlms@s002`` (sweep value 2).
@@ -153,7 +154,7 @@ class Population:
     header: dict
     spec: PopulationSpec
     runs: list                      # RunConfig, training runs first
-    refused: list[tuple]            # (RunConfig-like stand-in: run_id, profile, cset, reason)
+    refused: list[tuple]            # (run id, profile, controller set, reason): runs the bench refused
     drives: dict[str, dict]         # tag -> varied values
 
 

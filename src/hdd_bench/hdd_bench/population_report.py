@@ -94,16 +94,13 @@ def write_population_report(out: Path, summary: dict) -> Path:
     if st["sweep"] and pop.get("sweep"):
         lines += ["## Sweep", ""] + table(st["sweep"]) + [""]
         nominal = None
-        runs = summary.get("runs", {})
-        first = next((m for m in runs.values() if m.get("status") == "ok"), None)
         key = pop["sweep"]["key"]
         if "offsets" in pop["sweep"]:
-            tag0 = "s000"
+            # the first sweep drive is the nominal value plus the first offset
             node, name = key.split(".", 1)
-            nominal = pop["drives_drawn"][tag0][node][name] - pop["sweep"]["offsets"][0]
+            nominal = pop["drives_drawn"]["s000"][node][name] - pop["sweep"]["offsets"][0]
         fig = sweep_figure(st["sweep"], pop["drives_drawn"], key, nominal, out / "figures" / "population_sweep.png")
         lines += [f"![sweep]({fig.relative_to(out)})", ""]
-        _ = first
     failed = [f for s in list(st["drives"].values()) + list(st["sweep"].values()) for f in s["failed_runs"]]
     if failed:
         lines += ["## Failed runs", ""] + [f"- {f['run']}: {f['status']}" for f in failed] + [""]
