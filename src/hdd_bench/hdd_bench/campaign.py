@@ -293,8 +293,12 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
 
 
 def not_run_bag(cfg, out: Path, status: str) -> str:
-    """A bag for a run that could not start, so the campaign folder records why; returns ``status``."""
-    RunBagWriter(out / cfg.run_id, [], {**cfg.to_json(), "topics": [], "samples": 0}).close(
+    """A bag for a run that could not start, so the campaign folder records why; returns ``status``.
+
+    ``cfg`` is the run's RunConfig, or (a run refused before one could be built) a dict with at
+    least its run_id, profile and controller_set."""
+    config = cfg.to_json() if hasattr(cfg, "to_json") else {"controllers": [], "params": {}, **cfg}
+    RunBagWriter(out / config["run_id"], [], {**config, "topics": [], "samples": 0}).close(
         {"status": status, "samples": 0, "sim_time_s": 0.0})
     return status
 

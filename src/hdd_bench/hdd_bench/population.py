@@ -332,7 +332,7 @@ def run_population(path: Path, out: Path, mode: str = "direct", workers: int = 1
                           "choose another --out or remove them")
     out.mkdir(parents=True, exist_ok=True)
     for rid, profile, cset, reason in pop.refused:
-        _refused_bag(out, rid, profile, cset, f"failed: not run: {reason}")
+        not_run_bag({"run_id": rid, "profile": profile, "controller_set": cset}, out, f"failed: not run: {reason}")
     progress = None if quiet else PopulationProgress(len(pop.runs))
     results = execute(pop.runs, out, mode, workers, scheduler, progress)
     header = {**pop.header, "wall_s": {"population_runs": round(time.perf_counter() - t0, 1), "mode": mode,
@@ -349,14 +349,6 @@ def run_population(path: Path, out: Path, mode: str = "direct", workers: int = 1
         print(f"population: {len(results) + len(pop.refused)} runs, {failed} failed; {out / 'population.md'}",
               file=sys.stderr)
     return summary
-
-
-def _refused_bag(out: Path, rid: str, profile: str, cset: str, status: str) -> None:
-    """The record of a run whose drive the bench refused (no RunConfig could be built)."""
-    from .bag import RunBagWriter
-    RunBagWriter(out / rid, [], {"run_id": rid, "profile": profile, "controller_set": cset, "controllers": [],
-                                 "params": {}, "topics": [], "samples": 0}).close(
-        {"status": status, "samples": 0, "sim_time_s": 0.0})
 
 
 # ---- statistics across drives -------------------------------------------------------------------

@@ -209,10 +209,15 @@ class SampleNode(LifecycleNode):
 
 class SampleFilterNode(SampleNode):
     """A node that turns each sample of one topic into a sample of another, in order
-    (the servo, the accelerometer pair): subclasses name the topics and ``compute``."""
+    (the servo, the accelerometer pair): subclasses name the topics and ``compute``.
+
+    ``output_lead = 1``: input sample k gives output sample k+1 (an output that depends on the
+    input up to the previous sample); the node then sends output 0 (``first_output()``) on
+    activation, and none after the run's last sample."""
 
     input_topic: str
     output_topic: str
+    output_lead = 0
 
     def setup_topics(self):
         from .topics import TOPIC_BY_NAME
@@ -226,10 +231,22 @@ class SampleFilterNode(SampleNode):
         if k != self.k:
             self.get_logger().error(f"{self.input_topic}: sample {k} while expecting {self.k}")
             return
-        self.send(k, self.compute(values))
+        out = self.compute(values)
         self.k += 1
+        if k + self.output_lead < self.samples:
+            self.send(k + self.output_lead, out)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)
+        if self.output_lead and self.samples > 0:
+            self.send(0, self.first_output())
+        return result
 
     def compute(self, values: tuple) -> tuple:
+        raise NotImplementedError
+
+    def first_output(self) -> tuple:
+        """Output sample 0 of a node with ``output_lead = 1``."""
         raise NotImplementedError
 
 
