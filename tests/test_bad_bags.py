@@ -15,7 +15,7 @@ from hdd_bench.cli import main
 from hdd_bench.config import build_run
 from hdd_bench.direct import run_direct
 from hdd_bench.report import write_report
-from hdd_plant.topics import CONFIG_TOPIC, TOPIC_BY_NAME
+from hdd_common.topics import CONFIG_TOPIC, TOPIC_BY_NAME
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,11 @@ from rclpy.serialization import deserialize_message
 from hdd_bench.bag import BagError, RunBagWriter, read_run_bag
 from hdd_bench.config import build_run
 from hdd_bench.direct import run_direct
-from hdd_plant.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, run_topics
+from hdd_common.registry import registered
+from hdd_common.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME
+from hdd_common.wiring import run_topics
+
+FB = {"servo": registered()["servo"]}
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +47,7 @@ def test_mcap_library_and_rclpy_decode_the_same_samples(short_bag):
         for schema, channel, message in reader.iter_messages():
             seen.setdefault(channel.topic, []).append((schema.name, message.log_time, message.data))
     n = cfg.samples
-    for topic in run_topics("base"):
+    for topic in run_topics("base", FB):
         msgs = seen[topic.name]
         assert len(msgs) == n, topic.name                      # one message per sample, none lost
         cls = get_message(topic.msgtype)
@@ -62,7 +66,7 @@ def test_rosbags_sees_config_and_status(short_bag):
     bag = read_run_bag(path)
     assert bag.config["run_id"] == "sine100_fb"
     assert bag.config["params"]["drive_plant"] == cfg.params["drive_plant"]
-    assert bag.config["topics"] == [t.name for t in run_topics("base")]
+    assert bag.config["topics"] == [t.name for t in run_topics("base", FB)]
     assert bag.status["status"] == "ok" and bag.status["samples"] == cfg.samples
     meta = (path / "metadata.yaml").read_text()
     assert "hdd_bench.config" in meta and "hdd_bench.status" in meta

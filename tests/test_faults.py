@@ -211,7 +211,7 @@ def test_dac_saturation_is_named_in_the_status_and_can_fail_the_run(tmp_path):
     (0.01, "1.0019, 25 Hz", "failed: diverged: |PES| = "),
 ])
 def test_an_unstable_drive_is_refused_before_the_run_and_caught_at_run_time_if_run(tmp_path, gain_scale, pole, caught):
-    from hdd_plant.params import ConfigError
+    from hdd_common.params import ConfigError
     layers = [("unstable.yaml", {"servo": {"gain_scale": gain_scale}})]
     with pytest.raises(ConfigError, match=rf"feedback loop .* unstable \(closed-loop pole at \|z\| = {pole}; "
                                           r"values from .*unstable.yaml"):

@@ -10,7 +10,7 @@ from hdd_bench.direct import run_direct
 from hdd_controllers.feedforward import IirFeedforward, design_iir, g_ref
 from hdd_plant.actuator import pivot_partial_fractions
 from hdd_plant.drive import actuator_params
-from hdd_plant.params import ConfigError
+from hdd_common.params import ConfigError
 
 
 def k_chain(p):

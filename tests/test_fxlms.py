@@ -130,7 +130,7 @@ def test_divergence_stops_the_run_with_a_readable_bag(tmp_path):
 
 def test_frozen_run_needs_weights_and_names_the_fix():
     from hdd_bench.config import build_run
-    from hdd_plant.params import ConfigError
+    from hdd_common.params import ConfigError
     with pytest.raises(ConfigError, match="weights_from"):
         build_run("sine100", "fxlms")
 

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 
 from hdd_bench.config import build_run
-from hdd_bench.direct import SIGNALS, Cores, simulate_block
+from hdd_bench.direct import Cores, simulate_block
+from hdd_common.jit import KERNEL_MODULES
 from hdd_plant.drive import sum_commands
-from hdd_plant.jit import KERNEL_MODULES
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -18,19 +18,21 @@ def test_every_module_with_a_compiled_step_keys_the_cache():
     for path in SRC.glob("*/*/*.py"):
         if re.search(r"^@njit\b", path.read_text(), flags=re.M):
             found.add(f"{path.parent.name}.{path.stem}")
-    assert found - {"hdd_plant.jit"} <= set(KERNEL_MODULES), "add the module to hdd_plant.jit.KERNEL_MODULES"
+    assert found - {"hdd_common.jit"} <= set(KERNEL_MODULES), "add the module to hdd_common.jit.KERNEL_MODULES"
 
 
 def step_by_step(cores: Cores, excitation: np.ndarray) -> dict[str, np.ndarray]:
-    """The lockstep order of the nodes, one Python call per block per sample."""
+    """The lockstep order of the nodes written out by hand for servo + FxLMS + observer, one Python
+    call per core per sample (each core's own ``step``, as the graph's nodes call it)."""
     out = {s: np.zeros(excitation.size) for s in ("pes", "u_servo", "u_fxlms", "u_dob", "dac_v", "base_accel_meas")}
+    c = cores.controllers
     u_servo_prev = 0.0
     for i, e in enumerate(excitation):
         y = cores.plant.output()
         a_a, a_b, a_m = cores.accel.step(y.base_accel)
-        commands = {"servo": cores.servo.step(y.pes_adc_m),
-                    "fxlms_ff": cores.fxlms.step(a_m, y.pes_adc_m),
-                    "disturbance_observer": cores.dob.step(y.pes_adc_m, u_servo_prev)}
+        commands = {"servo": c["servo"].step(y.pes_adc_m),
+                    "fxlms_ff": c["fxlms_ff"].step(a_m, y.pes_adc_m),
+                    "disturbance_observer": c["disturbance_observer"].step(y.pes_adc_m, u_servo_prev)}
         u_servo_prev = commands["servo"]
         v = cores.plant.update(sum_commands(commands), e, 0.0)
         for name, value in (("pes", y.pes_true_m), ("u_servo", commands["servo"]), ("u_fxlms", commands["fxlms_ff"]),
@@ -39,17 +41,39 @@ def step_by_step(cores: Cores, excitation: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-def test_the_fused_loop_and_the_per_sample_steps_give_the_same_floats():
-    cfg = build_run("sine100", "fxlmsdob", bench={"duration_s": 0.05, "settle_s": 0.0},
-                    layers=[("test: adapting", {"fxlms_ff": {"mode": "adapt"}})])
+def _adapting_full_set():
+    return build_run("sine100", "fxlmsdob", bench={"duration_s": 0.05, "settle_s": 0.0},
+                     layers=[("test: adapting", {"fxlms_ff": {"mode": "adapt"}})])
+
+
+def test_the_composed_fused_loop_and_the_per_sample_steps_give_the_same_floats():
+    cfg = _adapting_full_set()
     fused, single = Cores(cfg), Cores(cfg)
+    assert fused.compiled
     n = 600
     exc = fused.shaker.block(n)
     single.shaker.block(n)
-    out = {s: np.zeros(n) for s in SIGNALS}
+    out = {s: np.zeros(n) for s in fused.layout.signals}
     assert simulate_block(fused, exc, "base", out, 0, n) == n
     ref = step_by_step(single, exc)
     assert np.any(ref["u_fxlms"] != 0) and np.any(ref["u_dob"] != 0)
     for name, values in ref.items():
         np.testing.assert_array_equal(out[name], values, err_msg=name)
-    np.testing.assert_array_equal(fused.fxlms.weights, single.fxlms.weights)
+    np.testing.assert_array_equal(fused.controllers["fxlms_ff"].weights, single.controllers["fxlms_ff"].weights)
+
+
+def test_the_python_path_gives_the_fused_loops_floats_across_blocks():
+    """The per-sample path (taken when a controller has no compiled step) against the fused loop,
+    in two blocks, so the lagged inputs' history carries over between blocks in both."""
+    cfg = _adapting_full_set()
+    fused, python = Cores(cfg), Cores(cfg)
+    python.layout.compiled = False
+    for cores in (fused, python):
+        exc = cores.shaker.block(700)
+        cores.out = {s: np.zeros(700) for s in cores.layout.signals}
+        parts = [{s: np.zeros(350) for s in cores.layout.signals} for _ in range(2)]
+        simulate_block(cores, exc[:350], "base", parts[0], 0, 700)
+        simulate_block(cores, exc[350:], "base", parts[1], 350, 700)
+        cores.out = {s: np.concatenate([parts[0][s], parts[1][s]]) for s in cores.layout.signals}
+    for name in fused.layout.signals:
+        np.testing.assert_array_equal(python.out[name], fused.out[name], err_msg=name)

@@ -3,8 +3,10 @@ from pathlib import Path
 
 import pytest
 
-from hdd_bench.config import ALL_SCHEMAS, build_run, load_param_file
-from hdd_plant.params import ConfigError, render_yaml
+from hdd_bench.config import all_schemas, build_run, load_param_file
+
+ALL_SCHEMAS = all_schemas()
+from hdd_common.params import ConfigError, render_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,13 +80,19 @@ def test_values_only_the_cores_can_judge_are_refused_before_a_run():
         build_run("sine40", "fb", layers=[("cli", {"drive_plant": {"loop.delay_s": 10e-6}})])
 
 
-def test_every_controller_set_of_experiments_md_builds():
-    from hdd_bench.config import CONTROLLER_SETS
-    for cset in CONTROLLER_SETS:
-        layers = [("t", {"fxlms_ff": {"weights": [0.0] * 40}})] if cset in ("fxlms", "fxlmsdob") else []
+def test_every_shipped_controller_set_builds_with_what_it_sets():
+    import yaml
+    shipped = yaml.safe_load((ROOT / "config" / "controller_sets.yaml").read_text())
+    # the paper's sets (the experiments' table), read from the shipped file, not from the code
+    assert set(shipped) == {"fb", "iir", "fxlmsad", "fxlms", "dob", "dobq400", "fxlmsdob"}
+    for cset, body in shipped.items():
+        layers = [("t", {"fxlms_ff": {"weights": [0.0] * 40}})] if body.get("weights_from_run") else []
         cfg = build_run("sine40", cset, layers=layers, bench={"duration_s": 0.3})
-        assert set(cfg.controllers) == set(CONTROLLER_SETS[cset])
-    assert build_run("sine40", "dobq400").params["disturbance_observer"]["q_cutoff_hz"] == 400.0
+        assert list(cfg.controllers) == body["controllers"]
+        for node, values in (body.get("params") or {}).items():
+            for key, value in values.items():
+                assert cfg.params[node][key] == value, (cset, node, key)
+    assert build_run("sine40", "dobq400").params["drive_plant"]["pes.noise_rms_m"] == 0.05e-6
     with pytest.raises(ConfigError, match="controller set 'dobb' unknown"):
         build_run("sine40", "dobb")
 

@@ -7,7 +7,7 @@ import pytest
 
 from hdd_bench.bag import read_run_bag
 from hdd_bench.population import PopulationSpec, draw_drive, load_population, off_track, run_population
-from hdd_plant.params import ConfigError
+from hdd_common.params import ConfigError
 
 SMALL = """campaign: pop_test
 defaults: {{drive: rigid_once, bench: {{duration_s: {duration}, settle_s: 0.01, seed: 3}}}}

@@ -18,15 +18,16 @@ SUBSCRIBER = textwrap.dedent("""
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
-    from hdd_plant.topics import TOPIC_BY_NAME, message_class
+    import importlib
     topics, expected, out, n_clock = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
     rclpy.init()
     node = rclpy.create_node("replay_listener")
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     got = {t: [] for t in topics}
     clocks = []
-    for t in topics:
-        node.create_subscription(message_class(TOPIC_BY_NAME[t]), t,
+    for t, msgtype in topics.items():     # a plain subscriber: the types the bag says, nothing of ours
+        pkg, _, name = msgtype.split("/")
+        node.create_subscription(getattr(importlib.import_module(pkg + ".msg"), name), t,
             lambda m, t=t: got[t].append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec), qos)
     node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
     deadline = time.monotonic() + 120
@@ -43,10 +44,12 @@ def test_replay_delivers_every_message_in_order_with_its_stamp(tmp_path):
     bag = read_run_bag(tmp_path / "bag")
     topics = [t for t in bag.stamps_ns if not t.startswith("/bench/")]
     expected = sum(bag.stamps_ns[t].size for t in topics)
+    from hdd_bench.bag import bag_topics
+    types = {t: bag_topics(bag.config)[t].msgtype for t in topics}
     domain = claim_domain()
     try:
         env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-        listener = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, json.dumps(topics), str(expected),
+        listener = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, json.dumps(types), str(expected),
                                      str(tmp_path / "got.json"), str(bag.stamps_ns["/drive/pes"].size)], env=env)
         r = subprocess.run([sys.executable, "-m", "hdd_bench.cli", "replay", str(tmp_path / "bag"), "--rate", "0.5",
                             "--wait-subscribers", "1"], env=env, capture_output=True, text=True, timeout=180)

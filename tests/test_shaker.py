@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from hdd_plant.params import ConfigError
+from hdd_common.params import ConfigError
 from hdd_shaker.profiles import G0, make_profile, stepped_schedule
 from hdd_shaker.schema import SHAKER
 from hdd_shaker.shaker import Shaker

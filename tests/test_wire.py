@@ -1,21 +1,21 @@
 """The sample topics' wire format: the CDR a node publishes as bytes is the standard message."""
 from rclpy.serialization import deserialize_message, serialize_message
 
-from hdd_plant.ros_node import stamp
-from hdd_plant.topics import TOPICS, WIRE, get_signals, message_class, set_signals
+from hdd_common.ros_node import stamp
+from hdd_common.topics import TOPICS, command_topic, get_signals, message_class, set_signals, wire
 
 
 def test_wire_bytes_are_the_standard_message_both_ways():
-    for t in TOPICS:
+    for t in TOPICS + (command_topic("my_ff", "u_my"),):
         cls = message_class(t)
         msg = cls()
         msg.header.stamp = stamp(123457, 50_000)
         msg.header.frame_id = t.frame_id
         values = tuple(0.5 + i for i in range(len(t.signals)))
         set_signals(msg, t, values)
-        ours = WIRE[t.name].pack(123457 * 50_000, values)
+        ours = wire(t).pack(123457 * 50_000, values)
         theirs = bytes(serialize_message(msg))
         assert len(ours) == len(theirs), t.name      # padding may differ: rclpy leaves it as memory held
         back = deserialize_message(ours, cls)
         assert back.header == msg.header and get_signals(back, t) == values, t.name
-        assert WIRE[t.name].unpack(theirs) == (123457 * 50_000, values), t.name
+        assert wire(t).unpack(theirs) == (123457 * 50_000, values), t.name

@@ -6,6 +6,7 @@
   <description>Bench: run sequencing, simulated clock, bags, analysis and reports of the virtual HDD servo bench</description>
   <maintainer email="bench@example.invalid">Virtual drive bench developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>hdd_common</exec_depend>
   <exec_depend>hdd_plant</exec_depend>
   <exec_depend>hdd_controllers</exec_depend>
   <exec_depend>hdd_shaker</exec_depend>

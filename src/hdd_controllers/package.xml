@@ -6,6 +6,7 @@
   <description>Servo, feedforward and disturbance-observer controllers of the virtual HDD servo bench</description>
   <maintainer email="bench@example.invalid">Virtual drive bench developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>hdd_common</exec_depend>
   <exec_depend>hdd_plant</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -6,6 +6,7 @@
   <description>Drive plant (actuator, base, track, electronics) and accelerometer-pair cores and nodes of the virtual HDD servo bench</description>
   <maintainer email="bench@example.invalid">Virtual drive bench developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>hdd_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

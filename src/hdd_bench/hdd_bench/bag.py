@@ -1,10 +1,10 @@
 """Run bags: rosbag2 directories with MCAP storage, written and read with rosbags.
 
-A run bag holds every sample of every sample topic (:mod:`hdd_plant.topics`),
+A run bag holds every sample of every sample topic (:mod:`hdd_common.topics`),
 the run's full configuration as a ``std_msgs/String`` JSON message at t = 0
 and in ``metadata.yaml``'s ``custom_data``, and a status message at the end
 saying how the run ended.  Reading decodes each topic in bulk into numpy
-arrays (:mod:`hdd_plant.cdr`).
+arrays (:mod:`hdd_common.cdr`).
 """
 from __future__ import annotations
 
@@ -19,8 +19,9 @@ from rosbags.typesys import Stores, get_typestore
 
 from .mcap_bulk import BlockRecords, bulk_storage_class, channel_records
 
-from hdd_plant.cdr import CdrLayoutError
-from hdd_plant.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, WEIGHTS_TOPIC, WEIGHTS_TYPE, Topic
+from hdd_common.cdr import CdrLayoutError
+from hdd_common.topics import (COMMAND_TYPE, CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, WEIGHTS_TOPIC, WEIGHTS_TYPE,
+                               Topic, command_topic)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 STRING = "std_msgs/msg/String"
@@ -36,12 +37,13 @@ def _string_msg(text: str) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, STRING))
 
 
-def weights_msg(stamp_ns: int, weights) -> bytes:
-    """CDR of the weights message (sensor_msgs/JointState, names w0..wL, positions the weights)."""
+def weights_msg(stamp_ns: int, weights, frame_id: str = "fxlms_ff") -> bytes:
+    """CDR of a snapshot message (sensor_msgs/JointState, names w0..wL, positions the array; the
+    frame_id is the controller's name)."""
     T = TYPESTORE.types
     w = np.asarray(weights, dtype=np.float64)
     stamp = T["builtin_interfaces/msg/Time"](sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
-    msg = T[WEIGHTS_TYPE](header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="fxlms_ff"),
+    msg = T[WEIGHTS_TYPE](header=T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id),
                           name=[f"w{i}" for i in range(w.size)], position=w,
                           velocity=np.zeros(0), effort=np.zeros(0))
     return bytes(TYPESTORE.serialize_cdr(msg, WEIGHTS_TYPE))
@@ -51,9 +53,9 @@ class WeightsLayout:
     """The CDR of weights messages of ``taps`` weights, as a template: every snapshot of a run has
     the same names and so the same bytes but for its stamp and its positions."""
 
-    def __init__(self, taps: int):
+    def __init__(self, taps: int, frame_id: str = "fxlms_ff"):
         probe = np.arange(1.0, taps + 1.0)
-        self.template = np.frombuffer(weights_msg(0, probe), dtype=np.uint8).copy()
+        self.template = np.frombuffer(weights_msg(0, probe, frame_id), dtype=np.uint8).copy()
         self.positions = self.template.tobytes().find(probe.astype("<f8").tobytes())
         if self.positions < 0:
             raise AssertionError("weights message: positions not found in its CDR")
@@ -80,7 +82,7 @@ class _BulkWriter(Writer):
 class RunBagWriter:
     """Write one run: ``write_samples`` per block, then ``close(status)``."""
 
-    def __init__(self, path: Path, topics: list[Topic], config: dict, weights: bool = False):
+    def __init__(self, path: Path, topics: list[Topic], config: dict, weights: list[str] = ()):
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path} exists already; choose another --out or remove it")
@@ -91,8 +93,8 @@ class RunBagWriter:
         self._conn = {t.name: self._writer.add_connection(t.name, t.msgtype, typestore=TYPESTORE) for t in topics}
         self._conn[CONFIG_TOPIC] = self._writer.add_connection(CONFIG_TOPIC, STRING, typestore=TYPESTORE)
         self._conn[STATUS_TOPIC] = self._writer.add_connection(STATUS_TOPIC, STRING, typestore=TYPESTORE)
-        if weights:
-            self._conn[WEIGHTS_TOPIC] = self._writer.add_connection(WEIGHTS_TOPIC, WEIGHTS_TYPE, typestore=TYPESTORE)
+        for w in weights:       # /<controller>/weights of each controller that records snapshots
+            self._conn[w] = self._writer.add_connection(w, WEIGHTS_TYPE, typestore=TYPESTORE)
         text = json.dumps({"format": BAG_FORMAT, **config}, sort_keys=True)
         self._writer.set_custom_data("hdd_bench.config", text)
         self._writer.write(self._conn[CONFIG_TOPIC], 0, _string_msg(text))
@@ -100,7 +102,7 @@ class RunBagWriter:
         self.last_stamp_ns = 0
         self.closed = False
         self._records = None       # the block layout, made on the first block
-        self._weights_layout = None
+        self._weights_layout = {}
 
     def write_samples(self, stamps_ns: np.ndarray, signals: dict[str, np.ndarray]) -> None:
         """Write one message per topic per stamp, interleaved in time order."""
@@ -120,23 +122,24 @@ class RunBagWriter:
         if stamps_ns.size:
             self.last_stamp_ns = int(stamps_ns[-1])
 
-    def write_weights_block(self, stamps_ns: np.ndarray, weights: np.ndarray) -> None:
-        """Snapshots ``weights[i]`` at ``stamps_ns[i]`` as one chunk (the direct mode's, per block)."""
+    def write_weights_block(self, topic: str, stamps_ns: np.ndarray, weights: np.ndarray) -> None:
+        """Snapshots ``weights[i]`` at ``stamps_ns[i]`` on ``topic`` as one chunk (the direct mode's, per block)."""
         if not len(stamps_ns):
             return
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
-        if self._weights_layout is None or self._weights_layout.taps != weights.shape[1]:
-            self._weights_layout = WeightsLayout(weights.shape[1])
-        conn = self._conn[WEIGHTS_TOPIC]
-        records, offsets = channel_records(conn.id, stamps_ns, self._weights_layout.encode(stamps_ns, weights))
+        layout = self._weights_layout.get(topic)
+        if layout is None or layout.taps != weights.shape[1]:
+            layout = self._weights_layout[topic] = WeightsLayout(weights.shape[1], topic.strip("/").split("/")[0])
+        conn = self._conn[topic]
+        records, offsets = channel_records(conn.id, stamps_ns, layout.encode(stamps_ns, weights))
         self._writer.storage.write_block(stamps_ns, records, offsets)
         self._writer.counts[conn.id] += stamps_ns.size
 
-    def write_weights(self, stamp_ns: int, data: bytes | np.ndarray) -> None:
-        """One weights snapshot: the CDR a node sent, or the weights themselves."""
+    def write_weights(self, topic: str, stamp_ns: int, data: bytes | np.ndarray) -> None:
+        """One snapshot on ``topic``: the CDR a node sent, or the array itself."""
         if not isinstance(data, (bytes, bytearray, memoryview)):
-            data = weights_msg(stamp_ns, data)
-        self._writer.write(self._conn[WEIGHTS_TOPIC], int(stamp_ns), bytes(data))
+            data = weights_msg(stamp_ns, data, topic.strip("/").split("/")[0])
+        self._writer.write(self._conn[topic], int(stamp_ns), bytes(data))
 
     def close(self, status: dict) -> None:
         """Write the status message and finalize the bag (idempotent)."""
@@ -194,7 +197,8 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
             if CONFIG_TOPIC not in conns:
                 raise BagError(f"{path}: no {CONFIG_TOPIC} topic, so not a bag the bench wrote")
             expected = {**{n: t.msgtype for n, t in TOPIC_BY_NAME.items()}, CONFIG_TOPIC: STRING,
-                        STATUS_TOPIC: STRING, WEIGHTS_TOPIC: WEIGHTS_TYPE}
+                        STATUS_TOPIC: STRING, WEIGHTS_TOPIC: WEIGHTS_TYPE,
+                        **{n: COMMAND_TYPE for n in conns if n.endswith("/command")}}
             for name, conn in conns.items():
                 if name in expected and conn.msgtype != expected[name]:
                     raise BagError(f"{path}: topic {name} has type {conn.msgtype}, expected {expected[name]}")
@@ -218,7 +222,7 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
     status = json.loads(text(STATUS_TOPIC)) if len(raw.get(STATUS_TOPIC, ())) else {
         "status": "failed: bag not finalized (no status record; the bench stopped while writing)"}
     bag = RunBag(path, config, status)
-    for name, topic in TOPIC_BY_NAME.items():
+    for name, topic in bag_topics(config).items():
         if name not in conns or (topics is not None and name not in topics):
             continue
         try:
@@ -243,6 +247,20 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
     if missing:
         raise BagError(f"{path}: topics {missing} listed in the configuration are missing from the bag")
     return bag
+
+
+def bag_topics(config: dict) -> dict[str, Topic]:
+    """The sample topics a bag can hold: the fixed table and the command topic of each controller its
+    configuration declares (so a bag stays readable where the plugin that wrote it is not installed)."""
+    out = dict(TOPIC_BY_NAME)
+    declared = config.get("controller_declarations")
+    if declared is None:   # written before controllers were declared: the registered built-ins
+        from hdd_common.registry import registered
+        declared = {n: {"command": s.command} for n, s in registered().items() if n in config.get("controllers", [])}
+    for name, d in declared.items():
+        t = command_topic(name, d["command"])
+        out[t.name] = t
+    return out
 
 
 def final_weights(path: Path | str) -> np.ndarray:
@@ -317,7 +335,7 @@ def recover_run_bag(path: Path | str) -> dict:
     text = TYPESTORE.deserialize_cdr(by_topic[CONFIG_TOPIC][0][1], STRING).data
     config = json.loads(text)
     ts_ns = int(round(config["params"]["bench"]["sample_time_s"] * 1e9))
-    sample_topics = [t for t in config.get("topics", []) if t in TOPIC_BY_NAME]
+    sample_topics = [t for t in config.get("topics", []) if t in bag_topics(config)]
     samples = min((len(by_topic.get(t, [])) for t in sample_topics), default=0)
     work = path.with_name(f".{path.name}.recovering")
     if work.exists():
@@ -336,7 +354,7 @@ def recover_run_bag(path: Path | str) -> dict:
     for topic, msgs in by_topic.items():
         if topic in sample_topics:
             msgs = msgs[:samples]
-        elif topic == WEIGHTS_TOPIC:
+        elif topic.endswith("/weights"):
             msgs = [m for m in msgs if m[0] < samples * ts_ns]
         keep += [(stamp, topic, data) for stamp, data in msgs if topic != STATUS_TOPIC]
     for stamp, topic, data in sorted(keep, key=lambda m: m[0]):

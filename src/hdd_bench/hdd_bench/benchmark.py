@@ -27,31 +27,38 @@ import time
 from pathlib import Path
 
 FULL_SET = "fxlmsdob"
-FULL_SET_NODES = ("shaker", "drive_plant", "accel_pair", "servo", "fxlms_ff", "disturbance_observer")
 
-# The messages in series per base sample when the nodes run ahead of the bench's clock (the
-# window): the plant's PES, then a controller's command; the three controllers answer in
-# parallel, the accelerometers send the next sample's reading ahead, the shaker streams ahead.
-LOOP_PATH = [("/drive/pes", "geometry_msgs/msg/Vector3Stamped"),
-             ("/fxlms_ff/command", "geometry_msgs/msg/Vector3Stamped")]
+
+def _full_set_specs():
+    from hdd_common.registry import registered
+    from .controller_sets import builtin_sets
+    return {n: registered()[n] for n in builtin_sets()[FULL_SET].controllers}
+
+
+def loop_path() -> list[tuple[str, str]]:
+    """The messages in series per base sample when the nodes run ahead of the bench's clock (the
+    window), from the wiring's critical path: the plant's PES, then a controller's command."""
+    from hdd_common.wiring import critical_path, run_topics
+    specs = _full_set_specs()
+    types = {t.name: t.msgtype for t in run_topics("base", specs)}
+    return [(name, types[name]) for name in critical_path(specs)]
 
 
 def deliveries_per_sample() -> list[tuple[str, str]]:
     """Every delivery of one base sample of the full set: each run topic to each of its readers,
-    the bench included.  In one process one executor makes them one after another, so for the
-    ``single`` mode all of them are in series."""
-    from hdd_plant.topics import COMMAND_TOPICS, run_topics
-    from .graph import CONSUMERS
-    controllers = [c for c in COMMAND_TOPICS if c in FULL_SET_NODES]
+    the bench included (the wiring's consumers).  In one process one executor makes them one after
+    another, so for the ``single`` mode all of them are in series."""
+    from hdd_common.wiring import consumers, run_topics
+    specs = _full_set_specs()
+    readers = consumers(specs)
     out = []
-    for t in run_topics("base", controllers):
-        readers = [c for c in CONSUMERS[t.name] if c in FULL_SET_NODES] + ["bench"]
-        out += [(t.name, t.msgtype)] * len(readers)
+    for t in run_topics("base", specs):
+        out += [(t.name, t.msgtype)] * (len(readers.get(t.name, [])) + 1)
     return out
 
 
 def floor_path(mode: str) -> list[tuple[str, str]]:
-    return deliveries_per_sample() if mode == "single" else LOOP_PATH
+    return deliveries_per_sample() if mode == "single" else loop_path()
 
 
 
@@ -69,7 +76,7 @@ def _peak_rss_mb() -> float:
 def measure_simulation(duration_s: float) -> dict:
     """The direct mode's fused loop alone (no bag): what the compiled cores cost per sample."""
     import numpy as np
-    from .direct import DIRECT_BLOCK, SIGNALS, Cores, simulate_block
+    from .direct import DIRECT_BLOCK, Cores, simulate_block
     cfg = full_run_config(duration_s)
     cores = Cores(cfg)
     simulate_block(cores, cores.shaker.block(10), "base", {}, 0, cfg.samples)   # compiled before timing
@@ -77,7 +84,8 @@ def measure_simulation(duration_s: float) -> dict:
     done = 10
     while done < cfg.samples:
         m = min(DIRECT_BLOCK, cfg.samples - done)
-        simulate_block(cores, cores.shaker.block(m), "base", {s: np.zeros(m) for s in SIGNALS}, done, cfg.samples)
+        simulate_block(cores, cores.shaker.block(m), "base", {s: np.zeros(m) for s in cores.layout.signals}, done,
+                       cfg.samples)
         done += m
     wall = time.perf_counter() - t0
     return {"samples": done - 10, "wall_s": wall, "rtf": (done - 10) * cfg.ts / wall,
@@ -157,7 +165,7 @@ def _ring_node(i: int, path: list[tuple[str, str]], context=None):
     the callback; raw subscriptions, as the bench's nodes have)."""
     from rclpy.node import Node
     from rclpy.serialization import serialize_message
-    from hdd_plant.ros_node import sample_qos
+    from hdd_common.ros_node import sample_qos
     node = Node(f"ring_{i}", context=context, start_parameter_services=False, enable_rosout=False)
     out_type = _msg_class(path[(i + 1) % len(path)][1])
     pub = node.create_publisher(out_type, f"/floor/hop{(i + 1) % len(path)}", sample_qos(1))
@@ -170,7 +178,7 @@ def _ring_node(i: int, path: list[tuple[str, str]], context=None):
 def ring_node_main(i: int, mode: str) -> int:
     """A ring node in its own process (``processes`` floor)."""
     import rclpy
-    from hdd_plant.ros_node import localhost_env, make_executor, spin_until_shutdown
+    from hdd_common.ros_node import localhost_env, make_executor, spin_until_shutdown
     localhost_env()
     rclpy.init()
     node = _ring_node(i, floor_path(mode))
@@ -194,9 +202,9 @@ def measure_floor(mode: str, samples: int) -> dict:
     import rclpy
     from rclpy.node import Node
     from rclpy.serialization import serialize_message
-    from hdd_plant.ros_node import localhost_env, make_executor, sample_qos
+    from hdd_common.ros_node import localhost_env, make_executor, sample_qos
     from .domain import claim_domain, release_domain
-    from .graph import _die_with_parent      # the launcher's own: children end with their parent
+    from .graph import die_with_parent      # the launcher's own: children end with their parent
     localhost_env()
     path = floor_path(mode)
     hops = len(path)
@@ -208,7 +216,7 @@ def measure_floor(mode: str, samples: int) -> dict:
         if mode == "processes":
             env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
             procs = [subprocess.Popen([sys.executable, "-m", "hdd_bench.benchmark", "--ring-node", str(i), mode],
-                                      env=env, preexec_fn=_die_with_parent) for i in range(1, hops)]
+                                      env=env, preexec_fn=die_with_parent) for i in range(1, hops)]
         else:
             ring = [_ring_node(i, path, ctx) for i in range(1, hops)]
         bench = Node("ring_bench", context=ctx, start_parameter_services=False, enable_rosout=False)
@@ -328,7 +336,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
         rows[m]["floor_us_per_sample"] = f["us_per_sample"]
         rows[m]["floor_messages_per_sample"] = f["messages_per_sample"]
         rows[m]["ratio_to_floor"] = rows[m]["us_per_sample"] / f["us_per_sample"]
-    return {"full_set": FULL_SET, "loop_path": [t for t, _ in LOOP_PATH],
+    return {"full_set": FULL_SET, "loop_path": [t for t, _ in loop_path()],
             "deliveries_per_sample": len(deliveries_per_sample()),
             "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}

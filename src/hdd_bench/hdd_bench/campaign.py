@@ -29,15 +29,20 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_plant.params import ConfigError
+from hdd_common.params import ConfigError
 
 from . import __version__
 from .analysis import analyze_run, reduction_pct
 from .bag import BagError, RunBagWriter, read_run_bag, recover_run_bag, unfinished_mcap
-from .config import build_run, check_cores, config_hash, load_weights_from_bag, load_yaml
-from .direct import run_direct
+from .config import build_run, check_controller_cores, load_weights_from_bag
+from .controller_sets import Catalogue, builtin_sets
+from .report import write_report
+from .session import Bench
+from .files import load_yaml
+from .run_ids import fb_run_id, run_id_of
+from .runconfig import config_hash
 
-TOP_KEYS = {"campaign", "description", "defaults", "runs"}
+TOP_KEYS = {"campaign", "description", "defaults", "runs", "controller_sets", "external_controllers"}
 DEFAULT_KEYS = {"drive", "bench", "params"}
 RUN_KEYS = {"profiles", "controllers", "drive", "tag", "bench", "params"}
 
@@ -72,6 +77,7 @@ def load_campaign(path: Path) -> tuple[dict, list]:
     _check_keys(defaults, DEFAULT_KEYS, f"{path}: defaults")
     if not isinstance(data["runs"], list) or not data["runs"]:
         raise ConfigError(f"{path}: 'runs' must be a non-empty list of run entries")
+    catalogue = Catalogue.load(data, str(path))
     runs, seen = [], set()
     for i, entry in enumerate(data["runs"]):
         where = f"{path}: runs[{i}]"
@@ -91,19 +97,20 @@ def load_campaign(path: Path) -> tuple[dict, list]:
         bench = {**(defaults.get("bench") or {}), **(entry.get("bench") or {})}
         drive = entry.get("drive", defaults.get("drive"))
         for profile in _names(entry["profiles"], f"{where}: profiles"):
-            for cset in _names(entry["controllers"], f"{where}: controllers"):
-                rid = f"{profile}_{cset}" + (f"@{tag}" if tag else "")
+            for name in _names(entry["controllers"], f"{where}: controllers"):
+                cset = catalogue.get(name, f"{where}: controllers")
+                rid = run_id_of(profile, name, tag)
                 if rid in seen:
                     raise ConfigError(f"{where}: run {rid} appears twice; give one of them a tag")
                 seen.add(rid)
                 run_layers = layers
-                if cset in FROZEN_SETS:
-                    train = "train_fxlmsad" + (f"@{tag}" if tag else "")
-                    run_layers = [("campaign: frozen runs load the training run", {"fxlms_ff": {"weights_from": train}})
-                                  ] + layers
+                if cset.weights_from_run:
+                    train = cset.weights_from_run + (f"@{tag}" if tag else "")
+                    run_layers = [(f"controller set {name}: loads the weights of {train}",
+                                   {"fxlms_ff": {"weights_from": train}})] + layers
                 try:
                     runs.append(build_run(profile, cset, drive=drive, layers=run_layers, bench=bench, run_id=rid,
-                                          weights_loader=_defer_run_ids))
+                                          weights_loader=_defer_run_ids, catalogue=catalogue))
                 except ConfigError as exc:
                     raise ConfigError(f"{where} ({rid}): {exc}") from None
     runs = order_by_weights(runs, path)
@@ -112,7 +119,9 @@ def load_campaign(path: Path) -> tuple[dict, list]:
     return header, runs
 
 
-FROZEN_SETS = ("fxlms", "fxlmsdob")
+def frozen_sets() -> set[str]:
+    """The shipped sets whose runs load a campaign run's trained weights."""
+    return {n for n, s in builtin_sets().items() if s.weights_from_run}
 
 
 def _weights_ref(cfg) -> str:
@@ -151,7 +160,8 @@ def resolve_weights(cfg, out: Path) -> None:
     if len(w) != cfg.params["fxlms_ff"]["taps"]:
         raise ConfigError(f"{cfg.run_id}: {len(w)} weights from {ref}, but taps = {cfg.params['fxlms_ff']['taps']}")
     cfg.params["fxlms_ff"]["weights"] = [float(v) for v in w]
-    check_cores(cfg.params)
+    cfg.pending.pop("fxlms_ff", None)
+    check_controller_cores(cfg)
 
 
 class Progress:
@@ -223,15 +233,22 @@ def plan_resume(runs: list, out: Path) -> tuple[list, list]:
 
 
 def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False, mode: str = "direct",
-                 window: int = 16, controller_processes: str = "campaign") -> dict:
+                 window: int = 16, controller_processes: str = "campaign", bench=None) -> dict:
     """Validate, run every run into ``out/<run id>``, write ``out/summary.json`` and the report.
 
-    With ``resume``, runs whose bag is finished and ok with the same configuration
-    are kept and skipped; an unfinished or failed bag is moved to ``<run id>.failed-N``.
+    The runs go through a :class:`hdd_bench.session.Bench` in ``mode`` (or ``bench``, one of the
+    caller's, whose graph is then reused).  With ``resume``, runs whose bag is finished and ok with
+    the same configuration are kept and skipped; an unfinished or failed bag is moved to
+    ``<run id>.failed-N``.
     """
     t0 = time.perf_counter()
+    path = Path(path)
     header, runs = load_campaign(path)
     out = Path(out)
+    session = bench or Bench(mode, out, window, campaign=load_yaml(path), controller_processes=controller_processes,
+                             where=str(path))
+    for cfg in runs:
+        session.refuse_mode(cfg)         # before anything runs
     if resume:
         runs, done = plan_resume(runs, out) if out.exists() else (runs, [])
         if done and not quiet:
@@ -242,24 +259,23 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
             raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
                               f"choose another --out, remove them, or add --resume to keep finished runs")
     out.mkdir(parents=True, exist_ok=True)
-    if mode == "direct":
-        execute(runs, run_direct, out, quiet)
+    session.out = out
+    if bench is None:
+        with session:
+            execute(runs, session.run_config, out, quiet)
     else:
-        from .graph import GraphRunner
-        with GraphRunner(mode, out / "logs", window=window, controller_processes=controller_processes) as graph:
-            execute(runs, graph.run, out, quiet)
+        execute(runs, session.run_config, out, quiet)
     bags: dict = {}
     # this invocation only: with --resume, the kept runs' own wall times are in their bags
-    header = {**header, "wall_s": {"campaign_runs": round(time.perf_counter() - t0, 1), "mode": mode}}
+    header = {**header, "wall_s": {"campaign_runs": round(time.perf_counter() - t0, 1), "mode": session.mode}}
     summary = summarize(out, header, bags)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    from .report import write_report
     write_report(out, bags)
     return summary
 
 
 def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
-    """Run each run with ``runner(cfg, bag_path, progress)``, reporting progress."""
+    """Run each run with ``runner(cfg, progress)`` (into ``out/<run id>``), reporting progress."""
     progress = Progress(len(runs), sum(r.bench["duration_s"] for r in runs))
     results = {}
     stopped_by = None
@@ -280,7 +296,7 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
             print(f"  {cfg.run_id}: {not_run_bag(cfg, out, f'failed: not run: {exc}')}", file=sys.stderr)
             progress.done_sim += sim_total
             continue
-        res = runner(cfg, out / cfg.run_id, progress=cb)
+        res = runner(cfg, progress=cb)
         if not quiet:
             progress(i, cfg.run_id, res.samples * cfg.ts, sim_total, res.wall_s, final=True)
             if res.status != "ok":
@@ -301,12 +317,6 @@ def not_run_bag(cfg, out: Path, status: str) -> str:
     RunBagWriter(out / config["run_id"], [], {**config, "topics": [], "samples": 0}).close(
         {"status": status, "samples": 0, "sim_time_s": 0.0})
     return status
-
-
-def fb_run_id(run_id: str, profile: str) -> str:
-    """The feedback-only run a run is compared with: same profile, same tag."""
-    tag = run_id.split("@", 1)[1] if "@" in run_id else None
-    return f"{profile}_fb" + (f"@{tag}" if tag else "")
 
 
 def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:

@@ -15,10 +15,12 @@ import os
 import sys
 from pathlib import Path
 
-# The graph stays on loopback unless the user asks otherwise (before any rclpy context).
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+from hdd_common.env import localhost_env  # noqa: E402
 
-from hdd_plant.params import ConfigError, markdown_table, render_yaml  # noqa: E402
+# The graph stays on loopback unless the user asks otherwise (before any rclpy context).
+localhost_env()
+
+from hdd_common.params import ConfigError, markdown_table, render_yaml  # noqa: E402
 
 from .bag import BagError  # noqa: E402
 
@@ -27,7 +29,7 @@ def _parse_set(items: list[str]) -> dict[str, dict]:
     """``node.key=value`` (value parsed as YAML) -> {node: {key: value}}."""
     import yaml
 
-    from .config import _Loader
+    from .files import _Loader
     out: dict[str, dict] = {}
     for item in items or []:
         if "=" not in item or "." not in item.split("=", 1)[0]:
@@ -109,7 +111,9 @@ def cmd_iir_design(args) -> int:
 
 def cmd_dob_design(args) -> int:
     from .config import build_run
-    from .design import linear_loop_decays, observer_design
+    from hdd_controllers.designs import observer_design
+
+    from .design import linear_loop_decays
     from .observer_figures import observer_figures, open_loop_reports
     cfg = build_run("sine100", args.set_name, drive=args.drive, layers=_layers(args))
     obs = cfg.params["disturbance_observer"]
@@ -117,7 +121,7 @@ def cmd_dob_design(args) -> int:
     figs = observer_figures({f"Q {obs['q_cutoff_hz']:g} Hz": cfg.params}, Path(args.plot_dir),
                             Path(cfg.bench["drive"]).stem)
     reports = {label: rep for label, (_, rep) in open_loop_reports(cfg.params).items()}
-    stable, ratio = linear_loop_decays(cfg.params, cfg.controllers)
+    stable, ratio = linear_loop_decays(cfg, cfg.controllers)
     out = {"drive": cfg.bench["drive"], **d.summary(), "q_cutoff_hz": obs["q_cutoff_hz"],
            "extra_delay_s": obs["extra_delay_s"], "delay_includes_hold": obs["delay_includes_hold"],
            "inverse_b": d.inv_b.tolist(), "inverse_a": d.inv_a.tolist(),
@@ -173,11 +177,14 @@ def cmd_run(args) -> int:
     from .analysis import analyze_run
     from .bag import read_run_bag
     from .config import build_run
-    from .direct import run_direct
+    from .session import Bench
     bench = {"seed": args.seed} if args.seed is not None else {}
     if args.duration is not None:
         bench["duration_s"] = args.duration
-    cfg = build_run(args.profile, args.controllers, drive=args.drive, layers=_layers(args), bench=bench)
+    session = Bench(args.mode, Path(args.out), window=args.window)
+    cfg = build_run(args.profile, args.controllers, drive=args.drive, layers=_layers(args), bench=bench,
+                    catalogue=session.catalogue)
+    session.refuse_mode(cfg)
     path = Path(args.out) / cfg.run_id
     if path.exists():
         raise ConfigError(f"{path} exists already; choose another --out or remove it")
@@ -186,12 +193,8 @@ def cmd_run(args) -> int:
 
     def progress(done, n, wall):
         bar(1, cfg.run_id, done * cfg.ts, n * cfg.ts, wall)
-    if args.mode == "direct":
-        res = run_direct(cfg, path, progress=progress)
-    else:
-        from .graph import GraphRunner
-        with GraphRunner(args.mode, path.parent / "logs", window=args.window) as graph:
-            res = graph.run(cfg, path, progress=progress)
+    with session:
+        res = session.run_config(cfg, progress=progress)
     bar(1, cfg.run_id, res.samples * cfg.ts, cfg.samples * cfg.ts, res.wall_s, final=True)
     m = analyze_run(read_run_bag(path))
     m["bag"] = str(path)
@@ -204,6 +207,50 @@ def cmd_run(args) -> int:
         _print_design(cfg)
         _print_metrics(m)
     return 0 if m["status"] == "ok" else 1
+
+
+def controllers_listing(campaign: Path | None = None) -> dict:
+    """What ``hdd-bench controllers --json`` prints: every controller and every set, with where
+    each was declared."""
+    from .controller_sets import Catalogue
+    from .files import load_yaml
+    data = load_yaml(campaign) if campaign else None
+    cat = Catalogue.load(data, str(campaign) if campaign else "")
+    ctrl = {}
+    for name, s in cat.specs.items():
+        ctrl[name] = {"description": s.description, "source": s.source,
+                      "inputs": [{"signal": i.signal, "lag": i.lag} for i in s.inputs],
+                      "command": s.command, "command_topic": s.command_topic,
+                      "update_period_s": s.schema["update_period_s"].default
+                      if any(p.name == "update_period_s" for p in s.schema.params) else "every sample",
+                      "compiled": s.compiled, "external": s.external, "in_loop": s.in_loop, "required": s.required,
+                      "designed_by_bench": s.design is not None,
+                      "parameters": [p.name for p in s.schema.params]}
+    sets = {name: {"controllers": list(c.controllers), "params": c.params, "description": c.description,
+                   "weights_from_run": c.weights_from_run, "source": c.source} for name, c in cat.sets.items()}
+    return {"controllers": ctrl, "controller_sets": sets}
+
+
+def cmd_controllers(args) -> int:
+    listing = controllers_listing(Path(args.campaign) if args.campaign else None)
+    if args.json:
+        print(json.dumps(listing, indent=1, default=str))
+        return 0
+    print("controllers (registered under the entry-point group hdd_bench.controllers"
+          + (f", and external ones declared in {args.campaign}" if args.campaign else "") + "):")
+    for name, c in listing["controllers"].items():
+        ins = ", ".join(f"{i['signal']}" + (f"[k-{i['lag']}]" if i["lag"] else "[k]") for i in c["inputs"])
+        kind = "external node" if c["external"] else "compiled step" if c["compiled"] else "Python step"
+        period = c["update_period_s"]
+        period = f"{period * 1e6:g} us" if isinstance(period, float) else period
+        print(f"  {name:22s} {ins} -> {c['command']} on {c['command_topic']}; {kind}; update {period}"
+              + ("; in the loop" if c["in_loop"] else "") + ("; required" if c["required"] else ""))
+        print(f"  {'':22s} {c['description']}  [{c['source']}]")
+    print("controller sets:")
+    for name, c in listing["controller_sets"].items():
+        extra = f"; sets {json.dumps(c['params'])}" if c["params"] else ""
+        print(f"  {name:10s} {' + '.join(c['controllers'])}{extra}  [{c['source']}]")
+    return 0
 
 
 def cmd_campaign(args) -> int:
@@ -220,7 +267,6 @@ def cmd_campaign(args) -> int:
 
 
 def cmd_population(args) -> int:
-    import os
     from .population import run_population
     workers = args.workers or os.cpu_count() or 1
     summary = run_population(Path(args.file), Path(args.out), mode=args.mode, workers=workers,
@@ -288,7 +334,7 @@ def cmd_analyze(args) -> int:
     else:
         bags = [path]
     from .analysis import psd_summary, reduction_pct
-    from .campaign import fb_run_id
+    from .run_ids import fb_run_id
     results = {}
     for b in bags:
         bag = read_run_bag(b)
@@ -317,7 +363,8 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_params(args) -> int:
-    from .config import ALL_SCHEMAS
+    from .config import all_schemas
+    ALL_SCHEMAS = all_schemas()
     if args.write:
         d = Path(args.write)
         d.mkdir(parents=True, exist_ok=True)
@@ -339,10 +386,12 @@ def cmd_params(args) -> int:
 
 
 def readme_blocks() -> dict[str, str]:
-    """The README's generated sections: parameter tables and the topic table."""
-    from .config import ALL_SCHEMAS
-    from hdd_plant.topics import markdown_table as topic_table
-    return {"params": "\n".join(markdown_table(s) for s in ALL_SCHEMAS.values()), "topics": topic_table()}
+    """The README's generated sections: parameter tables and the topic table (consumers from the wiring)."""
+    from hdd_common.registry import registered
+    from hdd_common.wiring import markdown_table as topic_table
+
+    from .config import all_schemas
+    return {"params": "\n".join(markdown_table(s) for s in all_schemas().values()), "topics": topic_table(registered())}
 
 
 def replace_block(text: str, name: str, body: str) -> str:
@@ -359,9 +408,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     def mode_args(p):
-        p.add_argument("--mode", choices=("direct", "single", "processes"), default="direct",
+        p.add_argument("--mode", choices=("direct", "single", "processes", "external"), default="direct",
                        help="direct: the cores in one loop (fastest); single: every node in this process over "
-                            "rclpy; processes: one process per node over Fast DDS. Same samples in all three.")
+                            "rclpy; processes: one process per node over Fast DDS; external: on nodes started elsewhere in $ROS_DOMAIN_ID. "
+                            "Same samples in all.")
         p.add_argument("--window", type=int, default=16,
                        help="graph modes: samples a node may run ahead of the bench's /clock (default 16; the "
                             "samples are the same for any window, 1 puts the clock on every sample's critical path)")
@@ -393,7 +443,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="one run to a bag, then its PES metrics")
     config_args(p)
     p.add_argument("--profile", required=True, help="named profile: sine40, random, shock, stepped, ...")
-    p.add_argument("--controllers", default="fb", help="controller set (EXPERIMENTS.md): fb, ...")
+    p.add_argument("--controllers", default="fb",
+                   help="controller set: fb, iir, fxlms, dob, ... (hdd-bench controllers lists them)")
     p.add_argument("--duration", type=float, help="simulated seconds (default: the profile's)")
     p.add_argument("--seed", type=int)
     mode_args(p)
@@ -450,6 +501,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--psd", action="store_true", help="add Welch PSDs of PES and base acceleration")
     p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("controllers", help="every registered controller (inputs, command, update period, "
+                                           "compiled or not) and every controller set, with where each is declared")
+    p.add_argument("--campaign", metavar="FILE", help="also the sets and external controllers this campaign declares")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_controllers)
 
     p = sub.add_parser("params", help="parameter files and tables from the declared schemas")
     p.add_argument("--write", metavar="DIR", help="write <node>.yaml default parameter files")

@@ -2,31 +2,36 @@
 
 Layers, each validated against the node schemas with the file it came from:
 
-1. the schema defaults (``config/params/defaults.yaml`` is generated from them);
+1. the schema defaults (``hdd-bench params --write DIR`` writes them as parameter files);
 2. a drive configuration, ``config/drives/<name>.yaml`` (or a path);
-3. campaign defaults, then the run's own overrides.
+3. the controller set's parameters (``config/controller_sets.yaml`` or the campaign's own sets);
+4. campaign defaults, then the run's own overrides.
 
 Nothing runs until every layer of every run has passed.
 """
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
-import os
 import re
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from hdd_controllers.schema import DISTURBANCE_OBSERVER, FXLMS_FF, IIR_FF, SERVO
-from hdd_plant.params import ConfigError, Param, Schema, flatten
+from hdd_common.controller import ControllerSpec
+from hdd_common.params import ConfigError, Param, Schema, flatten
+from hdd_common.registry import registered
+from hdd_plant.accelerometer import AccelerometerPair
+from hdd_plant.drive import DrivePlant
 from hdd_plant.schema import ACCEL_PAIR, DRIVE_PLANT
 from hdd_shaker.schema import PROFILES, SHAKER
+from hdd_shaker.shaker import Shaker
 
-from . import __version__
+from .controller_sets import Catalogue, ControllerSet
+from .design import BenchDesignContext, design_order, linear_loop_decays
+from .files import config_dir, load_yaml
+from .runconfig import BASE_NODES, RunConfig
+from .run_ids import run_id_of
 
 BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags", (
     Param("sample_time_s", "float", 50e-6, "s", "base sample period Ts shared by every node (20 kHz)",
@@ -52,84 +57,25 @@ BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags"
           "the PES limit then stops it", ),
 ))
 
-NODE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR, SERVO, IIR_FF, FXLMS_FF,
-                                                         DISTURBANCE_OBSERVER)}
-ALL_SCHEMAS: dict[str, Schema] = {"bench": BENCH, **NODE_SCHEMAS}
-
-# EXPERIMENTS.md controller sets -> active controller nodes
-CONTROLLER_SETS: dict[str, tuple[str, ...]] = {
-    "fb": ("servo",),
-    "iir": ("servo", "iir_ff"),
-    "fxlmsad": ("servo", "fxlms_ff"),
-    "fxlms": ("servo", "fxlms_ff"),
-    "dob": ("servo", "disturbance_observer"),
-    "dobq400": ("servo", "disturbance_observer"),
-    "fxlmsdob": ("servo", "fxlms_ff", "disturbance_observer"),
-}
-# what a controller set sets besides choosing nodes (EXPERIMENTS.md), applied after the drive
-SET_PARAMS: dict[str, dict[str, dict]] = {
-    "fxlmsad": {"fxlms_ff": {"mode": "adapt"}},
-    "fxlms": {"fxlms_ff": {"mode": "frozen"}},
-    "dob": {"disturbance_observer": {"q_cutoff_hz": 5000.0}},
-    "dobq400": {"disturbance_observer": {"q_cutoff_hz": 400.0}, "drive_plant": {"pes.noise_rms_m": 0.05e-6}},
-    "fxlmsdob": {"fxlms_ff": {"mode": "frozen"}, "disturbance_observer": {"q_cutoff_hz": 5000.0}},
-}
-IMPLEMENTED_CONTROLLERS = {"servo", "iir_ff", "fxlms_ff", "disturbance_observer"}
+BASE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR)}
 SEED_STREAMS = {"shaker": 1, "drive_plant": 2, "accel_pair": 3}
 
 
-def config_dir() -> Path:
-    """The repository's ``config`` folder (``HDD_BENCH_CONFIG`` overrides)."""
-    env = os.environ.get("HDD_BENCH_CONFIG")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        if (parent / "config" / "drives").is_dir():
-            return parent / "config"
-    return Path.cwd() / "config"
+def all_schemas(specs: dict[str, ControllerSpec] | None = None) -> dict[str, Schema]:
+    """Every node's schema: the bench, the fixed blocks, and each controller (the registered ones,
+    or ``specs``)."""
+    specs = registered() if specs is None else specs
+    return {"bench": BENCH, **BASE_SCHEMAS, **{n: s.schema for n, s in specs.items()}}
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``5e-05`` as a number (YAML 1.2), as people write it."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""", re.X),
-    list("-+0123456789."))
-
-
-def load_yaml(path: Path) -> dict:
-    """YAML mapping from ``path``; syntax errors and non-mappings become ConfigError."""
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        data = yaml.load(text, Loader=_Loader)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError(f"{path}:{where}: YAML syntax error: {getattr(exc, 'problem', exc)}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
-    return data
-
-
-def load_param_file(path: Path) -> dict[str, dict]:
+def load_param_file(path: Path, schemas: dict[str, Schema] | None = None) -> dict[str, dict]:
     """A ROS 2 parameter file -> ``{node: {flat params}}`` (not yet merged)."""
     data = load_yaml(path)
+    schemas = schemas or all_schemas()
     out = {}
     for node, body in data.items():
-        if node not in ALL_SCHEMAS:
-            raise ConfigError(f"{path}: unknown node {node!r}; known: {', '.join(ALL_SCHEMAS)}")
+        if node not in schemas:
+            raise ConfigError(f"{path}: unknown node {node!r}; known: {', '.join(schemas)}")
         if not isinstance(body, dict) or set(body) != {"ros__parameters"}:
             raise ConfigError(f"{path}: {node}: expected exactly one key 'ros__parameters' under the node name")
         out[node] = flatten(body["ros__parameters"] or {})
@@ -148,16 +94,16 @@ def drive_file(name: str) -> Path:
     return f
 
 
-def merge_layers(layers: list[tuple[str, dict[str, dict]]]) -> dict[str, dict]:
+def merge_layers(layers: list[tuple[str, dict[str, dict]]], schemas: dict[str, Schema]) -> dict[str, dict]:
     """Validate every layer against the schemas and overlay them in order."""
-    values: dict[str, dict] = {node: {} for node in ALL_SCHEMAS}
+    values: dict[str, dict] = {node: {} for node in schemas}
     for where, layer in layers:
         for node, flat in layer.items():
-            if node not in ALL_SCHEMAS:
-                raise ConfigError(f"{where}: unknown node {node!r}; known: {', '.join(ALL_SCHEMAS)}")
-            ALL_SCHEMAS[node].validate(flat, where)   # checks keys and values of this layer alone
+            if node not in schemas:
+                raise ConfigError(f"{where}: unknown node {node!r}; known: {', '.join(schemas)}")
+            schemas[node].validate(flat, where)   # checks keys and values of this layer alone
             values[node].update(flatten(flat))
-    return {node: ALL_SCHEMAS[node].validate(v, "merged configuration") for node, v in values.items()}
+    return {node: schemas[node].validate(v, "merged configuration") for node, v in values.items()}
 
 
 def _origins(layers: list[tuple[str, dict[str, dict]]]) -> dict[tuple[str, str], str]:
@@ -182,129 +128,83 @@ def node_seed(run_seed: int, node: str) -> int:
     return int(np.random.SeedSequence([run_seed, SEED_STREAMS[node]]).generate_state(1)[0])
 
 
-@dataclass
-class RunConfig:
-    """Everything a run needs, validated; ``to_json`` is what the bag stores."""
-
-    run_id: str
-    profile: str
-    controller_set: str
-    params: dict[str, dict]
-
-    @property
-    def bench(self) -> dict:
-        return self.params["bench"]
-
-    @property
-    def controllers(self) -> tuple[str, ...]:
-        return CONTROLLER_SETS[self.controller_set]
-
-    @property
-    def ts(self) -> float:
-        return self.bench["sample_time_s"]
-
-    @property
-    def samples(self) -> int:
-        return int(round(self.bench["duration_s"] / self.ts))
-
-    def to_json(self) -> dict:
-        body = {"run_id": self.run_id, "profile": self.profile, "controller_set": self.controller_set,
-                "controllers": list(self.controllers), "version": __version__,
-                "params": {n: self.params[n] for n in ("bench", "shaker", "drive_plant", "accel_pair")
-                           + tuple(c for c in self.controllers if c in self.params)}}
-        # weights loaded from another run are that run's result, not this run's configuration:
-        # the hash names their source, so resuming a campaign recognises the run before it loads them
-        view = copy.deepcopy(body)
-        ff = view["params"].get("fxlms_ff")
-        if ff and ff.get("weights_from"):
-            ff["weights"] = f"from {ff['weights_from']}"
-        body["config_hash"] = config_hash(view)
-        return body
-
-
-def config_hash(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
-
-
 def check_cores(params: dict[str, dict]) -> float | None:
-    """Build every core once so a value the schemas cannot judge alone (a hold
-    period that is not a whole number of samples, a delay shorter than the hold,
-    a band above Nyquist) is refused before any run; returns the profile's own
-    duration, if it has one."""
-    from hdd_controllers.dob import DisturbanceObserver
-    from hdd_controllers.feedforward import IirFeedforward
-    from hdd_controllers.fxlms import FxlmsFeedforward
-    from hdd_controllers.lead_lag import LeadLagServo
-    from hdd_plant.accelerometer import AccelerometerPair
-    from hdd_plant.drive import DrivePlant
-    from hdd_shaker.shaker import Shaker
+    """Build the fixed blocks' cores once, so a value the schemas cannot judge alone (a hold period
+    that is not a whole number of samples, a band above Nyquist) is refused before any run; returns
+    the profile's own duration, if it has one."""
     try:
         shaker = Shaker(params["shaker"])
         DrivePlant(params["drive_plant"])
         AccelerometerPair(params["accel_pair"])
-        LeadLagServo(params["servo"])
-        # designed parts are checked once they are there (the second call, after design)
-        if params["iir_ff"]["b"] and params["iir_ff"]["a"]:
-            IirFeedforward(params["iir_ff"])
-        obs = params["disturbance_observer"]
-        if obs["inverse.b"] and obs["inverse.a"] and obs["delay_samples"]:
-            DisturbanceObserver(obs)
-        ff = params["fxlms_ff"]
-        if ff["g_out_hat.impulse"]:
-            # weights a campaign loads later are checked then; stand-ins let the rest be checked now
-            FxlmsFeedforward({**ff, "weights": ff["weights"] or ([0.0] * ff["taps"] if ff["weights_from"] else []),
-                              "mu": ff["mu"] or 1.0})
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     return shaker.natural_duration_s()
 
 
-def build_run(profile: str, controller_set: str, *, drive: str | None = None,
+def check_controller_cores(run: RunConfig) -> None:
+    """Build each active controller's core from its (designed) parameters: a refusal names it."""
+    for name, spec in run.specs.items():
+        if spec.external or name in run.pending:
+            continue
+        try:
+            spec.make_core(run.params[name])
+        except ConfigError:
+            raise
+        except ValueError as exc:
+            raise ConfigError(str(exc) if str(exc).startswith(name) else f"{name}: {exc}") from None
+        except Exception as exc:     # a plugin's bug: named, not a traceback
+            raise ConfigError(f"{name} ({spec.source}): its core could not be built: "
+                              f"{type(exc).__name__}: {exc}") from None
+
+
+def build_run(profile: str, controller_set, *, drive: str | None = None,
               layers: list[tuple[str, dict[str, dict]]] = (), bench: dict | None = None,
-              run_id: str | None = None, weights_loader=None) -> RunConfig:
-    """Assemble and validate one run.
+              run_id: str | None = None, weights_loader=None, catalogue: Catalogue | None = None) -> RunConfig:
+    """Assemble, design and validate one run.
 
     Parameters
     ----------
     profile : str
-        A named profile of EXPERIMENTS.md (``sine40``, ``random``, ...).
-    controller_set : str
-        ``fb``, ``iir``, ... (EXPERIMENTS.md).
+        A named profile (``sine40``, ``random``, ...).
+    controller_set : str or ControllerSet
+        A set's name (``fb``, ``iir``, ..., or one the catalogue knows) or a set itself.
     drive : str, optional
         Named drive configuration or file; default the bench parameter ``drive``.
     layers : list of (where, {node: params})
-        Overrides after the drive configuration, in order.
+        Overrides after the drive configuration and the set's parameters, in order.
     bench : dict, optional
         Bench parameters (seed, duration_s, ...), overriding the layers.
     weights_loader : callable, optional
         ``ref -> weights or None`` for ``fxlms_ff.weights_from``; default: a bag directory.
+    catalogue : Catalogue, optional
+        The controllers and sets to resolve names in (default: the registered controllers and
+        ``config/controller_sets.yaml``).
     """
     weights_loader = weights_loader or load_weights_from_bag
+    catalogue = catalogue or Catalogue.load()
     if profile not in PROFILES:
         raise ConfigError(f"profile {profile!r} is not a named profile; known: {', '.join(PROFILES)}")
-    if controller_set not in CONTROLLER_SETS:
-        raise ConfigError(f"controller set {controller_set!r} unknown; known: {', '.join(CONTROLLER_SETS)}")
-    missing = [c for c in CONTROLLER_SETS[controller_set] if c not in IMPLEMENTED_CONTROLLERS]
-    if missing:
-        raise ConfigError(f"controller set {controller_set!r} needs {', '.join(missing)}, which this version of "
-                          f"the bench does not have yet; available sets: "
-                          f"{', '.join(k for k, v in CONTROLLER_SETS.items() if set(v) <= IMPLEMENTED_CONTROLLERS)}")
+    cset = controller_set if isinstance(controller_set, ControllerSet) else catalogue.get(controller_set)
+    specs = catalogue.specs_of(cset)
+    schemas = all_schemas(catalogue.specs)
     preset = PROFILES[profile]
     preset_bench = {k: v for k, v in preset["bench"].items() if v is not None}
     default_duration = preset["bench"]["duration_s"]
     bench_layer = dict(bench or {})
     layers = [("profile " + profile, {"shaker": preset["shaker"], "bench": preset_bench})] + list(layers)
-    pre = merge_layers(layers + [("bench options", {"bench": bench_layer})])
+    pre = merge_layers(layers + [("bench options", {"bench": bench_layer})], schemas)
     drive_name = drive or pre["bench"]["drive"]
     dfile = drive_file(drive_name)
-    set_layer = [(f"controller set {controller_set}", SET_PARAMS[controller_set])] if controller_set in SET_PARAMS else []
-    all_layers = [(str(dfile), load_param_file(dfile))] + set_layer + layers + [
+    set_layer = [(f"controller set {cset.name} ({cset.source})", cset.params)] if cset.params else []
+    all_layers = [(str(dfile), load_param_file(dfile, schemas))] + set_layer + layers + [
         ("bench options", {"bench": {**bench_layer, "drive": drive_name}})]
-    params = merge_layers(all_layers)
+    params = merge_layers(all_layers, schemas)
     b = params["bench"]
     ts = b["sample_time_s"]
     origins = _origins(all_layers)
-    for node in ("shaker", "drive_plant", "accel_pair", "servo", "iir_ff", "fxlms_ff", "disturbance_observer"):
+    for node in BASE_NODES + tuple(specs):
+        if "sample_time_s" not in params[node]:
+            continue
         where = origins.get((node, "sample_time_s"))
         if where is not None and abs(params[node]["sample_time_s"] - ts) > 1e-15:
             # every node runs at the base period; a node's own value would be silently replaced
@@ -321,17 +221,17 @@ def build_run(profile: str, controller_set: str, *, drive: str | None = None,
     if b["duration_s"] == 0.0:
         b["duration_s"] = natural if natural is not None else default_duration
     if b["duration_s"] <= b["settle_s"]:
-        raise ConfigError(f"run {profile}_{controller_set}: bench.duration_s = {b['duration_s']} s must exceed "
+        raise ConfigError(f"run {profile}_{cset.name}: bench.duration_s = {b['duration_s']} s must exceed "
                           f"bench.settle_s = {b['settle_s']} s, or nothing is left to analyse")
-    rid = run_id or f"{profile}_{controller_set}"
-    run = RunConfig(rid, profile, controller_set, copy.deepcopy(params))
+    rid = run_id or run_id_of(profile, cset.name)
+    run = RunConfig(rid, profile, cset.name, copy.deepcopy(params), specs, cset.source)
     check_feedback_stable(run, origins)
     try:
         design_controllers(run, weights_loader)
-        check_cores(run.params)
+        check_controller_cores(run)
     except ConfigError as exc:
         raise _name_origin(exc, origins) from None
-    check_observer_loop_stable(run)
+    check_loop_stable(run)
     return run
 
 
@@ -360,23 +260,24 @@ def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
                         f"closed-loop pole at |z| = {abs(z):.4f}, {f:.0f} Hz; values from {', '.join(wheres)}")
 
 
-_OBSERVER_LOOP: dict[str, tuple[bool, float]] = {}   # the linear loop depends on these keys only
+_LOOP_CHECKED: dict[str, tuple[bool, float]] = {}   # the linear loop depends on these keys only
 
 
-def check_observer_loop_stable(run: RunConfig) -> None:
-    """With the disturbance observer, the linearized loop's impulse response must die out."""
-    from .design import linear_loop_decays
+def check_loop_stable(run: RunConfig) -> None:
+    """With an in-loop controller besides the servo (the observer, a user's), the linearized loop's
+    impulse response must die out."""
+    loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
     p = run.params
-    if p["bench"]["allow_unstable"] or "disturbance_observer" not in run.controllers:
+    if p["bench"]["allow_unstable"] or loop == ["servo"]:
         return
-    key = json.dumps([p["bench"]["sample_time_s"], p["drive_plant"], p["servo"], p["disturbance_observer"]],
-                     sort_keys=True)
-    if key not in _OBSERVER_LOOP:
-        _OBSERVER_LOOP[key] = linear_loop_decays(p, ("servo", "disturbance_observer"))
-    stable, ratio = _OBSERVER_LOOP[key]
+    key = json.dumps([p["bench"]["sample_time_s"], p["drive_plant"], *[[n, p[n]] for n in loop]], sort_keys=True)
+    if key not in _LOOP_CHECKED:
+        _LOOP_CHECKED[key] = linear_loop_decays(run, loop)
+    stable, ratio = _LOOP_CHECKED[key]
     if not stable:
-        raise _unstable(run, "the loop with the disturbance observer", f"its impulse response does not die out: "
-                        f"tail/peak {ratio:.2g} after 0.2 s; `hdd-bench dob-design` shows the margins")
+        raise _unstable(run, f"the loop with {', '.join(n for n in loop if n != 'servo')}",
+                        f"its impulse response does not die out: tail/peak {ratio:.2g} after 0.2 s; "
+                        "`hdd-bench dob-design` shows the observer's margins")
 
 
 def load_weights_from_bag(ref: str):
@@ -391,12 +292,15 @@ def load_weights_from_bag(ref: str):
 
 
 def design_controllers(run: RunConfig, weights_loader=load_weights_from_bag) -> None:
-    """Design whatever the run's controllers need from its drive (:mod:`hdd_bench.design`)."""
-    from .design import design_disturbance_observer, design_feedforward, design_fxlms
-    c = run.controllers
-    if "iir_ff" in c:
-        design_feedforward(run.params)
-    if "disturbance_observer" in c:
-        design_disturbance_observer(run.params)
-    if "fxlms_ff" in c:
-        design_fxlms(run, weights_loader)
+    """Run each active controller's design hook, the loop's controllers first."""
+    ctx = BenchDesignContext(run, weights_loader)
+    for name in design_order(run):
+        spec = run.specs[name]
+        if spec.design is None:
+            continue
+        try:
+            spec.design(ctx)
+        except ConfigError:
+            raise
+        except Exception as exc:       # a plugin's design bug: named, not a traceback
+            raise ConfigError(f"{name} ({spec.source}): its design failed: {type(exc).__name__}: {exc}") from None

@@ -1,40 +1,28 @@
 """The direct execution mode: the node cores wired in one loop, no middleware.
 
-This module is the one place where the signal flow of a run is written down
-for the embedded path; the graph modes wire the same cores over topics in the
-same order (ARCHITECTURE.md, lockstep):
-
-    sample k:  shaker -> table_accel[k]
-               plant.output()          PES[k], base accel[k]   (controls <= k-1)
-               accel_pair.step         readings[k]             (base accel <= k-1)
-               servo.step(PES[k])      u_servo[k]
-               iir_ff.step(readings[k])              u_iir[k]
-               fxlms_ff.step(readings[k], PES[k])    u_fxlms[k]  (new every update period)
-               observer.step(PES[k], u_servo[k-1])   u_dob[k]
-               plant.update(sum u[k])  advance to k+1
+The loop is the wiring of :mod:`hdd_common.wiring`, composed for the run's controllers by
+:mod:`hdd_bench.fused`: with every controller compiled it is one compiled function per block; a
+controller without a compiled step makes the run go per sample in Python (the same steps, the same
+floats, slower).  Either way the run writes the bag the graph modes write, sample for sample.
 """
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from hdd_plant.jit import borrow, njit
-
-from hdd_controllers.dob import DisturbanceObserver, dob_step
-from hdd_controllers.feedforward import IirFeedforward
-from hdd_controllers.fxlms import Diverged, FxlmsFeedforward, fxlms_ff_step
-from hdd_controllers.iir import tdf2_step
-from hdd_controllers.lead_lag import LeadLagServo, servo_step
+from hdd_common.controller import failure_reason
+from hdd_common.wiring import run_topics
 from hdd_plant.accelerometer import AccelerometerPair, accel_step
 from hdd_plant.drive import DrivePlant, plant_output, plant_update
 from hdd_shaker.shaker import Shaker
 
 from .bag import RunBagWriter
-from .config import RunConfig
-from hdd_plant.topics import run_topics
+from .fused import PLANT_SIGNALS, SENSOR_SIGNALS, Composition
+from .runconfig import RunConfig
 
 BLOCK = 2000   # samples per bag chunk in the graph modes
 # samples per simulated block in the direct mode (one bag chunk, one progress report): 0.5 s at
@@ -51,115 +39,141 @@ class RunResult:
     wall_s: float
 
 
+class ControllerFailed(RuntimeError):
+    """A controller raised, or gave a command that is not a finite number, at sample ``k``."""
+
+    def __init__(self, name: str, k: int, reason: str):
+        super().__init__(f"{name}: {reason}")
+        self.name, self.k, self.reason = name, k, reason
+
+
 class Cores:
-    """The cores of one run, built from its validated parameters."""
+    """The cores of one run, built from its validated parameters and controller declarations."""
 
     def __init__(self, cfg: RunConfig):
         p = cfg.params
         self.shaker = Shaker(p["shaker"])
         self.plant = DrivePlant(p["drive_plant"])
         self.accel = AccelerometerPair(p["accel_pair"])
-        self.servo = LeadLagServo(p["servo"])
-        c = cfg.controllers
-        self.iir = IirFeedforward(p["iir_ff"]) if "iir_ff" in c else None
-        self.fxlms = FxlmsFeedforward(p["fxlms_ff"]) if "fxlms_ff" in c else None
-        self.dob = DisturbanceObserver(p["disturbance_observer"]) if "disturbance_observer" in c else None
-        self.u_servo_prev = np.zeros(1)  # the servo's command of the previous sample (the observer's input)
+        self.specs = cfg.specs
+        self.controllers = {name: spec.make_core(p[name]) for name, spec in cfg.specs.items()}
+        self.layout = Composition(cfg.specs)
+        # the lagged inputs: row = signal, column = lag - 1 (carried from block to block)
+        self.history = np.zeros((max(1, len(self.layout.history_signals)), self.layout.history_len))
+        self.snapshots_every = {n: self.controllers[n].snapshot_every for n in self.layout.snapshotting}
 
-
-# rows of the signal array the fused loop fills
-SIGNALS = ("pes_adc", "pes", "track", "base_accel", "force", "accel_a", "accel_b", "base_accel_meas",
-           "u_servo", "u_cmd", "dac_v", "u_iir", "u_fxlms", "u_dob")
-ROW = {name: i for i, name in enumerate(SIGNALS)}
-DIVERGED = -1
-
-
-@njit
-def lockstep_block(plant, accel, servo, iir, fxlms, dob, excitation, base_target, pes_noise, accel_noise,
-                   k0, u_servo_prev, out, snap_every, samples, snap_k, snap_w):
-    """Samples ``k0 ...`` of the run, one per ``excitation`` value, in the order of the module
-    docstring; fills ``out[ROW[signal], i]``.  Every core is stepped by its own compiled step
-    (the one the graph's nodes call); a core that is ``None`` is not in the run.
-
-    Returns ``(samples done, snapshots taken)``; ``samples done`` is ``DIVERGED - i`` when the
-    FxLMS diverged at sample ``i`` of the block (the samples before it are valid).
-    """
-    # the states once, without reference counting (see borrow); the `is None` tests stay on the
-    # arguments, so the compiler drops the code of the cores that are not in the run
-    plant_s, accel_s, servo_s = borrow(plant), borrow(accel), borrow(servo)
-    iir_s, fxlms_s, dob_s = iir, fxlms, borrow(dob)
-    snaps = 0
-    for i in range(excitation.size):
-        k = k0 + i
-        pes_adc, pes, track, base_accel, force = plant_output(plant_s, pes_noise[i])
-        a_a, a_b, a_m = accel_step(accel_s, base_accel, accel_noise[i, 0], accel_noise[i, 1])
-        u_servo = servo_step(servo_s, pes_adc)
-        u = 0.0                      # summed in name order, as sum_commands does
-        if dob is not None:
-            u_dob = dob_step(dob_s, pes_adc, u_servo_prev[0])
-            out[13, i] = u_dob
-            u += u_dob
-        if fxlms is not None:
-            u_fx, ok = fxlms_ff_step(fxlms_s, k, a_m, pes_adc)
-            if not ok:
-                return DIVERGED - i, snaps
-            out[12, i] = u_fx
-            u += u_fx
-            if (k + 1) % snap_every == 0 or k == samples - 1:
-                snap_k[snaps] = k
-                snap_w[snaps, :] = fxlms_s[0][0]
-                snaps += 1
-        if iir is not None:
-            u_iir = tdf2_step(iir_s[0], iir_s[1], iir_s[2], a_m)
-            out[11, i] = u_iir
-            u += u_iir
-        u += u_servo
-        u_servo_prev[0] = u_servo
-        e = excitation[i]
-        v = plant_update(plant_s, u, e, 0.0) if base_target else plant_update(plant_s, u, 0.0, e)
-        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = pes_adc, pes, track, base_accel, force
-        out[5, i], out[6, i], out[7, i] = a_a, a_b, a_m
-        out[8, i], out[9, i], out[10, i] = u_servo, u, v
-    return excitation.size, snaps
+    @property
+    def compiled(self) -> bool:
+        return self.layout.compiled
 
 
 def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[str, np.ndarray],
-                   k0: int = 0, samples: int = 0, snapshots: list | None = None) -> int:
-    """Run ``len(excitation)`` lockstep samples from sample ``k0``, filling the signal arrays of ``out``;
-    returns how many were done (fewer when the FxLMS diverged: :class:`Diverged` is then raised
-    after ``out`` holds the good ones, and the cores' counters say where).
+                   k0: int = 0, samples: int = 0, snapshots: dict | None = None) -> int:
+    """Run ``len(excitation)`` lockstep samples from sample ``k0``, filling the signal arrays of ``out``
+    (any of :attr:`Composition.signals`); returns how many were done.
 
-    With an FxLMS core, ``(k, weights)`` pairs go to ``snapshots`` on its schedule (``samples``
-    is the run's length, so the last sample is always one).
+    A controller that fails (an exception, a command that is not finite) raises
+    :class:`ControllerFailed` after ``out`` holds the samples before the one that failed.
+    Snapshots ``(k, array)`` of the controllers that declare them go to ``snapshots[name]`` on their
+    schedule (``samples`` is the run's length, so the last sample is always one).
     """
     m = len(excitation)
-    fx = cores.fxlms
-    rows = np.zeros((len(SIGNALS), m))
-    every = fx.snapshot_every if fx is not None else 1
-    n_snap = m // every + 2 if fx is not None else 0
-    snap_k = np.zeros(n_snap, dtype=np.int64)
-    snap_w = np.zeros((n_snap, fx.weights.size if fx is not None else 0))
-    done, snaps = lockstep_block(
-        cores.plant.kernel, cores.accel.kernel, cores.servo.kernel,
-        cores.iir.filter.kernel if cores.iir is not None else None,
-        fx.kernel if fx is not None else None,
-        cores.dob.kernel if cores.dob is not None else None,
-        np.ascontiguousarray(excitation, dtype=float), target == "base", cores.plant.pes_noise(m),
-        cores.accel.noise(m), k0, cores.u_servo_prev, rows, every, samples, snap_k, snap_w)
-    diverged = done < 0
-    if diverged:
-        done = DIVERGED - done
+    layout = cores.layout
+    rows = np.zeros((len(layout.signals), m))
+    excitation = np.ascontiguousarray(excitation, dtype=float)
+    pes_noise, accel_noise = cores.plant.pes_noise(m), cores.accel.noise(m)
+    snaps = {n: (np.zeros(m // cores.snapshots_every[n] + 2, dtype=np.int64),
+                 np.zeros((m // cores.snapshots_every[n] + 2, cores.controllers[n].snapshot().size)))
+             for n in layout.snapshotting}
+    if layout.compiled:
+        done, failed = _compiled_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, samples, snaps)
+    else:
+        done, failed = _python_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, samples, snaps)
     for name, arr in out.items():
-        if name in ROW:
-            arr[:done] = rows[ROW[name], :done]
+        if name in layout.row:
+            arr[:done] = rows[layout.row[name], :done]
     if snapshots is not None:
-        snapshots.extend((int(snap_k[j]), snap_w[j].copy()) for j in range(snaps))
+        for n, (ks, ws, count) in snaps.items():
+            snapshots.setdefault(n, []).extend((int(ks[j]), ws[j].copy()) for j in range(count))
     cores.plant.k += done
-    if fx is not None:
-        fx.k = k0 + done
-        if diverged:
-            raise fx.diverged(k0 + done)
+    if failed is not None:
+        name, reason = failed
+        raise ControllerFailed(name, k0 + done, reason)
     return done
+
+
+def _compiled_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, samples, snaps):
+    layout = cores.layout
+    args = []
+    every = np.ones(len(layout.names), dtype=np.int64)
+    count = np.zeros(len(layout.names), dtype=np.int64)
+    for j, name in enumerate(layout.names):
+        args.append(cores.controllers[name].kernel)
+        if name in snaps:
+            args += list(snaps[name])
+            every[j] = cores.snapshots_every[name]
+    loop = layout.compiled_loop()
+    done, failed = loop(cores.plant.kernel, cores.accel.kernel, *args, excitation, target == "base", pes_noise,
+                        accel_noise, k0, cores.history, rows, samples, every, count)
+    for j, name in enumerate(layout.names):
+        if name in snaps:
+            snaps[name] = (*snaps[name], int(count[j]))
+    if failed < 0:
+        return done, None
+    name = layout.names[failed]
+    value = float("nan")
+    return done, (name, failure_reason(cores.controllers[name], k0 + done, value))
+
+
+def _python_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, samples, snaps):
+    """The same lockstep, one Python call per block per sample: for controllers without a compiled
+    step.  The fixed blocks call the same compiled steps the fused loop inlines, so the floats match."""
+    layout = cores.layout
+    plant_k, accel_k = cores.plant.kernel, cores.accel.kernel
+    hist = cores.history
+    steps = []
+    for name, spec in cores.specs.items():
+        core = cores.controllers[name]
+        if spec.kernel_step is not None:
+            fn = (lambda kern, step: lambda k, *x: step(kern, k, *x))(core.kernel, spec.kernel_step)
+        else:
+            fn = (lambda step: lambda k, *x: step(*x))(core.step)
+        steps.append((name, spec, core, fn))
+    count = {n: 0 for n in snaps}
+    base = target == "base"
+    for i in range(excitation.size):
+        k = k0 + i
+        v = dict(zip(PLANT_SIGNALS, plant_output(plant_k, pes_noise[i])))
+        v.update(zip(SENSOR_SIGNALS, accel_step(accel_k, v["base_accel"], accel_noise[i, 0], accel_noise[i, 1])))
+        for name, spec, core, fn in steps:
+            args = [v[inp.signal] if inp.lag == 0 else hist[layout.history_row[inp.signal], inp.lag - 1]
+                    for inp in spec.inputs]
+            try:
+                u = float(fn(k, *args))
+            except Exception as exc:       # a plugin's bug ends its run, not the campaign
+                return i, (name, f"raised {type(exc).__name__}: {exc}")
+            if not np.isfinite(u):
+                return i, (name, failure_reason(core, k, u))
+            v[spec.command] = u
+            if name in snaps and ((k + 1) % cores.snapshots_every[name] == 0 or k == samples - 1):
+                ks, ws = snaps[name]
+                ks[count[name]] = k
+                ws[count[name], :] = core.snapshot()
+                count[name] += 1
+        u_cmd = 0.0
+        for name in layout.order:
+            u_cmd += v[cores.specs[name].command]
+        e = float(excitation[i])
+        v["u_cmd"] = u_cmd
+        v["dac_v"] = plant_update(plant_k, u_cmd, e, 0.0) if base else plant_update(plant_k, u_cmd, 0.0, e)
+        for name, r in layout.row.items():
+            rows[r, i] = v[name]
+        for sig, h in layout.history_row.items():
+            hist[h, 1:] = hist[h, :-1]
+            hist[h, 0] = v[sig]
+    for n in snaps:
+        snaps[n] = (*snaps[n], count[n])
+    return excitation.size, None
 
 
 class RunWatch:
@@ -250,7 +264,7 @@ class BlockRecorder:
         self._thread = threading.Thread(target=self._run, name="direct-recorder", daemon=True)
         self._thread.start()
 
-    def put(self, k0: int, signals: dict[str, np.ndarray], snapshots: list, status: str) -> None:
+    def put(self, k0: int, signals: dict[str, np.ndarray], snapshots: dict, status: str) -> None:
         """Block of samples ``k0 ...`` (as many as the arrays hold); ``status`` is the simulation's."""
         self._queue.put((k0, signals, snapshots, status))
 
@@ -270,11 +284,12 @@ class BlockRecorder:
                     # the run ends with the sample that failed it
                     m = self.watch.failed_at - k0 + 1
                     signals = {name: v[:m] for name, v in signals.items()}
-                    snapshots = [(k, w) for k, w in snapshots if k < k0 + m]
+                    snapshots = {t: [(k, w) for k, w in snaps if k < k0 + m] for t, snaps in snapshots.items()}
                 self.bag.write_samples((k0 + np.arange(m, dtype=np.int64)) * self.ts_ns, signals)
-                if snapshots:
-                    self.bag.write_weights_block(np.array([k for k, _ in snapshots], dtype=np.int64) * self.ts_ns,
-                                                 np.array([w for _, w in snapshots]))
+                for topic, snaps in snapshots.items():
+                    if snaps:
+                        self.bag.write_weights_block(topic, np.array([k for k, _ in snaps], dtype=np.int64) * self.ts_ns,
+                                                     np.array([w for _, w in snaps]))
                 self.samples += m
                 self.status = status
             except BaseException as exc:      # handed to the simulating thread in close()
@@ -296,12 +311,18 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
     t0 = time.perf_counter()
     cores = Cores(cfg)
     target = cfg.params["shaker"]["profile.target"]
-    topics = run_topics(target, cfg.controllers)
+    topics = run_topics(target, cfg.specs)
     signals = [s for t in topics for s in t.signals]
     n = cfg.samples
     ts_ns = int(round(cfg.ts * 1e9))
     config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": "direct", "samples": n}
-    bag = RunBagWriter(bag_path, topics, config, weights=cores.fxlms is not None)
+    notes = []
+    if not cores.compiled:
+        slow = [name for name, s in cfg.specs.items() if s.kernel_step is None]
+        notes.append(f"direct mode per sample in Python: {', '.join(slow)} has no compiled step (kernel_step); "
+                     "the samples are the same, the run is slower")
+        print(f"{cfg.run_id}: {notes[-1]}", file=sys.stderr)
+    bag = RunBagWriter(bag_path, topics, config, weights=[cfg.specs[n_].weights_topic for n_ in cores.layout.snapshotting])
     status = "ok"
     watch = RunWatch(cfg)
     recorder = BlockRecorder(bag, watch, ts_ns)
@@ -312,18 +333,19 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
                 if recorder.status != "ok" or recorder.error is not None:
                     break
                 m = min(DIRECT_BLOCK, n - k0)
-                out = {s: np.zeros(m) for s in signals + ["u_cmd", "dac_v", "force", "u_servo"]}
+                out = {s: np.zeros(m) for s in signals + ["u_cmd", "dac_v", "force"]}
                 exc = cores.shaker.block(m)
                 out["table_accel" if target == "base" else "injection_v"] = exc
-                snapshots = []
+                snapshots = {}
                 sim_status = "ok"
                 try:
                     m_done = simulate_block(cores, exc, target, out, k0, n, snapshots)
-                except Diverged as err:
-                    # the samples before the one that diverged are valid: keep them
-                    m_done = cores.fxlms.k - k0
-                    sim_status = f"failed: fxlms_ff: diverged: {err} (t={(k0 + m_done) * cfg.ts:.6f} s)"
-                recorder.put(k0, {k: v[:m_done] for k, v in out.items()}, snapshots, sim_status)
+                except ControllerFailed as err:
+                    # the samples before the one that failed are valid: keep them
+                    m_done = err.k - k0
+                    sim_status = f"failed: {err.name}: {err.reason} (t={err.k * cfg.ts:.6f} s)"
+                recorder.put(k0, {k: v[:m_done] for k, v in out.items()},
+                             {cfg.specs[name].weights_topic: snaps for name, snaps in snapshots.items()}, sim_status)
                 simulated += m_done
                 if progress:
                     progress(simulated, n, time.perf_counter() - t0)
@@ -337,6 +359,8 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         raise
     finally:
         done = recorder.samples
+        record = watch.record()
+        record["warnings"] = notes + record["warnings"]
         bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct",
-                   "wall_s": round(time.perf_counter() - t0, 3), **watch.record()})
+                   "wall_s": round(time.perf_counter() - t0, 3), **record})
     return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0)

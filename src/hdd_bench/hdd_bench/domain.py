@@ -13,6 +13,8 @@ import random
 import tempfile
 from pathlib import Path
 
+from hdd_common.env import localhost_env
+
 LOCK_DIR = Path(tempfile.gettempdir()) / "hdd_bench_domains"
 # ids 1-101 keep Fast DDS's ports in the usual range; 0 is left to everything else
 CANDIDATES = range(1, 102)
@@ -22,12 +24,12 @@ class DomainError(RuntimeError):
     pass
 
 
-_held: dict[int, int] = {}
+_held: dict[str, int] = {}      # lock name -> fd
 
 
-def _try_lock(domain: int) -> int | None:
+def _try_lock(name: str) -> int | None:
     LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    fd = os.open(LOCK_DIR / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+    fd = os.open(LOCK_DIR / f"{name}.lock", os.O_CREAT | os.O_RDWR, 0o666)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
@@ -38,36 +40,67 @@ def _try_lock(domain: int) -> int | None:
     return fd
 
 
-def claim_domain(requested: int | None = None) -> int:
-    """Claim ``requested`` (or ``$ROS_DOMAIN_ID``, or a free id) and export it; returns the id."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+def _hold(names: list[str]) -> bool:
+    """Take every lock of ``names`` or none."""
+    fds = []
+    for name in names:
+        if name in _held:
+            continue
+        fd = _try_lock(name)
+        if fd is None:
+            for f in fds:
+                os.close(f)
+            return False
+        fds.append((name, fd))
+    _held.update(dict(fds))
+    return True
+
+
+def claim_domain(requested: int | None = None, role: str = "bench") -> int:
+    """Claim a ROS domain for this process and export ``ROS_DOMAIN_ID``; returns the id.
+
+    ``role``:
+
+    - ``bench``: a bench with a graph of its own (the domain and its bench slot);
+    - ``nodes``: a node set kept up for benches in other processes (the domain only);
+    - ``join``: a bench on nodes started elsewhere in ``$ROS_DOMAIN_ID`` (the bench slot only, so
+      two benches never drive one node set at once).
+
+    ``requested`` (or ``$ROS_DOMAIN_ID``) is honoured but still claimed, so a clash is refused
+    rather than silently mixing two campaigns' topics; without one a free id is chosen.
+    """
+    localhost_env()
     if requested is None and os.environ.get("ROS_DOMAIN_ID", "").strip():
         requested = int(os.environ["ROS_DOMAIN_ID"])
+    locks = {"bench": lambda d: [str(d), f"{d}.bench"], "nodes": lambda d: [str(d)],
+             "join": lambda d: [f"{d}.bench"]}[role]
+    if role == "join" and requested is None:
+        raise DomainError("a bench on nodes started elsewhere needs their domain: set ROS_DOMAIN_ID to the one "
+                          "hdd-launch printed (or the one you started the nodes in)")
     if requested is not None:
-        if requested in _held:
-            return requested
-        fd = _try_lock(requested)
-        if fd is None:
+        if not _hold(locks(requested)):
+            if role == "join":
+                raise DomainError(f"ROS domain {requested}: another bench is running a campaign on these nodes; "
+                                  "wait until it ends (one campaign at a time per node set)")
             raise DomainError(f"ROS domain {requested} is in use by another bench on this machine; "
-                              f"unset ROS_DOMAIN_ID (a free domain is then chosen) or pick another")
-        _held[requested] = fd
+                              f"unset ROS_DOMAIN_ID (a free domain is then chosen) or pick another; to run a "
+                              f"campaign on the nodes kept up there, use bench_node or --mode external")
         os.environ["ROS_DOMAIN_ID"] = str(requested)
         return requested
     order = list(CANDIDATES)
     random.Random(os.getpid()).shuffle(order)
     for d in order:
-        fd = _try_lock(d)
-        if fd is not None:
-            _held[d] = fd
+        if _hold(locks(d)):
             os.environ["ROS_DOMAIN_ID"] = str(d)
             return d
     raise DomainError("no free ROS domain id among 1-101 on this machine")
 
 
 def release_domain(domain: int) -> None:
-    fd = _held.pop(domain, None)
-    if fd is not None:
-        os.close(fd)
+    for name in (str(domain), f"{domain}.bench"):
+        fd = _held.pop(name, None)
+        if fd is not None:
+            os.close(fd)
 
 
 def install_stop_signals() -> None:

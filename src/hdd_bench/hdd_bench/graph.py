@@ -12,6 +12,7 @@ and clean up (a fresh core, fresh topics, no state carried over).
 from __future__ import annotations
 
 import ctypes
+import importlib
 import os
 import signal
 import struct
@@ -23,13 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_plant.ros_node import CLOCK_QOS, FAULT_QOS, index, localhost_env, make_executor, sample_qos, stamp
-from hdd_plant.cdr import CdrLayoutError
-from hdd_plant.topics import COMMAND_TOPICS, FAULT_TOPIC, WEIGHTS_TOPIC, message_class, run_topics
+from hdd_common.ros_node import (CLOCK_QOS, DEFAULT_WINDOW, FAULT_QOS, index, localhost_env, make_executor,
+                                 sample_qos, stamp)
+from hdd_common.cdr import CdrLayoutError
+from hdd_common.controller_node import ControllerNode
+from hdd_common.registry import registered
+from hdd_common.topics import FAULT_TOPIC, message_class
+from hdd_common.wiring import consumers, run_topics
 
 from .bag import RunBagWriter
-from .config import RunConfig
 from .direct import BLOCK, RunResult, RunWatch
+from .runconfig import BASE_NODES, RunConfig
 from .domain import claim_domain, release_domain
 
 localhost_env()
@@ -42,28 +47,22 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
-# How far the nodes may run ahead of the bench's recording.  The samples never depend on it;
-# with 1 the bench's clock is on every sample's critical path, with 16 the loop is only
-# plant -> PES -> controllers -> commands -> plant, and the shaker streams ahead.
-DEFAULT_WINDOW = 16
+# the fixed blocks' nodes; every controller's node is the generic one (hdd_common.controller_node)
+BASE_NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
+                     "drive_plant": ("hdd_plant.drive_plant_node", "DrivePlantNode"),
+                     "accel_pair": ("hdd_plant.accel_pair_node", "AccelPairNode")}
 
-BASE_NODES = ("shaker", "drive_plant", "accel_pair")
-NODE_MODULES = {"shaker": "hdd_shaker.shaker_node", "drive_plant": "hdd_plant.drive_plant_node",
-                "accel_pair": "hdd_plant.accel_pair_node", "servo": "hdd_controllers.servo_node",
-                "iir_ff": "hdd_controllers.iir_ff_node", "fxlms_ff": "hdd_controllers.fxlms_ff_node",
-                "disturbance_observer": "hdd_controllers.disturbance_observer_node"}
-NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
-                "drive_plant": ("hdd_plant.drive_plant_node", "DrivePlantNode"),
-                "accel_pair": ("hdd_plant.accel_pair_node", "AccelPairNode"),
-                "servo": ("hdd_controllers.servo_node", "ServoNode"),
-                "iir_ff": ("hdd_controllers.iir_ff_node", "IirFeedforwardNode"),
-                "fxlms_ff": ("hdd_controllers.fxlms_ff_node", "FxlmsFeedforwardNode"),
-                "disturbance_observer": ("hdd_controllers.disturbance_observer_node", "DisturbanceObserverNode")}
-# who subscribes to what (besides the bench, which records every sample topic)
-CONSUMERS = {"/shaker/table_accel": ["drive_plant"], "/shaker/input_injection": ["drive_plant"],
-             "/drive/pes": ["servo", "fxlms_ff", "disturbance_observer"], "/drive/base_accel": ["accel_pair"],
-             "/drive/actuation": [], "/accel_pair/base_accel": ["iir_ff", "fxlms_ff"],
-             **{t: ["drive_plant"] for t in COMMAND_TOPICS.values()}, "/servo/command": ["drive_plant", "disturbance_observer"]}
+
+def node_command(name: str) -> list[str]:
+    """The command that starts a node's process (a controller's: ``controller_node NAME``)."""
+    if name in BASE_NODE_CLASSES:
+        return [sys.executable, "-m", BASE_NODE_CLASSES[name][0]]
+    return [sys.executable, "-m", "hdd_common.controller_node", name]
+
+
+def node_names() -> list[str]:
+    """Every node a launcher can start: the fixed blocks and each registered controller."""
+    return list(BASE_NODE_CLASSES) + list(registered())
 
 
 GOAL_STATE = {Transition.TRANSITION_CONFIGURE: State.PRIMARY_STATE_INACTIVE,
@@ -76,7 +75,7 @@ class GraphError(RuntimeError):
     """The graph could not do what a run needs; the message says which node and what."""
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """In the child: get SIGTERM when the bench dies, so no node outlives it."""
     try:
         ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
@@ -96,10 +95,9 @@ class NodeProcesses:
             return
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = open(self.log_dir / f"{name}.log", "ab")
-        cmd = [sys.executable, "-m", NODE_MODULES[name], "--ros-args", "-r", f"__node:={name}",
-               "-p", "use_sim_time:=true"]
+        cmd = node_command(name) + ["--ros-args", "-r", f"__node:={name}", "-p", "use_sim_time:=true"]
         self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                            env=dict(os.environ), preexec_fn=_die_with_parent)
+                                            env=dict(os.environ), preexec_fn=die_with_parent)
         log.close()
 
     def alive(self, name: str) -> bool:
@@ -138,10 +136,11 @@ class Recorder:
     """Collects every sample of every run topic; tells the clock when a sample is complete."""
 
     def __init__(self, topics, samples: int, ts_ns: int, bag: RunBagWriter, publish_clock, window: int,
-                 weights: bool = False, watch: RunWatch | None = None):
+                 weights: list[str] = (), watch: RunWatch | None = None, consumers: dict | None = None):
         self.topics = topics
-        self.weights = weights           # an FxLMS run: its last weights snapshot completes the run
-        self.weights_done = not weights
+        self.weights = list(weights)     # snapshot topics: the last snapshot of each completes the run
+        self.weights_pending = set(self.weights)
+        self.consumers = consumers or {}
         self.watch = watch
         self.n, self.ts_ns, self.bag = samples, ts_ns, bag
         self.publish_clock = publish_clock
@@ -180,21 +179,21 @@ class Recorder:
             self.complete = m
             if m - self.flushed >= BLOCK or m == self.n:
                 self.flush()
-            if m == self.n and self.weights_done:
+            if m == self.n and not self.weights_pending:
                 self.done.set()
             elif m - self.clock >= self.clock_step:
                 self.clock = m
                 self.publish_clock(m)
 
-    def on_weights(self, msg) -> None:
+    def on_weights(self, topic: str, msg) -> None:
         with self.lock:
             if self.done.is_set():
                 return
             k = index(msg.header.stamp, self.ts_ns)
-            self.bag.write_weights(k * self.ts_ns, np.asarray(msg.position, dtype=float))
+            self.bag.write_weights(topic, k * self.ts_ns, np.asarray(msg.position, dtype=float))
             if k == self.n - 1:
-                self.weights_done = True
-                if self.complete == self.n:
+                self.weights_pending.discard(topic)
+                if self.complete == self.n and not self.weights_pending:
                     self.done.set()
 
     def on_fault(self, msg) -> None:
@@ -237,7 +236,7 @@ class Recorder:
         themselves wait for one of those topics (in lockstep the others are only blocked)."""
         waiting = self.waiting_for()
         producers = {t.producer for t in self.topics if t.name in waiting}
-        blocked = {c for name in waiting for c in CONSUMERS.get(name, [])}
+        blocked = {c for name in waiting for c in self.consumers.get(name, [])}
         return sorted(producers - blocked) or sorted(producers)
 
 
@@ -314,7 +313,9 @@ class BenchNode(Node):
         self._subs.append(self.create_subscription(String, FAULT_TOPIC, recorder.on_fault, FAULT_QOS))
         if recorder.weights:
             from sensor_msgs.msg import JointState
-            self._subs.append(self.create_subscription(JointState, WEIGHTS_TOPIC, recorder.on_weights, qos))
+            for topic in recorder.weights:
+                self._subs.append(self.create_subscription(JointState, topic,
+                                                           lambda m, t=topic: recorder.on_weights(t, m), qos))
 
     def stop_recording(self) -> None:
         for s in self._subs:
@@ -329,7 +330,7 @@ class GraphRunner:
     """Runs bench runs on a node graph; use as a context manager around a campaign."""
 
     def __init__(self, mode: str, log_dir: Path, window: int = DEFAULT_WINDOW, stall_s: float | None = None,
-                 controller_processes: str = "campaign"):
+                 controller_processes: str = "campaign", role: str | None = None):
         if mode not in ("single", "processes", "external"):
             raise ValueError(f"graph mode {mode!r}")
         self.mode, self.window, self.stall_s = mode, window, stall_s
@@ -337,9 +338,11 @@ class GraphRunner:
         self.controller_processes = controller_processes   # 'campaign' keeps them, 'run' starts/stops per run
         self.nodes = {}
         self.procs = NodeProcesses(self.log_dir) if mode == "processes" else None
+        # external: the nodes are someone else's (join their domain); otherwise the graph is ours
+        self.role = role or ("join" if mode == "external" else "bench")
 
     def __enter__(self):
-        self.domain = claim_domain()
+        self.domain = claim_domain(role=self.role)
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.domain, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.executor = make_executor(self.context)
@@ -348,7 +351,7 @@ class GraphRunner:
         if self.mode == "single":
             # every node exists before the executor spins (an events executor does not
             # pick up nodes added while it spins); unconfigured nodes cost nothing per sample
-            self.ensure_nodes(NODE_CLASSES)
+            self.ensure_nodes(node_names())
         self.spinning = True
         self.thread = threading.Thread(target=self._spin, name="bench-executor", daemon=True)
         self.thread.start()
@@ -373,9 +376,12 @@ class GraphRunner:
             if self.mode == "processes":
                 self.procs.start(name)
             elif name not in self.nodes:
-                module, cls = NODE_CLASSES[name]
-                node = getattr(__import__(module, fromlist=[cls]), cls)(
-                    context=self.context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+                kwargs = dict(context=self.context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+                if name in BASE_NODE_CLASSES:
+                    module, cls = BASE_NODE_CLASSES[name]
+                    node = getattr(importlib.import_module(module), cls)(**kwargs)
+                else:
+                    node = ControllerNode(name, **kwargs)
                 self.nodes[name] = node
                 self.executor.add_node(node)
 
@@ -383,12 +389,12 @@ class GraphRunner:
         """With ``controller_processes='run'``, controller processes live for one run only."""
         if self.mode == "processes" and self.controller_processes == "run":
             for name in list(self.procs.procs):
-                if name not in BASE_NODES:
+                if name not in BASE_NODE_CLASSES:
                     self.procs.stop(name)
 
-    def _wait_matched(self, topics, nodes, timeout: float = 30.0) -> None:
+    def _wait_matched(self, topics, nodes, readers: dict, timeout: float = 30.0) -> None:
         deadline = time.monotonic() + timeout
-        want = {t.name: 1 + sum(1 for c in CONSUMERS[t.name] if c in nodes) for t in topics}
+        want = {t.name: 1 + sum(1 for c in readers.get(t.name, []) if c in nodes) for t in topics}
         want["/clock"] = 2   # shaker and plant (the nodes' time sources add more)
         while True:
             missing = [f"{name} ({self.bench.count_subscribers(name)}/{n} subscribers)" for name, n in want.items()
@@ -403,17 +409,19 @@ class GraphRunner:
     def run(self, cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         t0 = time.perf_counter()
         nodes = list(BASE_NODES) + list(cfg.controllers)
-        self.ensure_nodes(nodes)
+        external = [n for n, s in cfg.specs.items() if s.external]
+        self.ensure_nodes([n for n in nodes if n not in external])
         pids = self.procs.pids() if self.procs else {}
         target = cfg.params["shaker"]["profile.target"]
-        topics = run_topics(target, cfg.controllers)
+        topics = run_topics(target, cfg.specs)
+        readers = consumers(cfg.specs)
         n, ts_ns = cfg.samples, int(round(cfg.ts * 1e9))
         config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": self.mode, "samples": n,
                   "window": self.window}
-        fxlms = "fxlms_ff" in cfg.controllers
-        bag = RunBagWriter(bag_path, topics, config, weights=fxlms)
+        weights = [s.weights_topic for s in cfg.specs.values() if s.snapshots]
+        bag = RunBagWriter(bag_path, topics, config, weights=weights)
         rec = Recorder(topics, n, ts_ns, bag, lambda k: self.bench.publish_clock(k, ts_ns), self.window,
-                       weights=fxlms, watch=RunWatch(cfg))
+                       weights=weights, watch=RunWatch(cfg), consumers=readers)
         status = "ok"
         detected = None
         lockstep_t0 = None
@@ -430,7 +438,7 @@ class GraphRunner:
             # consumers first, so nothing a node sends on activation finds its reader still inactive
             for name in reversed(nodes):
                 self.bench.transition(name, Transition.TRANSITION_ACTIVATE)
-            self._wait_matched(topics, nodes)
+            self._wait_matched(topics, nodes, readers)
             lockstep_t0 = time.perf_counter()
             self.bench.publish_clock(0, ts_ns)
             last, last_t = -1, time.monotonic()
@@ -439,7 +447,7 @@ class GraphRunner:
                     last, last_t = rec.complete, time.monotonic()
                     if progress:
                         progress(rec.complete, n, time.perf_counter() - t0)
-                dead = [p for p in nodes if self.procs is not None and not self.procs.alive(p)]
+                dead = [p for p in nodes if self.procs is not None and p not in external and not self.procs.alive(p)]
                 if dead:
                     proc = self.procs.procs.get(dead[0])
                     code = proc.poll() if proc is not None else None
@@ -476,7 +484,7 @@ class GraphRunner:
                        **({"lockstep_wall_s": round(lockstep_s, 3)} if lockstep_s is not None else {}),
                        **({"detected_after_s": round(detected, 3)} if detected is not None else {})})
             for name in nodes:
-                if self.procs is not None and not self.procs.alive(name):
+                if self.procs is not None and name not in external and not self.procs.alive(name):
                     continue       # dead or killed: the next run starts it afresh
                 try:
                     self.bench.to_unconfigured(name, timeout=5.0)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_plant.jit import njit
+from hdd_common.jit import njit
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F

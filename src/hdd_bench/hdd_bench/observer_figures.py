@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .design import observer_design
+from hdd_controllers.designs import observer_design
 from .loop import ObserverOpenLoop, OpenLoop
 from .plots import bode_open_loop, frequency_response_with_phase
 

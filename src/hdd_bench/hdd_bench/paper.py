@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .loop import PAPER, ObserverOpenLoop, OpenLoop
+from .run_ids import run_id_of, tag_of
 
 # Feedback only (Chapter 4) and with the observer, Q at 5 kHz (Chapter 6), sines at 1 G [um].
 PAPER_SINE_FB_UM = {"sine40": 1.93, "sine60": 2.39, "sine100": 3.19, "sine200": 3.63}
@@ -40,13 +41,8 @@ def _points(bench: float | None, paper: float | None) -> str:
     return "-" if bench is None or paper is None else f"{bench - paper:+.0f} points"
 
 
-def run_tag(run_id: str) -> str:
-    """The campaign tag of a run id (``sine40_fb@literal`` -> ``literal``), or ''."""
-    return run_id.split("@", 1)[1] if "@" in run_id else ""
-
-
-def _rid(profile: str, cset: str, tag: str) -> str:
-    return f"{profile}_{cset}" + (f"@{tag}" if tag else "")
+run_tag = tag_of
+_rid = run_id_of
 
 
 def drive_label(tag: str, params: dict) -> str:

@@ -42,10 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_plant.params import ConfigError
+from hdd_common.params import ConfigError
 
-from .campaign import FROZEN_SETS, _check_keys, _names, not_run_bag, resolve_weights, summarize
-from .config import build_run, config_hash, load_yaml
+from .campaign import _check_keys, frozen_sets, _names, not_run_bag, resolve_weights, summarize
+from .config import build_run
+from .files import load_yaml
+from .run_ids import parse_run_id, run_id_of
+from .runconfig import config_hash
 
 TOP_KEYS = {"campaign", "description", "defaults", "population"}
 POPULATION_KEYS = {"drives", "seed", "vary", "fixed", "profiles", "controllers", "fxlms", "off_track", "sweep"}
@@ -181,6 +184,7 @@ def load_population(path: Path) -> Population:
             raise ConfigError(f"{where}: {key} is not a parameter of the run (node {node!r}); see `hdd-bench params`")
         spec.nominal.setdefault(node, {})[name] = nominal.params[node][name]
     designs = nominal_designs(spec, drive, base, bench, where)
+    FROZEN_SETS = frozen_sets()
     sets = [("fxlmsad" if c in FROZEN_SETS and spec.fxlms == "adapt" else c) for c in spec.controllers]
     entries = [(f"d{i:03d}", draw_drive(spec, i), spec.profiles, sets) for i in range(spec.drives)]
     if spec.sweep:
@@ -198,7 +202,7 @@ def load_population(path: Path) -> Population:
         if any(c in FROZEN_SETS for _, c in wanted):
             wanted = [("train", "fxlmsad")] + wanted
         for profile, cset in wanted:
-            rid = f"{profile}_{cset}@{tag}"
+            rid = run_id_of(profile, cset, tag)
             run_layers = layers
             if cset in FROZEN_SETS:
                 run_layers = [("population: frozen runs load the drive's training run",
@@ -382,12 +386,12 @@ def population_statistics(runs: dict, out: Path, spec: PopulationSpec) -> dict:
     for rid, m in sorted(runs.items()):
         if "@" not in rid:
             continue
-        tag = rid.split("@", 1)[1]
+        tag = parse_run_id(rid, m.get("profile")).tag
         kind = "drives" if tag.startswith("d") else "sweep" if tag.startswith("s") else None
         if kind is None or rid.startswith("train_"):
             continue
-        profile = m.get("profile") or rid.split("_", 1)[0]
-        cset = rid.split("@")[0][len(profile) + 1:]
+        parsed = parse_run_id(rid, m.get("profile"))
+        profile, cset = parsed.profile, parsed.controller_set
         g = groups.setdefault((kind, profile, cset),
                               {"tags": [], "pes_rms_um": [], "reduction_pct": [], "off_track_fraction": [],
                                "off_track_events": [], "failed": []})

@@ -13,7 +13,7 @@ import importlib
 import time
 from pathlib import Path
 
-from hdd_plant.ros_node import localhost_env
+from hdd_common.ros_node import localhost_env
 
 from .bag import BagError, read_run_bag
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .bag import read_run_bag
-from .campaign import fb_run_id
+from .run_ids import fb_run_id
 from .loop import OpenLoop
 from .observer_figures import observer_figures
 from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag

@@ -31,7 +31,7 @@ from hdd_plant.actuator import bearing_tf, rigid_body, quadratic_mode
 from hdd_plant.drive import actuator_params
 from hdd_plant.electronics import lowpass
 from hdd_plant.lti import StateSpace, gain, parallel, series, zoh_with_delay
-from hdd_plant.jit import njit, precompile
+from hdd_common.jit import njit, precompile
 
 from .iir import DiscreteFilter, tdf2_step
 

@@ -23,7 +23,7 @@ from scipy import signal
 from hdd_plant.actuator import actuator_tf_eval
 from hdd_plant.drive import actuator_params
 
-from hdd_plant.jit import precompile
+from hdd_common.jit import precompile
 
 from .iir import DiscreteFilter, tdf2_step
 
@@ -121,6 +121,11 @@ class IirFeedforward:
 
     def reset(self) -> None:
         self.filter.reset()
+
+    @property
+    def kernel(self) -> tuple:
+        """``(b, a, state)`` of the filter (what :func:`hdd_controllers.iir.tdf2_step` takes before x)."""
+        return self.filter.kernel
 
     def precompile(self) -> None:
         precompile(tdf2_step, *self.filter.kernel, 0.0)

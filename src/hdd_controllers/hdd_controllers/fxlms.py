@@ -20,15 +20,30 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hdd_plant.jit import njit, precompile
+from hdd_common.jit import njit, precompile
 
 
-def step_bound(xf: np.ndarray, taps: int) -> float:
-    """Mean-convergence bound 1 / ((L+1) mean(xf^2)) [1/(units of xf)^2] (MODEL.md section 5)."""
-    power = float(np.mean(np.asarray(xf, dtype=float) ** 2))
+def step_bound(xf: np.ndarray, taps: int, window: int | None = None) -> float:
+    """Mean-convergence bound 1 / ((L+1) mean(xf^2)) [1/(units of xf)^2], lambda_max <= (L+1) mean(xf^2).
+
+    With ``window`` (samples), mean(xf^2) is the largest over consecutive windows of that length:
+    the loudest stretch of a non-stationary reference sets the tightest bound.
+    """
+    xf = np.asarray(xf, dtype=float)
+    win = xf.size if window is None else max(1, min(int(window), xf.size))
+    power = max(float(np.mean(xf[i:i + win] ** 2)) for i in range(0, max(1, xf.size - win + 1), win))
     if power <= 0:
         raise ValueError("fxlms: the filtered reference has no power; the bound is undefined")
     return 1.0 / (taps * power)
+
+
+def update_every(sample_time_s: float, update_period_s: float) -> int:
+    """The FIR's update period in base samples; refuses a period that is not a whole multiple."""
+    every = update_period_s / sample_time_s
+    if abs(every - round(every)) > 1e-6 or round(every) < 1:
+        raise ValueError(f"fxlms_ff: update_period_s = {update_period_s} s is not a whole number of base periods "
+                         f"({sample_time_s} s); use a multiple such as {2 * sample_time_s:g}")
+    return int(round(every))
 
 
 class Diverged(RuntimeError):
@@ -166,11 +181,6 @@ def diverged_message(k: int, w: np.ndarray) -> str:
 MODES = ("adapt", "frozen")
 
 
-def snapshot_due(k: int, samples: int, every: int) -> bool:
-    """Whether the weights after base sample ``k`` are recorded: every ``every`` samples and at the end."""
-    return (k + 1) % every == 0 or k == samples - 1
-
-
 class FxlmsFeedforward:
     """Feedforward core: ``step(base_accel_meas rad/s^2, pes_m) -> command V`` at the base period.
 
@@ -182,12 +192,8 @@ class FxlmsFeedforward:
     """
 
     def __init__(self, params: dict):
-        ts, period = params["sample_time_s"], params["update_period_s"]
-        every = period / ts
-        if abs(every - round(every)) > 1e-6 or round(every) < 1:
-            raise ValueError(f"fxlms_ff: update_period_s = {period} s is not a whole number of base periods "
-                             f"({ts} s); use a multiple such as {2 * ts:g}")
-        self.every = int(round(every))
+        ts = params["sample_time_s"]
+        self.every = update_every(ts, params["update_period_s"])
         h = params["g_out_hat.impulse"]
         if not h:
             raise ValueError("fxlms_ff: g_out_hat.impulse is empty; the bench computes it from the run's loop")
@@ -222,16 +228,30 @@ class FxlmsFeedforward:
         return (self.lms.kernel, self.every, bool(self.lms.adapting), float(self.lms.weight_limit), self._hold)
 
     def precompile(self) -> None:
-        precompile(fxlms_ff_step, self.kernel, 0, 0.0, 0.0)
+        precompile(fxlms_command, self.kernel, 0, 0.0, 0.0)
 
-    def diverged(self, k: int) -> Diverged:
-        """The error for a divergence at base sample ``k``."""
-        return Diverged(diverged_message(k // self.every, self.weights))
+    def failure_reason(self, k: int) -> str:
+        """Why the command of base sample ``k`` was not finite: the weights ran away."""
+        return f"diverged: {diverged_message(k // self.every, self.weights)}"
+
+    def snapshot(self) -> np.ndarray:
+        return self.weights
 
     def step(self, base_accel_meas: float, pes_m: float) -> float:
-        """One base sample; raises :class:`Diverged` when the weights run away."""
-        command, ok = fxlms_ff_step(self.kernel, self.k, float(base_accel_meas), float(pes_m))
-        if not ok:
-            raise self.diverged(self.k)
+        """One base sample: the command [V], NaN once the weights ran away (see failure_reason)."""
+        command = fxlms_command(self.kernel, self.k, float(base_accel_meas), float(pes_m))
         self.k += 1
         return command
+
+
+@njit
+def fxlms_command(ff: tuple, k: int, base_accel_meas: float, pes_m: float) -> float:
+    """:func:`fxlms_ff_step` as a controller's compiled step: the command, NaN when it diverged."""
+    command, ok = fxlms_ff_step(ff, k, base_accel_meas, pes_m)
+    return command if ok else math.nan
+
+
+@njit
+def fxlms_weights(ff: tuple):
+    """The weights in :attr:`FxlmsFeedforward.kernel` (what a snapshot records)."""
+    return ff[0][0]

@@ -1,5 +1,5 @@
 """Declared parameters of the controller nodes."""
-from hdd_plant.params import Param, Schema
+from hdd_common.params import Param, Schema
 
 SERVO = Schema("servo", "lead-lag feedback servo G_c, bilinear at Ts (eqs. 2.19, 2.20)", (
     Param("sample_time_s", "float", 50e-6, "s", "servo sample period Ts", min=1e-6, max=1e-3),

@@ -5,7 +5,7 @@ over the sample), so the node sends the readings of k+1 as soon as it has taken 
 acceleration of k, and those of sample 0 on activation.  The feedforwards then have their
 reading before the plant's sample arrives: the accelerometers are off the loop's critical path.
 """
-from hdd_plant.ros_node import SampleFilterNode, spin_main
+from hdd_common.ros_node import SampleFilterNode, spin_main
 
 from .accelerometer import AccelerometerPair
 from .schema import ACCEL_PAIR

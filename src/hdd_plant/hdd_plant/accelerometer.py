@@ -13,7 +13,7 @@ k-1 (no algebraic loop through the reaction-torque path).
 from __future__ import annotations
 
 import numpy as np
-from hdd_plant.jit import njit, precompile
+from hdd_common.jit import njit, precompile
 
 from .electronics import Converter, convert_v, lowpass
 from .noise import NoiseStream

@@ -21,7 +21,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from hdd_plant.jit import njit, precompile
+from hdd_common.jit import njit, precompile
+from hdd_common.wiring import summation_order
 
 from .actuator import ActuatorParams, actuator_ss
 from .electronics import Converter, convert_v, lowpass, notch_bank
@@ -107,9 +108,13 @@ class PlantOutput:
 
 
 def sum_commands(commands: dict[str, float]) -> float:
-    """The DAC command: the active controllers' contributions [V], summed in name order so
-    every execution mode adds the same floats in the same order."""
-    return sum(commands[name] for name in sorted(commands))
+    """The DAC command: the active controllers' contributions [V], summed in the wiring's order
+    (:func:`hdd_common.wiring.summation_order`) so every execution mode adds the same floats in the
+    same order."""
+    u = 0.0
+    for name in summation_order(commands):
+        u += commands[name]
+    return u
 
 
 def dac_update_delay_s(p: dict) -> float:

@@ -4,8 +4,8 @@ Lockstep: outputs of k go out once the plant has advanced to k and the bench's c
 allows it (``k < clock + run.window``); the plant advances to k+1 only when the
 excitation of k and the command of k of every active controller have arrived.
 """
-from hdd_plant.ros_node import CLOCK_QOS, SampleNode, index, spin_main
-from hdd_plant.topics import COMMAND_TOPICS, TOPIC_BY_NAME
+from hdd_common.ros_node import CLOCK_QOS, SampleNode, index, spin_main
+from hdd_common.topics import TOPIC_BY_NAME, command_topic
 from rosgraph_msgs.msg import Clock
 
 from .drive import DrivePlant, sum_commands
@@ -22,10 +22,10 @@ class DrivePlantNode(SampleNode):
         return DrivePlant(params)
 
     def setup_topics(self):
-        self.controllers = sorted(self.run_value("run.controllers"))
-        unknown = [c for c in self.controllers if c not in COMMAND_TOPICS]
-        if "servo" not in self.controllers or unknown:
-            raise ValueError(f"run.controllers = {self.controllers}: the servo is required; known: {list(COMMAND_TOPICS)}")
+        # whatever controllers the run names: each publishes /<name>/command (the bench checked the set)
+        self.controllers = list(self.run_value("run.controllers"))
+        if not self.controllers or not all(c.isidentifier() for c in self.controllers):
+            raise ValueError(f"run.controllers = {self.controllers}: name the run's controllers")
         self.base_excited = self.run_value("run.excitation") == "base"
         self.send_pes = self.publisher_for(TOPIC_BY_NAME["/drive/pes"])
         self.send_base = self.publisher_for(TOPIC_BY_NAME["/drive/base_accel"])
@@ -33,7 +33,7 @@ class DrivePlantNode(SampleNode):
         exc = TOPIC_BY_NAME["/shaker/table_accel" if self.base_excited else "/shaker/input_injection"]
         self.sample_sub(exc, lambda k, values: self.on_input(None, k, values))
         for c in self.controllers:
-            self.sample_sub(TOPIC_BY_NAME[COMMAND_TOPICS[c]], lambda k, values, c=c: self.on_input(c, k, values))
+            self.sample_sub(command_topic(c, "u"), lambda k, values, c=c: self.on_input(c, k, values))
         self.sub(Clock, "/clock", self.on_clock, CLOCK_QOS)
         self.k = 0                 # the plant's state is at sample k
         self.sent = -1             # outputs published up to this sample

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from hdd_plant.jit import njit
+from hdd_common.jit import njit
 
 from .actuator import normalized_mode
 from .lti import StateSpace, series, ss

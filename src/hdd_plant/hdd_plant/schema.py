@@ -3,7 +3,7 @@
 Every ambiguity of MODEL.md section 9 that concerns the drive is a named key
 here, with its default and the reason for it.
 """
-from .params import Param, Schema
+from hdd_common.params import Param, Schema
 
 DRIVE_PLANT = Schema("drive_plant", "5.25-inch drive on its shock mounts: actuator, base, track, electronics", (
     Param("sample_time_s", "float", 50e-6, "s", "base sample period Ts of the servo loop (20 kHz)",

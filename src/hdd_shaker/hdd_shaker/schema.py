@@ -1,5 +1,5 @@
 """Declared parameters of the shaker node, and the named profiles of EXPERIMENTS.md."""
-from hdd_plant.params import Param, Schema
+from hdd_common.params import Param, Schema
 
 from .profiles import KINDS
 

@@ -1,6 +1,6 @@
 """Shaker node: publishes the excitation, ``run.window`` samples ahead of ``/clock``."""
-from hdd_plant.ros_node import CLOCK_QOS, SampleNode, index, spin_main
-from hdd_plant.topics import TOPIC_BY_NAME
+from hdd_common.ros_node import CLOCK_QOS, SampleNode, index, spin_main
+from hdd_common.topics import TOPIC_BY_NAME
 from rosgraph_msgs.msg import Clock
 
 from .schema import SHAKER

@@ -117,8 +117,10 @@ class FixedLayout:
                 if np.any(rec["strlen"] != len(frame)) or np.any(rec["frame"] != np.frombuffer(frame, f"V{len(frame)}")[0]):
                     raise CdrLayoutError(f"{self.msgtype}: frame_id differs from {self.frame_id!r}")
         stamps = rec["sec"].astype(np.int64) * 1_000_000_000 + rec["nanosec"].astype(np.int64)
-        if not self.fields:
-            return stamps, np.zeros((rec.size, 0))
+        if not self.fields or rec.size == 0:
+            # (a run that failed before its first sample has no records: the strided view below
+            # would start past the end of an empty buffer)
+            return stamps, np.zeros((rec.size, len(self.fields)))
         # the doubles are adjacent in every message: one strided view, one copy
         first = dtype.fields["f0"][1]
         width = len(self.fields) * 8

@@ -10,6 +10,7 @@ The folder is under the Python environment (``<sys.prefix>/var/cache/hdd-bench-n
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import os
@@ -23,11 +24,14 @@ from numba.core import cgutils
 from numba.extending import intrinsic, overload
 
 # every module with an @njit function (a test checks the list against the sources)
-KERNEL_MODULES = ("hdd_plant.jit", "hdd_plant.electronics", "hdd_plant.drive", "hdd_plant.accelerometer",
+# (hdd_bench.fused writes the direct mode's loop; a plugin's own compiled steps are hashed into the
+# name of the loop that inlines them)
+KERNEL_MODULES = ("hdd_common.jit", "hdd_plant.electronics", "hdd_plant.drive", "hdd_plant.accelerometer",
                   "hdd_controllers.iir", "hdd_controllers.lead_lag", "hdd_controllers.fxlms",
-                  "hdd_controllers.dob", "hdd_bench.direct", "hdd_bench.mcap_bulk")
+                  "hdd_controllers.dob", "hdd_controllers.plugins", "hdd_bench.fused", "hdd_bench.mcap_bulk")
 
 
+@functools.lru_cache(maxsize=1)
 def _source_hash() -> str:
     h = hashlib.sha256(numba.__version__.encode())
     for name in KERNEL_MODULES:
@@ -43,12 +47,9 @@ def cache_dir() -> Path:
 
 
 def _configure() -> None:
-    path = cache_dir()
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return          # read-only environment: numba falls back to its own locations
-    numba.config.CACHE_DIR = str(path)
+    # numba creates the folder when it first saves there (and falls back to its own locations
+    # when it cannot)
+    numba.config.CACHE_DIR = str(cache_dir())
 
 
 _configure()
@@ -70,6 +71,12 @@ def njit(fn):
     passes, which costs more than a small filter's arithmetic.
     """
     return _njit(cache=True, nogil=True, inline="always")(fn)
+
+
+def njit_loop(fn):
+    """Compile a loop that calls the steps (the direct mode's fused loop): like :func:`njit`, but
+    not inlined itself, since Python calls it."""
+    return _njit(cache=True, nogil=True)(fn)
 
 
 @intrinsic

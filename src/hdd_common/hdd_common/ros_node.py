@@ -9,15 +9,8 @@
 """
 from __future__ import annotations
 
-import os
-
+from .env import localhost_env
 from .params import ConfigError, Schema
-
-
-def localhost_env() -> None:
-    """Default ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` before any rclpy context."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
 
 localhost_env()
 
@@ -28,9 +21,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 
+# How far the nodes may run ahead of the bench's recording.  The samples never depend on it;
+# with 1 the bench's clock is on every sample's critical path, with 16 the loop is only
+# plant -> PES -> controllers -> commands -> plant, and the shaker streams ahead.
+DEFAULT_WINDOW = 16
+
 RUN_PARAMS = {
     "run.samples": (0, "samples in the run (set by the bench)"),
-    "run.window": (1, "samples a node may run ahead of /clock (1 = strict lockstep)"),
+    "run.window": (DEFAULT_WINDOW, "samples a node may run ahead of /clock (1 = strict lockstep; set by the bench)"),
     "run.controllers": (["servo"], "controllers whose commands the plant sums (set by the bench)"),
     "run.excitation": ("base", "what the shaker drives: base (table acceleration) or plant_input (volts)"),
 }
@@ -127,8 +125,8 @@ class SampleNode(LifecycleNode):
             self._fault_pub = self.pub(String, FAULT_TOPIC, FAULT_QOS)
             self.failed = False
             self.setup_topics()
-        except (ConfigError, ValueError) as exc:
-            self.get_logger().error(f"configure refused: {exc}")
+        except Exception as exc:        # a plugin's core may raise anything: refuse, named, and stay up
+            self.get_logger().error(f"configure refused: {type(exc).__name__}: {exc}")
             self._destroy_entities()
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS
@@ -161,11 +159,11 @@ class SampleNode(LifecycleNode):
         self._fault_pub.publish(String(data=f"{self.get_name()}: {reason}"))
 
     def publisher_for(self, topic):
-        """Publisher of a :class:`hdd_plant.topics.Topic` and a function that sends one sample
-        (its CDR, made with :class:`hdd_plant.topics.Wire`)."""
-        from .topics import WIRE, message_class
+        """Publisher of a :class:`hdd_common.topics.Topic` and a function that sends one sample
+        (its CDR, made with :class:`hdd_common.topics.Wire`)."""
+        from .topics import message_class, wire
         pub = self.pub(message_class(topic), topic.name)
-        pack, ts_ns = WIRE[topic.name].pack, self.ts_ns
+        pack, ts_ns = wire(topic).pack, self.ts_ns
 
         def send(k: int, values: tuple) -> None:
             pub.publish(pack(k * ts_ns, values))
@@ -174,8 +172,8 @@ class SampleNode(LifecycleNode):
     def sample_sub(self, topic, callback):
         """Subscribe to a sample topic; ``callback(k, signals)`` gets each sample's index and signals
         (read from the CDR as delivered, without a message object)."""
-        from .topics import WIRE, message_class
-        unpack, ts_ns = WIRE[topic.name].unpack, self.ts_ns
+        from .topics import message_class, wire
+        unpack, ts_ns = wire(topic).unpack, self.ts_ns
 
         def on_cdr(data: bytes) -> None:
             stamp_ns, values = unpack(data)
@@ -252,22 +250,21 @@ class SampleFilterNode(SampleNode):
 
 class SampleJoinNode(SampleNode):
     """A node whose sample k needs several topics: ``inputs`` lists ``(topic, lag)``, meaning
-    sample ``k - lag`` of that topic (a lag of 1 is the previous sample, absent at k = 0).
-    Samples are joined by stamp, so arrival order across topics does not matter."""
+    sample ``k - lag`` of that :class:`hdd_common.topics.Topic` (a lag of 1 is the previous sample,
+    absent at k = 0).  Samples are joined by stamp, so arrival order across topics does not matter."""
 
-    inputs: tuple[tuple[str, int], ...]
-    output_topic: str
+    inputs: tuple[tuple, ...]
+    output: object          # the Topic it publishes
 
     def setup_topics(self):
-        from .topics import TOPIC_BY_NAME
-        self.send = self.publisher_for(TOPIC_BY_NAME[self.output_topic])
+        self.send = self.publisher_for(self.output)
         self._bufs = [{} for _ in self.inputs]
-        for i, (name, _) in enumerate(self.inputs):
-            self.sample_sub(TOPIC_BY_NAME[name], lambda k, values, i=i: self.on_input(i, k, values))
+        for i, (topic, _) in enumerate(self.inputs):
+            self.sample_sub(topic, lambda k, values, i=i: self.on_input(i, k, values))
         self.k = 0
 
     def on_input(self, i: int, k: int, values: tuple) -> None:
-        if not self.active or self.failed:
+        if not self.active or self.failed or k >= self.samples:
             return
         self._bufs[i][k] = values
         while not self.failed:
@@ -280,6 +277,8 @@ class SampleJoinNode(SampleNode):
                 return
             self.send(k, out)
             self.k += 1
+            if self.k >= self.samples:
+                return
 
     def compute(self, k: int, values: list) -> tuple | None:
         """Output of sample k from each input's signals (None for a lagged input before it exists);

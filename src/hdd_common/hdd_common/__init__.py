@@ -1,0 +1,1 @@
+"""Shared protocol of the virtual HDD servo bench: what a controller plugin depends on."""

@@ -1,0 +1,101 @@
+"""The node of any registered controller (managed, lifecycle): its declared inputs of sample k in,
+its command of sample k out.  ``controller_node NAME --ros-args ...`` runs one; the built-in
+controllers' console scripts are this node with their name.
+
+Nothing here is specific to a controller: the inputs, the lags, the command topic, the parameter
+schema and the core all come from its :class:`hdd_common.controller.ControllerSpec`.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+from .controller import ControllerSpec, failure_reason
+from .registry import controller, registered
+from .ros_node import SampleJoinNode, spin_main, stamp
+from .topics import TOPIC_BY_NAME, command_topic
+from .wiring import topic_of
+
+
+def snapshot_due(k: int, samples: int, every: int) -> bool:
+    """Whether the snapshot after base sample ``k`` is recorded: every ``every`` samples and at the end."""
+    return (k + 1) % every == 0 or k == samples - 1
+
+
+class ControllerNode(SampleJoinNode):
+    """A controller's node, made from its declaration."""
+
+    def __init__(self, spec: ControllerSpec | str, **kwargs):
+        self.spec = controller(spec) if isinstance(spec, str) else spec
+        self.schema = self.spec.schema
+        known = registered()
+        # one subscription per (topic, lag); each input picks its signal out of that topic's sample
+        groups: list[tuple[str, int]] = []
+        self.picks = []
+        for inp in self.spec.inputs:
+            topic = topic_of(inp.signal, known)
+            key = (topic, inp.lag)
+            if key not in groups:
+                groups.append(key)
+            t = self._topic(topic, known)
+            self.picks.append((groups.index(key), list(t.signals).index(inp.signal)))
+        self.inputs = tuple((self._topic(name, known), lag) for name, lag in groups)
+        self.output = command_topic(self.spec.name, self.spec.command)
+        super().__init__(self.spec.name, **kwargs)
+
+    @staticmethod
+    def _topic(name: str, known: dict):
+        if name in TOPIC_BY_NAME:
+            return TOPIC_BY_NAME[name]
+        owner = next(s for s in known.values() if s.command_topic == name)
+        return command_topic(owner.name, owner.command)
+
+    def make_core(self, params):
+        return self.spec.make_core(params)
+
+    def setup_topics(self):
+        super().setup_topics()
+        self.snapshot_pub = None
+        if self.spec.snapshots:
+            from sensor_msgs.msg import JointState
+            self._joint_state = JointState
+            self.snapshot_pub = self.pub(JointState, self.spec.weights_topic)
+            self.names = [f"w{i}" for i in range(self.core.snapshot().size)]
+
+    def compute(self, k, values):
+        args = [0.0 if values[g] is None else values[g][i] for g, i in self.picks]
+        t = k * self.ts_ns * 1e-9
+        try:
+            u = float(self.core.step(*args))
+        except Exception as exc:       # a plugin's bug ends the run with its name, not the node
+            self.fault(f"raised {type(exc).__name__}: {exc} (t={t:.6f} s)")
+            return None
+        if not math.isfinite(u):
+            self.fault(f"{failure_reason(self.core, k, u)} (t={t:.6f} s)")
+            return None
+        if self.snapshot_pub is not None and snapshot_due(k, self.samples, self.core.snapshot_every):
+            msg = self._joint_state(name=self.names, position=[float(w) for w in self.core.snapshot()])
+            msg.header.stamp = stamp(k, self.ts_ns)
+            msg.header.frame_id = self.spec.name
+            self.snapshot_pub.publish(msg)
+        return (u,)
+
+
+def controller_main(name: str, args=None) -> int:
+    """``main()`` of a controller's console script."""
+    return spin_main(lambda **kw: ControllerNode(name, **kw), args)
+
+
+def main(args=None) -> int:
+    """``controller_node NAME [--ros-args ...]``: the node of any registered controller."""
+    argv = sys.argv[1:] if args is None else list(args)
+    if not argv or argv[0].startswith("-"):
+        print(f"controller_node: give a controller name first; registered: {', '.join(registered())}",
+              file=sys.stderr)
+        return 2
+    name, rest = argv[0], argv[1:]
+    return controller_main(name, [sys.argv[0]] + rest)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

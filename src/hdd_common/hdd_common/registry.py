@@ -1,0 +1,53 @@
+"""The controllers installed in this Python environment, found through the entry-point group
+``hdd_bench.controllers`` (the built-in ones are registered the same way, by ``hdd_controllers``)."""
+from __future__ import annotations
+
+import functools
+import importlib.metadata
+
+from .controller import ControllerSpec
+from .params import ConfigError
+from .wiring import check_specs
+
+ENTRY_POINT_GROUP = "hdd_bench.controllers"
+
+
+def spec_from_entry_point(ep) -> ControllerSpec:
+    try:
+        spec = ep.load()
+    except Exception as exc:   # a broken plugin must not take the bench down: it is named instead
+        raise ConfigError(f"controller plugin {ep.name!r} ({ep.value}): cannot be loaded: "
+                          f"{type(exc).__name__}: {exc}") from None
+    if callable(spec) and not isinstance(spec, ControllerSpec):
+        spec = spec()
+    if not isinstance(spec, ControllerSpec):
+        raise ConfigError(f"controller plugin {ep.name!r} ({ep.value}) is a {type(spec).__name__}, "
+                          "not a hdd_common.controller.ControllerSpec")
+    if spec.name != ep.name:
+        raise ConfigError(f"controller plugin {ep.value}: declares name {spec.name!r} but is registered as "
+                          f"{ep.name!r}; use the same name in the entry point")
+    dist = getattr(ep, "dist", None)
+    where = f"{dist.name} {dist.version}" if dist is not None else ep.value
+    return ControllerSpec(**{**spec.__dict__, "source": f"entry point {ENTRY_POINT_GROUP}:{ep.name} ({where})"})
+
+
+@functools.lru_cache(maxsize=1)
+def registered() -> dict[str, ControllerSpec]:
+    """Every installed controller, by name (read once per process from the entry points)."""
+    out: dict[str, ControllerSpec] = {}
+    for ep in sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        if ep.name in out:
+            continue       # the same distribution seen twice on sys.path
+        out[ep.name] = spec_from_entry_point(ep)
+    check_specs(out)
+    return out
+
+
+def controller(name: str, extra: dict[str, ControllerSpec] | None = None) -> ControllerSpec:
+    """The declaration of controller ``name`` (``extra``: controllers a campaign file declares)."""
+    table = {**registered(), **(extra or {})}
+    if name not in table:
+        raise ConfigError(f"controller {name!r} is not registered; registered: {', '.join(sorted(table))} "
+                          f"(a plugin registers under the entry-point group {ENTRY_POINT_GROUP!r}; "
+                          "pip install -e its package)")
+    return table[name]
