@@ -1,7 +1,6 @@
 """Faults provoked on purpose, and what the bench keeps: a node killed or stalled mid-run, the
 bench itself killed, a campaign told to stop at the first failure, numerical faults named in the
 run's status, isolation from other benches and the network, and determinism under load."""
-import json
 import multiprocessing
 import os
 import signal

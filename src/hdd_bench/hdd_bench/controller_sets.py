@@ -133,8 +133,11 @@ class Catalogue:
     sets: dict[str, ControllerSet]
 
     @classmethod
-    def load(cls, campaign: dict | None = None, where: str = "") -> "Catalogue":
-        specs = dict(registered())
+    def load(cls, campaign: dict | None = None, where: str = "", extra: dict | None = None) -> "Catalogue":
+        """``extra``: declarations to use besides the registered ones (a script's, a test's)."""
+        specs = {**registered(), **(extra or {})}
+        if extra:
+            check_specs(specs)
         campaign = campaign or {}
         if campaign.get("external_controllers"):
             ext = external_specs(campaign["external_controllers"], where)

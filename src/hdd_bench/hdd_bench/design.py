@@ -69,7 +69,8 @@ class BenchDesignContext(DesignContext):
         self.run.pending[controller] = what
 
     def loop_controllers(self) -> tuple:
-        return tuple(n for n, s in self.run.specs.items() if s.in_loop)
+        # an external node has no core here, so the linearized loop cannot hold it
+        return tuple(n for n, s in self.run.specs.items() if s.in_loop and not s.external)
 
     def load_weights(self, ref: str):
         return self._weights_loader(ref) if self._weights_loader is not None else None

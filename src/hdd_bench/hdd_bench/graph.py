@@ -53,11 +53,13 @@ BASE_NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
                      "accel_pair": ("hdd_plant.accel_pair_node", "AccelPairNode")}
 
 
-def node_command(name: str) -> list[str]:
-    """The command that starts a node's process (a controller's: ``controller_node NAME``)."""
+def node_command(name: str, spec=None) -> list[str]:
+    """The command that starts a node's process (a controller's: ``controller_node NAME``, or its
+    declaration's ``module:ATTR`` when it is not registered)."""
     if name in BASE_NODE_CLASSES:
         return [sys.executable, "-m", BASE_NODE_CLASSES[name][0]]
-    return [sys.executable, "-m", "hdd_common.controller_node", name]
+    ref = name if name in registered() or spec is None or not spec.locator else spec.locator
+    return [sys.executable, "-m", "hdd_common.controller_node", ref]
 
 
 def node_names() -> list[str]:
@@ -90,12 +92,12 @@ class NodeProcesses:
         self.log_dir = Path(log_dir)
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str) -> None:
+    def start(self, name: str, spec=None) -> None:
         if name in self.procs and self.procs[name].poll() is None:
             return
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = open(self.log_dir / f"{name}.log", "ab")
-        cmd = node_command(name) + ["--ros-args", "-r", f"__node:={name}", "-p", "use_sim_time:=true"]
+        cmd = node_command(name, spec) + ["--ros-args", "-r", f"__node:={name}", "-p", "use_sim_time:=true"]
         self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                             env=dict(os.environ), preexec_fn=die_with_parent)
         log.close()
@@ -330,7 +332,7 @@ class GraphRunner:
     """Runs bench runs on a node graph; use as a context manager around a campaign."""
 
     def __init__(self, mode: str, log_dir: Path, window: int = DEFAULT_WINDOW, stall_s: float | None = None,
-                 controller_processes: str = "campaign", role: str | None = None):
+                 controller_processes: str = "campaign", role: str | None = None, specs: dict | None = None):
         if mode not in ("single", "processes", "external"):
             raise ValueError(f"graph mode {mode!r}")
         self.mode, self.window, self.stall_s = mode, window, stall_s
@@ -340,6 +342,8 @@ class GraphRunner:
         self.procs = NodeProcesses(self.log_dir) if mode == "processes" else None
         # external: the nodes are someone else's (join their domain); otherwise the graph is ours
         self.role = role or ("join" if mode == "external" else "bench")
+        # the controllers this graph may run (default: the registered ones)
+        self.specs = {n: s for n, s in (specs if specs is not None else registered()).items() if not s.external}
 
     def __enter__(self):
         self.domain = claim_domain(role=self.role)
@@ -351,7 +355,7 @@ class GraphRunner:
         if self.mode == "single":
             # every node exists before the executor spins (an events executor does not
             # pick up nodes added while it spins); unconfigured nodes cost nothing per sample
-            self.ensure_nodes(node_names())
+            self.ensure_nodes(list(BASE_NODE_CLASSES) + list(self.specs))
         self.spinning = True
         self.thread = threading.Thread(target=self._spin, name="bench-executor", daemon=True)
         self.thread.start()
@@ -374,14 +378,14 @@ class GraphRunner:
             if self.mode == "external":
                 continue       # started by the user (their console scripts); the bench waits for their services
             if self.mode == "processes":
-                self.procs.start(name)
+                self.procs.start(name, self.specs.get(name))
             elif name not in self.nodes:
                 kwargs = dict(context=self.context, parameter_overrides=[Parameter("use_sim_time", value=True)])
                 if name in BASE_NODE_CLASSES:
                     module, cls = BASE_NODE_CLASSES[name]
                     node = getattr(importlib.import_module(module), cls)(**kwargs)
                 else:
-                    node = ControllerNode(name, **kwargs)
+                    node = ControllerNode(self.specs[name], **kwargs)
                 self.nodes[name] = node
                 self.executor.add_node(node)
 

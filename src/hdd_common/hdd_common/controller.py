@@ -18,7 +18,7 @@ The core (no rclpy) is any object with
   inputs in declaration order [SI units of each signal];
 - optionally ``kernel`` and a module-level compiled ``kernel_step(kernel, k, *inputs) -> float``
   (numba, e.g. ``hdd_common.jit.njit``): the direct mode then inlines it into its fused loop;
-- optionally ``precompile()``, ``failure_reason() -> str`` (why the last command was not finite),
+- optionally ``precompile()``, ``failure_reason(k) -> str`` (why the command of sample k was not finite),
   and, for a controller with ``snapshots``, ``snapshot() -> ndarray`` and ``snapshot_every`` [samples].
 
 A non-finite command, or an exception from ``step``, fails the run with the controller's name and
@@ -62,8 +62,8 @@ class ControllerSpec:
     description : str
         One line, for ``hdd-bench controllers`` and the docs.
     schema : Schema
-        Its parameters (name, type, default, unit, range, description).  A ``sample_time_s``
-        parameter is set by the bench to the base period.
+        Its parameters (name, type, default, unit, range, description), with a ``sample_time_s``
+        parameter, which the bench sets to the base period.
     inputs : tuple of Input
         What ``step`` takes, in order.
     command : str
@@ -105,6 +105,8 @@ class ControllerSpec:
     kernel_snapshot: Callable | None = None
     external: bool = False
     source: str = field(default="", compare=False)    # where it was declared (filled by the registry)
+    # ``module:ATTR`` that loads this declaration in another process (the entry point's value)
+    locator: str = field(default="", compare=False)
 
     @property
     def command_topic(self) -> str:

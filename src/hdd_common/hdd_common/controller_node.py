@@ -11,7 +11,7 @@ import math
 import sys
 
 from .controller import ControllerSpec, failure_reason
-from .registry import controller, registered
+from .registry import load_spec, registered
 from .ros_node import SampleJoinNode, spin_main, stamp
 from .topics import TOPIC_BY_NAME, command_topic
 from .wiring import topic_of
@@ -26,9 +26,9 @@ class ControllerNode(SampleJoinNode):
     """A controller's node, made from its declaration."""
 
     def __init__(self, spec: ControllerSpec | str, **kwargs):
-        self.spec = controller(spec) if isinstance(spec, str) else spec
+        self.spec = load_spec(spec) if isinstance(spec, str) else spec
         self.schema = self.spec.schema
-        known = registered()
+        known = {**registered(), self.spec.name: self.spec}
         # one subscription per (topic, lag); each input picks its signal out of that topic's sample
         groups: list[tuple[str, int]] = []
         self.picks = []
@@ -81,20 +81,25 @@ class ControllerNode(SampleJoinNode):
         return (u,)
 
 
-def controller_main(name: str, args=None) -> int:
-    """``main()`` of a controller's console script."""
-    return spin_main(lambda **kw: ControllerNode(name, **kw), args)
+def controller_main(ref: str, args=None) -> int:
+    """``main()`` of a controller's console script (``ref``: a registered name or ``module:ATTR``)."""
+    from .params import ConfigError
+    try:
+        spec = load_spec(ref)
+    except ConfigError as exc:
+        print(f"controller_node: error: {exc}", file=sys.stderr)
+        return 2
+    return spin_main(lambda **kw: ControllerNode(spec, **kw), args)
 
 
 def main(args=None) -> int:
-    """``controller_node NAME [--ros-args ...]``: the node of any registered controller."""
+    """``controller_node NAME|module:ATTR [--ros-args ...]``: the node of a controller."""
     argv = sys.argv[1:] if args is None else list(args)
     if not argv or argv[0].startswith("-"):
-        print(f"controller_node: give a controller name first; registered: {', '.join(registered())}",
-              file=sys.stderr)
+        print(f"controller_node: give a controller first (a registered name, or module:ATTR of a "
+              f"ControllerSpec); registered: {', '.join(registered())}", file=sys.stderr)
         return 2
-    name, rest = argv[0], argv[1:]
-    return controller_main(name, [sys.argv[0]] + rest)
+    return controller_main(argv[0], [sys.argv[0]] + argv[1:])
 
 
 if __name__ == "__main__":

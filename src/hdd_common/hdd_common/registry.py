@@ -28,7 +28,8 @@ def spec_from_entry_point(ep) -> ControllerSpec:
                           f"{ep.name!r}; use the same name in the entry point")
     dist = getattr(ep, "dist", None)
     where = f"{dist.name} {dist.version}" if dist is not None else ep.value
-    return ControllerSpec(**{**spec.__dict__, "source": f"entry point {ENTRY_POINT_GROUP}:{ep.name} ({where})"})
+    return ControllerSpec(**{**spec.__dict__, "source": f"entry point {ENTRY_POINT_GROUP}:{ep.name} ({where})",
+                             "locator": ep.value})
 
 
 @functools.lru_cache(maxsize=1)
@@ -51,3 +52,22 @@ def controller(name: str, extra: dict[str, ControllerSpec] | None = None) -> Con
                           f"(a plugin registers under the entry-point group {ENTRY_POINT_GROUP!r}; "
                           "pip install -e its package)")
     return table[name]
+
+
+def load_spec(ref: str) -> ControllerSpec:
+    """A registered controller's name, or ``module:ATTR`` of a declaration (a ControllerSpec, or a
+    function returning one): what ``controller_node`` takes, so a declaration can run before it is
+    registered."""
+    if ":" not in ref:
+        return controller(ref)
+    import importlib
+    module, _, attr = ref.partition(":")
+    try:
+        spec = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"controller {ref!r}: cannot be imported ({type(exc).__name__}: {exc})") from None
+    if callable(spec) and not isinstance(spec, ControllerSpec):
+        spec = spec()
+    if not isinstance(spec, ControllerSpec):
+        raise ConfigError(f"controller {ref!r} is a {type(spec).__name__}, not a ControllerSpec")
+    return ControllerSpec(**{**spec.__dict__, "source": spec.source or f"module {ref}", "locator": ref})

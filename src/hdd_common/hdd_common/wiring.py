@@ -88,10 +88,13 @@ def check_specs(specs: dict[str, ControllerSpec]) -> None:
             raise ConfigError(f"{where}: the name must be an identifier and not one of "
                               f"{', '.join(BASE_BLOCKS + ('bench',))}")
         if spec.command in SIGNAL_TOPIC or spec.command in commands:
-            other = commands.get(spec.command, "the plant or the sensors")
-            raise ConfigError(f"{where}: command signal {spec.command!r} is already {other}'s; choose another "
+            other = f"{commands[spec.command]}'s command" if spec.command in commands else "a signal of the plant or sensors"
+            raise ConfigError(f"{where}: command signal {spec.command!r} is already {other}; choose another "
                               f"name (e.g. u_{name})")
         commands[spec.command] = name
+        if not any(p.name == "sample_time_s" for p in spec.schema.params):
+            raise ConfigError(f"{where}: its schema has no sample_time_s; declare Param('sample_time_s', 'float', "
+                              "50e-6, 's', ...): the bench sets it to the base period on every node")
         if not spec.external and spec.make_core is None:
             raise ConfigError(f"{where}: no make_core (only an external node may leave it out)")
     for name, spec in specs.items():
@@ -105,7 +108,7 @@ def check_input(spec: ControllerSpec, inp: Input, commands: set[str]) -> None:
     if lag is None:
         raise ConfigError(f"{where}: reads {inp.signal!r}, which is no readable signal; readable: "
                           + ", ".join(f"{s} (lag >= {g})" for s, g in readable_signals(commands).items()))
-    if not isinstance(inp.lag, int) or inp.lag < lag:
+    if isinstance(inp.lag, bool) or not isinstance(inp.lag, int) or inp.lag < lag:
         raise ConfigError(f"{where}: reads {inp.signal!r} with lag {inp.lag}; it exists only after the commands "
                           f"of the sample are in: use lag >= {lag}")
     if inp.signal == spec.command:
@@ -121,8 +124,8 @@ def check_run(controllers: dict[str, ControllerSpec], known: dict[str, Controlle
     produced = {s.command: n for n, s in controllers.items()}
     for spec in controllers.values():
         for inp in spec.inputs:
-            known = SIGNAL_TOPIC.get(inp.signal) or produced.get(inp.signal)
-            if known is None:
+            source = SIGNAL_TOPIC.get(inp.signal) or produced.get(inp.signal)
+            if source is None:
                 owner = next((n for n, s in known.items() if s.command == inp.signal), None)
                 hint = f" (published by {owner}, not in this set)" if owner else ""
                 raise ConfigError(f"{where}: {spec.name} reads {inp.signal!r}{hint}; add its controller to the set")

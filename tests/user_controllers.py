@@ -1,0 +1,86 @@
+"""Controllers as a user would write them, for the plugin tests (imported by locator
+``user_controllers:NAME``, so the tests folder must be on the path of every process).
+
+- ``GAIN_FF``: a static acceleration feedforward, a Python step only;
+- ``LEAKY_FF``: a first-order feedforward with a compiled step (the fused loop inlines it);
+- ``RAISES``, ``NOT_FINITE``, ``NOT_FINITE_COMPILED``, ``SILENT``: a gain feedforward that raises,
+  returns NaN, or never answers at sample ``FAIL_AT``.
+"""
+import math
+import time
+
+import numpy as np
+
+from hdd_common.controller import ControllerSpec, Input
+from hdd_common.jit import njit
+from hdd_common.params import Param, Schema
+
+FAIL_AT = 40
+
+
+def _schema(name: str) -> Schema:
+    return Schema(name, f"test controller {name}", (
+        Param("sample_time_s", "float", 50e-6, "s", "base period (set by the bench)", min=1e-6, max=1e-3),
+        Param("gain", "float", -1.5e-3, "V/(rad/s^2)", "command per measured base acceleration"),
+        Param("pole", "float", 0.5, "1", "first-order pole in z", min=0.0, max=0.99),
+    ))
+
+
+class Gain:
+    """u(k) = gain * base_accel_meas(k); misbehaves at sample FAIL_AT as ``how`` says."""
+
+    def __init__(self, params, how=None):
+        self.gain, self.how, self.k = params["gain"], how, 0
+
+    def step(self, base_accel_meas):
+        k, self.k = self.k, self.k + 1
+        if k == FAIL_AT and self.how == "raise":
+            raise RuntimeError("the plugin's own bug")
+        if k == FAIL_AT and self.how == "nan":
+            return math.nan
+        if k == FAIL_AT and self.how == "silent":
+            time.sleep(3600)
+        return self.gain * base_accel_meas
+
+
+@njit
+def leaky_step(state, k, base_accel_meas, u_servo_prev):
+    """y(k) = pole y(k-1) + gain (a(k) + u_servo(k-1)): reads a lagged command too."""
+    gain_pole, y = state
+    y[0] = gain_pole[1] * y[0] + gain_pole[0] * (base_accel_meas + u_servo_prev)
+    return y[0]
+
+
+@njit
+def nan_step(state, k, base_accel_meas):
+    return math.nan if k == FAIL_AT else state[0][0] * base_accel_meas
+
+
+class Leaky:
+    def __init__(self, params):
+        self.kernel = (np.array([params["gain"], params["pole"]]), np.zeros(1))
+
+    def step(self, base_accel_meas, u_servo_prev):
+        return leaky_step(self.kernel, 0, float(base_accel_meas), float(u_servo_prev))
+
+
+class GainKernel:
+    def __init__(self, params):
+        self.kernel, self.k = (np.array([params["gain"]]),), 0
+
+    def step(self, base_accel_meas):
+        self.k += 1
+        return nan_step(self.kernel, self.k - 1, float(base_accel_meas))
+
+
+def _spec(name, make_core, inputs=(Input("base_accel_meas"),), **kw):
+    return ControllerSpec(name, f"test controller {name}", _schema(name), inputs, f"u_{name}", make_core=make_core,
+                          locator=f"user_controllers:{name.upper()}", **kw)
+
+
+GAIN_FF = _spec("gain_ff", Gain)
+LEAKY_FF = _spec("leaky_ff", Leaky, (Input("base_accel_meas"), Input("u_servo", 1)), kernel_step=leaky_step)
+RAISES = _spec("raises", lambda p: Gain(p, "raise"))
+NOT_FINITE = _spec("not_finite", lambda p: Gain(p, "nan"))
+NOT_FINITE_COMPILED = _spec("not_finite_compiled", GainKernel, kernel_step=nan_step)
+SILENT = _spec("silent", lambda p: Gain(p, "silent"))
