@@ -25,6 +25,7 @@ class DomainError(RuntimeError):
 
 
 _held: dict[str, int] = {}      # lock name -> fd
+_claims: list[tuple[int, list[str]]] = []     # (domain, its lock names), in the order claimed
 
 
 def _try_lock(name: str) -> int | None:
@@ -41,19 +42,29 @@ def _try_lock(name: str) -> int | None:
 
 
 def _hold(names: list[str]) -> bool:
-    """Take every lock of ``names`` or none."""
+    """Take every lock of ``names`` or none (a lock this process holds already is refused too: two
+    benches in one process must not share a graph either)."""
     fds = []
     for name in names:
-        if name in _held:
-            continue
         fd = _try_lock(name)
         if fd is None:
-            for f in fds:
+            for _, f in fds:
                 os.close(f)
             return False
         fds.append((name, fd))
     _held.update(dict(fds))
     return True
+
+
+def domain_from_env() -> int | None:
+    """``$ROS_DOMAIN_ID`` as a number (None when unset or empty); a DomainError if it is no number."""
+    value = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not value:
+        return None
+    if not value.isdigit():
+        raise DomainError(f"ROS_DOMAIN_ID={value!r} is not a number: set it to a domain id (0-232), or unset it "
+                          "(a free domain is then chosen)")
+    return int(value)
 
 
 def claim_domain(requested: int | None = None, role: str = "bench") -> int:
@@ -70,8 +81,8 @@ def claim_domain(requested: int | None = None, role: str = "bench") -> int:
     rather than silently mixing two campaigns' topics; without one a free id is chosen.
     """
     localhost_env()
-    if requested is None and os.environ.get("ROS_DOMAIN_ID", "").strip():
-        requested = int(os.environ["ROS_DOMAIN_ID"])
+    if requested is None:
+        requested = domain_from_env()
     locks = {"bench": lambda d: [str(d), f"{d}.bench"], "nodes": lambda d: [str(d)],
              "join": lambda d: [f"{d}.bench"]}[role]
     if role == "join" and requested is None:
@@ -85,22 +96,29 @@ def claim_domain(requested: int | None = None, role: str = "bench") -> int:
             raise DomainError(f"ROS domain {requested} is in use by another bench on this machine; "
                               f"unset ROS_DOMAIN_ID (a free domain is then chosen) or pick another; to run a "
                               f"campaign on the nodes kept up there, use bench_node or --mode external")
+        _claims.append((requested, locks(requested)))
         os.environ["ROS_DOMAIN_ID"] = str(requested)
         return requested
     order = list(CANDIDATES)
     random.Random(os.getpid()).shuffle(order)
     for d in order:
         if _hold(locks(d)):
+            _claims.append((d, locks(d)))
             os.environ["ROS_DOMAIN_ID"] = str(d)
             return d
     raise DomainError("no free ROS domain id among 1-101 on this machine")
 
 
 def release_domain(domain: int) -> None:
-    for name in (str(domain), f"{domain}.bench"):
-        fd = _held.pop(name, None)
-        if fd is not None:
-            os.close(fd)
+    """Release the last claim of ``domain`` this process made, and only its locks (a bench that ends
+    on a node set of this process leaves the node set's claim standing)."""
+    for i in range(len(_claims) - 1, -1, -1):
+        if _claims[i][0] == domain:
+            for name in _claims.pop(i)[1]:
+                fd = _held.pop(name, None)
+                if fd is not None:
+                    os.close(fd)
+            return
 
 
 def install_stop_signals() -> None:

@@ -95,7 +95,12 @@ def bench_main(args=None) -> int:
     from hdd_common.params import ConfigError
 
     from .bag import BagError
-    from .domain import DomainError, install_stop_signals
+    from .domain import DomainError, domain_from_env, install_stop_signals
+    try:
+        domain_from_env()       # before rclpy, which would raise a bare RCLError on it
+    except DomainError as exc:
+        print(f"bench_node: error: {exc}", file=sys.stderr)
+        return 2
     import rclpy
     from rclpy.node import Node
     context = rclpy.Context()

@@ -3,6 +3,7 @@ and :class:`NodeSet` (a node set kept up for benches in other processes).  Docum
 launcher scripts in :mod:`hdd_bench.api`."""
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,9 +43,15 @@ def controller_set(controllers, catalogue: Catalogue, name: str | None = None) -
     if isinstance(controllers, (str, ControllerSet)):
         return controllers
     names = list(controllers)
-    data = {name or "+".join(names): {"controllers": names}}
+    from dataclasses import replace
+
     from .controller_sets import parse_sets
-    return next(iter(parse_sets(data, "launcher script", catalogue.specs).values()))
+    # parsed under a placeholder: parse_sets wants an identifier, and the unnamed set's name has '+'
+    try:
+        cset = parse_sets({"unnamed": {"controllers": names}}, "launcher script", catalogue.specs)["unnamed"]
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace("controller set 'unnamed'", f"controllers {names}")) from None
+    return replace(cset, name=name or "+".join(names))
 
 
 class Bench:
@@ -60,18 +67,22 @@ class Bench:
         Graph modes: samples the nodes may run ahead of ``/clock`` (never changes a sample).
     campaign : dict, optional
         A campaign file's ``controller_sets`` / ``external_controllers`` declarations to use.
+    controllers : dict, optional
+        Declarations (:class:`hdd_common.controller.ControllerSpec`) to use besides the registered
+        ones, by name; in ``processes`` mode each needs a ``locator`` (``module:ATTR``).
     controller_processes : {'campaign', 'run'}
         ``processes`` mode: keep the controller processes up between runs, or start and stop them
         around each run.
     """
 
     def __init__(self, mode: str = "direct", out: Path | str = "bags", window: int = 16,
-                 campaign: dict | None = None, controller_processes: str = "campaign", where: str = ""):
+                 campaign: dict | None = None, controller_processes: str = "campaign", where: str = "",
+                 controllers: dict | None = None):
         if mode not in MODES:
             raise ConfigError(f"mode {mode!r}: use one of {', '.join(MODES)}")
         localhost_env()
         self.mode, self.out, self.window = mode, Path(out), window
-        self.catalogue = Catalogue.load(campaign, where or "launcher script")
+        self.catalogue = Catalogue.load(campaign, where or "launcher script", controllers)
         self.controller_processes = controller_processes
         self.graph = None
         self.results: dict[str, RunOutcome] = {}
@@ -80,7 +91,8 @@ class Bench:
         if self.mode != "direct":
             from .graph import GraphRunner
             self.graph = GraphRunner(self.mode, self.out / "logs", window=self.window,
-                                     controller_processes=self.controller_processes).__enter__()
+                                     controller_processes=self.controller_processes,
+                                     specs=self.catalogue.specs).__enter__()
         return self
 
     def __exit__(self, *exc) -> bool:
@@ -115,6 +127,9 @@ class Bench:
         if ext and self.mode not in ("processes", "external"):
             raise ConfigError(f"run {cfg.run_id}: {', '.join(ext)} is an external node (declared under "
                               f"external_controllers); run it with --mode processes, not {self.mode}")
+        if ext and not os.environ.get("ROS_DOMAIN_ID", "").strip():
+            raise ConfigError(f"run {cfg.run_id}: {', '.join(ext)} is an external node you start yourself: set "
+                              "ROS_DOMAIN_ID to the domain you started it in (the bench then runs there)")
 
     def run_config(self, cfg, progress=None) -> RunResult:
         """Run a validated configuration into ``out/<run id>``; returns how it went."""
