@@ -3,9 +3,11 @@ from pathlib import Path
 
 import pytest
 
+from hdd_bench.cli import project_specs
 from hdd_bench.config import all_schemas, build_run, load_param_file
 
-ALL_SCHEMAS = all_schemas()
+# this repository's own schemas (a user's other installed plugins are theirs)
+ALL_SCHEMAS = all_schemas(project_specs())
 from hdd_common.params import ConfigError, render_yaml
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,38 +8,44 @@ description: >
   0.53 G RMS random, the 2 G 10 ms shock, stepped-sine frequency responses from the base and at
   the plant input, FxLMS convergence from zero weights and its training run; both readings of
   the actuator model.
+# A controller set declared by the campaign itself: the example plugin (examples/compensated_ff,
+# registered as comp_ff), a feedforward fitted to the whole base-to-PES path, against the paper's.
+controller_sets:
+  compff:
+    description: servo + the example plugin comp_ff (beyond the paper)
+    controllers: [servo, comp_ff]
 defaults:
   drive: rigid_once
   bench:
     seed: 1
 runs:
   - profiles: [sine40, sine60, sine100, sine200]
-    controllers: [fb, iir, fxlms, dob, dobq400, fxlmsdob]
+    controllers: [fb, iir, fxlms, dob, dobq400, fxlmsdob, compff]
   - profiles: [random]
-    controllers: [fb, fxlms, dob, fxlmsdob]
+    controllers: [fb, iir, fxlms, dob, fxlmsdob, compff]
   - profiles: [shock]
-    controllers: [fb, iir, fxlms, dob, fxlmsdob]
+    controllers: [fb, iir, fxlms, dob, fxlmsdob, compff]
   - profiles: [stepped]
-    controllers: [fb, iir, fxlms, dob]
+    controllers: [fb, iir, fxlms, dob, compff]
   - profiles: [inputfr]
     controllers: [fb, dobq400]
   - profiles: [converge40, converge100, train]
     controllers: [fxlmsad]
   # the same on the literal reading
   - profiles: [sine40, sine60, sine100, sine200]
-    controllers: [fb, iir, fxlms, dob, dobq400, fxlmsdob]
+    controllers: [fb, iir, fxlms, dob, dobq400, fxlmsdob, compff]
     drive: literal
     tag: literal
   - profiles: [random]
-    controllers: [fb, fxlms, dob, fxlmsdob]
+    controllers: [fb, iir, fxlms, dob, fxlmsdob, compff]
     drive: literal
     tag: literal
   - profiles: [shock]
-    controllers: [fb, iir, fxlms, dob, fxlmsdob]
+    controllers: [fb, iir, fxlms, dob, fxlmsdob, compff]
     drive: literal
     tag: literal
   - profiles: [stepped]
-    controllers: [fb, iir, fxlms, dob]
+    controllers: [fb, iir, fxlms, dob, compff]
     drive: literal
     tag: literal
   - profiles: [inputfr]

@@ -152,6 +152,37 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
             "bag_mb_per_sim_s": bag_bytes / 1e6 / (res.samples * cfg.ts)}
 
 
+PLUGIN = "comp_ff"       # the example controller plugin (examples/compensated_ff)
+
+
+def measure_plugin(mode: str, duration_s: float, python_step: bool) -> dict:
+    """servo + the example plugin on sine100, every topic recorded: the speed a user's controller
+    gets in ``mode``, with its compiled step or (``python_step``) as a Python step only."""
+    import dataclasses
+
+    from hdd_common.registry import registered
+    from .bag import read_run_bag
+    from .session import Bench
+    spec = registered()[PLUGIN]
+    if python_step:
+        spec = dataclasses.replace(spec, kernel_step=None)
+    with tempfile.TemporaryDirectory() as tmp, Bench(mode, Path(tmp), controllers={PLUGIN: spec}) as bench:
+        # the design (a fit) and the compiler run before the clock starts
+        bench.run_config(bench.configure("sine100", ["servo", PLUGIN], duration_s=0.005, run_id="warm-up",
+                                         bench={"settle_s": 0.0}))
+        cfg = bench.configure("sine100", ["servo", PLUGIN], duration_s=duration_s, bench={"settle_s": 0.0})
+        os.sync()
+        t0 = time.perf_counter()
+        res = bench.run_config(cfg)
+        wall = time.perf_counter() - t0
+        if mode != "direct":
+            wall = read_run_bag(res.bag, topics=set()).status["lockstep_wall_s"]
+    if res.status != "ok":
+        raise RuntimeError(f"plugin benchmark {mode}: {res.status}")
+    return {"mode": mode, "step": "Python" if python_step or mode != "direct" else "compiled",
+            "samples": res.samples, "rtf": res.samples * cfg.ts / wall, "us_per_sample": wall / res.samples * 1e6}
+
+
 # ---- the floor: a ring of forwarding nodes with no work in the callbacks ----
 
 def _msg_class(msgtype: str):
@@ -331,6 +362,9 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
         d["disk_mb_per_s"] = measure_disk(Path(tmp), d["bag_mb"])
     d["disk_rtf"] = d["disk_mb_per_s"] / d["bag_mb_per_sim_s"]
     population = [_child("population", "direct", w) for w in (1, 2)]
+    plugin = [_child("plugin", m, secs, *(["--python-step"] if py else []))
+              for m, secs, py in (("direct", direct_s / 2, False), ("direct", graph_s * 5, True),
+                                  ("single", graph_s, False), ("processes", graph_s, False))]
     floors = {m: _child("floor", m, floor_samples) for m in ("single", "processes")}
     for m, f in floors.items():
         rows[m]["floor_us_per_sample"] = f["us_per_sample"]
@@ -339,6 +373,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
     return {"full_set": FULL_SET, "loop_path": [t for t, _ in loop_path()],
             "deliveries_per_sample": len(deliveries_per_sample()),
             "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
+            "plugin": {"controller": PLUGIN, "set": ["servo", PLUGIN], "rows": plugin},
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
@@ -367,6 +402,11 @@ def print_table(result: dict) -> None:
               f"{p['runs_per_min']:.0f} runs per minute ({p['wall_s']:.1f} s{start}; {p['failed']} failed)")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
+    plug = result.get("plugin")
+    if plug:
+        print(f"the example plugin: {' + '.join(plug['set'])}, sine100, every topic recorded")
+        for r in plug["rows"]:
+            print(f"  {r['mode']:<10} {r['step']:<9} step: {r['rtf']:9.3f}x real time, {r['us_per_sample']:9.1f} us per sample")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -381,12 +421,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--simulation", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--population", nargs=2, metavar=("MODE", "WORKERS"), help=argparse.SUPPRESS)
     ap.add_argument("--ring-node", nargs=2, metavar=("INDEX", "MODE"), help=argparse.SUPPRESS)
+    ap.add_argument("--plugin", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
+    ap.add_argument("--python-step", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node is not None:
         return ring_node_main(int(args.ring_node[0]), args.ring_node[1])
     if args.mode:
         with tempfile.TemporaryDirectory() as tmp:
             print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp))))
+        return 0
+    if args.plugin:
+        print(json.dumps(measure_plugin(args.plugin[0], float(args.plugin[1]), args.python_step)))
         return 0
     if args.population:
         print(json.dumps(measure_population(int(float(args.population[1])))))

@@ -385,13 +385,49 @@ def cmd_params(args) -> int:
     return 0
 
 
+# the distributions of this repository: the README's tables show their controllers only, whatever
+# else a user has installed
+PROJECT_DISTRIBUTIONS = ("hdd_controllers", "hdd-compensated-ff")
+
+
+def project_specs() -> dict:
+    from hdd_common.registry import registered
+    return {n: s for n, s in registered().items() if any(f"({d} " in s.source for d in PROJECT_DISTRIBUTIONS)}
+
+
 def readme_blocks() -> dict[str, str]:
     """The README's generated sections: parameter tables and the topic table (consumers from the wiring)."""
-    from hdd_common.registry import registered
     from hdd_common.wiring import markdown_table as topic_table
 
     from .config import all_schemas
-    return {"params": "\n".join(markdown_table(s) for s in all_schemas().values()), "topics": topic_table(registered())}
+    specs = project_specs()
+    return {"params": "\n".join(markdown_table(s) for s in all_schemas(specs).values()), "topics": topic_table(specs),
+            "nodes": node_table(specs)}
+
+
+def node_table(specs: dict) -> str:
+    """The node graph as the wiring declares it, every registered controller active."""
+    from hdd_common.wiring import blocks
+    package = {"shaker": "hdd_shaker", "drive_plant": "hdd_plant", "accel_pair": "hdd_plant"}
+    rows = ["| node (how to start it alone) | package | reads (signal [sample]) | publishes |", "|---|---|---|---|"]
+    for b in blocks(specs):
+        spec = specs.get(b.name)
+        if spec is None:
+            start, pkg = f"`{b.name}_node`", package[b.name]
+        else:
+            pkg = spec.source.split("(")[-1].split()[0] if "(" in spec.source else spec.source
+            start = f"`{b.name}_node`" if pkg == "hdd_controllers" else f"`controller_node {b.name}`"
+        ins = ", ".join(f"{i.signal} [k{'-' + str(i.lag) if i.lag else ''}]" for i in b.inputs
+                        if b.name != "drive_plant" or i.signal in ("table_accel", "injection_v")) or "`/clock`"
+        if b.name == "drive_plant":
+            ins += ", the command of every active controller [k], `/clock`"
+        if b.name == "shaker":
+            ins = "`/clock` (streams `run.window` samples ahead)"
+        outs = ", ".join(f"`{t}`" for t in b.outputs) + (f", `{spec.weights_topic}`" if spec is not None and spec.snapshots else "")
+        rows.append(f"| `{b.name}` ({start}) | {pkg} | {ins} | {outs} |")
+    rows.append("| `bench` (`bench_node`, or inside `hdd-bench` / `hdd-launch`) | hdd_bench | every sample topic, "
+                "the snapshot topics, `/bench/faults` | `/clock`, parameters and lifecycle transitions of every node |")
+    return "\n".join(rows) + "\n"
 
 
 def replace_block(text: str, name: str, body: str) -> str:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .bag import read_run_bag
-from .run_ids import fb_run_id
+from .run_ids import fb_run_id, parse_run_id, tag_of
 from .loop import OpenLoop
 from .observer_figures import observer_figures
 from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
@@ -38,8 +38,12 @@ def reduction_matrix(runs: dict, labels: dict[str, str]) -> list[str]:
     lines = []
     for tag, label in labels.items():
         suffix = f"@{tag}" if tag else ""
-        profiles = [p for p in MATRIX_PROFILES if any(f"{p}_{c}{suffix}" in runs for c in MATRIX_SETS)]
-        sets = [c for c in MATRIX_SETS if any(f"{p}_{c}{suffix}" in runs for p in profiles)]
+        # the paper's sets first, then any other set the campaign ran (a user's controllers)
+        found = {parse_run_id(r, m.get("profile")).controller_set for r, m in runs.items()
+                 if m.get("profile") and tag_of(r) == tag}
+        order = list(MATRIX_SETS) + sorted(found - set(MATRIX_SETS) - {"fb"})
+        profiles = [p for p in MATRIX_PROFILES if any(f"{p}_{c}{suffix}" in runs for c in order)]
+        sets = [c for c in order if any(f"{p}_{c}{suffix}" in runs for p in profiles)]
         if not sets:
             continue
         lines += [f"Drive `{label}`:", "", "| set | " + " | ".join(profiles) + " |", "|---|" + "---|" * len(profiles)]
@@ -52,6 +56,25 @@ def reduction_matrix(runs: dict, labels: dict[str, str]) -> list[str]:
             lines.append(f"| {c} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
+
+
+def beyond_the_paper(bags: dict) -> list[str]:
+    """What the sets in the tables that the paper does not have are, from the bags' own records:
+    their controllers and where each controller was declared (a user's plugin, an external node)."""
+    paper = set(MATRIX_SETS) | {"fb"}
+    sets: dict[str, dict] = {}
+    for bag in bags.values():
+        c = bag.config
+        if c.get("controller_set") not in paper and c.get("controller_declarations"):
+            sets.setdefault(c["controller_set"], c)
+    if not sets:
+        return []
+    lines = ["Sets beyond the paper, as their runs recorded them:", "", "| set | controllers | declared in |", "|---|---|---|"]
+    for name, c in sorted(sets.items()):
+        decl = c["controller_declarations"]
+        where = "; ".join(f"{n}: {d.get('source', '?')}" for n, d in decl.items() if n != "servo")
+        lines.append(f"| {name} | {' + '.join(c['controllers'])} | {where} |")
+    return lines + [""]
 
 
 def per_run_table(runs: dict, bags: dict, labels: dict[str, str]) -> list[str]:
@@ -238,7 +261,8 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
         lines += ["## Reduction against feedback only", "",
                   "Sines: amplitude at the drive frequency; random: RMS per base RMS; shock: peak; stepped and "
                   "inputfr: geometric mean of the frequency-response ratio over the grid.", ""]
-        lines += reduction_matrix(runs, labels) + ["Per run:", ""] + per_run_table(runs, bags, labels)
+        lines += reduction_matrix(runs, labels) + beyond_the_paper(bags) + ["Per run:", ""] + \
+            per_run_table(runs, bags, labels)
         lines += observer_section(bags, labels, out)
         lines += fxlms_section(runs, bags, out)
     lines += ["## All runs", "", "| run | status | samples | PES amp [um] | RMS [um] | peak [um] | 3-sigma [um] | "
