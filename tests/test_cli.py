@@ -116,7 +116,7 @@ def test_analyze_a_folder_gives_reductions_psd_and_weight_convergence(tmp_path):
     out = json.loads(r.stdout)
     fb, dob, ad = out["sine100_fb"], out["sine100_dob"], out["sine100_fxlmsad"]
     assert dob["reduction_pct"] == pytest.approx(100 * (1 - dob["pes_amp_um"] / fb["pes_amp_um"]))
-    assert "reduction_pct" not in fb
+    assert fb["reduction_pct"] is None            # as in summary.json: null for the fb run itself
     assert fb["psd"]["pes_peak_hz"] == pytest.approx(100.0, abs=5.0)
     w = read_run_bag(tmp_path / "sine100_fxlmsad").weights
     conv = ad["fxlms_weights"]

@@ -17,6 +17,7 @@ from hdd_plant.electronics import Converter
 from hdd_shaker.profiles import G0, stepped_schedule
 
 from .bag import RunBag
+from .run_ids import fb_run_id, parse_run_id
 
 UM = 1e6
 
@@ -175,3 +176,16 @@ def reduction_pct(run: dict, fb: dict) -> float | None:
     if run.get("base_accel_rms_g") and fb.get("base_accel_rms_g"):
         return 100.0 * (1.0 - (run["pes_rms_um"] / run["base_accel_rms_g"]) / (fb["pes_rms_um"] / fb["base_accel_rms_g"]))
     return None
+
+
+def pair_reductions(runs: dict) -> None:
+    """Fill ``reduction_pct`` of every run (``{run id: metrics}``) against the feedback-only run of
+    its profile and tag in the same collection (None for fb runs and runs without one)."""
+    for rid, m in runs.items():
+        if "profile" not in m:
+            continue
+        fb = runs.get(fb_run_id(rid, m["profile"]))
+        m["reduction_pct"] = None
+        if parse_run_id(rid, m["profile"]).controller_set != "fb" and fb is not None and m.get("samples") \
+                and fb.get("samples"):
+            m["reduction_pct"] = reduction_pct(m, fb)

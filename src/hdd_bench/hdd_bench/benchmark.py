@@ -179,7 +179,9 @@ def measure_plugin(mode: str, duration_s: float, python_step: bool) -> dict:
             wall = read_run_bag(res.bag, topics=set()).status["lockstep_wall_s"]
     if res.status != "ok":
         raise RuntimeError(f"plugin benchmark {mode}: {res.status}")
-    return {"mode": mode, "step": "Python" if python_step or mode != "direct" else "compiled",
+    # a node calls the core's step per message (the compiled function through Python)
+    step = "node" if mode != "direct" else "Python" if python_step else "compiled"
+    return {"mode": mode, "step": step,
             "samples": res.samples, "rtf": res.samples * cfg.ts / wall, "us_per_sample": wall / res.samples * 1e6}
 
 

@@ -32,14 +32,14 @@ from pathlib import Path
 from hdd_common.params import ConfigError
 
 from . import __version__
-from .analysis import analyze_run, reduction_pct
+from .analysis import analyze_run, pair_reductions
 from .bag import BagError, RunBagWriter, read_run_bag, recover_run_bag, unfinished_mcap
 from .config import build_run, check_controller_cores, load_weights_from_bag
 from .controller_sets import Catalogue, builtin_sets
 from .report import write_report
 from .session import Bench
 from .files import load_yaml
-from .run_ids import fb_run_id, run_id_of
+from .run_ids import run_id_of
 from .runconfig import config_hash
 
 TOP_KEYS = {"campaign", "description", "defaults", "runs", "controller_sets", "external_controllers"}
@@ -340,14 +340,7 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:
         m = analyze_run(bag)
         m["bag"] = d.name
         runs[d.name] = m
-    for rid, m in runs.items():
-        if "profile" not in m:
-            continue
-        cset = meta[rid][0]
-        fb_id = fb_run_id(rid, m["profile"])
-        m["reduction_pct"] = None
-        if cset != "fb" and m.get("samples") and fb_id in runs and runs[fb_id].get("samples"):
-            m["reduction_pct"] = reduction_pct(m, runs[fb_id])
+    pair_reductions(runs)
     # the open loop of the campaign's first drive, from the parameters its bag recorded
     first = next((v for v in meta.values() if v[2] == "ok"), next(iter(meta.values()), None))
     open_loop = None

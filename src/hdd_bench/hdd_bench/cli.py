@@ -228,7 +228,9 @@ def controllers_listing(campaign: Path | None = None) -> dict:
                       "parameters": [p.name for p in s.schema.params]}
     sets = {name: {"controllers": list(c.controllers), "params": c.params, "description": c.description,
                    "weights_from_run": c.weights_from_run, "source": c.source} for name, c in cat.sets.items()}
-    return {"controllers": ctrl, "controller_sets": sets}
+    from hdd_common.wiring import readable_signals
+    return {"controllers": ctrl, "controller_sets": sets,
+            "readable_signals": readable_signals({s.command for s in cat.specs.values()})}
 
 
 def cmd_controllers(args) -> int:
@@ -246,6 +248,8 @@ def cmd_controllers(args) -> int:
         print(f"  {name:22s} {ins} -> {c['command']} on {c['command_topic']}; {kind}; update {period}"
               + ("; in the loop" if c["in_loop"] else "") + ("; required" if c["required"] else ""))
         print(f"  {'':22s} {c['description']}  [{c['source']}]")
+    print("signals a controller may read (smallest lag in samples):")
+    print("  " + ", ".join(f"{sig} ({lag})" for sig, lag in listing["readable_signals"].items()))
     print("controller sets:")
     for name, c in listing["controller_sets"].items():
         extra = f"; sets {json.dumps(c['params'])}" if c["params"] else ""
@@ -333,7 +337,7 @@ def cmd_analyze(args) -> int:
             raise BagError(f"{path}: neither a bag (no metadata.yaml) nor a folder of bags")
     else:
         bags = [path]
-    from .analysis import psd_summary, reduction_pct
+    from .analysis import pair_reductions, psd_summary
     from .run_ids import fb_run_id
     results = {}
     for b in bags:
@@ -341,10 +345,7 @@ def cmd_analyze(args) -> int:
         results[b.name] = m = analyze_run(bag)
         if args.psd and m.get("samples"):
             m["psd"] = psd_summary(bag)
-    for name, m in results.items():
-        fb = results.get(fb_run_id(name, m["profile"])) if m.get("profile") else None
-        if fb is not None and fb is not m and m.get("samples") and fb.get("samples"):
-            m["reduction_pct"] = reduction_pct(m, fb)
+    pair_reductions(results)
     if args.json:
         print(json.dumps(results, indent=1))
     else:

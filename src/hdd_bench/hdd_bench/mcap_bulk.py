@@ -310,7 +310,7 @@ def bulk_storage_class():
     """rosbags' MCAP storage writer with one more method, ``write_block``: a block of samples
     becomes one chunk with its message indexes in a few numpy operations.  Everything else
     (schemas, channels, summary, statistics, metadata.yaml) stays rosbags' own."""
-    from rosbags.rosbag2.storage_mcap import McapWriter, write_record, write_string, write_uint32, write_uint64
+    from rosbags.rosbag2.storage_mcap import McapWriter, write_string, write_uint32, write_uint64
     from io import BytesIO
 
     class BulkMcapStorage(McapWriter):
@@ -366,5 +366,4 @@ def bulk_storage_class():
             self.message_start_time = min(t0, self.message_start_time)
             self.message_end_time = max(t1, self.message_end_time)
 
-    _ = write_record
     return BulkMcapStorage

@@ -19,7 +19,6 @@ ENCAPSULATION = b"\x00\x01\x00\x00"
 # doubles after the header, in declaration order
 TYPE_FIELDS = {
     "geometry_msgs/msg/Vector3Stamped": ("vector.x", "vector.y", "vector.z"),
-    "geometry_msgs/msg/PointStamped": ("point.x", "point.y", "point.z"),
     "geometry_msgs/msg/AccelStamped": ("accel.linear.x", "accel.linear.y", "accel.linear.z",
                                        "accel.angular.x", "accel.angular.y", "accel.angular.z"),
     "rosgraph_msgs/msg/Clock": (),

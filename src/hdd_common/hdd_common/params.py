@@ -6,7 +6,7 @@ From that declaration the node declares its ROS parameters, the bench
 validates campaign and parameter files before any run starts, the default
 ``config/params/*.yaml`` files and the README tables are generated.
 
-No ROS here: :mod:`hdd_plant.ros_params` adapts a schema to rclpy.
+No ROS here: :class:`hdd_common.ros_node.SampleNode` declares a schema's parameters in rclpy.
 """
 from __future__ import annotations
 

@@ -82,13 +82,13 @@ class AccelerometerPair:
         self.adc = Converter(params["adc.bits"], params["adc.span_v"], params["adc.quantize"])
         self.reset()
 
-    def reset(self, seed: int | None = None) -> None:
+    def reset(self) -> None:
         n = self._phi.shape[0]
         self._x = np.zeros((2, n))
         self._x_next = np.zeros((2, n))
         self._kernel = (self._phi, self._gam, self._c, self._x, self._x_next, self.gain, float(self.sens),
                         self.adc.kernel, float(self.r[0]), float(self.r[1]))
-        self._noise = NoiseStream(np.random.default_rng(self.p["seed"] if seed is None else seed), self.noise_sigma,
+        self._noise = NoiseStream(np.random.default_rng(self.p["seed"]), self.noise_sigma,
                                   width=2)
 
     def noise(self, n: int) -> np.ndarray:

@@ -212,12 +212,12 @@ class DrivePlant:
     def n_states(self) -> int:
         return self.analog.n_states
 
-    def reset(self, seed: int | None = None) -> None:
+    def reset(self) -> None:
         """Zero state, empty delay line, noise generator re-seeded."""
         self._z = np.zeros(self.analog.n_states + 3)
         self._x_next = np.zeros(self.analog.n_states)
         self._dac_queue = np.zeros(self.whole_delay + 1)   # DAC values, newest last
-        self._noise = NoiseStream(np.random.default_rng(self.p["seed"] if seed is None else seed), self.noise_rms)
+        self._noise = NoiseStream(np.random.default_rng(self.p["seed"]), self.noise_rms)
         self._kernel = (self._m_t, self._c, self._z, self._dac_queue, self._x_next, self.l_h, self.k_pes,
                         self.adc.kernel, self.dac.kernel)
         self.k = 0

@@ -34,8 +34,8 @@ class Shaker:
             self.sos = signal.butter(2, params["washout_hz"], btype="highpass", fs=1.0 / self.ts, output="sos")
         self.reset()
 
-    def reset(self, seed: int | None = None) -> None:
-        self.profile = make_profile(self.p, self.p["seed"] if seed is None else seed)
+    def reset(self) -> None:
+        self.profile = make_profile(self.p, self.p["seed"])
         self.zi = None if self.sos is None else np.zeros((self.sos.shape[0], 2))
         self._made = np.zeros(0)    # made, not yet handed out
 
