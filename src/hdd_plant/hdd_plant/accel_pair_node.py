@@ -6,6 +6,7 @@ acceleration of k, and those of sample 0 on activation.  The feedforwards then h
 reading before the plant's sample arrives: the accelerometers are off the loop's critical path.
 """
 from hdd_common.ros_node import SampleFilterNode, spin_main
+from hdd_common import wiring
 
 from .accelerometer import AccelerometerPair
 from .schema import ACCEL_PAIR
@@ -13,9 +14,10 @@ from .schema import ACCEL_PAIR
 
 class AccelPairNode(SampleFilterNode):
     schema = ACCEL_PAIR
-    input_topic = "/drive/base_accel"
-    output_topic = "/accel_pair/base_accel"
-    output_lead = 1
+    # the wiring's: the base acceleration of sample k - 1 makes the readings of k
+    input_topic = wiring.SIGNAL_TOPIC[wiring.ACCEL_PAIR.inputs[0].signal]
+    output_topic = wiring.ACCEL_PAIR.outputs[0]
+    output_lead = wiring.ACCEL_PAIR.inputs[0].lag
 
     def __init__(self, **kwargs):
         super().__init__("accel_pair", **kwargs)

@@ -6,6 +6,7 @@ excitation of k and the command of k of every active controller have arrived.
 """
 from hdd_common.ros_node import CLOCK_QOS, SampleNode, index, spin_main
 from hdd_common.topics import TOPIC_BY_NAME, command_topic
+from hdd_common.wiring import SIGNAL_TOPIC, plant_block
 from rosgraph_msgs.msg import Clock
 
 from .drive import DrivePlant, sum_commands
@@ -27,10 +28,11 @@ class DrivePlantNode(SampleNode):
         if not self.controllers or not all(c.isidentifier() for c in self.controllers):
             raise ValueError(f"run.controllers = {self.controllers}: name the run's controllers")
         self.base_excited = self.run_value("run.excitation") == "base"
-        self.send_pes = self.publisher_for(TOPIC_BY_NAME["/drive/pes"])
-        self.send_base = self.publisher_for(TOPIC_BY_NAME["/drive/base_accel"])
-        self.send_act = self.publisher_for(TOPIC_BY_NAME["/drive/actuation"])
-        exc = TOPIC_BY_NAME["/shaker/table_accel" if self.base_excited else "/shaker/input_injection"]
+        pes, base_accel, actuation = plant_block({}).outputs         # the wiring's
+        self.send_pes = self.publisher_for(TOPIC_BY_NAME[pes])
+        self.send_base = self.publisher_for(TOPIC_BY_NAME[base_accel])
+        self.send_act = self.publisher_for(TOPIC_BY_NAME[actuation])
+        exc = TOPIC_BY_NAME[SIGNAL_TOPIC["table_accel" if self.base_excited else "injection_v"]]
         self.sample_sub(exc, lambda k, values: self.on_input(None, k, values))
         for c in self.controllers:
             self.sample_sub(command_topic(c, "u"), lambda k, values, c=c: self.on_input(c, k, values))

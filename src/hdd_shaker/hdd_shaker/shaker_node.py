@@ -1,6 +1,7 @@
 """Shaker node: publishes the excitation, ``run.window`` samples ahead of ``/clock``."""
 from hdd_common.ros_node import CLOCK_QOS, SampleNode, index, spin_main
 from hdd_common.topics import TOPIC_BY_NAME
+from hdd_common import wiring
 from rosgraph_msgs.msg import Clock
 
 from .schema import SHAKER
@@ -18,7 +19,8 @@ class ShakerNode(SampleNode):
         return Shaker(params)
 
     def setup_topics(self):
-        name = "/shaker/table_accel" if self.target == "base" else "/shaker/input_injection"
+        table_accel, input_injection = wiring.SHAKER.outputs     # the wiring's
+        name = table_accel if self.target == "base" else input_injection
         self.send = self.publisher_for(TOPIC_BY_NAME[name])
         self.sub(Clock, "/clock", self.on_clock, CLOCK_QOS)
         self.next_k = 0
