@@ -19,5 +19,7 @@ bench:
     on_failure: continue
     # a run whose DAC clipped: 'warn' names it in the status record, 'fail' fails the run; allowed: one of 'warn', 'fail'
     dac_saturation: warn
+    # refuse a run whose estimated bag (every topic, every sample, 5 % margin) exceeds the free space of the output folder's disk; false runs it anyway and a full disk stops it; allowed: true or false
+    check_disk: true
     # run a configuration whose linearized closed loop is unstable (refused before the run otherwise); the PES limit then stops it; allowed: true or false
     allow_unstable: false

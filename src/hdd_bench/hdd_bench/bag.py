@@ -28,6 +28,10 @@ STRING = "std_msgs/msg/String"
 BAG_FORMAT = "hdd_bench.run/1"
 
 
+class DiskFull(OSError):
+    """The disk filled while a bag was written: the bag keeps every whole block before it."""
+
+
 class BagError(RuntimeError):
     """A bag that cannot be read as a bench run; the message says what is wrong."""
 
@@ -103,6 +107,7 @@ class RunBagWriter:
         self.closed = False
         self._records = None       # the block layout, made on the first block
         self._weights_layout = {}
+        self.disk_full = False
 
     def write_samples(self, stamps_ns: np.ndarray, signals: dict[str, np.ndarray]) -> None:
         """Write one message per topic per stamp, interleaved in time order."""
@@ -114,10 +119,11 @@ class RunBagWriter:
             cid = self._conn[t.name].id
             names = list(t.signals)
             values[cid] = {j: signals[names[idx]] for j, idx in enumerate(t.columns()) if idx is not None}
-            self._writer.counts[cid] += stamps_ns.size
         # one chunk per block, sample by sample in topic order, as a node graph would have sent them
         records, offsets = self._records.fill(stamps_ns, values)
-        self._writer.storage.write_block(stamps_ns, records, offsets)
+        self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets))
+        for t in self.topics:
+            self._writer.counts[self._conn[t.name].id] += stamps_ns.size
         self.samples += stamps_ns.size
         if stamps_ns.size:
             self.last_stamp_ns = int(stamps_ns[-1])
@@ -132,7 +138,7 @@ class RunBagWriter:
             layout = self._weights_layout[topic] = WeightsLayout(weights.shape[1], topic.strip("/").split("/")[0])
         conn = self._conn[topic]
         records, offsets = channel_records(conn.id, stamps_ns, layout.encode(stamps_ns, weights))
-        self._writer.storage.write_block(stamps_ns, records, offsets)
+        self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets))
         self._writer.counts[conn.id] += stamps_ns.size
 
     def write_weights(self, topic: str, stamp_ns: int, data: bytes | np.ndarray) -> None:
@@ -140,6 +146,35 @@ class RunBagWriter:
         if not isinstance(data, (bytes, bytearray, memoryview)):
             data = weights_msg(stamp_ns, data, topic.strip("/").split("/")[0])
         self._writer.write(self._conn[topic], int(stamp_ns), bytes(data))
+
+    def _guarded(self, write) -> None:
+        """Run one block's ``write``; if the disk fills, give back the output folder's reserve, cut the
+        MCAP back to where the block began and raise :class:`DiskFull` (the bag can still be closed)."""
+        import errno
+
+        from .outputs import release_reserve
+        if self.disk_full:
+            raise DiskFull(errno.ENOSPC, "the disk is full (an earlier block did not fit)")
+        storage = self._writer.storage
+        start = storage.bio.tell()
+        stats = dict(storage.channel_stats)
+        chunks, times = len(storage.chunks), (storage.message_start_time, storage.message_end_time)
+        try:
+            write()
+        except OSError as exc:
+            if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+                raise
+            release_reserve(self.path.parent)
+            storage.bio.flush()
+            storage.bio.seek(start)
+            storage.bio.truncate()
+            storage.channel_stats.clear()
+            storage.channel_stats.update(stats)
+            del storage.chunks[chunks:]
+            storage.message_start_time, storage.message_end_time = times
+            self.disk_full = True
+            raise DiskFull(exc.errno, f"the disk filled while writing the bag ({exc.strerror}); it keeps the "
+                                      f"{self.samples} whole samples written before") from None
 
     def close(self, status: dict) -> None:
         """Write the status message and finalize the bag (idempotent)."""

@@ -52,6 +52,9 @@ BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags"
     Param("dac_saturation", "str", "warn", "",
           "a run whose DAC clipped: 'warn' names it in the status record, 'fail' fails the run",
           choices=("warn", "fail")),
+    Param("check_disk", "bool", True, "",
+          "refuse a run whose estimated bag (every topic, every sample, 5 % margin) exceeds the free space of "
+          "the output folder's disk; false runs it anyway and a full disk stops it"),
     Param("allow_unstable", "bool", False, "",
           "run a configuration whose linearized closed loop is unstable (refused before the run otherwise); "
           "the PES limit then stops it", ),

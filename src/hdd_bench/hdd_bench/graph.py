@@ -32,7 +32,7 @@ from hdd_common.registry import registered
 from hdd_common.topics import FAULT_TOPIC, message_class
 from hdd_common.wiring import consumers, run_topics
 
-from .bag import RunBagWriter
+from .bag import DiskFull, RunBagWriter
 from .direct import BLOCK, RunResult, RunWatch
 from .runconfig import BASE_NODES, RunConfig
 from .domain import claim_domain, release_domain
@@ -207,7 +207,7 @@ class Recorder:
     def flush(self) -> None:
         m = self.complete
         count = m - self.flushed
-        if count <= 0:
+        if count <= 0 or self.bag.disk_full:      # a full disk ends the recording at the last whole block
             return
         signals = {}
         for t in self.topics:
@@ -222,7 +222,12 @@ class Recorder:
             for j, i in enumerate(t.columns()):
                 if i is not None:
                     signals[names[i]] = values[:, j]
-        self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
+        try:
+            self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
+        except DiskFull as exc:
+            self.error = f"disk full at t={self.flushed * self.ts_ns * 1e-9:.6f} s: {exc.strerror}"
+            self.done.set()
+            return
         if self.error is None and self.watch is not None:
             st = self.watch.block(signals, self.flushed)
             if st != "ok":

@@ -16,6 +16,7 @@ from .bag import read_run_bag
 from .config import build_run
 from .controller_sets import Catalogue, ControllerSet
 from .direct import RunResult, run_direct
+from .outputs import OutputLock, check_disk, check_output_folder
 from .run_ids import fb_run_id
 
 MODES = ("direct", "single", "processes", "external")
@@ -137,12 +138,14 @@ class Bench:
         if cfg.pending:
             raise ConfigError(f"run {cfg.run_id}: " + "; ".join(f"{n}: {w}" for n, w in cfg.pending.items())
                               + ", which only a campaign resolves; run it in a campaign, or name the bag directory")
-        path = self.out / cfg.run_id
-        if self.graph is None:
-            if self.mode != "direct":
-                raise ConfigError("Bench: use it as a context manager (with Bench(...) as bench:) in a graph mode")
-            return run_direct(cfg, path, progress=progress)
-        return self.graph.run(cfg, path, progress=progress)
+        path = check_output_folder(self.out) / cfg.run_id
+        if self.graph is None and self.mode != "direct":
+            raise ConfigError("Bench: use it as a context manager (with Bench(...) as bench:) in a graph mode")
+        with OutputLock(self.out):
+            check_disk(self.out, [cfg])
+            if self.graph is None:
+                return run_direct(cfg, path, progress=progress)
+            return self.graph.run(cfg, path, progress=progress)
 
     def run(self, profile: str, controllers="fb", **options) -> RunOutcome:
         """Configure, run and analyse one run; options as :meth:`configure`."""

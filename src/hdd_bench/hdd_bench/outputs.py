@@ -1,0 +1,151 @@
+"""Where a bench writes its bags: refused before anything runs when the folder cannot take them
+(a file, a path under a file, a folder it cannot write to, a disk too small for the runs), and
+held by one bench at a time.
+
+The size estimate counts what the bag will hold: one MCAP message record per topic per sample
+(31 bytes of record header, 16 of message index, and the message's fixed CDR), the snapshot
+topics, and a margin for chunk headers, the summary section and metadata.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+from pathlib import Path
+
+from hdd_common.params import ConfigError
+from hdd_common.wiring import run_topics
+
+RECORD_BYTES = 31 + 16          # MCAP message record header + its message-index entry
+MARGIN = 1.05                   # chunk headers and indexes, measured at 2-3 % on the bench's bags
+PER_BAG_BYTES = 256 * 1024      # metadata.yaml, configuration, status, summary section
+LOCK_NAME = ".hdd-bench.lock"
+RESERVE_NAME = ".hdd-bench.reserve"
+# kept free while a bench writes, so a disk that fills can still finalize the bag being written,
+# the not-run records and summary.json
+RESERVE_BYTES = 2 * 1024 * 1024
+
+
+def check_output_folder(out: Path) -> Path:
+    """``out`` as a folder the bench can create and write in, or :class:`ConfigError` naming the path
+    and the fix."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: is a file, not a folder; give a folder for the bags (e.g. bags/mine)")
+    existing = out
+    while not existing.exists():
+        if existing.parent == existing:
+            break
+        existing = existing.parent
+    if existing.exists() and not existing.is_dir():
+        raise ConfigError(f"--out {out}: {existing} is a file, so no folder can be made under it; give another path")
+    probe = existing / f".hdd-bench-write-probe-{os.getpid()}"
+    try:
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write in {existing} ({exc.strerror}); give a folder you can "
+                          "write to") from None
+    return out
+
+
+def message_bytes(cfg) -> int:
+    """Bytes of bag per simulated sample of a run (every recorded topic)."""
+    target = cfg.params["shaker"]["profile.target"]
+    per_sample = sum(t.layout.dtype().itemsize + RECORD_BYTES for t in run_topics(target, cfg.specs))
+    return per_sample
+
+
+def estimate_bag_bytes(cfg) -> int:
+    """The bag a run will write [bytes], with the stated margin."""
+    samples = cfg.samples
+    size = samples * message_bytes(cfg)
+    for name, spec in cfg.specs.items():
+        if spec.snapshots:
+            p = cfg.params[name]
+            every = max(1, int(round(p.get("snapshot_period_s", 0.01) / cfg.ts)))
+            taps = int(p.get("taps", 64))
+            size += (samples // every + 1) * (RECORD_BYTES + 80 + 14 * taps)
+    return int(size * MARGIN) + PER_BAG_BYTES
+
+
+def check_disk(out: Path, runs: list) -> None:
+    """Refuse runs whose bags would not fit on the disk of ``out`` (``bench.check_disk: false`` skips a
+    run's share)."""
+    needed = sum(estimate_bag_bytes(cfg) for cfg in runs if cfg.bench["check_disk"])
+    if not needed:
+        return
+    existing = Path(out)
+    while not existing.exists():
+        existing = existing.parent
+    free = shutil.disk_usage(existing).free
+    if needed > free:
+        mb = 1e-6
+        raise ConfigError(f"--out {out}: the bags of {len(runs)} run(s) need about {needed * mb:,.0f} MB "
+                          f"({message_bytes(runs[0]) * 20_000 * mb:.1f} MB per simulated second at 20 kHz, "
+                          f"{(MARGIN - 1) * 100:.0f} % margin), and {existing} has {free * mb:,.0f} MB free; shorten "
+                          "the runs (bench.duration_s), free space, choose another --out, or set "
+                          "bench.check_disk: false to run anyway (a full disk then stops the run)")
+
+
+class OutputLock:
+    """One bench per output folder: an exclusive lock on ``out/.hdd-bench.lock``, released by the
+    kernel when the holder exits however it ends (SIGKILL included)."""
+
+    _held: dict[str, int] = {}      # lock path -> how many holders in this process
+
+    def __init__(self, out: Path):
+        self.path = Path(out) / LOCK_NAME
+        self.fd = None
+        self.nested = False
+
+    def __enter__(self) -> "OutputLock":
+        key = str(self.path.resolve())
+        if key in OutputLock._held:        # this process holds it already (a campaign around its runs)
+            OutputLock._held[key] += 1
+            self.nested = True
+            return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise ConfigError(f"--out {self.path.parent}: another bench (pid {holder}) is writing there; wait for "
+                              "it to finish or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+        OutputLock._held[key] = 1
+        reserve = self.path.parent / RESERVE_NAME
+        try:
+            with open(reserve, "wb") as f:
+                f.write(b"\0" * RESERVE_BYTES)
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError:
+            reserve.unlink(missing_ok=True)      # no room even for that: check_disk says why
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        key = str(self.path.resolve())
+        OutputLock._held[key] -= 1
+        if self.nested or OutputLock._held[key]:
+            return False
+        del OutputLock._held[key]
+        (self.path.parent / RESERVE_NAME).unlink(missing_ok=True)
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+        return False
+
+
+def release_reserve(folder: Path) -> bool:
+    """Give the output folder's reserve back to the disk (it filled); True if there was one."""
+    reserve = Path(folder) / RESERVE_NAME
+    try:
+        reserve.unlink()
+        return True
+    except OSError:
+        return False
