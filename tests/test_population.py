@@ -118,3 +118,137 @@ def test_graph_mode_runs_on_two_workers_take_their_own_domains_and_agree_with_di
     assert graph["population"]["statistics"] == direct["population"]["statistics"]
     domains = {read_run_bag(tmp_path / "single" / rid, topics=set()).status["ros_domain_id"] for rid in graph["runs"]}
     assert len(domains) >= 2       # each worker's bench claimed its own
+
+
+# ---- a worker killed mid-run; --resume -------------------------------------------------------
+
+def _slow_down_this_worker():
+    """On a worker: 500-sample blocks (one bag chunk each), 40 ms apiece, so a run is in progress
+    long enough to be killed after some of its chunks are on disk.  A restarted worker is not slowed."""
+    import time as _time
+    from hdd_bench import direct
+    if getattr(direct, "_slowed", False):
+        return
+    block = direct.simulate_block
+
+    def slow(*args, **kw):
+        _time.sleep(0.04)
+        return block(*args, **kw)
+    direct.DIRECT_BLOCK, direct.simulate_block, direct._slowed = 500, slow, True
+
+
+@pytest.mark.parametrize("allowed_failures", [3, 0], ids=["rerun", "no-rerun"])
+def test_a_worker_killed_mid_run_leaves_every_run_once_and_no_partial_bag_counted(tmp_path, allowed_failures):
+    """Dask's default (3): the run is rerun on another worker and ends ok; 0: it is recorded as
+    failed, naming the worker that died."""
+    import os
+    import signal
+    import sys
+    import threading
+    import time
+
+    import cloudpickle
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    f = write(tmp_path, drives=4, duration=0.3, controllers="[fb]")
+    samples = {r.run_id: r.samples for r in load_population(f).runs}
+    out = tmp_path / "out"
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                      silence_logs=40) as cluster, Client(cluster) as client:
+        assert all(a.startswith("tcp://127.0.0.1:") for a in client.scheduler_info()["workers"])
+        client.run(_slow_down_this_worker)
+        pids = set(client.run(os.getpid).values())
+        killed, stop = {}, threading.Event()
+
+        def kill_one_mid_run():
+            # the first attempt with two chunks (>= 1000 samples) on disk and no finished bag yet
+            while not stop.is_set():
+                for a in sorted((out / ".attempts").glob("*/attempt.json")):
+                    try:
+                        info = json.loads(a.read_text())
+                    except (OSError, ValueError):
+                        continue
+                    mcap = sorted((a.parent / info["run_id"]).glob("*.mcap"))
+                    if info["pid"] in pids and mcap and mcap[0].stat().st_size > 700_000 \
+                            and not (a.parent / info["run_id"] / "metadata.yaml").exists():
+                        os.kill(info["pid"], signal.SIGKILL)
+                        killed.update(info, t=time.time())
+                        return
+                time.sleep(0.005)
+        watcher = threading.Thread(target=kill_one_mid_run, daemon=True)
+        watcher.start()
+        try:
+            summary = run_population(f, out, scheduler=cluster.scheduler_address, quiet=True)
+        finally:
+            stop.set()
+            watcher.join(5)
+    assert killed, "no run was caught in progress"
+    rid = killed["run_id"]
+    # every run exactly once; the killed attempt's bag was moved aside, not counted
+    assert sorted(summary["runs"]) == sorted(samples)
+    saved = json.loads((out / "summary.json").read_text())
+    assert sorted(saved["runs"]) == sorted(samples)
+    assert not (out / ".attempts").exists()
+    for r, m in summary["runs"].items():
+        if m["status"] == "ok":
+            bag = read_run_bag(out / r)
+            assert bag.status["status"] == "ok" and bag.signal("pes").size == samples[r] == bag.status["samples"]
+        elif r == killed["run_id"]:
+            assert allowed_failures == 0
+            assert m["status"] == (f"failed: worker {killed['worker']} (pid {killed['pid']}) died while running it "
+                                   "(Dask reran it 0 times)")
+        else:      # Dask counts a run queued on the dying worker as failed too (it never started)
+            assert allowed_failures == 0 and r in summary["population"]["worker_deaths"][0]["queued"]
+            assert m["status"].startswith(f"failed: not run: worker {killed['worker']} (pid {killed['pid']}) "
+                                          "died with it in its queue"), m["status"]
+    assert (summary["runs"][killed["run_id"]]["status"] == "ok") == (allowed_failures > 0)
+    pop = summary["population"]
+    (attempt,) = [a for a in pop["interrupted_attempts"] if a["pid"] == killed["pid"]]
+    assert attempt["run_id"] == rid and 0 < attempt["samples_kept"] < samples[rid]
+    assert attempt["moved_to"] == f"{rid}.failed-1" and (out / attempt["moved_to"] / "metadata.yaml").exists()
+    aside = read_run_bag(out / attempt["moved_to"])
+    assert aside.status["status"].startswith("failed: the bench stopped while writing")
+    assert aside.signal("pes").size == attempt["samples_kept"]
+    (death,) = pop["worker_deaths"]
+    assert death["pid"] == killed["pid"] and death["worker"] == killed["worker"] and death["running"] == [rid]
+    assert summary["runs"][rid].get("interrupted_attempts") == 1
+    assert f"interrupted attempt of {rid}" in (out / "population.md").read_text()
+    detection = death["detected"] - killed["t"]
+    print(f"\nkilled {rid} (pid {killed['pid']}) with {attempt['samples_kept']}/{samples[rid]} samples on disk; "
+          f"recorded: {summary['runs'][rid]['status']}; queued on it: {death['queued']}; "
+          f"Dask noticed after {detection * 1e3:.0f} ms")
+    assert -0.5 < detection < 10
+
+
+def test_resume_keeps_the_finished_runs_and_runs_only_the_rest(tmp_path):
+    import shutil
+
+    from hdd_bench.cli import build_parser
+
+    f = write(tmp_path, drives=3, duration=0.05, controllers="[fb]")
+    out = tmp_path / "out"
+    first = run_population(f, out, workers=1, quiet=True)
+    ids = sorted(first["runs"])
+    assert len(ids) == 3 and all(m["status"] == "ok" for m in first["runs"].values())
+    mtimes = {r: (out / r / "metadata.yaml").stat().st_mtime_ns for r in ids}
+    gone, cut = ids[0], ids[1]
+    shutil.rmtree(out / gone)                              # a bag deleted
+    (out / cut / "metadata.yaml").unlink()                 # a bag whose writer was killed
+    with pytest.raises(ConfigError, match="--resume"):
+        run_population(f, out, workers=1, quiet=True)
+    args = build_parser().parse_args(["population", str(f), "--out", str(out), "--workers", "1", "--resume",
+                                      "--quiet"])
+    assert args.func(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["population"]["runs_this_invocation"] == sorted([gone, cut])
+    assert sorted(summary["runs"]) == ids and all(m["status"] == "ok" for m in summary["runs"].values())
+    assert (out / ids[2] / "metadata.yaml").stat().st_mtime_ns == mtimes[ids[2]]          # kept, not rerun
+    for r in (gone, cut):
+        assert (out / r / "metadata.yaml").stat().st_mtime_ns > mtimes[r]
+        assert read_run_bag(out / r).status["status"] == "ok"
+    assert (out / f"{cut}.failed-1").is_dir() and f"{cut}.failed-1" not in summary["runs"]
+    # the statistics cover every drive again, and the rerun is the same run
+    assert summary["population"]["statistics"] == first["population"]["statistics"]

@@ -44,7 +44,9 @@ import numpy as np
 
 from hdd_common.params import ConfigError
 
-from .campaign import _check_keys, frozen_sets, _names, not_run_bag, resolve_weights, summarize
+from .campaign import (_check_keys, _names, frozen_sets, not_run_bag, plan_resume, resolve_weights, summarize,
+                       write_atomically)
+from .outputs import OutputLock, check_disk, check_output_folder
 from .config import build_run
 from .files import load_yaml
 from .run_ids import parse_run_id, run_id_of
@@ -239,31 +241,149 @@ def nominal_designs(spec: PopulationSpec, drive, base: dict, bench: dict, where:
 
 
 # ---- running: one task per run, on whichever worker ------------------------------------------
+#
+# A run writes its bag into an attempt folder, out/.attempts/<run id>.<pid>.<random>/<run id>
+# (beside it attempt.json: the worker and process that runs it), and renames the finished bag to
+# out/<run id> in one step: out/<run id> is always a whole, finalized bag or absent.  A worker
+# that dies mid-run leaves its attempt folder behind; Dask reruns the task elsewhere (a fresh
+# attempt folder, no collision), and after the population the leftover is recovered (its complete
+# chunks) and moved to out/<run id>.failed-N, which summaries leave out.
+
+ATTEMPTS = ".attempts"
+
+
+def _aside(path: Path) -> Path:
+    """``path`` renamed to the first free ``<name>.failed-N`` beside it; returns the new path."""
+    n = 1
+    while path.with_name(f"{path.name}.failed-{n}").exists():
+        n += 1
+    target = path.with_name(f"{path.name}.failed-{n}")
+    path.rename(target)
+    return target
+
+
+def _worker_address() -> str | None:
+    try:
+        from dask.distributed import get_worker
+        return get_worker().address
+    except (ImportError, ValueError):
+        return None
+
+
+def _result_of(path: Path, run_id: str, t0: float, **extra) -> dict:
+    from .bag import read_run_bag
+    bag = read_run_bag(path, topics=set())
+    return {"run_id": run_id, "status": bag.status.get("status"), "samples": int(bag.status.get("samples", 0) or 0),
+            "wall_s": time.perf_counter() - t0, **extra}
+
 
 def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool = False) -> dict:
     """Run one run into ``out/<run id>`` (in a worker process); ``after`` only orders it after its
     training run.  Returns what the progress line needs; the bag is the record.
 
+    The bag is written in an attempt folder under ``out/.attempts`` and renamed into place when
+    finalized.  If ``out/<run id>`` is there already, finalized with this configuration, this is
+    Dask rerunning a task whose result it lost with its worker: the bag is the result, it is kept.
+
     ``own_domain``: runs on other workers run at the same time, so a graph run claims a free ROS
     domain even if ``ROS_DOMAIN_ID`` names one (they cannot all have it)."""
+    import os
+    import tempfile
+    from .bag import BagError, read_run_bag
     out_path = Path(out)
+    final = out_path / cfg.run_id
     t0 = time.perf_counter()
     try:
         resolve_weights(cfg, out_path)
+        weights_error = None
     except ConfigError as exc:
-        status = not_run_bag(cfg, out_path, f"failed: not run: {exc}")
-        return {"run_id": cfg.run_id, "status": status, "samples": 0, "wall_s": time.perf_counter() - t0}
-    if mode == "direct":
+        weights_error = exc
+    if final.exists():
+        try:
+            if read_run_bag(final, topics=set()).config.get("config_hash") == cfg.to_json()["config_hash"]:
+                return _result_of(final, cfg.run_id, t0, reused=True)
+        except BagError:
+            pass
+        moved = _aside(final)
+        print(f"{cfg.run_id}: {final} was not a finished bag of this run; moved to {moved.name}", file=sys.stderr)
+    attempts = out_path / ATTEMPTS
+    attempts.mkdir(parents=True, exist_ok=True)
+    attempt = Path(tempfile.mkdtemp(prefix=f"{cfg.run_id}.{os.getpid()}.", dir=attempts))
+    (attempt / "attempt.json").write_text(json.dumps(
+        {"run_id": cfg.run_id, "pid": os.getpid(), "worker": _worker_address(), "started": time.time(),
+         "samples_planned": cfg.samples}))
+    bag_path = attempt / cfg.run_id
+    if weights_error is not None:
+        not_run_bag(cfg, attempt, f"failed: not run: {weights_error}")
+    elif mode == "direct":
         from .direct import run_direct
-        res = run_direct(cfg, out_path / cfg.run_id)
+        run_direct(cfg, bag_path)
     else:
-        import os
         from .graph import GraphRunner
         if own_domain:
             os.environ.pop("ROS_DOMAIN_ID", None)
         with GraphRunner(mode, out_path / "logs" / cfg.run_id) as graph:
-            res = graph.run(cfg, out_path / cfg.run_id)
-    return {"run_id": cfg.run_id, "status": res.status, "samples": res.samples, "wall_s": res.wall_s}
+            graph.run(cfg, bag_path)
+    try:
+        os.rename(bag_path, final)           # atomic: out/<run id> is whole or absent
+    except OSError:                          # another attempt finished first (a duplicate): keep that one
+        n = 1
+        while (out_path / f"{cfg.run_id}.failed-{n}").exists():
+            n += 1
+        moved = bag_path.rename(out_path / f"{cfg.run_id}.failed-{n}")
+        (attempt / "attempt.json").unlink()
+        attempt.rmdir()
+        print(f"{cfg.run_id}: another attempt finished first; this one is {moved}", file=sys.stderr)
+        return _result_of(final, cfg.run_id, t0, reused=True)
+    (attempt / "attempt.json").unlink()
+    attempt.rmdir()
+    return _result_of(final, cfg.run_id, t0)
+
+
+def collect_attempts(out: Path) -> list[dict]:
+    """The attempts under ``out/.attempts`` that never finished (their process died): each bag is
+    recovered from its complete chunks where it can be and moved to ``out/<run id>.failed-N``."""
+    from .bag import BagError, read_run_bag, recover_run_bag, unfinished_mcap
+    attempts = Path(out) / ATTEMPTS
+    found = []
+    for d in sorted(attempts.iterdir()) if attempts.is_dir() else []:
+        try:
+            info = json.loads((d / "attempt.json").read_text())
+        except (OSError, ValueError):
+            info = {"run_id": d.name.split(".")[0]}
+        rid = info["run_id"]
+        entry = {"run_id": rid, "worker": info.get("worker"), "pid": info.get("pid"), "started": info.get("started"),
+                 "samples_planned": info.get("samples_planned"), "samples_kept": 0, "moved_to": None}
+        bag = d / rid
+        if bag.exists():
+            if unfinished_mcap(bag) is not None:
+                try:
+                    entry["samples_kept"] = recover_run_bag(bag)["samples"]
+                except BagError as exc:
+                    entry["recovery"] = str(exc)
+            else:
+                try:
+                    entry["samples_kept"] = int(read_run_bag(bag, topics=set()).status.get("samples", 0) or 0)
+                except BagError as exc:
+                    entry["recovery"] = str(exc)
+            n = 1
+            while (Path(out) / f"{rid}.failed-{n}").exists():
+                n += 1
+            target = Path(out) / f"{rid}.failed-{n}"
+            bag.rename(target)
+            entry["moved_to"] = target.name
+        for f in d.iterdir():
+            f.unlink() if f.is_file() else None
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+        found.append(entry)
+    try:
+        attempts.rmdir()
+    except OSError:
+        pass
+    return found
 
 
 class PopulationProgress:
@@ -284,13 +404,69 @@ class PopulationProgress:
         self.stream.flush()
 
 
+def _failed_task(cfg, out: Path, exc: BaseException, key: str) -> dict:
+    """The record of a run whose task erred on Dask (its workers died, it raised, or the training
+    run it waits for did): a bag saying why, unless a finished one is there."""
+    from dask.distributed import KilledWorker
+    if isinstance(exc, KilledWorker) and getattr(exc, "task", key) == key:
+        last = getattr(exc, "last_worker", None)
+        who = getattr(last, "address", None) or "?"
+        pid = getattr(last, "pid", None)
+        who = f"{who}{f' (pid {pid})' if pid else ''}"
+        started = False          # Dask counts the runs queued on a dying worker as well as the one it ran
+        for a in (out / ATTEMPTS).glob(f"{cfg.run_id}.*/attempt.json"):
+            try:
+                started |= json.loads(a.read_text()).get("worker") == getattr(last, "address", None)
+            except (OSError, ValueError):
+                pass
+        if started:
+            status = (f"failed: worker {who} died while running it "
+                      f"(Dask reran it {getattr(exc, 'allowed_failures', '?')} times)")
+        else:
+            status = (f"failed: not run: worker {who} died with it in its queue, and Dask counts that as a "
+                      f"failure of the run (allowed-failures {getattr(exc, 'allowed_failures', '?')})")
+    elif isinstance(exc, KilledWorker):
+        status = f"failed: not run: the task it waits for, {exc.task}, killed its workers"
+    else:
+        status = f"failed: the run raised on its worker: {type(exc).__name__}: {exc}"
+    if not (out / cfg.run_id / "metadata.yaml").exists():
+        if (out / cfg.run_id).exists():
+            _aside(out / cfg.run_id)
+        not_run_bag(cfg, out, status)
+    return {"run_id": cfg.run_id, "status": status, "samples": 0, "wall_s": 0.0}
+
+
+def worker_deaths(events: list, attempts: list[dict]) -> list[dict]:
+    """Unexpected worker removals from the scheduler's event log, with the runs that were running
+    on each (Dask's processing tasks) and the pid its interrupted attempts recorded."""
+    out = []
+    for stamp, msg in events:
+        if not isinstance(msg, dict) or msg.get("action") != "remove-worker" or msg.get("expected"):
+            continue
+        addr = msg.get("worker")
+        running = sorted(k[len("run-"):] for k in msg.get("processing-tasks", ()) if str(k).startswith("run-"))
+        lost = sorted(k[len("run-"):] for k in msg.get("lost-computed-tasks", ()) if str(k).startswith("run-"))
+        mine = [a for a in attempts if a.get("worker") == addr]
+        pids = sorted({a["pid"] for a in mine if a.get("pid")})
+        started = {a["run_id"] for a in mine}
+        # Dask's processing tasks of a worker are the one it runs and those queued on it
+        out.append({"worker": addr, "pid": pids[0] if len(pids) == 1 else (pids or None), "detected": stamp,
+                    "running": [r for r in running if r in started],
+                    "queued": [r for r in running if r not in started],
+                    "results_lost_and_recomputed": lost})
+    return out
+
+
 def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
-            progress=None) -> list[dict]:
+            progress=None, deaths: list | None = None) -> list[dict]:
     """Run every run; training runs before the runs that load them.
 
     ``workers = 1`` and no scheduler: one after another in this process.  Otherwise on Dask: a
-    ``LocalCluster`` of ``workers`` single-threaded worker processes, or the cluster at
-    ``scheduler`` (its workers must see ``out`` at the same path).
+    ``LocalCluster`` of ``workers`` single-threaded worker processes on 127.0.0.1, or the cluster
+    at ``scheduler`` (its workers must see ``out`` at the same path).  A worker that dies while it
+    runs a run: Dask reruns the run (up to ``distributed.scheduler.allowed-failures`` times), then
+    the run is recorded as failed; either way the population goes on.  ``deaths``, if given,
+    receives the scheduler's ``remove-worker`` events ``(time, message)``.
     """
     progress = progress or (lambda result: None)
     results = []
@@ -302,11 +478,12 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
     from dask.distributed import Client, LocalCluster, as_completed
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=40)
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=40)
     client = Client(scheduler or cluster)
     try:
-        futures, trained = [], {}
+        t_start = time.time()
+        futures, trained, by_key = [], {}, {}
         for cfg in runs:
             ref = cfg.params["fxlms_ff"]["weights_from"] if "fxlms_ff" in cfg.controllers else ""
             fut = client.submit(run_task, cfg, str(out), mode, after=trained.get(ref), own_domain=True,
@@ -314,9 +491,22 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
             if cfg.controller_set == "fxlmsad" and cfg.profile == "train":
                 trained[cfg.run_id] = fut
             futures.append(fut)
-        for fut in as_completed(futures):
-            results.append(fut.result())
+            by_key[fut.key] = cfg
+        done = as_completed(futures)
+        del futures, trained           # a result gathered is released: a dying worker takes nothing done with it
+        for fut in done:
+            try:
+                results.append(fut.result())
+            except Exception as exc:   # noqa: BLE001 - one run's failure is its record, not the population's end
+                results.append(_failed_task(by_key[fut.key], out, exc, fut.key))
+            fut.release()
+            del fut
             progress(results[-1])
+        if deaths is not None:
+            try:
+                deaths += [(t, m) for t, m in client.get_events("all") if t >= t_start - 1]
+            except Exception as exc:  # noqa: BLE001 - the runs are recorded; the log is a bonus
+                print(f"population: could not read the scheduler's events ({exc})", file=sys.stderr)
     finally:
         client.close()
         if cluster is not None:
@@ -325,33 +515,74 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
 
 
 def run_population(path: Path, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
-                   quiet: bool = False) -> dict:
-    """Validate, run, summarize (``summary.json`` with its ``population`` section) and report."""
+                   quiet: bool = False, resume: bool = False) -> dict:
+    """Validate, run, summarize (``summary.json`` with its ``population`` section) and report.
+
+    With ``resume``, runs whose bag in ``out`` is finished and ok with the same configuration are
+    kept; the rest (absent, unfinished, failed: moved to ``<run id>.failed-N``) run again."""
     t0 = time.perf_counter()
     pop = load_population(path)
-    out = Path(out)
-    clash = [r.run_id for r in pop.runs if (out / r.run_id).exists()]
-    if clash:
-        raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
-                          "choose another --out or remove them")
+    out = check_output_folder(Path(out))
+    with OutputLock(out):
+        return _run_population(pop, out, mode, workers, scheduler, quiet, resume, t0)
+
+
+def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | None, quiet: bool, resume: bool,
+                    t0: float) -> dict:
+    earlier = collect_attempts(out) if out.exists() else []      # a population killed as a whole
+    runs = pop.runs
+    if resume:
+        runs, kept = plan_resume(pop.runs, out) if out.exists() else (pop.runs, [])
+        if not quiet:
+            print(f"resume: {len(kept)} finished run(s) kept, {len(runs)} to run", file=sys.stderr)
+    else:
+        clash = [r.run_id for r in pop.runs if (out / r.run_id).exists()]
+        if clash:
+            raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
+                              "choose another --out, remove them, or add --resume to keep finished runs")
+    if runs:
+        check_disk(out, runs)
     out.mkdir(parents=True, exist_ok=True)
     for rid, profile, cset, reason in pop.refused:
+        if resume and (out / rid / "metadata.yaml").exists():
+            continue
+        if (out / rid).exists():
+            _aside(out / rid)
         not_run_bag({"run_id": rid, "profile": profile, "controller_set": cset}, out, f"failed: not run: {reason}")
-    progress = None if quiet else PopulationProgress(len(pop.runs))
-    results = execute(pop.runs, out, mode, workers, scheduler, progress)
+    progress = None if quiet else PopulationProgress(len(runs))
+    events: list = []
+    results = execute(runs, out, mode, workers, scheduler, progress, deaths=events)
+    interrupted = collect_attempts(out)
+    for cfg in runs:          # every run has its record, whatever happened to its task
+        if not (out / cfg.run_id / "metadata.yaml").exists():
+            if (out / cfg.run_id).exists():
+                _aside(out / cfg.run_id)
+            not_run_bag(cfg, out, "failed: not run: its task ended without a bag")
     header = {**pop.header, "wall_s": {"population_runs": round(time.perf_counter() - t0, 1), "mode": mode,
                                         "workers": workers if scheduler is None else scheduler}}
     summary = summarize(out, header)
+    reran = {}
+    for a in interrupted:
+        reran[a["run_id"]] = reran.get(a["run_id"], 0) + 1
+    for rid, n in reran.items():
+        if rid in summary["runs"]:
+            summary["runs"][rid]["interrupted_attempts"] = n
     summary["population"] = {**pop.header["population"],
                              "statistics": population_statistics(summary["runs"], out, pop.spec),
-                             "drives_drawn": pop.drives}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+                             "drives_drawn": pop.drives,
+                             "runs_this_invocation": sorted(r.run_id for r in runs),
+                             "worker_deaths": worker_deaths(events, interrupted),
+                             "interrupted_attempts": interrupted + [{**a, "earlier": True} for a in earlier]}
+    write_atomically(out / "summary.json", json.dumps(summary, indent=1))
     from .population_report import write_population_report
     write_population_report(out, summary)
     if not quiet:
         failed = sum(r["status"] != "ok" for r in results) + len(pop.refused)
         print(f"population: {len(results) + len(pop.refused)} runs, {failed} failed; {out / 'population.md'}",
               file=sys.stderr)
+        for d in summary["population"]["worker_deaths"]:
+            print(f"population: worker {d['worker']} (pid {d['pid']}) died running {', '.join(d['running']) or '-'}; "
+                  "Dask reran them", file=sys.stderr)
     return summary
 
 

@@ -104,6 +104,18 @@ def write_population_report(out: Path, summary: dict) -> Path:
     failed = [f for s in list(st["drives"].values()) + list(st["sweep"].values()) for f in s["failed_runs"]]
     if failed:
         lines += ["## Failed runs", ""] + [f"- {f['run']}: {f['status']}" for f in failed] + [""]
+    deaths, cut = pop.get("worker_deaths") or [], pop.get("interrupted_attempts") or []
+    if deaths or cut:
+        lines += ["## Workers that died", "",
+                  "Dask reruns the runs a dead worker was running (up to its allowed-failures); the run's bag is "
+                  "the attempt that finished. An interrupted attempt's bag, recovered to its complete chunks, is "
+                  "kept aside as `<run id>.failed-N` and counted nowhere.", ""]
+        lines += [f"- worker {d['worker']} (pid {d['pid']}): running {', '.join(d['running']) or '-'}; "
+                  f"queued on it {', '.join(d['queued']) or '-'}" for d in deaths]
+        lines += [f"- interrupted attempt of {a['run_id']} (pid {a['pid']}): {a['samples_kept']} of "
+                  f"{a['samples_planned']} samples on disk, kept as {a['moved_to'] or '-'}"
+                  f"{' (an earlier invocation)' if a.get('earlier') else ''}" for a in cut]
+        lines += [""]
     path = out / "population.md"
     path.write_text("\n".join(lines) + "\n")
     return path
