@@ -47,7 +47,13 @@ def controller_sets() -> dict:
     return dict(builtin_sets())
 
 
-def replay(bag: Path | str, rate: float = 1.0, loop: bool = False, wait_subscribers: int = 0, log=None) -> int:
-    """Publish a run bag onto the graph with ``/clock`` from its stamps; returns the messages sent."""
+def replay(bag: Path | str, rate: float = 1.0, loop: bool = False, wait_subscribers: int = 0, log=None,
+           lossless: bool | None = None, window: int = 5000) -> int:
+    """Publish a run bag onto the graph with ``/clock`` from its stamps; returns the messages sent.
+
+    ``lossless`` (default: on when ``wait_subscribers`` is given) slows the pace to the slowest
+    reliable reader; a reader that fell behind raises ``hdd_bench.replay.ReplayIncomplete``
+    naming the topic, the reader and how many messages it may have missed."""
     from .replay import replay as _replay
-    return _replay(Path(bag), rate=rate, loop=loop, wait_subscribers=wait_subscribers, log=log or (lambda _t: None))
+    return _replay(Path(bag), rate=rate, loop=loop, wait_subscribers=wait_subscribers, log=log or (lambda _t: None),
+                   lossless=lossless, window=window)

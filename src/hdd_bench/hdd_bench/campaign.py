@@ -25,6 +25,7 @@ a bag; runs are reordered so that every training run comes before the runs that 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -39,6 +40,7 @@ from .controller_sets import Catalogue, builtin_sets
 from .report import write_report
 from .session import Bench
 from .files import load_yaml
+from .outputs import OutputLock, check_disk, check_output_folder
 from .run_ids import run_id_of
 from .runconfig import config_hash
 
@@ -170,18 +172,22 @@ class Progress:
     def __init__(self, n_runs: int, total_sim_s: float, stream=sys.stderr):
         self.n, self.total = n_runs, total_sim_s
         self.done_sim = 0.0
+        self.done_wall = 0.0          # wall time of the runs finished
         self.t0 = time.perf_counter()
         self.stream = stream
         self.tty = stream.isatty()
         self.last_line = 0.0
 
-    def __call__(self, i: int, run_id: str, sim_s: float, run_sim_s: float, wall_s: float, final=False):
+    def __call__(self, i: int, run_id: str, sim_s: float, run_sim_s: float, wall_s: float, final=False,
+                 bag: Path | None = None):
         rtf = sim_s / wall_s if wall_s > 0 else 0.0
-        elapsed = time.perf_counter() - self.t0
+        # the campaign's pace so far, this run's wall time included
+        elapsed = max(time.perf_counter() - self.t0, self.done_wall + wall_s)
         done = self.done_sim + sim_s
         eta = elapsed / done * (self.total - done) if done > 0 else 0.0
-        line = (f"[{i}/{self.n}] {run_id}: {sim_s:.2f}/{run_sim_s:.2f} s simulated, {rtf:.2f}x real time, "
-                f"campaign ETA {eta:.0f} s")
+        size = f", bag {bag_megabytes(bag):,.0f} MB" if bag is not None else ""
+        line = (f"[{i}/{self.n}] {run_id}: {sim_s:.2f}/{run_sim_s:.2f} s simulated, {rtf:.2f}x real time{size}, "
+                f"campaign ETA {duration_text(eta)}")
         if self.tty and not final:
             self.stream.write("\r" + line.ljust(100))
         elif not final and time.perf_counter() - self.last_line > 2.0:   # a log, not a terminal: a line now and then
@@ -190,6 +196,26 @@ class Progress:
         elif final:
             self.stream.write(("\r" if self.tty else "") + line.ljust(100) + "\n")
         self.stream.flush()
+
+
+def duration_text(seconds: float) -> str:
+    """``42 s``, ``3 min 20 s``, ``5 h 07 min``, ``12 d 3 h``: a long run's ETA as a person reads it."""
+    s = int(round(max(0.0, seconds)))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    if s < 86400:
+        return f"{s // 3600} h {s % 3600 // 60:02d} min"
+    return f"{s // 86400} d {s % 86400 // 3600} h"
+
+
+def bag_megabytes(bag: Path) -> float:
+    """The size of what a run has written so far [MB]."""
+    try:
+        return sum(f.stat().st_size for f in Path(bag).glob("*.mcap")) / 1e6
+    except OSError:
+        return 0.0
 
 
 def _finished(path: Path, cfg) -> bool | None:
@@ -249,29 +275,46 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
                              where=str(path))
     for cfg in runs:
         session.refuse_mode(cfg)         # before anything runs
-    if resume:
-        runs, done = plan_resume(runs, out) if out.exists() else (runs, [])
-        if done and not quiet:
-            print(f"resume: {len(done)} finished run(s) kept, {len(runs)} to run", file=sys.stderr)
-    else:
-        clash = [r.run_id for r in runs if (out / r.run_id).exists()]
-        if clash:
-            raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
-                              f"choose another --out, remove them, or add --resume to keep finished runs")
-    out.mkdir(parents=True, exist_ok=True)
-    session.out = out
-    if bench is None:
-        with session:
+    check_output_folder(out)
+    with OutputLock(out):
+        if resume:
+            runs, done = plan_resume(runs, out) if out.exists() else (runs, [])
+            if done and not quiet:
+                print(f"resume: {len(done)} finished run(s) kept, {len(runs)} to run", file=sys.stderr)
+        else:
+            clash = [r.run_id for r in runs if (out / r.run_id).exists()]
+            if clash:
+                raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist "
+                                  "already; choose another --out, remove them, or add --resume to keep finished runs")
+        if runs:
+            check_disk(out, runs)
+        session.out = out
+        if bench is None:
+            with session:
+                execute(runs, session.run_config, out, quiet)
+        else:
             execute(runs, session.run_config, out, quiet)
-    else:
-        execute(runs, session.run_config, out, quiet)
-    bags: dict = {}
-    # this invocation only: with --resume, the kept runs' own wall times are in their bags
-    header = {**header, "wall_s": {"campaign_runs": round(time.perf_counter() - t0, 1), "mode": session.mode}}
-    summary = summarize(out, header, bags)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    write_report(out, bags)
+        bags: dict = {}
+        # this invocation only: with --resume, the kept runs' own wall times are in their bags
+        header = {**header, "wall_s": {"campaign_runs": round(time.perf_counter() - t0, 1), "mode": session.mode}}
+        summary = summarize(out, header, bags)
+        write_atomically(out / "summary.json", json.dumps(summary, indent=1))
+        try:
+            write_report(out, bags)
+        except OSError as exc:        # a full disk: the bags and summary.json are the record
+            print(f"report not written: {exc.strerror}; rerun `hdd-bench report {out}` once there is room",
+                  file=sys.stderr)
     return summary
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write a whole file or leave the old one: a full disk never leaves half a summary."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
@@ -282,13 +325,12 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
     for i, cfg in enumerate(runs, 1):
         sim_total = cfg.samples * cfg.ts
         if stopped_by is not None:
-            not_run_bag(cfg, out, f"failed: not run: the campaign stopped after {stopped_by} failed "
-                                  "(bench.on_failure: stop)")
+            not_run_bag(cfg, out, f"failed: not run: {stopped_by}")
             continue
 
         def cb(done, n, wall, i=i, cfg=cfg):
             if not quiet:
-                progress(i, cfg.run_id, done * cfg.ts, sim_total, wall)
+                progress(i, cfg.run_id, done * cfg.ts, sim_total, wall, bag=out / cfg.run_id)
         try:
             resolve_weights(cfg, out)
         except ConfigError as exc:
@@ -302,9 +344,13 @@ def execute(runs: list, runner, out: Path, quiet: bool) -> dict:
             if res.status != "ok":
                 print(f"  {cfg.run_id}: {res.status}", file=sys.stderr)
         progress.done_sim += sim_total
+        progress.done_wall += res.wall_s
         results[cfg.run_id] = res
-        if res.status != "ok" and cfg.bench["on_failure"] == "stop":
-            stopped_by = cfg.run_id
+        if res.status.startswith("failed: disk full"):
+            # every later bag would fail the same way: record them as not run, while there is room
+            stopped_by = f"the disk filled during {cfg.run_id}"
+        elif res.status != "ok" and cfg.bench["on_failure"] == "stop":
+            stopped_by = f"the campaign stopped after {cfg.run_id} failed (bench.on_failure: stop)"
     return results
 
 

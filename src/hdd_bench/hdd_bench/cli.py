@@ -185,16 +185,19 @@ def cmd_run(args) -> int:
     cfg = build_run(args.profile, args.controllers, drive=args.drive, layers=_layers(args), bench=bench,
                     catalogue=session.catalogue)
     session.refuse_mode(cfg)
-    path = Path(args.out) / cfg.run_id
+    from .outputs import OutputLock, check_disk, check_output_folder
+    path = check_output_folder(Path(args.out)) / cfg.run_id
     if path.exists():
         raise ConfigError(f"{path} exists already; choose another --out or remove it")
     from .campaign import Progress
     bar = Progress(1, cfg.samples * cfg.ts)
 
     def progress(done, n, wall):
-        bar(1, cfg.run_id, done * cfg.ts, n * cfg.ts, wall)
-    with session:
-        res = session.run_config(cfg, progress=progress)
+        bar(1, cfg.run_id, done * cfg.ts, n * cfg.ts, wall, bag=path)
+    with OutputLock(Path(args.out)):
+        check_disk(Path(args.out), [cfg])
+        with session:
+            res = session.run_config(cfg, progress=progress)
     bar(1, cfg.run_id, res.samples * cfg.ts, cfg.samples * cfg.ts, res.wall_s, final=True)
     m = analyze_run(read_run_bag(path))
     m["bag"] = str(path)
@@ -274,7 +277,7 @@ def cmd_population(args) -> int:
     from .population import run_population
     workers = args.workers or os.cpu_count() or 1
     summary = run_population(Path(args.file), Path(args.out), mode=args.mode, workers=workers,
-                             scheduler=args.scheduler, quiet=args.quiet)
+                             scheduler=args.scheduler, quiet=args.quiet, resume=args.resume)
     stats = summary["population"]["statistics"]
     for name, s in [(n, s) for n, s in stats["drives"].items()] + [(f"sweep {n}", s) for n, s in stats["sweep"].items()]:
         p = s["pes_rms_um"]
@@ -315,12 +318,16 @@ def cmd_recover(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from .replay import replay
+    from .replay import ReplayIncomplete, replay
     try:
         n = replay(Path(args.bag), rate=args.rate, loop=args.loop, wait_subscribers=args.wait_subscribers,
-                   log=lambda text: print(text, file=sys.stderr))
+                   lossless=args.lossless, window=args.window, log=lambda text: print(text, file=sys.stderr))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    except ReplayIncomplete as exc:
+        print(f"hdd-bench: {exc}", file=sys.stderr)
+        print(f"sent {exc.published} messages from {args.bag}; not every reader received them", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
     print(f"replayed {n} messages from {args.bag}", file=sys.stderr)
@@ -509,6 +516,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "to them at the same path")
     p.add_argument("--quiet", action="store_true")
     mode_args(p)
+    p.add_argument("--resume", action="store_true",
+                   help="keep finished ok runs already in --out (same configuration), run only the rest")
     p.set_defaults(func=cmd_population)
 
     p = sub.add_parser("report", help="rewrite report.md/.html of a campaign folder")
@@ -521,6 +530,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loop", action="store_true", help="start again at the end until Ctrl-C")
     p.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
                    help="start once N subscribers have matched every sample topic")
+    p.add_argument("--lossless", action=argparse.BooleanOptionalAction, default=None,
+                   help="slow the pace to what the slowest reliable reader acknowledges, so every matched "
+                        "reader gets every message (default: on with --wait-subscribers, off without); "
+                        "either way a reader that fell behind is named and the exit status is 1")
+    p.add_argument("--window", type=int, default=5000, metavar="N",
+                   help="messages each topic's publisher keeps for readers that lag (default 5000); "
+                        "lossless mode waits for acknowledgements before overwriting any of them")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("benchmark", help="every execution mode with the full node set, beside the middleware "
