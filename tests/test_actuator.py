@@ -23,7 +23,7 @@ def test_mode_frequencies_from_closed_forms():
     w_r = np.sqrt(20e6 * j_eff / (116.3e-3 * 59.194e-6))
     assert rows["pivot bending (G_r)"]["f_hz"] == pytest.approx(hz(w_r), rel=1e-12)
     assert 2050 < rows["pivot bending (G_r)"]["f_hz"] < 2150
-    # arm bending with the x1e3 scaling: 4.15 kHz, zeta 0.0054 (MODEL.md section 1)
+    # arm bending with the x1e3 scaling: 4.15 kHz, zeta 0.0054
     assert rows["arm (G_s)"]["f_hz"] == pytest.approx(hz(np.sqrt(17e6 / 25e-3)), rel=1e-12)
     assert rows["arm (G_s)"]["f_hz"] == pytest.approx(4150, rel=0.002)
     assert rows["arm (G_s)"]["zeta"] == pytest.approx(7 / (2 * np.sqrt(17e6 * 25e-3)), rel=1e-12)

@@ -1,4 +1,4 @@
-"""Disturbance observer core against closed forms and scipy (MODEL.md section 6, eq. 5.1, 5.15)."""
+"""Disturbance observer core against closed forms and scipy (eqs. 5.1, 5.15)."""
 import numpy as np
 import pytest
 from scipy import signal

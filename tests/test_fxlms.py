@@ -40,7 +40,7 @@ def run(lms, x, d):
 def test_converges_to_the_wiener_solution():
     x, d = problem(60000)
     w_star, xf = wiener(x, d)
-    mu = 0.1 * step_bound(xf, TAPS)       # a tenth of the bound, as MODEL.md suggests
+    mu = 0.1 * step_bound(xf, TAPS)       # a tenth of the bound, the usual choice
     w = run(FxLms(TAPS, mu, G_OUT), x, d)
     assert np.linalg.norm(w - w_star) / np.linalg.norm(w_star) < 0.05
 

@@ -32,7 +32,7 @@ def test_generated_files_load_back_to_the_defaults():
 
 
 def test_every_model_ambiguity_is_a_named_key():
-    # MODEL.md section 9
+    # every model ambiguity is a named key
     keys = {f"{n}.{p}" for n, s in ALL_SCHEMAS.items() for p in s.defaults()}
     for key in ["servo.gain_scale", "drive_plant.actuator.arm_mode_scale", "drive_plant.actuator.reading",
                 "drive_plant.loop.delay_s", "drive_plant.loop.delay_includes_hold", "drive_plant.vcm_lpf.order",
@@ -126,7 +126,7 @@ def test_readme_tables_are_generated_from_the_schemas():
 
 def test_every_campaign_file_in_the_repo_validates():
     """The shipped campaigns (paper, the mass-centre example) load without error, and the
-    paper campaign holds every run id EXPERIMENTS.md lists."""
+    paper campaign holds every run id of the paper's experiments."""
     from pathlib import Path
 
     from hdd_bench.campaign import load_campaign

@@ -9,7 +9,7 @@ from hdd_shaker.schema import SHAKER
 from hdd_shaker.shaker import Shaker
 
 TS = 50e-6
-RAD_PER_G = 9.80665 / 0.070   # MODEL.md section 2: 1 G tangential at l_h = 70 mm
+RAD_PER_G = 9.80665 / 0.070   # 1 G tangential at l_h = 70 mm
 
 
 def params(**over):

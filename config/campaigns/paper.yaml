@@ -1,6 +1,6 @@
-# The paper campaign (EXPERIMENTS.md): every simulation test of the dissertation's Chapters 4
+# The paper campaign: every simulation test of the dissertation's Chapters 4
 # and 6 and the added combinations, on the default drive reading (rigid_once) and, tagged
-# @literal, on the printed sum G_h + G_r + G_s (MODEL.md section 1).  Frozen FxLMS runs load
+# @literal, on the printed sum G_h + G_r + G_s.  Frozen FxLMS runs load
 # train_fxlmsad of the same tag; the bench runs the training first.
 campaign: paper
 description: >

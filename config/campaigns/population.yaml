@@ -1,4 +1,4 @@
-# A population of 100 drives: unit-to-unit variation around the nominal drive of MODEL.md, the
+# A population of 100 drives: unit-to-unit variation around the nominal drive of the dissertation, the
 # four controller families on the paper's random base excitation, and the mass-centre sweep the
 # dissertation motivates the adaptive feedforward with.
 #

@@ -9,7 +9,7 @@ fxlms_ff:
     taps: 40
     # adapt: update the weights (eq. 3.10); frozen: keep the loaded weights; allowed: one of 'adapt', 'frozen'
     mode: adapt
-    # step size as a fraction of the mean-convergence bound 1/((L+1) mean(xf^2)); MODEL.md suggests a tenth, but the bound ignores G_out's ~0.8 ms delay and 0.1 diverged on sine100 here (0.05 on sine200); allowed: a number > 0 and <= 1
+    # step size as a fraction of the mean-convergence bound 1/((L+1) mean(xf^2)); a tenth is the usual choice, but the bound ignores G_out's ~0.8 ms delay and 0.1 diverged on sine100 here (0.05 on sine200); allowed: a number > 0 and <= 1
     step_fraction: 0.02
     # step size of eq. 3.10 in SI units (0 = step_fraction of the bound; the bench records the value used); the paper's 1.5e-7 is in unstated units; allowed: a number >= 0 [V^2/(m^2 (rad/s^2)^2)]
     mu: 0.0

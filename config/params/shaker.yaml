@@ -5,7 +5,7 @@ shaker:
     sample_time_s: 5.0e-05
     # seed of random profiles and multisine phases; the bench sets it per run; allowed: an integer >= 0
     seed: 3
-    # radius at which a level in G is tangential acceleration (MODEL.md: r = l_h); allowed: a number > 0 [m]
+    # radius at which a level in G is tangential acceleration (r = l_h, the head's moment arm); allowed: a number > 0 [m]
     g_radius_m: 0.07
     # high-pass keeping the table's velocity and stroke bounded (0 = off); allowed: a number >= 0 and <= 5 [Hz]
     washout_hz: 1.0

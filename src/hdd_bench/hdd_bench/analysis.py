@@ -1,6 +1,6 @@
 """PES analysis of run bags: pure functions over the arrays a bag holds.
 
-Definitions (EXPERIMENTS.md): ``pes_amp_um`` is the 0-to-peak amplitude of
+Definitions: ``pes_amp_um`` is the 0-to-peak amplitude of
 PES at the drive frequency over the analysed window (a least-squares fit of
 a sine and a cosine over whole cycles); RMS, peak and 3-sigma are over the
 same window.  Levels in G are tangential acceleration at the shaker's G

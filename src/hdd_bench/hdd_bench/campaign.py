@@ -15,7 +15,7 @@
         drive: literal
         tag: literal          # run id sine40_fb@literal
 
-Run ids are ``<profile>_<controller set>`` (EXPERIMENTS.md), with ``@<tag>``
+Run ids are ``<profile>_<controller set>`` , with ``@<tag>``
 when a run entry carries a tag.
 
 Frozen FxLMS runs (``fxlms``, ``fxlmsdob``) start from the final weights of the campaign's

@@ -1,4 +1,4 @@
-"""The dissertation's published values (MODEL.md sections 3, 5, 6 and 8) against the bench, chapter by chapter.
+"""The dissertation's published values against the bench, chapter by chapter.
 
 Each comparison is a :class:`Row`: the quantity, the drive it ran on, the paper's value, the bench's
 value from the campaign's bags, the difference, and the interpretation in force, where the
@@ -20,7 +20,7 @@ PAPER_SINE_DOB_UM = {"sine40": 0.07, "sine60": 0.12, "sine100": 0.28, "sine200":
 PAPER_RANDOM_FB = {"pes_rms_um": 1.28, "base_accel_rms_g": 0.53}
 PAPER_FXLMS = {"taps": 40, "update_period_s": 100e-6, "mu": "1.5e-7 (units not stated)"}
 SINES = tuple(PAPER_SINE_FB_UM)
-NOT_PUBLISHED = "not given (MODEL.md)"
+NOT_PUBLISHED = "not given"
 
 
 @dataclass
@@ -128,7 +128,7 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
             continue
         it = rep["interpretation"]
         why = (f"exact ZOH model, DAC update delay {it['dac_update_delay_s'] * 1e6:.0f} us, servo gain "
-               f"x{it['servo.gain_scale']:g}; the delay split and LPF damping are options (MODEL.md: an independent "
+               f"x{it['servo.gain_scale']:g}; the delay split and LPF damping are options (an independent "
                "check gave 607 Hz, 21 deg, 3.3 dB)")
         for key, name, unit, fmt in (("crossover_hz", "crossover", "Hz", ".0f"),
                                      ("gain_margin_db", "gain margin", "dB", ".1f"),
@@ -147,7 +147,7 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
             model = fb_pes_model_um(params[t], f) * m["base_accel_amp_g"]
             why = f"loop model |S| l_h/w^2 gives {model:.2f} um"
             if params[t]["drive_plant"]["actuator.reading"] == "literal" and f < 50:
-                why += "; the 34 Hz antiresonance of G_Fh raises it (MODEL.md's check: 2.3x at 40 Hz)"
+                why += "; the 34 Hz antiresonance of G_Fh raises it (an independent literal model: 2.3x at 40 Hz)"
             elif params[t]["drive_plant"]["actuator.reading"] != "literal":
                 why += "; largest near the lead-lag's 64/67 Hz zeros, so it falls at 200 Hz where the paper's rises"
             rows.append(Row(f"PES, {prof} at 1 G [um]", label[t], f"{PAPER_SINE_FB_UM[prof]:.2f}",
@@ -236,7 +236,7 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
                 literal = params[t]["drive_plant"]["actuator.reading"] == "literal"
                 rows.append(Row(f"reduction, frozen FxLMS, {prof}", label[t], NOT_PUBLISHED,
                                 f"{m['reduction_pct']:.0f} %", "-",
-                                "a 40-tap FIR (4 ms) cannot follow the 34 Hz pole pair of G_ref (MODEL.md's check)"
+                                "a 40-tap FIR (4 ms) cannot follow the 34 Hz pole pair of G_ref (an independent least-squares check)"
                                 if literal and m["drive_freq_hz"] < 150 else
                                 "trained on random, frozen; learns through the actual sensor chain"))
     tables.append(("Chapter 6: adaptive FIR feedforward (FxLMS)", rows))

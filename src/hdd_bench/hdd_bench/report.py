@@ -254,7 +254,7 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
     else:
         ol_lines, open_loops = open_loop_section(params, labels, out / "figures")
         lines += ["## Paper against bench", "",
-                  "The paper's published value (MODEL.md), the bench's from this campaign's bags, and the "
+                  "The paper's published value, the bench's from this campaign's bags, and the "
                   "interpretation in force, with what the bench's own model predicts.", ""]
         lines += markdown(chapter_tables(runs, bags, open_loops))
         lines += ol_lines

@@ -1,4 +1,4 @@
-"""PES-only disturbance observer with a ZPET-like inverse of the nominal plant (MODEL.md section 6).
+"""PES-only disturbance observer with a ZPET-like inverse of the nominal plant.
 
 ::
 

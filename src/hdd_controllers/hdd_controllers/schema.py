@@ -36,7 +36,7 @@ FXLMS_FF = Schema("fxlms_ff", "adaptive FIR acceleration feedforward by filtered
     Param("mode", "str", "adapt", "", "adapt: update the weights (eq. 3.10); frozen: keep the loaded weights",
           choices=("adapt", "frozen")),
     Param("step_fraction", "float", 0.02, "1",
-          "step size as a fraction of the mean-convergence bound 1/((L+1) mean(xf^2)); MODEL.md suggests a tenth, "
+          "step size as a fraction of the mean-convergence bound 1/((L+1) mean(xf^2)); a tenth is the usual choice, "
           "but the bound ignores G_out's ~0.8 ms delay and 0.1 diverged on sine100 here (0.05 on sine200)",
           min=0, max=1.0, min_open=True),
     Param("mu", "float", 0.0, "V^2/(m^2 (rad/s^2)^2)",

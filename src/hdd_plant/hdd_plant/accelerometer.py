@@ -3,8 +3,8 @@
 Each sensor at signed radius r_i from the actuator axis sees the tangential
 acceleration ``r_i theta_b''``, with a gain error and white noise, through a
 low-pass (-3 dB at 1 kHz) and an ADC.  The difference of the two readings
-over their separation is the base angular acceleration the feedforward uses
-(MODEL.md section 4); a translation of the base would cancel in it.
+over their separation is the base angular acceleration the feedforward uses;
+a translation of the base would cancel in it.
 
 The sensor low-pass is discretized with a zero-order hold on the sampled base
 acceleration, so the reading at sample k depends on the base motion up to

@@ -6,7 +6,7 @@ White's dissertation, eqs. (2.8), (2.13), (2.14), (2.16)::
 
 G_h is the pivot-bearing mode, G_r the pivot-bending mode (which carries the
 rigid-body inertia), G_s the arm-bending mode.  Two readings are offered
-(MODEL.md section 1):
+(two readings, selected by ``actuator.reading``):
 
 ``literal``
     the printed sum; the rigid-body inertia appears in both G_h and G_r, which

@@ -6,7 +6,7 @@ continuous linear system, discretized exactly with a zero-order hold and the
 loop's fractional delay (modified z-transform).  Around it sit the memoryless
 parts: DAC, PES noise and ADC.
 
-Timing (ARCHITECTURE.md, lockstep): :meth:`DrivePlant.output` at sample k
+Timing (the lockstep of :mod:`hdd_common.wiring`): :meth:`DrivePlant.output` at sample k
 depends on control inputs up to k-1 only; :meth:`DrivePlant.update` takes the
 control of sample k and advances to k+1.
 

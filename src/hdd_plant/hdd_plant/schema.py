@@ -1,6 +1,6 @@
 """Declared parameters of the drive plant and accelerometer-pair nodes.
 
-Every ambiguity of MODEL.md section 9 that concerns the drive is a named key
+Every ambiguity of the model that concerns the drive is a named key
 here, with its default and the reason for it.
 """
 from hdd_common.params import Param, Schema

@@ -1,7 +1,7 @@
 """Shaker test signals: pure functions of the sample index, or seeded streams.
 
 Levels are in G of tangential acceleration at ``g_radius_m`` from the
-actuator axis (MODEL.md section 2: 1 G = 9.80665 / 0.070 rad/s^2 by default),
+actuator axis (1 G = 9.80665 / 0.070 rad/s^2 by default),
 0-to-peak for sines.  Every generator here returns table *angular*
 acceleration in rad/s^2 (or volts for the plant-input target) and produces
 the same samples whatever block sizes it is asked for.
@@ -212,7 +212,7 @@ _CLASSES = {"sine": Sine, "multisine": MultiSine, "stepped": Stepped, "sweep": S
             "quiet_then_sine": QuietThenSine}
 
 
-# The drive's specification (MODEL.md section 7): vibration 5-500 Hz and half-sine shock, operating.
+# The drive's specification (the dissertation): vibration 5-500 Hz and half-sine shock, operating.
 OPERATING_VIBRATION_G = 0.25
 OPERATING_SHOCK_G = 2.0
 

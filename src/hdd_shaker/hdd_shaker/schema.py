@@ -1,4 +1,4 @@
-"""Declared parameters of the shaker node, and the named profiles of EXPERIMENTS.md."""
+"""Declared parameters of the shaker node, and the named profiles of the paper's experiments."""
 from hdd_common.params import Param, Schema
 
 from .profiles import KINDS
@@ -7,7 +7,7 @@ SHAKER = Schema("shaker", "rotary shake table: test signal in G of tangential ba
     Param("sample_time_s", "float", 50e-6, "s", "sample period of the excitation", min=1e-6, max=1e-3),
     Param("seed", "int", 3, "1", "seed of random profiles and multisine phases; the bench sets it per run", min=0),
     Param("g_radius_m", "float", 70e-3, "m",
-          "radius at which a level in G is tangential acceleration (MODEL.md: r = l_h)", min=0, min_open=True),
+          "radius at which a level in G is tangential acceleration (r = l_h, the head's moment arm)", min=0, min_open=True),
     Param("washout_hz", "float", 1.0, "Hz",
           "high-pass keeping the table's velocity and stroke bounded (0 = off)", min=0, max=5.0),
     Param("profile.kind", "str", "sine", "", "signal shape", choices=KINDS),
@@ -43,7 +43,7 @@ SHAKER = Schema("shaker", "rotary shake table: test signal in G of tangential ba
           "highest shock peak run without complaint (operating spec 2 G, non-operating 20 G)", min=0),
 ))
 
-# Named profiles of EXPERIMENTS.md: shaker parameters, plus the run's default length and
+# Named profiles of the paper's experiments: shaker parameters, plus the run's default length and
 # analysed window (bench.duration_s, bench.settle_s; None = the profile's own length).
 PROFILES: dict[str, dict] = {
     **{f"sine{f}": {"shaker": {"profile.kind": "sine", "profile.freq_hz": float(f)}, "bench": {"duration_s": 1.0}}
