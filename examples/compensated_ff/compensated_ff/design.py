@@ -30,15 +30,15 @@ part left uncompensated.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from hdd_plant.drive import X_HEAD, analog_model, dac_update_delay_s
+from hdd_controllers.iir import DiscreteFilter
+from hdd_plant.drive import DrivePlant
 from hdd_plant.electronics import lowpass
-from hdd_plant.lti import zoh_integrals, zoh_with_delay
+from hdd_plant.lti import zoh_integrals
 
 
 def _zinv(f_hz, ts: float) -> np.ndarray:
@@ -70,13 +70,8 @@ def command_to_head(drive: dict, ts: float, f_hz) -> np.ndarray:
         ``P_cmd(e^{j w ts})`` [m/V]: the plant's own zero-order-hold discretization with the
         whole-sample and fractional parts of the loop delay, the DAC as a unit gain.
     """
-    model = analog_model(drive)
-    delay = dac_update_delay_s(drive)
-    whole = int(math.floor(delay / ts + 1e-9))
-    frac = delay - whole * ts
-    phi, g0, g1 = zoh_with_delay(model.A, model.B[:, :1], ts, frac if frac > 1e-12 else 0.0)
-    zinv = _zinv(f_hz, ts)
-    return _discrete_response(phi, g0[:, 0], g1[:, 0], model.C[X_HEAD], zinv) * zinv ** whole
+    # the plant's own sampled model (the matrices its update steps), read at the head
+    return DrivePlant(drive).loop_model(output="head").freqresp(f_hz)[:, 0, 0]
 
 
 def pair_gain(accel: dict) -> float:
@@ -154,10 +149,6 @@ def target_response(drive: dict, accel: dict, ts: float, f_hz) -> np.ndarray:
 # of the frequencies: it fits the discrete target itself, nothing is approximated.  Numerator
 # and denominator are products of quadratic factors in the scaled variable w/w0, the
 # denominator's coefficients kept positive (stable by construction).
-
-
-def _freqz(b: np.ndarray, a: np.ndarray, zinv: np.ndarray) -> np.ndarray:
-    return np.polyval(b[::-1], zinv) / np.polyval(a[::-1], zinv)
 
 
 def _warped(f_hz, ts: float) -> np.ndarray:
@@ -366,7 +357,7 @@ class CompensatedDesign:
 
     def freqresp(self, f_hz) -> np.ndarray:
         """The filter's response [V/(rad/s^2)] at ``f_hz``."""
-        return _freqz(np.asarray(self.b), np.asarray(self.a), _zinv(f_hz, self.ts))
+        return DiscreteFilter(self.b, self.a).freqresp(f_hz, self.ts)
 
 
 def design_compensated_ff(drive: dict, accel: dict, ts: float, f_lo_hz: float = 20.0, f_hi_hz: float = 1000.0,
@@ -416,10 +407,10 @@ def design_compensated_ff(drive: dict, accel: dict, ts: float, f_lo_hz: float = 
                               np.geomspace(f_hi_hz, 0.98 * nyquist, 150)])
     ref_mag = float(np.abs(target[-1]))
     b, a = fit_discrete(f, target, ts, order, weight, guard_f, ref_mag * 10 ** (guard_db / 20), num_order=num_order)
-    h = _freqz(b, a, _zinv(f, ts))
+    h = DiscreteFilter(b, a).freqresp(f, ts)
     ratio = h / target
     mag = 20 * np.log10(np.abs(ratio))
-    above = np.abs(_freqz(b, a, _zinv(np.linspace(f_hi_hz, nyquist, 4000), ts))) / ref_mag
+    above = np.abs(DiscreteFilter(b, a).freqresp(np.linspace(f_hi_hz, nyquist, 4000), ts)) / ref_mag
     return CompensatedDesign(
         tuple(float(x) for x in b), tuple(float(x) for x in a), ts, f_lo_hz, f_hi_hz,
         float(np.max(np.abs(mag))), float(np.max(np.abs(np.degrees(np.angle(ratio))))),

@@ -5,6 +5,7 @@ import json
 
 from hdd_common.controller import ControllerSpec, Input
 from hdd_common.params import ConfigError, Param, Schema
+from hdd_controllers.designs import coefficients_given
 
 from .core import CompensatedFeedforward, comp_ff_step
 from .design import design_compensated_ff
@@ -24,10 +25,8 @@ SCHEMA = Schema("comp_ff", "IIR acceleration feedforward fitted to the whole pat
 def design(ctx) -> None:
     """Fit b/a to the run's own drive and accelerometer parameters unless they were given."""
     p = ctx.params["comp_ff"]
-    if p["b"] and p["a"]:
+    if coefficients_given(p, "comp_ff"):
         return
-    if bool(p["b"]) != bool(p["a"]):
-        raise ConfigError("comp_ff: give both b and a, or neither (then the bench designs them)")
     if p["fit_low_hz"] >= p["fit_high_hz"]:
         raise ConfigError(f"comp_ff: fit_low_hz = {p['fit_low_hz']} Hz must lie below fit_high_hz = "
                           f"{p['fit_high_hz']} Hz")

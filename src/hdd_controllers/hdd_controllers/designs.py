@@ -20,14 +20,19 @@ PILOT_S = 1.0
 PILOT_WINDOW_S = 0.1
 
 
+def coefficients_given(params: dict, node: str) -> bool:
+    """Whether a filter's ``b`` and ``a`` were given (nothing to design); half of them is refused."""
+    if bool(params["b"]) != bool(params["a"]):
+        raise ConfigError(f"{node}: give both b and a, or neither (then the bench designs them)")
+    return bool(params["b"])
+
+
 def design_iir_ff(ctx) -> None:
     """Fit the IIR feedforward to G_ref of the run's drive unless coefficients were given."""
     from .feedforward import design_iir
     ff = ctx.params["iir_ff"]
-    if ff["b"] and ff["a"]:
+    if coefficients_given(ff, "iir_ff"):
         return
-    if bool(ff["b"]) != bool(ff["a"]):
-        raise ConfigError("iir_ff: give both b and a, or neither (then the bench designs them)")
     d = design_iir(ctx.params["drive_plant"], ff["sample_time_s"], ff["fit_low_hz"], ff["fit_high_hz"])
     ff.update(d.to_params())
 

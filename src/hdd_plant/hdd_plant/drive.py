@@ -246,8 +246,9 @@ class DrivePlant:
         self.k += 1
         return v
 
-    def loop_model(self) -> StateSpace:
-        """Linear discrete model from the DAC output [V] to the true PES [m].
+    def loop_model(self, output: str = "pes") -> StateSpace:
+        """Linear discrete model from the DAC output [V] to the true PES [m] (``output="head"``: to
+        the head position x_h [m], without the track's motion).
 
         The same matrices :meth:`update` uses, with the delay line as extra
         states; the converters enter the loop analysis as their unit gains.
@@ -275,6 +276,8 @@ class DrivePlant:
         B[n, 0] = 1.0
         for i in range(1, nd):
             A[n + i, n + i - 1] = 1.0
-        c_pes = (self._c[X_HEAD] - self.l_h * self._c[THETA_BASE])[:n]
-        C = np.concatenate([c_pes, np.zeros(nd)])[None, :]
+        if output not in ("pes", "head"):
+            raise ValueError(f"loop_model: output {output!r}; use 'pes' or 'head'")
+        c_out = (self._c[X_HEAD] - (self.l_h * self._c[THETA_BASE] if output == "pes" else 0.0))[:n]
+        C = np.concatenate([c_out, np.zeros(nd)])[None, :]
         return StateSpace(A, B, C, np.zeros((1, 1)), self.ts)
