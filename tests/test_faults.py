@@ -96,6 +96,27 @@ def test_a_stalled_node_is_named_and_replaced(graph, tmp_path, node, cset):
     assert res.status == "ok"
 
 
+def test_a_node_that_stops_answering_between_runs_is_started_afresh(graph, tmp_path):
+    """A node process alive but deaf to its services before a run (here SIGSTOPped) is replaced
+    once, the run goes through, and its bag says which node was restarted and why."""
+    cfg = build_run("sine100", "fb", bench=SHORT)
+    assert graph.run(cfg, tmp_path / "before").status == "ok"
+    old = graph.procs.procs["drive_plant"].pid
+    os.kill(old, signal.SIGSTOP)
+    graph.service_timeout_s = 3.0
+    try:
+        res = graph.run(cfg, tmp_path / "after")
+    finally:
+        graph.service_timeout_s = 30.0
+    assert res.status == "ok", res.status
+    assert graph.procs.procs["drive_plant"].pid != old
+    bag = _assert_every_sample_kept(tmp_path / "after", 2000)
+    why = bag.status["node_restarts"]["drive_plant"]
+    assert why.startswith("/drive_plant/get_state: no answer in 3 s") and f"process {old} running" in why, why
+    assert bag.status["node_pids"]["drive_plant"] == graph.procs.procs["drive_plant"].pid
+    np.testing.assert_array_equal(bag.signal("pes"), read_run_bag(tmp_path / "before").signal("pes"))
+
+
 def test_nodes_run_with_localhost_discovery_and_the_bench_domain(graph):
     pids = graph.procs.pids()                       # the live ones (earlier tests killed some)
     assert {"shaker", "drive_plant", "servo"} <= set(pids)

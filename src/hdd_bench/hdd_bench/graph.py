@@ -105,6 +105,18 @@ class NodeProcesses:
     def alive(self, name: str) -> bool:
         return name in self.procs and self.procs[name].poll() is None
 
+    def describe(self, name: str) -> str:
+        """The node process's state and the last line of its log, for an error message."""
+        p = self.procs.get(name)
+        state = ("not started" if p is None else f"process {p.pid} running" if p.poll() is None
+                 else f"process {p.pid} ended with {p.returncode}")
+        log = self.log_dir / f"{name}.log"
+        try:
+            lines = log.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            lines = []
+        return f"{state}; log {log}" + (f": {lines[-1][-200:]}" if lines else " is empty")
+
     def pids(self) -> dict[str, int]:
         return {n: p.pid for n, p in self.procs.items() if p.poll() is None}
 
@@ -266,17 +278,28 @@ class BenchNode(Node):
         deadline = time.monotonic() + timeout
         if not cli.wait_for_service(timeout_sec=timeout):
             raise GraphError(f"{name}: service not available after {timeout:.0f} s (is the node running?)")
-        # A request sent while discovery still lists a server that has gone (a node of an
-        # earlier graph in this domain) is never answered: ask again until the deadline.
-        while True:
-            fut = cli.call_async(request)
-            ev = threading.Event()
-            fut.add_done_callback(lambda _f: ev.set())
-            if ev.wait(min(2.0, max(0.0, deadline - time.monotonic()))):
-                return fut.result()
-            cli.remove_pending_request(fut)
-            if time.monotonic() >= deadline:
-                raise GraphError(f"{name}: no answer in {timeout:.0f} s")
+        # A request can go unanswered: sent while discovery still lists a server that has gone
+        # (a node of an earlier graph in this domain), or answered only when the next request
+        # arrives (a server whose executor missed one request event then lags one behind).  So
+        # ask again every 2 s until the deadline and take the first answer to any of the asks:
+        # every request here (state, parameters, a transition) may be repeated.
+        answered = threading.Event()
+        pending = []
+        try:
+            while True:
+                fut = cli.call_async(request)
+                fut.add_done_callback(lambda _f: answered.set())
+                pending.append(fut)
+                answered.wait(min(2.0, max(0.0, deadline - time.monotonic())))
+                done = [f for f in pending if f.done()]
+                if done:
+                    return done[0].result()
+                if time.monotonic() >= deadline:
+                    raise GraphError(f"{name}: no answer in {timeout:.0f} s")
+        finally:
+            for f in pending:
+                if not f.done():
+                    cli.remove_pending_request(f)
 
     def set_parameters(self, node: str, values: dict, timeout: float = 10.0) -> None:
         def param(k, v):
@@ -341,6 +364,7 @@ class GraphRunner:
         if mode not in ("single", "processes", "external"):
             raise ValueError(f"graph mode {mode!r}")
         self.mode, self.window, self.stall_s = mode, window, stall_s
+        self.service_timeout_s = 30.0     # a node's lifecycle and parameter services, before a run
         self.log_dir = Path(log_dir)
         self.controller_processes = controller_processes   # 'campaign' keeps them, 'run' starts/stops per run
         self.nodes = {}
@@ -415,6 +439,27 @@ class GraphRunner:
                 raise GraphError(f"topics not connected after {timeout:.0f} s: {', '.join(missing)}")
             time.sleep(0.02)
 
+    def _prepare(self, name: str, params: dict, restarts: dict) -> None:
+        """Bring ``name`` to *unconfigured* and give it the run's parameters.  In processes mode a
+        node that is alive but does not answer is started afresh once (nothing of the run depends
+        on it yet), and ``restarts`` records why."""
+        try:
+            self.bench.to_unconfigured(name, timeout=self.service_timeout_s)
+            self.bench.set_parameters(name, params)
+            return
+        except GraphError as exc:
+            if self.procs is None or name not in self.procs.procs:
+                raise
+            first = f"{exc} ({self.procs.describe(name)})"
+        self.procs.kill(name)
+        self.ensure_nodes([name])
+        restarts[name] = first
+        try:     # a fresh process needs its imports and discovery first
+            self.bench.to_unconfigured(name, timeout=max(self.service_timeout_s, 60.0))
+            self.bench.set_parameters(name, params)
+        except GraphError as exc:
+            raise GraphError(f"{exc} ({self.procs.describe(name)}), after a restart because {first}") from None
+
     def run(self, cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         t0 = time.perf_counter()
         nodes = list(BASE_NODES) + list(cfg.controllers)
@@ -435,12 +480,14 @@ class GraphRunner:
         detected = None
         lockstep_t0 = None
         stall_s = self.stall_s if self.stall_s is not None else cfg.bench["stall_timeout_s"]
+        restarts = {}
         try:
             run_params = {"run.samples": n, "run.window": self.window, "run.controllers": list(cfg.controllers),
                           "run.excitation": target}
             for name in nodes:
-                self.bench.to_unconfigured(name, timeout=30.0)
-                self.bench.set_parameters(name, {**cfg.params[name], **run_params})
+                self._prepare(name, {**cfg.params[name], **run_params}, restarts)
+            if restarts:
+                pids = self.procs.pids()
             self.bench.record(rec, self.window)
             for name in nodes:
                 self.bench.transition(name, Transition.TRANSITION_CONFIGURE)
@@ -491,6 +538,7 @@ class GraphRunner:
                        "ros_domain_id": self.domain, "node_pids": pids,
                        "wall_s": round(time.perf_counter() - t0, 3), **rec.watch.record(),
                        **({"lockstep_wall_s": round(lockstep_s, 3)} if lockstep_s is not None else {}),
+                       **({"node_restarts": restarts} if restarts else {}),
                        **({"detected_after_s": round(detected, 3)} if detected is not None else {})})
             for name in nodes:
                 if self.procs is not None and name not in external and not self.procs.alive(name):
