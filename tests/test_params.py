@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from hdd_bench.cli import project_specs
+from hdd_bench.docs_gen import project_specs
 from hdd_bench.config import all_schemas, build_run, load_param_file
 
 # this repository's own schemas (a user's other installed plugins are theirs)
@@ -115,13 +115,6 @@ def test_run_records_every_parameter_and_seed():
     assert len({j["params"][n]["seed"] for n in ("shaker", "drive_plant", "accel_pair")}) == 3
     assert build_run("random", "fb", bench={"seed": 5}).to_json() == j
     assert build_run("random", "fb", bench={"seed": 6}).to_json()["config_hash"] != j["config_hash"]
-
-
-def test_readme_tables_are_generated_from_the_schemas():
-    from hdd_bench.cli import readme_blocks, replace_block
-    text = (ROOT / "README.md").read_text()
-    for name, body in readme_blocks().items():
-        assert replace_block(text, name, body) == text, "run: hdd-bench params --readme README.md"
 
 
 def test_every_campaign_file_in_the_repo_validates():

@@ -1,7 +1,7 @@
 # Example: the same tests on a drive whose arm mass centre is moved away from the pivot.
 # A campaign is defaults (inherited by every run) plus run entries: profiles x controller sets,
 # with optional per-entry drive, params and a tag that keeps run ids apart.  Parameter names
-# are the node schemas' (README "Parameters", or config/params/<node>.yaml).
+# are the node schemas' (docs/parameters.md, or config/params/<node>.yaml).
 campaign: example_mass_centre
 description: >
   Feedback only, the fixed IIR feedforward and the disturbance observer on the 1 G sines and

@@ -5,7 +5,7 @@ controllers the bench designs, with their plots), ``run`` (one run to a bag),
 ``campaign`` (a YAML list of runs, summary.json and a report), ``analyze``
 (metrics of bags), ``report`` (rewrite a campaign's report), ``replay`` (a bag back onto the
 ROS graph), ``params``
-(default parameter files and README tables from the schemas).
+(default parameter files and the tables of docs/ from the schemas).
 """
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ localhost_env()
 from hdd_common.params import ConfigError, markdown_table, render_yaml  # noqa: E402
 
 from .bag import BagError  # noqa: E402
+from .docs_gen import generated_blocks, write_docs  # noqa: E402
 
 
 def _parse_set(items: list[str]) -> dict[str, dict]:
@@ -382,69 +383,12 @@ def cmd_params(args) -> int:
                 + render_yaml(schema))
         print(f"wrote {len(ALL_SCHEMAS)} parameter files to {d}")
     if args.markdown:
-        print(readme_blocks()["params"])
-    if args.readme:
-        path = Path(args.readme)
-        text = path.read_text()
-        for name, body in readme_blocks().items():
-            text = replace_block(text, name, body)
-        path.write_text(text)
-        print(f"updated the generated tables in {path}")
+        print(generated_blocks()["params"])
+    if args.docs:
+        root = Path(args.docs)
+        changed = write_docs(root)
+        print(f"updated the generated blocks of {', '.join(str(p) for p in changed) or 'no file (all up to date)'}")
     return 0
-
-
-# the distributions of this repository: the README's tables show their controllers only, whatever
-# else a user has installed
-PROJECT_DISTRIBUTIONS = ("hdd_controllers", "hdd-compensated-ff")
-
-
-def project_specs() -> dict:
-    from hdd_common.registry import registered
-    return {n: s for n, s in registered().items() if any(f"({d} " in s.source for d in PROJECT_DISTRIBUTIONS)}
-
-
-def readme_blocks() -> dict[str, str]:
-    """The README's generated sections: parameter tables and the topic table (consumers from the wiring)."""
-    from hdd_common.wiring import markdown_table as topic_table
-
-    from .config import all_schemas
-    specs = project_specs()
-    return {"params": "\n".join(markdown_table(s) for s in all_schemas(specs).values()), "topics": topic_table(specs),
-            "nodes": node_table(specs)}
-
-
-def node_table(specs: dict) -> str:
-    """The node graph as the wiring declares it, every registered controller active."""
-    from hdd_common.wiring import blocks
-    package = {"shaker": "hdd_shaker", "drive_plant": "hdd_plant", "accel_pair": "hdd_plant"}
-    rows = ["| node (how to start it alone) | package | reads (signal [sample]) | publishes |", "|---|---|---|---|"]
-    for b in blocks(specs):
-        spec = specs.get(b.name)
-        if spec is None:
-            start, pkg = f"`{b.name}_node`", package[b.name]
-        else:
-            pkg = spec.source.split("(")[-1].split()[0] if "(" in spec.source else spec.source
-            start = f"`{b.name}_node`" if pkg == "hdd_controllers" else f"`controller_node {b.name}`"
-        ins = ", ".join(f"{i.signal} [k{'-' + str(i.lag) if i.lag else ''}]" for i in b.inputs
-                        if b.name != "drive_plant" or i.signal in ("table_accel", "injection_v")) or "`/clock`"
-        if b.name == "drive_plant":
-            ins += ", the command of every active controller [k], `/clock`"
-        if b.name == "shaker":
-            ins = "`/clock` (streams `run.window` samples ahead)"
-        outs = ", ".join(f"`{t}`" for t in b.outputs) + (f", `{spec.weights_topic}`" if spec is not None and spec.snapshots else "")
-        rows.append(f"| `{b.name}` ({start}) | {pkg} | {ins} | {outs} |")
-    rows.append("| `bench` (`bench_node`, or inside `hdd-bench` / `hdd-launch`) | hdd_bench | every sample topic, "
-                "the snapshot topics, `/bench/faults` | `/clock`, parameters and lifecycle transitions of every node |")
-    return "\n".join(rows) + "\n"
-
-
-def replace_block(text: str, name: str, body: str) -> str:
-    begin, end = f"<!-- {name}:begin (generated: hdd-bench params --readme README.md) -->", f"<!-- {name}:end -->"
-    if begin not in text or end not in text:
-        raise ConfigError(f"README has no generated block {name!r} ({begin} ... {end})")
-    head, rest = text.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    return f"{head}{begin}\n{body}{end}{tail}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -563,8 +507,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("params", help="parameter files and tables from the declared schemas")
     p.add_argument("--write", metavar="DIR", help="write <node>.yaml default parameter files")
-    p.add_argument("--markdown", action="store_true", help="print the README parameter tables")
-    p.add_argument("--readme", metavar="README", help="rewrite the generated tables of this README")
+    p.add_argument("--markdown", action="store_true", help="print the parameter tables (Markdown)")
+    p.add_argument("--docs", metavar="ROOT", nargs="?", const=".",
+                   help="rewrite the generated blocks (parameter, topic and node tables, the node graph) of "
+                        "ROOT/README.md and ROOT/docs/*.md (default ROOT: the current folder)")
     p.set_defaults(func=cmd_params)
     return ap
 

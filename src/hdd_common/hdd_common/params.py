@@ -4,7 +4,7 @@ In the spirit of generate_parameter_library: each node's parameters are
 declared once (name, type, default, unit, allowed range, one-line reason).
 From that declaration the node declares its ROS parameters, the bench
 validates campaign and parameter files before any run starts, the default
-``config/params/*.yaml`` files and the README tables are generated.
+``config/params/*.yaml`` files and the tables of docs/parameters.md are generated.
 
 No ROS here: :class:`hdd_common.ros_node.SampleNode` declares a schema's parameters in rclpy.
 """
@@ -219,7 +219,7 @@ def render_yaml(schema: Schema) -> str:
 
 
 def markdown_table(schema: Schema) -> str:
-    """README table of one schema."""
+    """The Markdown table of one schema (docs/parameters.md)."""
     rows = [f"#### `{schema.node}`: {schema.description}", "",
             "| parameter | default | unit | allowed | description |", "|---|---|---|---|---|"]
     for p in schema.params:
