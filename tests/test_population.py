@@ -252,3 +252,29 @@ def test_resume_keeps_the_finished_runs_and_runs_only_the_rest(tmp_path):
     assert (out / f"{cut}.failed-1").is_dir() and f"{cut}.failed-1" not in summary["runs"]
     # the statistics cover every drive again, and the rerun is the same run
     assert summary["population"]["statistics"] == first["population"]["statistics"]
+
+
+def test_worst_means_worse_and_a_refused_drive_is_a_lost_drive(monkeypatch, tmp_path):
+    """For a reduction the worst drive is the one with the smallest reduction; PES and time off
+    track are worst where largest. The yield counts every drawn drive: a drive whose observer was
+    refused as unstable is lost, not left out."""
+    import hdd_bench.bag as bag_module
+    from hdd_bench.population import PopulationSpec, population_statistics
+
+    class Bag:          # a quiet drive: no off-track event (the statistics read only the PES)
+        ts = 5e-5
+        config = {"params": {"bench": {"settle_s": 0.0}}}
+
+        def signal(self, name):
+            return np.zeros(100)
+    monkeypatch.setattr(bag_module, "read_run_bag", lambda *a, **k: Bag())
+    runs = {f"random_dob@d00{i}": {"status": "ok", "profile": "random", "pes_rms_um": rms, "reduction_pct": red}
+            for i, (rms, red) in enumerate([(0.5, 52.0), (0.9, 20.0), (0.6, 40.0)])}
+    runs.update({f"random_dob@d00{i}": {"status": "failed: the linearized loop is unstable", "profile": "random"}
+                 for i in range(3, 8)})
+    spec = PopulationSpec(drives=8, seed=1, vary={}, fixed={}, profiles=["random"], controllers=["dob"])
+    s = population_statistics(runs, tmp_path, spec)["drives"]["random_dob"]
+    assert s["reduction_pct"]["worst"] == 20.0 and s["reduction_pct"]["best"] == 52.0
+    assert s["pes_rms_um"]["worst"] == 0.9 and s["pes_rms_um"]["best"] == 0.5
+    assert s["drives"] == 3 and s["failed"] == 5
+    assert s["yield"] == pytest.approx(3 / 8)     # every clean drive over every drawn drive

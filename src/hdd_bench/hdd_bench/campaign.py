@@ -394,7 +394,8 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:
         p = first[1]
         try:
             rep = OpenLoop(p["drive_plant"], p["servo"]).report()
-            open_loop = {k: rep[k] for k in ("crossover_hz", "gain_margin_db", "phase_margin_deg")}
+            open_loop = {k: rep[k] for k in ("crossover_hz", "gain_margin_db", "phase_margin_deg", "stability_margin",
+                                             "sensitivity_peak_db")}
         except (KeyError, ValueError):
             open_loop = None
     return {**header, "open_loop": open_loop, "runs": runs}

@@ -73,8 +73,19 @@ def cmd_loop(args) -> int:
         print(f"  gain margin   {rep['gain_margin_db']:8.2f} dB   (paper {p['gain_margin_db']:.0f}) at "
               f"{rep['phase_crossover_hz']:.0f} Hz")
         print(f"  phase margin  {rep['phase_margin_deg']:8.1f} deg  (paper {p['phase_margin_deg']:.0f})")
+        _print_crossings(rep)
         print(f"  Bode plot     {png}")
     return 0
+
+
+def _print_crossings(rep: dict, indent: str = "  ") -> None:
+    """Every crossing of an open loop, and how close it comes to -1 (the margins' dict)."""
+    print(f"{indent}|L| = 1 at " + ", ".join(f"{c['freq_hz']:.0f} Hz (PM {c['phase_margin_deg']:.1f} deg)"
+                                           for c in rep["gain_crossings"]))
+    print(f"{indent}phase -180 deg at " + (", ".join(f"{c['freq_hz']:.0f} Hz (GM {c['gain_margin_db']:+.1f} dB)"
+                                                  for c in rep["phase_crossings"]) or "no frequency"))
+    print(f"{indent}min |1 + L| {rep['stability_margin']:.3f} at {rep['stability_margin_hz']:.0f} Hz, "
+          f"sensitivity peak {rep['sensitivity_peak_db']:.1f} dB")
 
 
 def cmd_iir_design(args) -> int:
@@ -138,9 +149,9 @@ def cmd_dob_design(args) -> int:
     print(f"  rho = {d.rho} (plant delay), sigma = {d.sigma} (uncancellable zeros), d = rho + sigma = {d.d} samples")
     print(f"  zeros of B: cancellable [{fmt(d.cancellable)}], uncancellable [{fmt(d.uncancellable)}]")
     for label, r in reports.items():
-        print(f"  open loop {label}: crossover {r['crossover_hz']:.0f} Hz, GM {r['gain_margin_db']:.2f} dB, "
-              f"PM {r['phase_margin_deg']:.1f} deg (|L| = 1 at "
-              f"{', '.join(f'{x:.0f}' for x in r['all_crossovers_hz'])} Hz)")
+        print(f"  open loop {label}: PM {r['phase_margin_deg']:.1f} deg at {r['crossover_hz']:.0f} Hz, "
+              f"GM {r['gain_margin_db']:.2f} dB at {r['phase_crossover_hz']:.0f} Hz (the smallest over every crossing)")
+        _print_crossings(r, indent="    ")
     print(f"  linear loop {'stable' if stable else 'UNSTABLE'} (impulse response tail/peak {ratio:.1e})")
     print(f"  plots {', '.join(str(p) for p in figs.values())}")
     return 0

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from hdd_controllers.lead_lag import LeadLagServo
 from hdd_plant.drive import DrivePlant, dac_update_delay_s
@@ -21,65 +20,81 @@ PAPER = {"crossover_hz": 635.0, "gain_margin_db": 5.0, "phase_margin_deg": 25.0}
 
 @dataclass
 class Margins:
-    crossover_hz: float
-    phase_margin_deg: float
-    gain_margin_db: float
-    phase_crossover_hz: float
-    lower_gain_margin_db: float | None
-    all_crossovers_hz: list[float]
+    """Every crossing of an open loop ``L`` and the margins an engineer quotes from them.
 
-
-def margins(freq_fn, f_lo: float, f_hi: float, n: int = 4000) -> Margins:
-    """Gain and phase margins of a loop ``L(f)`` given as a function.
-
-    The crossover is the highest frequency where |L| falls through 1; the gain
-    margin is ``-20 log10 |L|`` at the first phase crossing of -180 deg above it
-    (the 'upper' margin), the lower gain margin is the one at the highest
-    phase crossing below it (a conditionally stable loop).
+    A gain crossing is where ``|L| = 1`` (its phase margin: how far ``angle L`` is from -180 deg
+    there); a phase crossing is where ``angle L = -180 deg`` (its gain margin ``-20 log10 |L|``:
+    negative where ``|L| > 1``, i.e. a gain *decrease* by that much destabilizes).  The quoted
+    margins are the smallest over the crossings (python-control's choice): the phase margin of
+    smallest magnitude, the gain margin nearest 0 dB.
     """
+
+    gain_crossings_hz: list[float]
+    phase_margins_deg: list[float]        # one per gain crossing
+    phase_crossings_hz: list[float]
+    gain_margins_db: list[float]          # one per phase crossing
+    crossover_hz: float                   # the gain crossing of the quoted phase margin
+    phase_margin_deg: float
+    phase_crossover_hz: float             # the phase crossing of the quoted gain margin
+    gain_margin_db: float
+    upper_gain_margin_db: float | None    # smallest gain increase to instability
+    lower_gain_margin_db: float | None    # smallest gain decrease to instability (negative dB)
+    stability_margin: float               # min |1 + L|: the distance of the Nyquist curve from -1
+    stability_margin_hz: float
+    sensitivity_peak_db: float            # max |1 / (1 + L)| = 1 / stability margin, in dB
+
+    def to_dict(self) -> dict:
+        return {
+            "crossover_hz": self.crossover_hz, "phase_margin_deg": self.phase_margin_deg,
+            "phase_crossover_hz": self.phase_crossover_hz, "gain_margin_db": self.gain_margin_db,
+            "upper_gain_margin_db": self.upper_gain_margin_db, "lower_gain_margin_db": self.lower_gain_margin_db,
+            "stability_margin": self.stability_margin, "stability_margin_hz": self.stability_margin_hz,
+            "sensitivity_peak_db": self.sensitivity_peak_db,
+            "gain_crossings": [{"freq_hz": f, "phase_margin_deg": m}
+                               for f, m in zip(self.gain_crossings_hz, self.phase_margins_deg)],
+            "phase_crossings": [{"freq_hz": f, "gain_margin_db": m}
+                                for f, m in zip(self.phase_crossings_hz, self.gain_margins_db)],
+        }
+
+
+def margins(freq_fn, f_lo: float, f_hi: float, n: int = 20000) -> Margins:
+    """Every crossing and the margins of a loop ``L(f)``, by python-control's ``stability_margins``.
+
+    Parameters
+    ----------
+    freq_fn : callable
+        ``f [Hz] (array) -> L(j 2 pi f)`` (complex array).
+    f_lo, f_hi : float
+        The band searched [Hz]; for a sampled loop keep ``f_hi`` just below Nyquist.
+    n : int
+        Points of the logarithmic grid the response is sampled on; python-control refines each
+        crossing between grid points on the interpolated response.
+    """
+    import control
     f = np.geomspace(f_lo, f_hi, n)
     resp = freq_fn(f)
-    mag = np.abs(resp)
-    phase = np.unwrap(np.angle(resp))
-    idx = np.where((mag[:-1] >= 1.0) & (mag[1:] < 1.0))[0]
-    if idx.size == 0:
-        raise ValueError("the loop gain never crosses 1 in the analysed band")
-
-    def refine(g, i):
-        return brentq(lambda x: g(x), f[i], f[i + 1], xtol=1e-9)
-
-    logmag = lambda x: np.log(np.abs(freq_fn(np.array([x]))[0]))  # noqa: E731
-    crossings = [refine(logmag, i) for i in idx]
-    fc = crossings[-1]
-    ic = idx[-1]
-    ph_c = phase[ic] + np.angle(freq_fn(np.array([fc]))[0] / resp[ic])
-    pm = float((np.degrees(ph_c) + 180.0) % 360.0)
-    pm = pm - 360.0 if pm > 180.0 else pm
-    # phase crossings of -180 (mod 360)
-    turns = np.floor((phase + np.pi) / (2 * np.pi))
-    pidx = np.where(np.diff(turns) != 0)[0]
-    upper = [i for i in pidx if f[i] > fc]
-    lower = [i for i in pidx if f[i] < fc]
-
-    def im_zero(i):
-        k = turns[i + 1] if turns[i + 1] > turns[i] else turns[i]
-        ref = (2 * k - 1) * np.pi
-        g = lambda x: phase[i] + np.angle(freq_fn(np.array([x]))[0] / resp[i]) - ref  # noqa: E731
-        try:
-            return refine(g, i)
-        except ValueError:
-            return float(f[i])
-
-    if upper:
-        fp = im_zero(upper[0])
-        gm = float(-20 * np.log10(np.abs(freq_fn(np.array([fp]))[0])))
-    else:
-        fp, gm = float("nan"), float("inf")
-    lgm = None
-    if lower:
-        fl = im_zero(lower[-1])
-        lgm = float(-20 * np.log10(np.abs(freq_fn(np.array([fl]))[0])))
-    return Margins(float(fc), pm, gm, float(fp), lgm, [float(c) for c in crossings])
+    w = 2 * np.pi * f
+    gm, pm, sm, w_pc, w_gc, w_sm = control.stability_margins(control.frd(resp, w), returnall=True)
+    if not len(w_gc):
+        raise ValueError(f"the loop gain never crosses 1 between {f_lo:g} and {f_hi:g} Hz")
+    with np.errstate(divide="ignore"):      # |L| = 0 at a phase crossing: an infinite margin
+        gm_db = [float(20 * np.log10(g)) for g in gm]
+    pm = [float(x) for x in pm]
+    ipm = int(np.argmin(np.abs(pm)))
+    igm = int(np.argmin(np.abs(gm_db))) if gm_db else None
+    upper = [g for g in gm_db if g > 0]
+    lower = [g for g in gm_db if g < 0]
+    ism = int(np.argmin(sm)) if len(sm) else None
+    smin = float(sm[ism]) if ism is not None else float(np.min(np.abs(1 + resp)))
+    f_sm = float(w_sm[ism] / (2 * np.pi)) if ism is not None else float(f[np.argmin(np.abs(1 + resp))])
+    return Margins(
+        gain_crossings_hz=[float(x / (2 * np.pi)) for x in w_gc], phase_margins_deg=pm,
+        phase_crossings_hz=[float(x / (2 * np.pi)) for x in w_pc], gain_margins_db=gm_db,
+        crossover_hz=float(w_gc[ipm] / (2 * np.pi)), phase_margin_deg=pm[ipm],
+        phase_crossover_hz=float(w_pc[igm] / (2 * np.pi)) if igm is not None else float("nan"),
+        gain_margin_db=gm_db[igm] if igm is not None else float("inf"),
+        upper_gain_margin_db=min(upper) if upper else None, lower_gain_margin_db=max(lower) if lower else None,
+        stability_margin=smin, stability_margin_hz=f_sm, sensitivity_peak_db=float(-20 * np.log10(smin)))
 
 
 class OpenLoop:
@@ -114,9 +129,7 @@ class OpenLoop:
         m = self.margins()
         p, s = self.plant_params, self.servo_params
         return {
-            "crossover_hz": m.crossover_hz, "gain_margin_db": m.gain_margin_db,
-            "phase_margin_deg": m.phase_margin_deg, "phase_crossover_hz": m.phase_crossover_hz,
-            "lower_gain_margin_db": m.lower_gain_margin_db, "paper": PAPER,
+            **m.to_dict(), "paper": PAPER,
             "interpretation": {
                 "actuator.reading": p["actuator.reading"],
                 "actuator.arm_mode_scale": p["actuator.arm_mode_scale"],

@@ -10,7 +10,7 @@ import numpy as np
 
 from hdd_controllers.designs import observer_design
 from .loop import ObserverOpenLoop, OpenLoop
-from .plots import bode_open_loop, frequency_response_with_phase
+from .plots import bode_open_loop, frequency_response_with_phase, nyquist_open_loop
 
 
 def q_responses(obs: dict, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -30,9 +30,7 @@ def open_loop_reports(params: dict) -> dict[str, tuple[object, dict]]:
     for label, ol in (("feedback only", OpenLoop(params["drive_plant"], params["servo"])),
                       (f"with observer, Q {obs['q_cutoff_hz']:g} Hz",
                        ObserverOpenLoop(params["drive_plant"], params["servo"], obs))):
-        m = ol.margins()
-        out[label] = (ol, {"crossover_hz": m.crossover_hz, "gain_margin_db": m.gain_margin_db,
-                           "phase_margin_deg": m.phase_margin_deg, "all_crossovers_hz": m.all_crossovers_hz})
+        out[label] = (ol, ol.margins().to_dict())
     return out
 
 
@@ -59,7 +57,11 @@ def observer_figures(param_sets: dict[str, dict], plot_dir: Path, name: str) -> 
         plot_dir / f"dob_q_filter_{name}.png")
     for label, p in param_sets.items():
         tag = f"q{p['disturbance_observer']['q_cutoff_hz']:g}"
+        reports = open_loop_reports(p)
         figs[f"open_loop_{tag}"] = bode_open_loop(
-            open_loop_reports(p), plot_dir / f"dob_open_loop_{name}_{tag}.png",
+            reports, plot_dir / f"dob_open_loop_{name}_{tag}.png",
             title=f"Open loop with and without the observer (paper Fig. 5.11), {name}, {label}")
+        figs[f"nyquist_{tag}"] = nyquist_open_loop(
+            reports, plot_dir / f"dob_nyquist_{name}_{tag}.png",
+            title=f"Nyquist, with and without the observer, {name}, {label}")
     return figs

@@ -182,6 +182,22 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
                             f"{o['rho']} + {o['sigma']} = {o['delay_samples']} samples (paper 3 + 1): |1 - Q z^-d| "
                             "sets the floor"))
     for t in tags:
+        rid = next((r for r in sorted(ok) if run_tag(r) == t and r.split("@")[0].endswith("_dob")), None)
+        if rid is None:
+            continue
+        p = bags[rid].config["params"]
+        fb = OpenLoop(p["drive_plant"], p["servo"]).margins().to_dict()
+        ob = ObserverOpenLoop(p["drive_plant"], p["servo"], p["disturbance_observer"]).margins().to_dict()
+        rows.append(Row("margins with the observer (Q 5 kHz)", label[t], "virtually unchanged",
+                        f"PM {fb['phase_margin_deg']:.1f} -> {ob['phase_margin_deg']:.1f} deg, "
+                        f"GM {fb['gain_margin_db']:.1f} -> {ob['gain_margin_db']:.1f} dB",
+                        f"PM {ob['phase_margin_deg'] - fb['phase_margin_deg']:+.1f} deg",
+                        f"the bench's observer lowers the phase margin: |L| = 1 at "
+                        + ", ".join(f"{c['freq_hz']:.0f}" for c in ob["gain_crossings"])
+                        + f" Hz, the smallest margin at {ob['crossover_hz']:.0f} Hz; min abs(1+L) "
+                        f"{fb['stability_margin']:.2f} -> {ob['stability_margin']:.2f}, sensitivity peak "
+                        f"{fb['sensitivity_peak_db']:.1f} -> {ob['sensitivity_peak_db']:.1f} dB"))
+    for t in tags:
         m = ok.get(_rid("sine200", "dobq400", t))
         if m and m.get("reduction_pct") is not None:
             q = bags[_rid("sine200", "dobq400", t)].config["params"]["disturbance_observer"]["q_cutoff_hz"]

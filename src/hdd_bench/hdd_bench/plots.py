@@ -22,36 +22,78 @@ def _finish(fig, path: Path) -> Path:
     return path
 
 
+def _continuous_phase_deg(L: np.ndarray, f: np.ndarray, at_hz: float) -> np.ndarray:
+    """The phase of ``L`` unwrapped over the whole band, shifted by whole turns so that it lies in
+    (-360, 0] deg at ``at_hz`` (the quoted crossover), as the paper's plots show it."""
+    ph = np.degrees(np.unwrap(np.angle(L)))
+    return ph - 360.0 * np.ceil(np.interp(at_hz, f, ph) / 360.0)
+
+
 def bode_open_loop(loops: dict[str, tuple[object, dict]], path: Path, f_lo=10.0, f_hi=None,
                    title: str = "Open loop L = -C P (paper, Fig. 2.12: 635 Hz, GM 5 dB, PM 25 deg)") -> Path:
-    """Open-loop magnitude and phase (as Fig. 2.12), one curve per reading.
+    """Open-loop magnitude and continuous phase (as Fig. 2.12), one curve per loop, every gain
+    crossing (circles) and phase crossing (squares) marked.
 
-    ``loops`` maps a label to ``(OpenLoop, report dict)``.
+    ``loops`` maps a label to ``(OpenLoop, margins dict)`` (:meth:`hdd_bench.loop.Margins.to_dict`).
     """
     fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
+    lo, hi = -180.0, -180.0
     for label, (ol, rep) in loops.items():
         f_top = f_hi or 0.999 * 0.5 / ol.plant.ts
-        f = np.geomspace(f_lo, f_top, 3000)
+        f = np.geomspace(f_lo, f_top, 4000)
         L = ol.response(f)
-        ph = np.degrees(np.unwrap(np.angle(L)))
-        # show phase in (-360, 0] around crossover like the paper's plot
-        ph -= 360.0 * np.round((np.interp(rep["crossover_hz"], f, ph) + 180.0) / 360.0)
+        ph = _continuous_phase_deg(L, f, rep["crossover_hz"])
+        lo, hi = min(lo, ph.min()), max(hi, ph.max())
         line, = ax_m.semilogx(f, 20 * np.log10(np.abs(L)),
-                              label=f"{label}: {rep['crossover_hz']:.0f} Hz, GM {rep['gain_margin_db']:.1f} dB, "
-                                    f"PM {rep['phase_margin_deg']:.1f} deg")
-        ax_p.semilogx(f, ph, color=line.get_color())
-        ax_m.plot(rep["crossover_hz"], 0.0, "o", color=line.get_color())
+                              label=f"{label}: PM {rep['phase_margin_deg']:.1f} deg at {rep['crossover_hz']:.0f} Hz, "
+                                    f"GM {rep['gain_margin_db']:.1f} dB at {rep['phase_crossover_hz']:.0f} Hz")
+        color = line.get_color()
+        ax_p.semilogx(f, ph, color=color)
+        gc = [c["freq_hz"] for c in rep["gain_crossings"] if f_lo <= c["freq_hz"] <= f_top]
+        pc = [c["freq_hz"] for c in rep["phase_crossings"] if f_lo <= c["freq_hz"] <= f_top]
+        ax_m.plot(gc, np.zeros(len(gc)), "o", color=color, mfc="none")
+        ax_p.plot(gc, np.interp(gc, f, ph), "o", color=color, mfc="none")
+        ax_m.plot(pc, 20 * np.log10(np.abs(ol.response(np.array(pc)))) if pc else [], "s", color=color, mfc="none")
+        ax_p.plot(pc, np.interp(pc, f, ph), "s", color=color, mfc="none")
     ax_m.axhline(0.0, color="k", lw=0.7)
-    ax_p.axhline(-180.0, color="k", lw=0.7)
+    for k in range(int(np.floor((lo + 180.0) / 360.0)), int(np.ceil((hi + 180.0) / 360.0)) + 1):
+        ax_p.axhline(-180.0 + 360.0 * k, color="k", lw=0.7)      # every -180 deg (mod 360) the loop may cross
     ax_m.set_ylabel("magnitude [dB]")
-    ax_p.set_ylabel("phase [deg]")
+    ax_p.set_ylabel("phase [deg], unwrapped")
     ax_p.set_xlabel("frequency [Hz]")
-    ax_m.set_title(title)
+    ax_m.set_title(title, fontsize=10)
     ax_m.set_ylim(-60, 60)
-    ax_p.set_ylim(-540, 0)
+    ax_p.set_ylim(90.0 * np.floor(lo / 90.0) - 20.0, 90.0 * np.ceil(hi / 90.0) + 20.0)
     for ax in (ax_m, ax_p):
         ax.grid(True, which="both", alpha=0.3)
-    ax_m.legend(fontsize=8, loc="upper right")
+    ax_m.legend(fontsize=7, loc="upper right")
+    return _finish(fig, path)
+
+
+def nyquist_open_loop(loops: dict[str, tuple[object, dict]], path: Path, title: str, f_lo: float = 1.0,
+                      radius: float = 2.5) -> Path:
+    """Nyquist curves of open loops near -1, with the circle of each loop's stability margin
+    (min |1 + L|): the place a loop with several crossings is read.  ``loops`` as for
+    :func:`bode_open_loop`; positive frequencies solid, their mirror dashed."""
+    fig, ax = plt.subplots(figsize=(6.5, 6.0))
+    t = np.linspace(0, 2 * np.pi, 200)
+    for label, (ol, rep) in loops.items():
+        f = np.geomspace(f_lo, 0.999 * 0.5 / ol.plant.ts, 6000)
+        L = ol.response(f)
+        line, = ax.plot(L.real, L.imag, lw=1.0,
+                        label=f"{label}: min |1+L| {rep['stability_margin']:.2f} at {rep['stability_margin_hz']:.0f} Hz")
+        ax.plot(L.real, -L.imag, lw=0.6, ls="--", color=line.get_color())
+        sm = rep["stability_margin"]
+        ax.plot(-1 + sm * np.cos(t), sm * np.sin(t), lw=0.7, ls=":", color=line.get_color())
+    ax.plot([-1], [0], "k+", ms=12)
+    ax.set_xlim(-1 - radius, -1 + radius)
+    ax.set_ylim(-radius, radius)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
     return _finish(fig, path)
 
 

@@ -598,12 +598,16 @@ def off_track(pes_m: np.ndarray, threshold_m: float) -> tuple[float, int]:
     return float(np.mean(above)), starts
 
 
-def _stats(values: list[float]) -> dict:
+def _stats(values: list[float], worse: str = "higher") -> dict:
+    """Mean, 3 sigma, worst and best of ``values`` across drives; ``worse`` says which way is worse
+    (``higher`` for PES and time off track, ``lower`` for a reduction)."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
     if v.size == 0:
-        return {"n": 0, "mean": None, "three_sigma": None, "worst": None}
-    return {"n": int(v.size), "mean": float(np.mean(v)), "three_sigma": float(3 * np.std(v)), "worst": float(np.max(v)),
-            "best": float(np.min(v))}
+        return {"n": 0, "mean": None, "three_sigma": None, "worst": None, "best": None}
+    hi, lo = float(np.max(v)), float(np.min(v))
+    worst, best = (hi, lo) if worse == "higher" else (lo, hi)
+    return {"n": int(v.size), "mean": float(np.mean(v)), "three_sigma": float(3 * np.std(v)), "worst": worst,
+            "best": best}
 
 
 def population_statistics(runs: dict, out: Path, spec: PopulationSpec) -> dict:
@@ -642,9 +646,12 @@ def population_statistics(runs: dict, out: Path, spec: PopulationSpec) -> dict:
         out[kind][f"{profile}_{cset}"] = {
             "profile": profile, "controller_set": cset, "drives": len(g["tags"]), "failed": len(g["failed"]),
             "failed_runs": g["failed"], "pes_rms_um": _stats(g["pes_rms_um"]),
-            "reduction_pct": _stats(g["reduction_pct"]), "off_track_fraction": _stats(g["off_track_fraction"]),
+            "reduction_pct": _stats(g["reduction_pct"], worse="lower"),
+            "off_track_fraction": _stats(g["off_track_fraction"]),
             "off_track_events": _stats([float(e) for e in ev]),
-            "yield": float(np.mean(ev == 0)) if ev.size else None,
+            # a drive whose controller could not run (refused as unstable, or failed) is a lost
+            # drive: the yield counts every drawn drive
+            "yield": float(np.sum(ev == 0) / (ev.size + len(g["failed"]))) if ev.size + len(g["failed"]) else None,
             "per_drive": {t: {"pes_rms_um": p, "reduction_pct": r, "off_track_fraction": f, "off_track_events": int(e)}
                           for t, p, r, f, e in zip(g["tags"], g["pes_rms_um"], g["reduction_pct"],
                                                    g["off_track_fraction"], g["off_track_events"])}}

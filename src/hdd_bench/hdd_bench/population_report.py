@@ -23,11 +23,10 @@ def table(stats: dict) -> list[str]:
             "|---|---|---|---|---|---|---|---|---|"]
     for name, s in stats.items():
         p, r, f, e = s["pes_rms_um"], s["reduction_pct"], s["off_track_fraction"], s["off_track_events"]
-        red_worst = r["best"] if r["n"] else None      # the smallest reduction is the worst
         yld = "-" if s["yield"] is None else f"{100 * s['yield']:.0f} %"
         rows.append(f"| {s['profile']} | {s['controller_set']} | {s['drives']} | {s['failed']} | "
                     f"{_fmt(p['mean'], 3)} / {_fmt(p['three_sigma'], 3)} / {_fmt(p['worst'], 3)} | "
-                    f"{_fmt(r['mean'], 1)} / {_fmt(red_worst, 1)} | "
+                    f"{_fmt(r['mean'], 1)} / {_fmt(r['worst'], 1)} | "
                     f"{_fmt(None if f['mean'] is None else 100 * f['mean'], 3)} / "
                     f"{_fmt(None if f['worst'] is None else 100 * f['worst'], 3)} | "
                     f"{_fmt(e['mean'], 1)} / {_fmt(e['worst'], 0)} | "

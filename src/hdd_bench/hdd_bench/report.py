@@ -15,7 +15,7 @@ import numpy as np
 from .bag import read_run_bag
 from .run_ids import fb_run_id, parse_run_id, tag_of
 from .loop import OpenLoop
-from .observer_figures import observer_figures
+from .observer_figures import observer_figures, open_loop_reports
 from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
 from .plots import bode_open_loop, convergence, frequency_response, pes_psd, pes_traces
 
@@ -108,15 +108,33 @@ def open_loop_section(params: dict[str, dict], labels: dict[str, str], fig_dir: 
         loops[labels[tag]] = (ol, ol.report())
     png = bode_open_loop(loops, fig_dir / "open_loop_bode.png")
     lines = ["## Open loop (Fig. 2.12)", "",
-             "| drive | crossover [Hz] | gain margin [dB] | phase margin [deg] | gain decrease to instability [dB] | "
-             "DAC update delay [us] | servo gain scale |", "|---|---|---|---|---|---|---|"]
+             "The margins are the smallest over every crossing (python-control's `stability_margins`); a "
+             "negative gain margin is a gain decrease that destabilizes.", "",
+             "| drive | crossover [Hz] | phase margin [deg] | gain margin [dB] | gain decrease to instability [dB] | "
+             "min abs(1+L) | sensitivity peak [dB] | DAC update delay [us] | servo gain scale |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for label, (_, rep) in loops.items():
         it = rep["interpretation"]
-        lines.append(f"| {label} | {rep['crossover_hz']:.1f} | {rep['gain_margin_db']:.2f} | "
-                     f"{rep['phase_margin_deg']:.1f} | {_fmt(rep['lower_gain_margin_db'])} | "
+        lines.append(f"| {label} | {rep['crossover_hz']:.1f} | {rep['phase_margin_deg']:.1f} | "
+                     f"{rep['gain_margin_db']:.2f} | {_fmt(rep['lower_gain_margin_db'])} | "
+                     f"{rep['stability_margin']:.3f} | {rep['sensitivity_peak_db']:.1f} | "
                      f"{it['dac_update_delay_s'] * 1e6:.1f} | {it['servo.gain_scale']:g} |")
     lines += ["", f"![open loop]({png.relative_to(fig_dir.parent)})", ""]
     return lines, {tag: loops[labels[tag]][1] for tag in params}
+
+
+def margins_table(loops: dict[str, dict[str, tuple[object, dict]]]) -> list[str]:
+    """Margins of the feedback-only loop and the observer loop of each design, every crossing listed."""
+    lines = ["| design | loop | phase margin [deg] at [Hz] | gain margin [dB] at [Hz] | min abs(1+L) | "
+             "sensitivity peak [dB] | gain crossings [Hz] | phase crossings [Hz] |", "|---|---|---|---|---|---|---|---|"]
+    for design, reports in loops.items():
+        for loop, (_, r) in reports.items():
+            lines.append(f"| {design} | {loop} | {r['phase_margin_deg']:.1f} at {r['crossover_hz']:.0f} | "
+                         f"{r['gain_margin_db']:.2f} at {r['phase_crossover_hz']:.0f} | {r['stability_margin']:.3f} | "
+                         f"{r['sensitivity_peak_db']:.1f} | "
+                         + ", ".join(f"{c['freq_hz']:.0f}" for c in r["gain_crossings"]) + " | "
+                         + ", ".join(f"{c['freq_hz']:.0f}" for c in r["phase_crossings"]) + " |")
+    return lines + [""]
 
 
 def observer_section(bags: dict, labels: dict[str, str], out: Path) -> list[str]:
@@ -135,6 +153,7 @@ def observer_section(bags: dict, labels: dict[str, str], out: Path) -> list[str]
         rows = [f"| {q} | {p['disturbance_observer']['rho']} | {p['disturbance_observer']['sigma']} | "
                 f"{p['disturbance_observer']['delay_samples']} |" for q, p in designs.items()]
         lines += [f"Drive `{label}`:", "", "| design | rho | sigma | d |", "|---|---|---|---|", *rows, ""]
+        lines += margins_table({q: open_loop_reports(p) for q, p in designs.items()})
         lines += [f"![observer {kind} {label}]({png.relative_to(out)})" + "\n" for kind, png in figs.items()]
     if lines:
         lines = ["## Disturbance observer design (Figs. 5.6, 5.11)", "",
