@@ -37,6 +37,8 @@ def test_every_generated_block_is_what_the_code_generates():
 def test_every_path_the_repository_cites_exists():
     missing = []
     for f in tracked_text_files():
+        if f.name == "test_docs.py":       # it names a missing path on purpose, below
+            continue
         text = f.read_text(errors="replace")
         for m in CITED.finditer(text):
             cited = m.group(1).rstrip(".")

@@ -11,7 +11,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools", "hdd_common", "hdd_plant", "hdd_controllers", "hdd_shaker", "numpy", "scipy", "matplotlib", "PyYAML", "rosbags", "mcap"],
+    install_requires=["setuptools", "hdd_common", "hdd_plant", "hdd_controllers", "hdd_shaker", "numpy", "scipy", "matplotlib", "PyYAML", "rosbags", "mcap", "markdown-it-py"],
     zip_safe=True,
     maintainer="Virtual drive bench developers",
     maintainer_email="bench@example.invalid",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hdd_common.md_table import header, row
 from hdd_common.params import ConfigError
 
 REGENERATE = "hdd-bench params --docs"
@@ -34,7 +35,7 @@ def _package(name: str, spec) -> str:
 def node_table(specs: dict) -> str:
     """The node graph as the wiring declares it, every controller of ``specs`` active."""
     from hdd_common.wiring import blocks
-    rows = ["| node (how to start it alone) | package | reads (signal [sample]) | publishes |", "|---|---|---|---|"]
+    rows = header("node (how to start it alone)", "package", "reads (signal [sample])", "publishes")
     for b in blocks(specs):
         spec = specs.get(b.name)
         pkg = _package(b.name, spec)
@@ -46,9 +47,10 @@ def node_table(specs: dict) -> str:
         if b.name == "shaker":
             ins = "`/clock` (streams `run.window` samples ahead)"
         outs = ", ".join(f"`{t}`" for t in b.outputs) + (f", `{spec.weights_topic}`" if spec is not None and spec.snapshots else "")
-        rows.append(f"| `{b.name}` ({start}) | {pkg} | {ins} | {outs} |")
-    rows.append("| `bench` (`bench_node`, or inside `hdd-bench` / `hdd-launch`) | hdd_bench | every sample topic, "
-                "the snapshot topics, `/bench/faults` | `/clock`, parameters and lifecycle transitions of every node |")
+        rows.append(row(f"`{b.name}` ({start})", pkg, ins, outs))
+    rows.append(row("`bench` (`bench_node`, or inside `hdd-bench` / `hdd-launch`)", "hdd_bench",
+                    "every sample topic, the snapshot topics, `/bench/faults`",
+                    "`/clock`, parameters and lifecycle transitions of every node"))
     return "\n".join(rows) + "\n"
 
 
@@ -107,23 +109,23 @@ def profile_table() -> str:
     from hdd_shaker.schema import PROFILES
 
     from .config import build_run
-    rows = ["| profile | excitation | run length [s] | analysed from [s] |", "|---|---|---|---|"]
+    rows = header("profile", "excitation", "run length [s]", "analysed from [s]")
     for name in PROFILES:
         cfg = build_run(name, "fb")
-        rows.append(f"| `{name}` | {_excitation(cfg.params['shaker'])} | {cfg.samples * cfg.ts:g} | "
-                    f"{cfg.bench['settle_s']:g} |")
+        rows.append(row(f"`{name}`", _excitation(cfg.params["shaker"]), f"{cfg.samples * cfg.ts:g}",
+                        f"{cfg.bench['settle_s']:g}"))
     return "\n".join(rows) + "\n"
 
 
 def controller_set_table() -> str:
     """The controller sets of ``config/controller_sets.yaml``: controllers, what each fixes, weights."""
     from .controller_sets import builtin_sets
-    rows = ["| set | what it is | controllers | parameters it sets | frozen weights from |", "|---|---|---|---|---|"]
+    rows = header("set", "what it is", "controllers", "parameters it sets", "frozen weights from")
     for name, cs in builtin_sets().items():
         fixed = "; ".join(f"`{node}.{k}` = {v:g}" if isinstance(v, float) else f"`{node}.{k}` = {v}"
                           for node, values in cs.params.items() for k, v in values.items()) or "-"
-        rows.append(f"| `{name}` | {cs.description} | {', '.join(cs.controllers)} | {fixed} | "
-                    f"{('`' + cs.weights_from_run + '` (same tag)') if cs.weights_from_run else '-'} |")
+        rows.append(row(f"`{name}`", cs.description, ", ".join(cs.controllers), fixed,
+                        f"`{cs.weights_from_run}` (same tag)" if cs.weights_from_run else "-"))
     return "\n".join(rows) + "\n"
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from hdd_common.md_table import header, row
 
 from .loop import PAPER, ObserverOpenLoop, OpenLoop
 from .run_ids import run_id_of, tag_of
@@ -194,7 +195,7 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
                         f"PM {ob['phase_margin_deg'] - fb['phase_margin_deg']:+.1f} deg",
                         f"the bench's observer lowers the phase margin: |L| = 1 at "
                         + ", ".join(f"{c['freq_hz']:.0f}" for c in ob["gain_crossings"])
-                        + f" Hz, the smallest margin at {ob['crossover_hz']:.0f} Hz; min abs(1+L) "
+                        + f" Hz, the smallest margin at {ob['crossover_hz']:.0f} Hz; min |1+L| "
                         f"{fb['stability_margin']:.2f} -> {ob['stability_margin']:.2f}, sensitivity peak "
                         f"{fb['sensitivity_peak_db']:.1f} -> {ob['sensitivity_peak_db']:.1f} dB"))
     for t in tags:
@@ -262,10 +263,9 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
 def markdown(tables: list[tuple[str, list[Row]]]) -> list[str]:
     lines = []
     for title, rows in tables:
-        lines += [f"### {title}", "", "| quantity | drive | paper | bench | difference | interpretation in force |",
-                  "|---|---|---|---|---|---|"]
-        lines += [f"| {r.quantity} | {r.drive} | {r.paper} | {r.bench} | {r.difference} | {r.interpretation} |"
-                  for r in rows]
+        lines += [f"### {title}", "",
+                  *header("quantity", "drive", "paper", "bench", "difference", "interpretation in force")]
+        lines += [row(r.quantity, r.drive, r.paper, r.bench, r.difference, r.interpretation) for r in rows]
         lines.append("")
     return lines
 

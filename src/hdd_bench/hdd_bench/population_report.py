@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from hdd_common.md_table import header, row  # noqa: E402
 
 from .plots import _finish  # noqa: E402
 
@@ -18,19 +19,18 @@ def _fmt(v, nd=2) -> str:
 
 
 def table(stats: dict) -> list[str]:
-    rows = ["| profile | controller set | drives | failed | PES RMS mean / 3-sigma / worst [um] | "
-            "reduction vs fb mean / worst [%] | time off track mean / worst [%] | events mean / worst | yield |",
-            "|---|---|---|---|---|---|---|---|---|"]
+    rows = header("profile", "controller set", "drives", "failed", "PES RMS mean / 3-sigma / worst [um]",
+                  "reduction vs fb mean / worst [%]", "time off track mean / worst [%]", "events mean / worst",
+                  "yield")
     for name, s in stats.items():
         p, r, f, e = s["pes_rms_um"], s["reduction_pct"], s["off_track_fraction"], s["off_track_events"]
         yld = "-" if s["yield"] is None else f"{100 * s['yield']:.0f} %"
-        rows.append(f"| {s['profile']} | {s['controller_set']} | {s['drives']} | {s['failed']} | "
-                    f"{_fmt(p['mean'], 3)} / {_fmt(p['three_sigma'], 3)} / {_fmt(p['worst'], 3)} | "
-                    f"{_fmt(r['mean'], 1)} / {_fmt(r['worst'], 1)} | "
-                    f"{_fmt(None if f['mean'] is None else 100 * f['mean'], 3)} / "
-                    f"{_fmt(None if f['worst'] is None else 100 * f['worst'], 3)} | "
-                    f"{_fmt(e['mean'], 1)} / {_fmt(e['worst'], 0)} | "
-                    f"{yld} |")
+        rows.append(row(s["profile"], s["controller_set"], s["drives"], s["failed"],
+                        f"{_fmt(p['mean'], 3)} / {_fmt(p['three_sigma'], 3)} / {_fmt(p['worst'], 3)}",
+                        f"{_fmt(r['mean'], 1)} / {_fmt(r['worst'], 1)}",
+                        f"{_fmt(None if f['mean'] is None else 100 * f['mean'], 3)} / "
+                        f"{_fmt(None if f['worst'] is None else 100 * f['worst'], 3)}",
+                        f"{_fmt(e['mean'], 1)} / {_fmt(e['worst'], 0)}", yld))
     return rows
 
 
@@ -116,5 +116,5 @@ def write_population_report(out: Path, summary: dict) -> Path:
                   f"{' (an earlier invocation)' if a.get('earlier') else ''}" for a in cut]
         lines += [""]
     path = out / "population.md"
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path

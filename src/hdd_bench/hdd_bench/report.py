@@ -6,11 +6,11 @@ out the document and draws its figures.
 """
 from __future__ import annotations
 
-import html
 import json
 from pathlib import Path
 
 import numpy as np
+from hdd_common.md_table import header, row
 
 from .bag import read_run_bag
 from .run_ids import fb_run_id, parse_run_id, tag_of
@@ -18,6 +18,7 @@ from .loop import OpenLoop
 from .observer_figures import observer_figures, open_loop_reports
 from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
 from .plots import bode_open_loop, convergence, frequency_response, pes_psd, pes_traces
+from .report_html import render
 
 
 def _fmt(x, nd=2):
@@ -46,14 +47,14 @@ def reduction_matrix(runs: dict, labels: dict[str, str]) -> list[str]:
         sets = [c for c in order if any(f"{p}_{c}{suffix}" in runs for p in profiles)]
         if not sets:
             continue
-        lines += [f"Drive `{label}`:", "", "| set | " + " | ".join(profiles) + " |", "|---|" + "---|" * len(profiles)]
+        lines += [f"Drive `{label}`:", "", *header("set", *profiles)]
         for c in sets:
             cells = []
             for p in profiles:
                 m = runs.get(f"{p}_{c}{suffix}")
                 cells.append("-" if m is None else (_pct(m.get("reduction_pct")) if m.get("status") == "ok"
                                                     else "failed"))
-            lines.append(f"| {c} | " + " | ".join(cells) + " |")
+            lines.append(row(c, *cells))
         lines.append("")
     return lines
 
@@ -69,16 +70,16 @@ def beyond_the_paper(bags: dict) -> list[str]:
             sets.setdefault(c["controller_set"], c)
     if not sets:
         return []
-    lines = ["Sets beyond the paper, as their runs recorded them:", "", "| set | controllers | declared in |", "|---|---|---|"]
+    lines = ["Sets beyond the paper, as their runs recorded them:", "", *header("set", "controllers", "declared in")]
     for name, c in sorted(sets.items()):
         decl = c["controller_declarations"]
         where = "; ".join(f"{n}: {d.get('source', '?')}" for n, d in decl.items() if n != "servo")
-        lines.append(f"| {name} | {' + '.join(c['controllers'])} | {where} |")
+        lines.append(row(name, " + ".join(c["controllers"]), where))
     return lines + [""]
 
 
 def per_run_table(runs: dict, bags: dict, labels: dict[str, str]) -> list[str]:
-    lines = ["| run | drive | metric | feedback only | with controller | reduction |", "|---|---|---|---|---|---|"]
+    lines = header("run", "drive", "metric", "feedback only", "with controller", "reduction")
     for rid in sorted(r for r in bags if bags[r].config["controller_set"] != "fb"):
         m = runs[rid]
         fb = runs.get(fb_run_id(rid, m["profile"]))
@@ -96,7 +97,7 @@ def per_run_table(runs: dict, bags: dict, labels: dict[str, str]) -> list[str]:
         else:
             metric, a, b = "PES RMS [um] per base RMS [G]", fb["pes_rms_um"] / fb["base_accel_rms_g"], \
                 m["pes_rms_um"] / m["base_accel_rms_g"]
-        lines.append(f"| {rid} | {labels[run_tag(rid)]} | {metric} | {a:.3f} | {b:.3f} | {_pct(m['reduction_pct'])} |")
+        lines.append(row(rid, labels[run_tag(rid)], metric, f"{a:.3f}", f"{b:.3f}", _pct(m["reduction_pct"])))
     return lines + [""]
 
 
@@ -110,30 +111,30 @@ def open_loop_section(params: dict[str, dict], labels: dict[str, str], fig_dir: 
     lines = ["## Open loop (Fig. 2.12)", "",
              "The margins are the smallest over every crossing (python-control's `stability_margins`); a "
              "negative gain margin is a gain decrease that destabilizes.", "",
-             "| drive | crossover [Hz] | phase margin [deg] | gain margin [dB] | gain decrease to instability [dB] | "
-             "min abs(1+L) | sensitivity peak [dB] | DAC update delay [us] | servo gain scale |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             *header("drive", "crossover [Hz]", "phase margin [deg]", "gain margin [dB]",
+                     "gain decrease to instability [dB]", "min |1+L|", "sensitivity peak [dB]",
+                     "DAC update delay [us]", "servo gain scale")]
     for label, (_, rep) in loops.items():
         it = rep["interpretation"]
-        lines.append(f"| {label} | {rep['crossover_hz']:.1f} | {rep['phase_margin_deg']:.1f} | "
-                     f"{rep['gain_margin_db']:.2f} | {_fmt(rep['lower_gain_margin_db'])} | "
-                     f"{rep['stability_margin']:.3f} | {rep['sensitivity_peak_db']:.1f} | "
-                     f"{it['dac_update_delay_s'] * 1e6:.1f} | {it['servo.gain_scale']:g} |")
+        lines.append(row(label, f"{rep['crossover_hz']:.1f}", f"{rep['phase_margin_deg']:.1f}",
+                         f"{rep['gain_margin_db']:.2f}", _fmt(rep["lower_gain_margin_db"]),
+                         f"{rep['stability_margin']:.3f}", f"{rep['sensitivity_peak_db']:.1f}",
+                         f"{it['dac_update_delay_s'] * 1e6:.1f}", f"{it['servo.gain_scale']:g}"))
     lines += ["", f"![open loop]({png.relative_to(fig_dir.parent)})", ""]
     return lines, {tag: loops[labels[tag]][1] for tag in params}
 
 
 def margins_table(loops: dict[str, dict[str, tuple[object, dict]]]) -> list[str]:
     """Margins of the feedback-only loop and the observer loop of each design, every crossing listed."""
-    lines = ["| design | loop | phase margin [deg] at [Hz] | gain margin [dB] at [Hz] | min abs(1+L) | "
-             "sensitivity peak [dB] | gain crossings [Hz] | phase crossings [Hz] |", "|---|---|---|---|---|---|---|---|"]
+    lines = header("design", "loop", "phase margin [deg] at [Hz]", "gain margin [dB] at [Hz]", "min |1+L|",
+                   "sensitivity peak [dB]", "gain crossings [Hz]", "phase crossings [Hz]")
     for design, reports in loops.items():
         for loop, (_, r) in reports.items():
-            lines.append(f"| {design} | {loop} | {r['phase_margin_deg']:.1f} at {r['crossover_hz']:.0f} | "
-                         f"{r['gain_margin_db']:.2f} at {r['phase_crossover_hz']:.0f} | {r['stability_margin']:.3f} | "
-                         f"{r['sensitivity_peak_db']:.1f} | "
-                         + ", ".join(f"{c['freq_hz']:.0f}" for c in r["gain_crossings"]) + " | "
-                         + ", ".join(f"{c['freq_hz']:.0f}" for c in r["phase_crossings"]) + " |")
+            lines.append(row(design, loop, f"{r['phase_margin_deg']:.1f} at {r['crossover_hz']:.0f}",
+                             f"{r['gain_margin_db']:.2f} at {r['phase_crossover_hz']:.0f}",
+                             f"{r['stability_margin']:.3f}", f"{r['sensitivity_peak_db']:.1f}",
+                             ", ".join(f"{c['freq_hz']:.0f}" for c in r["gain_crossings"]),
+                             ", ".join(f"{c['freq_hz']:.0f}" for c in r["phase_crossings"])))
     return lines + [""]
 
 
@@ -150,9 +151,9 @@ def observer_section(bags: dict, labels: dict[str, str], out: Path) -> list[str]
         if not designs:
             continue
         figs = observer_figures(designs, out / "figures", label.split()[0] if not tag else tag)
-        rows = [f"| {q} | {p['disturbance_observer']['rho']} | {p['disturbance_observer']['sigma']} | "
-                f"{p['disturbance_observer']['delay_samples']} |" for q, p in designs.items()]
-        lines += [f"Drive `{label}`:", "", "| design | rho | sigma | d |", "|---|---|---|---|", *rows, ""]
+        rows = [row(q, p["disturbance_observer"]["rho"], p["disturbance_observer"]["sigma"],
+                    p["disturbance_observer"]["delay_samples"]) for q, p in designs.items()]
+        lines += [f"Drive `{label}`:", "", *header("design", "rho", "sigma", "d"), *rows, ""]
         lines += margins_table({q: open_loop_reports(p) for q, p in designs.items()})
         lines += [f"![observer {kind} {label}]({png.relative_to(out)})" + "\n" for kind, png in figs.items()]
     if lines:
@@ -166,15 +167,16 @@ def fxlms_section(runs: dict, bags: dict, out: Path) -> list[str]:
     trained = [rid for rid in sorted(bags) if bags[rid].config["controller_set"] == "fxlmsad"]
     if not trained:
         return []
-    lines = ["## FxLMS adaptation", "", "| run | taps | update period [us] | step bound | mu used | "
-             "fraction | PES RMS over the analysed window [um] | weights within 10 % of final from [s] |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["## FxLMS adaptation", "",
+             *header("run", "taps", "update period [us]", "step bound", "mu used", "fraction",
+                     "PES RMS over the analysed window [um]", "weights within 10 % of final from [s]")]
     for rid in trained:
         ff = bags[rid].config["params"]["fxlms_ff"]
         settle = (runs[rid].get("fxlms_weights") or {}).get("settling_time_s")
-        lines.append(f"| {rid} | {ff['taps']} | {ff['update_period_s'] * 1e6:g} | {ff['step_bound']:.4g} | "
-                     f"{ff['mu']:.4g} | {ff['mu'] / ff['step_bound'] if ff['step_bound'] else float('nan'):.3g} | "
-                     f"{_fmt(runs[rid].get('pes_rms_um'), 3)} | {_fmt(settle, 3)} |")
+        fraction = ff["mu"] / ff["step_bound"] if ff["step_bound"] else float("nan")
+        lines.append(row(rid, ff["taps"], f"{ff['update_period_s'] * 1e6:g}", f"{ff['step_bound']:.4g}",
+                         f"{ff['mu']:.4g}", f"{fraction:.3g}", _fmt(runs[rid].get("pes_rms_um"), 3),
+                         _fmt(settle, 3)))
     lines += ["", "Step sizes in V^2/(m^2 (rad/s^2)^2): PES in m, base acceleration in rad/s^2, command in V.", ""]
     groups = {}
     for rid in trained:
@@ -262,9 +264,9 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
              + (f"; the last invocation {wall['campaign_runs']:.0f} s in `{wall['mode']}` mode" if wall else "")
              + ".", ""]
     if failed:
-        lines += ["## Failed runs", "", "The rest of the report leaves them out.", "", "| run | status | samples |",
-                  "|---|---|---|"] + [f"| {rid} | {m.get('status')} | {m.get('samples', '-')} |"
-                                      for rid, m in failed.items()] + [""]
+        lines += ["## Failed runs", "", "The rest of the report leaves them out.", "",
+                  *header("run", "status", "samples")] + [row(rid, m.get("status"), m.get("samples", "-"))
+                                                          for rid, m in failed.items()] + [""]
     tags = sorted({run_tag(r) for r in bags}, key=lambda t: (t != "", t))
     params = {t: next(bags[r].config["params"] for r in sorted(bags) if run_tag(r) == t) for t in tags}
     labels = {t: drive_label(t, params[t]) for t in tags}
@@ -284,53 +286,20 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
             per_run_table(runs, bags, labels)
         lines += observer_section(bags, labels, out)
         lines += fxlms_section(runs, bags, out)
-    lines += ["## All runs", "", "| run | status | samples | PES amp [um] | RMS [um] | peak [um] | 3-sigma [um] | "
-              "base RMS [G] | reduction vs fb | DAC saturations | wall [s] |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += ["## All runs", "", *header("run", "status", "samples", "PES amp [um]", "RMS [um]", "peak [um]",
+                                         "3-sigma [um]", "base RMS [G]", "reduction vs fb", "DAC saturations",
+                                         "wall [s]")]
     for rid, m in runs.items():
         status = m.get("status") + "".join(f" ({w})" for w in m.get("warnings") or [])
-        lines.append(f"| {rid} | {status} | {m.get('samples', '-')} | {_fmt(m.get('pes_amp_um'))} | "
-                     f"{_fmt(m.get('pes_rms_um'))} | {_fmt(m.get('pes_peak_um'))} | {_fmt(m.get('pes_3sigma_um'))} | "
-                     f"{_fmt(m.get('base_accel_rms_g'), 3)} | {_pct(m.get('reduction_pct'))} | "
-                     f"{m.get('dac_saturations', '-')} | {_fmt(m.get('wall_s'), 1)} |")
+        lines.append(row(rid, status, m.get("samples", "-"), _fmt(m.get("pes_amp_um")), _fmt(m.get("pes_rms_um")),
+                         _fmt(m.get("pes_peak_um")), _fmt(m.get("pes_3sigma_um")),
+                         _fmt(m.get("base_accel_rms_g"), 3), _pct(m.get("reduction_pct")),
+                         m.get("dac_saturations", "-"), _fmt(m.get("wall_s"), 1)))
     lines.append("")
     if bags:
         lines += figures_section(runs, bags, labels, out)
     md = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(md)
-    (out / "report.html").write_text(markdown_to_html(md, summary["campaign"]))
+    (out / "report.md").write_text(md, encoding="utf-8")
+    (out / "report.html").write_text(render(md, f"Campaign {summary['campaign']}"), encoding="utf-8")
     return out / "report.md"
 
-
-def markdown_to_html(md: str, title: str) -> str:
-    """Just enough Markdown (headings, tables, images, paragraphs) for the report."""
-    body, table = [], []
-
-    def flush():
-        if table:
-            rows = [r for r in table if not set(r.replace("|", "").strip()) <= set("-")]
-            cells = [[html.escape(c.strip()) for c in r.strip().strip("|").split("|")] for r in rows]
-            body.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in cells[0]) + "</tr>" +
-                        "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in cells[1:]) +
-                        "</table>")
-            table.clear()
-    for line in md.splitlines():
-        if line.startswith("|"):
-            table.append(line)
-            continue
-        flush()
-        if line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
-        elif line.startswith("!["):
-            alt, src = line[2:].split("](", 1)
-            body.append(f'<p><img src="{html.escape(src.rstrip(")"))}" alt="{html.escape(alt)}"></p>')
-        elif line.startswith("- "):
-            body.append(f"<li>{html.escape(line[2:])}</li>")
-        elif line.strip():
-            body.append(f"<p>{html.escape(line)}</p>")
-    flush()
-    style = "body{font-family:sans-serif;max-width:60em;margin:auto}table{border-collapse:collapse}" \
-            "td,th{border:1px solid #999;padding:2px 6px;font-size:90%}img{max-width:100%}"
-    return f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>" \
-           f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n"

@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from .md_table import header, row
+
 
 class ConfigError(ValueError):
     """A configuration value was refused; the message names file, key and fix."""
@@ -221,8 +223,7 @@ def render_yaml(schema: Schema) -> str:
 def markdown_table(schema: Schema) -> str:
     """The Markdown table of one schema (docs/parameters.md)."""
     rows = [f"#### `{schema.node}`: {schema.description}", "",
-            "| parameter | default | unit | allowed | description |", "|---|---|---|---|---|"]
+            *header("parameter", "default", "unit", "allowed", "description")]
     for p in schema.params:
-        rows.append(f"| `{p.name}` | `{_yaml_scalar(p.default)}` | {p.unit or '-'} | "
-                    f"{p.allowed().replace('|', '/')} | {p.description} |")
+        rows.append(row(f"`{p.name}`", f"`{_yaml_scalar(p.default)}`", p.unit or "-", p.allowed(), p.description))
     return "\n".join(rows) + "\n"

@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .controller import ControllerSpec, Input
+from .md_table import header, row
 from .params import ConfigError
 from .topics import TOPICS, Topic, command_topic
 
@@ -185,24 +186,24 @@ def markdown_table(controllers: dict[str, ControllerSpec]) -> str:
     this wiring with every ``controllers`` active."""
     from .topics import CONFIG_TOPIC, FAULT_TOPIC, STATUS_TOPIC, WEIGHTS_TYPE
     readers = consumers(controllers)
-    rows = ["| topic | type | field: signal [SI unit] | rate | producer | consumers | recorded |",
-            "|---|---|---|---|---|---|---|"]
+    rows = header("topic", "type", "field: signal [SI unit]", "rate", "producer", "consumers", "recorded")
     for t in list(TOPICS) + [command_topic(s.name, s.command) for s in controllers.values()]:
         fields = "<br>".join(f"`{f}`: {s} [{u}]" for s, (f, u) in t.signals.items())
         who = ", ".join(readers.get(t.name, []) + ["bench"])
-        rows.append(f"| `{t.name}` | `{t.msgtype.replace('/msg/', '/')}` | {fields} | 1/Ts (20 kHz) | "
-                    f"{t.producer} | {who} | {t.when} |")
+        rows.append(row(f"`{t.name}`", f"`{t.msgtype.replace('/msg/', '/')}`", fields, "1/Ts (20 kHz)", t.producer,
+                        who, t.when))
     for s in controllers.values():
         if s.snapshots:
-            rows.append(f"| `{s.weights_topic}` | `{WEIGHTS_TYPE.replace('/msg/', '/')}` | `position`: the state "
-                        f"array, `name`: w0..wL | every {s.name}.snapshot_period_s and at the last sample | {s.name} "
-                        f"| bench | controller sets with {s.name} |")
-    rows.append(f"| `{FAULT_TOPIC}` | `std_msgs/String` | `data`: `<node>: <reason>` | when a node cannot go on | "
-                "any node | bench (stops the run) | in the run's status |")
-    rows.append("| `/clock` | `rosgraph_msgs/Clock` | `clock`: simulated time [s] | every few samples | bench | "
-                "every node (`use_sim_time`) | not recorded: replay rebuilds it from the stamps |")
-    rows.append(f"| `{CONFIG_TOPIC}` | `std_msgs/String` | `data`: the run's full configuration (JSON) | once, t = 0 | "
-                "bench | analysis, replay | every run |")
-    rows.append(f"| `{STATUS_TOPIC}` | `std_msgs/String` | `data`: how the run ended (JSON) | once, at the end | "
-                "bench | analysis | every run |")
+            rows.append(row(f"`{s.weights_topic}`", f"`{WEIGHTS_TYPE.replace('/msg/', '/')}`",
+                            "`position`: the state array, `name`: w0..wL",
+                            f"every {s.name}.snapshot_period_s and at the last sample", s.name, "bench",
+                            f"controller sets with {s.name}"))
+    rows.append(row(f"`{FAULT_TOPIC}`", "`std_msgs/String`", "`data`: `<node>: <reason>`", "when a node cannot go on",
+                    "any node", "bench (stops the run)", "in the run's status"))
+    rows.append(row("`/clock`", "`rosgraph_msgs/Clock`", "`clock`: simulated time [s]", "every few samples", "bench",
+                    "every node (`use_sim_time`)", "not recorded: replay rebuilds it from the stamps"))
+    rows.append(row(f"`{CONFIG_TOPIC}`", "`std_msgs/String`", "`data`: the run's full configuration (JSON)",
+                    "once, t = 0", "bench", "analysis, replay", "every run"))
+    rows.append(row(f"`{STATUS_TOPIC}`", "`std_msgs/String`", "`data`: how the run ended (JSON)", "once, at the end",
+                    "bench", "analysis", "every run"))
     return "\n".join(rows) + "\n"
