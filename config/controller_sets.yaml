@@ -31,6 +31,18 @@ dobq400:
   params:
     disturbance_observer: {q_cutoff_hz: 400.0}
     drive_plant: {pes.noise_rms_m: 0.05e-6}
+dobideal:
+  description: as dob, with an ideal servo ADC (PES not quantized), to show what the 10-bit PES costs
+  controllers: [servo, disturbance_observer]
+  params:
+    disturbance_observer: {q_cutoff_hz: 5000.0}
+    drive_plant: {adc.quantize: false}
+dobnoise:
+  description: as dob, with PES noise on (0.05 um RMS, as dobq400)
+  controllers: [servo, disturbance_observer]
+  params:
+    disturbance_observer: {q_cutoff_hz: 5000.0}
+    drive_plant: {pes.noise_rms_m: 0.05e-6}
 fxlmsdob:
   description: servo + frozen FxLMS + disturbance observer (beyond the paper)
   controllers: [servo, fxlms_ff, disturbance_observer]

@@ -133,3 +133,24 @@ def test_bench_run_reduces_pes_as_the_sensitivity_ratio_predicts(tmp_path):
     expect = abs((1 + l_fb) / (1 + l_dob))
     assert amps["dob"] / amps["fb"] == pytest.approx(expect, rel=0.03)
     assert expect < 0.25
+
+
+def test_the_quantized_pes_not_the_observer_itself_rails_the_dac(tmp_path):
+    """The observer at Q 5 kHz saturates the DAC on the shock; with an ideal servo ADC it does not,
+    and with no disturbance and no noise the PES stays exactly zero. PES noise alone is enough to
+    rail it: the inverse's differentiators pass it up to near Nyquist."""
+    from hdd_bench.analysis import analyze_run
+    from hdd_bench.bag import read_run_bag
+    from hdd_bench.direct import run_direct
+    sat = {}
+    for profile, cset in (("shock", "fb"), ("shock", "dob"), ("shock", "dobideal"), ("quiet", "dob"),
+                          ("quiet", "dobnoise")):
+        cfg = build_run(profile, cset, bench={"duration_s": 0.3})
+        run_direct(cfg, tmp_path / cfg.run_id)
+        m = analyze_run(read_run_bag(tmp_path / cfg.run_id))
+        sat[cfg.run_id] = m["dac_saturations"]
+        if cfg.run_id == "quiet_dob":
+            assert m["pes_peak_um"] == 0.0
+    assert sat["shock_fb"] == 0 and sat["shock_dobideal"] == 0 and sat["quiet_dob"] == 0
+    assert sat["shock_dob"] > 20
+    assert sat["quiet_dobnoise"] > 100

@@ -31,6 +31,12 @@ runs:
     controllers: [fb, dobq400]
   - profiles: [converge40, converge100, train]
     controllers: [fxlmsad]
+  # why the observer rails the DAC: the same runs with an ideal PES converter, and no disturbance at
+  # all with and without PES noise
+  - profiles: [sine40, sine100, sine200, random, shock]
+    controllers: [dobideal]
+  - profiles: [quiet]
+    controllers: [dob, dobnoise, dobq400]
   # the same on the literal reading
   - profiles: [sine40, sine60, sine100, sine200]
     controllers: [fb, iir, fxlms, dob, dobq400, fxlmsdob, compff]

@@ -82,6 +82,8 @@ def mermaid_graph(specs: dict) -> str:
 def _excitation(shaker: dict) -> str:
     """What a profile's shaker parameters excite, in words and units."""
     kind = shaker["profile.kind"]
+    if kind == "sine" and shaker["profile.target"] == "base" and shaker["profile.amplitude_g"] == 0:
+        return "no disturbance: the table stands still (the loop on its converters and noise alone)"
     if shaker["profile.target"] == "plant_input":
         where = f"{shaker['profile.amplitude_v']:g} V at the plant input"
     else:

@@ -163,6 +163,53 @@ def observer_section(bags: dict, labels: dict[str, str], out: Path) -> list[str]
     return lines
 
 
+def observer_dac_section(runs: dict, bags: dict) -> list[str]:
+    """Where the observer's DAC saturations come from: the same runs with the servo ADC ideal, and
+    runs with no disturbance at all, with and without PES noise (every number from the bags)."""
+    rows = []
+    for rid in sorted(bags):
+        b = bags[rid]
+        observed = "disturbance_observer" in b.config["controllers"]
+        if runs[rid].get("status") != "ok" or not (observed or b.config["controllers"] == ["servo"]):
+            continue
+        p = b.config["params"]
+        plant = p["drive_plant"]
+        q = p["disturbance_observer"]["q_cutoff_hz"] if observed else None
+        rows.append((rid, q, plant["adc.quantize"], plant["pes.noise_rms_m"], runs[rid]))
+    ideal = [r for r in rows if not r[2] and r[1] is not None]
+    quiet = [r for r in rows if r[0].startswith("quiet_")]
+    if not ideal and not quiet:
+        return []
+    profiles = {parse_run_id(r[0]).profile for r in ideal + quiet}
+    shown = [r for r in rows if parse_run_id(r[0]).profile in profiles and not tag_of(r[0])]
+    bits = next(iter(bags.values())).config["params"]["drive_plant"]["adc.bits"]
+    def saturations(which):
+        return sum(int(m.get("dac_saturations") or 0) for rid, q, quant, noise, m in shown if which(q, quant, noise))
+    fb_sat = saturations(lambda q, quant, noise: q is None)
+    obs_sat = saturations(lambda q, quant, noise: q is not None and quant and noise == 0)
+    ideal_sat = saturations(lambda q, quant, noise: q is not None and not quant)
+    lines = ["## The observer and the DAC", "",
+             f"In the runs below the DAC saturated on {obs_sat} samples with the observer and a quantized PES, "
+             f"{ideal_sat} with the same observer and an ideal servo ADC, and {fb_sat} with feedback alone. The same "
+             "runs with an ideal servo ADC (`drive_plant.adc.quantize: false`, set `dobideal`) and runs with no disturbance at all "
+             f"(profile `quiet`), with and without PES noise, show what does it: the {bits}-bit PES (one count is "
+             f"{pes_count_um(bags):.3f} um) and any PES noise pass through the inverse's "
+             "differentiators, which Q passes up to near Nyquist.", "",
+             *header("run", "Q [Hz]", "servo ADC", "PES noise [um RMS]", "DAC saturations", "PES amplitude [um]",
+                     "PES RMS [um]", "PES peak [um]")]
+    for rid, q, quant, noise, m in sorted(shown, key=lambda r: (parse_run_id(r[0]).profile, r[0])):
+        lines.append(row(rid, "-" if q is None else f"{q:g}", f"{bits} bit" if quant else "ideal", f"{noise * 1e6:g}",
+                         m.get("dac_saturations", "-"), _fmt(m.get("pes_amp_um"), 3), _fmt(m.get("pes_rms_um"), 3),
+                         _fmt(m.get("pes_peak_um"), 3)))
+    return lines + [""]
+
+
+def pes_count_um(bags: dict) -> float:
+    """One count of the servo ADC in micrometres of PES: span / 2^bits / k_pes (the first bag's drive)."""
+    plant = next(iter(bags.values())).config["params"]["drive_plant"]
+    return plant["adc.span_v"] / 2 ** plant["adc.bits"] / plant["pes.k_pes"] * 1e6
+
+
 def fxlms_section(runs: dict, bags: dict, out: Path) -> list[str]:
     trained = [rid for rid in sorted(bags) if bags[rid].config["controller_set"] == "fxlmsad"]
     if not trained:
@@ -285,6 +332,7 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
         lines += reduction_matrix(runs, labels) + beyond_the_paper(bags) + ["Per run:", ""] + \
             per_run_table(runs, bags, labels)
         lines += observer_section(bags, labels, out)
+        lines += observer_dac_section(runs, bags)
         lines += fxlms_section(runs, bags, out)
     lines += ["## All runs", "", *header("run", "status", "samples", "PES amp [um]", "RMS [um]", "peak [um]",
                                          "3-sigma [um]", "base RMS [G]", "reduction vs fb", "DAC saturations",
