@@ -1,7 +1,28 @@
 """ament_python package hdd_bench (also installable with pip outside a ROS workspace)."""
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = "hdd_bench"
+HERE = Path(__file__).resolve().parent
+
+
+def config_data_files() -> list[tuple[str, list[str]]]:
+    """Every file of the repository's config/ for share/hdd_bench/config/, one entry per folder.
+
+    Read through the ``config`` symlink beside this file (it points at ../../config): data_files
+    must be relative to this folder, and colcon's --symlink-install re-creates each source path
+    inside its build folder, where a ``../..`` path would land outside it.  A glob, so a new drive,
+    parameter file or campaign is installed without editing this list.
+    """
+    folders: dict[str, list[str]] = {}
+    for f in sorted((HERE / "config").rglob("*")):
+        if f.is_file():
+            rel = f.relative_to(HERE)
+            folders.setdefault(f"share/{package_name}/{rel.parent.as_posix()}", []).append(rel.as_posix())
+    if not folders:
+        raise SystemExit(f"{HERE / 'config'}: no config files; it should be a symlink to the repository's config/")
+    return sorted(folders.items())
 
 setup(
     name=package_name,
@@ -10,6 +31,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        *config_data_files(),
     ],
     install_requires=["setuptools", "hdd_common", "hdd_plant", "hdd_controllers", "hdd_shaker", "numpy", "scipy", "matplotlib", "PyYAML", "rosbags", "mcap", "markdown-it-py"],
     zip_safe=True,

@@ -4,7 +4,7 @@ Subcommands: ``loop`` (open loop and margins), ``iir-design`` and ``dob-design``
 controllers the bench designs, with their plots), ``run`` (one run to a bag),
 ``campaign`` (a YAML list of runs, summary.json and a report), ``analyze``
 (metrics of bags), ``report`` (rewrite a campaign's report), ``replay`` (a bag back onto the
-ROS graph), ``params``
+ROS graph), ``config`` (which config folder is read, and why), ``params``
 (default parameter files and the tables of docs/ from the schemas).
 """
 from __future__ import annotations
@@ -249,7 +249,8 @@ def controllers_listing(campaign: Path | None = None) -> dict:
 
 
 def cmd_controllers(args) -> int:
-    listing = controllers_listing(Path(args.campaign) if args.campaign else None)
+    from .files import campaign_file
+    listing = controllers_listing(campaign_file(args.campaign) if args.campaign else None)
     if args.json:
         print(json.dumps(listing, indent=1, default=str))
         return 0
@@ -274,7 +275,8 @@ def cmd_controllers(args) -> int:
 
 def cmd_campaign(args) -> int:
     from .campaign import run_campaign
-    summary = run_campaign(Path(args.file), Path(args.out), quiet=args.quiet, resume=args.resume, mode=args.mode,
+    from .files import campaign_file
+    summary = run_campaign(campaign_file(args.file), Path(args.out), quiet=args.quiet, resume=args.resume, mode=args.mode,
                            window=args.window)
     report = Path(args.out) / "report.md"     # run_campaign wrote it
     failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
@@ -286,9 +288,10 @@ def cmd_campaign(args) -> int:
 
 
 def cmd_population(args) -> int:
+    from .files import campaign_file
     from .population import run_population
     workers = args.workers or os.cpu_count() or 1
-    summary = run_population(Path(args.file), Path(args.out), mode=args.mode, workers=workers,
+    summary = run_population(campaign_file(args.file), Path(args.out), mode=args.mode, workers=workers,
                              scheduler=args.scheduler, quiet=args.quiet, resume=args.resume)
     stats = summary["population"]["statistics"]
     for name, s in [(n, s) for n, s in stats["drives"].items()] + [(f"sweep {n}", s) for n, s in stats["sweep"].items()]:
@@ -402,6 +405,25 @@ def cmd_params(args) -> int:
     return 0
 
 
+CAMPAIGN_HELP = ("campaign file (e.g. config/campaigns/paper.yaml), or a bare name that is no file here, "
+                 "e.g. 'paper': <config folder>/campaigns/paper.yaml (hdd-bench config shows the folder)")
+
+
+def cmd_config(args) -> int:
+    from .files import locate_config
+    where = locate_config()
+    if args.json:
+        print(json.dumps({"config": str(where.path), "found_by": where.found_by,
+                          "looked_at": list(where.looked_at), "hdd_bench": str(Path(__file__).resolve().parent)},
+                         indent=1))
+        return 0
+    print(f"config folder: {where.path} (found by: {where.found_by})")
+    for place in where.looked_at:
+        print(f"  looked at {place}")
+    print(f"hdd_bench package: {Path(__file__).resolve().parent}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hdd-bench", description="Virtual HDD servo test bench")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -452,7 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("campaign", help="run a campaign file: bags, summary.json, report")
-    p.add_argument("file")
+    p.add_argument("file", help=CAMPAIGN_HELP)
     p.add_argument("--out", required=True)
     p.add_argument("--quiet", action="store_true")
     mode_args(p)
@@ -462,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("population", help="run a population campaign (drives drawn from distributions) on "
                                           "parallel workers: bags, summary.json, population.md")
-    p.add_argument("file")
+    p.add_argument("file", help=CAMPAIGN_HELP)
     p.add_argument("--out", required=True)
     p.add_argument("--workers", type=int, default=0,
                    help="local worker processes (default: one per CPU; 1 runs them here, one after another)")
@@ -512,9 +534,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("controllers", help="every registered controller (inputs, command, update period, "
                                            "compiled or not) and every controller set, with where each is declared")
-    p.add_argument("--campaign", metavar="FILE", help="also the sets and external controllers this campaign declares")
+    p.add_argument("--campaign", metavar="FILE", help="also the sets and external controllers this campaign "
+                                                      "declares (a path, or a bare name as for 'campaign')")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_controllers)
+
+    p = sub.add_parser("config", help="which config folder the bench reads (HDD_BENCH_CONFIG, else the checkout "
+                                      "this code runs from, else the installed share/hdd_bench/config) and "
+                                      "where the hdd_bench package is")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_config)
 
     p = sub.add_parser("params", help="parameter files and tables from the declared schemas")
     p.add_argument("--write", metavar="DIR", help="write <node>.yaml default parameter files")

@@ -42,7 +42,8 @@ def main(argv=None) -> int:
     ap.add_argument("--nodes", default="shaker,drive_plant,accel_pair,servo",
                     help="comma-separated node set to start (without --campaign): the fixed blocks and any "
                          "registered controller (hdd-bench controllers)")
-    ap.add_argument("--campaign", help="campaign file to run on the node set")
+    ap.add_argument("--campaign", help="campaign file to run on the node set, or a bare name such as 'paper' "
+                                       "for <config folder>/campaigns/paper.yaml")
     ap.add_argument("--out", help="output folder of the campaign")
     ap.add_argument("--window", type=int, default=16,
                     help="graph modes: samples a node may run ahead of /clock (never changes a sample)")
@@ -55,7 +56,8 @@ def main(argv=None) -> int:
             if not args.out:
                 raise ConfigError("--campaign needs --out DIR")
             from .campaign import run_campaign
-            summary = run_campaign(Path(args.campaign), Path(args.out), mode=args.mode, window=args.window,
+            from .files import campaign_file
+            summary = run_campaign(campaign_file(args.campaign), Path(args.out), mode=args.mode, window=args.window,
                                    controller_processes=args.controller_processes)
             failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
             print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
@@ -118,8 +120,9 @@ def bench_main(args=None) -> int:
         print("bench_node: give -p campaign:=FILE -p out:=DIR", file=sys.stderr)
         return 2
     from .campaign import run_campaign
+    from .files import campaign_file
     try:
-        summary = run_campaign(Path(campaign), Path(out), mode="external", window=window)
+        summary = run_campaign(campaign_file(campaign), Path(out), mode="external", window=window)
     except (ConfigError, BagError, DomainError) as exc:
         print(f"bench_node: error: {exc}", file=sys.stderr)
         return 2
