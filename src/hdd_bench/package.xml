@@ -15,8 +15,23 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <!-- finds the installed config folder (share/hdd_bench/config) outside a checkout -->
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- no rosdep key for these yet: pip's mcap and control, and Debian's dask, distributed, lz4, zstandard -->
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-control-pip</exec_depend>
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-markdown-it</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
