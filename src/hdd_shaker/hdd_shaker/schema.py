@@ -61,6 +61,7 @@ PROFILES: dict[str, dict] = {
     "converge100": {"shaker": {"profile.kind": "quiet_then_sine", "profile.freq_hz": 100.0},
                     "bench": {"duration_s": 2.0, "settle_s": 0.0}},
     "train": {"shaker": {"profile.kind": "random_uniform"}, "bench": {"duration_s": 20.0}},
-    # no disturbance at all: what the loop does on its converters and noise alone
-    "quiet": {"shaker": {"profile.kind": "sine", "profile.amplitude_g": 0.0}, "bench": {"duration_s": 1.0}},
+    # no disturbance at all: what the loop does on its converters and noise alone (long enough to
+    # see the observer rail the DAC on PES noise; at Q 5 kHz it runs away within the first second)
+    "quiet": {"shaker": {"profile.kind": "sine", "profile.amplitude_g": 0.0}, "bench": {"duration_s": 0.5}},
 }
