@@ -166,19 +166,21 @@ def test_the_same_run_is_bit_identical_with_both_cores_busy(graph, tmp_path):
 def test_killing_the_bench_keeps_finished_bags_and_resume_recovers_the_rest(tmp_path):
     camp = tmp_path / "c.yaml"
     camp.write_text("campaign: k\nruns:\n  - profiles: [sine100, sine200, sine40]\n    controllers: [fb]\n"
-                    "    bench: {duration_s: 1.5, settle_s: 0.1}\n")
+                    "    bench: {duration_s: 4.0, settle_s: 0.1}\n")
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "hdd_bench.cli", "campaign", str(camp), "--out", str(out), "--quiet"])
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
         mcaps = list((out / "sine200_fb").glob("*.mcap")) if (out / "sine200_fb").exists() else []
-        if mcaps and mcaps[0].stat().st_size > 2_000_000:
+        # past one whole 10 000-sample block (about 9 MB of the 4 s run's 70 MB): the kill then
+        # leaves a complete chunk set to recover, and comes long before the run's end
+        if mcaps and mcaps[0].stat().st_size > 12_000_000:
             break
         time.sleep(0.02)
     p.send_signal(signal.SIGKILL)
     p.wait()
     first = read_run_bag(out / "sine100_fb")            # finished before the kill: intact
-    assert first.status["status"] == "ok" and first.status["samples"] == 30000
+    assert first.status["status"] == "ok" and first.status["samples"] == 80000
     assert not (out / "sine200_fb" / "metadata.yaml").exists()
     summary = run_campaign(camp, out, quiet=True, resume=True)
     assert all(m["status"] == "ok" for m in summary["runs"].values() if "failed-" not in m["bag"])
