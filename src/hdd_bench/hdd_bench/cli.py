@@ -121,7 +121,99 @@ def cmd_iir_design(args) -> int:
     return 0
 
 
+def _q_list(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--q-hz {text!r}: give cut-offs in Hz separated by commas, e.g. 5000,2500,1000") from None
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def cmd_dob_robust(args) -> int:
+    """``dob-design --population FILE``: the Q cut-off that keeps every drawn drive stable."""
+    from .dob_robust import DEFAULT_Q_HZ, NOMINAL_Q_HZ, robust_design
+    from .plots import observer_tradeoff
+    if args.drive or args.params or args.set:
+        raise ConfigError("dob-design --population: the drives come from the population file; "
+                          "drop --drive/--params/--set (put values in the file's defaults or population.fixed)")
+    qs = _q_list(args.q_hz) if args.q_hz else list(DEFAULT_Q_HZ)
+    progress = None if args.json else (lambda i, n: print(f"\r  drive {i}/{n}", end="" if i < n else "\n",
+                                                          file=sys.stderr, flush=True))
+    r = robust_design(Path(args.population), qs, args.min_stability_margin, args.min_phase_margin_deg,
+                      progress=progress)
+    png = Path(args.plot or f"bags/loop/dob_robust_{Path(args.population).stem}.png")
+    observer_tradeoff(r, png)
+    out = {**r.to_dict(), "plot": str(png)}
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    n = len(r.candidates[0].drives)
+    f_hz = r.sine_hz
+    print(f"robust disturbance observer over {n} drawn drives of {args.population} (designed on the nominal drive):")
+    print(f"  criteria: every drive stable (closed-loop eigenvalues) and run (not refused by the bench), worst min |1 + L| >= {r.min_stability_margin:g}, "
+          f"worst phase margin >= {r.min_phase_margin_deg:g} deg, no DAC saturation in a {r.quiet['seconds']:g} s quiet "
+          f"run on the nominal drive (PES noise {r.quiet['pes_noise_rms_m'] * 1e6:g} um RMS, quantized converters)")
+    head = (["Q [Hz]", "stable", "run", "worst min|1+L|", "worst PM [deg]"] + [f"red. {f:g} Hz" for f in f_hz]
+            + ["red. random", "quiet DAC sat.", "meets"])
+    rows = []
+    for c in r.candidates:
+        (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
+        qr = c.quiet
+        sat = "-" if qr is None else ("refused" if qr["refused"] else
+                                      f"{qr['dac_saturations']} (peak {qr['u_cmd_peak_v']:.2f} V)")
+        meets = c.meets(r.min_stability_margin, r.min_phase_margin_deg)
+        rows.append([f"{c.q_cutoff_hz:g}", f"{len(c.stable)}/{n}", f"{len(c.working)}/{n}", f"{sm:.3f} ({sm_tag})",
+                     f"{pm:.1f} ({pm_tag})"]
+                    + [_pct(c.mean_reduction(f)) for f in f_hz] + [_pct(c.mean_reduction()), sat,
+                                                                    "yes" if meets and c.quiet_ok() else
+                                                                    ("margins only" if meets else "no")])
+    (fsm, fsm_tag), (fpm, fpm_tag) = r.feedback_worst("stability_margin"), r.feedback_worst("phase_margin_deg")
+    rows.append(["fb only", f"{n}/{n}", f"{n}/{n}", f"{fsm:.3f} ({fsm_tag})", f"{fpm:.1f} ({fpm_tag})"]
+                + ["0 %"] * len(f_hz) + ["0 %", "-", "(the floor)"])
+    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
+    print("  " + "  ".join(h.rjust(w) for h, w in zip(head, widths)))
+    for row in rows:
+        print("  " + "  ".join(x.rjust(w) for x, w in zip(row, widths)))
+    print("  (stable: closed-loop eigenvalues inside |z| = 1; run: stable and not refused by the bench's impulse check, "
+          "which also refuses a loop still ringing after 0.2 s; worst: over every drive, unstable ones included, with "
+          "the drive; reductions: the closed form 1 - |1+L_fb|/|1+L_dob|, mean over the drives that run)")
+    nominal = r.candidate(NOMINAL_Q_HZ)
+    if r.proposed is not None:
+        c = r.proposed
+        (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
+        print(f"  proposed: Q {c.q_cutoff_hz:g} Hz: {n}/{n} drives stable and run, worst min |1 + L| {sm:.3f} ({sm_tag}), "
+              f"worst PM {pm:.1f} deg ({pm_tag}), no DAC saturation when quiet")
+    else:
+        print(f"  proposed: none: no candidate meets min |1 + L| >= {r.min_stability_margin:g} and PM >= "
+              f"{r.min_phase_margin_deg:g} deg on every drive with a quiet DAC (the feedback loop alone reaches "
+              f"{fsm:.3f} and {fpm:.1f} deg); relax the thresholds or redesign the servo")
+        c = r.highest_all_stable
+        if c is not None:
+            (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
+            print(f"  highest Q with every drive stable and run: {c.q_cutoff_hz:g} Hz (worst min |1 + L| {sm:.3f} ({sm_tag}), "
+                  f"worst PM {pm:.1f} deg ({pm_tag}))")
+    f_top = max(f_hz)
+    if c is not None and nominal is not None and c is not nominal:
+        a_c, a_n = r.nominal[c.q_cutoff_hz], r.nominal[NOMINAL_Q_HZ]
+        print(f"  cost at {f_top:g} Hz against the nominal {NOMINAL_Q_HZ:g} Hz design: mean predicted reduction "
+              f"{_pct(c.mean_reduction(f_top))} over {len(c.working)} drives instead of {_pct(nominal.mean_reduction(f_top))} "
+              f"over the {len(nominal.working)} drives {NOMINAL_Q_HZ:g} Hz runs on; on the nominal drive "
+              f"{_pct(a_c.reduction[f_top])} instead of {_pct(a_n.reduction[f_top])}; random "
+              f"{_pct(c.mean_reduction())} instead of {_pct(nominal.mean_reduction())}")
+    print(f"  {r.wall_s['total']:.1f} s (linear loops {r.wall_s['linear']:.1f} s, quiet runs {r.wall_s['quiet_runs']:.1f} s);"
+          f" plot {png}")
+    return 0
+
+
 def cmd_dob_design(args) -> int:
+    if args.population:
+        return cmd_dob_robust(args)
+    for flag, value in (("--q-hz", args.q_hz), ("--plot", args.plot)):
+        if value:
+            raise ConfigError(f"dob-design {flag} is for the population design: add --population FILE")
     from .config import build_run
     from hdd_controllers.designs import observer_design
 
@@ -459,6 +551,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set-name", default="dob", choices=("dob", "dobq400"), help="controller set whose Q is used")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot-dir", default="bags/loop", help="folder for the two PNGs")
+    p.add_argument("--population", metavar="FILE",
+                   help="a population file: the highest Q cut-off that keeps every drawn drive stable with margin "
+                        "(linearized loops; one short quiet run per cut-off), the trade-off table and plot")
+    p.add_argument("--q-hz", metavar="LIST", help="with --population: candidate cut-offs [Hz], comma-separated "
+                                                   "(default 5000,4000,3000,2500,2000,1500,1000,700,400)")
+    p.add_argument("--min-stability-margin", type=float, default=0.2,
+                   help="with --population: the worst min |1 + L| required over the drives (default 0.2)")
+    p.add_argument("--min-phase-margin-deg", type=float, default=10.0,
+                   help="with --population: the worst phase margin required over the drives [deg] (default 10)")
+    p.add_argument("--plot", help="with --population: trade-off PNG (default bags/loop/dob_robust_<file>.png)")
     p.set_defaults(func=cmd_dob_design)
 
     p = sub.add_parser("run", help="one run to a bag, then its PES metrics")

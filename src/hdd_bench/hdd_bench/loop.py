@@ -98,11 +98,15 @@ def margins(freq_fn, f_lo: float, f_hi: float, n: int = 20000) -> Margins:
 
 
 class OpenLoop:
-    """Open loop of one configured drive (validated ``drive_plant`` and ``servo`` params)."""
+    """Open loop of one configured drive (validated ``drive_plant`` and ``servo`` params).
 
-    def __init__(self, plant_params: dict, servo_params: dict):
+    ``plant``: the :class:`DrivePlant` of ``plant_params`` if one is at hand (discretizing the
+    drive is what costs here; loops that differ in their controllers only can share it).
+    """
+
+    def __init__(self, plant_params: dict, servo_params: dict, plant: DrivePlant | None = None):
         self.plant_params, self.servo_params = plant_params, servo_params
-        self.plant = DrivePlant(plant_params)
+        self.plant = plant if plant is not None else DrivePlant(plant_params)
         self.servo = LeadLagServo(servo_params)
         self.plant_model = self.plant.loop_model()
 
@@ -110,8 +114,12 @@ class OpenLoop:
         """DAC output [V] to PES [m]."""
         return self.plant_model.freqresp(f_hz)[:, 0, 0]
 
+    def controller_response(self, f_hz) -> np.ndarray:
+        """The feedback the plant sees, PES [m] to DAC command [V]: here the servo alone."""
+        return self.servo.freqresp(f_hz)
+
     def response(self, f_hz) -> np.ndarray:
-        return -self.servo.freqresp(f_hz) * self.plant_response(f_hz)
+        return -self.controller_response(f_hz) * self.plant_response(f_hz)
 
     def closed_loop_poles(self) -> np.ndarray:
         """Poles (z-plane) of the loop closed through the servo: plant ``y = P u``, servo ``u = C y``."""
@@ -121,9 +129,10 @@ class OpenLoop:
         A = np.block([[pm.A + pm.B @ (sd * pm.C), pm.B @ sc], [sb @ pm.C, sa]])
         return np.linalg.eigvals(A)
 
-    def margins(self) -> Margins:
+    def margins(self, n: int = 20000) -> Margins:
+        """Every crossing between 1 Hz and just below Nyquist, on a grid of ``n`` points."""
         nyq = 0.5 / self.plant.ts
-        return margins(self.response, 1.0, 0.999 * nyq)
+        return margins(self.response, 1.0, 0.999 * nyq, n)
 
     def report(self) -> dict:
         m = self.margins()
@@ -157,17 +166,17 @@ class ObserverOpenLoop(OpenLoop):
     integrator, which is why it removes a constant disturbance.
     """
 
-    def __init__(self, plant_params: dict, servo_params: dict, observer_params: dict):
+    def __init__(self, plant_params: dict, servo_params: dict, observer_params: dict, plant: DrivePlant | None = None):
         from hdd_controllers.dob import q_filter
         from hdd_controllers.iir import DiscreteFilter
-        super().__init__(plant_params, servo_params)
+        super().__init__(plant_params, servo_params, plant)
         self.inverse = DiscreteFilter(observer_params["inverse.b"], observer_params["inverse.a"])
         self.q = DiscreteFilter(*q_filter(observer_params["q_cutoff_hz"], observer_params["sample_time_s"]))
         self.d = int(observer_params["delay_samples"])
 
-    def response(self, f_hz) -> np.ndarray:
+    def controller_response(self, f_hz) -> np.ndarray:
+        """``(C - Q G_inv) / (1 - Q z^-d)``, PES [m] to DAC command [V]."""
         ts = self.plant.ts
         zinv = np.exp(-2j * np.pi * np.asarray(f_hz, dtype=float) * ts)
         q = self.q.freqresp(f_hz, ts)
-        c_eq = (self.servo.freqresp(f_hz) - q * self.inverse.freqresp(f_hz, ts)) / (1.0 - q * zinv ** self.d)
-        return -c_eq * self.plant_response(f_hz)
+        return (self.servo.freqresp(f_hz) - q * self.inverse.freqresp(f_hz, ts)) / (1.0 - q * zinv ** self.d)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -184,4 +185,56 @@ def frequency_response_with_phase(curves: dict[str, tuple], ylabel: str, title: 
     for ax in (ax_m, ax_p):
         ax.grid(True, which="both", alpha=0.3)
     ax_m.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def observer_tradeoff(design, path: Path) -> Path:
+    """The robust observer's trade-off (:class:`hdd_bench.dob_robust.RobustDesign`): left, the mean
+    predicted PES reduction (200 Hz and random) against the worst min |1 + L| over the drives, one
+    point per Q cut-off (hollow where some drive is unstable or refused); right, against Q, the
+    yield (drives that run) and the same reductions."""
+    cands = design.candidates
+    q = np.array([c.q_cutoff_hz for c in cands])
+    sm = np.array([c.worst("stability_margin")[0] for c in cands])
+    yld = 100 * np.array([c.fraction_working for c in cands])
+    f_top = max(design.sine_hz)
+    nan = float("nan")
+    red_f = 100 * np.array([c.mean_reduction(f_top) if c.working else nan for c in cands], dtype=float)
+    red_r = 100 * np.array([c.mean_reduction() if c.working else nan for c in cands], dtype=float)
+    proposed = design.proposed.q_cutoff_hz if design.proposed else None
+    fig, (ax_l, ax_r) = plt.subplots(1, 2, figsize=(11.0, 4.6))
+    for red, label, marker in ((red_f, f"sine {f_top:g} Hz", "o"), (red_r, "random", "s")):
+        line, = ax_l.plot(sm, red, "-", lw=0.8, alpha=0.6, label=f"mean predicted reduction, {label}")
+        for x, y, ok in zip(sm, red, yld == 100):
+            ax_l.plot(x, y, marker, color=line.get_color(), mfc=line.get_color() if ok else "none")
+    for x, y, qq in zip(sm, red_f, q):
+        ax_l.annotate(f"{qq:g}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax_l.axvline(design.min_stability_margin, color="k", lw=0.8, ls="--",
+                 label=f"required worst min |1 + L| = {design.min_stability_margin:g}")
+    fb_sm = design.feedback_worst("stability_margin")[0]
+    if fb_sm is not None:
+        ax_l.axvline(fb_sm, color="0.5", lw=0.8, ls=":", label=f"feedback alone: {fb_sm:.3f}")
+    if proposed is not None:
+        i = int(np.flatnonzero(q == proposed)[0])
+        ax_l.plot(sm[i], red_f[i], "*", color="k", ms=13, mfc="none", label=f"proposed: Q {proposed:g} Hz")
+    ax_l.set_xlabel("worst min |1 + L_dob| over the drives (unstable drives included)")
+    ax_l.set_ylabel("PES reduction [%], mean over the drives that run")
+    ax_l.set_title("reduction against robustness (label: Q [Hz]; hollow: some drive lost)", fontsize=9)
+    ax_l.legend(fontsize=7, loc="best")
+    ax_r.semilogx(q, yld, "k-o", label="drives stable and run (yield)")
+    ax_r.semilogx(q, red_f, "-o", label=f"mean reduction, sine {f_top:g} Hz")
+    ax_r.semilogx(q, red_r, "-s", label="mean reduction, random")
+    if proposed is not None:
+        ax_r.axvline(proposed, color="k", lw=0.8, ls="--", label=f"proposed Q {proposed:g} Hz")
+    ax_r.set_xticks(q)
+    ax_r.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax_r.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+    ax_r.tick_params(axis="x", labelsize=7)
+    ax_r.set_xlabel("Q cut-off [Hz]")
+    ax_r.set_ylabel("[%]")
+    ax_r.set_ylim(min(-5.0, np.nanmin(np.r_[red_f, red_r]) - 5 if np.isfinite(np.r_[red_f, red_r]).any() else 0), 105)
+    ax_r.set_title(f"{len(cands[0].drives)} drives of {Path(design.population).name}", fontsize=9)
+    ax_r.legend(fontsize=7, loc="best")
+    for ax in (ax_l, ax_r):
+        ax.grid(True, which="both", alpha=0.3)
     return _finish(fig, path)

@@ -163,8 +163,28 @@ class Population:
     drives: dict[str, dict]         # tag -> varied values
 
 
-def load_population(path: Path) -> Population:
-    """Parse a population campaign and build (validate) every run before anything runs."""
+@dataclass
+class PopulationFile:
+    """A population file read and checked, with the nominal drive's values of the varied keys
+    filled in (``spec.nominal``), before any drive's run is built."""
+
+    path: Path
+    data: dict
+    spec: PopulationSpec
+    drive: str | None               # the named drive configuration every drive starts from
+    bench: dict                     # defaults.bench
+    base: dict[str, dict]           # defaults.params and population.fixed: every drive's first layer
+    where: str                      # how error messages name the population section
+    nominal: dict[str, dict]        # the nominal drive's validated parameters (feedback only)
+
+    def layers(self, designs: dict[str, dict], tag: str, varied: dict[str, dict]) -> list[tuple[str, dict]]:
+        """The parameter layers of drive ``tag``: the fixed values, the nominal designs, its drawn values."""
+        return [(f"{self.where}: fixed", self.base), (f"{self.where}: nominal designs", designs),
+                (f"{self.where}: drive {tag}", varied)]
+
+
+def read_population(path: Path) -> PopulationFile:
+    """Parse a population file; build the nominal drive only (the values the relative spreads scale)."""
     path = Path(path)
     data = load_yaml(path)
     _check_keys(data, TOP_KEYS, str(path))
@@ -176,7 +196,6 @@ def load_population(path: Path) -> Population:
     drive, bench = defaults.get("drive"), dict(defaults.get("bench") or {})
     base = _merge(defaults.get("params") or {}, spec.fixed)
     where = f"{path}: population"
-    # the nominal drive: the values the relative spreads scale, and the fixed designs
     nominal = build_run(spec.profiles[0], "fb", drive=drive, layers=[(f"{where}: fixed", base)], bench=bench,
                         run_id="nominal")
     keys = list(spec.vary) + ([spec.sweep["key"]] if spec.sweep else [])
@@ -185,6 +204,13 @@ def load_population(path: Path) -> Population:
         if node not in nominal.params or name not in nominal.params[node]:
             raise ConfigError(f"{where}: {key} is not a parameter of the run (node {node!r}); see `hdd-bench params`")
         spec.nominal.setdefault(node, {})[name] = nominal.params[node][name]
+    return PopulationFile(path, data, spec, drive, bench, base, where, nominal.params)
+
+
+def load_population(path: Path) -> Population:
+    """Parse a population campaign and build (validate) every run before anything runs."""
+    pf = read_population(path)
+    path, data, spec, drive, bench, base, where = pf.path, pf.data, pf.spec, pf.drive, pf.bench, pf.base, pf.where
     designs = nominal_designs(spec, drive, base, bench, where)
     FROZEN_SETS = frozen_sets()
     sets = [("fxlmsad" if c in FROZEN_SETS and spec.fxlms == "adapt" else c) for c in spec.controllers]
@@ -199,7 +225,7 @@ def load_population(path: Path) -> Population:
     runs, refused, drives = [], [], {}
     for tag, varied, profiles, csets in entries:
         drives[tag] = varied
-        layers = [(f"{where}: fixed", base), (f"{where}: nominal designs", designs), (f"{where}: drive {tag}", varied)]
+        layers = pf.layers(designs, tag, varied)
         wanted = [(p, c) for p in profiles for c in csets]
         if any(c in FROZEN_SETS for _, c in wanted):
             wanted = [("train", "fxlmsad")] + wanted
