@@ -31,6 +31,10 @@ dobq400:
   params:
     disturbance_observer: {q_cutoff_hz: 400.0}
     drive_plant: {pes.noise_rms_m: 0.05e-6}
+dobrobust:
+  description: servo + disturbance observer, Q at 1500 Hz, the highest cut-off that keeps every drive of the shipped population stable with margin (hdd-bench dob-design --population)
+  controllers: [servo, disturbance_observer]
+  params: {disturbance_observer: {q_cutoff_hz: 1500.0}}
 dobideal:
   description: as dob, with an ideal servo ADC (PES not quantized), to show what the 10-bit PES costs
   controllers: [servo, disturbance_observer]

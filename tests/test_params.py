@@ -87,7 +87,8 @@ def test_every_shipped_controller_set_builds_with_what_it_sets():
     shipped = yaml.safe_load((ROOT / "config" / "controller_sets.yaml").read_text())
     # the paper's sets (the experiments' table), read from the shipped file, not from the code, and
     # the observer variants that show where its DAC saturations come from
-    assert set(shipped) == {"fb", "iir", "fxlmsad", "fxlms", "dob", "dobq400", "fxlmsdob", "dobideal", "dobnoise"}
+    assert set(shipped) == {"fb", "iir", "fxlmsad", "fxlms", "dob", "dobq400", "fxlmsdob", "dobideal", "dobnoise",
+                            "dobrobust"}
     for cset, body in shipped.items():
         layers = [("t", {"fxlms_ff": {"weights": [0.0] * 40}})] if body.get("weights_from_run") else []
         cfg = build_run("sine40", cset, layers=layers, bench={"duration_s": 0.3})

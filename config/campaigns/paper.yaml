@@ -35,6 +35,9 @@ runs:
   # all with and without PES noise
   - profiles: [sine40, sine100, sine200, random, shock]
     controllers: [dobideal]
+  # the observer designed to hold on every drive of the shipped population (Q 1500 Hz)
+  - profiles: [sine40, sine60, sine100, sine200, random, shock]
+    controllers: [dobrobust]
   - profiles: [quiet]
     controllers: [dob, dobnoise, dobq400]
   # the same on the literal reading

@@ -9,7 +9,7 @@
 # +-0.1 mm (sd 0.05 mm); the bearing and the flexible modes +-10-20 % (sd), the force constant
 # and the PES gain 3 %, the accelerometers' gain errors +-2 %. The sweep moves l_gy by up to +-2 mm.
 campaign: population
-description: 100 drives, fb / iir / fxlms / dob on random base excitation; the l_gy sweep
+description: 100 drives, fb / iir / fxlms / dob / dobrobust on random base excitation; the l_gy sweep
 defaults:
   drive: rigid_once
   bench: {duration_s: 1.0, settle_s: 0.2, seed: 1}
@@ -28,7 +28,7 @@ population:
     accel_pair.gain_error_a: {uniform: [-0.02, 0.02]}
     accel_pair.gain_error_b: {uniform: [-0.02, 0.02]}
   profiles: [random]
-  controllers: [fb, iir, fxlms, dob]
+  controllers: [fb, iir, fxlms, dob, dobrobust]
   fxlms: train
   off_track: {track_pitch_m: 12.7e-6, write_inhibit_fraction: 0.15}
   sweep:

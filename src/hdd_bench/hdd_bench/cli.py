@@ -556,10 +556,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "(linearized loops; one short quiet run per cut-off), the trade-off table and plot")
     p.add_argument("--q-hz", metavar="LIST", help="with --population: candidate cut-offs [Hz], comma-separated "
                                                    "(default 5000,4000,3000,2500,2000,1500,1000,700,400)")
-    p.add_argument("--min-stability-margin", type=float, default=0.2,
-                   help="with --population: the worst min |1 + L| required over the drives (default 0.2)")
-    p.add_argument("--min-phase-margin-deg", type=float, default=10.0,
-                   help="with --population: the worst phase margin required over the drives [deg] (default 10)")
+    from .dob_robust import MIN_PHASE_MARGIN_DEG, MIN_STABILITY_MARGIN
+    p.add_argument("--min-stability-margin", type=float, default=MIN_STABILITY_MARGIN,
+                   help=f"with --population: the worst min |1 + L| required over the drives "
+                        f"(default {MIN_STABILITY_MARGIN:g}: a sensitivity peak below 20 dB)")
+    p.add_argument("--min-phase-margin-deg", type=float, default=MIN_PHASE_MARGIN_DEG,
+                   help=f"with --population: the worst phase margin required over the drives [deg] "
+                        f"(default {MIN_PHASE_MARGIN_DEG:g})")
     p.add_argument("--plot", help="with --population: trade-off PNG (default bags/loop/dob_robust_<file>.png)")
     p.set_defaults(func=cmd_dob_design)
 
