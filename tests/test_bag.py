@@ -155,3 +155,19 @@ def test_bulk_reader_agrees_with_the_mcap_library_message_for_message(tmp_path):
             payload = got[topic].payload()
             assert got[topic].times().tolist() == [t for t, _ in msgs], topic
             assert [bytes(p) for p in payload] == [d for _, d in msgs], topic
+
+
+def test_the_metadata_counts_every_message_the_mcap_holds(short_bag):
+    """The seam with rosbags' private writer state: the bulk path adds its blocks' messages to
+    ``_writer.counts`` itself, and metadata.yaml must then agree with the MCAP, topic by topic."""
+    import yaml
+    _, path, _ = short_bag
+    meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    declared = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    (mcap,) = path.glob("*.mcap")
+    with open(mcap, "rb") as fh:
+        actual = {}
+        for _, channel, _ in make_reader(fh).iter_messages():
+            actual[channel.topic] = actual.get(channel.topic, 0) + 1
+    assert declared == actual
+    assert meta["message_count"] == sum(actual.values())

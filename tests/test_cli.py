@@ -23,9 +23,17 @@ def test_loop_json(tmp_path):
     assert png.stat().st_size > 10_000
 
 
-def test_loop_literal_differs(tmp_path):
-    r = bench("loop", "--json", "--drive", "literal", "--plot", str(tmp_path / "b.png"))
-    assert json.loads(r.stdout)["interpretation"]["servo.gain_scale"] == 1.0
+def test_loop_literal_reading_matches_the_independent_check(tmp_path):
+    """The printed model (rigid body counted twice, servo gain 1): an independent re-derivation of
+    this reading found about 607 Hz, 21 deg and 3.3 dB; the default reading differs from it."""
+    lit = json.loads(bench("loop", "--json", "--drive", "literal", "--plot", str(tmp_path / "b.png")).stdout)
+    assert lit["interpretation"]["actuator.reading"] == "literal" and lit["interpretation"]["servo.gain_scale"] == 1.0
+    assert lit["crossover_hz"] == pytest.approx(607.0, rel=0.02)
+    assert lit["phase_margin_deg"] == pytest.approx(21.0, abs=1.0)
+    assert lit["gain_margin_db"] == pytest.approx(3.3, abs=0.3)
+    default = json.loads(bench("loop", "--json", "--plot", str(tmp_path / "a.png")).stdout)
+    assert default["interpretation"]["actuator.reading"] == "rigid_once"
+    assert default["crossover_hz"] != lit["crossover_hz"]
 
 
 def test_run_writes_a_bag_and_prints_pes(tmp_path):

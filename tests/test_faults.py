@@ -117,9 +117,11 @@ def test_a_node_that_stops_answering_between_runs_is_started_afresh(graph, tmp_p
     np.testing.assert_array_equal(bag.signal("pes"), read_run_bag(tmp_path / "before").signal("pes"))
 
 
-def test_nodes_run_with_localhost_discovery_and_the_bench_domain(graph):
-    pids = graph.procs.pids()                       # the live ones (earlier tests killed some)
-    assert {"shaker", "drive_plant", "servo"} <= set(pids)
+def test_nodes_run_with_localhost_discovery_and_the_bench_domain(graph, tmp_path):
+    # a run of its own first, so the node processes exist whatever ran before in this module
+    assert graph.run(build_run("sine200", "fb", bench=SHORT), tmp_path / "env").status == "ok"
+    pids = graph.procs.pids()
+    assert {"shaker", "drive_plant", "accel_pair", "servo"} <= set(pids)
     for name, pid in pids.items():
         env = dict(line.split("=", 1) for line in open(f"/proc/{pid}/environ").read().split("\0") if "=" in line)
         assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST", name

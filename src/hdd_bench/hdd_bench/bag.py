@@ -122,6 +122,8 @@ class RunBagWriter:
         # one chunk per block, sample by sample in topic order, as a node graph would have sent them
         records, offsets = self._records.fill(stamps_ns, values)
         self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets))
+        # rosbags (pinned 0.11.9) has no public way to count messages written around its writer;
+        # metadata.yaml takes them from this private table (tests/test_bag.py checks the seam)
         for t in self.topics:
             self._writer.counts[self._conn[t.name].id] += stamps_ns.size
         self.samples += stamps_ns.size

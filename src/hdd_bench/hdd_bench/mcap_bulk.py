@@ -309,7 +309,11 @@ def channel_records(cid: int, stamps_ns: np.ndarray, payloads: np.ndarray) -> tu
 def bulk_storage_class():
     """rosbags' MCAP storage writer with one more method, ``write_block``: a block of samples
     becomes one chunk with its message indexes in a few numpy operations.  Everything else
-    (schemas, channels, summary, statistics, metadata.yaml) stays rosbags' own."""
+    (schemas, channels, summary, statistics, metadata.yaml) stays rosbags' own.
+
+    It reaches into McapWriter's chunk state (``chunk``, ``close_chunk``), which rosbags does not
+    publish: written against the pinned rosbags 0.11.9, and the tests read every such bag back
+    with the mcap library and rosbags message for message (tests/test_bag.py)."""
     from rosbags.rosbag2.storage_mcap import McapWriter, write_string, write_uint32, write_uint64
     from io import BytesIO
 
