@@ -61,12 +61,25 @@ def test_the_path_check_would_catch_a_missing_file(tmp_path):
     assert not (ROOT / "docs/nothing-here.md").exists()
 
 
-@pytest.mark.parametrize("name", ["MODEL.md", "EXPERIMENTS.md", "ARCHITECTURE.md", "STYLE.md", "REVIEW.md",
-                                  "../shared"])
-def test_nothing_refers_to_a_file_outside_the_repository(name):
-    hits = [str(f.relative_to(ROOT)) for f in tracked_text_files()
-            if f.name != "test_docs.py" and name in f.read_text(errors="replace")]
-    assert not hits, f"{name} cited in {hits}"
+# a project document named on its own, as top-level documents are named (``README.md``,
+# ``NOTES.md``); lower-case names are the bench's outputs (report.md) or docs/ paths, checked above
+MD_NAME = re.compile(r"(?<![\w/.-])([A-Z][A-Z0-9_-]*\.md)\b")
+
+
+def test_every_markdown_file_the_repository_names_is_in_it():
+    """No file sends a reader to a document this checkout does not have (one kept beside the
+    repository, say): every ``*.md`` name mentioned must be a file of the repository."""
+    have = {p.name for p in ROOT.rglob("*.md") if ".venv" not in p.parts and "bags" not in p.parts}
+    missing = sorted({f"{f.relative_to(ROOT)}: {m.group(1)}" for f in tracked_text_files()
+                      if f.name != "test_docs.py"      # it names a missing one on purpose, below
+                      for m in MD_NAME.finditer(f.read_text(errors="replace")) if m.group(1) not in have})
+    assert not missing, "\n".join(missing)
+    assert "../" + "shared" not in "".join(f.read_text(errors="replace") for f in tracked_text_files())
+
+
+def test_the_markdown_name_check_would_catch_one_that_is_missing():
+    assert MD_NAME.findall("the values are in NOTES.md, see also README.md") == ["NOTES.md", "README.md"]
+    assert not list(ROOT.rglob("NOTES.md"))
 
 
 def test_the_readme_opens_with_the_two_commands_and_ci_runs_the_second():
