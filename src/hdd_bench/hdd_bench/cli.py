@@ -218,7 +218,8 @@ def cmd_dob_design(args) -> int:
     from hdd_controllers.designs import observer_design
 
     from .design import linear_loop_decays
-    from .observer_figures import observer_figures, open_loop_reports
+    from .loop import open_loop_reports
+    from .observer_figures import observer_figures
     cfg = build_run("sine100", args.set_name, drive=args.drive, layers=_layers(args))
     obs = cfg.params["disturbance_observer"]
     d = observer_design(cfg.params)

@@ -180,3 +180,14 @@ class ObserverOpenLoop(OpenLoop):
         zinv = np.exp(-2j * np.pi * np.asarray(f_hz, dtype=float) * ts)
         q = self.q.freqresp(f_hz, ts)
         return (self.servo.freqresp(f_hz) - q * self.inverse.freqresp(f_hz, ts)) / (1.0 - q * zinv ** self.d)
+
+
+def open_loop_reports(params: dict) -> dict[str, tuple[object, dict]]:
+    """label -> (open loop, margins) for feedback only and with the observer."""
+    obs = params["disturbance_observer"]
+    out = {}
+    for label, ol in (("feedback only", OpenLoop(params["drive_plant"], params["servo"])),
+                      (f"with observer, Q {obs['q_cutoff_hz']:g} Hz",
+                       ObserverOpenLoop(params["drive_plant"], params["servo"], obs))):
+        out[label] = (ol, ol.margins().to_dict())
+    return out

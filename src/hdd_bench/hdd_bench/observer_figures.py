@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_controllers.designs import observer_design
-from .loop import ObserverOpenLoop, OpenLoop
+from .loop import open_loop_reports
 from .plots import bode_open_loop, frequency_response_with_phase, nyquist_open_loop
 
 
@@ -21,17 +21,6 @@ def q_responses(obs: dict, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     q = DiscreteFilter(*q_filter(obs["q_cutoff_hz"], ts)).freqresp(f_hz, ts)
     zinv_d = np.exp(-2j * np.pi * f_hz * ts * obs["delay_samples"])
     return q, 1.0 - q * zinv_d
-
-
-def open_loop_reports(params: dict) -> dict[str, tuple[object, dict]]:
-    """label -> (open loop, margins) for feedback only and with the observer."""
-    obs = params["disturbance_observer"]
-    out = {}
-    for label, ol in (("feedback only", OpenLoop(params["drive_plant"], params["servo"])),
-                      (f"with observer, Q {obs['q_cutoff_hz']:g} Hz",
-                       ObserverOpenLoop(params["drive_plant"], params["servo"], obs))):
-        out[label] = (ol, ol.margins().to_dict())
-    return out
 
 
 def observer_figures(param_sets: dict[str, dict], plot_dir: Path, name: str) -> dict[str, Path]:

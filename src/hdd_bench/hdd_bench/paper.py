@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from hdd_common.md_table import header, row
 
-from .loop import PAPER, ObserverOpenLoop, OpenLoop
+from .loop import PAPER, ObserverOpenLoop, OpenLoop, open_loop_reports
 from .run_ids import run_id_of, tag_of
 
 # Feedback only (Chapter 4) and with the observer, Q at 5 kHz (Chapter 6), sines at 1 G [um].
@@ -186,9 +186,7 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
         rid = next((r for r in sorted(ok) if run_tag(r) == t and r.split("@")[0].endswith("_dob")), None)
         if rid is None:
             continue
-        p = bags[rid].config["params"]
-        fb = OpenLoop(p["drive_plant"], p["servo"]).margins().to_dict()
-        ob = ObserverOpenLoop(p["drive_plant"], p["servo"], p["disturbance_observer"]).margins().to_dict()
+        (_, fb), (_, ob) = open_loop_reports(bags[rid].config["params"]).values()
         rows.append(Row("margins with the observer (Q 5 kHz)", label[t], "virtually unchanged",
                         f"PM {fb['phase_margin_deg']:.1f} -> {ob['phase_margin_deg']:.1f} deg, "
                         f"GM {fb['gain_margin_db']:.1f} -> {ob['gain_margin_db']:.1f} dB",

@@ -14,8 +14,8 @@ from hdd_common.md_table import header, row
 
 from .bag import read_run_bag
 from .run_ids import fb_run_id, parse_run_id, tag_of
-from .loop import OpenLoop
-from .observer_figures import observer_figures, open_loop_reports
+from .loop import OpenLoop, open_loop_reports
+from .observer_figures import observer_figures
 from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
 from .plots import bode_open_loop, convergence, frequency_response, pes_psd, pes_traces
 from .report_html import render
