@@ -34,7 +34,7 @@ import numpy as np
 from hdd_common.params import ConfigError
 
 from .config import build_run
-from .loop import Margins, ObserverOpenLoop, OpenLoop, margins
+from .loop import Margins, ObserverOpenLoop, OpenLoop, exact_stability_margin, margins, sensitivity_ratio
 from .population import PopulationFile, draw_drive, nominal_designs, read_population
 
 DEFAULT_Q_HZ = (5000.0, 4000.0, 3000.0, 2500.0, 2000.0, 1500.0, 1000.0, 700.0, 400.0)
@@ -50,7 +50,7 @@ QUIET_PES_NOISE_RMS_M = 0.05e-6
 # Points of the margins' log grid, 1 Hz to Nyquist.  The bench's default (20000) costs ~2-3 s a
 # loop in python-control's crossing search (it evaluates its spline point by point); 2000 gives the
 # phase margin to ~0.005 deg (tested against 20000) in a tenth of the time, and min |1 + L| is
-# polished on the exact response anyway (exact_stability_margin).
+# polished on the exact response anyway (loop.exact_stability_margin).
 GRID_POINTS = 2000
 NOMINAL_Q_HZ = 5000.0      # the paper's design, what the cost is quoted against
 
@@ -110,36 +110,9 @@ def spectral_radius(params: dict[str, dict], plant_model=None) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop(params, plant_model).A))))
 
 
-def exact_stability_margin(freq_fn, f_hz: np.ndarray, loop: np.ndarray) -> tuple[float, float]:
-    """min |1 + L| [1] and where [Hz], refined on the exact response around every local minimum of
-    the grid.
-
-    python-control refines on a spline through the grid, which at the lightly damped flexible
-    modes (the ~4.3 kHz arm mode) misses the bottom of the dip by up to 0.015 on a 3000-point grid;
-    ``freq_fn`` (``f [Hz] array -> L``) is exact at any frequency, so each grid minimum is polished
-    between its two neighbours.
-    """
-    from scipy.optimize import minimize_scalar
-    d = np.abs(1.0 + loop)
-    i_min = [i for i in range(1, d.size - 1) if d[i] <= d[i - 1] and d[i] <= d[i + 1]]
-    best = (float(d[int(np.argmin(d))]), float(f_hz[int(np.argmin(d))]))
-    for i in i_min:
-        r = minimize_scalar(lambda x: float(np.abs(1.0 + freq_fn(np.array([x]))[0])),
-                            bounds=(f_hz[i - 1], f_hz[i + 1]), method="bounded", options={"xatol": 1e-6 * f_hz[i]})
-        if r.fun < best[0]:
-            best = (float(r.fun), float(r.x))
-    return best
-
-
 def margin_grid(ts: float, n: int = GRID_POINTS) -> np.ndarray:
     """The grid [Hz] :meth:`hdd_bench.loop.OpenLoop.margins` samples: 1 Hz to 0.999 Nyquist, log-spaced."""
     return np.geomspace(1.0, 0.999 * 0.5 / ts, n)
-
-
-def sensitivity_ratio(l_fb: np.ndarray, l_dob: np.ndarray) -> np.ndarray:
-    """``|S_dob / S_fb| = |1 + L_fb| / |1 + L_dob|``: PES with the observer over PES without, for a
-    disturbance entering where the track's motion does (:func:`hdd_bench.paper.observer_ratio`)."""
-    return np.abs(1.0 + l_fb) / np.abs(1.0 + l_dob)
 
 
 def random_pes_weight(f_hz: np.ndarray, shaker: dict) -> np.ndarray:
@@ -217,7 +190,7 @@ def assess_drive(tag: str, run, q_list, sine_hz=SINE_HZ,
     The drive is discretized once and its response on the margins' grid computed once: neither
     depends on Q, and every candidate's ``L_dob = -C_eq P`` reuses them.  The margins are
     :func:`hdd_bench.loop.margins` (python-control: every crossing) on that grid, min |1 + L|
-    polished on the exact response (:func:`exact_stability_margin`).
+    polished on the exact response (:func:`hdd_bench.loop.exact_stability_margin`).
     """
     from hdd_plant.drive import DrivePlant
 
@@ -233,7 +206,7 @@ def assess_drive(tag: str, run, q_list, sine_hz=SINE_HZ,
     l_fb_grid = -fb.controller_response(f) * p_grid
     l_fb_sine = -fb.controller_response(fs) * p_sine
     m_fb = _margins_or_none(lambda ff: l_fb_grid if np.array_equal(ff, f) else fb.response(ff), f, grid_points)
-    feedback = {"stability_margin": exact_stability_margin(fb.response, f, l_fb_grid)[0],
+    feedback = {"stability_margin": m_fb.stability_margin if m_fb else exact_stability_margin(fb.response, f, l_fb_grid)[0],
                 "phase_margin_deg": m_fb.phase_margin_deg if m_fb else None}
     out = []
     for q in q_list:
@@ -241,7 +214,7 @@ def assess_drive(tag: str, run, q_list, sine_hz=SINE_HZ,
         ol = ObserverOpenLoop(p["drive_plant"], p["servo"], p["disturbance_observer"], plant)
         l_grid = -ol.controller_response(f) * p_grid
         m = _margins_or_none(lambda ff: l_grid if np.array_equal(ff, f) else ol.response(ff), f, grid_points)
-        sm, sm_hz = exact_stability_margin(ol.response, f, l_grid)
+        sm, sm_hz = (m.stability_margin, m.stability_margin_hz) if m else exact_stability_margin(ol.response, f, l_grid)
         accepted, tail = linear_loop_decays(run.with_controllers(run.controllers, run.run_id, p), loop)
         ratio = sensitivity_ratio(l_fb_sine, -ol.controller_response(fs) * p_sine)
         out.append(DriveAssessment(

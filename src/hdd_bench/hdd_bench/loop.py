@@ -57,6 +57,33 @@ class Margins:
         }
 
 
+def exact_stability_margin(freq_fn, f_hz: np.ndarray, loop: np.ndarray) -> tuple[float, float]:
+    """min |1 + L| [1] and where [Hz], refined on the exact response around every local minimum of
+    the grid.
+
+    python-control refines on a spline through the grid, which at the lightly damped flexible
+    modes (the ~4.3 kHz arm mode) misses the bottom of the dip by up to 0.015 on a 3000-point grid;
+    ``freq_fn`` (``f [Hz] array -> L``) is exact at any frequency, so each grid minimum is polished
+    between its two neighbours.
+    """
+    from scipy.optimize import minimize_scalar
+    d = np.abs(1.0 + loop)
+    i_min = [i for i in range(1, d.size - 1) if d[i] <= d[i - 1] and d[i] <= d[i + 1]]
+    best = (float(d[int(np.argmin(d))]), float(f_hz[int(np.argmin(d))]))
+    for i in i_min:
+        r = minimize_scalar(lambda x: float(np.abs(1.0 + freq_fn(np.array([x]))[0])),
+                            bounds=(f_hz[i - 1], f_hz[i + 1]), method="bounded", options={"xatol": 1e-6 * f_hz[i]})
+        if r.fun < best[0]:
+            best = (float(r.fun), float(r.x))
+    return best
+
+
+def sensitivity_ratio(l_fb: np.ndarray, l_dob: np.ndarray) -> np.ndarray:
+    """``|S_dob / S_fb| = |1 + L_fb| / |1 + L_dob|``: PES with the observer over PES without, for a
+    disturbance entering where the track's motion does (the closed form the report quotes)."""
+    return np.abs(1.0 + l_fb) / np.abs(1.0 + l_dob)
+
+
 def margins(freq_fn, f_lo: float, f_hi: float, n: int = 20000) -> Margins:
     """Every crossing and the margins of a loop ``L(f)``, by python-control's ``stability_margins``.
 
@@ -74,7 +101,7 @@ def margins(freq_fn, f_lo: float, f_hi: float, n: int = 20000) -> Margins:
     f = np.geomspace(f_lo, f_hi, n)
     resp = freq_fn(f)
     w = 2 * np.pi * f
-    gm, pm, sm, w_pc, w_gc, w_sm = control.stability_margins(control.frd(resp, w), returnall=True)
+    gm, pm, _, w_pc, w_gc, _ = control.stability_margins(control.frd(resp, w), returnall=True)
     if not len(w_gc):
         raise ValueError(f"the loop gain never crosses 1 between {f_lo:g} and {f_hi:g} Hz")
     with np.errstate(divide="ignore"):      # |L| = 0 at a phase crossing: an infinite margin
@@ -84,9 +111,8 @@ def margins(freq_fn, f_lo: float, f_hi: float, n: int = 20000) -> Margins:
     igm = int(np.argmin(np.abs(gm_db))) if gm_db else None
     upper = [g for g in gm_db if g > 0]
     lower = [g for g in gm_db if g < 0]
-    ism = int(np.argmin(sm)) if len(sm) else None
-    smin = float(sm[ism]) if ism is not None else float(np.min(np.abs(1 + resp)))
-    f_sm = float(w_sm[ism] / (2 * np.pi)) if ism is not None else float(f[np.argmin(np.abs(1 + resp))])
+    # python-control's min |1 + L| comes from a spline through the grid; polish it on the exact response
+    smin, f_sm = exact_stability_margin(freq_fn, f, resp)
     return Margins(
         gain_crossings_hz=[float(x / (2 * np.pi)) for x in w_gc], phase_margins_deg=pm,
         phase_crossings_hz=[float(x / (2 * np.pi)) for x in w_pc], gain_margins_db=gm_db,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from hdd_common.md_table import header, row
 
-from .loop import PAPER, ObserverOpenLoop, OpenLoop, open_loop_reports
+from .loop import PAPER, ObserverOpenLoop, OpenLoop, open_loop_reports, sensitivity_ratio
 from .run_ids import run_id_of, tag_of
 
 # Feedback only (Chapter 4) and with the observer, Q at 5 kHz (Chapter 6), sines at 1 G [um].
@@ -63,9 +63,9 @@ def fb_pes_model_um(params: dict, f_hz: float) -> float:
 def observer_ratio(params: dict, f_hz: float) -> float:
     """|PES with observer / PES without| = |1 + L_fb| / |1 + L_dob| at ``f_hz`` (the closed form)."""
     f = np.array([f_hz])
-    plain = OpenLoop(params["drive_plant"], params["servo"]).response(f)[0]
-    obs = ObserverOpenLoop(params["drive_plant"], params["servo"], params["disturbance_observer"]).response(f)[0]
-    return float(abs(1 + plain) / abs(1 + obs))
+    plain = OpenLoop(params["drive_plant"], params["servo"]).response(f)
+    obs = ObserverOpenLoop(params["drive_plant"], params["servo"], params["disturbance_observer"]).response(f)
+    return float(sensitivity_ratio(plain, obs)[0])
 
 
 def _lowpass(f_hz: float, fn_hz: float, zeta: float, order: int) -> complex:
