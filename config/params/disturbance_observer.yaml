@@ -18,6 +18,8 @@ disturbance_observer:
       a: []
     # d = rho + sigma (0 = designed with the inverse); allowed: an integer >= 0 and <= 50
     delay_samples: 0
+    # what-if, off at 0: align by this many samples more than the design's rho + sigma (d = rho + sigma + n; the inverse is delayed to match). A shorter alignment is not causal: the bench cannot offer one; allowed: an integer >= 0 and <= 20
+    alignment_extra_samples: 0
     # designed: the nominal plant's delay in samples (recorded, not an input); allowed: an integer >= 0
     rho: 0
     # designed: the number of uncancellable zeros (recorded, not an input); allowed: an integer >= 0

@@ -56,7 +56,7 @@ def design_disturbance_observer(ctx) -> None:
     if p["inverse.b"] or p["inverse.a"] or p["delay_samples"]:
         raise ConfigError("disturbance_observer: give inverse.b, inverse.a and delay_samples together, "
                           "or none of them (then the bench designs them)")
-    p.update(observer_design(ctx.params).to_params())
+    p.update(observer_design(ctx.params).to_params(p["alignment_extra_samples"]))
 
 
 def design_fxlms(ctx) -> None:

@@ -117,9 +117,12 @@ class ObserverDesign:
         zinv = np.exp(-2j * np.pi * np.asarray(f_hz, dtype=float) * self.ts)
         return _response(self.inv_b, self.inv_a, f_hz, self.ts) / zinv ** self.d
 
-    def to_params(self) -> dict:
-        return {"inverse.b": [float(x) for x in self.inv_b], "inverse.a": [float(x) for x in self.inv_a],
-                "delay_samples": self.d, "rho": self.rho, "sigma": self.sigma}
+    def to_params(self, extra_samples: int = 0) -> dict:
+        """The observer's parameters; ``extra_samples`` delays the inverse and the ``u`` alignment
+        alike (d = rho + sigma + extra), a what-if of a longer alignment than the design needs."""
+        inv_b = np.concatenate([np.zeros(int(extra_samples)), self.inv_b])
+        return {"inverse.b": [float(x) for x in inv_b], "inverse.a": [float(x) for x in self.inv_a],
+                "delay_samples": self.d + int(extra_samples), "rho": self.rho, "sigma": self.sigma}
 
     def summary(self) -> dict:
         fmt = lambda zs: [[float(z.real), float(z.imag)] for z in zs]   # noqa: E731

@@ -82,6 +82,10 @@ DISTURBANCE_OBSERVER = Schema("disturbance_observer", "PES-only disturbance obse
           "hdd-bench dob-design shows it)"),
     Param("inverse.a", "float_list", [], "1", "denominator of z^-d G_pn^-1 in z^-1 (a[0] = 1)"),
     Param("delay_samples", "int", 0, "1", "d = rho + sigma (0 = designed with the inverse)", min=0, max=50),
+    Param("alignment_extra_samples", "int", 0, "1",
+          "what-if, off at 0: align by this many samples more than the design's rho + sigma (d = rho + sigma + n; "
+          "the inverse is delayed to match). A shorter alignment is not causal: the bench cannot offer one",
+          min=0, max=20),
     Param("rho", "int", 0, "1", "designed: the nominal plant's delay in samples (recorded, not an input)", min=0),
     Param("sigma", "int", 0, "1", "designed: the number of uncancellable zeros (recorded, not an input)", min=0),
 ))
