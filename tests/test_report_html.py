@@ -111,13 +111,13 @@ def tiny_report(tmp_path_factory):
 
 def test_a_real_report_renders_cell_for_cell(tiny_report):
     md = (tiny_report / "report.md").read_text(encoding="utf-8")
-    # as plain Markdown: the formula's bars are escaped, so the row splits into the header's six cells
+    # as plain Markdown: the formula's bars are escaped, so the row splits into the header's eight cells
     (line,) = [ln for ln in md.splitlines() if "|S|" in ln.replace("\\|", "|") and ln.startswith("|")]
-    assert len(re.split(r"(?<!\\)\|", line.strip())[1:-1]) == 6
+    assert len(re.split(r"(?<!\\)\|", line.strip())[1:-1]) == 8
     page = parse((tiny_report / "report.html").read_text(encoding="utf-8"))
     assert_rows_as_wide_as_header(page)
-    (fb,) = [r for t in page.tables if t[0][0] == "quantity" for r in t if r[0] == "PES, sine200 at 1 G [um]"]
-    model_um = float(re.fullmatch(r"loop model \|S\| l_h/w\^2 gives (\d+\.\d\d) um; .*", fb[5]).group(1))
+    (fb,) = [r for t in page.tables if t[0][0] == "quantity" for r in t if r[0].startswith("PES, sine200 at 1 G [um]")]
+    model_um = float(re.fullmatch(r"loop model \|S\| l_h/w\^2 gives (\d+\.\d\d) um", fb[5]).group(1))
     # the cell holds the chapter-4 comparison itself: the loop model's |S| prediction matches the measured PES
     assert model_um == pytest.approx(float(fb[3]), rel=0.1)
     assert page.images and all((tiny_report / src).is_file() for src in page.images)

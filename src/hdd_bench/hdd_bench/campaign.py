@@ -300,7 +300,7 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
         summary = summarize(out, header, bags)
         write_atomically(out / "summary.json", json.dumps(summary, indent=1))
         try:
-            write_report(out, bags)
+            write_report(out, bags, log=None if quiet else print)
         except OSError as exc:        # a full disk: the bags and summary.json are the record
             print(f"report not written: {exc.strerror}; rerun `hdd-bench report {out}` once there is room",
                   file=sys.stderr)

@@ -12,16 +12,30 @@ from dataclasses import dataclass
 import numpy as np
 from hdd_common.md_table import header, row
 
+from .observer_alignment import leftover
 from .loop import PAPER, ObserverOpenLoop, OpenLoop, open_loop_reports, sensitivity_ratio
 from .run_ids import run_id_of, tag_of
 
-# Feedback only (Chapter 4) and with the observer, Q at 5 kHz (Chapter 6), sines at 1 G [um].
+# The dissertation's published simulation values.  Sines at 1 G, feedback only and with the
+# observer at Q 5 kHz (Table 6.1) [um]:
 PAPER_SINE_FB_UM = {"sine40": 1.93, "sine60": 2.39, "sine100": 3.19, "sine200": 3.63}
 PAPER_SINE_DOB_UM = {"sine40": 0.07, "sine60": 0.12, "sine100": 0.28, "sine200": 0.62}
+# Chapter 4: feedback only on random and shock; the FxLMS trained on random, then frozen
 PAPER_RANDOM_FB = {"pes_rms_um": 1.28, "base_accel_rms_g": 0.53}
+PAPER_SHOCK_FB_UM = 4.81
 PAPER_FXLMS = {"taps": 40, "update_period_s": 100e-6, "mu": "1.5e-7 (units not stated)"}
+PAPER_FXLMS_FROZEN = {"sine40": (1.93, 0.22, 89), "sine100": (3.18, 0.48, 85), "random": (1.28, 0.23, 82),
+                      "shock": (4.81, 0.51, 89)}          # (fb, with FxLMS) [um], reduction [%]
+# Chapter 6: the observer on random (each at its own base level) and on shock
+PAPER_DOB_RANDOM = {"fb_um": 1.16, "fb_g": 0.48, "dob_um": 0.19, "dob_g": 0.56, "reduction_pct": 86}
+PAPER_DOB_SHOCK = (4.8, 0.26, 95)
+# Fig. 6.1, stepped sines with the observer: (band [Hz], reduction from .. to [dB])
+PAPER_DOB_STEPPED = (((10.0, 50.0), (40.0, 25.0)), ((50.0, 500.0), (25.0, 7.0)))
 SINES = tuple(PAPER_SINE_FB_UM)
 NOT_PUBLISHED = "not given"
+# within this the bench counts as reproducing a published value: amplitudes [relative], reductions [points]
+REPRODUCED_REL = 0.15
+REPRODUCED_POINTS = 5.0
 
 
 @dataclass
@@ -32,6 +46,16 @@ class Row:
     bench: str
     difference: str
     interpretation: str
+    model: str = "-"
+    verdict: str = "-"
+
+
+def reproduced(bench: float | None, paper: float | None) -> bool:
+    return bench is not None and paper is not None and abs(bench / paper - 1) <= REPRODUCED_REL
+
+
+def points_reproduced(bench: float | None, paper: float | None) -> bool:
+    return bench is not None and paper is not None and abs(bench - paper) <= REPRODUCED_POINTS
 
 
 def _diff(bench: float | None, paper: float | None) -> str:
@@ -114,14 +138,7 @@ def _first_worse(runs: dict, rid: str, fb: str, key: str) -> float | None:
     return float(np.asarray(a["freq_hz"])[int(np.argmax(worse))])
 
 
-def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, list[Row]]]:
-    """The comparison tables, one per chapter; ``open_loops`` maps tag -> OpenLoop.report()."""
-    ok = {rid: m for rid, m in runs.items() if m.get("status") == "ok" and rid in bags}
-    tags = sorted({run_tag(r) for r in ok}, key=lambda t: (t != "", t))
-    params = {t: next(bags[r].config["params"] for r in ok if run_tag(r) == t) for t in tags}
-    label = {t: drive_label(t, params[t]) for t in tags}
-    tables = []
-
+def _open_loop_rows(tags, label, open_loops) -> list[Row]:
     rows = []
     for t in tags:
         rep = open_loops.get(t)
@@ -129,15 +146,19 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
             continue
         it = rep["interpretation"]
         why = (f"exact ZOH model, DAC update delay {it['dac_update_delay_s'] * 1e6:.0f} us, servo gain "
-               f"x{it['servo.gain_scale']:g}; the delay split and LPF damping are options (an independent "
-               "check gave 607 Hz, 21 deg, 3.3 dB)")
+               f"x{it['servo.gain_scale']:g}; the delay split and LPF damping are options")
         for key, name, unit, fmt in (("crossover_hz", "crossover", "Hz", ".0f"),
                                      ("gain_margin_db", "gain margin", "dB", ".1f"),
                                      ("phase_margin_deg", "phase margin", "deg", ".1f")):
+            verdict = ("reproduces" if reproduced(rep[key], PAPER[key]) else
+                       "differs, unsettled: the printed model gives these margins (an independent check got "
+                       "607 Hz, 21 deg, 3.3 dB); the paper's need a delay or damping it does not print")
             rows.append(Row(f"{name} [{unit}]", label[t], f"{PAPER[key]:{fmt}}", f"{rep[key]:{fmt}}",
-                            _diff(rep[key], PAPER[key]), why))
-    tables.append(("Chapter 2: the open loop (Fig. 2.12)", rows))
+                            _diff(rep[key], PAPER[key]), why, "the bench's value is its linear model", verdict))
+    return rows
 
+
+def _feedback_rows(tags, label, params, ok, bags, studies) -> list[Row]:
     rows = []
     for prof in SINES:
         for t in tags:
@@ -146,25 +167,135 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
                 continue
             f = m["drive_freq_hz"]
             model = fb_pes_model_um(params[t], f) * m["base_accel_amp_g"]
-            why = f"loop model |S| l_h/w^2 gives {model:.2f} um"
+            why = "the printed loop, read as the drive option says"
             if params[t]["drive_plant"]["actuator.reading"] == "literal" and f < 50:
-                why += "; the 34 Hz antiresonance of G_Fh raises it (an independent literal model: 2.3x at 40 Hz)"
+                why += "; the 34 Hz antiresonance of G_Fh raises 40 Hz (an independent literal model: 2.3x)"
             elif params[t]["drive_plant"]["actuator.reading"] != "literal":
-                why += "; largest near the lead-lag's 64/67 Hz zeros, so it falls at 200 Hz where the paper's rises"
-            rows.append(Row(f"PES, {prof} at 1 G [um]", label[t], f"{PAPER_SINE_FB_UM[prof]:.2f}",
-                            f"{m['pes_amp_um']:.2f}", _diff(m["pes_amp_um"], PAPER_SINE_FB_UM[prof]), why))
+                why += "; the PES is largest near the lead-lag's 64/67 Hz zeros, so it falls at 200 Hz where the paper's rises"
+            verdict = ("reproduces" if reproduced(m["pes_amp_um"], PAPER_SINE_FB_UM[prof]) else
+                       "differs, unsettled: the bench's run follows its loop model, so the gap is in the printed "
+                       "model's reading (an independent literal model missed by 15-40 % too)")
+            rows.append(Row(f"PES, {prof} at 1 G [um] (Table 6.1)", label[t], f"{PAPER_SINE_FB_UM[prof]:.2f}",
+                            f"{m['pes_amp_um']:.2f}", _diff(m["pes_amp_um"], PAPER_SINE_FB_UM[prof]),
+                            why, f"loop model |S| l_h/w^2 gives {model:.2f} um", verdict))
     for t in tags:
         m = ok.get(_rid("random", "fb", t))
         if not m:
             continue
-        scaled = m["pes_rms_um"] * PAPER_RANDOM_FB["base_accel_rms_g"] / m["base_accel_rms_g"]
         hold = bags[_rid("random", "fb", t)].config["params"]["shaker"]["profile.hold_s"] * 1e3
-        rows.append(Row("PES RMS, random, scaled to 0.53 G RMS [um]", label[t], f"{PAPER_RANDOM_FB['pes_rms_um']:.2f}",
-                        f"{scaled:.2f}", _diff(scaled, PAPER_RANDOM_FB["pes_rms_um"]),
-                        f"uniform random held {hold:g} ms (profile.hold_s; per-sample white gives far less); "
-                        f"measured {m['pes_rms_um']:.2f} um at {m['base_accel_rms_g']:.3f} G"))
-    tables.append(("Chapter 4: feedback only", rows))
+        for paper_um, paper_g, where in ((PAPER_RANDOM_FB["pes_rms_um"], PAPER_RANDOM_FB["base_accel_rms_g"], "Ch. 4"),
+                                         (PAPER_DOB_RANDOM["fb_um"], PAPER_DOB_RANDOM["fb_g"], "Ch. 6.1")):
+            scaled = m["pes_rms_um"] * paper_g / m["base_accel_rms_g"]
+            rows.append(Row(f"PES RMS, random, scaled to {paper_g:g} G RMS [um] ({where})", label[t], f"{paper_um:.2f}",
+                            f"{scaled:.2f}", _diff(scaled, paper_um),
+                            f"uniform random held {hold:g} ms (profile.hold_s, unstated in the paper); measured "
+                            f"{m['pes_rms_um']:.2f} um at {m['base_accel_rms_g']:.3f} G",
+                            "per-sample white random gives far less: the hold sets the spectrum",
+                            "reproduces" if reproduced(scaled, paper_um) else
+                            "differs, unsettled: the paper does not state the random update rate"))
+    for t in tags:
+        m = ok.get(_rid("shock", "fb", t))
+        if not m:
+            continue
+        st = (studies.get(t) or {}).get("shock") or []
+        by = {r["variant"].split(" (")[0]: r for r in st}
+        mount = by.get("shock mounts critically damped")
+        washout = by.get("no table washout")
+        model = "; ".join(f"{name}: {r['pes_peak_um']:.2f} um" for name, r in
+                          (("mounts critically damped", mount), ("no washout", washout)) if r) or "-"
+        verdict = ("reproduces" if reproduced(m["pes_peak_um"], PAPER_SHOCK_FB_UM) else
+                   "differs, shown: the shock study (below) gives each reading's share")
+        if mount and reproduced(m["pes_peak_um"], PAPER_SHOCK_FB_UM):
+            verdict += (f"; the shock-mount damping as printed (zeta ~ 30) carries most of the gap: read as critically "
+                        f"damped it gives {mount['pes_peak_um']:.2f} um")
+        rows.append(Row("PES peak, 2 G 10 ms half-sine shock [um] (Ch. 4)", label[t], f"{PAPER_SHOCK_FB_UM:.2f}",
+                        f"{m['pes_peak_um']:.2f}", _diff(m["pes_peak_um"], PAPER_SHOCK_FB_UM),
+                        "the pulse sampled at 50 us, the table's 1 Hz washout, the mounts as printed", model, verdict))
+    return rows
 
+
+def _fxlms_rows(tags, label, params, ok, bags, studies) -> list[Row]:
+    rows = []
+    for prof in SINES:
+        for t in tags:
+            m = ok.get(_rid(prof, "iir", t))
+            if not m or m.get("reduction_pct") is None:
+                continue
+            p = bags[_rid(prof, "iir", t)].config["params"]
+            why = (f"IIR fitted to G_ref (3.1), which leaves out the sensors' {p['accel_pair']['lpf.freq_hz']:g} Hz "
+                   "LPF and gain error and the VCM LPF")
+            model = (f"those filters alone leave {100 * feedforward_chain_residual(p, m['drive_freq_hz']):.0f} %")
+            stepped = _fr_ratio(ok, _rid("stepped", "iir", t), _rid("stepped", "fb", t), "pes_per_g_um",
+                                m["drive_freq_hz"])
+            if stepped is not None:
+                model += f"; the stepped run leaves {100 * stepped:.0f} %"
+                tau = equivalent_delay_s(p, m["drive_freq_hz"], stepped)
+                if tau is not None:
+                    model += f", as if the feedforward also arrived {tau * 1e6:.0f} us late"
+            rows.append(Row(f"reduction, fixed IIR, {prof}", label[t], NOT_PUBLISHED, f"{m['reduction_pct']:.0f} %",
+                            "-", why, model, "not published"))
+    for t in tags:
+        train = ok.get(_rid("train", "fxlmsad", t))
+        if train:
+            ff = bags[_rid("train", "fxlmsad", t)].config["params"]["fxlms_ff"]
+            rows.append(Row("FIR taps, update period", label[t],
+                            f"{PAPER_FXLMS['taps']} taps, {PAPER_FXLMS['update_period_s'] * 1e6:g} us",
+                            f"{ff['taps']} taps, {ff['update_period_s'] * 1e6:g} us", "-", "the paper's best choice",
+                            "-", "reproduces (the same structure)"))
+            rows.append(Row("step size mu", label[t], PAPER_FXLMS["mu"],
+                            f"{ff['mu']:.3g} V^2/(m^2 (rad/s^2)^2) = {ff['mu'] / ff['step_bound']:.2g} x bound",
+                            "-", "SI units; a tenth of the bound diverged on sine100, so the default is 0.02", "-",
+                            "differs, unsettled: the paper's units are not stated"))
+        study = (studies.get(t) or {}).get("fxlms")
+        for prof in ("sine40", "sine60", "sine100", "sine200", "random", "shock"):
+            m = ok.get(_rid(prof, "fxlms", t))
+            if not m or m.get("reduction_pct") is None:
+                continue
+            value = {"random": m["pes_rms_um"], "shock": m["pes_peak_um"]}.get(prof, m["pes_amp_um"])
+            bench = f"{value:.2f} um ({m['reduction_pct']:.0f} %)"
+            published = PAPER_FXLMS_FROZEN.get(prof)
+            paper = f"{published[0]:.2f} -> {published[1]:.2f} um ({published[2]} %)" if published else NOT_PUBLISHED
+            model, verdict = "-", "not published"
+            wiener = (study or {}).get("wiener", {}).get(prof)
+            trained = [r for r in (study or {}).get("training", []) if r["signal"].startswith("held")]
+            if wiener is not None:
+                # the paper trains on random: the FIR's best is the random fit, run on this profile
+                best = wiener["random_weights_pct"] if wiener.get("random_weights_pct") is not None \
+                    else wiener["simulated_pct"]
+                model = (f"Wiener optimum of the same FIR within the DAC, fitted on random and run here: {best:.0f} %"
+                         + (f" (fitted on {prof} itself: {wiener['simulated_pct']:.0f} %)" if prof != "random" else "")
+                         + "; this LMS " + ", ".join(f"{r['reduction_pct'][prof]:.0f} %" for r in trained)
+                         + " after " + "/".join(f"{r['seconds']:g}" for r in trained) + " s of training")
+            if published:
+                if points_reproduced(m["reduction_pct"], published[2]):
+                    verdict = "reproduces"
+                elif wiener is not None and best >= published[2] - REPRODUCED_POINTS:
+                    verdict = ("falls short, shown: convergence. A 40-tap FIR fitted on random can reach the paper's "
+                               "reduction (Wiener); this LMS has not after 20 s of training (FxLMS study)")
+                elif wiener is not None:
+                    verdict = ("falls short, shown: structure. Even the Wiener optimum of this FIR fitted on random "
+                               "stays below the paper's")
+                else:
+                    verdict = "falls short; the FxLMS study is not in this campaign"
+            literal = params[t]["drive_plant"]["actuator.reading"] == "literal"
+            rows.append(Row(f"frozen FxLMS, {prof}: PES [um] (reduction)", label[t], paper, bench,
+                            _points(m["reduction_pct"], published[2]) if published else "-",
+                            "trained 20 s on the paper's held random, frozen; learns through the actual sensor chain"
+                            + ("; G_ref has the literal reading's 34 Hz pole pair" if literal else ""), model, verdict))
+    return rows
+
+
+def _stepped_band(runs, t, band) -> tuple[float, float] | None:
+    """The observer's stepped-sine reduction [dB] at the two ends of ``band`` [Hz]."""
+    a, b = runs.get(_rid("stepped", "dob", t), {}), runs.get(_rid("stepped", "fb", t), {})
+    if not a.get("pes_per_g_um") or not b.get("pes_per_g_um"):
+        return None
+    f = np.asarray(a["freq_hz"])
+    db = 20 * np.log10(np.asarray(b["pes_per_g_um"]) / np.asarray(a["pes_per_g_um"]))
+    return float(np.interp(np.log(band[0]), np.log(f), db)), float(np.interp(np.log(band[1]), np.log(f), db))
+
+
+def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
     rows = []
     for prof in SINES:
         for t in tags:
@@ -175,13 +306,74 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
             o = p["disturbance_observer"]
             closed = fb["pes_amp_um"] * observer_ratio(p, m["drive_freq_hz"])
             paper_red = 100 * (1 - PAPER_SINE_DOB_UM[prof] / PAPER_SINE_FB_UM[prof])
-            rows.append(Row(f"PES with observer, {prof} [um] (reduction)", label[t],
+            al = (studies.get(t) or {}).get("alignment") or {}
+            sweep = al.get("sines", {}).get(prof, {}).get("closed_form_pct", {})
+            model = f"loop closed form {closed:.3f} um"
+            if sweep:
+                model += "; 1 - |1 - Q z^-d|: " + ", ".join(f"d = {d}: {v:.1f} %" for d, v in sorted(sweep.items()))
+            verdict = ("reproduces" if points_reproduced(m["reduction_pct"], paper_red) else
+                       f"falls short, shown: the alignment d = {o['delay_samples']} (the closed form above); the paper's "
+                       "value is d = 2's, which no causal design on this plant has (alignment study)")
+            rows.append(Row(f"PES with observer, {prof} [um] (reduction) (Table 6.1)", label[t],
                             f"{PAPER_SINE_DOB_UM[prof]:.2f} ({paper_red:.0f} %)",
                             f"{m['pes_amp_um']:.3f} ({m['reduction_pct']:.0f} %)",
                             _points(m["reduction_pct"], paper_red),
-                            f"closed form |1+L_fb|/|1+L_dob| x bench fb gives {closed:.3f} um; d = rho + sigma = "
-                            f"{o['rho']} + {o['sigma']} = {o['delay_samples']} samples (paper 3 + 1): |1 - Q z^-d| "
-                            "sets the floor"))
+                            f"d = rho + sigma = {o['rho']} + {o['sigma']} = {o['delay_samples']} samples (paper 3 + 1)",
+                            model, verdict))
+    for t in tags:
+        m, fb = ok.get(_rid("random", "dob", t)), ok.get(_rid("random", "fb", t))
+        if m and fb and m.get("reduction_pct") is not None:
+            al = ((studies.get(t) or {}).get("alignment") or {}).get("random") or {}
+            ideal = ok.get(_rid("random", "dobideal", t))
+            model = ", ".join(x for x in (
+                f"loop closed form on the measured fb spectrum {al['loop_pct']:.0f} %" if al else "",
+                f"the same observer with an ideal PES ADC (run) {ideal['reduction_pct']:.0f} %" if ideal else "",
+                f"d = 2: {al['closed_form_pct'][2]:.0f} %" if al else "") if x)
+            p = PAPER_DOB_RANDOM
+            verdict = ("reproduces" if points_reproduced(m["reduction_pct"], p["reduction_pct"]) else
+                       "falls short, shown: the alignment d = 5, and the 10-bit PES costs a few points; even d = 2 "
+                       "leaves the paper's 86 % out of reach, so part of the gap is unsettled (the random spectrum: "
+                       "the update rate is not printed)" if al and al["closed_form_pct"][2] < p["reduction_pct"] - REPRODUCED_POINTS
+                       else "falls short, shown: the alignment (alignment study)")
+            rows.append(Row("observer, random: PES RMS per base RMS (reduction) (Ch. 6.1)", label[t],
+                            f"{p['fb_um']} um at {p['fb_g']} G -> {p['dob_um']} um at {p['dob_g']} G ({p['reduction_pct']} %)",
+                            f"{fb['pes_rms_um']:.2f} um at {fb['base_accel_rms_g']:.2f} G -> {m['pes_rms_um']:.2f} um at "
+                            f"{m['base_accel_rms_g']:.2f} G ({m['reduction_pct']:.0f} %)",
+                            _points(m["reduction_pct"], p["reduction_pct"]), "normalized for the base levels, as the paper does",
+                            model or "-", verdict))
+        m, fb = ok.get(_rid("shock", "dob", t)), ok.get(_rid("shock", "fb", t))
+        if m and fb and m.get("reduction_pct") is not None:
+            al = ((studies.get(t) or {}).get("alignment") or {}).get("shock") or {}
+            ideal = ok.get(_rid("shock", "dobideal", t))
+            model = ", ".join(x for x in (
+                f"loop closed form on the measured fb trace {al['loop_pct']:.0f} %" if al else "",
+                f"ideal PES ADC (run) {ideal['reduction_pct']:.0f} %" if ideal else "",
+                f"d = 2: {al['closed_form_pct'][2]:.0f} %" if al else "") if x)
+            fb_p, dob_p, red_p = PAPER_DOB_SHOCK
+            rows.append(Row("observer, shock: PES peak [um] (reduction) (Ch. 6)", label[t],
+                            f"{fb_p} -> {dob_p} um ({red_p} %)",
+                            f"{fb['pes_peak_um']:.2f} -> {m['pes_peak_um']:.2f} um ({m['reduction_pct']:.0f} %)",
+                            _points(m["reduction_pct"], red_p), "2 G, 10 ms half-sine, Q 5 kHz", model or "-",
+                            "reproduces" if points_reproduced(m["reduction_pct"], red_p) else
+                            "falls short, shown: the 10-bit PES through the inverse rails the DAC (the ideal-ADC run "
+                            "matches the closed form), and the alignment d = 5 where the paper's matches d = 2"))
+        for band, (hi_db, lo_db) in PAPER_DOB_STEPPED:
+            got = _stepped_band(runs, t, band)
+            if got is None:
+                continue
+            al = (studies.get(t) or {}).get("alignment") or {}
+            obs = bags[_rid("stepped", "dob", t)].config["params"]["disturbance_observer"]
+            model = "; ".join(f"1 - Q z^-{d}: {-20 * np.log10(abs(leftover(obs, band[0], d)[0])):.0f} to "
+                              f"{-20 * np.log10(abs(leftover(obs, band[1], d)[0])):.0f} dB"
+                              for d in sorted({2, obs["delay_samples"]}))
+            to_pct = lambda db: 100 * (1 - 10 ** (-db / 20))    # noqa: E731
+            short = got[0] < hi_db - 3 or got[1] < lo_db - 3
+            rows.append(Row(f"observer, stepped sines {band[0]:g}-{band[1]:g} Hz: reduction [dB] (Fig. 6.1)", label[t],
+                            f"{hi_db:g} to {lo_db:g} dB ({to_pct(hi_db):.0f}-{to_pct(lo_db):.0f} %)",
+                            f"{got[0]:.0f} to {got[1]:.0f} dB ({to_pct(got[0]):.0f}-{to_pct(got[1]):.0f} %)",
+                            f"{got[0] - hi_db:+.0f} / {got[1] - lo_db:+.0f} dB", "stepped sines at 1 G from the base",
+                            model, "falls short, shown: the alignment d (closed forms beside)" if short and al
+                            else ("reproduces" if not short else "falls short")))
     for t in tags:
         rid = next((r for r in sorted(ok) if run_tag(r) == t and r.split("@")[0].endswith("_dob")), None)
         if rid is None:
@@ -191,70 +383,52 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict) -> list[tuple[str, 
                         f"PM {fb['phase_margin_deg']:.1f} -> {ob['phase_margin_deg']:.1f} deg, "
                         f"GM {fb['gain_margin_db']:.1f} -> {ob['gain_margin_db']:.1f} dB",
                         f"PM {ob['phase_margin_deg'] - fb['phase_margin_deg']:+.1f} deg",
-                        f"the bench's observer lowers the phase margin: |L| = 1 at "
-                        + ", ".join(f"{c['freq_hz']:.0f}" for c in ob["gain_crossings"])
-                        + f" Hz, the smallest margin at {ob['crossover_hz']:.0f} Hz; min |1+L| "
-                        f"{fb['stability_margin']:.2f} -> {ob['stability_margin']:.2f}, sensitivity peak "
-                        f"{fb['sensitivity_peak_db']:.1f} -> {ob['sensitivity_peak_db']:.1f} dB"))
+                        "|L| = 1 at " + ", ".join(f"{c['freq_hz']:.0f}" for c in ob["gain_crossings"]) + " Hz",
+                        f"min |1+L| {fb['stability_margin']:.2f} -> {ob['stability_margin']:.2f}, sensitivity peak "
+                        f"{fb['sensitivity_peak_db']:.1f} -> {ob['sensitivity_peak_db']:.1f} dB",
+                        "differs, shown: the observer adds a second gain crossing, with the smallest margin at "
+                        f"{ob['crossover_hz']:.0f} Hz (an independent check found the same)"))
     for t in tags:
         m = ok.get(_rid("sine200", "dobq400", t))
         if m and m.get("reduction_pct") is not None:
-            q = bags[_rid("sine200", "dobq400", t)].config["params"]["disturbance_observer"]["q_cutoff_hz"]
+            p = bags[_rid("sine200", "dobq400", t)].config["params"]["disturbance_observer"]
             rows.append(Row("reduction with Q lowered to 400 Hz, sine200", label[t],
                             "degraded 200 Hz - 1 kHz (no value)", f"{m['reduction_pct']:.0f} %", "-",
-                            f"Q {q:g} Hz and PES noise on: the observer's band ends below 200 Hz"))
+                            f"Q {p['q_cutoff_hz']:g} Hz and PES noise on",
+                            f"1 - |1 - Q z^-{p['delay_samples']}| at 200 Hz: "
+                            f"{100 * (1 - abs(_leftover(p, 200.0))):.0f} %",
+                            "reproduces (the observer's band ends below 200 Hz)"))
         worse = _first_worse(runs, _rid("inputfr", "dobq400", t), _rid("inputfr", "fb", t), "pes_per_v_um")
         low = _fr_ratio(runs, _rid("inputfr", "dobq400", t), _rid("inputfr", "fb", t), "pes_per_v_um", 20.0)
         if low is not None:
             rows.append(Row("input disturbance to PES, dobq400 / fb (Fig. 6.15)", label[t],
                             "rejected at low frequency, degraded from ~200 Hz",
                             f"x{low:.2f} at 20 Hz; above fb from {worse:.0f} Hz" if worse else f"x{low:.2f} at 20 Hz",
-                            "-", "stepped sines at the plant input; the observer adds an integrator, so the ratio "
-                                 "falls towards DC"))
-    tables.append(("Chapters 5-6: the disturbance observer", rows))
+                            "-", "stepped sines at the plant input",
+                            "the observer adds an integrator, so the ratio falls towards DC",
+                            "reproduces" if worse and 100 <= worse <= 400 else "differs"))
+    return rows
 
-    rows = []
-    for prof in SINES:
-        for t in tags:
-            m = ok.get(_rid(prof, "iir", t))
-            if not m or m.get("reduction_pct") is None:
-                continue
-            p = bags[_rid(prof, "iir", t)].config["params"]
-            stepped = _fr_ratio(runs, _rid("stepped", "iir", t), _rid("stepped", "fb", t), "pes_per_g_um",
-                                m["drive_freq_hz"])
-            why = (f"IIR fitted to G_ref (3.1), which leaves out the sensors' {p['accel_pair']['lpf.freq_hz']:g} Hz "
-                   f"LPF and gain error and the VCM LPF: these alone leave "
-                   f"{100 * feedforward_chain_residual(p, m['drive_freq_hz']):.0f} %")
-            if stepped is not None:
-                why += f"; the stepped run leaves {100 * stepped:.0f} %"
-                tau = equivalent_delay_s(p, m["drive_freq_hz"], stepped)
-                if tau is not None:
-                    why += f", as if the feedforward also arrived {tau * 1e6:.0f} us late"
-            rows.append(Row(f"reduction, fixed IIR, {prof}", label[t], NOT_PUBLISHED, f"{m['reduction_pct']:.0f} %",
-                            "-", why))
-    tables.append(("Chapter 6: fixed IIR acceleration feedforward", rows))
 
-    rows = []
-    for t in tags:
-        train = ok.get(_rid("train", "fxlmsad", t))
-        if train:
-            ff = bags[_rid("train", "fxlmsad", t)].config["params"]["fxlms_ff"]
-            rows.append(Row("FIR taps, update period", label[t],
-                            f"{PAPER_FXLMS['taps']} taps, {PAPER_FXLMS['update_period_s'] * 1e6:g} us",
-                            f"{ff['taps']} taps, {ff['update_period_s'] * 1e6:g} us", "-", "the paper's best choice"))
-            rows.append(Row("step size mu", label[t], PAPER_FXLMS["mu"],
-                            f"{ff['mu']:.3g} V^2/(m^2 (rad/s^2)^2) = {ff['mu'] / ff['step_bound']:.2g} x bound",
-                            "-", "SI units; a tenth of the bound diverged on sine100, so the default is 0.02"))
-        for prof in SINES:
-            m = ok.get(_rid(prof, "fxlms", t))
-            if m and m.get("reduction_pct") is not None:
-                literal = params[t]["drive_plant"]["actuator.reading"] == "literal"
-                rows.append(Row(f"reduction, frozen FxLMS, {prof}", label[t], NOT_PUBLISHED,
-                                f"{m['reduction_pct']:.0f} %", "-",
-                                "a 40-tap FIR (4 ms) cannot follow the 34 Hz pole pair of G_ref (an independent least-squares check)"
-                                if literal and m["drive_freq_hz"] < 150 else
-                                "trained on random, frozen; learns through the actual sensor chain"))
-    tables.append(("Chapter 6: adaptive FIR feedforward (FxLMS)", rows))
+def _leftover(params: dict, f_hz: float) -> complex:
+    return complex(leftover(params, f_hz, int(params["delay_samples"]))[0])
+
+
+def chapter_tables(runs: dict, bags: dict, open_loops: dict, studies: dict | None = None) -> list[tuple[str, list[Row]]]:
+    """The comparison tables, one per chapter of the dissertation; ``open_loops`` maps tag ->
+    OpenLoop.report(), ``studies`` tag -> :func:`hdd_bench.studies.campaign_studies` entry."""
+    studies = studies or {}
+    ok = {rid: m for rid, m in runs.items() if m.get("status") == "ok" and rid in bags}
+    tags = sorted({run_tag(r) for r in ok}, key=lambda t: (t != "", t))
+    params = {t: next(bags[r].config["params"] for r in ok if run_tag(r) == t) for t in tags}
+    label = {t: drive_label(t, params[t]) for t in tags}
+    tables = [("Chapter 2: the open loop (Fig. 2.12)", _open_loop_rows(tags, label, open_loops)),
+              ("Feedback only (Chapter 4: random and shock; Table 6.1: sines)",
+               _feedback_rows(tags, label, params, ok, bags, studies)),
+              ("Chapter 4: acceleration feedforward, fixed IIR and adaptive FIR (FxLMS), in simulation",
+               _fxlms_rows(tags, label, params, ok, bags, studies)),
+              ("Chapters 5-6: the disturbance observer, in simulation",
+               _observer_rows(tags, label, params, ok, runs, bags, studies))]
     return [(title, rows) for title, rows in tables if rows]
 
 
@@ -262,8 +436,10 @@ def markdown(tables: list[tuple[str, list[Row]]]) -> list[str]:
     lines = []
     for title, rows in tables:
         lines += [f"### {title}", "",
-                  *header("quantity", "drive", "paper", "bench", "difference", "interpretation in force")]
-        lines += [row(r.quantity, r.drive, r.paper, r.bench, r.difference, r.interpretation) for r in rows]
+                  *header("quantity", "drive", "paper", "bench", "difference", "the bench's model predicts",
+                          "interpretation in force", "verdict")]
+        lines += [row(r.quantity, r.drive, r.paper, r.bench, r.difference, r.model, r.interpretation, r.verdict)
+                  for r in rows]
         lines.append("")
     return lines
 

@@ -16,7 +16,8 @@ from .bag import read_run_bag
 from .run_ids import fb_run_id, parse_run_id, tag_of
 from .loop import OpenLoop, open_loop_reports
 from .observer_figures import observer_figures
-from .paper import SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
+from .paper import PAPER_DOB_RANDOM, PAPER_DOB_SHOCK, PAPER_FXLMS_FROZEN, REPRODUCED_POINTS, SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
+from .studies import campaign_studies
 from .plots import bode_open_loop, convergence, frequency_response, pes_psd, pes_traces
 from .report_html import render
 
@@ -237,6 +238,141 @@ def fxlms_section(runs: dict, bags: dict, out: Path) -> list[str]:
     return lines
 
 
+def alignment_section(studies: dict, labels: dict[str, str]) -> list[str]:
+    """The observer's d-sweep against the paper and the bench, per drive (:mod:`hdd_bench.studies`)."""
+    lines = []
+    for tag, label in labels.items():
+        al = (studies.get(tag) or {}).get("alignment")
+        if not al:
+            continue
+        sines = list(al["sines"])
+        cols = [*sines] + [c for c in ("random", "shock") if al.get(c)]
+        designs = al.get("designs", {})
+
+        def cells(get):
+            return [_pct(get(c)) for c in cols]
+        lines += [f"Drive `{label}` (Q {al['q_cutoff_hz']:g} Hz; random and shock from this campaign's feedback-only "
+                  "runs):", "", *header("alignment", *cols, "a design that aligns by d (modelled delay, rho + sigma)",
+                                        "that loop on this drive")]
+        for d in al["d"]:
+            des = designs.get(d)
+            what = [w for w, hit in (("the bench's design", d == al["design_d"]),
+                                     ("the paper's rho + sigma", d == al["paper_d"]),
+                                     ("what Table 6.1 implies", d == al["implied"]["d"])) if hit]
+            name = f"1 - Q z^-{d}" + (f" ({', '.join(what)})" if what else "")
+
+            def closed(c, d=d):
+                return (al["sines"][c] if c in al["sines"] else al[c])["closed_form_pct"][d]
+            lines.append(row(name, *cells(closed),
+                             f"{des['extra_delay_s'] * 1e6:.0f} us ({des['rho']} + {des['sigma']})" if des else "-",
+                             ("stable" if des["stable"] else "unstable") + f", PM {des['phase_margin_deg']:.1f} deg, "
+                             f"min |1+L| {des['stability_margin']:.3f}" if des else "-"))
+        lines.append(row(f"the bench's loop, exact (d = {al['design_d']})",
+                         *cells(lambda c: al["sines"][c]["loop_pct"] if c in al["sines"] else al[c]["loop_pct"]), "-", "-"))
+        lines.append(row("the paper", *cells(lambda c: al["sines"][c]["paper_pct"] if c in al["sines"] else
+                                              {"random": PAPER_DOB_RANDOM["reduction_pct"], "shock": PAPER_DOB_SHOCK[2]}[c]),
+                         "rho + sigma = 3 + 1", "-"))
+        imp = al["implied"]
+        lines += ["", f"The paper's Table 6.1 matches d = {imp['d']} ({imp['alignment_us']:.0f} us) to within "
+                  f"{imp['worst_points']:.1f} points at all four frequencies. The bench's causal design of eq. (5.15) "
+                  f"needs d = rho + sigma = {al['rho']} + {al['sigma']} = {al['design_d']}; an observer aligned by fewer "
+                  "samples must model less delay than the plant has, and the table shows what that does to this loop. "
+                  "The default design stays causal; `disturbance_observer.alignment_extra_samples` (off at 0) runs a "
+                  "longer alignment as a what-if, and a shorter one cannot be offered.", ""]
+    if lines:
+        lines = ["## Why the observer falls short: the alignment d", "",
+                 "Below its bandwidth the observer leaves 1 - Q z^-d of the feedback-only PES, whatever the servo. "
+                 "Reductions [%]: sines from the closed form at the drive frequency, random from the measured "
+                 "feedback-only PES spectrum weighted by |1 - Q z^-d|^2, shock from the measured feedback-only trace "
+                 "filtered by 1 - Q z^-d. The exact loop ratio (1 + L_fb) / (1 + L_dob) of the bench's design is "
+                 "the row below the sweep; the tests check both against simulated runs.", ""] + lines
+    return lines
+
+
+def fxlms_study_section(studies: dict, labels: dict[str, str], runs: dict) -> list[str]:
+    """The Wiener optimum of the FIR against the frozen LMS, and the training study, per drive."""
+    lines = []
+    for tag, label in labels.items():
+        st = (studies.get(tag) or {}).get("fxlms")
+        if not st:
+            continue
+        suffix = f"@{tag}" if tag else ""
+        lines += [f"Drive `{label}`, the same FIR (40 taps at 100 us) on each profile:", "",
+                  *header("profile", "frozen LMS, this campaign (20 s of training)", "Wiener within the DAC, predicted",
+                          "Wiener within the DAC, run frozen", "command penalty [m^2/V^2]", "max |w*| [V/(rad/s^2)]",
+                          "Wiener unconstrained, predicted / run (DAC saturations)", "w* fitted on random, run here")]
+        for prof in st["profiles"]:
+            w = st["wiener"][prof]
+            lms = runs.get(f"{prof}_fxlms{suffix}", {}).get("reduction_pct")
+            u = w["unconstrained"]
+            lines.append(row(prof, _pct(lms), _pct(w["predicted_pct"]), _pct(w["simulated_pct"]),
+                             f"{w['command_penalty']:.2g}", f"{w['max_abs_weight']:.3g}",
+                             f"{_pct(u['predicted_pct'])} / {_pct(u['simulated_pct'])} ({u['dac_saturations']})",
+                             _pct(w.get("random_weights_pct"))))
+        lines += ["", "Training from zero weights, then frozen and run on each profile (reduction against feedback "
+                  "only):", "", *header("training signal", "seconds", *st["profiles"], "max |w| [V/(rad/s^2)]")]
+        for r in st["training"]:
+            lines.append(row(r["signal"], f"{r['seconds']:g}", *[_pct(r["reduction_pct"][p]) for p in st["profiles"]],
+                             f"{r['max_abs_weight']:.3g}"))
+        lines += ["", fxlms_verdict(st, runs.get(f"random_fxlms{suffix}", {}).get("reduction_pct")), ""]
+    if lines:
+        lines = ["## Why the FxLMS falls short: structure or convergence?", "",
+                 "The Wiener optimum w* is the least-squares FIR of the same taps and update period for the measured "
+                 "base acceleration and feedback-only PES, through the same command-to-PES path the LMS uses; a "
+                 "penalty on the command's energy keeps it inside the DAC's range (the smallest that leaves the DAC "
+                 "unsaturated, found by running it). Every run here is simulated in memory with the campaign's drive "
+                 "and seed.", ""] + lines
+    return lines
+
+
+def fxlms_verdict(st: dict, lms_random: float | None) -> str:
+    """One sentence from the study's own numbers: on random, is the frozen LMS limited by the FIR or
+    by how far it trained?"""
+    wiener = st["wiener"].get("random")
+    held = {r["seconds"]: r["reduction_pct"]["random"] for r in st["training"] if r["signal"].startswith("held")}
+    if wiener is None or not held or lms_random is None:
+        return ""
+    longest = max(held)
+    paper = PAPER_FXLMS_FROZEN["random"][2]
+    best = wiener["simulated_pct"]
+    if best < paper - REPRODUCED_POINTS:
+        cause = (f"structure: even the Wiener optimum of this FIR stays below the paper's {paper} %"
+                 + ("" if best - lms_random <= REPRODUCED_POINTS else ", and this LMS does not reach that optimum either"))
+    elif best - lms_random > REPRODUCED_POINTS:
+        cause = ("convergence: the FIR could reach the paper's reduction"
+                 + (", and this LMS gets closer the longer it trains" if held[longest] > lms_random
+                    else ", and longer training does not close the gap at this step size"))
+    else:
+        cause = "neither: the LMS is at what a FIR of this size can do"
+    return (f"Verdict on random: the frozen LMS gives {lms_random:.0f} %, the same FIR at its Wiener optimum within "
+            f"the DAC {best:.0f} %, and this LMS after {longest:g} s of training {held[longest]:.0f} %; the limit is "
+            f"{cause}.")
+
+
+def shock_section(studies: dict, labels: dict[str, str]) -> list[str]:
+    lines = []
+    for tag, label in labels.items():
+        st = (studies.get(tag) or {}).get("shock")
+        if not st:
+            continue
+        lines += [f"Drive `{label}`, feedback only:", "",
+                  *header("reading", "PES peak [um]", "change", "peak at [ms]", "PES spectrum peaks at [Hz]")]
+        lines += [row(r["variant"], f"{r['pes_peak_um']:.3f}", f"{r['change_pct']:+.1f} %", f"{r['peak_time_ms']:.2f}",
+                      f"{r['pes_spectrum_peak_hz']:.0f}") for r in st]
+        biggest = max(st[1:], key=lambda r: abs(r["change_pct"]))
+        first = st[0]
+        lines += ["", f"The peak comes {first['peak_time_ms'] - first['onset_ms']:.1f} ms after the pulse's onset: the "
+                  "PES follows the pulse itself, whose energy the loop passes at the frequency where the PES spectrum "
+                  f"peaks ({first['pes_spectrum_peak_hz']:.0f} Hz). Of the readings, the {biggest['variant'].split(' (')[0]} "
+                  f"moves it most ({biggest['change_pct']:+.1f} %); where the pulse falls on the 50 us grid hardly "
+                  "matters.", ""]
+    if lines:
+        lines = ["## Shock: what sets the peak", "",
+                 "The 2 G, 10 ms half-sine with one reading changed at a time (each a named option), simulated in "
+                 "memory beside the run as configured. The paper gives 4.81 um feedback only.", ""] + lines
+    return lines
+
+
 def figures_section(runs: dict, bags: dict, labels: dict[str, str], out: Path) -> list[str]:
     """Time traces, PSDs and frequency responses, per drive, with and without each controller."""
     fig_dir = out / "figures"
@@ -292,7 +428,7 @@ def figures_section(runs: dict, bags: dict, labels: dict[str, str], out: Path) -
     return lines
 
 
-def write_report(out: Path, bags_read: dict | None = None) -> Path:
+def write_report(out: Path, bags_read: dict | None = None, log=None) -> Path:
     """Write ``out/report.md`` and ``out/report.html`` from ``out/summary.json`` and the bags
     (``bags_read``: bags already read, by run id)."""
     out = Path(out)
@@ -321,10 +457,14 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
         lines += ["No run finished ok, so there is nothing to compare.", ""]
     else:
         ol_lines, open_loops = open_loop_section(params, labels, out / "figures")
+        studies = campaign_studies(bags, params, log=log)
+        (out / "studies.json").write_text(json.dumps(studies, indent=1, default=float) + "\n")
         lines += ["## Paper against bench", "",
-                  "The paper's published value, the bench's from this campaign's bags, and the "
-                  "interpretation in force, with what the bench's own model predicts.", ""]
-        lines += markdown(chapter_tables(runs, bags, open_loops))
+                  "The paper's published value, the bench's from this campaign's bags, the difference, what the "
+                  "bench's own model predicts, and the interpretation in force. The verdict says whether the bench "
+                  "reproduces the paper (within 15 % or 5 points), falls short for a reason the bench shows (the "
+                  "studies below), or differs for a reason the printed dissertation cannot settle.", ""]
+        lines += markdown(chapter_tables(runs, bags, open_loops, studies))
         lines += ol_lines
         lines += ["## Reduction against feedback only", "",
                   "Sines: amplitude at the drive frequency; random: RMS per base RMS; shock: peak; stepped and "
@@ -333,7 +473,10 @@ def write_report(out: Path, bags_read: dict | None = None) -> Path:
             per_run_table(runs, bags, labels)
         lines += observer_section(bags, labels, out)
         lines += observer_dac_section(runs, bags)
+        lines += alignment_section(studies, labels)
         lines += fxlms_section(runs, bags, out)
+        lines += fxlms_study_section(studies, labels, runs)
+        lines += shock_section(studies, labels)
     lines += ["## All runs", "", *header("run", "status", "samples", "PES amp [um]", "RMS [um]", "peak [um]",
                                          "3-sigma [um]", "base RMS [G]", "reduction vs fb", "DAC saturations",
                                          "wall [s]")]
