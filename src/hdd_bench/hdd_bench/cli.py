@@ -20,7 +20,7 @@ from hdd_common.env import localhost_env  # noqa: E402
 # The graph stays on loopback unless the user asks otherwise (before any rclpy context).
 localhost_env()
 
-from hdd_common.params import ConfigError, markdown_table, render_yaml  # noqa: E402
+from hdd_common.params import ConfigError, render_yaml  # noqa: E402
 
 from .bag import BagError  # noqa: E402
 from .docs_gen import generated_blocks, write_docs  # noqa: E402

@@ -12,13 +12,15 @@ minutes of training would be 2 GB of bag):
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 
 import numpy as np
 
 from .analysis import analyze_run, reduction_pct, sine_amplitude, window
 from .config import build_run
-from .fxlms_wiener import wiener_weights
+from .fxlms_wiener import WienerProblem
 from .offline import simulate
 
 TRAINING_S = (5.0, 20.0, 60.0, 120.0)
@@ -31,11 +33,23 @@ PENALTIES = (0.0,) + tuple(10.0 ** e for e in range(-16, -7))
 REFINE_STEPS = 4
 
 
-def _frozen(profile: str, drive: str, seed: int, weights) -> dict:
-    cfg = build_run(profile, "fxlms", drive=drive, bench={"seed": seed},
-                    layers=[("study: frozen weights", {"fxlms_ff": {"weights": [float(w) for w in weights],
-                                                                    "weights_from": ""}})])
-    return analyze_run(simulate(cfg))
+class FrozenRuns:
+    """Runs of the frozen FxLMS on one drive with any weights: each profile's run is built and
+    designed once (G_out_hat, the checks), then only its weights change."""
+
+    def __init__(self, drive: str, seed: int):
+        self.drive, self.seed = drive, seed
+        self._built: dict[str, object] = {}
+
+    def metrics(self, profile: str, weights) -> dict:
+        cfg = self._built.get(profile)
+        if cfg is None:
+            cfg = self._built[profile] = build_run(
+                profile, "fxlms", drive=self.drive, bench={"seed": self.seed},
+                layers=[("study: frozen weights", {"fxlms_ff": {"weights": [0.0] * len(weights), "weights_from": ""}})])
+        params = copy.deepcopy(cfg.params)
+        params["fxlms_ff"]["weights"] = [float(w) for w in weights]
+        return analyze_run(simulate(dataclasses.replace(cfg, params=params)))
 
 
 def _ff_setup(profile: str, drive: str, seed: int) -> tuple[np.ndarray, int, int]:
@@ -56,16 +70,16 @@ def predicted_pct(sol, fb_metrics: dict, ts_update: float) -> float:
     return 100 * (1 - sol.rms_ratio)
 
 
-def dac_limited_wiener(profile: str, drive: str, seed: int, fb_bag, fb_metrics: dict) -> dict:
+def dac_limited_wiener(profile: str, frozen: FrozenRuns, fb_bag, fb_metrics: dict) -> dict:
     """The Wiener optimum for ``profile`` with the smallest command penalty whose frozen run leaves
     the DAC unsaturated (decades, then a bisection in log), run frozen."""
-    h, every, taps = _ff_setup(profile, drive, seed)
-    x, pes = fb_bag.signal("base_accel_meas"), fb_bag.signal("pes_adc")
-    start = window(fb_bag).start
+    h, every, taps = _ff_setup(profile, frozen.drive, frozen.seed)
+    problem = WienerProblem(fb_bag.signal("base_accel_meas"), fb_bag.signal("pes_adc"), h, every, taps,
+                            window(fb_bag).start)
 
     def attempt(lam):
-        sol = wiener_weights(x, pes, h, every, taps, start, lam)
-        return sol, _frozen(profile, drive, seed, sol.weights)
+        sol = problem.solve(lam)
+        return sol, frozen.metrics(profile, sol.weights)
 
     tried = {}
     ok_lam = None
@@ -119,11 +133,12 @@ def study(drive: str, seed: int, lengths=TRAINING_S, profiles=EVALUATED, log=Non
                            keep=("pes", "pes_adc", "base_accel", "base_accel_meas", "u_cmd")) for p in profiles}
     fb = {p: analyze_run(b) for p, b in fb_bags.items()}
     log(f"fxlms study ({drive}): Wiener optimum on {', '.join(profiles)}")
-    wiener = {p: dac_limited_wiener(p, drive, seed, fb_bags[p], fb[p]) for p in profiles}
+    frozen = FrozenRuns(drive, seed)
+    wiener = {p: dac_limited_wiener(p, frozen, fb_bags[p], fb[p]) for p in profiles}
     random_w = wiener["random"]["weights"] if "random" in wiener else None
     if random_w is not None:
         for p in profiles:
-            wiener[p]["random_weights_pct"] = reduction_pct(_frozen(p, drive, seed, random_w), fb[p])
+            wiener[p]["random_weights_pct"] = reduction_pct(frozen.metrics(p, random_w), fb[p])
     training = []
     for name, sig in TRAINING.items():
         log(f"fxlms study ({drive}): {max(lengths):g} s of training on {name}")
@@ -131,7 +146,7 @@ def study(drive: str, seed: int, lengths=TRAINING_S, profiles=EVALUATED, log=Non
         for t in lengths:
             w = weights_at(trained, t)
             training.append({"signal": name, "seconds": t, "max_abs_weight": float(np.max(np.abs(w))),
-                             "reduction_pct": {p: reduction_pct(_frozen(p, drive, seed, w), fb[p]) for p in profiles}})
+                             "reduction_pct": {p: reduction_pct(frozen.metrics(p, w), fb[p]) for p in profiles}})
     return {"drive": drive, "seed": seed, "profiles": list(profiles),
             "fb": {p: {k: fb[p][k] for k in ("pes_amp_um", "pes_rms_um", "pes_peak_um", "base_accel_rms_g")}
                    for p in profiles},

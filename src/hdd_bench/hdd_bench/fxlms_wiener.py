@@ -53,9 +53,10 @@ class WienerSolution:
         return float(np.sqrt(np.mean(self.residual ** 2) / np.mean(self.pes_fb ** 2)))
 
 
-def wiener_weights(base_accel_meas: np.ndarray, pes_fb: np.ndarray, h: np.ndarray, every: int, taps: int,
-                   start: int = 0, command_penalty: float = 0.0) -> WienerSolution:
-    """The least-squares optimum of a ``taps``-tap FIR at the update period ``every`` Ts.
+class WienerProblem:
+    """The least-squares problem of a ``taps``-tap FIR at the update period ``every`` Ts, factored
+    once (QR of the filtered and of the plain regressor) so that each command penalty is a solve of
+    a ``2 taps x taps`` system.
 
     Parameters
     ----------
@@ -70,24 +71,34 @@ def wiener_weights(base_accel_meas: np.ndarray, pes_fb: np.ndarray, h: np.ndarra
         L + 1.
     start : int
         First base sample of the fitted window (transients before it still fill the regressor).
-    command_penalty : float
-        ``lambda`` [m^2/V^2] of ``sum pes^2 + lambda sum y^2``; 0 = the plain Wiener optimum.
     """
-    x, d = np.asarray(base_accel_meas)[::every], np.asarray(pes_fb)[::every]
-    xf = filtered_regressor(x, h, taps)
-    n0 = -(-int(start) // every)
-    a, b = xf[n0:], d[n0:]
-    if command_penalty > 0:
-        # the penalty as extra rows: sqrt(lambda) X w ~ 0, X the unfiltered regressor (y = X w)
-        x_rows = filtered_regressor(x, np.ones(1), taps)[n0:]
-        a_fit, b_fit = np.vstack([a, np.sqrt(command_penalty) * x_rows]), np.concatenate([b, np.zeros(b.size)])
-    else:
-        a_fit, b_fit = a, b
-    # scaled columns: the regressor's eigenvalue spread (~1e12) is the square of this condition number
-    scale = np.linalg.norm(a_fit, axis=0)
-    scale[scale == 0] = 1.0
-    # rcond far below the default (eps x rows): no singular value is dropped, so the penalty alone
-    # decides how far the fit may go along the weakly excited directions
-    w, *_ = np.linalg.lstsq(a_fit / scale, -b_fit, rcond=1e-15)
-    w = w / scale
-    return WienerSolution(w, b + a @ w, b, float(np.linalg.cond(a)))
+
+    def __init__(self, base_accel_meas: np.ndarray, pes_fb: np.ndarray, h: np.ndarray, every: int, taps: int,
+                 start: int = 0):
+        x, d = np.asarray(base_accel_meas)[::every], np.asarray(pes_fb)[::every]
+        n0 = -(-int(start) // every)
+        self.a = filtered_regressor(x, h, taps)[n0:]
+        self.b = d[n0:]
+        # scaled columns: the regressor's eigenvalue spread (~1e12) is the square of cond(A)
+        self.scale = np.linalg.norm(self.a, axis=0)
+        self.scale[self.scale == 0] = 1.0
+        q, self.r = np.linalg.qr(self.a / self.scale)
+        self.qtb = q.T @ self.b
+        self.r_x = np.linalg.qr(filtered_regressor(x, np.ones(1), taps)[n0:] / self.scale, mode="r")
+        self.condition = float(np.linalg.cond(self.r))
+
+    def solve(self, command_penalty: float = 0.0) -> WienerSolution:
+        """``w*`` for ``sum pes^2 + lambda sum y^2``, ``lambda`` = ``command_penalty`` [m^2/V^2]."""
+        lhs = np.vstack([self.r, np.sqrt(command_penalty) * self.r_x])
+        rhs = np.concatenate([-self.qtb, np.zeros(self.r_x.shape[0])])
+        # rcond far below the default: no singular value is dropped, so the penalty alone decides how
+        # far the fit may go along the weakly excited directions
+        w, *_ = np.linalg.lstsq(lhs, rhs, rcond=1e-15)
+        w = w / self.scale
+        return WienerSolution(w, self.b + self.a @ w, self.b, self.condition)
+
+
+def wiener_weights(base_accel_meas: np.ndarray, pes_fb: np.ndarray, h: np.ndarray, every: int, taps: int,
+                   start: int = 0, command_penalty: float = 0.0) -> WienerSolution:
+    """One solve of :class:`WienerProblem` (its parameters), ``command_penalty`` [m^2/V^2]."""
+    return WienerProblem(base_accel_meas, pes_fb, h, every, taps, start).solve(command_penalty)

@@ -30,6 +30,9 @@ SINE_PROFILES = {40.0: "sine40", 60.0: "sine60", 100.0: "sine100", 200.0: "sine2
 # the modelled delays tried when asking which observer design aligns by d samples, up to the
 # design's own 150 us (a longer model only lengthens d) [s]
 MODEL_DELAYS_S = tuple(k * 25e-6 for k in range(1, 7))
+# grid of those loops' margins: the report's margins tables use 20 000 points; a design that is only
+# compared here needs its sign and size, not the third digit
+MARGIN_POINTS = 4000
 
 
 def paper_sine_reductions() -> dict[float, float]:
@@ -62,7 +65,7 @@ def designs_by_alignment(drive: str, seed: int) -> dict[int, dict]:
             continue
         obs = cfg.params["disturbance_observer"]
         stable, _ = linear_loop_decays(cfg, cfg.controllers)
-        m = ObserverOpenLoop(cfg.params["drive_plant"], cfg.params["servo"], obs).margins().to_dict()
+        m = ObserverOpenLoop(cfg.params["drive_plant"], cfg.params["servo"], obs).margins(MARGIN_POINTS).to_dict()
         found[int(obs["delay_samples"])] = {"extra_delay_s": delay, "rho": obs["rho"], "sigma": obs["sigma"],
                                             "stable": bool(stable), "phase_margin_deg": m["phase_margin_deg"],
                                             "stability_margin": m["stability_margin"]}
