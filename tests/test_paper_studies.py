@@ -100,6 +100,26 @@ def test_the_loop_closed_form_predicts_the_observer_on_random_and_shock():
         assert reduction_pct(analyze_run(ob), analyze_run(fb)) == pytest.approx(predicted, abs=1.5), prof
 
 
+@pytest.mark.parametrize("extra", [0, 2])
+def test_the_alignment_sweep_predicts_random_and_shock(extra):
+    """1 - Q z^-d on the measured feedback-only PES (random: its spectrum; shock: its trace) against an
+    observer run aligned by that d, ideal PES ADC: shock within 1.5 points; random within 4, the form
+    holding below the observer's bandwidth where most but not all of the random PES lies."""
+    ideal = [("ideal PES ADC", {"drive_plant": {"adc.quantize": False}})]
+    what_if = [("what-if", {"disturbance_observer": {"alignment_extra_samples": extra}})]
+    for prof, bench, tol in (("random", {"duration_s": 1.5}, 4.0), ("shock", {}, 1.5)):
+        fb = run(prof, "fb", drive="rigid_once", seed=1, bench=bench, layers=ideal)
+        ob = run(prof, "dobideal", drive="rigid_once", seed=1, bench=bench, layers=what_if)
+        obs = ob.config["params"]["disturbance_observer"]
+        x = fb.signal("pes")[window(fb)]
+        d = obs["delay_samples"]
+        if prof == "random":
+            predicted = 100 * (1 - spectral_ratio(x, fb.ts, lambda f: leftover(obs, f, d)))
+        else:
+            predicted = 100 * (1 - np.max(np.abs(filter_leftover(x, obs, d))) / np.max(np.abs(x)))
+        assert reduction_pct(analyze_run(ob), analyze_run(fb)) == pytest.approx(predicted, abs=tol), (prof, d)
+
+
 def test_the_wiener_optimum_recovers_a_known_fir():
     rng = np.random.default_rng(7)
     x = rng.standard_normal(6000)
