@@ -238,3 +238,42 @@ def observer_tradeoff(design, path: Path) -> Path:
     for ax in (ax_l, ax_r):
         ax.grid(True, which="both", alpha=0.3)
     return _finish(fig, path)
+
+
+def alignment_sweep(curves: dict[str, tuple], points: dict[str, tuple], title: str, path: Path) -> Path:
+    """Reduction [dB] against frequency: closed forms as lines (``curves``: label -> (f, dB)), published
+    and measured values as markers (``points``: label -> (f, dB))."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for label, (f, db) in curves.items():
+        ax.semilogx(f, db, lw=1.1, label=label)
+    for (label, (f, db)), marker in zip(points.items(), "os^vDx"):
+        ax.semilogx(f, db, ls="none", marker=marker, ms=5, mfc="none", mew=1.2, label=label)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("reduction against feedback only [dB]")
+    ax.set_title(title)
+    ax.set_ylim(bottom=-5)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def training_study(series: dict[str, tuple], ceilings: dict[str, float], title: str, path: Path) -> Path:
+    """Reduction [%] against training length [s]: one line per (training signal, profile)
+    (``series``: label -> (seconds, %)), and each profile's Wiener ceiling as a dotted level."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    colors = {}
+    for label, (t, pct) in series.items():
+        profile = label.split(", ")[-1]
+        color = colors.setdefault(profile, f"C{len(colors)}")
+        ax.semilogx(t, pct, marker="o", ms=3, color=color, ls="-" if "held" in label else "--", label=label)
+    for i, (profile, pct) in enumerate(sorted(ceilings.items(), key=lambda c: c[1])):
+        ax.axhline(pct, color=colors.get(profile, "k"), ls=":", lw=1.0)
+        # alternate above and below the line, so two close ceilings keep readable labels
+        ax.annotate(f"Wiener, {profile}", (0.99, pct), xycoords=("axes fraction", "data"), ha="right",
+                    va="bottom" if i % 2 else "top", fontsize=7, color=colors.get(profile, "k"))
+    ax.set_xlabel("training [s]")
+    ax.set_ylabel("reduction against feedback only [%]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return _finish(fig, path)

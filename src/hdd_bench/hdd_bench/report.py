@@ -16,9 +16,11 @@ from .bag import read_run_bag
 from .run_ids import fb_run_id, parse_run_id, tag_of
 from .loop import OpenLoop, open_loop_reports
 from .observer_figures import observer_figures
-from .paper import PAPER_DOB_RANDOM, PAPER_DOB_SHOCK, PAPER_FXLMS_FROZEN, REPRODUCED_POINTS, SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
-from .studies import campaign_studies
-from .plots import bode_open_loop, convergence, frequency_response, pes_psd, pes_traces
+from .paper import PAPER_DOB_RANDOM, PAPER_DOB_SHOCK, PAPER_DOB_STEPPED, PAPER_FXLMS_FROZEN, REPRODUCED_POINTS, SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
+from .studies import campaign_studies, paper_sine_reductions
+from .observer_alignment import leftover
+from .plots import (alignment_sweep, bode_open_loop, convergence, frequency_response, pes_psd, pes_traces,
+                    training_study)
 from .report_html import render
 
 
@@ -238,13 +240,40 @@ def fxlms_section(runs: dict, bags: dict, out: Path) -> list[str]:
     return lines
 
 
-def alignment_section(studies: dict, labels: dict[str, str]) -> list[str]:
+def alignment_figure(al: dict, runs: dict, bags: dict, tag: str, label: str, out: Path) -> Path:
+    """1 - Q z^-d over frequency for each d, with Table 6.1, Fig. 6.1's band ends, and this campaign's
+    observer runs (sines and the stepped sine)."""
+    suffix = f"@{tag}" if tag else ""
+    rid = next(r for r in sorted(bags) if tag_of(r) == tag and parse_run_id(r).controller_set == "dob")
+    obs = bags[rid].config["params"]["disturbance_observer"]
+    f = np.geomspace(10.0, 2000.0, 300)
+    curves = {f"1 - Q z^-{d}" + (" (the bench's design)" if d == al["design_d"] else ""):
+              (f, -20 * np.log10(np.abs(leftover(obs, f, d)))) for d in al["d"]}
+    to_db = lambda pct: -20 * np.log10(1 - np.asarray(pct) / 100)     # noqa: E731
+    paper = paper_sine_reductions()
+    points = {"paper, Table 6.1": (list(paper), to_db(list(paper.values())))}
+    bands = [(b, v) for b, v in PAPER_DOB_STEPPED]
+    points["paper, Fig. 6.1 band ends"] = ([x for b, _ in bands for x in b], [x for _, v in bands for x in v])
+    sines = [(m["drive_freq_hz"], m["reduction_pct"]) for p in SINES if (m := runs.get(f"{p}_dob{suffix}"))
+             and m.get("reduction_pct") is not None]
+    if sines:
+        points["bench, sine runs"] = ([s[0] for s in sines], to_db([s[1] for s in sines]))
+    a, b = runs.get(f"stepped_dob{suffix}", {}), runs.get(f"stepped_fb{suffix}", {})
+    if a.get("pes_per_g_um") and b.get("pes_per_g_um"):
+        points["bench, stepped run"] = (a["freq_hz"], 20 * np.log10(np.asarray(b["pes_per_g_um"]) / np.asarray(a["pes_per_g_um"])))
+    name = tag or label.split()[0]
+    return alignment_sweep(curves, points, f"Observer reduction and its alignment d, Q {obs['q_cutoff_hz']:g} Hz ({label})",
+                           out / "figures" / f"dob_alignment_{name}.png")
+
+
+def alignment_section(studies: dict, labels: dict[str, str], runs: dict, bags: dict, out: Path) -> list[str]:
     """The observer's d-sweep against the paper and the bench, per drive (:mod:`hdd_bench.studies`)."""
     lines = []
     for tag, label in labels.items():
         al = (studies.get(tag) or {}).get("alignment")
         if not al:
             continue
+        png = alignment_figure(al, runs, bags, tag, label, out)
         sines = list(al["sines"])
         cols = [*sines] + [c for c in ("random", "shock") if al.get(c)]
         designs = al.get("designs", {})
@@ -278,7 +307,8 @@ def alignment_section(studies: dict, labels: dict[str, str]) -> list[str]:
                   f"needs d = rho + sigma = {al['rho']} + {al['sigma']} = {al['design_d']}; an observer aligned by fewer "
                   "samples must model less delay than the plant has, and the table shows what that does to this loop. "
                   "The default design stays causal; `disturbance_observer.alignment_extra_samples` (off at 0) runs a "
-                  "longer alignment as a what-if, and a shorter one cannot be offered.", ""]
+                  "longer alignment as a what-if, and a shorter one cannot be offered.", "",
+                  f"![observer alignment {label}]({png.relative_to(out)})", ""]
     if lines:
         lines = ["## Why the observer falls short: the alignment d", "",
                  "Below its bandwidth the observer leaves 1 - Q z^-d of the feedback-only PES, whatever the servo. "
@@ -289,7 +319,7 @@ def alignment_section(studies: dict, labels: dict[str, str]) -> list[str]:
     return lines
 
 
-def fxlms_study_section(studies: dict, labels: dict[str, str], runs: dict) -> list[str]:
+def fxlms_study_section(studies: dict, labels: dict[str, str], runs: dict, out: Path) -> list[str]:
     """The Wiener optimum of the FIR against the frozen LMS, and the training study, per drive."""
     lines = []
     for tag, label in labels.items():
@@ -315,6 +345,17 @@ def fxlms_study_section(studies: dict, labels: dict[str, str], runs: dict) -> li
             lines.append(row(r["signal"], f"{r['seconds']:g}", *[_pct(r["reduction_pct"][p]) for p in st["profiles"]],
                              f"{r['max_abs_weight']:.3g}"))
         lines += ["", fxlms_verdict(st, runs.get(f"random_fxlms{suffix}", {}).get("reduction_pct")), ""]
+        shown = ("random", "sine40", "shock")
+        series = {}
+        for r in st["training"]:
+            for p in shown:
+                t, pct = series.setdefault(f"{r['signal'].split(' (')[0]}, {p}", ([], []))
+                t.append(r["seconds"])
+                pct.append(r["reduction_pct"][p])
+        ceilings = {p: st["wiener"][p].get("random_weights_pct", st["wiener"][p]["simulated_pct"]) for p in shown}
+        png = training_study(series, ceilings, f"FxLMS: reduction after training, and the Wiener optimum ({label})",
+                             out / "figures" / f"fxlms_training_{tag or label.split()[0]}.png")
+        lines += [f"![FxLMS training {label}]({png.relative_to(out)})", ""]
     if lines:
         lines = ["## Why the FxLMS falls short: structure or convergence?", "",
                  "The Wiener optimum w* is the least-squares FIR of the same taps and update period for the measured "
@@ -473,9 +514,9 @@ def write_report(out: Path, bags_read: dict | None = None, log=None) -> Path:
             per_run_table(runs, bags, labels)
         lines += observer_section(bags, labels, out)
         lines += observer_dac_section(runs, bags)
-        lines += alignment_section(studies, labels)
+        lines += alignment_section(studies, labels, runs, bags, out)
         lines += fxlms_section(runs, bags, out)
-        lines += fxlms_study_section(studies, labels, runs)
+        lines += fxlms_study_section(studies, labels, runs, out)
         lines += shock_section(studies, labels)
     lines += ["## All runs", "", *header("run", "status", "samples", "PES amp [um]", "RMS [um]", "peak [um]",
                                          "3-sigma [um]", "base RMS [G]", "reduction vs fb", "DAC saturations",
