@@ -100,7 +100,7 @@ def test_report_of_a_folder_with_broken_and_failed_runs_lists_them_and_reports_t
     assert "3 runs, 1 ok, 2 failed" in md
     failed = md[md.index("## Failed runs"):md.index("## Paper against bench")]
     assert "sine100_fb | failed: unreadable bag" in failed and "sine40_fb | failed: not run: stopped by a test" in failed
-    assert "| PES, sine200 at 1 G [um] | rigid_once | 3.63 |" in md       # the good run is still compared
+    assert "| PES, sine200 at 1 G [um] (Table 6.1) | rigid_once | 3.63 |" in md       # the good run is still compared
 
 
 def test_report_of_a_folder_with_no_good_run_says_so(tmp_path):
