@@ -7,6 +7,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
+from hdd_bench.paper import verdict_kind
 from hdd_bench.report_html import render
 from hdd_common.md_table import cell, header, row
 
@@ -120,6 +121,9 @@ def test_a_real_report_renders_cell_for_cell(tiny_report):
     model_um = float(re.fullmatch(r"loop model \|S\| l_h/w\^2 gives (\d+\.\d\d) um", fb[5]).group(1))
     # the cell holds the chapter-4 comparison itself: the loop model's |S| prediction matches the measured PES
     assert model_um == pytest.approx(float(fb[3]), rel=0.1)
+    # every comparison says which way it goes, in one of the named verdicts
+    compared = [r for t in page.tables if t[0][0] == "quantity" for r in t[1:]]
+    assert compared and all(verdict_kind(r[7]) != "other" for r in compared)
     assert page.images and all((tiny_report / src).is_file() for src in page.images)
     assert page.toc_links and {link[1:] for link in page.toc_links} <= page.ids
     assert page.title == "Campaign tiny"

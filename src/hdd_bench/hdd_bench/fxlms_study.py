@@ -9,6 +9,8 @@ minutes of training would be 2 GB of bag):
 - **training**: the FxLMS of the bench, from zero weights, trained on the paper's held random and on
   broadband random, its weights frozen after 5, 20, 60 and 120 s and run on each profile: what this
   LMS reaches, and how fast.
+
+Profiles: random (the paper's held random), broadband random, the four sines and the shock.
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ TRAINING_S = (5.0, 20.0, 60.0, 120.0)
 # training signal -> shaker parameters (both at the profile's 0.53 G RMS)
 TRAINING = {"held random (the paper's)": {"profile.kind": "random_uniform"},
             "broadband random 20 Hz - 1 kHz": {"profile.kind": "random_band"}}
-EVALUATED = ("random", "random_band", "sine40", "sine100", "shock")
+EVALUATED = ("random", "random_band", "sine40", "sine60", "sine100", "sine200", "shock")
 # command penalties tried, lowest first [m^2/V^2]: 0, then decades up to where the FIR does nothing
 PENALTIES = (0.0,) + tuple(10.0 ** e for e in range(-16, -7))
 REFINE_STEPS = 4

@@ -197,7 +197,7 @@ def _feedback_rows(tags, label, params, ok, bags, studies) -> list[Row]:
         m = ok.get(_rid("shock", "fb", t))
         if not m:
             continue
-        st = (studies.get(t) or {}).get("shock") or []
+        st = ((studies.get(t) or {}).get("shock") or {}).get("variants", [])
         by = {r["variant"].split(" (")[0]: r for r in st}
         mount = by.get("shock mounts critically damped")
         washout = by.get("no table washout")
@@ -276,7 +276,7 @@ def _fxlms_rows(tags, label, params, ok, bags, studies) -> list[Row]:
                     verdict = ("falls short, shown: structure. Even the Wiener optimum of this FIR fitted on random "
                                "stays below the paper's")
                 else:
-                    verdict = "falls short; the FxLMS study is not in this campaign"
+                    verdict = "falls short, not explained: the campaign has no train_fxlmsad, so no FxLMS study"
             literal = params[t]["drive_plant"]["actuator.reading"] == "literal"
             rows.append(Row(f"frozen FxLMS, {prof}: PES [um] (reduction)", label[t], paper, bench,
                             _points(m["reduction_pct"], published[2]) if published else "-",
@@ -373,7 +373,7 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
                             f"{got[0]:.0f} to {got[1]:.0f} dB ({to_pct(got[0]):.0f}-{to_pct(got[1]):.0f} %)",
                             f"{got[0] - hi_db:+.0f} / {got[1] - lo_db:+.0f} dB", "stepped sines at 1 G from the base",
                             model, "falls short, shown: the alignment d (closed forms beside)" if short and al
-                            else ("reproduces" if not short else "falls short")))
+                            else ("reproduces" if not short else "falls short, not explained: no alignment study")))
     for t in tags:
         rid = next((r for r in sorted(ok) if run_tag(r) == t and r.split("@")[0].endswith("_dob")), None)
         if rid is None:
@@ -406,7 +406,8 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
                             f"x{low:.2f} at 20 Hz; above fb from {worse:.0f} Hz" if worse else f"x{low:.2f} at 20 Hz",
                             "-", "stepped sines at the plant input",
                             "the observer adds an integrator, so the ratio falls towards DC",
-                            "reproduces" if worse and 100 <= worse <= 400 else "differs"))
+                            "reproduces" if worse and 100 <= worse <= 400 else
+                            "differs, unsettled: the paper's figure gives no value to set the crossing against"))
     return rows
 
 
@@ -430,6 +431,27 @@ def chapter_tables(runs: dict, bags: dict, open_loops: dict, studies: dict | Non
               ("Chapters 5-6: the disturbance observer, in simulation",
                _observer_rows(tags, label, params, ok, runs, bags, studies))]
     return [(title, rows) for title, rows in tables if rows]
+
+
+VERDICTS = (("reproduces", "reproduces"), ("falls short, shown", "falls short, shown"),
+            ("falls short", "falls short, not explained"),
+            ("differs, shown", "differs, shown"), ("differs, unsettled", "differs, unsettled"),
+            ("not published", "not published"))
+
+
+def verdict_kind(verdict: str) -> str:
+    """The verdict's category: its words up to the first colon or full stop, as :data:`VERDICTS` names them."""
+    return next((name for prefix, name in VERDICTS if verdict.startswith(prefix)), "other")
+
+
+def verdict_summary(tables: list[tuple[str, list[Row]]]) -> list[str]:
+    """How many rows of each chapter's table fall in each verdict."""
+    kinds = [name for _, name in VERDICTS]
+    lines = [*header("chapter", *kinds)]
+    for title, rows in tables:
+        counted = [verdict_kind(r.verdict) for r in rows]
+        lines.append(row(title, *(counted.count(k) or "-" for k in kinds)))
+    return lines + [""]
 
 
 def markdown(tables: list[tuple[str, list[Row]]]) -> list[str]:

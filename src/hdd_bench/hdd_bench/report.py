@@ -16,7 +16,8 @@ from .bag import read_run_bag
 from .run_ids import fb_run_id, parse_run_id, tag_of
 from .loop import OpenLoop, open_loop_reports
 from .observer_figures import observer_figures
-from .paper import PAPER_DOB_RANDOM, PAPER_DOB_SHOCK, PAPER_DOB_STEPPED, PAPER_FXLMS_FROZEN, REPRODUCED_POINTS, SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag
+from .paper import (PAPER_DOB_RANDOM, PAPER_DOB_SHOCK, PAPER_DOB_STEPPED, PAPER_FXLMS_FROZEN, PAPER_SHOCK_FB_UM, REPRODUCED_POINTS, SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag,
+                    verdict_summary)
 from .studies import campaign_studies, paper_sine_reductions
 from .observer_alignment import leftover
 from .plots import (alignment_sweep, bode_open_loop, convergence, frequency_response, pes_psd, pes_traces,
@@ -396,21 +397,27 @@ def shock_section(studies: dict, labels: dict[str, str]) -> list[str]:
         st = (studies.get(tag) or {}).get("shock")
         if not st:
             continue
+        rows, mount = st["variants"], st["mount"]
         lines += [f"Drive `{label}`, feedback only:", "",
                   *header("reading", "PES peak [um]", "change", "peak at [ms]", "PES spectrum peaks at [Hz]")]
         lines += [row(r["variant"], f"{r['pes_peak_um']:.3f}", f"{r['change_pct']:+.1f} %", f"{r['peak_time_ms']:.2f}",
-                      f"{r['pes_spectrum_peak_hz']:.0f}") for r in st]
-        biggest = max(st[1:], key=lambda r: abs(r["change_pct"]))
-        first = st[0]
+                      f"{r['pes_spectrum_peak_hz']:.1f}") for r in rows]
+        biggest = max(rows[1:], key=lambda r: abs(r["change_pct"]))
+        first = rows[0]
+        grid = next((r for r in rows if "grid" in r["variant"]), None)
         lines += ["", f"The peak comes {first['peak_time_ms'] - first['onset_ms']:.1f} ms after the pulse's onset: the "
-                  "PES follows the pulse itself, whose energy the loop passes at the frequency where the PES spectrum "
-                  f"peaks ({first['pes_spectrum_peak_hz']:.0f} Hz). Of the readings, the {biggest['variant'].split(' (')[0]} "
-                  f"moves it most ({biggest['change_pct']:+.1f} %); where the pulse falls on the 50 us grid hardly "
-                  "matters.", ""]
+                  "PES follows the pulse itself, whose energy the loop lets through where the PES spectrum peaks "
+                  f"({first['pes_spectrum_peak_hz']:.0f} Hz). The drive turns on its shock mounts at "
+                  f"{mount['freq_hz']:.0f} Hz with a damping ratio of {mount['zeta']:.1f} as printed"
+                  + (", overdamped: no resonance" if mount["zeta"] > 1 else "")
+                  + f". Of the readings, the {biggest['variant'].split(' (')[0]} moves the peak most "
+                  f"({biggest['change_pct']:+.1f} %)"
+                  + (f"; where the pulse falls on the 50 us grid moves it {grid['change_pct']:+.1f} %" if grid else "")
+                  + ".", ""]
     if lines:
         lines = ["## Shock: what sets the peak", "",
                  "The 2 G, 10 ms half-sine with one reading changed at a time (each a named option), simulated in "
-                 "memory beside the run as configured. The paper gives 4.81 um feedback only.", ""] + lines
+                 f"memory beside the run as configured. The paper gives {PAPER_SHOCK_FB_UM} um feedback only.", ""] + lines
     return lines
 
 
@@ -505,7 +512,8 @@ def write_report(out: Path, bags_read: dict | None = None, log=None) -> Path:
                   "bench's own model predicts, and the interpretation in force. The verdict says whether the bench "
                   "reproduces the paper (within 15 % or 5 points), falls short for a reason the bench shows (the "
                   "studies below), or differs for a reason the printed dissertation cannot settle.", ""]
-        lines += markdown(chapter_tables(runs, bags, open_loops, studies))
+        tables = chapter_tables(runs, bags, open_loops, studies)
+        lines += verdict_summary(tables) + markdown(tables)
         lines += ol_lines
         lines += ["## Reduction against feedback only", "",
                   "Sines: amplitude at the drive frequency; random: RMS per base RMS; shock: peak; stepped and "

@@ -39,6 +39,14 @@ def variants(params: dict) -> dict[str, dict]:
     }
 
 
+def mount_mode(params: dict) -> dict:
+    """The drive's rotation on its shock mounts: ``sqrt(k_sm / J_d)`` [Hz] and the damping ratio
+    ``b_sm / (2 sqrt(k_sm J_d))`` [1] of the parameters as given."""
+    base = params["drive_plant"]
+    k, j, b = base["base.k_sm"], base["base.J_d"], base["base.b_sm"]
+    return {"freq_hz": math.sqrt(k / j) / (2 * math.pi), "zeta": b / (2 * math.sqrt(k * j))}
+
+
 def shock_peaks(drive: str, seed: int, params: dict) -> list[dict]:
     """Feedback-only PES peak [um] of each variant, its change against the configured run [%], and
     where the PES spectrum of the event peaks [Hz]."""

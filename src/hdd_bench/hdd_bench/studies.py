@@ -22,7 +22,7 @@ from .loop import ObserverOpenLoop, OpenLoop
 from .observer_alignment import (PAPER_RHO, PAPER_SIGMA, SWEEP_D, filter_leftover, filter_response, implied_alignment,
                                  leftover, sine_reduction_pct, spectral_ratio)
 from .run_ids import parse_run_id, run_id_of, tag_of
-from .shock_study import shock_peaks
+from .shock_study import mount_mode, shock_peaks
 
 # Table 6.1: feedback only and with the observer at Q 5 kHz [um], 1 G sines
 PAPER_TABLE_6_1 = {40.0: (1.93, 0.07), 60.0: (2.39, 0.12), 100.0: (3.19, 0.28), 200.0: (3.63, 0.62)}
@@ -119,6 +119,8 @@ def campaign_studies(bags: dict, params_by_tag: dict[str, dict], log=None) -> di
         trained = run_id_of("train", "fxlmsad", tag) in bags
         entry["fxlms"] = fxlms_study(drive, seed, log=log) if trained else None
         shock = bags.get(run_id_of("shock", "fb", tag))
-        entry["shock"] = shock_peaks(drive, seed, shock.config["params"]) if shock is not None else None
+        entry["shock"] = None if shock is None else {
+            "mount": mount_mode(shock.config["params"]),
+            "variants": shock_peaks(drive, seed, shock.config["params"])}
         out[tag] = entry
     return out
