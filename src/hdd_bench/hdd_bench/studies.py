@@ -110,17 +110,37 @@ def alignment_study(bags: dict, tag: str, drive: str, seed: int) -> dict | None:
 def campaign_studies(bags: dict, params_by_tag: dict[str, dict], log=None) -> dict[str, dict]:
     """tag -> {alignment, fxlms, shock} for every drive reading of the campaign, each study where the
     campaign ran what it is about: an observer run, the FxLMS training run (``train_fxlmsad``), the
-    feedback-only shock."""
+    feedback-only shock.
+
+    The FxLMS studies need nothing from the bags, so they run in processes of their own (one per
+    drive, up to the machine's cores) while this one does the rest."""
+    import concurrent.futures
+    import multiprocessing
+    import os
+    log = log or (lambda _m: None)
     out = {}
-    for tag, params in params_by_tag.items():
-        drive, seed = params["bench"]["drive"], params["bench"]["seed"]
-        entry = {"drive": drive, "seed": seed, "alignment": alignment_study(bags, tag, drive, seed)}
-        # the paper's FxLMS setup: trained on random, then frozen (a campaign that trains the same way)
-        trained = run_id_of("train", "fxlmsad", tag) in bags
-        entry["fxlms"] = fxlms_study(drive, seed, log=log) if trained else None
-        shock = bags.get(run_id_of("shock", "fb", tag))
-        entry["shock"] = None if shock is None else {
-            "mount": mount_mode(shock.config["params"]),
-            "variants": shock_peaks(drive, seed, shock.config["params"])}
-        out[tag] = entry
+    # the paper's FxLMS setup: trained on random, then frozen (a campaign that trains the same way)
+    trained = [t for t, p in params_by_tag.items() if run_id_of("train", "fxlmsad", t) in bags]
+    # spawned, not forked: the caller may hold a ROS context whose threads a fork would not carry
+    pool = concurrent.futures.ProcessPoolExecutor(max_workers=max(1, min(len(trained), os.cpu_count() or 1)),
+                                                  mp_context=multiprocessing.get_context("spawn")) if trained else None
+    try:
+        fxlms = {t: pool.submit(fxlms_study, params_by_tag[t]["bench"]["drive"], params_by_tag[t]["bench"]["seed"])
+                 for t in trained}
+        if trained:
+            log(f"fxlms study: Wiener optimum and 5-120 s of training on {len(trained)} drive reading(s)")
+        for tag, params in params_by_tag.items():
+            drive, seed = params["bench"]["drive"], params["bench"]["seed"]
+            log(f"observer alignment and shock studies ({drive})")
+            entry = {"drive": drive, "seed": seed, "alignment": alignment_study(bags, tag, drive, seed)}
+            shock = bags.get(run_id_of("shock", "fb", tag))
+            entry["shock"] = None if shock is None else {
+                "mount": mount_mode(shock.config["params"]),
+                "variants": shock_peaks(drive, seed, shock.config["params"])}
+            out[tag] = entry
+        for tag in params_by_tag:
+            out[tag]["fxlms"] = fxlms[tag].result() if tag in fxlms else None
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     return out
