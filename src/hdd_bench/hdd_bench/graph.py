@@ -445,7 +445,7 @@ class GraphRunner:
         on it yet), and ``restarts`` records why."""
         try:
             self.bench.to_unconfigured(name, timeout=self.service_timeout_s)
-            self.bench.set_parameters(name, params)
+            self.bench.set_parameters(name, params, timeout=self.service_timeout_s)
             return
         except GraphError as exc:
             if self.procs is None or name not in self.procs.procs:
@@ -456,7 +456,7 @@ class GraphRunner:
         restarts[name] = first
         try:     # a fresh process needs its imports and discovery first
             self.bench.to_unconfigured(name, timeout=max(self.service_timeout_s, 60.0))
-            self.bench.set_parameters(name, params)
+            self.bench.set_parameters(name, params, timeout=self.service_timeout_s)
         except GraphError as exc:
             raise GraphError(f"{exc} ({self.procs.describe(name)}), after a restart because {first}") from None
 
@@ -489,11 +489,13 @@ class GraphRunner:
             if restarts:
                 pids = self.procs.pids()
             self.bench.record(rec, self.window)
+            # the transitions wait as long as the preparation did: on a loaded machine two graphs
+            # starting side by side answered a transition only after 10 s
             for name in nodes:
-                self.bench.transition(name, Transition.TRANSITION_CONFIGURE)
+                self.bench.transition(name, Transition.TRANSITION_CONFIGURE, timeout=self.service_timeout_s)
             # consumers first, so nothing a node sends on activation finds its reader still inactive
             for name in reversed(nodes):
-                self.bench.transition(name, Transition.TRANSITION_ACTIVATE)
+                self.bench.transition(name, Transition.TRANSITION_ACTIVATE, timeout=self.service_timeout_s)
             self._wait_matched(topics, nodes, readers)
             lockstep_t0 = time.perf_counter()
             self.bench.publish_clock(0, ts_ns)

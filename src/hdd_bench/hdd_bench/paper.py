@@ -206,8 +206,9 @@ def _feedback_rows(tags, label, params, ok, bags, studies) -> list[Row]:
         verdict = ("reproduces" if reproduced(m["pes_peak_um"], PAPER_SHOCK_FB_UM) else
                    "differs, shown: the shock study (below) gives each reading's share")
         if mount and reproduced(m["pes_peak_um"], PAPER_SHOCK_FB_UM):
-            verdict += (f"; the shock-mount damping as printed (zeta ~ 30) carries most of the gap: read as critically "
-                        f"damped it gives {mount['pes_peak_um']:.2f} um")
+            zeta = ((studies.get(t) or {}).get("shock") or {}).get("mount", {}).get("zeta", float("nan"))
+            verdict += (f"; the shock-mount damping as printed (zeta {zeta:.1f}) carries most of the gap: read as "
+                        f"critically damped it gives {mount['pes_peak_um']:.2f} um")
         rows.append(Row("PES peak, 2 G 10 ms half-sine shock [um] (Ch. 4)", label[t], f"{PAPER_SHOCK_FB_UM:.2f}",
                         f"{m['pes_peak_um']:.2f}", _diff(m["pes_peak_um"], PAPER_SHOCK_FB_UM),
                         "the pulse sampled at 50 us, the table's 1 Hz washout, the mounts as printed", model, verdict))
