@@ -489,10 +489,10 @@ class GraphRunner:
             if restarts:
                 pids = self.procs.pids()
             self.bench.record(rec, self.window)
-            # the transitions wait as long as the preparation did: on a loaded machine two graphs
-            # starting side by side answered a transition only after 10 s
+            # configuring loads (or, on a fresh cache, compiles) a node's compiled steps: on a loaded
+            # machine two graphs starting side by side took over 30 s to answer it
             for name in nodes:
-                self.bench.transition(name, Transition.TRANSITION_CONFIGURE, timeout=self.service_timeout_s)
+                self.bench.transition(name, Transition.TRANSITION_CONFIGURE, timeout=max(self.service_timeout_s, 90.0))
             # consumers first, so nothing a node sends on activation finds its reader still inactive
             for name in reversed(nodes):
                 self.bench.transition(name, Transition.TRANSITION_ACTIVATE, timeout=self.service_timeout_s)
