@@ -5,9 +5,12 @@ Each measurement runs in a fresh child process, so its peak memory is its own:
 
 - a run with the full node set (shaker, plant, accelerometer pair, servo, FxLMS adapting, disturbance
   observer, the bench recording every topic) for a fixed simulated duration, per mode;
-- the floor: a ring of the same message types closed once per base sample, with no work in the
-  callbacks: in one executor, every delivery of a sample (``single``: one thread makes them one
-  after another); across processes, the loop's messages in series (``processes``);
+- the floor, with no work in the callbacks: for ``single``, a ring of the same message types closed
+  once per base sample, every delivery of a sample in one executor (one thread makes them one after
+  another); for ``processes``, the run's own layout (:mod:`hdd_bench.floor`): a no-op process per
+  node and the bench, the run's topics and QoS, every delivery of a sample, lockstep-gated by the
+  clock and the window as the nodes are.  Beside it, the ring of the loop's two messages across
+  processes (the latency of the critical path alone);
 - for ``direct``, its two floors: the fused loop without a bag, and the disk's synced write rate;
 - population throughput: runs per minute of a small drive population on 1 and 2 local workers;
 - the analysis of the bag just written: messages decoded into arrays and analysed per second.
@@ -58,7 +61,20 @@ def deliveries_per_sample() -> list[tuple[str, str]]:
 
 
 def floor_path(mode: str) -> list[tuple[str, str]]:
+    """The ring of the ``single`` floor (every delivery), or the loop's messages (``processes``'s ring)."""
     return deliveries_per_sample() if mode == "single" else loop_path()
+
+
+FLOOR_LAYOUT = {"single": "ring", "processes": "graph"}     # what each mode's floor_us_per_sample is
+
+
+def measure_graph_floor(mode: str, samples: int) -> dict:
+    """The floor in the run's layout (:mod:`hdd_bench.floor`): the full set's blocks as no-op nodes,
+    the window of the runs, the base period of the benchmark's runs."""
+    from hdd_common.ros_node import DEFAULT_WINDOW
+    from . import floor
+    ts_ns = int(round(full_run_config(0.001).ts * 1e9))
+    return floor.measure(mode, samples, _full_set_specs(), DEFAULT_WINDOW, ts_ns)
 
 
 
@@ -295,8 +311,8 @@ def measure_floor(mode: str, samples: int) -> dict:
                 p.wait()
         rclpy.try_shutdown(context=ctx)
         release_domain(domain)
-    return {"mode": mode, "samples": samples, "messages_per_sample": hops, "path": [t for t, _ in path],
-            "wall_s": wall, "us_per_sample": wall / samples * 1e6}
+    return {"mode": mode, "layout": "ring", "samples": samples, "messages_per_sample": hops,
+            "path": [t for t, _ in path], "wall_s": wall, "us_per_sample": wall / samples * 1e6}
 
 
 POPULATION = """campaign: benchmark_population
@@ -371,7 +387,12 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
     for m, f in floors.items():
         rows[m]["floor_us_per_sample"] = f["us_per_sample"]
         rows[m]["floor_messages_per_sample"] = f["messages_per_sample"]
+        rows[m]["floor_layout"] = f["layout"]
         rows[m]["ratio_to_floor"] = rows[m]["us_per_sample"] / f["us_per_sample"]
+    # the loop's two messages alone across processes: what the critical path's latency costs
+    ring = _child("floor", "processes", floor_samples, "--layout", "ring")
+    rows["processes"]["loop_ring_us_per_sample"] = ring["us_per_sample"]
+    floors["processes_loop_ring"] = ring
     return {"full_set": FULL_SET, "loop_path": [t for t, _ in loop_path()],
             "deliveries_per_sample": len(deliveries_per_sample()),
             "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
@@ -396,8 +417,16 @@ def print_table(result: dict) -> None:
           f"cannot beat {d['disk_rtf']:.0f}x real time here")
     print(f"  single: floor = a ring of {result['deliveries_per_sample']} messages in one executor (every delivery "
           "of a sample, to every reader and the bench: one thread makes them one after another)")
-    print(f"  processes: floor = a ring of {' -> '.join(result['loop_path'])} across processes (the loop's messages "
-          "in series; the other deliveries run beside it, on the same two cores)")
+    pf = next((f for f in result.get("floors", []) if f.get("mode") == "processes" and f.get("layout") == "graph"), None)
+    if pf is not None:
+        print(f"  processes: floor = the run's layout with no work: {len(pf['nodes'])} processes "
+              f"({', '.join(pf['nodes'])}), the run's topics and QoS, {pf['messages_per_sample']} deliveries per "
+              f"sample, gated by /clock and a window of {pf['window']}; it spent "
+              f"{pf['cpu_us_per_sample']:.0f} us of CPU per sample across them")
+    p = next((r for r in result["rows"] if r["mode"] == "processes"), {})
+    if "loop_ring_us_per_sample" in p:
+        print(f"  processes: the loop's messages alone ({' -> '.join(result['loop_path'])}, a ring across processes): "
+              f"{p['loop_ring_us_per_sample']:.0f} us per sample (the critical path's latency)")
     for p in result.get("population", []):
         start = f", after {p['cluster_start_s']:.1f} s starting the cluster" if p["workers"] > 1 else ""
         print(f"  population: {p['runs']} runs of {p['sim_s_per_run']:g} s on {p['workers']} worker(s): "
@@ -420,6 +449,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)
+    ap.add_argument("--layout", choices=("ring", "graph"), help=argparse.SUPPRESS)
     ap.add_argument("--simulation", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--population", nargs=2, metavar=("MODE", "WORKERS"), help=argparse.SUPPRESS)
     ap.add_argument("--ring-node", nargs=2, metavar=("INDEX", "MODE"), help=argparse.SUPPRESS)
@@ -442,7 +472,9 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(measure_simulation(float(args.simulation[1]))))
         return 0
     if args.floor:
-        print(json.dumps(measure_floor(args.floor[0], int(float(args.floor[1])))))
+        mode, samples = args.floor[0], int(float(args.floor[1]))
+        layout = args.layout or FLOOR_LAYOUT[mode]
+        print(json.dumps(measure_graph_floor(mode, samples) if layout == "graph" else measure_floor(mode, samples)))
         return 0
     result = run_benchmark(args.direct_s, args.graph_s, args.floor_samples)
     if args.json:
