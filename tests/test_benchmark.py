@@ -1,4 +1,6 @@
 """The benchmark's parts run and report consistent quantities (its speeds are never asserted)."""
+import pytest
+
 from hdd_bench.benchmark import deliveries_per_sample, measure_floor, measure_mode
 
 
@@ -21,3 +23,22 @@ def test_population_throughput_counts_its_runs():
     from hdd_bench.benchmark import measure_population
     row = measure_population(1, drives=1, duration_s=0.06)
     assert row["runs"] == 4 and row["failed"] == 0 and row["runs_per_min"] > 0
+    assert row["summarized_runs"] == 4 and row["end_to_end_runs_per_min"] <= row["runs_per_min"]
+    # one worker (this process): its tasks' phases add up to its busy time, which is the runs' wall time
+    w, = row["per_worker"]
+    assert w["tasks"] == 4 and w["process_start_s"] is not None
+    phases = sum(w[f"{k}_s"] for k in ("config", "simulate", "write", "summarize", "other"))
+    assert phases == pytest.approx(w["busy_s"], rel=0.01)
+    assert w["idle_s"] >= 0
+    assert w["busy_s"] + w["idle_s"] == pytest.approx(row["wall_s"])
+
+
+def test_the_workers_breakdown_accounts_for_the_wall_time():
+    from hdd_bench.benchmark import worker_breakdown
+    t = {"config": 0.1, "simulate": 0.2, "write": 0.3, "summarize": 0.1, "other": 0.0}
+    results = [{"pid": p, "worker": f"w{p}", "wall_s": 0.7, "cpu_s": 0.5, "timings": t} for p in (1, 1, 2)]
+    rows = worker_breakdown(results, 2.0, {1: 0.4, 2: 0.5})
+    assert [r["tasks"] for r in rows] == [2, 1]
+    assert rows[0]["busy_s"] == pytest.approx(1.4) and rows[0]["idle_s"] == pytest.approx(0.6)
+    assert rows[1]["process_start_s"] == 0.5 and rows[0]["cpu_per_busy"] == pytest.approx(0.5 / 0.7)
+    assert "run_s" not in rows[0]

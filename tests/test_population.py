@@ -278,3 +278,31 @@ def test_worst_means_worse_and_a_refused_drive_is_a_lost_drive(monkeypatch, tmp_
     assert s["pes_rms_um"]["worst"] == 0.9 and s["pes_rms_um"]["best"] == 0.5
     assert s["drives"] == 3 and s["failed"] == 5
     assert s["yield"] == pytest.approx(3 / 8)     # every clean drive over every drawn drive
+
+
+def test_the_summary_the_workers_read_back_is_the_summary_read_from_disk(tmp_path):
+    """The workers read their own bags back for the summary; the main process reading every bag
+    itself gives the same summary.json runs and statistics."""
+    from hdd_bench.population import execute, summarize_population
+    pop = load_population(write(tmp_path, drives=2, controllers="[fb, fxlms]"))
+    out = tmp_path / "out"
+    results = execute(pop.runs, out, "direct", 1, summary_threshold_m=pop.spec.threshold_m)
+    assert all("summary" in r for r in results)
+    ok = [r for r in results if r["status"] == "ok" and not r["run_id"].startswith("train_")]
+    assert ok and all("off_track" in r["summary"] for r in ok)
+    from_workers = summarize_population(out, pop.header, pop.spec, results)
+    from_disk = summarize_population(out, pop.header, pop.spec, [])
+    assert json.dumps(from_workers, sort_keys=True) == json.dumps(from_disk, sort_keys=True)
+
+
+def test_a_task_says_where_its_time_went(tmp_path):
+    from hdd_bench.population import run_task
+    pop = load_population(write(tmp_path, drives=1, controllers="[fb]"))
+    r = run_task(pop.runs[0], str(tmp_path / "out"), "direct", summary_threshold_m=pop.spec.threshold_m)
+    assert r["status"] == "ok" and r["samples"] == pop.runs[0].samples
+    assert set(r["timings"]) == {"config", "simulate", "write", "other", "summarize"}
+    # the phases are consecutive stretches of the task: they add up to its wall time
+    assert sum(r["timings"].values()) == pytest.approx(r["wall_s"], rel=0.01, abs=1e-3)
+    assert r["cpu_s"] > 0 and r["pid"] > 0
+    # the status it returns without reading the bag back is the bag's
+    assert read_run_bag(tmp_path / "out" / r["run_id"], topics=set()).status["status"] == r["status"]

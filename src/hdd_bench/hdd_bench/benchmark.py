@@ -12,7 +12,8 @@ Each measurement runs in a fresh child process, so its peak memory is its own:
   clock and the window as the nodes are.  Beside it, the ring of the loop's two messages across
   processes (the latency of the critical path alone);
 - for ``direct``, its two floors: the fused loop without a bag, and the disk's synced write rate;
-- population throughput: runs per minute of a small drive population on 1 and 2 local workers;
+- population throughput: runs per minute of a small drive population on 1 and 2 local workers
+  (alternated, the best of each kept), with where each worker's time went and the speed-up;
 - the analysis of the bag just written: messages decoded into arrays and analysed per second.
 
 ``hdd-bench benchmark [--json]`` prints the table; speed is only ever measured here, never asserted
@@ -328,36 +329,110 @@ population:
 """
 
 
-def measure_population(workers: int, drives: int = 16, duration_s: float = 0.5) -> dict:
-    """Runs per minute of a small population (each drive: a training run, fb, iir, frozen fxlms).
+PHASES = ("config", "simulate", "write", "summarize", "other")     # of a population task (population.run_task)
 
-    With more than one worker a Dask ``LocalCluster`` is started first and its start-up timed
-    apart (it is paid once per population, however large); the throughput is from the first run
-    submitted to the last result."""
-    from .population import execute, load_population
+
+def warm_worker(cfgs: list) -> dict:
+    """In a population worker: import what a run needs and load the compiled cores of each run
+    configuration in ``cfgs`` (one per controller set) from numba's cache, so the first run on
+    the worker costs what the others do; returns the worker's pid and the wall time it took [s]."""
+    t0 = time.perf_counter()
+    from . import analysis, bag  # noqa: F401 - the recording and the summary's imports
+    from .direct import Cores, simulate_block
+    for cfg in cfgs:
+        try:
+            cores = Cores(cfg)
+        except ValueError:
+            continue          # a frozen FxLMS needs its training run's weights; it shares the training set's steps
+        simulate_block(cores, cores.shaker.block(10), cfg.params["shaker"]["profile.target"], {}, 0, cfg.samples)
+    return {"pid": os.getpid(), "s": time.perf_counter() - t0}
+
+
+def worker_breakdown(results: list[dict], wall_s: float, started: dict | None = None) -> list[dict]:
+    """Where each worker's time went while the runs ran (``wall_s``, first submit to last result):
+    per worker process, its tasks' phases (population.run_task's ``timings``), their CPU time, and
+    what is left (``idle_s``: waiting for a task, or for its result to be taken); ``started`` gives
+    each worker's warm-up by pid (``process_start_s``: its imports and compiled cores, before)."""
+    out: dict[int, dict] = {}
+    for r in results:
+        w = out.setdefault(r.get("pid"), {"pid": r.get("pid"), "worker": r.get("worker"), "tasks": 0, "busy_s": 0.0,
+                                          "cpu_s": 0.0, **{f"{k}_s": 0.0 for k in PHASES + ("run",)}})
+        w["tasks"] += 1
+        w["busy_s"] += r.get("wall_s", 0.0)
+        w["cpu_s"] += r.get("cpu_s", 0.0)
+        for k, v in r.get("timings", {}).items():
+            w[f"{k}_s"] = w.get(f"{k}_s", 0.0) + v
+    rows = []
+    for pid, w in sorted(out.items(), key=lambda kv: str(kv[0])):
+        w["idle_s"] = wall_s - w["busy_s"]
+        # the share of its busy time the worker had a core for (the rest, another process had it)
+        w["cpu_per_busy"] = w["cpu_s"] / w["busy_s"] if w["busy_s"] > 0 else None
+        w["process_start_s"] = (started or {}).get(pid)
+        if not w["run_s"]:
+            del w["run_s"]        # direct runs have simulate and write instead
+        rows.append(w)
+    return rows
+
+
+def measure_population(workers: int, drives: int = 16, duration_s: float = 0.5) -> dict:
+    """Runs per minute of a small population (each drive: a training run, fb, iir, frozen fxlms),
+    each run read back by its worker for the summary, and where the time goes.
+
+    Apart from the throughput, each timed on its own: the design of every run in the main
+    process (``design_s``: the nominal designs, each drive's FxLMS pilot, the stability checks),
+    the Dask ``LocalCluster``'s start (``cluster_start_s``, with more than one worker) and each
+    worker's warm-up (``worker_start_s``: imports and the compiled cores' cache); these are paid
+    once per population, however large.  The throughput (``runs_per_min``) is from the first run
+    submitted to the last result; the summary in the main process after it (``summary_s``) reads
+    no bag the workers read already.  ``end_to_end_runs_per_min`` counts design, runs and summary."""
+    from .population import execute, load_population, summarize_population
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "population.yaml"
         f.write_text(POPULATION.format(drives=drives, duration=duration_s))
+        t0 = time.perf_counter()
         pop = load_population(f)
+        design = time.perf_counter() - t0
+        one_per_set = list({cfg.controller_set: cfg for cfg in pop.runs}.values())
         cluster, startup = None, 0.0
         if workers > 1:
-            from dask.distributed import LocalCluster
+            from dask.distributed import Client, LocalCluster
             t0 = time.perf_counter()
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                    silence_logs=40)
             startup = time.perf_counter() - t0
-        os.sync()
         try:
             t0 = time.perf_counter()
+            if cluster is not None:
+                with Client(cluster) as client:
+                    warm = list(client.run(warm_worker, one_per_set).values())
+            else:
+                warm = [warm_worker(one_per_set)]
+            warm_s = time.perf_counter() - t0
+            os.sync()
+            cpu0 = time.process_time()
+            t0 = time.perf_counter()
             results = execute(pop.runs, Path(tmp) / "out", "direct", workers,
-                              scheduler=cluster.scheduler_address if cluster else None)
+                              scheduler=cluster.scheduler_address if cluster else None,
+                              summary_threshold_m=pop.spec.threshold_m)
             wall = time.perf_counter() - t0
+            main_cpu = time.process_time() - cpu0
         finally:
             if cluster is not None:
                 cluster.close()
+        t0 = time.perf_counter()
+        summary, _ = summarize_population(Path(tmp) / "out", pop.header, pop.spec, results)
+        summary_s = time.perf_counter() - t0
     failed = sum(r["status"] != "ok" for r in results)
+    per_worker = worker_breakdown(results, wall, {w["pid"]: w["s"] for w in warm})
     return {"workers": workers, "runs": len(results), "failed": failed, "sim_s_per_run": duration_s,
-            "wall_s": wall, "runs_per_min": 60 * len(results) / wall, "cluster_start_s": startup}
+            "wall_s": wall, "runs_per_min": 60 * len(results) / wall, "cluster_start_s": startup,
+            "design_s": design, "worker_start_s": warm_s, "summary_s": summary_s,
+            "summarized_runs": len(summary["runs"]),
+            "end_to_end_runs_per_min": 60 * len(results) / (design + wall + summary_s),
+            # the main process's CPU meanwhile: the runs themselves with one worker, else Dask's scheduler
+            # and client (a LocalCluster's scheduler runs in this process)
+            "main_cpu_s": main_cpu,
+            "per_worker": per_worker}
 
 
 def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
@@ -367,6 +442,24 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     if r.returncode != 0:
         raise RuntimeError(f"benchmark {kind} {mode} failed:\n{r.stderr[-3000:]}")
     return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def measure_population_scaling(repeats: int = 2) -> tuple[list[dict], dict]:
+    """The population on 1 and on 2 workers, alternated ``repeats`` times, each in a fresh process;
+    each worker count's fastest measurement is kept (the machine is shared: another process's
+    burst only ever slows a measurement down).  Returns those rows and the speed-up of 2 workers
+    over 1: runs per minute (the runs, warm workers) and end to end (design, runs and summary)."""
+    trials = {1: [], 2: []}
+    for _ in range(repeats):
+        for w in (1, 2):
+            trials[w].append(_child("population", "direct", w))
+    best = {w: max(t, key=lambda r: r["runs_per_min"]) for w, t in trials.items()}
+    for w, t in trials.items():
+        best[w]["repeats_runs_per_min"] = [r["runs_per_min"] for r in t]
+    speedup = {"workers": [1, 2], "runs_per_min": best[2]["runs_per_min"] / best[1]["runs_per_min"],
+               "end_to_end_runs_per_min": max(r["end_to_end_runs_per_min"] for r in trials[2])
+               / max(r["end_to_end_runs_per_min"] for r in trials[1])}
+    return [best[1], best[2]], speedup
 
 
 def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: int = 4000) -> dict:
@@ -379,7 +472,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
         os.sync()
         d["disk_mb_per_s"] = measure_disk(Path(tmp), d["bag_mb"])
     d["disk_rtf"] = d["disk_mb_per_s"] / d["bag_mb_per_sim_s"]
-    population = [_child("population", "direct", w) for w in (1, 2)]
+    population, speedup = measure_population_scaling()
     plugin = [_child("plugin", m, secs, *(["--python-step"] if py else []))
               for m, secs, py in (("direct", direct_s / 2, False), ("direct", graph_s * 5, True),
                                   ("single", graph_s, False), ("processes", graph_s, False))]
@@ -396,6 +489,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
     return {"full_set": FULL_SET, "loop_path": [t for t, _ in loop_path()],
             "deliveries_per_sample": len(deliveries_per_sample()),
             "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
+            "population_speedup": speedup,
             "plugin": {"controller": PLUGIN, "set": ["servo", PLUGIN], "rows": plugin},
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
@@ -430,7 +524,18 @@ def print_table(result: dict) -> None:
     for p in result.get("population", []):
         start = f", after {p['cluster_start_s']:.1f} s starting the cluster" if p["workers"] > 1 else ""
         print(f"  population: {p['runs']} runs of {p['sim_s_per_run']:g} s on {p['workers']} worker(s): "
-              f"{p['runs_per_min']:.0f} runs per minute ({p['wall_s']:.1f} s{start}; {p['failed']} failed)")
+              f"{p['runs_per_min']:.0f} runs per minute ({p['wall_s']:.1f} s{start}; {p['failed']} failed); "
+              f"end to end {p.get('end_to_end_runs_per_min', 0):.0f} per minute with the design "
+              f"({p.get('design_s', 0):.1f} s) and the summary ({p.get('summary_s', 0):.1f} s) in the main process")
+        for w in p.get("per_worker", []):
+            parts = ", ".join(f"{k} {w[f'{k}_s']:.2f}" for k in PHASES + ("run",) if f"{k}_s" in w)
+            start = f"warm-up {w['process_start_s']:.2f} s before; " if w.get("process_start_s") is not None else ""
+            print(f"    worker {w['pid']}: {w['tasks']} runs, {start}busy {w['busy_s']:.2f} s ({parts}), idle "
+                  f"{w['idle_s']:.2f} s; CPU {w['cpu_s']:.2f} s = {w['cpu_per_busy'] or 0:.2f} of its busy time")
+    sp = result.get("population_speedup")
+    if sp:
+        print(f"  population: 2 workers / 1 worker = {sp['runs_per_min']:.2f}x runs per minute "
+              f"({sp['end_to_end_runs_per_min']:.2f}x end to end) on {result['machine']['cpus']} cores")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
     plug = result.get("plugin")

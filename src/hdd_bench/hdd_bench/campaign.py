@@ -365,30 +365,43 @@ def not_run_bag(cfg, out: Path, status: str) -> str:
     return status
 
 
-def summarize(out: Path, header: dict, bags_read: dict | None = None) -> dict:
+def summarize(out: Path, header: dict, bags_read: dict | None = None, metrics: dict | None = None) -> dict:
     """summary.json of the bags under ``out`` (read back from disk, not from memory).
 
     ``bags_read``, if given, receives the bags read, so the report need not read them again.
+    ``metrics``, if given, holds :func:`hdd_bench.analysis.analyze_run` of some of those bags by run
+    id, already read back from disk elsewhere (a population's workers): those are not read again.
     """
     from .loop import OpenLoop
+    metrics = metrics or {}
     runs = {}
     meta = {}          # run id -> (controller set, parameters, status): what is kept of each bag
     for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists() and ".failed-" not in p.name
                     and p.name != "logs"):
-        try:
-            bag = read_run_bag(d)
-        except BagError as exc:
-            runs[d.name] = {"bag": d.name, "status": f"failed: unreadable bag: {exc}"}
-            continue
-        if bags_read is not None:      # the report reads them again otherwise; a population need not hold them
-            bags_read[d.name] = bag
-        meta[d.name] = (bag.config["controller_set"], bag.config.get("params"), bag.status.get("status"))
-        m = analyze_run(bag)
+        if d.name in metrics:
+            m = dict(metrics[d.name])
+            meta[d.name] = (None, None, m.get("status"))     # the parameters are read below if needed
+        else:
+            try:
+                bag = read_run_bag(d)
+            except BagError as exc:
+                runs[d.name] = {"bag": d.name, "status": f"failed: unreadable bag: {exc}"}
+                continue
+            if bags_read is not None:      # the report reads them again otherwise; a population need not hold them
+                bags_read[d.name] = bag
+            meta[d.name] = (bag.config["controller_set"], bag.config.get("params"), bag.status.get("status"))
+            m = analyze_run(bag)
         m["bag"] = d.name
         runs[d.name] = m
     pair_reductions(runs)
     # the open loop of the campaign's first drive, from the parameters its bag recorded
-    first = next((v for v in meta.values() if v[2] == "ok"), next(iter(meta.values()), None))
+    first_id = next((k for k, v in meta.items() if v[2] == "ok"), next(iter(meta), None))
+    first = meta.get(first_id)
+    if first is not None and first[1] is None and first_id in metrics:
+        try:
+            first = (None, read_run_bag(Path(out) / first_id, topics=set()).config.get("params"), first[2])
+        except BagError:
+            first = None
     open_loop = None
     if first is not None and first[1]:
         p = first[1]

@@ -303,9 +303,34 @@ def _result_of(path: Path, run_id: str, t0: float, **extra) -> dict:
             "wall_s": time.perf_counter() - t0, **extra}
 
 
-def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool = False) -> dict:
+def run_summary(bag_path: Path, threshold_m: float) -> dict:
+    """What the population's summary needs of one finished bag, read back from disk: its metrics
+    (:func:`hdd_bench.analysis.analyze_run`, as summary.json has them) and, for a run that ended ok,
+    the time off track beyond ``threshold_m`` [m] in the analysis window (fraction, excursions).
+
+    Run in the worker that wrote the bag, so the population's summary reads no bag of its own."""
+    from .analysis import analyze_run, window
+    from .bag import read_run_bag
+    bag = read_run_bag(bag_path)
+    metrics = analyze_run(bag)
+    out = {"metrics": metrics}
+    if metrics.get("status") == "ok" and "pes" in bag.signals:
+        frac, events = off_track(bag.signal("pes")[window(bag)], threshold_m)
+        out["off_track"] = [frac, events]
+    return out
+
+
+def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool = False,
+             summary_threshold_m: float | None = None) -> dict:
     """Run one run into ``out/<run id>`` (in a worker process); ``after`` only orders it after its
-    training run.  Returns what the progress line needs; the bag is the record.
+    training run.  Returns what the progress line needs, where the task's time went
+    (``timings``, seconds of wall time: ``config`` before the run, ``simulate`` and ``write`` of a
+    direct run, ``run`` of a graph run, ``summarize``, ``other``; their sum is ``wall_s``) and the
+    CPU time of the worker process meanwhile (``cpu_s``, every thread's); the bag is the record.
+
+    With ``summary_threshold_m`` [m] the worker also reads the finished bag back for the
+    population's summary (:func:`run_summary`: ``summary`` in the result), so that reading runs
+    in parallel on the workers instead of one bag after another in the main process.
 
     The bag is written in an attempt folder under ``out/.attempts`` and renamed into place when
     finalized.  If ``out/<run id>`` is there already, finalized with this configuration, this is
@@ -319,6 +344,35 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     out_path = Path(out)
     final = out_path / cfg.run_id
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    timings: dict[str, float] = {}
+    mark = [t0]
+
+    def phase(name: str, until: float | None = None) -> None:
+        """The wall time since the last mark goes to ``name``."""
+        now = time.perf_counter() if until is None else until
+        timings[name] = timings.get(name, 0.0) + now - mark[0]
+        mark[0] = now
+
+    def result(path: Path, status: str | None = None, samples: int | None = None, **extra) -> dict:
+        if status is None:         # a bag this task did not write: its status is in the bag
+            r = _result_of(path, cfg.run_id, t0, **extra)
+        else:
+            r = {"run_id": cfg.run_id, "status": status, "samples": int(samples), **extra}
+        phase("other")
+        if summary_threshold_m is not None:
+            try:
+                r["summary"] = run_summary(path, summary_threshold_m)
+            except BagError:
+                pass               # the main process records it as unreadable, as for any bag
+            phase("summarize")
+        r["wall_s"] = time.perf_counter() - t0
+        r["timings"] = timings
+        r["cpu_s"] = time.process_time() - cpu0
+        r["pid"] = os.getpid()
+        r["worker"] = _worker_address()
+        return r
+
     try:
         resolve_weights(cfg, out_path)
         weights_error = None
@@ -327,7 +381,8 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     if final.exists():
         try:
             if read_run_bag(final, topics=set()).config.get("config_hash") == cfg.to_json()["config_hash"]:
-                return _result_of(final, cfg.run_id, t0, reused=True)
+                phase("config")
+                return result(final, reused=True)
         except BagError:
             pass
         moved = _aside(final)
@@ -339,17 +394,28 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         {"run_id": cfg.run_id, "pid": os.getpid(), "worker": _worker_address(), "started": time.time(),
          "samples_planned": cfg.samples}))
     bag_path = attempt / cfg.run_id
+    phase("config")
     if weights_error is not None:
         not_run_bag(cfg, attempt, f"failed: not run: {weights_error}")
+        res = None
+        phase("write")
     elif mode == "direct":
         from .direct import run_direct
-        run_direct(cfg, bag_path)
+        simulated = [None]
+
+        def progress(_done, _total, _wall):
+            simulated[0] = time.perf_counter()     # the last block is simulated; the rest is the recording's
+        res = run_direct(cfg, bag_path, progress)
+        if simulated[0] is not None:
+            phase("simulate", simulated[0])
+        phase("write")
     else:
         from .graph import GraphRunner
         if own_domain:
             os.environ.pop("ROS_DOMAIN_ID", None)
         with GraphRunner(mode, out_path / "logs" / cfg.run_id) as graph:
-            graph.run(cfg, bag_path)
+            res = graph.run(cfg, bag_path)
+        phase("run")
     try:
         os.rename(bag_path, final)           # atomic: out/<run id> is whole or absent
     except OSError:                          # another attempt finished first (a duplicate): keep that one
@@ -360,10 +426,13 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         (attempt / "attempt.json").unlink()
         attempt.rmdir()
         print(f"{cfg.run_id}: another attempt finished first; this one is {moved}", file=sys.stderr)
-        return _result_of(final, cfg.run_id, t0, reused=True)
+        return result(final, reused=True)
     (attempt / "attempt.json").unlink()
     attempt.rmdir()
-    return _result_of(final, cfg.run_id, t0)
+    if res is None:
+        return result(final)
+    # the run's own result: what its bag's status says, without reading the bag back
+    return result(final, res.status, res.samples)
 
 
 def collect_attempts(out: Path) -> list[dict]:
@@ -484,7 +553,7 @@ def worker_deaths(events: list, attempts: list[dict]) -> list[dict]:
 
 
 def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
-            progress=None, deaths: list | None = None) -> list[dict]:
+            progress=None, deaths: list | None = None, summary_threshold_m: float | None = None) -> list[dict]:
     """Run every run; training runs before the runs that load them.
 
     ``workers = 1`` and no scheduler: one after another in this process.  Otherwise on Dask: a
@@ -492,13 +561,14 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
     at ``scheduler`` (its workers must see ``out`` at the same path).  A worker that dies while it
     runs a run: Dask reruns the run (up to ``distributed.scheduler.allowed-failures`` times), then
     the run is recorded as failed; either way the population goes on.  ``deaths``, if given,
-    receives the scheduler's ``remove-worker`` events ``(time, message)``.
+    receives the scheduler's ``remove-worker`` events ``(time, message)``.  With
+    ``summary_threshold_m``, each task also reads its bag back for the summary (:func:`run_task`).
     """
     progress = progress or (lambda result: None)
     results = []
     if scheduler is None and workers == 1:
         for cfg in runs:
-            results.append(run_task(cfg, str(out), mode))
+            results.append(run_task(cfg, str(out), mode, summary_threshold_m=summary_threshold_m))
             progress(results[-1])
         return results
     from dask.distributed import Client, LocalCluster, as_completed
@@ -513,7 +583,7 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
         for cfg in runs:
             ref = cfg.params["fxlms_ff"]["weights_from"] if "fxlms_ff" in cfg.controllers else ""
             fut = client.submit(run_task, cfg, str(out), mode, after=trained.get(ref), own_domain=True,
-                                key=f"run-{cfg.run_id}", pure=False)
+                                summary_threshold_m=summary_threshold_m, key=f"run-{cfg.run_id}", pure=False)
             if cfg.controller_set == "fxlmsad" and cfg.profile == "train":
                 trained[cfg.run_id] = fut
             futures.append(fut)
@@ -577,7 +647,8 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
         not_run_bag({"run_id": rid, "profile": profile, "controller_set": cset}, out, f"failed: not run: {reason}")
     progress = None if quiet else PopulationProgress(len(runs))
     events: list = []
-    results = execute(runs, out, mode, workers, scheduler, progress, deaths=events)
+    results = execute(runs, out, mode, workers, scheduler, progress, deaths=events,
+                      summary_threshold_m=pop.spec.threshold_m)
     interrupted = collect_attempts(out)
     for cfg in runs:          # every run has its record, whatever happened to its task
         if not (out / cfg.run_id / "metadata.yaml").exists():
@@ -586,7 +657,7 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
             not_run_bag(cfg, out, "failed: not run: its task ended without a bag")
     header = {**pop.header, "wall_s": {"population_runs": round(time.perf_counter() - t0, 1), "mode": mode,
                                         "workers": workers if scheduler is None else scheduler}}
-    summary = summarize(out, header)
+    summary, statistics = summarize_population(out, header, pop.spec, results)
     reran = {}
     for a in interrupted:
         reran[a["run_id"]] = reran.get(a["run_id"], 0) + 1
@@ -594,7 +665,7 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
         if rid in summary["runs"]:
             summary["runs"][rid]["interrupted_attempts"] = n
     summary["population"] = {**pop.header["population"],
-                             "statistics": population_statistics(summary["runs"], out, pop.spec),
+                             "statistics": statistics,
                              "drives_drawn": pop.drives,
                              "runs_this_invocation": sorted(r.run_id for r in runs),
                              "worker_deaths": worker_deaths(events, interrupted),
@@ -610,6 +681,18 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
             print(f"population: worker {d['worker']} (pid {d['pid']}) died running {', '.join(d['running']) or '-'}; "
                   "Dask reran them", file=sys.stderr)
     return summary
+
+
+def summarize_population(out: Path, header: dict, spec: PopulationSpec, results: list[dict]) -> tuple[dict, dict]:
+    """summary.json's runs (:func:`hdd_bench.campaign.summarize`) and the statistics across drives
+    (:func:`population_statistics`) of the bags in ``out``.  What the tasks of ``results`` read back
+    already (their ``summary``, :func:`run_summary`) is taken as it is: only the other bags (of
+    earlier invocations, or unreadable in the worker) are read here."""
+    read = {r["run_id"]: r["summary"] for r in results if "summary" in r and (Path(out) / r["run_id"]).is_dir()}
+    summary = summarize(out, header, metrics={rid: v["metrics"] for rid, v in read.items()})
+    statistics = population_statistics(summary["runs"], out, spec,
+                                       off_track_of={rid: v["off_track"] for rid, v in read.items() if "off_track" in v})
+    return summary, statistics
 
 
 # ---- statistics across drives -------------------------------------------------------------------
@@ -636,11 +719,13 @@ def _stats(values: list[float], worse: str = "higher") -> dict:
             "best": best}
 
 
-def population_statistics(runs: dict, out: Path, spec: PopulationSpec) -> dict:
+def population_statistics(runs: dict, out: Path, spec: PopulationSpec, off_track_of: dict | None = None) -> dict:
     """Per profile and controller set, across the drawn drives (tags d###) and the sweep (s###).
 
-    ``runs`` is summary.json's; the off-track figures read each run's PES from its bag in
-    ``out``, one bag at a time."""
+    ``runs`` is summary.json's; the off-track figures are ``off_track_of[run id]`` (fraction,
+    excursions) where given (the workers' :func:`run_summary`), else read from each run's PES in its
+    bag in ``out``, one bag at a time."""
+    given = off_track_of or {}
     from .analysis import window
     from .bag import read_run_bag
     groups: dict[tuple, dict] = {}
@@ -659,8 +744,11 @@ def population_statistics(runs: dict, out: Path, spec: PopulationSpec) -> dict:
         if m.get("status") != "ok":
             g["failed"].append({"run": rid, "status": m.get("status")})
             continue
-        bag = read_run_bag(Path(out) / rid, topics={"/drive/pes"})
-        frac, events = off_track(bag.signal("pes")[window(bag)], spec.threshold_m)
+        if rid in given:
+            frac, events = given[rid]
+        else:
+            bag = read_run_bag(Path(out) / rid, topics={"/drive/pes"})
+            frac, events = off_track(bag.signal("pes")[window(bag)], spec.threshold_m)
         g["tags"].append(tag)
         g["pes_rms_um"].append(m.get("pes_rms_um"))
         g["reduction_pct"].append(m.get("reduction_pct"))
