@@ -42,3 +42,14 @@ def test_the_workers_breakdown_accounts_for_the_wall_time():
     assert rows[0]["busy_s"] == pytest.approx(1.4) and rows[0]["idle_s"] == pytest.approx(0.6)
     assert rows[1]["process_start_s"] == 0.5 and rows[0]["cpu_per_busy"] == pytest.approx(0.5 / 0.7)
     assert "run_s" not in rows[0]
+
+
+def test_the_bench_runs_openblas_on_one_thread_unless_told_otherwise():
+    import os
+    import subprocess
+    import sys
+    code = "import hdd_bench, os; print(os.environ['OPENBLAS_NUM_THREADS'])"
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.strip() == "1"
+    env["OPENBLAS_NUM_THREADS"] = "2"
+    assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.strip() == "2"

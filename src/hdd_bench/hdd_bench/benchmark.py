@@ -374,7 +374,7 @@ def worker_breakdown(results: list[dict], wall_s: float, started: dict | None = 
     return rows
 
 
-def measure_population(workers: int, drives: int = 16, duration_s: float = 0.5) -> dict:
+def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) -> dict:
     """Runs per minute of a small population (each drive: a training run, fb, iir, frozen fxlms),
     each run read back by its worker for the summary, and where the time goes.
 
