@@ -170,8 +170,11 @@ class FloorNode:
                 self.sent = k
             if any(c <= k for c in self.counts):
                 return
-            self._send(self.after)
             self.k += 1
+            if self.k < self.n and self.k < self.clock + self.window:    # the PES of k+1 first, as the plant
+                self._send(self.before)
+                self.sent = self.k
+            self._send(self.after)
 
 
 class FloorBench:
@@ -250,7 +253,7 @@ def node_main(block: FloorBlock, samples: int, window: int, ts_ns: int) -> int:
     return 0
 
 
-def _cpu_s(pid: int) -> float:
+def process_cpu_s(pid: int) -> float:
     """User and system CPU time of process ``pid`` so far [s] (Linux /proc)."""
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
@@ -294,7 +297,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
             if time.monotonic() > deadline:
                 raise RuntimeError("the floor graph did not connect in 120 s")
         pids = {b.name: p.pid for b, p in zip(fb, procs)} | {"bench": os.getpid()}
-        cpu0 = {n: _cpu_s(pid) for n, pid in pids.items()}
+        cpu0 = {n: process_cpu_s(pid) for n, pid in pids.items()}
         t0 = time.perf_counter()
         bench.publish_clock(0)
         deadline = time.monotonic() + 600
@@ -303,7 +306,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
                 raise RuntimeError(f"the floor graph stalled at sample {bench.complete}: counts {bench.counts}")
             ex.spin_once(timeout_sec=0.05)
         wall = time.perf_counter() - t0
-        cpu = {n: round(_cpu_s(pid) - cpu0[n], 4) for n, pid in pids.items()}
+        cpu = {n: round(process_cpu_s(pid) - cpu0[n], 4) for n, pid in pids.items()}
     finally:
         for p in procs:
             p.terminate()

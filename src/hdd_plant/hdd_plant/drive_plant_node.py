@@ -58,18 +58,27 @@ class DrivePlantNode(SampleNode):
             if self.sent < k:
                 if k >= self.clock + self.window:
                     return
-                y = self.core.output()
-                self.send_pes(k, (y.pes_adc_m, y.pes_true_m, y.track_m))
-                self.send_base(k, (y.base_accel,))
-                self.last = y
-                self.sent = k
+                self.send_outputs(k)
             if k not in self.excitation or any(k not in self.commands[c] for c in self.controllers):
                 return
             e = self.excitation.pop(k)
             u = sum_commands({c: self.commands[c].pop(k) for c in self.controllers})
             v = self.core.update(u, e, 0.0) if self.base_excited else self.core.update(u, 0.0, e)
-            self.send_act(k, (v, self.last.force_n, u))
+            actuation = (v, self.last.force_n, u)
             self.k += 1
+            # the PES of k+1 before the actuation of k: the controllers wait for the PES (the loop's
+            # critical path); only the bench reads the actuation, and it is not waiting for it
+            if self.k < self.samples and self.k < self.clock + self.window:
+                self.send_outputs(self.k)
+            self.send_act(k, actuation)
+
+    def send_outputs(self, k: int) -> None:
+        """The PES and base motion of sample k (the plant is at k)."""
+        y = self.core.output()
+        self.send_pes(k, (y.pes_adc_m, y.pes_true_m, y.track_m))
+        self.send_base(k, (y.base_accel,))
+        self.last = y
+        self.sent = k
 
 
 def main(args=None):
