@@ -148,9 +148,14 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
         wall = time.perf_counter() - t0
     else:
         from .graph import GraphRunner
+        from .floor import process_cpu_s
         with GraphRunner(mode, out / "logs") as graph:
             graph.run(full_run_config(0.005), out / "warm-up")     # starts the nodes, loads their compiled steps
+            pids = {**(graph.procs.pids() if graph.procs else {}), "bench": os.getpid()}
+            cpu0 = {n: process_cpu_s(p) for n, p in pids.items()}
             res = graph.run(cfg, path)
+            # every process's CPU over the whole run (its lifecycle transitions too, not only the lockstep)
+            cpu = {n: round(process_cpu_s(p) - cpu0[n], 3) for n, p in pids.items()}
         wall = read_run_bag(path, topics=set()).status["lockstep_wall_s"]
     run_rss = _peak_rss_mb()          # recording only; the analysis below holds the whole bag in memory
     if res.status != "ok":
@@ -166,7 +171,8 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
             "peak_rss_mb": run_rss, "analysis_peak_rss_mb": _peak_rss_mb(), "bag_mb": bag_bytes / 1e6, "bag_write_mb_per_s": bag_bytes / 1e6 / wall,
             "bag_messages": msgs, "bag_write_msgs_per_s": msgs / wall,
             "analysis_msgs_per_s": msgs / analysis_s, "analysis_s": analysis_s,
-            "bag_mb_per_sim_s": bag_bytes / 1e6 / (res.samples * cfg.ts)}
+            "bag_mb_per_sim_s": bag_bytes / 1e6 / (res.samples * cfg.ts),
+            **({"cpu_s": cpu, "cpu_us_per_sample": sum(cpu.values()) / res.samples * 1e6} if mode != "direct" else {})}
 
 
 PLUGIN = "comp_ff"       # the example controller plugin (examples/compensated_ff)
@@ -380,7 +386,8 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
 
     Apart from the throughput, each timed on its own: the design of every run in the main
     process (``design_s``: the nominal designs, each drive's FxLMS pilot, the stability checks),
-    the Dask ``LocalCluster``'s start (``cluster_start_s``, with more than one worker) and each
+    the Dask ``LocalCluster``'s start and the client's connection (``cluster_start_s``, with more
+    than one worker) and each
     worker's warm-up (``worker_start_s``: imports and the compiled cores' cache); these are paid
     once per population, however large.  The throughput (``runs_per_min``) is from the first run
     submitted to the last result; the summary in the main process after it (``summary_s``) reads
@@ -393,30 +400,31 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
         pop = load_population(f)
         design = time.perf_counter() - t0
         one_per_set = list({cfg.controller_set: cfg for cfg in pop.runs}.values())
-        cluster, startup = None, 0.0
-        if workers > 1:
-            from dask.distributed import Client, LocalCluster
-            t0 = time.perf_counter()
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=40)
-            startup = time.perf_counter() - t0
+        cluster, client, startup = None, None, 0.0
         try:
+            if workers > 1:
+                from dask.distributed import Client, LocalCluster
+                t0 = time.perf_counter()
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=40)
+                client = Client(cluster)          # connected once, as execute() would
+                startup = time.perf_counter() - t0
             t0 = time.perf_counter()
-            if cluster is not None:
-                with Client(cluster) as client:
-                    warm = list(client.run(warm_worker, one_per_set).values())
+            if client is not None:
+                warm = list(client.run(warm_worker, one_per_set).values())
             else:
                 warm = [warm_worker(one_per_set)]
             warm_s = time.perf_counter() - t0
             os.sync()
             cpu0 = time.process_time()
             t0 = time.perf_counter()
-            results = execute(pop.runs, Path(tmp) / "out", "direct", workers,
-                              scheduler=cluster.scheduler_address if cluster else None,
+            results = execute(pop.runs, Path(tmp) / "out", "direct", workers, client=client,
                               summary_threshold_m=pop.spec.threshold_m)
             wall = time.perf_counter() - t0
             main_cpu = time.process_time() - cpu0
         finally:
+            if client is not None:
+                client.close()
             if cluster is not None:
                 cluster.close()
         t0 = time.perf_counter()
@@ -518,6 +526,11 @@ def print_table(result: dict) -> None:
               f"sample, gated by /clock and a window of {pf['window']}; it spent "
               f"{pf['cpu_us_per_sample']:.0f} us of CPU per sample across them")
     p = next((r for r in result["rows"] if r["mode"] == "processes"), {})
+    if "cpu_s" in p:
+        n = p["samples"]
+        top = ", ".join(f"{name} {v / n * 1e6:.0f}" for name, v in sorted(p["cpu_s"].items(), key=lambda kv: -kv[1])[:3])
+        print(f"  processes: the run spent {p['cpu_us_per_sample']:.0f} us of CPU per sample across its processes "
+              f"(most: {top})")
     if "loop_ring_us_per_sample" in p:
         print(f"  processes: the loop's messages alone ({' -> '.join(result['loop_path'])}, a ring across processes): "
               f"{p['loop_ring_us_per_sample']:.0f} us per sample (the critical path's latency)")

@@ -553,7 +553,8 @@ def worker_deaths(events: list, attempts: list[dict]) -> list[dict]:
 
 
 def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
-            progress=None, deaths: list | None = None, summary_threshold_m: float | None = None) -> list[dict]:
+            progress=None, deaths: list | None = None, summary_threshold_m: float | None = None,
+            client=None) -> list[dict]:
     """Run every run; training runs before the runs that load them.
 
     ``workers = 1`` and no scheduler: one after another in this process.  Otherwise on Dask: a
@@ -563,20 +564,22 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
     the run is recorded as failed; either way the population goes on.  ``deaths``, if given,
     receives the scheduler's ``remove-worker`` events ``(time, message)``.  With
     ``summary_threshold_m``, each task also reads its bag back for the summary (:func:`run_task`).
+    ``client``: a connected Dask client to submit to instead (left open).
     """
     progress = progress or (lambda result: None)
     results = []
-    if scheduler is None and workers == 1:
+    if scheduler is None and workers == 1 and client is None:
         for cfg in runs:
             results.append(run_task(cfg, str(out), mode, summary_threshold_m=summary_threshold_m))
             progress(results[-1])
         return results
     from dask.distributed import Client, LocalCluster, as_completed
-    cluster = None
-    if scheduler is None:
+    cluster, own_client = None, client is None
+    if client is None and scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                dashboard_address=None, silence_logs=40)
-    client = Client(scheduler or cluster)
+    if client is None:
+        client = Client(scheduler or cluster)
     try:
         t_start = time.time()
         futures, trained, by_key = [], {}, {}
@@ -604,7 +607,8 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
             except Exception as exc:  # noqa: BLE001 - the runs are recorded; the log is a bonus
                 print(f"population: could not read the scheduler's events ({exc})", file=sys.stderr)
     finally:
-        client.close()
+        if own_client:
+            client.close()
         if cluster is not None:
             cluster.close()
     return results
