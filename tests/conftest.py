@@ -5,6 +5,9 @@ import random
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randint(1, 100)))
 os.environ.setdefault("MPLBACKEND", "Agg")
+# as the command line does, so in-process runs and the nodes they start share one BLAS setting
+from hdd_common.env import single_thread_blas  # noqa: E402
+single_thread_blas()
 
 import pytest  # noqa: E402
 

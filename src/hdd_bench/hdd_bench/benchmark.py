@@ -30,6 +30,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from hdd_common.env import single_thread_blas
+
+# the children run as ``python -m hdd_bench.benchmark``, not through the command line: the same
+# BLAS setting as a user's run (before numpy is imported)
+single_thread_blas()
+
 FULL_SET = "fxlmsdob"
 
 

@@ -15,10 +15,12 @@ import os
 import sys
 from pathlib import Path
 
-from hdd_common.env import localhost_env  # noqa: E402
+from hdd_common.env import localhost_env, single_thread_blas  # noqa: E402
 
-# The graph stays on loopback unless the user asks otherwise (before any rclpy context).
+# The graph stays on loopback unless the user asks otherwise (before any rclpy context), and
+# BLAS on one thread (before numpy is imported; see single_thread_blas).
 localhost_env()
+single_thread_blas()
 
 from hdd_common.params import ConfigError, render_yaml  # noqa: E402
 

@@ -20,9 +20,10 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_common.env import localhost_env  # noqa: E402
+from hdd_common.env import localhost_env, single_thread_blas  # noqa: E402
 
 localhost_env()
+single_thread_blas()      # a node started by ros2 launch, not by hdd-bench
 
 
 def graph_errors() -> tuple:
