@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import mmap
 import struct
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from hdd_common.jit import njit
+from hdd_common.jit import njit, store_unaligned
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F
@@ -203,25 +204,21 @@ def _gather(records: np.ndarray, entries: np.ndarray, ch: ChannelData) -> None:
 def fill_rows(records, row, stamp_offsets, sec_offsets, nanosec_offsets, field_offsets,
               stamps, secs, nanosecs, values) -> None:
     """Write each sample's varying bytes into its row of ``records`` (uint8, ``row`` bytes a
-    sample): the 8 bytes of its stamp at every ``stamp_offsets``, of its seconds and nanoseconds
-    at ``sec_offsets`` / ``nanosec_offsets``, and of its doubles at ``field_offsets``.  The
-    sources are the uint8 views ``(samples, 8 | 4 | 4 | 8 fields)``.  Row by row, so the block
-    is written in one pass however large it is."""
+    sample): its stamp (uint64 [ns]) at every ``stamp_offsets``, its seconds (int32 [s]) and
+    nanoseconds (uint32 [ns]) at ``sec_offsets`` / ``nanosec_offsets``, and its doubles
+    ``values[f, i]`` at ``field_offsets[f]``.  Row by row, so the block is written in one pass
+    however large it is; each value in one unaligned store (:func:`store_unaligned`), since the
+    MCAP message header (31 bytes) leaves the payloads at odd offsets."""
     for i in range(stamps.shape[0]):
         base = i * row
         for o in stamp_offsets:
-            for b in range(8):
-                records[base + o + b] = stamps[i, b]
+            store_unaligned(records, base + o, stamps[i])
         for o in sec_offsets:
-            for b in range(4):
-                records[base + o + b] = secs[i, b]
+            store_unaligned(records, base + o, secs[i])
         for o in nanosec_offsets:
-            for b in range(4):
-                records[base + o + b] = nanosecs[i, b]
+            store_unaligned(records, base + o, nanosecs[i])
         for f in range(field_offsets.size):
-            o = base + field_offsets[f]
-            for b in range(8):
-                records[o + b] = values[i, 8 * f + b]
+            store_unaligned(records, base + field_offsets[f], values[f, i])
 
 
 class BlockRecords:
@@ -238,6 +235,9 @@ class BlockRecords:
             ("pub", "<u8", 23))
 
     def __init__(self, channels, capacity: int):
+        if sys.byteorder != "little":
+            # fill_rows stores the machine's bytes; MCAP and CDR (as the bench writes it) are little-endian
+            raise RuntimeError("writing bags in blocks needs a little-endian machine")
         names, formats, offsets, col = [], [], [], 0
         self.columns = {}
         for cid, layout in channels:
@@ -260,6 +260,15 @@ class BlockRecords:
             if layout.has_header:
                 r[f"{cid}.strlen"] = len(layout.frame_id.encode()) + 1
                 r[f"{cid}.frame"] = layout.frame_id.encode() + b"\x00"
+        # where each block's varying bytes go in a row, and each channel's message offsets
+        at = lambda name: self.records.dtype.fields[name][1]      # noqa: E731
+        self._stamp_offsets = np.array([at(f"{cid}.{h}") for cid in self.columns for h in ("log", "pub")],
+                                       dtype=np.int64)
+        self._sec_offsets = np.array([at(f"{cid}.sec") for cid in self.columns], dtype=np.int64)
+        self._nanosec_offsets = np.array([at(f"{cid}.nanosec") for cid in self.columns], dtype=np.int64)
+        self._field_offsets: dict[tuple, np.ndarray] = {}       # per set of given fields
+        self._message_offsets = {cid: np.arange(capacity, dtype=np.int64) * self.row + col
+                                 for cid, (col, _, _) in self.columns.items()}
 
     @property
     def capacity(self) -> int:
@@ -270,24 +279,26 @@ class BlockRecords:
         field's column (fields left out stay zero).  Returns the records as uint8 and each
         channel's message offsets in them; both are valid until the next ``fill``."""
         m = stamps_ns.size
-        r = self.records[:m]
-        fields = self.records.dtype.fields
-        at = lambda name: fields[name][1]      # noqa: E731  (byte offset in a row)
-        stamp_offsets = np.array([at(f"{cid}.{h}") for cid in self.columns for h in ("log", "pub")], dtype=np.int64)
-        sec_offsets = np.array([at(f"{cid}.sec") for cid in self.columns], dtype=np.int64)
-        nanosec_offsets = np.array([at(f"{cid}.nanosec") for cid in self.columns], dtype=np.int64)
-        given = [(at(f"{cid}.f{j}"), column) for cid, cols in values.items() for j, column in cols.items()]
-        field_offsets = np.array([o for o, _ in given], dtype=np.int64)
-        columns = np.empty((m, len(given)), dtype="<f8")
-        for f, (_, column) in enumerate(given):
-            columns[:, f] = column
-        sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), 1_000_000_000)
-        u8 = lambda a, width: np.ascontiguousarray(a).view(np.uint8).reshape(m, width)   # noqa: E731
-        fill_rows(r.view(np.uint8).reshape(-1), self.row, stamp_offsets, sec_offsets, nanosec_offsets, field_offsets,
-                  u8(stamps_ns.astype("<u8"), 8), u8(sec.astype("<i4"), 4), u8(nanosec.astype("<u4"), 4),
-                  u8(columns, 8 * len(given)))
-        offsets = {cid: np.arange(m, dtype=np.int64) * self.row + col for cid, (col, _, _) in self.columns.items()}
-        return r.view(np.uint8).reshape(-1), offsets
+        if m > self.capacity:
+            raise ValueError(f"a block of {m} samples in records made for {self.capacity}")
+        key = tuple((cid, tuple(cols)) for cid, cols in values.items())
+        field_offsets = self._field_offsets.get(key)
+        if field_offsets is None:
+            field_offsets = self._field_offsets[key] = np.array(
+                [self.records.dtype.fields[f"{cid}.f{j}"][1] for cid, cols in key for j in cols], dtype=np.int64)
+        # field-major: each column one contiguous copy (a sample-major array would be a strided one)
+        columns = np.empty((field_offsets.size, m), dtype=np.float64)
+        f = 0
+        for cols in values.values():
+            for column in cols.values():
+                columns[f] = column
+                f += 1
+        stamps = np.asarray(stamps_ns, dtype=np.int64)
+        sec, nanosec = np.divmod(stamps, 1_000_000_000)
+        records = self.records[:m].view(np.uint8).reshape(-1)
+        fill_rows(records, self.row, self._stamp_offsets, self._sec_offsets, self._nanosec_offsets, field_offsets,
+                  stamps.astype(np.uint64), sec.astype(np.int32), nanosec.astype(np.uint32), columns)
+        return records, {cid: offs[:m] for cid, offs in self._message_offsets.items()}
 
 
 def channel_records(cid: int, stamps_ns: np.ndarray, payloads: np.ndarray) -> tuple[np.ndarray, dict]:

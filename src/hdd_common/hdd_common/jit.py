@@ -112,3 +112,37 @@ def _borrow(value):
         exec(f"def impl(value):\n    return ({items})\n", scope)
         return scope["impl"]
     return lambda value: value
+
+
+def store_unaligned(buf, offset, value):
+    """Inside compiled code: write ``value`` (a scalar) into the uint8 array ``buf`` as its
+    ``value.itemsize`` bytes from byte ``offset`` on, in one store whatever the alignment.
+
+    The bytes are the machine's own order; the bench writes little-endian CDR and MCAP, so the
+    callers check for a little-endian machine.  No bounds check: the caller guarantees
+    ``offset + itemsize <= buf.size``.  (A byte-by-byte copy costs one store per byte and, with
+    numba's negative-index handling on every index, about 2.5 times as long for a bag's block.)
+    """
+    raise TypeError("store_unaligned is only available inside compiled code")
+
+
+@intrinsic
+def _store_unaligned(typingctx, buf, offset, value):
+    if not (isinstance(buf, types.Array) and buf.dtype == types.uint8 and buf.layout == "C"
+            and isinstance(offset, types.Integer) and isinstance(value, (types.Integer, types.Float))):
+        return None
+    sig = types.void(buf, offset, value)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = builder.gep(ary.data, [args[1]])
+        target = builder.bitcast(ptr, context.get_value_type(signature.args[2]).as_pointer())
+        builder.store(args[2], target, align=1)
+        return context.get_dummy_value()
+    return sig, codegen
+
+
+@overload(store_unaligned)
+def _store_unaligned_impl(buf, offset, value):
+    return lambda buf, offset, value: _store_unaligned(buf, offset, value)
+
