@@ -171,3 +171,37 @@ def test_the_metadata_counts_every_message_the_mcap_holds(short_bag):
             actual[channel.topic] = actual.get(channel.topic, 0) + 1
     assert declared == actual
     assert meta["message_count"] == sum(actual.values())
+
+
+def test_metadata_emitted_by_libyaml_is_the_document_rosbags_emits(tmp_path, monkeypatch):
+    """The bench's writer closes a bag with libyaml's emitter instead of ruamel's: metadata.yaml
+    and the MCAP's metadata record must parse to what rosbags itself writes, and rosbags must
+    open the bag."""
+    import yaml
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+    topics = [TOPIC_BY_NAME["/drive/pes"]]
+    config = {"run_id": "x", "params": {"bench": {"sample_time_s": 5e-5}}, "note": "quotes ' \" and : { } [ ]"}
+
+    def write(folder):
+        w = RunBagWriter(folder / "b", topics, config)
+        w.write_samples(np.arange(3, dtype=np.int64) * 50_000,
+                        {"pes_adc": np.zeros(3), "pes": np.ones(3), "track": np.zeros(3)})
+        w.close({"status": "ok", "samples": 3})
+        (mcap,) = (folder / "b").glob("*.mcap")
+        with open(mcap, "rb") as fh:
+            (record,) = make_reader(fh).iter_metadata()
+        return (yaml.safe_load((folder / "b" / "metadata.yaml").read_text()),
+                yaml.safe_load(record.metadata["serialized_metadata"]))
+
+    assert yaml.__with_libyaml__        # else the bench's writer falls back to ruamel, and this compares nothing
+    ours = write(tmp_path / "libyaml")
+    monkeypatch.setattr(yaml, "__with_libyaml__", False)      # rosbags' own emitter
+    theirs = write(tmp_path / "ruamel")
+    assert ours == theirs
+    assert json.loads(ours[0]["rosbag2_bagfile_information"]["custom_data"]["hdd_bench.config"])["note"] == config["note"]
+    with Reader(tmp_path / "libyaml" / "b") as reader:
+        assert reader.message_count == 5
+    import rosbags.rosbag2.writer as rosbags_writer
+    from ruamel.yaml import YAML
+    assert rosbags_writer.YAML is YAML          # the swap is undone

@@ -9,6 +9,7 @@ arrays (:mod:`hdd_common.cdr`).
 from __future__ import annotations
 
 import json
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,10 +78,47 @@ class WeightsLayout:
         return out
 
 
+class _LibyamlDump:
+    """What rosbags' writer asks of ruamel's ``YAML(typ='safe')`` (``dump(data, stream)``, block
+    style), done by libyaml's C emitter through PyYAML: the same document, the keys in their
+    order.  metadata.yaml carries the run's configuration, a JSON string of some 15 kB, which
+    ruamel's pure-Python emitter walks character by character, twice per bag (metadata.yaml and
+    the MCAP's metadata record): 40-80 ms per bag, a fifth of a 10 s direct run."""
+
+    def __init__(self, *args, **kwargs):
+        self.default_flow_style = False
+
+    def dump(self, data, stream) -> None:
+        import yaml
+        yaml.dump(data, stream, Dumper=yaml.CSafeDumper, default_flow_style=self.default_flow_style,
+                  sort_keys=False, allow_unicode=True)
+
+
+_YAML_SWAP = threading.Lock()
+
+
 class _BulkWriter(Writer):
     """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`)."""
 
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: bulk_storage_class()}
+
+    def close(self) -> None:
+        """rosbags' own close (its metadata, built its way), with the YAML emitted by libyaml
+        (:class:`_LibyamlDump`) when PyYAML has it.  rosbags (pinned 0.11.9) names ruamel's
+        ``YAML`` in its writer module, and takes it from there when it closes: swapped for
+        the call, under a lock so two bags closing at once restore it in order (a plain rosbags
+        writer closing meanwhile in another thread would emit with libyaml too: the same YAML)."""
+        import rosbags.rosbag2.writer as rosbags_writer
+        import yaml
+        if not getattr(yaml, "__with_libyaml__", False):
+            super().close()
+            return
+        with _YAML_SWAP:
+            ruamel_yaml, rosbags_writer.YAML = rosbags_writer.YAML, _LibyamlDump
+            try:
+                super().close()
+            finally:
+                rosbags_writer.YAML = ruamel_yaml
 
 
 class RunBagWriter:
