@@ -205,3 +205,84 @@ def test_metadata_emitted_by_libyaml_is_the_document_rosbags_emits(tmp_path, mon
     import rosbags.rosbag2.writer as rosbags_writer
     from ruamel.yaml import YAML
     assert rosbags_writer.YAML is YAML          # the swap is undone
+
+
+@pytest.fixture(scope="module")
+def chunked_bag(tmp_path_factory):
+    """An FxLMS run of two blocks (two sample chunks, weights between them) and a bit."""
+    from hdd_bench.direct import DIRECT_BLOCK
+    cfg = build_run("sine100", "fxlmsad", bench={"duration_s": (2 * DIRECT_BLOCK + 300) * 5e-5, "settle_s": 0.0})
+    path = tmp_path_factory.mktemp("chunked") / cfg.run_id
+    res = run_direct(cfg, path)
+    assert res.status == "ok"
+    return cfg, path
+
+
+def test_the_streamed_reading_is_the_whole_file_decoded_message_by_message(chunked_bag):
+    """read_run_bag decodes each chunk as it reads it and keeps only the signals: stamps,
+    signals and weights must be those of every message decoded one by one (the mcap library)."""
+    from hdd_bench.bag import TYPESTORE, bag_topics
+    from hdd_common.topics import WEIGHTS_TOPIC, WEIGHTS_TYPE
+    cfg, path = chunked_bag
+    bag = read_run_bag(path)
+    (mcap_file,) = path.glob("*.mcap")
+    msgs = {}
+    with open(mcap_file, "rb") as fh:
+        for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+            msgs.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
+    sample_topics = [t for t in bag_topics(bag.config).values() if t.name in msgs]
+    assert len(sample_topics) == len(bag.config["topics"]) and bag.weights.shape[0] > 2
+    for topic in sample_topics:
+        stamps, values = topic.layout.decode([d for _, d in msgs[topic.name]])
+        assert stamps.size == cfg.samples
+        np.testing.assert_array_equal(bag.stamps_ns[topic.name], stamps, err_msg=topic.name)
+        for sig, (fld, _) in topic.signals.items():
+            np.testing.assert_array_equal(bag.signal(sig), values[:, topic.layout.fields.index(fld)], err_msg=sig)
+    # every chunk's copies survive the buffer's reuse for the next chunk
+    from hdd_bench.mcap_bulk import read_mcap
+    whole = read_mcap(mcap_file)
+    for topic, expected in msgs.items():
+        assert [bytes(p) for p in whole[topic].payload()] == [d for _, d in expected], topic
+    weights = [TYPESTORE.deserialize_cdr(d, WEIGHTS_TYPE).position for _, d in msgs[WEIGHTS_TOPIC]]
+    np.testing.assert_array_equal(bag.weights, np.array(weights))
+    np.testing.assert_array_equal(bag.weights_stamps_ns, [t for t, _ in msgs[WEIGHTS_TOPIC]])
+
+
+def test_a_topic_subset_reads_the_same_signals(chunked_bag):
+    _, path = chunked_bag
+    full, part = read_run_bag(path), read_run_bag(path, topics={"/drive/pes"})
+    assert set(part.signals) == {"pes_adc", "pes", "track"} and set(part.stamps_ns) == {"/drive/pes"}
+    for sig in part.signals:
+        np.testing.assert_array_equal(part.signals[sig], full.signals[sig])
+
+
+def test_streamed_columns_share_stamps_until_they_differ_and_outgrow_a_short_count():
+    """The reader stores one topic's stamps for all that have the same, and sizes its arrays
+    from metadata.yaml's counts: a topic whose stamps part from the first's mid-way, and counts
+    below or above what the file holds, must still read back every message as written."""
+    from hdd_bench.bag import _Columns
+    layout = TOPIC_BY_NAME["/drive/pes"].layout
+    rng = np.random.default_rng(3)
+    chunks = [np.arange(k, k + n, dtype=np.int64) * 50_000 for k, n in ((0, 5), (5, 7), (12, 4))]
+    theirs = [c.copy() for c in chunks]
+    theirs[1][3] += 1                                     # the second topic's stamps differ from chunk 2 on
+    first, second = _Columns(layout, [1], expected=3), None
+    second = _Columns(layout, [0, 2], expected=100, same_stamps_as=first)
+    values_a, values_b = [], []
+    for a, b in zip(chunks, theirs):
+        va, vb = rng.standard_normal((a.size, 3)), rng.standard_normal((b.size, 3))
+        first.add(layout.encode(a, va))
+        second.add(layout.encode(b, vb))
+        values_a.append(va), values_b.append(vb)
+    st_a, got_a = first.result()
+    st_b, got_b = second.result()
+    np.testing.assert_array_equal(st_a, np.concatenate(chunks))
+    np.testing.assert_array_equal(st_b, np.concatenate(theirs))
+    assert set(got_a) == {1} and set(got_b) == {0, 2}
+    np.testing.assert_array_equal(got_a[1], np.concatenate(values_a)[:, 1])
+    np.testing.assert_array_equal(got_b[2], np.concatenate(values_b)[:, 2])
+    same = _Columns(layout, [1], expected=16, same_stamps_as=first)
+    for a in chunks:
+        same.add(layout.encode(a, np.zeros((a.size, 3))))
+    assert same.owner is first and same.stamps.size == 0          # not stored twice
+    np.testing.assert_array_equal(same.result()[0], st_a)

@@ -278,7 +278,7 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
                 if name in expected and conn.msgtype != expected[name]:
                     raise BagError(f"{path}: topic {name} has type {conn.msgtype}, expected {expected[name]}")
             wanted = None if topics is None else {t for t in conns if t in topics or t in (CONFIG_TOPIC, STATUS_TOPIC)}
-            raw, stamps = _messages(path, reader, conns, wanted)
+            raw, stamps, columns = _messages(path, reader, conns, wanted)
     except BagError:
         raise
     except Exception as exc:  # rosbags raises several types for broken files
@@ -299,6 +299,11 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
     bag = RunBag(path, config, status)
     for name, topic in bag_topics(config).items():
         if name not in conns or (topics is not None and name not in topics):
+            continue
+        if name in columns:            # decoded chunk by chunk as the file was read
+            bag.stamps_ns[name], values = columns[name].result()
+            for sig, (fld, _) in topic.signals.items():
+                bag.signals[sig] = values[topic.layout.fields.index(fld)]
             continue
         try:
             data = raw[name]
@@ -351,26 +356,125 @@ def final_weights(path: Path | str) -> np.ndarray:
     return bag.weights[-1].copy()
 
 
-def _messages(path: Path, reader, conns: dict, wanted: set[str] | None) -> tuple[dict, dict]:
-    """Payloads and log times per topic: in bulk from the MCAP (:mod:`hdd_bench.mcap_bulk`), or
-    one message at a time through rosbags when the file is something the bulk reader does not walk."""
-    from .mcap_bulk import McapFormatError, read_mcap
+class _Columns:
+    """One fixed-layout sample topic read chunk by chunk: its stamps and the message fields that
+    carry its signals, into arrays sized once for the count the bag declares (grown should it
+    hold more), so a bag's topic costs the memory of its signals, not of its messages.
+
+    Every sample topic of a bench bag has the same stamps: with ``same_stamps_as`` the stamps
+    are checked, chunk by chunk, against that topic's and not stored again (an array of 8 bytes
+    a sample, 10 MB a topic for a minute at 20 kHz) until the first that differs.
+    """
+
+    def __init__(self, layout, fields: list[int], expected: int, same_stamps_as: _Columns | None = None):
+        self.layout, self.n = layout, 0
+        self.owner = same_stamps_as if same_stamps_as is not None and same_stamps_as.owner is None else None
+        self.stamps = np.empty(0 if self.owner else expected, dtype=np.int64)   # [ns]
+        self.values = {f: np.empty(expected) for f in sorted(set(fields))}     # field index -> SI values
+
+    def add(self, payloads) -> None:
+        """One chunk's messages (``(n, size)`` uint8 or a list of bytes); raises CdrLayoutError."""
+        st, values = self.layout.decode(payloads)
+        m = st.size
+        n, capacity = self.n, next(iter(self.values.values())).size if self.values else self.stamps.size
+        if n + m > capacity:
+            capacity = max(n + m, 2 * capacity)
+            self.values = {f: np.resize(v, capacity) for f, v in self.values.items()}
+            if self.owner is None:
+                self.stamps = np.resize(self.stamps, capacity)
+        o = self.owner
+        if o is not None and not (o.n >= n + m and np.array_equal(o.stamps[n:n + m], st)):
+            self.stamps = np.empty(capacity, dtype=np.int64)        # stamps of its own from here on
+            self.stamps[:n] = o.stamps[:n]
+            self.owner = None
+        if self.owner is None:
+            if self.stamps.size < capacity:
+                self.stamps = np.resize(self.stamps, capacity)
+            self.stamps[n:n + m] = st
+        for f, v in self.values.items():
+            v[n:n + m] = values[:, f]
+        self.n = n + m
+
+    def result(self) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+        """Stamps [ns] and values by field index, of the messages read."""
+        stamps = (self.owner.stamps if self.owner is not None else self.stamps)[:self.n]
+        return stamps, {f: v[:self.n] for f, v in self.values.items()}
+
+
+def _config_of(payloads) -> dict | None:
+    """The bench's configuration from the first /bench/run_config message, or None."""
+    try:
+        config = json.loads(TYPESTORE.deserialize_cdr(bytes(payloads[0]), STRING).data)
+    except Exception:
+        return None             # read_run_bag says what is wrong with it
+    return config if isinstance(config, dict) and config.get("format") == BAG_FORMAT else None
+
+
+def _messages(path: Path, reader, conns: dict, wanted: set[str] | None) -> tuple[dict, dict, dict]:
+    """Read the bag's MCAP in one pass, chunk by chunk (:func:`hdd_bench.mcap_bulk.stream_mcap`):
+    the sample topics of the bag's configuration decoded into their signals as each chunk
+    comes (``columns``: topic -> :class:`_Columns`), every other topic's payloads and log times
+    kept whole (``raw``, ``stamps``).  When the file is something the bulk reader does not
+    walk, every topic comes back raw, read one message at a time through rosbags.
+
+    The configuration is the first message a bench bag holds, so the sample topics are known
+    before their first chunk; chunks that come before it (not in a bag the bench wrote) are
+    kept raw and decoded once it is known.
+    """
+    from .mcap_bulk import MESSAGE_HEADER, McapFormatError, stream_mcap
     files = sorted(path.glob("*.mcap"))
     if len(files) == 1:
         try:
-            channels = read_mcap(files[0], wanted)
-            raw = {t: channels[t].payload() if t in channels else [] for t in conns}
-            stamps = {t: channels[t].times() if t in channels else np.zeros(0, np.int64) for t in conns}
-            return raw, stamps
+            size = files[0].stat().st_size
+            raw: dict[str, list] = {t: [] for t in conns}
+            stamps: dict[str, list] = {t: [] for t in conns}
+            columns: dict[str, _Columns] = {}
+            config = None
+            for part in stream_mcap(files[0], wanted):
+                name = part.topic
+                if config is None and name == CONFIG_TOPIC:
+                    config = _config_of(part.payloads)
+                    if config is not None:
+                        for t, topic in bag_topics(config).items():
+                            if t in conns and (wanted is None or t in wanted) and t not in (CONFIG_TOPIC, STATUS_TOPIC):
+                                # no more messages than the file can hold, whatever metadata.yaml says
+                                most = size // (MESSAGE_HEADER + topic.layout.size)
+                                fields = [topic.layout.fields.index(f) for f, _ in topic.signals.values()]
+                                columns[t] = _Columns(topic.layout, fields, min(int(conns[t].msgcount), most),
+                                                      same_stamps_as=next(iter(columns.values()), None))
+                        for t in columns:       # what came before the configuration
+                            for payloads in raw[t]:
+                                _add(path, columns[t], t, payloads)
+                            raw[t], stamps[t] = [], []
+                if name in columns:
+                    _add(path, columns[name], name, part.payloads)
+                elif name in raw:
+                    raw[name].append(part.payloads)
+                    stamps[name].append(part.log_times)
+            for t in conns:
+                parts = raw[t]
+                if parts and all(isinstance(p, np.ndarray) for p in parts) and len({p.shape[1] for p in parts}) == 1:
+                    raw[t] = np.concatenate(parts)
+                else:
+                    raw[t] = [bytes(m) for p in parts for m in p]
+                stamps[t] = np.concatenate(stamps[t]).astype(np.int64) if stamps[t] else np.zeros(0, np.int64)
+            return raw, stamps, columns
         except McapFormatError:
             pass
-    raw: dict[str, list] = {t: [] for t in conns}
-    stamps: dict[str, list] = {t: [] for t in conns}
+    raw = {t: [] for t in conns}
+    stamps = {t: [] for t in conns}
     for conn, stamp, data in reader.messages(connections=None if wanted is None else
                                              [c for t, c in conns.items() if t in wanted]):
         raw[conn.topic].append(data)
         stamps[conn.topic].append(stamp)
-    return raw, stamps
+    return raw, stamps, {}
+
+
+def _add(path: Path, cols: _Columns, topic: str, payloads) -> None:
+    try:
+        cols.add(payloads)
+    except CdrLayoutError as exc:
+        raise BagError(f"{path}: topic {topic}: {exc}") from None
 
 
 def unfinished_mcap(path: Path) -> Path | None:

@@ -1,21 +1,26 @@
-"""Bulk reading of an MCAP file: every message's log time and payload, per channel, gathered
-with numpy through the chunks' message indexes instead of one Python object per message.
+"""Bulk reading of an MCAP file, chunk by chunk: every message's log time and payload, per
+channel, gathered with numpy through the chunks' message indexes instead of one Python object
+per message.
 
 The bench's sample topics have a fixed payload size per topic, so a chunk's messages of one
-channel are a fancy-indexed gather from the chunk's bytes: a bag of a million messages reads in
-well under a second.  Messages of varying size (the configuration, the status, the weights) come
-back as a list of ``bytes``.  Only what the MCAP specification defines is read
+channel are a strided copy out of the chunk's bytes: a bag of a million messages reads in well
+under a second.  Messages of varying size (the configuration, the status, the weights) come
+back as a list of ``bytes``.  The file is read one record at a time into one reused buffer
+(:func:`stream_mcap`), so reading holds one chunk, not the file: a caller that keeps only what it
+needs of each chunk (:func:`hdd_bench.bag.read_run_bag` keeps the signals) reads a bag of any
+length in the memory of its result.  Only what the MCAP specification defines is read
 (https://mcap.dev/spec): records, chunks, message indexes; compressed chunks are decompressed
 with the ``mcap`` library's own decoders.  A file cut short yields the complete chunks before the
 cut.
 """
 from __future__ import annotations
 
-import mmap
+import os
 import struct
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -33,30 +38,35 @@ class McapFormatError(ValueError):
 
 @dataclass
 class ChannelData:
-    """One channel's messages: where they lie in which chunk, read out on demand."""
+    """One channel's messages, chunk by chunk: ``parts`` is ``[(log times (n,) uint64 [ns],
+    payloads)]``, the payloads ``(n, size)`` uint8 when that chunk's messages have one size, else
+    a list of ``bytes``."""
 
     topic: str
     schema: str
-    parts: list = field(default_factory=list)     # per chunk: (records uint8, offsets int64, log times, sizes)
+    parts: list = field(default_factory=list)
 
     def times(self) -> np.ndarray:
         if not self.parts:
             return np.zeros(0, np.int64)
-        return np.concatenate([p[2] for p in self.parts]).astype(np.int64)
+        return np.concatenate([p[0] for p in self.parts]).astype(np.int64)
 
     def payload(self) -> np.ndarray | list[bytes]:
         """``(n, size)`` uint8 when every message has one size, else a list of ``bytes``."""
-        sizes = {int(s) for p in self.parts for s in np.unique(p[3])}
-        if len(sizes) == 1:
-            (size,) = sizes
-            out = np.empty((sum(p[1].size for p in self.parts), size), dtype=np.uint8)
-            i = 0
-            for records, offsets, _, _ in self.parts:
-                _rows(records, offsets + MESSAGE_HEADER, size, out[i:i + offsets.size])
-                i += offsets.size
-            return out
-        return [records[o + MESSAGE_HEADER:o + MESSAGE_HEADER + s].tobytes()
-                for records, offsets, _, sizes in self.parts for o, s in zip(offsets, sizes)]
+        widths = {p[1].shape[1] if isinstance(p[1], np.ndarray) else None for p in self.parts}
+        if len(widths) == 1 and None not in widths:
+            return np.concatenate([p[1] for p in self.parts])
+        return [bytes(m) for _, payloads in self.parts for m in payloads]
+
+
+@dataclass(frozen=True)
+class ChunkMessages:
+    """The messages of one channel in one chunk, in the order of its message index."""
+
+    topic: str
+    schema: str
+    log_times: np.ndarray               # (n,) uint64 [ns]
+    payloads: np.ndarray | list         # (n, size) uint8 when they have one size, else a list of bytes
 
 
 def _string(buf, pos: int) -> tuple[str, int]:
@@ -74,72 +84,106 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise McapFormatError(f"chunk compression {compression!r} is not supported")
 
 
-class _Chunk:
-    def __init__(self, records: np.ndarray):
-        self.records = records          # uint8 view of the uncompressed records
-
-
 def read_mcap(path: Path | str, topics: set[str] | None = None) -> dict[str, ChannelData]:
-    """Every message of every channel (or of ``topics``), by topic, from the complete chunks."""
+    """Every message of every channel (or of ``topics``), by topic, from the complete chunks
+    (all of them in memory: :func:`stream_mcap` takes them one chunk at a time)."""
+    out: dict[str, ChannelData] = {}
+    for part in stream_mcap(path, topics):
+        ch = out.setdefault(part.topic, ChannelData(part.topic, part.schema))
+        ch.parts.append((part.log_times, part.payloads))
+    return out
+
+
+def stream_mcap(path: Path | str, topics: set[str] | None = None) -> Iterator[ChunkMessages]:
+    """The messages of every channel (or of ``topics``) of the file's complete chunks, chunk by
+    chunk and channel by channel (:class:`ChunkMessages`, copies: valid after the next one).
+
+    The file is read record by record into one buffer reused from chunk to chunk, so the memory
+    is one chunk's, whatever the file's length.  A record cut short ends the reading, as does
+    the data end record; records the reader does not need are skipped without being read.
+
+    Raises
+    ------
+    McapFormatError
+        If the file does not start with the MCAP magic, or a message index points outside
+        its chunk or at something that is not a message.
+    """
     path = Path(path)
     with open(path, "rb") as fh:
-        if path.stat().st_size < len(MAGIC) * 2:
-            raise McapFormatError(f"{path}: {path.stat().st_size} bytes is too short for an MCAP file")
-        # not closed here: the mapping goes when the last view of it does (the results are copies)
-        mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-    return _walk(memoryview(mm), topics)
+        end = os.fstat(fh.fileno()).st_size
+        if end < len(MAGIC) * 2:
+            raise McapFormatError(f"{path}: {end} bytes is too short for an MCAP file")
+        if fh.read(len(MAGIC)) != MAGIC:
+            raise McapFormatError("not an MCAP file (no magic bytes)")
+        yield from _walk(fh, end, topics)
 
 
-def _walk(buf: memoryview, topics: set[str] | None) -> dict[str, ChannelData]:
-    if bytes(buf[:8]) != MAGIC:
-        raise McapFormatError("not an MCAP file (no magic bytes)")
+def _walk(fh, end: int, topics: set[str] | None) -> Iterator[ChunkMessages]:
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, int]] = {}
-    out: dict[int, ChannelData] = {}
-    chunk: _Chunk | None = None
-    pos, end = 8, len(buf)
-    try:
-        while pos + 9 <= end:
-            op = buf[pos]
-            (length,) = struct.unpack_from("<Q", buf, pos + 1)
-            body = pos + 9
-            if body + length > end:
-                break                                   # cut short: stop at the last whole record
-            if op == OP_SCHEMA:
-                (sid,) = struct.unpack_from("<H", buf, body)
-                schemas[sid], _ = _string(buf, body + 2)
-            elif op == OP_CHANNEL:
-                cid, sid = struct.unpack_from("<HH", buf, body)
-                topic, _ = _string(buf, body + 4)
-                channels[cid] = (topic, sid)
-            elif op == OP_CHUNK:
-                _, _, size, _ = struct.unpack_from("<QQQI", buf, body)
-                compression, p = _string(buf, body + 28)
-                (n,) = struct.unpack_from("<Q", buf, p)
-                raw = buf[p + 8:p + 8 + n]
-                data = _decompress(compression, bytes(raw), size) if compression else raw
-                chunk = _Chunk(np.frombuffer(data, dtype=np.uint8))
-                _scan_definitions(chunk.records, schemas, channels)
-            elif op == OP_MESSAGE_INDEX and chunk is not None:
-                (cid,) = struct.unpack_from("<H", buf, body)
-                (n,) = struct.unpack_from("<I", buf, body + 2)
-                entries = np.frombuffer(buf[body + 6:body + 6 + n], dtype=INDEX_ENTRY)
-                if entries.size and cid not in channels:
-                    _scan_definitions(chunk.records, schemas, channels, whole=True)
-                if entries.size and cid in channels:
-                    topic, sid = channels[cid]
-                    if topics is None or topic in topics:
-                        ch = out.setdefault(cid, ChannelData(topic, schemas.get(sid, "")))
-                        _gather(chunk.records, entries, ch)
-            elif op == OP_DATA_END:
-                break
-            pos = body + length
-    except struct.error:
-        pass                                            # a record header cut in half: the same as a cut
-    result = {}
-    for ch in out.values():
-        result[ch.topic] = ch
-    return result
+    buffer = np.empty(0, dtype=np.uint8)       # the current chunk's record, reused for the next
+    records: np.ndarray | None = None          # the current chunk's uncompressed records
+    pos = len(MAGIC)
+    while pos + 9 <= end:
+        head = fh.read(9)
+        if len(head) < 9:
+            return
+        op = head[0]
+        length = int.from_bytes(head[1:9], "little")
+        body = pos + 9
+        if body + length > end:
+            return                                      # cut short: stop at the last whole record
+        pos = body + length
+        if op == OP_CHUNK:
+            if buffer.size < length:
+                buffer = np.empty(length, dtype=np.uint8)
+            view = memoryview(buffer)[:length]
+            if fh.readinto(view) != length:
+                return
+            try:
+                _, _, size, _ = struct.unpack_from("<QQQI", view, 0)
+                compression, p = _string(view, 28)
+                (n,) = struct.unpack_from("<Q", view, p)
+            except (struct.error, UnicodeDecodeError):
+                return                                  # a chunk header cut in half: the same as a cut
+            if p + 8 + n > length:
+                return
+            raw = buffer[p + 8:p + 8 + n]
+            records = np.frombuffer(_decompress(compression, raw.tobytes(), size), dtype=np.uint8) \
+                if compression else raw
+            _scan_definitions(records, schemas, channels)
+        elif op == OP_MESSAGE_INDEX and records is not None:
+            data = fh.read(length)
+            if len(data) != length or length < 6:
+                return
+            (cid,) = struct.unpack_from("<H", data, 0)
+            (n,) = struct.unpack_from("<I", data, 2)
+            entries = np.frombuffer(data, dtype=INDEX_ENTRY, count=min(n, length - 6) // INDEX_ENTRY.itemsize,
+                                    offset=6)
+            if entries.size and cid not in channels:
+                _scan_definitions(records, schemas, channels, whole=True)
+            if entries.size and cid in channels:
+                topic, sid = channels[cid]
+                if topics is None or topic in topics:
+                    times, payloads = _gather(records, entries)
+                    yield ChunkMessages(topic, schemas.get(sid, ""), times, payloads)
+        elif op in (OP_SCHEMA, OP_CHANNEL):
+            data = fh.read(length)
+            if len(data) != length:
+                return
+            try:
+                if op == OP_SCHEMA:
+                    (sid,) = struct.unpack_from("<H", data, 0)
+                    schemas[sid], _ = _string(data, 2)
+                else:
+                    cid, sid = struct.unpack_from("<HH", data, 0)
+                    channels[cid] = (_string(data, 4)[0], sid)
+            except (struct.error, UnicodeDecodeError):
+                return
+        elif op == OP_DATA_END:
+            return
+        else:
+            fh.seek(pos)                                # a record the reader has no use for
 
 
 def _scan_definitions(records: np.ndarray, schemas: dict, channels: dict, whole: bool = False) -> None:
@@ -171,7 +215,9 @@ def _rows(records: np.ndarray, offsets: np.ndarray, width: int, out: np.ndarray)
     step = np.diff(offsets)
     change = np.flatnonzero(step[1:] != step[:-1]) + 1 if n > 2 else np.zeros(0, np.int64)
     bounds = [0, *change.tolist(), n - 1]
-    rows = out.view(f"V{width}").reshape(n)      # whole messages as items: a memcpy each, not byte loops
+    rows = out.view(f"V{width}").reshape(n) if width else None   # whole messages as items: a memcpy each
+    if rows is None:
+        return
     for a, b in zip(bounds[:-1], bounds[1:]):
         if b > a:
             rows[a:b] = strided_items(records, int(offsets[a]), b - a, int(step[a]), width)
@@ -183,7 +229,8 @@ def strided_items(buf: np.ndarray, start: int, count: int, step: int, width: int
     return np.ndarray(shape=(count,), dtype=f"V{width}", buffer=buf, offset=start, strides=(step,))
 
 
-def _gather(records: np.ndarray, entries: np.ndarray, ch: ChannelData) -> None:
+def _gather(records: np.ndarray, entries: np.ndarray) -> tuple[np.ndarray, np.ndarray | list]:
+    """The log times and payloads (copies) of the messages ``entries`` index in ``records``."""
     offsets = entries["offset"].astype(np.int64)
     if offsets.min() < 0 or offsets.max() + MESSAGE_HEADER > records.size:
         raise McapFormatError("a message index points past its chunk")
@@ -192,9 +239,14 @@ def _gather(records: np.ndarray, entries: np.ndarray, ch: ChannelData) -> None:
     if np.any(head[:, 0] != OP_MESSAGE):
         raise McapFormatError("a message index points at something that is not a message")
     sizes = head[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64) - (MESSAGE_HEADER - 9)
-    if np.any(offsets + MESSAGE_HEADER + sizes > records.size):
+    if np.any(sizes < 0) or np.any(offsets + MESSAGE_HEADER + sizes > records.size):
         raise McapFormatError("a message runs past its chunk")
-    ch.parts.append((records, offsets, entries["log_time"], sizes))
+    times = entries["log_time"].copy()
+    if sizes.min() == sizes.max():
+        out = np.empty((offsets.size, int(sizes[0])), dtype=np.uint8)
+        _rows(records, offsets + MESSAGE_HEADER, int(sizes[0]), out)
+        return times, out
+    return times, [records[o + MESSAGE_HEADER:o + MESSAGE_HEADER + s].tobytes() for o, s in zip(offsets, sizes)]
 
 
 # ---------------------------------------------------------------------------------------------
