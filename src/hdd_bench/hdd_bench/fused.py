@@ -35,6 +35,7 @@ class Composition:
     def __init__(self, specs: dict[str, ControllerSpec]):
         self.specs = specs
         self.names = list(specs)
+        self._key = None            # (names, sources hash) of the compiled loop, once asked for
         self.order = summation_order(self.names)
         self.signals = PLANT_SIGNALS + SENSOR_SIGNALS + ACTUATION_SIGNALS + tuple(s.command for s in specs.values())
         self.row = {name: i for i, name in enumerate(self.signals)}
@@ -122,7 +123,11 @@ class Composition:
 
     def compiled_loop(self):
         """The compiled ``lockstep_block`` of this composition (written and imported once)."""
-        key = (tuple(self.names), self.plugin_sources_hash())
+        # the sources are hashed once per composition (once per run), not once per block: reading
+        # and hashing the packages' files took 0.8 ms a call, 16 ms of a 10 s direct run
+        if self._key is None:
+            self._key = (tuple(self.names), self.plugin_sources_hash())
+        key = self._key
         if key in _LOADED:
             return _LOADED[key]
         text = self.source()
