@@ -174,9 +174,9 @@ def test_the_metadata_counts_every_message_the_mcap_holds(short_bag):
 
 
 def test_metadata_emitted_by_libyaml_is_the_document_rosbags_emits(tmp_path, monkeypatch):
-    """The bench's writer closes a bag with libyaml's emitter instead of ruamel's: metadata.yaml
-    and the MCAP's metadata record must parse to what rosbags itself writes, and rosbags must
-    open the bag."""
+    """The bench's writer emits a bag's YAML with libyaml instead of ruamel: metadata.yaml, the
+    MCAP's metadata record and each channel's QoS must parse to what rosbags itself writes, and
+    rosbags must open the bag."""
     import yaml
     from mcap.reader import make_reader
     from rosbags.rosbag2 import Reader
@@ -190,9 +190,12 @@ def test_metadata_emitted_by_libyaml_is_the_document_rosbags_emits(tmp_path, mon
         w.close({"status": "ok", "samples": 3})
         (mcap,) = (folder / "b").glob("*.mcap")
         with open(mcap, "rb") as fh:
-            (record,) = make_reader(fh).iter_metadata()
+            reader = make_reader(fh)
+            (record,) = reader.iter_metadata()
+            qos = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])
+                   for c in reader.get_summary().channels.values()}
         return (yaml.safe_load((folder / "b" / "metadata.yaml").read_text()),
-                yaml.safe_load(record.metadata["serialized_metadata"]))
+                yaml.safe_load(record.metadata["serialized_metadata"]), qos)
 
     assert yaml.__with_libyaml__        # else the bench's writer falls back to ruamel, and this compares nothing
     ours = write(tmp_path / "libyaml")
@@ -205,6 +208,7 @@ def test_metadata_emitted_by_libyaml_is_the_document_rosbags_emits(tmp_path, mon
     import rosbags.rosbag2.writer as rosbags_writer
     from ruamel.yaml import YAML
     assert rosbags_writer.YAML is YAML          # the swap is undone
+    assert len(ours[2]) == 3
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ arrays (:mod:`hdd_common.cdr`).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 from dataclasses import dataclass, field
@@ -83,7 +84,8 @@ class _LibyamlDump:
     style), done by libyaml's C emitter through PyYAML: the same document, the keys in their
     order.  metadata.yaml carries the run's configuration, a JSON string of some 15 kB, which
     ruamel's pure-Python emitter walks character by character, twice per bag (metadata.yaml and
-    the MCAP's metadata record): 40-80 ms per bag, a fifth of a 10 s direct run."""
+    the MCAP's metadata record): 40-80 ms per bag, a fifth of a 10 s direct run; and each
+    connection's QoS is a YAML document of its own (5 ms for a run's dozen)."""
 
     def __init__(self, *args, **kwargs):
         self.default_flow_style = False
@@ -97,28 +99,38 @@ class _LibyamlDump:
 _YAML_SWAP = threading.Lock()
 
 
+@contextlib.contextmanager
+def _libyaml_emitter():
+    """rosbags' writer module with :class:`_LibyamlDump` as its ``YAML`` for the block, when PyYAML
+    has libyaml.  rosbags (pinned 0.11.9) names ruamel's ``YAML`` there and takes it from there
+    on each call; the swap is made under a lock, so two bags writing at once restore it in order
+    (a plain rosbags writer in another thread meanwhile would emit with libyaml too: the same YAML)."""
+    import rosbags.rosbag2.writer as rosbags_writer
+    import yaml
+    if not getattr(yaml, "__with_libyaml__", False):
+        yield
+        return
+    with _YAML_SWAP:
+        ruamel_yaml, rosbags_writer.YAML = rosbags_writer.YAML, _LibyamlDump
+        try:
+            yield
+        finally:
+            rosbags_writer.YAML = ruamel_yaml
+
+
 class _BulkWriter(Writer):
-    """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`)."""
+    """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`),
+    and whose YAML (each connection's QoS, the metadata) libyaml emits (:class:`_LibyamlDump`)."""
 
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: bulk_storage_class()}
 
+    def add_connection(self, *args, **kwargs):
+        with _libyaml_emitter():
+            return super().add_connection(*args, **kwargs)
+
     def close(self) -> None:
-        """rosbags' own close (its metadata, built its way), with the YAML emitted by libyaml
-        (:class:`_LibyamlDump`) when PyYAML has it.  rosbags (pinned 0.11.9) names ruamel's
-        ``YAML`` in its writer module, and takes it from there when it closes: swapped for
-        the call, under a lock so two bags closing at once restore it in order (a plain rosbags
-        writer closing meanwhile in another thread would emit with libyaml too: the same YAML)."""
-        import rosbags.rosbag2.writer as rosbags_writer
-        import yaml
-        if not getattr(yaml, "__with_libyaml__", False):
+        with _libyaml_emitter():
             super().close()
-            return
-        with _YAML_SWAP:
-            ruamel_yaml, rosbags_writer.YAML = rosbags_writer.YAML, _LibyamlDump
-            try:
-                super().close()
-            finally:
-                rosbags_writer.YAML = ruamel_yaml
 
 
 class RunBagWriter:
