@@ -290,3 +290,20 @@ def test_streamed_columns_share_stamps_until_they_differ_and_outgrow_a_short_cou
         same.add(layout.encode(a, np.zeros((a.size, 3))))
     assert same.owner is first and same.stamps.size == 0          # not stored twice
     np.testing.assert_array_equal(same.result()[0], st_a)
+
+
+def test_reading_some_topics_loads_only_the_chunks_that_hold_them(chunked_bag, monkeypatch):
+    """A chunk's records are read only when one of its messages is wanted: the status alone of
+    a long bag costs its index records, not its samples."""
+    from hdd_bench import mcap_bulk
+    _, path = chunked_bag
+    (mcap_file,) = path.glob("*.mcap")
+    loaded = []
+    load = mcap_bulk._Chunk.load
+    monkeypatch.setattr(mcap_bulk._Chunk, "load", lambda self, buf: (loaded.append(self.at), load(self, buf))[1])
+    got = list(mcap_bulk.stream_mcap(mcap_file, {CONFIG_TOPIC, STATUS_TOPIC}))
+    assert [p.topic for p in got] == [CONFIG_TOPIC, STATUS_TOPIC]
+    assert len(set(loaded)) == 2                # the first chunk (definitions, config) and the last (status)
+    loaded.clear()
+    list(mcap_bulk.stream_mcap(mcap_file))
+    assert len(set(loaded)) > 4                 # every chunk, when every topic is wanted

@@ -118,11 +118,37 @@ def stream_mcap(path: Path | str, topics: set[str] | None = None) -> Iterator[Ch
         yield from _walk(fh, end, topics)
 
 
+class _Chunk:
+    """A chunk record met in the file, whose records are read (and decompressed) only when one of
+    its messages is wanted, into ``buffer`` (reused from chunk to chunk): reading a bag's status
+    alone reads its index records, not its samples."""
+
+    def __init__(self, fd: int, at: int, n: int, compression: str, size: int):
+        self.fd, self.at, self.n, self.compression, self.size = fd, at, n, compression, size
+        self.records: np.ndarray | None = None
+
+    def load(self, buffer: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(the buffer, grown if need be; the chunk's uncompressed records, or None if cut short)."""
+        if self.records is None:
+            if buffer.size < self.n:
+                buffer = np.empty(self.n, dtype=np.uint8)
+            view = memoryview(buffer)[:self.n]
+            if os.preadv(self.fd, [view], self.at) != self.n:
+                return buffer, None
+            raw = buffer[:self.n]
+            self.records = np.frombuffer(_decompress(self.compression, raw.tobytes(), self.size), dtype=np.uint8) \
+                if self.compression else raw
+        return buffer, self.records
+
+
+DEFINITIONS_PREFIX = 1 << 16     # bytes of a chunk read for the schemas and channels it starts with
+
+
 def _walk(fh, end: int, topics: set[str] | None) -> Iterator[ChunkMessages]:
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, int]] = {}
-    buffer = np.empty(0, dtype=np.uint8)       # the current chunk's record, reused for the next
-    records: np.ndarray | None = None          # the current chunk's uncompressed records
+    buffer = np.empty(0, dtype=np.uint8)       # the loaded chunk's records, reused for the next
+    chunk: _Chunk | None = None
     pos = len(MAGIC)
     while pos + 9 <= end:
         head = fh.read(9)
@@ -135,34 +161,46 @@ def _walk(fh, end: int, topics: set[str] | None) -> Iterator[ChunkMessages]:
             return                                      # cut short: stop at the last whole record
         pos = body + length
         if op == OP_CHUNK:
-            if buffer.size < length:
-                buffer = np.empty(length, dtype=np.uint8)
-            view = memoryview(buffer)[:length]
-            if fh.readinto(view) != length:
-                return
+            header = fh.read(min(length, 4096))
             try:
-                _, _, size, _ = struct.unpack_from("<QQQI", view, 0)
-                compression, p = _string(view, 28)
-                (n,) = struct.unpack_from("<Q", view, p)
+                _, _, size, _ = struct.unpack_from("<QQQI", header, 0)
+                compression, p = _string(header, 28)
+                (n,) = struct.unpack_from("<Q", header, p)
             except (struct.error, UnicodeDecodeError):
                 return                                  # a chunk header cut in half: the same as a cut
             if p + 8 + n > length:
                 return
-            raw = buffer[p + 8:p + 8 + n]
-            records = np.frombuffer(_decompress(compression, raw.tobytes(), size), dtype=np.uint8) \
-                if compression else raw
-            _scan_definitions(records, schemas, channels)
-        elif op == OP_MESSAGE_INDEX and records is not None:
-            data = fh.read(length)
-            if len(data) != length or length < 6:
+            chunk = _Chunk(fh.fileno(), body + p + 8, n, compression, size)
+            # the schemas and channels a chunk starts with, from its first bytes when it is not compressed
+            prefix = None
+            if not compression:
+                prefix = np.frombuffer(os.pread(fh.fileno(), min(n, DEFINITIONS_PREFIX), chunk.at), dtype=np.uint8)
+            if prefix is None or not _scan_definitions(prefix, schemas, channels) and prefix.size < n:
+                buffer, records = chunk.load(buffer)
+                if records is None:
+                    return
+                _scan_definitions(records, schemas, channels)
+            fh.seek(pos)
+        elif op == OP_MESSAGE_INDEX and chunk is not None:
+            if length < 6:
                 return
-            (cid,) = struct.unpack_from("<H", data, 0)
-            (n,) = struct.unpack_from("<I", data, 2)
-            entries = np.frombuffer(data, dtype=INDEX_ENTRY, count=min(n, length - 6) // INDEX_ENTRY.itemsize,
-                                    offset=6)
-            if entries.size and cid not in channels:
+            cid, nbytes = struct.unpack("<HI", fh.read(6))
+            known = channels.get(cid)
+            if nbytes == 0 or (known is not None and topics is not None and known[0] not in topics):
+                fh.seek(pos)                            # not wanted: its entries are not read
+                continue
+            data = fh.read(length - 6)
+            if len(data) != length - 6:
+                return
+            entries = np.frombuffer(data, dtype=INDEX_ENTRY, count=min(nbytes, len(data)) // INDEX_ENTRY.itemsize)
+            if not entries.size:
+                continue
+            buffer, records = chunk.load(buffer)
+            if records is None:
+                return
+            if cid not in channels:
                 _scan_definitions(records, schemas, channels, whole=True)
-            if entries.size and cid in channels:
+            if cid in channels:
                 topic, sid = channels[cid]
                 if topics is None or topic in topics:
                     times, payloads = _gather(records, entries)
@@ -186,14 +224,18 @@ def _walk(fh, end: int, topics: set[str] | None) -> Iterator[ChunkMessages]:
             fh.seek(pos)                                # a record the reader has no use for
 
 
-def _scan_definitions(records: np.ndarray, schemas: dict, channels: dict, whole: bool = False) -> None:
+def _scan_definitions(records: np.ndarray, schemas: dict, channels: dict, whole: bool = False) -> bool:
     """Schemas and channels written inside a chunk: those before its first message, or with
-    ``whole`` every one (a channel added after messages; one Python step per record)."""
+    ``whole`` every one (a channel added after messages; one Python step per record).  Returns
+    whether it met a record that is not a definition (False: ``records`` ended first, so a
+    prefix of a chunk may hold more)."""
     buf = memoryview(records)
     pos = 0
     while pos + 9 <= len(buf):
         op = buf[pos]
         (length,) = struct.unpack_from("<Q", buf, pos + 1)
+        if op in (OP_SCHEMA, OP_CHANNEL) and pos + 9 + length > len(buf):
+            return False                                # a definition cut by the end of a prefix
         if op == OP_SCHEMA:
             (sid,) = struct.unpack_from("<H", buf, pos + 9)
             schemas[sid], _ = _string(buf, pos + 11)
@@ -201,8 +243,9 @@ def _scan_definitions(records: np.ndarray, schemas: dict, channels: dict, whole:
             cid, sid = struct.unpack_from("<HH", buf, pos + 9)
             channels[cid] = (_string(buf, pos + 13)[0], sid)
         elif not whole:
-            return                                      # definitions usually come first; the rest are messages
+            return True                                 # definitions usually come first; the rest are messages
         pos += 9 + length
+    return False
 
 
 def _rows(records: np.ndarray, offsets: np.ndarray, width: int, out: np.ndarray) -> None:
