@@ -10,6 +10,10 @@ def test_direct_measurement_reports_what_it_wrote_and_read(tmp_path):
     # the full node set records eight sample topics, plus the weights snapshots
     assert row["bag_messages"] >= 8 * 400
     assert row["rtf"] > 0 and row["analysis_msgs_per_s"] > 0 and row["peak_rss_mb"] > 0
+    # its ceilings, taken in turn with it
+    assert row["ceiling_rtf"] == min(row["disk_rtf"], row["simulation_rtf"]) > 0
+    assert row["ratio_to_ceiling"] == row["rtf"] / row["ceiling_rtf"]
+    assert len(row["rtf_runs"]) == len(row["simulation_rtf_runs"]) == len(row["ratio_to_ceiling_runs"]) == 1
 
 
 def test_floor_ring_closes_once_per_sample():
@@ -53,3 +57,27 @@ def test_the_bench_runs_openblas_on_one_thread_unless_told_otherwise():
     assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.strip() == "1"
     env["OPENBLAS_NUM_THREADS"] = "2"
     assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.strip() == "2"
+
+
+def test_the_long_bag_analysis_counts_the_messages_it_read(tmp_path):
+    from hdd_bench.benchmark import measure_analysis, write_bag
+    wrote = write_bag(0.02, tmp_path / "bag")
+    row = measure_analysis(tmp_path / "bag")
+    assert wrote["samples"] == 400 and row["sim_s"] == 400 * 50e-6 and row["bag_mb"] == wrote["bag_mb"]
+    assert row["messages"] >= 8 * 400 and row["msgs_per_s"] > 0
+    assert row["peak_rss_mb"] >= row["import_rss_mb"] > 0
+
+
+def test_the_table_shows_the_ceiling_ratio_and_the_long_analysis(capsys):
+    from hdd_bench.benchmark import print_table
+    direct = {"mode": "direct", "sim_s": 10.0, "rtf": 60.0, "us_per_sample": 0.8, "peak_rss_mb": 300,
+              "bag_write_mb_per_s": 1000.0, "bag_write_msgs_per_s": 8e6, "analysis_msgs_per_s": 5e6,
+              "simulation_rtf": 120.0, "simulation_us_per_sample": 0.4, "bag_mb_per_sim_s": 17.5,
+              "disk_mb_per_s": 1300.0, "disk_rtf": 74.3, "ceiling_rtf": 74.3, "ratio_to_ceiling": 60 / 74.3,
+              "rtf_runs": [59.0, 60.0, 61.0],
+              "analysis_60s": {"sim_s": 60.0, "bag_mb": 1050.0, "messages": 9.6e6, "wall_s": 1.5,
+                               "msgs_per_s": 6.4e6, "peak_rss_mb": 440.0, "import_rss_mb": 170.0}}
+    print_table({"full_set": "fxlmsdob", "rows": [direct], "deliveries_per_sample": 18, "loop_path": ["a", "b"]})
+    out = capsys.readouterr().out
+    assert "0.81 of its ceiling" in out and "median of 3" in out
+    assert "peak 440 MB" in out and "6.4 M messages/s" in out

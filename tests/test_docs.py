@@ -5,7 +5,6 @@ import re
 import subprocess
 from pathlib import Path
 
-import pytest
 
 from hdd_bench.docs_gen import blocks_in, doc_files, generated_blocks, regenerate
 

@@ -11,10 +11,13 @@ Each measurement runs in a fresh child process, so its peak memory is its own:
   node and the bench, the run's topics and QoS, every delivery of a sample, lockstep-gated by the
   clock and the window as the nodes are.  Beside it, the ring of the loop's two messages across
   processes (the latency of the critical path alone);
-- for ``direct``, its two floors: the fused loop without a bag, and the disk's synced write rate;
+- for ``direct``, its two ceilings: the fused loop without a bag, and the disk's synced write rate
+  (the run and both ceilings each the median of five, taken in turn), and its ratio to the lower;
 - population throughput: runs per minute of a small drive population on 1 and 2 local workers
   (alternated, the best of each kept), with where each worker's time went and the speed-up;
 - the analysis of the bag just written: messages decoded into arrays and analysed per second.
+- the analysis of a 60 s bag (about 1 GB, written in direct mode and deleted after) in a process
+  of its own: its peak memory and messages per second (``analysis_60s``).
 
 ``hdd-bench benchmark [--json]`` prints the table; speed is only ever measured here, never asserted
 in a test.
@@ -29,12 +32,6 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-
-from hdd_common.env import single_thread_blas
-
-# the children run as ``python -m hdd_bench.benchmark``, not through the command line: the same
-# BLAS setting as a user's run (before numpy is imported)
-single_thread_blas()
 
 FULL_SET = "fxlmsdob"
 
@@ -96,50 +93,71 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def measure_simulation(duration_s: float) -> dict:
-    """The direct mode's fused loop alone (no bag): what the compiled cores cost per sample."""
+# The direct mode's run and its two ceilings take a fraction of a second each, and the machine's
+# other load moves one such measurement by 2x within seconds: the three are taken in turn, this
+# many times, in one process, and each is the median of its own.
+DIRECT_REPEATS = 5
+
+
+def measure_simulation(duration_s: float, repeats: int = 1) -> dict:
+    """The direct mode's fused loop alone (no bag): what the compiled cores cost per sample
+    (the median of ``repeats`` runs, each on fresh cores)."""
+    import statistics
+
     import numpy as np
     from .direct import DIRECT_BLOCK, Cores, simulate_block
     cfg = full_run_config(duration_s)
-    cores = Cores(cfg)
-    simulate_block(cores, cores.shaker.block(10), "base", {}, 0, cfg.samples)   # compiled before timing
-    t0 = time.perf_counter()
-    done = 10
-    while done < cfg.samples:
-        m = min(DIRECT_BLOCK, cfg.samples - done)
-        simulate_block(cores, cores.shaker.block(m), "base", {s: np.zeros(m) for s in cores.layout.signals}, done,
-                       cfg.samples)
-        done += m
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(repeats):
+        cores = Cores(cfg)
+        simulate_block(cores, cores.shaker.block(10), "base", {}, 0, cfg.samples)   # compiled before timing
+        t0 = time.perf_counter()
+        done = 10
+        while done < cfg.samples:
+            m = min(DIRECT_BLOCK, cfg.samples - done)
+            simulate_block(cores, cores.shaker.block(m), "base", {s: np.zeros(m) for s in cores.layout.signals}, done,
+                           cfg.samples)
+            done += m
+        walls.append(time.perf_counter() - t0)
+    wall = statistics.median(walls)
     return {"samples": done - 10, "wall_s": wall, "rtf": (done - 10) * cfg.ts / wall,
-            "us_per_sample": wall / (done - 10) * 1e6}
+            "us_per_sample": wall / (done - 10) * 1e6, "rtf_runs": [(done - 10) * cfg.ts / w for w in walls]}
 
 
-def measure_disk(folder: Path, megabytes: float) -> float:
+def measure_disk(folder: Path, megabytes: float, repeats: int = 1) -> float:
     """MB/s of plain sequential writes of ``megabytes`` to a new file in ``folder`` (the most any
-    recording to that disk can sustain), written in the bag's chunk size and synced."""
+    recording to that disk can sustain), written in the bag's chunk size and synced (the median
+    of ``repeats``)."""
+    import statistics
+
     import numpy as np
     block = np.random.default_rng(0).integers(0, 255, 1 << 23, dtype=np.uint8)   # 8 MB
     path = Path(folder) / "disk-probe"
-    t0 = time.perf_counter()
-    with open(path, "wb") as f:
-        for _ in range(max(1, int(megabytes / 8.4))):
-            f.write(memoryview(block))
-        f.flush()
-        os.fsync(f.fileno())
-    wall = time.perf_counter() - t0
-    size = path.stat().st_size / 1e6
-    path.unlink()
-    return size / wall
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        with open(path, "wb") as f:
+            for _ in range(max(1, int(megabytes / 8.4))):
+                f.write(memoryview(block))
+            f.flush()
+            os.fsync(f.fileno())
+        wall = time.perf_counter() - t0
+        rates.append(path.stat().st_size / 1e6 / wall)
+        path.unlink()
+    return statistics.median(rates)
 
 
-def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
+def measure_mode(mode: str, duration_s: float, out: Path, repeats: int = 1) -> dict:
     """One run of the full node set.  The graph modes are timed from the first /clock to the last
     recorded sample (the bag's ``lockstep_wall_s``), after a short warm-up run that starts the
-    nodes; the direct mode over the whole run.
+    nodes; the direct mode over the whole run, the median of ``repeats`` runs, each beside a run
+    of its two ceilings (the fused loop alone, the disk), so all three see the same load.
 
     Dirty pages of earlier measurements are written out first (``os.sync``), so one mode's
     bag does not slow the next one's writes."""
+    import shutil
+    import statistics
+
     from .analysis import analyze_run
     from .bag import read_run_bag
     from .direct import run_direct
@@ -148,10 +166,20 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
     if mode == "direct":
         run_direct(full_run_config(0.01), out / "warm-up")     # compiles the cores (cached on disk)
     os.sync()
+    walls, ceilings = [], {"simulation_rtf_runs": [], "disk_mb_per_s_runs": []}
     if mode == "direct":
-        t0 = time.perf_counter()
-        res = run_direct(cfg, path)
-        wall = time.perf_counter() - t0
+        for i in range(repeats):
+            if i:
+                shutil.rmtree(path)         # the last run's bag is the one analysed below
+            ceilings["simulation_rtf_runs"].append(measure_simulation(duration_s, 1)["rtf"])
+            os.sync()
+            t0 = time.perf_counter()
+            res = run_direct(cfg, path)
+            walls.append(time.perf_counter() - t0)
+            os.sync()                       # the bag's own writeback is not the probe's
+            bag_mb = sum(f.stat().st_size for f in path.glob("*.mcap")) / 1e6
+            ceilings["disk_mb_per_s_runs"].append(measure_disk(out, bag_mb, 1))
+        wall = statistics.median(walls)
     else:
         from .graph import GraphRunner
         from .floor import process_cpu_s
@@ -163,7 +191,7 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
             # every process's CPU over the whole run (its lifecycle transitions too, not only the lockstep)
             cpu = {n: round(process_cpu_s(p) - cpu0[n], 3) for n, p in pids.items()}
         wall = read_run_bag(path, topics=set()).status["lockstep_wall_s"]
-    run_rss = _peak_rss_mb()          # recording only; the analysis below holds the whole bag in memory
+    run_rss = _peak_rss_mb()          # recording only; the analysis below adds the bag's signals
     if res.status != "ok":
         raise RuntimeError(f"{mode}: the benchmark run ended {res.status}")
     bag_bytes = sum(f.stat().st_size for f in path.glob("*.mcap"))
@@ -178,7 +206,49 @@ def measure_mode(mode: str, duration_s: float, out: Path) -> dict:
             "bag_messages": msgs, "bag_write_msgs_per_s": msgs / wall,
             "analysis_msgs_per_s": msgs / analysis_s, "analysis_s": analysis_s,
             "bag_mb_per_sim_s": bag_bytes / 1e6 / (res.samples * cfg.ts),
-            **({"cpu_s": cpu, "cpu_us_per_sample": sum(cpu.values()) / res.samples * 1e6} if mode != "direct" else {})}
+            **({"cpu_s": cpu, "cpu_us_per_sample": sum(cpu.values()) / res.samples * 1e6} if mode != "direct" else {}),
+            **(_direct_ceilings(cfg.ts, res.samples, walls, ceilings, bag_bytes / 1e6 / (res.samples * cfg.ts))
+               if walls else {})}
+
+
+def _direct_ceilings(ts: float, samples: int, walls: list[float], ceilings: dict, mb_per_sim_s: float) -> dict:
+    """The direct row's ceilings from runs taken in turn with its own (``ceilings``: the fused
+    loop's RTF and the disk's MB/s, per turn): each one's median, the lower of the two, and the
+    ratio to it, also per turn to show the spread."""
+    import statistics
+    rtf = [samples * ts / w for w in walls]
+    sim, disk = ceilings["simulation_rtf_runs"], ceilings["disk_mb_per_s_runs"]
+    ceiling = min(statistics.median(disk) / mb_per_sim_s, statistics.median(sim))
+    return {"rtf_runs": rtf, **ceilings,
+            "simulation_rtf": statistics.median(sim), "simulation_us_per_sample": ts * 1e6 / statistics.median(sim),
+            "disk_mb_per_s": statistics.median(disk), "disk_rtf": statistics.median(disk) / mb_per_sim_s,
+            "ceiling_rtf": ceiling, "ratio_to_ceiling": statistics.median(rtf) / ceiling,
+            "ratio_to_ceiling_runs": [r / min(d / mb_per_sim_s, c) for r, c, d in zip(rtf, sim, disk)]}
+
+
+def write_bag(duration_s: float, path: Path) -> dict:
+    """A direct run of the full node set to ``path`` (for :func:`measure_analysis`)."""
+    from .direct import run_direct
+    res = run_direct(full_run_config(duration_s), Path(path))
+    if res.status != "ok":
+        raise RuntimeError(f"the analysis benchmark's bag ended {res.status}")
+    return {"samples": res.samples, "bag_mb": sum(f.stat().st_size for f in Path(path).glob("*.mcap")) / 1e6}
+
+
+def measure_analysis(path: Path) -> dict:
+    """Read and analyse one bag as ``hdd-bench analyze`` does, in a process of its own (so the
+    peak memory is the reading's and the analysis's, above the imports': ``import_rss_mb``)."""
+    from .analysis import analyze_run
+    from .bag import read_run_bag
+    imports = _peak_rss_mb()
+    t0 = time.perf_counter()
+    bag = read_run_bag(path)
+    analyze_run(bag)
+    wall = time.perf_counter() - t0
+    msgs = sum(s.size for s in bag.stamps_ns.values()) + bag.weights.shape[0]
+    return {"sim_s": bag.status["samples"] * bag.ts, "bag_mb": sum(f.stat().st_size for f in Path(path).glob("*.mcap")) / 1e6,
+            "messages": msgs, "wall_s": wall, "msgs_per_s": msgs / wall, "peak_rss_mb": _peak_rss_mb(),
+            "import_rss_mb": imports}
 
 
 PLUGIN = "comp_ff"       # the example controller plugin (examples/compensated_ff)
@@ -476,16 +546,18 @@ def measure_population_scaling(repeats: int = 2) -> tuple[list[dict], dict]:
     return [best[1], best[2]], speedup
 
 
-def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: int = 4000) -> dict:
+def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: int = 4000,
+                  analysis_s: float = 60.0) -> dict:
+    # the direct row carries its two ceilings, measured in turn with its runs (measure_mode): the
+    # compiled loop without a bag, and the disk the bag goes to
     rows = {m: _child("mode", m, direct_s if m == "direct" else graph_s) for m in ("direct", "single", "processes")}
-    # the direct mode's two floors: the compiled loop without a bag, and the disk the bag goes to
-    sim = _child("simulation", "direct", direct_s)
     d = rows["direct"]
-    d["simulation_rtf"], d["simulation_us_per_sample"] = sim["rtf"], sim["us_per_sample"]
+    # the analysis of a long bag (about 1 GB a minute): written by one child, read by another
     with tempfile.TemporaryDirectory() as tmp:
+        long_bag = Path(tmp) / "analysis"
+        _child("write-bag", str(long_bag), analysis_s)
         os.sync()
-        d["disk_mb_per_s"] = measure_disk(Path(tmp), d["bag_mb"])
-    d["disk_rtf"] = d["disk_mb_per_s"] / d["bag_mb_per_sim_s"]
+        d["analysis_60s"] = _child("analyse-bag", str(long_bag), analysis_s)
     population, speedup = measure_population_scaling()
     plugin = [_child("plugin", m, secs, *(["--python-step"] if py else []))
               for m, secs, py in (("direct", direct_s / 2, False), ("direct", graph_s * 5, True),
@@ -523,6 +595,16 @@ def print_table(result: dict) -> None:
           f"({d['simulation_us_per_sample'] * 1e3:.0f} ns per sample); the bag takes {d['bag_mb_per_sim_s']:.1f} MB "
           f"per simulated second, and this disk writes {d['disk_mb_per_s']:.0f} MB/s synced: recording every topic "
           f"cannot beat {d['disk_rtf']:.0f}x real time here")
+    if "ratio_to_ceiling" in d:
+        spread = d.get("ratio_to_ceiling_runs", [])
+        print(f"  direct: {d['rtf']:.0f}x real time is {d['ratio_to_ceiling']:.2f} of its ceiling "
+              f"(min(disk, fused loop) = {d['ceiling_rtf']:.0f}x); each the median of {len(d.get('rtf_runs', [1]))} "
+              f"runs taken in turn" + (f" (per turn {min(spread):.2f}-{max(spread):.2f})" if spread else ""))
+    a = d.get("analysis_60s")
+    if a:
+        print(f"  analysis of a {a['sim_s']:.0f} s bag ({a['bag_mb']:.0f} MB, {a['messages'] / 1e6:.1f} M messages): "
+              f"{a['msgs_per_s'] / 1e6:.1f} M messages/s, peak {a['peak_rss_mb']:.0f} MB "
+              f"({a['import_rss_mb']:.0f} MB of it the imports)")
     print(f"  single: floor = a ring of {result['deliveries_per_sample']} messages in one executor (every delivery "
           "of a sample, to every reader and the bench: one thread makes them one after another)")
     pf = next((f for f in result.get("floors", []) if f.get("mode") == "processes" and f.get("layout") == "graph"), None)
@@ -570,6 +652,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--direct-s", type=float, default=10.0, help="simulated seconds in direct mode (default 10)")
     ap.add_argument("--graph-s", type=float, default=0.2, help="simulated seconds in the graph modes (default 0.2)")
     ap.add_argument("--floor-samples", type=int, default=4000, help="ring round trips per floor measurement")
+    ap.add_argument("--analysis-s", type=float, default=60.0,
+                    help="simulated seconds of the bag whose analysis is measured (default 60: about 1 GB, deleted after)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)
@@ -579,12 +663,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ring-node", nargs=2, metavar=("INDEX", "MODE"), help=argparse.SUPPRESS)
     ap.add_argument("--plugin", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--python-step", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--write-bag", nargs=2, metavar=("PATH", "SECONDS"), help=argparse.SUPPRESS)
+    ap.add_argument("--analyse-bag", nargs=2, metavar=("PATH", "SECONDS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node is not None:
         return ring_node_main(int(args.ring_node[0]), args.ring_node[1])
     if args.mode:
         with tempfile.TemporaryDirectory() as tmp:
-            print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp))))
+            repeats = DIRECT_REPEATS if args.mode[0] == "direct" else 1
+            print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp), repeats)))
+        return 0
+    if args.write_bag:
+        print(json.dumps(write_bag(float(args.write_bag[1]), Path(args.write_bag[0]))))
+        return 0
+    if args.analyse_bag:
+        print(json.dumps(measure_analysis(Path(args.analyse_bag[0]))))
         return 0
     if args.plugin:
         print(json.dumps(measure_plugin(args.plugin[0], float(args.plugin[1]), args.python_step)))
@@ -600,7 +693,7 @@ def main(argv: list[str] | None = None) -> int:
         layout = args.layout or FLOOR_LAYOUT[mode]
         print(json.dumps(measure_graph_floor(mode, samples) if layout == "graph" else measure_floor(mode, samples)))
         return 0
-    result = run_benchmark(args.direct_s, args.graph_s, args.floor_samples)
+    result = run_benchmark(args.direct_s, args.graph_s, args.floor_samples, args.analysis_s)
     if args.json:
         print(json.dumps(result, indent=1))
     else:

@@ -15,12 +15,11 @@ import os
 import sys
 from pathlib import Path
 
-from hdd_common.env import localhost_env, single_thread_blas  # noqa: E402
+from hdd_common.env import localhost_env  # noqa: E402
 
-# The graph stays on loopback unless the user asks otherwise (before any rclpy context), and
-# BLAS on one thread (before numpy is imported; see single_thread_blas).
+# The graph stays on loopback unless the user asks otherwise (before any rclpy context); BLAS is
+# on one thread from the package's import (hdd_bench/__init__.py).
 localhost_env()
-single_thread_blas()
 
 from hdd_common.params import ConfigError, render_yaml  # noqa: E402
 

@@ -20,10 +20,9 @@ import sys
 import time
 from pathlib import Path
 
-from hdd_common.env import localhost_env, single_thread_blas  # noqa: E402
+from hdd_common.env import localhost_env  # noqa: E402
 
 localhost_env()
-single_thread_blas()      # a node started by ros2 launch, not by hdd-bench
 
 
 def graph_errors() -> tuple:
