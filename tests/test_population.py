@@ -306,3 +306,14 @@ def test_a_task_says_where_its_time_went(tmp_path):
     assert r["cpu_s"] > 0 and r["pid"] > 0
     # the status it returns without reading the bag back is the bag's
     assert read_run_bag(tmp_path / "out" / r["run_id"], topics=set()).status["status"] == r["status"]
+
+
+def test_the_population_figure_is_drawn_when_a_set_has_no_finished_run(tmp_path):
+    from hdd_bench.population_report import box_and_histograms
+    failed = {"drives": 2, "controller_set": "dob",
+              "per_drive": {"d0": {"pes_rms_um": None, "reduction_pct": None},
+                            "d1": {"pes_rms_um": None, "reduction_pct": None}}}
+    ok = {"drives": 2, "controller_set": "fb",
+          "per_drive": {"d0": {"pes_rms_um": 1.1, "reduction_pct": None}, "d1": {"pes_rms_um": 1.3, "reduction_pct": None}}}
+    for stats in ({"dob": failed}, {"dob": failed, "fb": ok}):
+        assert box_and_histograms(stats, tmp_path / "box.png").stat().st_size > 0

@@ -35,10 +35,15 @@ def table(stats: dict) -> list[str]:
 
 
 def box_and_histograms(stats: dict, path: Path) -> Path:
-    names = [n for n, s in stats.items() if s["drives"]]
+    # a set whose every run failed has no value to draw: it is left out (the table says so)
+    data = {n: [d["pes_rms_um"] for d in s["per_drive"].values() if d.get("pes_rms_um") is not None]
+            for n, s in stats.items() if s["drives"]}
+    names = [n for n, values in data.items() if values]
     fig, (ax_b, ax_h) = plt.subplots(1, 2, figsize=(11, 4.2))
-    data = [[d["pes_rms_um"] for d in stats[n]["per_drive"].values()] for n in names]
-    ax_b.boxplot(data, tick_labels=[stats[n]["controller_set"] for n in names], showfliers=True)
+    if names:
+        ax_b.boxplot([data[n] for n in names], tick_labels=[stats[n]["controller_set"] for n in names], showfliers=True)
+    else:
+        ax_b.text(0.5, 0.5, "no run finished", ha="center", va="center", transform=ax_b.transAxes)
     ax_b.set_ylabel("PES RMS across drives [um]")
     ax_b.set_title("PES per controller set (box: quartiles, whiskers 1.5 IQR)")
     ax_b.grid(True, axis="y", alpha=0.3)
