@@ -271,6 +271,8 @@ def training_study(series: dict[str, tuple], ceilings: dict[str, float], title: 
         # alternate above and below the line, so two close ceilings keep readable labels
         ax.annotate(f"Wiener, {profile}", (0.99, pct), xycoords=("axes fraction", "data"), ha="right",
                     va="bottom" if i % 2 else "top", fontsize=7, color=colors.get(profile, "k"))
+    top = max([max(pct) for _, pct in series.values()] + list(ceilings.values()))
+    ax.set_ylim(top=top + 6)       # room for the ceilings' labels
     ax.set_xlabel("training [s]")
     ax.set_ylabel("reduction against feedback only [%]")
     ax.set_title(title)
