@@ -41,6 +41,9 @@ class _Count:
         self.sent += 1
 
 
+_CREATED: list = []      # floor nodes of the unit tests, destroyed with their context
+
+
 @pytest.fixture
 def ros_context():
     import os
@@ -48,6 +51,10 @@ def ros_context():
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))     # this test run's (conftest)
     yield ctx
+    # a node left alive keeps its transient-local writers in the domain: a later test's graph
+    # would receive their samples (test_foreign_node saw "sample 0 arrived while 1 was expected")
+    while _CREATED:
+        _CREATED.pop().node.destroy_node()
     rclpy.try_shutdown(context=ctx)
 
 
@@ -55,6 +62,7 @@ def _node(specs, name, ctx, samples=100, window=4):
     from hdd_common.ros_node import sample_qos
     block = next(b for b in floor_blocks("base", specs) if b.name == name)
     node = FloorNode(block, samples, window, 50_000, ctx)
+    _CREATED.append(node)
     # the run's QoS on every sample endpoint
     assert all(s.qos_profile == sample_qos(window) for s in node.node.subscriptions if s.topic_name != "/clock")
     assert all(p.qos_profile == sample_qos(window) for p in node.node.publishers

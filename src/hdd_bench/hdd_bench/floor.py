@@ -315,6 +315,10 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+        # destroyed, not only left to the context's shutdown: a transient-local writer that outlives
+        # this call would hand its samples to the next graph in the domain (a run saw "sample 0" twice)
+        for n in nodes + ([bench] if "bench" in locals() else []):
+            n.node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         release_domain(domain)
     return {"mode": mode, "layout": "graph", "samples": samples, "window": window,
