@@ -385,13 +385,8 @@ def measure_floor(mode: str, samples: int) -> dict:
             ex.spin_once(timeout_sec=0.05)
         wall = time.perf_counter() - start["t0"]
     finally:
-        for p in procs:
-            p.terminate()
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        from .floor import stop_processes
+        stop_processes(procs)
         rclpy.try_shutdown(context=ctx)
         release_domain(domain)
     return {"mode": mode, "layout": "ring", "samples": samples, "messages_per_sample": hops,

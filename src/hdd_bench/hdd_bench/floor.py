@@ -260,6 +260,17 @@ def process_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def stop_processes(procs, grace_s: float = 10.0) -> None:
+    """Terminate each process, and kill one that has not ended within ``grace_s`` [s]."""
+    for p in procs:
+        p.terminate()
+        try:
+            p.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
 def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, target: str = "base") -> dict:
     """Wall time of ``samples`` lockstep samples of the floor, from ``/clock = 0`` to the last
     sample counted by the bench (as a run's ``lockstep_wall_s``), in ``mode``: every node in this
@@ -308,13 +319,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
         wall = time.perf_counter() - t0
         cpu = {n: round(process_cpu_s(pid) - cpu0[n], 4) for n, pid in pids.items()}
     finally:
-        for p in procs:
-            p.terminate()
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(procs)
         # destroyed, not only left to the context's shutdown: a transient-local writer that outlives
         # this call would hand its samples to the next graph in the domain (a run saw "sample 0" twice)
         for n in nodes + ([bench] if "bench" in locals() else []):
