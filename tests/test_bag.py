@@ -173,42 +173,39 @@ def test_the_metadata_counts_every_message_the_mcap_holds(short_bag):
     assert meta["message_count"] == sum(actual.values())
 
 
-def test_metadata_emitted_by_libyaml_is_the_document_rosbags_emits(tmp_path, monkeypatch):
-    """The bench's writer emits a bag's YAML with libyaml instead of ruamel: metadata.yaml, the
-    MCAP's metadata record and each channel's QoS must parse to what rosbags itself writes, and
-    rosbags must open the bag."""
+def test_the_bags_yaml_is_emitted_and_parsed_by_libyaml_and_reads_back_whole(tmp_path):
+    """rosbags writes and reads a bag's YAML (metadata.yaml, the MCAP's metadata record, each
+    channel's QoS) with ruamel's ``YAML(typ='safe')``; with ``ruamel.yaml.clib`` installed that is
+    libyaml's C parser and emitter, not the pure-Python ones (7x slower on a run's metadata).
+    The documents must still be what the mcap library and PyYAML read, the configuration whole."""
     import yaml
     from mcap.reader import make_reader
     from rosbags.rosbag2 import Reader
+    from ruamel.yaml import YAML
+    from ruamel.yaml.main import CEmitter, CParser
+    safe = YAML(typ="safe")
+    assert CParser is not None and safe.Parser is CParser and safe.Emitter is CEmitter, \
+        "ruamel.yaml.clib is missing: run scripts/ensure-venv"
     topics = [TOPIC_BY_NAME["/drive/pes"]]
     config = {"run_id": "x", "params": {"bench": {"sample_time_s": 5e-5}}, "note": "quotes ' \" and : { } [ ]"}
-
-    def write(folder):
-        w = RunBagWriter(folder / "b", topics, config)
-        w.write_samples(np.arange(3, dtype=np.int64) * 50_000,
-                        {"pes_adc": np.zeros(3), "pes": np.ones(3), "track": np.zeros(3)})
-        w.close({"status": "ok", "samples": 3})
-        (mcap,) = (folder / "b").glob("*.mcap")
-        with open(mcap, "rb") as fh:
-            reader = make_reader(fh)
-            (record,) = reader.iter_metadata()
-            qos = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])
-                   for c in reader.get_summary().channels.values()}
-        return (yaml.safe_load((folder / "b" / "metadata.yaml").read_text()),
-                yaml.safe_load(record.metadata["serialized_metadata"]), qos)
-
-    assert yaml.__with_libyaml__        # else the bench's writer falls back to ruamel, and this compares nothing
-    ours = write(tmp_path / "libyaml")
-    monkeypatch.setattr(yaml, "__with_libyaml__", False)      # rosbags' own emitter
-    theirs = write(tmp_path / "ruamel")
-    assert ours == theirs
-    assert json.loads(ours[0]["rosbag2_bagfile_information"]["custom_data"]["hdd_bench.config"])["note"] == config["note"]
-    with Reader(tmp_path / "libyaml" / "b") as reader:
+    w = RunBagWriter(tmp_path / "b", topics, config)
+    w.write_samples(np.arange(3, dtype=np.int64) * 50_000,
+                    {"pes_adc": np.zeros(3), "pes": np.ones(3), "track": np.zeros(3)})
+    w.close({"status": "ok", "samples": 3})
+    (mcap,) = (tmp_path / "b").glob("*.mcap")
+    with open(mcap, "rb") as fh:
+        reader = make_reader(fh)
+        (record,) = reader.iter_metadata()
+        qos = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])
+               for c in reader.get_summary().channels.values()}
+    meta = yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())
+    info = meta["rosbag2_bagfile_information"]
+    assert yaml.safe_load(record.metadata["serialized_metadata"]) == info
+    assert json.loads(info["custom_data"]["hdd_bench.config"])["note"] == config["note"]
+    assert len(qos) == 3 and all(isinstance(q, list) and all("depth" in p for p in q) for q in qos.values())
+    with Reader(tmp_path / "b") as reader:
         assert reader.message_count == 5
-    import rosbags.rosbag2.writer as rosbags_writer
-    from ruamel.yaml import YAML
-    assert rosbags_writer.YAML is YAML          # the swap is undone
-    assert len(ours[2]) == 3
+    assert read_run_bag(tmp_path / "b").status["status"] == "ok"
 
 
 @pytest.fixture(scope="module")

@@ -8,9 +8,7 @@ arrays (:mod:`hdd_common.cdr`).
 """
 from __future__ import annotations
 
-import contextlib
 import json
-import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,58 +77,15 @@ class WeightsLayout:
         return out
 
 
-class _LibyamlDump:
-    """What rosbags' writer asks of ruamel's ``YAML(typ='safe')`` (``dump(data, stream)``, block
-    style), done by libyaml's C emitter through PyYAML: the same document, the keys in their
-    order.  metadata.yaml carries the run's configuration, a JSON string of some 15 kB, which
-    ruamel's pure-Python emitter walks character by character, twice per bag (metadata.yaml and
-    the MCAP's metadata record): 40-80 ms per bag, a fifth of a 10 s direct run; and each
-    connection's QoS is a YAML document of its own (5 ms for a run's dozen)."""
-
-    def __init__(self, *args, **kwargs):
-        self.default_flow_style = False
-
-    def dump(self, data, stream) -> None:
-        import yaml
-        yaml.dump(data, stream, Dumper=yaml.CSafeDumper, default_flow_style=self.default_flow_style,
-                  sort_keys=False, allow_unicode=True)
-
-
-_YAML_SWAP = threading.Lock()
-
-
-@contextlib.contextmanager
-def _libyaml_emitter():
-    """rosbags' writer module with :class:`_LibyamlDump` as its ``YAML`` for the block, when PyYAML
-    has libyaml.  rosbags (pinned 0.11.9) names ruamel's ``YAML`` there and takes it from there
-    on each call; the swap is made under a lock, so two bags writing at once restore it in order
-    (a plain rosbags writer in another thread meanwhile would emit with libyaml too: the same YAML)."""
-    import rosbags.rosbag2.writer as rosbags_writer
-    import yaml
-    if not getattr(yaml, "__with_libyaml__", False):
-        yield
-        return
-    with _YAML_SWAP:
-        ruamel_yaml, rosbags_writer.YAML = rosbags_writer.YAML, _LibyamlDump
-        try:
-            yield
-        finally:
-            rosbags_writer.YAML = ruamel_yaml
-
-
 class _BulkWriter(Writer):
-    """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`),
-    and whose YAML (each connection's QoS, the metadata) libyaml emits (:class:`_LibyamlDump`)."""
+    """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`).
+
+    Its YAML (metadata.yaml, the MCAP's metadata record, each connection's QoS) is ruamel's,
+    which runs on libyaml when ``ruamel.yaml.clib`` is installed (it is pinned): ruamel's
+    pure-Python emitter and parser walk the run's 15 kB JSON configuration character by
+    character, 40-80 ms per bag written and as much per bag read."""
 
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: bulk_storage_class()}
-
-    def add_connection(self, *args, **kwargs):
-        with _libyaml_emitter():
-            return super().add_connection(*args, **kwargs)
-
-    def close(self) -> None:
-        with _libyaml_emitter():
-            super().close()
 
 
 class RunBagWriter:
