@@ -317,3 +317,22 @@ def test_the_population_figure_is_drawn_when_a_set_has_no_finished_run(tmp_path)
           "per_drive": {"d0": {"pes_rms_um": 1.1, "reduction_pct": None}, "d1": {"pes_rms_um": 1.3, "reduction_pct": None}}}
     for stats in ({"dob": failed}, {"dob": failed, "fb": ok}):
         assert box_and_histograms(stats, tmp_path / "box.png").stat().st_size > 0
+
+
+def test_the_metrics_from_the_topics_a_summary_reads_are_the_metrics_of_the_whole_bag(tmp_path):
+    """run_summary reads only analysis.metric_topics(); every metric of a sine, a stepped sine
+    injected at the actuator, a sweep and an adapting FxLMS run is what the whole bag gives."""
+    from hdd_bench.analysis import analyze_run, metric_topics
+    from hdd_bench.config import build_run
+    from hdd_bench.direct import run_direct
+    seen = set()
+    for profile, cset, layers in (("sine100", "fb", []), ("inputfr", "fb", []), ("sweep", "dob", []),
+                                  ("random", "fxlms", [("t", {"fxlms_ff": {"mode": "adapt"}})])):
+        cfg = build_run(profile, cset, bench={"duration_s": 0.3, "settle_s": 0.05}, layers=layers)
+        run_direct(cfg, tmp_path / cfg.run_id)
+        whole = analyze_run(read_run_bag(tmp_path / cfg.run_id))
+        part = analyze_run(read_run_bag(tmp_path / cfg.run_id, topics=metric_topics()))
+        assert json.dumps(part, sort_keys=True) == json.dumps(whole, sort_keys=True), profile
+        assert whole["pes_rms_um"] > 0
+        seen |= set(whole)
+    assert {"pes_amp_um", "pes_per_v_um", "pes_per_g_um", "fxlms_weights"} <= seen     # every branch ran

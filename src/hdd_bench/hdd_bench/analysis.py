@@ -81,6 +81,18 @@ def dac_saturations(bag: RunBag) -> int:
     return int(np.count_nonzero(Converter(p["dac.bits"], p["dac.span_v"]).saturated(bag.signal("u_cmd"))))
 
 
+# the signals analyze_run reads; the rest of a bag (the accelerometers' readings, the commands,
+# the table) is what the figures and the replay need, not the metrics
+METRIC_SIGNALS = frozenset({"pes", "base_accel", "u_cmd", "injection_v"})
+
+
+def metric_topics() -> set[str]:
+    """The topics a bag is read with when only :func:`analyze_run`'s metrics are wanted (a
+    population's summary): those carrying :data:`METRIC_SIGNALS`, and the FxLMS weights."""
+    from hdd_common.topics import TOPIC_BY_NAME, WEIGHTS_TOPIC
+    return {n for n, t in TOPIC_BY_NAME.items() if METRIC_SIGNALS & set(t.signals)} | {WEIGHTS_TOPIC}
+
+
 def analyze_run(bag: RunBag) -> dict:
     """Metrics of one run bag, in the units of summary.json."""
     cfg = bag.config

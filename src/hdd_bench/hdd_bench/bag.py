@@ -18,6 +18,7 @@ from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
 from .mcap_bulk import BlockRecords, bulk_storage_class, channel_records
+from .uncached import UncachedFile
 
 from hdd_common.cdr import CdrLayoutError
 from hdd_common.topics import (COMMAND_TYPE, CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME, WEIGHTS_TOPIC, WEIGHTS_TYPE,
@@ -172,7 +173,8 @@ class RunBagWriter:
             if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
                 raise
             release_reserve(self.path.parent)
-            storage.bio.flush()
+            if not isinstance(storage.bio, UncachedFile):     # its seek drops what did not fit
+                storage.bio.flush()
             storage.bio.seek(start)
             storage.bio.truncate()
             storage.channel_stats.clear()

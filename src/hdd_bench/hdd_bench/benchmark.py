@@ -126,21 +126,27 @@ def measure_simulation(duration_s: float, repeats: int = 1) -> dict:
 
 def measure_disk(folder: Path, megabytes: float, repeats: int = 1) -> float:
     """MB/s of plain sequential writes of ``megabytes`` to a new file in ``folder`` (the most any
-    recording to that disk can sustain), written in the bag's chunk size and synced (the median
-    of ``repeats``)."""
+    recording to that disk can sustain), written in the bag's chunk size the way a bag is
+    (:mod:`hdd_bench.uncached`: past the page cache where the filesystem allows) and synced
+    (the median of ``repeats``)."""
     import statistics
 
     import numpy as np
+
+    from .uncached import reopen_uncached
     block = np.random.default_rng(0).integers(0, 255, 1 << 23, dtype=np.uint8)   # 8 MB
     path = Path(folder) / "disk-probe"
     rates = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        with open(path, "wb") as f:
+        f = reopen_uncached(open(path, "wb"))
+        try:
             for _ in range(max(1, int(megabytes / 8.4))):
                 f.write(memoryview(block))
             f.flush()
             os.fsync(f.fileno())
+        finally:
+            f.close()
         wall = time.perf_counter() - t0
         rates.append(path.stat().st_size / 1e6 / wall)
         path.unlink()

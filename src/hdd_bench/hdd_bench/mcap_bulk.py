@@ -421,9 +421,15 @@ def bulk_storage_class():
     publish: written against the pinned rosbags 0.11.9, and the tests read every such bag back
     with the mcap library and rosbags message for message (tests/test_bag.py)."""
     from rosbags.rosbag2.storage_mcap import McapWriter, write_string, write_uint32, write_uint64
+
+    from .uncached import reopen_uncached
     from io import BytesIO
 
     class BulkMcapStorage(McapWriter):
+        def __init__(self, path, compression):
+            super().__init__(path, compression)
+            self.bio = reopen_uncached(self.bio)        # past the page cache: hdd_bench.uncached
+
         def write_block(self, stamps_ns: np.ndarray, records: np.ndarray, offsets: dict[int, np.ndarray]) -> None:
             """One chunk: the message ``records`` (uint8) of the samples at ``stamps_ns``, with
             each channel's message ``offsets`` in them (:meth:`BlockRecords.fill`)."""
@@ -475,5 +481,6 @@ def bulk_storage_class():
             self.chunks.append(ci)
             self.message_start_time = min(t0, self.message_start_time)
             self.message_end_time = max(t1, self.message_end_time)
+            self.bio.flush()          # the chunk is in the file: a killed writer leaves whole chunks
 
     return BulkMcapStorage

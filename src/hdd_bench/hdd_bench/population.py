@@ -308,10 +308,12 @@ def run_summary(bag_path: Path, threshold_m: float) -> dict:
     (:func:`hdd_bench.analysis.analyze_run`, as summary.json has them) and, for a run that ended ok,
     the time off track beyond ``threshold_m`` [m] in the analysis window (fraction, excursions).
 
-    Run in the worker that wrote the bag, so the population's summary reads no bag of its own."""
-    from .analysis import analyze_run, window
+    Run in the worker that wrote the bag, so the population's summary reads no bag of its own;
+    it reads only the topics the metrics need (:func:`hdd_bench.analysis.metric_topics`: half
+    the time of the whole bag)."""
+    from .analysis import analyze_run, metric_topics, window
     from .bag import read_run_bag
-    bag = read_run_bag(bag_path)
+    bag = read_run_bag(bag_path, topics=metric_topics())
     metrics = analyze_run(bag)
     out = {"metrics": metrics}
     if metrics.get("status") == "ok" and "pes" in bag.signals:
