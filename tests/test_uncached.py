@@ -28,7 +28,8 @@ def test_pieces_flushes_and_rewinds_leave_exactly_the_bytes_written(tmp_path):
         expected += piece.tobytes()
         assert f.tell() == len(expected)
         if i % 3 == 2:
-            f.flush()      # after a flush the file on disk is what was written, not a padded page more
+            f.flush()      # once a flush lands the file on disk is what was written, not a padded page more
+            f.drain()
             assert os.path.getsize(path) == len(expected) and path.read_bytes() == bytes(expected)
     # back into an earlier, already written stretch (as the disk-full path rewinds a block), then on
     for back in (len(expected) - 5, len(expected) - STAGE - 123, 10):

@@ -9,6 +9,7 @@ arrays (:mod:`hdd_common.cdr`).
 from __future__ import annotations
 
 import json
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -89,6 +90,39 @@ class _BulkWriter(Writer):
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: bulk_storage_class()}
 
 
+class _RecordsPool:
+    """Block layouts (:class:`BlockRecords`) kept from one bag to the next in a process, by their
+    channels and filled fields: a population worker writes a bag per run with the same topics, and laying a
+    10 000-sample block out anew is 8.75 MB of new memory (and its constant bytes) per bag.
+    A layout is taken by one writer at a time."""
+
+    def __init__(self, keep: int = 4):
+        self._free: dict[tuple, list[BlockRecords]] = {}
+        self._lock = threading.Lock()
+        self.keep = keep
+
+    def take(self, channels: list, capacity: int, filled: tuple) -> BlockRecords:
+        """A layout of ``channels`` for blocks of up to ``capacity`` samples; ``filled`` names the
+        fields each block fills in (the topics and their columns), so the fields a block leaves
+        out are zero in a layout taken again as they were in a new one."""
+        key = (tuple(channels), filled)
+        with self._lock:
+            for i, rec in enumerate(self._free.get(key, [])):
+                if rec.capacity >= capacity:
+                    return self._free[key].pop(i)
+        rec = BlockRecords(channels, capacity)
+        rec.key = key
+        return rec
+
+    def give_back(self, rec: BlockRecords) -> None:
+        with self._lock:
+            if sum(map(len, self._free.values())) < self.keep:
+                self._free.setdefault(rec.key, []).append(rec)
+
+
+_RECORDS = _RecordsPool()
+
+
 class RunBagWriter:
     """Write one run: ``write_samples`` per block, then ``close(status)``."""
 
@@ -119,7 +153,10 @@ class RunBagWriter:
         """Write one message per topic per stamp, interleaved in time order."""
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
         if self._records is None or self._records.capacity < stamps_ns.size:
-            self._records = BlockRecords([(self._conn[t.name].id, t.layout) for t in self.topics], stamps_ns.size)
+            if self._records is not None:
+                _RECORDS.give_back(self._records)
+            self._records = _RECORDS.take([(self._conn[t.name].id, t.layout) for t in self.topics], stamps_ns.size,
+                                          tuple((t.name, tuple(t.columns())) for t in self.topics))
         values = {}
         for t in self.topics:
             cid = self._conn[t.name].id
@@ -194,6 +231,9 @@ class RunBagWriter:
         self._writer.write(self._conn[STATUS_TOPIC], self.last_stamp_ns, _string_msg(text))
         self._writer.close()
         self.closed = True
+        if self._records is not None:
+            _RECORDS.give_back(self._records)
+            self._records = None
 
 
 @dataclass

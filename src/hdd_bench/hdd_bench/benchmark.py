@@ -143,10 +143,13 @@ def measure_disk(folder: Path, megabytes: float, repeats: int = 1) -> float:
         try:
             for _ in range(max(1, int(megabytes / 8.4))):
                 f.write(memoryview(block))
-            f.flush()
-            os.fsync(f.fileno())
         finally:
             f.close()
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         wall = time.perf_counter() - t0
         rates.append(path.stat().st_size / 1e6 / wall)
         path.unlink()

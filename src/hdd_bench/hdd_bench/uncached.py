@@ -8,10 +8,12 @@ while the disk took 600-900 MB/s.  Written with ``O_DIRECT`` from one staging bu
 is reused (so its memory stays mapped), the bytes go from that buffer to the device.
 
 ``O_DIRECT`` wants the buffer, the file offset and the length aligned to the device's block:
-the file is staged in :data:`STAGE` bytes and written in whole pages; :meth:`UncachedFile.flush`
-also writes the last partial page, zero-padded, and cuts the file back to its length, so after
-each flush the file on disk is exactly what was written (the recorder flushes after every
-chunk: a killed bench leaves whole chunks, as a buffered file would).  Where the filesystem
+the file is staged in :data:`STAGE` bytes and written in whole pages, on a thread while the
+next stage fills; :meth:`UncachedFile.flush` writes the last partial page's few bytes through
+an ordinary descriptor, so once a flush has landed the file is exactly what was written (the
+recorder flushes after every chunk: a killed bench leaves whole chunks, and at most the last
+one cut short, which the readers and ``hdd-bench recover`` skip).  The kernel keeps the two
+descriptors coherent (a direct write of a page first writes back and drops its cached copy).  Where the filesystem
 refuses ``O_DIRECT`` (some network and FUSE filesystems, other systems than Linux),
 :func:`reopen_uncached` keeps the ordinary buffered file.
 """
@@ -20,9 +22,12 @@ from __future__ import annotations
 import errno
 import mmap
 import os
+import queue
+import threading
 
 ALIGN = 4096                 # bytes: a page, a multiple of every device's logical block size
 STAGE = 4 << 20              # bytes staged before a write: 4 MiB
+BUFFERS = 3                  # staging buffers: one filling, up to two written behind
 
 
 class UncachedFile:
@@ -32,10 +37,20 @@ class UncachedFile:
 
     def __init__(self, fd: int, name: str, written: bytes = b""):
         self.fd, self.name = fd, name
-        self._buf = mmap.mmap(-1, STAGE)       # page aligned, as O_DIRECT needs
-        self._view = memoryview(self._buf)
+        self._tail_fd = os.open(name, os.O_WRONLY)        # the partial last page, buffered
+        # staging buffers, page aligned as O_DIRECT needs: the full ones are written in order by
+        # a thread of this file's own while the next one fills, so the device is kept busy
+        self._bufs = [_take_buffer() for _ in range(BUFFERS)]
+        self._free: queue.Queue = queue.Queue()
+        for buf in self._bufs:
+            self._free.put(memoryview(buf))
+        self._view = self._free.get()
         self._base = 0                         # file offset of the staging buffer's first byte
         self._fill = 0                         # bytes staged
+        self._writes: queue.Queue = queue.Queue()        # (buffer, file offset, bytes) to write, in order
+        self._error: OSError | None = None                # what a write behind raised
+        self._writer = threading.Thread(target=self._write_pages_behind, name="uncached-write", daemon=True)
+        self._writer.start()
         self.closed = False
         self.write(written)
 
@@ -48,9 +63,7 @@ class UncachedFile:
             self._fill += k
             i += k
             if self._fill == STAGE:
-                self._write_pages(STAGE)
-                self._base += STAGE
-                self._fill = 0
+                self._write_behind(STAGE)
         return len(src)
 
     def fileno(self) -> int:
@@ -60,26 +73,30 @@ class UncachedFile:
         return self._base + self._fill
 
     def flush(self) -> None:
-        """Put every byte written so far in the file: the whole pages, and the last partial page
-        zero-padded, then the file cut back to its length; that page stays staged."""
-        if self.closed or self._fill == 0:
+        """Hand every byte written so far to the file: the whole pages are written behind, and
+        the last partial page's bytes through an ordinary descriptor (so the file always ends
+        where the data does, with no padding to cut off); :meth:`drain` waits for the pages."""
+        self._raise_error()
+        if self.closed or not self._fill:
             return
-        padded = -(-self._fill // ALIGN) * ALIGN
-        self._view[self._fill:padded] = bytes(padded - self._fill)
-        self._write_pages(padded)
-        os.ftruncate(self.fd, self.tell())
         whole = self._fill // ALIGN * ALIGN
         if whole:
-            tail = self._fill - whole
-            self._view[:tail] = self._view[whole:self._fill]
-            self._base += whole
-            self._fill = tail
+            self._write_behind(whole)
+        if self._fill:
+            tail = self._view[:self._fill]
+            if os.pwrite(self._tail_fd, tail, self._base) != len(tail):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), self.name)
+
+    def drain(self) -> None:
+        """Until every byte flushed is in the file (and the file exactly as long as written)."""
+        self._wait()
 
     def seek(self, pos: int, whence: int = 0) -> int:
         """Back to ``pos`` (bytes from the start, at most :meth:`tell`): what was written after
         it is dropped from the staging buffer; :meth:`truncate` then cuts the file there."""
         if whence != 0 or not 0 <= pos <= self.tell():
             raise OSError(errno.EINVAL, f"{self.name}: an uncached file only seeks back, to 0..{self.tell()}")
+        self._wait(raise_error=False)          # a write that failed behind is what this rewinds
         if pos < self._base:
             self._base = pos // ALIGN * ALIGN
             got = os.preadv(self.fd, [self._view[:ALIGN]], self._base)
@@ -91,6 +108,7 @@ class UncachedFile:
     def truncate(self, size: int | None = None) -> int:
         """Cut the file at ``size`` (default: :meth:`tell`), what is staged written first."""
         self.flush()
+        self._wait()
         size = self.tell() if size is None else size
         os.ftruncate(self.fd, size)
         return size
@@ -101,19 +119,86 @@ class UncachedFile:
         try:
             self.flush()
         finally:
+            self._wait(raise_error=False)
+            self._writes.put(None)
+            self._writer.join()
             self.closed = True
             os.close(self.fd)
+            os.close(self._tail_fd)
             self._view.release()
-            self._buf.close()
+            while not self._free.empty():
+                self._free.get().release()
+            for buf in self._bufs:
+                _give_back(buf)
 
-    def _write_pages(self, length: int) -> None:
-        done = 0
-        while done < length:
-            n = os.pwrite(self.fd, self._view[done:length], self._base + done)
-            if n <= 0 or n % ALIGN:
-                # a short write is the disk filling; the rest cannot follow at an unaligned offset
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), self.name)
-            done += n
+    def _write_behind(self, length: int) -> None:
+        """Hand the first ``length`` bytes staged (whole pages) to the writing thread, and stage
+        on in a free buffer, starting with the bytes after them."""
+        self._raise_error()
+        view, at, fill = self._view, self._base, self._fill
+        other = self._free.get()               # waits while every other buffer is being written
+        other[:fill - length] = view[length:fill]
+        self._writes.put((view, at, length))
+        self._view, self._base, self._fill = other, at + length, fill - length
+
+    def _write_pages_behind(self) -> None:
+        while (job := self._writes.get()) is not None:
+            view, at, length = job
+            try:
+                if self._error is None:        # after a failed write the rest is dropped (rewound)
+                    _pwrite_pages(self.fd, view[:length], at, self.name)
+            except OSError as exc:
+                self._error = exc
+            finally:
+                self._free.put(view)
+                self._writes.task_done()
+        self._writes.task_done()
+
+    def _wait(self, raise_error: bool = True) -> None:
+        """Until every write handed over is done; raise what one raised."""
+        self._writes.join()
+        if raise_error:
+            self._raise_error()
+        else:
+            self._error = None
+
+    def _raise_error(self) -> None:
+        err, self._error = self._error, None
+        if err is not None:
+            raise err
+
+
+# Staging buffers kept from one file to the next in a process (a population worker writes a bag
+# per run): a new mapping's pages are new memory, a host fault each on a VM whose host takes the
+# guest's free memory back, and three of them are 12 MB per bag.
+_POOL: list = []
+_POOL_LOCK = threading.Lock()
+_POOL_MAX = 2 * BUFFERS
+
+
+def _take_buffer():
+    with _POOL_LOCK:
+        if _POOL:
+            return _POOL.pop()
+    return mmap.mmap(-1, STAGE)
+
+
+def _give_back(buf) -> None:
+    with _POOL_LOCK:
+        if len(_POOL) < _POOL_MAX:
+            _POOL.append(buf)
+            return
+    buf.close()
+
+
+def _pwrite_pages(fd: int, view: memoryview, at: int, name: str) -> None:
+    done = 0
+    while done < len(view):
+        n = os.pwrite(fd, view[done:], at + done)
+        if n <= 0 or n % ALIGN:
+            # a short write is the disk filling; the rest cannot follow at an unaligned offset
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), name)
+        done += n
 
 
 def reopen_uncached(fh):
