@@ -81,3 +81,17 @@ def test_the_table_shows_the_ceiling_ratio_and_the_long_analysis(capsys):
     out = capsys.readouterr().out
     assert "0.81 of its ceiling" in out and "median of 3" in out
     assert "peak 440 MB" in out and "6.4 M messages/s" in out
+
+
+def test_the_machines_own_two_process_ceiling_and_its_steal_time():
+    """The population's speed-up is set beside what two CPU-bound processes get on the machine,
+    and the share of CPU time the hypervisor took (/proc/stat's steal column)."""
+    from hdd_bench.benchmark import cpu_steal, measure_parallel_cpu, steal_fraction
+    assert steal_fraction((10, 1000), (40, 1100)) == pytest.approx(0.3)
+    assert steal_fraction(None, (1, 2)) is None and steal_fraction((5, 100), (5, 100)) is None
+    st = cpu_steal()
+    assert st is None or 0 <= st[0] <= st[1]
+    m = measure_parallel_cpu(iterations=300_000)
+    assert m["one_s"] > 0 and m["two_s"] > 0
+    assert 0.3 < m["speedup"] < 2.6          # two processes never do more than twice one's work
+    assert m["steal_fraction"] is None or 0 <= m["steal_fraction"] <= 1

@@ -1,4 +1,4 @@
-from hdd_common.env import single_thread_blas
+from hdd_common.env import keep_freed_memory, single_thread_blas
 
 __version__ = "0.1.0"
 
@@ -6,3 +6,6 @@ __version__ = "0.1.0"
 # before numpy is loaded: see single_thread_blas.  With the pool, a population's serial runs and
 # its designs also took twice the CPU time that Dask's workers (one thread each) took.
 single_thread_blas()
+# Freed blocks and bags' buffers kept for the next ones instead of faulted in anew: see
+# keep_freed_memory (a Dask worker's task thread gave its memory back to the kernel at once).
+keep_freed_memory()

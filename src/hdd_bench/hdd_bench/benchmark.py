@@ -497,10 +497,12 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
             warm_s = time.perf_counter() - t0
             os.sync()
             cpu0 = time.process_time()
+            steal0 = cpu_steal()
             t0 = time.perf_counter()
             results = execute(pop.runs, Path(tmp) / "out", "direct", workers, client=client,
                               summary_threshold_m=pop.spec.threshold_m)
             wall = time.perf_counter() - t0
+            steal = steal_fraction(steal0, cpu_steal())
             main_cpu = time.process_time() - cpu0
         finally:
             if client is not None:
@@ -520,7 +522,46 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
             # the main process's CPU meanwhile: the runs themselves with one worker, else Dask's scheduler
             # and client (a LocalCluster's scheduler runs in this process)
             "main_cpu_s": main_cpu,
+            # the machine's CPU time the hypervisor took meanwhile (a worker waiting for a core it has not got)
+            "steal_fraction": steal,
             "per_worker": per_worker}
+
+
+def cpu_steal() -> tuple[int, int] | None:
+    """(steal, total) CPU time of the whole machine so far, in clock ticks (Linux's /proc/stat):
+    the time the hypervisor ran something else while this machine's CPUs wanted to run."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
+def steal_fraction(before, after) -> float | None:
+    """The share of the machine's CPU time the hypervisor took between two :func:`cpu_steal`."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return (after[0] - before[0]) / (after[1] - before[1])
+
+
+CPU_LOOP = "import time; t = time.perf_counter(); x = 0\nfor i in range({n}): x += i\nprint(time.perf_counter() - t)"
+
+
+def measure_parallel_cpu(iterations: int = 10_000_000) -> dict:
+    """What two CPU-bound processes get on this machine against one: the same pure-Python loop
+    in one process, then in two at once (``speedup`` = 2 x one's time / the slower of the two).
+    On an idle machine with two cores it is 2; a shared or oversubscribed host (steal time)
+    gives less, and no population of two workers can scale past it."""
+    code = CPU_LOOP.format(n=iterations)
+
+    def run(k: int) -> float:
+        procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(k)]
+        return max(float(p.communicate(timeout=600)[0]) for p in procs)
+    one = run(1)
+    st0 = cpu_steal()
+    two = run(2)
+    return {"one_s": one, "two_s": two, "speedup": 2 * one / two, "steal_fraction": steal_fraction(st0, cpu_steal())}
 
 
 def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
@@ -538,15 +579,22 @@ def measure_population_scaling(repeats: int = 2) -> tuple[list[dict], dict]:
     burst only ever slows a measurement down).  Returns those rows and the speed-up of 2 workers
     over 1: runs per minute (the runs, warm workers) and end to end (design, runs and summary)."""
     trials = {1: [], 2: []}
+    machine = []
     for _ in range(repeats):
         for w in (1, 2):
             trials[w].append(_child("population", "direct", w))
+        machine.append(measure_parallel_cpu())
     best = {w: max(t, key=lambda r: r["runs_per_min"]) for w, t in trials.items()}
     for w, t in trials.items():
         best[w]["repeats_runs_per_min"] = [r["runs_per_min"] for r in t]
     speedup = {"workers": [1, 2], "runs_per_min": best[2]["runs_per_min"] / best[1]["runs_per_min"],
                "end_to_end_runs_per_min": max(r["end_to_end_runs_per_min"] for r in trials[2])
                / max(r["end_to_end_runs_per_min"] for r in trials[1])}
+    # the machine's own ceiling, taken in turn with the trials: two CPU-bound processes against one
+    ceiling = max(m["speedup"] for m in machine)
+    speedup.update({"machine_speedup": ceiling, "machine_speedup_runs": [m["speedup"] for m in machine],
+                    "machine_steal_fraction": [m["steal_fraction"] for m in machine],
+                    "ratio_to_machine": speedup["runs_per_min"] / ceiling})
     return [best[1], best[2]], speedup
 
 
@@ -637,10 +685,18 @@ def print_table(result: dict) -> None:
             start = f"warm-up {w['process_start_s']:.2f} s before; " if w.get("process_start_s") is not None else ""
             print(f"    worker {w['pid']}: {w['tasks']} runs, {start}busy {w['busy_s']:.2f} s ({parts}), idle "
                   f"{w['idle_s']:.2f} s; CPU {w['cpu_s']:.2f} s = {w['cpu_per_busy'] or 0:.2f} of its busy time")
+        if p.get("steal_fraction") is not None:
+            print(f"    the hypervisor took {100 * p['steal_fraction']:.0f} % of the machine's CPU time meanwhile")
     sp = result.get("population_speedup")
     if sp:
         print(f"  population: 2 workers / 1 worker = {sp['runs_per_min']:.2f}x runs per minute "
               f"({sp['end_to_end_runs_per_min']:.2f}x end to end) on {result['machine']['cpus']} cores")
+        if "machine_speedup" in sp:
+            steal = [f"{100 * f:.0f} %" for f in sp["machine_steal_fraction"] if f is not None]
+            print(f"  population: this machine gives two CPU-bound processes {sp['machine_speedup']:.2f}x of one "
+                  f"(measured {', '.join(f'{v:.2f}' for v in sp['machine_speedup_runs'])}; the hypervisor took "
+                  f"{', '.join(steal) or 'n/a'} of its CPU meanwhile): the population reached "
+                  f"{sp['ratio_to_machine']:.2f} of that")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
     plug = result.get("plugin")
