@@ -72,3 +72,21 @@ def test_a_bag_is_written_past_the_page_cache_where_the_filesystem_allows(tmp_pa
     kind2, bag2 = write(tmp_path / "buffered")
     assert kind2 is not UncachedFile
     assert (tmp_path / "buffered" / "b" / "b.mcap").read_bytes() == (tmp_path / "direct" / "b" / "b.mcap").read_bytes()
+
+
+def test_a_chunk_read_past_the_page_cache_is_the_files_bytes(tmp_path):
+    from hdd_bench.uncached import AlignedBuffer, open_uncached_read, pread_uncached
+    data = np.random.default_rng(5).integers(0, 256, 3 * STAGE + 1234, dtype=np.uint8).tobytes()
+    path = tmp_path / "r"
+    path.write_bytes(data)
+    fd = open_uncached_read(path)
+    if fd is None:
+        pytest.skip("this filesystem refuses O_DIRECT")
+    try:
+        buf = AlignedBuffer()
+        for at, n in ((0, 10), (1, ALIGN), (ALIGN - 1, 2), (12345, STAGE + 7), (len(data) - 5, 5), (7, 2 * STAGE)):
+            got = pread_uncached(fd, at, n, buf)
+            assert got is not None and got.tobytes() == data[at:at + n], (at, n)
+        assert pread_uncached(fd, len(data) - 5, 6, buf) is None        # past the end: cut short
+    finally:
+        os.close(fd)

@@ -115,7 +115,13 @@ def stream_mcap(path: Path | str, topics: set[str] | None = None) -> Iterator[Ch
             raise McapFormatError(f"{path}: {end} bytes is too short for an MCAP file")
         if fh.read(len(MAGIC)) != MAGIC:
             raise McapFormatError("not an MCAP file (no magic bytes)")
-        yield from _walk(fh, end, topics)
+        from .uncached import AlignedBuffer, open_uncached_read
+        fd = open_uncached_read(path)
+        try:
+            yield from _walk(fh, end, topics, None if fd is None else (fd, AlignedBuffer()))
+        finally:
+            if fd is not None:
+                os.close(fd)
 
 
 class _Chunk:
@@ -123,12 +129,20 @@ class _Chunk:
     its messages is wanted, into ``buffer`` (reused from chunk to chunk): reading a bag's status
     alone reads its index records, not its samples."""
 
-    def __init__(self, fd: int, at: int, n: int, compression: str, size: int):
+    def __init__(self, fd: int, at: int, n: int, compression: str, size: int, uncached=None):
         self.fd, self.at, self.n, self.compression, self.size = fd, at, n, compression, size
+        self.uncached = uncached          # (O_DIRECT descriptor, its AlignedBuffer), or None
         self.records: np.ndarray | None = None
 
     def load(self, buffer: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """(the buffer, grown if need be; the chunk's uncompressed records, or None if cut short)."""
+        if self.records is None and self.uncached is not None and not self.compression:
+            from .uncached import pread_uncached
+            try:
+                self.records = pread_uncached(self.uncached[0], self.at, self.n, self.uncached[1])
+                return buffer, self.records
+            except OSError:
+                self.uncached = None          # the filesystem took the open, not the read: read it buffered
         if self.records is None:
             if buffer.size < self.n:
                 buffer = np.empty(self.n, dtype=np.uint8)
@@ -144,7 +158,7 @@ class _Chunk:
 DEFINITIONS_PREFIX = 1 << 16     # bytes of a chunk read for the schemas and channels it starts with
 
 
-def _walk(fh, end: int, topics: set[str] | None) -> Iterator[ChunkMessages]:
+def _walk(fh, end: int, topics: set[str] | None, uncached=None) -> Iterator[ChunkMessages]:
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, int]] = {}
     buffer = np.empty(0, dtype=np.uint8)       # the loaded chunk's records, reused for the next
@@ -170,7 +184,7 @@ def _walk(fh, end: int, topics: set[str] | None) -> Iterator[ChunkMessages]:
                 return                                  # a chunk header cut in half: the same as a cut
             if p + 8 + n > length:
                 return
-            chunk = _Chunk(fh.fileno(), body + p + 8, n, compression, size)
+            chunk = _Chunk(fh.fileno(), body + p + 8, n, compression, size, uncached)
             # the schemas and channels a chunk starts with, from its first bytes when it is not compressed
             prefix = None
             if not compression:

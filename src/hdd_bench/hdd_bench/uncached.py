@@ -1,4 +1,4 @@
-"""A file written past the page cache (``O_DIRECT``), for the bags.
+"""A file written past the page cache (``O_DIRECT``), for the bags, and a bag's chunks read so.
 
 A bag is written once, front to back, at 17.5 MB per simulated second, and read later if at
 all.  Buffered, every byte is first copied into page-cache pages the kernel must find for it:
@@ -24,6 +24,8 @@ import mmap
 import os
 import queue
 import threading
+
+import numpy as np
 
 ALIGN = 4096                 # bytes: a page, a multiple of every device's logical block size
 STAGE = 4 << 20              # bytes staged before a write: 4 MiB
@@ -226,3 +228,40 @@ def reopen_uncached(fh):
         raise
     fh.close()
     return uncached
+
+
+class AlignedBuffer:
+    """A page-aligned byte buffer reused from read to read (grown when a read needs more)."""
+
+    def __init__(self):
+        self.array = np.empty(0, dtype=np.uint8)
+
+    def at_least(self, n: int) -> np.ndarray:
+        if self.array.size < n:
+            self.array = np.frombuffer(mmap.mmap(-1, -(-n // STAGE) * STAGE), dtype=np.uint8)
+        return self.array
+
+
+def open_uncached_read(path) -> int | None:
+    """A descriptor of ``path`` for :func:`pread_uncached`, or None where ``O_DIRECT`` is refused.
+
+    A bag read once for its analysis, like a bag written, would otherwise fill fresh page-cache
+    pages: on this kind of VM a host fault each (a 60 s bag: 1 GB of them)."""
+    flag = getattr(os, "O_DIRECT", None)
+    if flag is None:
+        return None
+    try:
+        return os.open(path, os.O_RDONLY | flag)
+    except OSError:
+        return None
+
+
+def pread_uncached(fd: int, at: int, n: int, buffer: AlignedBuffer) -> np.ndarray | None:
+    """Bytes ``at .. at + n`` of the file, read with ``O_DIRECT`` (the pages around them, into
+    ``buffer``; valid until its next read); None if the file ends before them."""
+    lo, hi = at // ALIGN * ALIGN, -(-(at + n) // ALIGN) * ALIGN
+    array = buffer.at_least(hi - lo)
+    got = os.preadv(fd, [memoryview(array)[:hi - lo]], lo)
+    if got < at + n - lo:
+        return None
+    return array[at - lo:at - lo + n]
