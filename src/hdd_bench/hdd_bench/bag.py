@@ -206,6 +206,8 @@ class RunBagWriter:
         chunks, times = len(storage.chunks), (storage.message_start_time, storage.message_end_time)
         try:
             write()
+            if isinstance(storage.bio, UncachedFile):
+                storage.bio.drain()      # its writes run behind: the block is in the file, or this raises
         except OSError as exc:
             if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
                 raise
