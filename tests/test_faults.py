@@ -117,6 +117,36 @@ def test_a_node_that_stops_answering_between_runs_is_started_afresh(graph, tmp_p
     np.testing.assert_array_equal(bag.signal("pes"), read_run_bag(tmp_path / "before").signal("pes"))
 
 
+@pytest.mark.parametrize("deaf_after", ["_prepare", "_configure"])
+def test_a_node_that_stops_answering_during_its_transitions_is_started_afresh(graph, tmp_path, monkeypatch, deaf_after):
+    """A node that goes deaf after it took its parameters (its CONFIGURE unanswered) or after
+    it was configured (its ACTIVATE unanswered) is replaced once and taken through its
+    transitions again; the run goes through and its bag says why."""
+    cfg = build_run("sine100", "fb", bench=SHORT)
+    assert graph.run(cfg, tmp_path / "before").status == "ok"
+    old = graph.procs.procs["servo"].pid
+    step = getattr(type(graph), deaf_after)
+
+    def then_stop(self, name, *args):
+        step(self, name, *args)
+        if name == "servo" and self.procs.procs["servo"].pid == old:
+            os.kill(old, signal.SIGSTOP)
+    monkeypatch.setattr(type(graph), deaf_after, then_stop)
+    monkeypatch.setattr(graph, "service_timeout_s", 3.0)
+    monkeypatch.setattr(graph, "configure_timeout_s", 3.0)
+    try:
+        res = graph.run(cfg, tmp_path / "after")
+    finally:
+        monkeypatch.undo()
+    assert res.status == "ok", res.status
+    assert graph.procs.procs["servo"].pid != old
+    bag = _assert_every_sample_kept(tmp_path / "after", 2000)
+    why = bag.status["node_restarts"]["servo"]
+    assert why.startswith("/servo/change_state: no answer in ") and f"process {old} running" in why, why
+    assert bag.status["node_pids"]["servo"] == graph.procs.procs["servo"].pid
+    np.testing.assert_array_equal(bag.signal("pes"), read_run_bag(tmp_path / "before").signal("pes"))
+
+
 def test_nodes_run_with_localhost_discovery_and_the_bench_domain(graph, tmp_path):
     # a run of its own first, so the node processes exist whatever ran before in this module
     assert graph.run(build_run("sine200", "fb", bench=SHORT), tmp_path / "env").status == "ok"

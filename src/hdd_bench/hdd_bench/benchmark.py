@@ -483,10 +483,11 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
         cluster, client, startup = None, None, 0.0
         try:
             if workers > 1:
-                from dask.distributed import Client, LocalCluster
+                from dask.distributed import Client
+
+                from .population import local_cluster
                 t0 = time.perf_counter()
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=40)
+                cluster = local_cluster(workers)
                 client = Client(cluster)          # connected once, as execute() would
                 startup = time.perf_counter() - t0
             t0 = time.perf_counter()

@@ -460,6 +460,46 @@ class GraphRunner:
         except GraphError as exc:
             raise GraphError(f"{exc} ({self.procs.describe(name)}), after a restart because {first}") from None
 
+    # configuring loads (or, on a fresh cache, compiles) a node's compiled steps: on a loaded
+    # machine two graphs starting side by side took over 30 s to answer it
+    configure_timeout_s = 90.0
+
+    def _configure(self, name: str, params: dict, restarts: dict) -> None:
+        """CONFIGURE ``name``; a node alive but deaf to it is started afresh once (see _redo)."""
+        self._redo(name, params, restarts, (Transition.TRANSITION_CONFIGURE,))
+
+    def _activate(self, name: str, params: dict, restarts: dict) -> None:
+        """ACTIVATE the configured ``name``; a node alive but deaf to it is started afresh once
+        and configured again (see _redo)."""
+        self._redo(name, params, restarts, (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE),
+                   start=1)
+
+    def _redo(self, name: str, params: dict, restarts: dict, transitions: tuple, start: int = 0) -> None:
+        """Make ``transitions[start:]`` of ``name``.  In processes mode a node that is alive but
+        does not answer (seen after a node of the graph was killed and restarted: its service
+        calls went unanswered for 30 s) is killed, started afresh, brought to *unconfigured*
+        with its parameters, and taken through all of ``transitions``, once; ``restarts``
+        records why.  No sample has flowed yet: the lockstep starts after activation."""
+        timeouts = {Transition.TRANSITION_CONFIGURE: max(self.service_timeout_s, self.configure_timeout_s)}
+        try:
+            for t in transitions[start:]:
+                self.bench.transition(name, t, timeout=timeouts.get(t, self.service_timeout_s))
+            return
+        except GraphError as exc:
+            if self.procs is None or name not in self.procs.procs or name in restarts or "no answer" not in str(exc):
+                raise
+            first = f"{exc} ({self.procs.describe(name)})"
+        self.procs.kill(name)
+        self.ensure_nodes([name])
+        restarts[name] = first
+        try:
+            self.bench.to_unconfigured(name, timeout=max(self.service_timeout_s, 60.0))
+            self.bench.set_parameters(name, params, timeout=self.service_timeout_s)
+            for t in transitions:
+                self.bench.transition(name, t, timeout=timeouts.get(t, self.service_timeout_s))
+        except GraphError as exc:
+            raise GraphError(f"{exc} ({self.procs.describe(name)}), after a restart because {first}") from None
+
     def run(self, cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         t0 = time.perf_counter()
         nodes = list(BASE_NODES) + list(cfg.controllers)
@@ -489,13 +529,13 @@ class GraphRunner:
             if restarts:
                 pids = self.procs.pids()
             self.bench.record(rec, self.window)
-            # configuring loads (or, on a fresh cache, compiles) a node's compiled steps: on a loaded
-            # machine two graphs starting side by side took over 30 s to answer it
             for name in nodes:
-                self.bench.transition(name, Transition.TRANSITION_CONFIGURE, timeout=max(self.service_timeout_s, 90.0))
+                self._configure(name, {**cfg.params[name], **run_params}, restarts)
             # consumers first, so nothing a node sends on activation finds its reader still inactive
             for name in reversed(nodes):
-                self.bench.transition(name, Transition.TRANSITION_ACTIVATE, timeout=self.service_timeout_s)
+                self._activate(name, {**cfg.params[name], **run_params}, restarts)
+            if restarts:
+                pids = self.procs.pids()
             self._wait_matched(topics, nodes, readers)
             lockstep_t0 = time.perf_counter()
             self.bench.publish_clock(0, ts_ns)

@@ -554,6 +554,14 @@ def worker_deaths(events: list, attempts: list[dict]) -> list[dict]:
     return out
 
 
+def local_cluster(workers: int):
+    """A Dask ``LocalCluster`` of ``workers`` single-threaded worker processes on 127.0.0.1 (the
+    one :func:`execute` starts, and the benchmark's)."""
+    from dask.distributed import LocalCluster
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address=None, silence_logs=40)
+
+
 def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
             progress=None, deaths: list | None = None, summary_threshold_m: float | None = None,
             client=None) -> list[dict]:
@@ -575,11 +583,10 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
             results.append(run_task(cfg, str(out), mode, summary_threshold_m=summary_threshold_m))
             progress(results[-1])
         return results
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
     cluster, own_client = None, client is None
     if client is None and scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=40)
+        cluster = local_cluster(workers)
     if client is None:
         client = Client(scheduler or cluster)
     try:
