@@ -96,6 +96,18 @@ def test_a_stalled_node_is_named_and_replaced(graph, tmp_path, node, cset):
     assert res.status == "ok"
 
 
+def _assert_restarted(graph, res, tmp_path, node: str, old_pid: int, why_starts: str) -> None:
+    """The run "after" went through on a fresh ``node``; its bag names the restart and why, and
+    holds every sample, the same as the run "before"."""
+    assert res.status == "ok", res.status
+    assert graph.procs.procs[node].pid != old_pid
+    bag = _assert_every_sample_kept(tmp_path / "after", 2000)
+    why = bag.status["node_restarts"][node]
+    assert why.startswith(why_starts) and f"process {old_pid} running" in why, why
+    assert bag.status["node_pids"][node] == graph.procs.procs[node].pid
+    np.testing.assert_array_equal(bag.signal("pes"), read_run_bag(tmp_path / "before").signal("pes"))
+
+
 def test_a_node_that_stops_answering_between_runs_is_started_afresh(graph, tmp_path):
     """A node process alive but deaf to its services before a run (here SIGSTOPped) is replaced
     once, the run goes through, and its bag says which node was restarted and why."""
@@ -108,13 +120,7 @@ def test_a_node_that_stops_answering_between_runs_is_started_afresh(graph, tmp_p
         res = graph.run(cfg, tmp_path / "after")
     finally:
         graph.service_timeout_s = 30.0
-    assert res.status == "ok", res.status
-    assert graph.procs.procs["drive_plant"].pid != old
-    bag = _assert_every_sample_kept(tmp_path / "after", 2000)
-    why = bag.status["node_restarts"]["drive_plant"]
-    assert why.startswith("/drive_plant/get_state: no answer in 3 s") and f"process {old} running" in why, why
-    assert bag.status["node_pids"]["drive_plant"] == graph.procs.procs["drive_plant"].pid
-    np.testing.assert_array_equal(bag.signal("pes"), read_run_bag(tmp_path / "before").signal("pes"))
+    _assert_restarted(graph, res, tmp_path, "drive_plant", old, "/drive_plant/get_state: no answer in 3 s")
 
 
 @pytest.mark.parametrize("deaf_after", ["_prepare", "_configure"])
@@ -138,13 +144,7 @@ def test_a_node_that_stops_answering_during_its_transitions_is_started_afresh(gr
         res = graph.run(cfg, tmp_path / "after")
     finally:
         monkeypatch.undo()
-    assert res.status == "ok", res.status
-    assert graph.procs.procs["servo"].pid != old
-    bag = _assert_every_sample_kept(tmp_path / "after", 2000)
-    why = bag.status["node_restarts"]["servo"]
-    assert why.startswith("/servo/change_state: no answer in ") and f"process {old} running" in why, why
-    assert bag.status["node_pids"]["servo"] == graph.procs.procs["servo"].pid
-    np.testing.assert_array_equal(bag.signal("pes"), read_run_bag(tmp_path / "before").signal("pes"))
+    _assert_restarted(graph, res, tmp_path, "servo", old, "/servo/change_state: no answer in ")
 
 
 def test_nodes_run_with_localhost_discovery_and_the_bench_domain(graph, tmp_path):

@@ -451,14 +451,26 @@ class GraphRunner:
             if self.procs is None or name not in self.procs.procs:
                 raise
             first = f"{exc} ({self.procs.describe(name)})"
+        self._restart(name, params, restarts, first)
+
+    def _restart(self, name: str, params: dict, restarts: dict, why: str, transitions: tuple = ()) -> None:
+        """Kill ``name``, start it afresh, bring it to *unconfigured* with ``params`` and take it
+        through ``transitions``; ``restarts`` records ``why``.  A second failure ends the run."""
         self.procs.kill(name)
         self.ensure_nodes([name])
-        restarts[name] = first
+        restarts[name] = why
         try:     # a fresh process needs its imports and discovery first
             self.bench.to_unconfigured(name, timeout=max(self.service_timeout_s, 60.0))
             self.bench.set_parameters(name, params, timeout=self.service_timeout_s)
+            for t in transitions:
+                self.bench.transition(name, t, timeout=self._transition_timeout(t))
         except GraphError as exc:
-            raise GraphError(f"{exc} ({self.procs.describe(name)}), after a restart because {first}") from None
+            raise GraphError(f"{exc} ({self.procs.describe(name)}), after a restart because {why}") from None
+
+    def _transition_timeout(self, transition: int) -> float:
+        if transition == Transition.TRANSITION_CONFIGURE:
+            return max(self.service_timeout_s, self.configure_timeout_s)
+        return self.service_timeout_s
 
     # configuring loads (or, on a fresh cache, compiles) a node's compiled steps: on a loaded
     # machine two graphs starting side by side took over 30 s to answer it
@@ -480,25 +492,15 @@ class GraphRunner:
         calls went unanswered for 30 s) is killed, started afresh, brought to *unconfigured*
         with its parameters, and taken through all of ``transitions``, once; ``restarts``
         records why.  No sample has flowed yet: the lockstep starts after activation."""
-        timeouts = {Transition.TRANSITION_CONFIGURE: max(self.service_timeout_s, self.configure_timeout_s)}
         try:
             for t in transitions[start:]:
-                self.bench.transition(name, t, timeout=timeouts.get(t, self.service_timeout_s))
+                self.bench.transition(name, t, timeout=self._transition_timeout(t))
             return
         except GraphError as exc:
             if self.procs is None or name not in self.procs.procs or name in restarts or "no answer" not in str(exc):
                 raise
             first = f"{exc} ({self.procs.describe(name)})"
-        self.procs.kill(name)
-        self.ensure_nodes([name])
-        restarts[name] = first
-        try:
-            self.bench.to_unconfigured(name, timeout=max(self.service_timeout_s, 60.0))
-            self.bench.set_parameters(name, params, timeout=self.service_timeout_s)
-            for t in transitions:
-                self.bench.transition(name, t, timeout=timeouts.get(t, self.service_timeout_s))
-        except GraphError as exc:
-            raise GraphError(f"{exc} ({self.procs.describe(name)}), after a restart because {first}") from None
+        self._restart(name, params, restarts, first, transitions)
 
     def run(self, cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         t0 = time.perf_counter()
