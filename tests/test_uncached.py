@@ -90,3 +90,53 @@ def test_a_chunk_read_past_the_page_cache_is_the_files_bytes(tmp_path):
         assert pread_uncached(fd, len(data) - 5, 6, buf) is None        # past the end: cut short
     finally:
         os.close(fd)
+
+
+def test_a_block_the_disk_refuses_behind_the_writer_is_taken_back_whole(tmp_path, monkeypatch):
+    """A block's pages are written while the next block is simulated, so a full disk is found a block
+    late: that block is then taken back, with its samples and message counts, and the bag says so."""
+    import yaml
+
+    import hdd_bench.uncached as uncached
+    from hdd_bench.bag import DiskFull, RunBagWriter, read_run_bag
+    from hdd_common.topics import TOPIC_BY_NAME
+    _open(tmp_path / "probe").close()
+    real = uncached._pwrite_pages
+    n = 20_000                                 # 2.6 MB of /drive/pes per block
+
+    def block(w, k):
+        k0 = k * n
+        w.write_samples((k0 + np.arange(n, dtype=np.int64)) * 50_000,
+                        {"pes_adc": np.zeros(n), "pes": (k0 + np.arange(n)) * 1e-9, "track": np.zeros(n)})
+
+    for settle in ("next block", "close"):
+        budget = [3 << 20]     # the device takes 3 MiB of pages, is full once, then has the reserve given back
+
+        def pwrite(fd, view, at, name, budget=budget):
+            budget[0] -= len(view)
+            if budget[0] < 0:
+                budget[0] = 1 << 30
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), name)
+            real(fd, view, at, name)
+        monkeypatch.setattr(uncached, "_pwrite_pages", pwrite)
+        path = tmp_path / settle.replace(" ", "_")
+        w = RunBagWriter(path, [TOPIC_BY_NAME["/drive/pes"]], {"run_id": "x"})
+        block(w, 0)
+        block(w, 1)                            # handed over: the disk's refusal is still to come
+        assert w.samples == 2 * n
+        if settle == "next block":
+            with pytest.raises(DiskFull, match=f"keeps the {n} whole samples"):
+                block(w, 2)
+            status = {"status": "failed: disk full", "samples": w.samples, "sim_time_s": w.samples * 5e-5}
+        else:
+            status = {"status": "ok", "samples": 2 * n, "sim_time_s": 2 * n * 5e-5}
+        w.close(status)
+        monkeypatch.setattr(uncached, "_pwrite_pages", real)
+        bag = read_run_bag(path)
+        assert bag.status.get("samples") == n, (settle, bag.status)
+        assert bag.status["sim_time_s"] == pytest.approx(n * 5e-5)
+        assert bag.status["status"].startswith("failed: disk full"), bag.status
+        assert np.array_equal(bag.signals["pes"], np.arange(n) * 1e-9)
+        meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+        assert counts["/drive/pes"] == n and meta["message_count"] == sum(counts.values())

@@ -148,6 +148,7 @@ class RunBagWriter:
         self._records = None       # the block layout, made on the first block
         self._weights_layout = {}
         self.disk_full = False
+        self._unsettled = None     # what the last block's rollback needs while its writes run behind
 
     def write_samples(self, stamps_ns: np.ndarray, signals: dict[str, np.ndarray]) -> None:
         """Write one message per topic per stamp, interleaved in time order."""
@@ -183,7 +184,7 @@ class RunBagWriter:
             layout = self._weights_layout[topic] = WeightsLayout(weights.shape[1], topic.strip("/").split("/")[0])
         conn = self._conn[topic]
         records, offsets = channel_records(conn.id, stamps_ns, layout.encode(stamps_ns, weights))
-        self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets))
+        self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets), new_block=False)
         self._writer.counts[conn.id] += stamps_ns.size
 
     def write_weights(self, topic: str, stamp_ns: int, data: bytes | np.ndarray) -> None:
@@ -192,42 +193,79 @@ class RunBagWriter:
             data = weights_msg(stamp_ns, data, topic.strip("/").split("/")[0])
         self._writer.write(self._conn[topic], int(stamp_ns), bytes(data))
 
-    def _guarded(self, write) -> None:
+    def _guarded(self, write, new_block: bool = True) -> None:
         """Run one block's ``write``; if the disk fills, give back the output folder's reserve, cut the
-        MCAP back to where the block began and raise :class:`DiskFull` (the bag can still be closed)."""
+        MCAP back to where the block began and raise :class:`DiskFull` (the bag can still be closed).
+
+        An uncached file writes a block's pages behind, while the caller goes on to simulate the
+        next: the block is settled (its writes waited for) when the next one begins, or at
+        :meth:`settle`.  A disk that filled under it is found then, and that block is the one
+        taken back, its samples and counts with it.  ``new_block = False``: part of the block
+        written last (its weight snapshots), settled and taken back with it."""
+        import errno
+        if self.disk_full:
+            raise DiskFull(errno.ENOSPC, "the disk is full (an earlier block did not fit)")
+        if new_block:
+            self.settle()
+        storage = self._writer.storage
+        mark = self._unsettled or (storage.bio.tell(), dict(storage.channel_stats), len(storage.chunks),
+                                   (storage.message_start_time, storage.message_end_time),
+                                   dict(self._writer.counts), self.samples, self.last_stamp_ns)
+        self._unsettled = None
+        try:
+            write()
+        except OSError as exc:
+            self._take_back(mark, exc)
+        if isinstance(storage.bio, UncachedFile):
+            self._unsettled = mark
+
+    def settle(self) -> None:
+        """Wait until every block written so far is in the file; if the disk filled under the last
+        one, take it back and raise :class:`DiskFull` (:attr:`samples` is then what the bag keeps)."""
+        mark, self._unsettled = self._unsettled, None
+        if mark is None:
+            return
+        try:
+            self._writer.storage.bio.drain()
+        except OSError as exc:
+            self._take_back(mark, exc)
+
+    def _take_back(self, mark: tuple, exc: OSError) -> None:
         import errno
 
         from .outputs import release_reserve
-        if self.disk_full:
-            raise DiskFull(errno.ENOSPC, "the disk is full (an earlier block did not fit)")
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            raise exc
+        release_reserve(self.path.parent)
         storage = self._writer.storage
-        start = storage.bio.tell()
-        stats = dict(storage.channel_stats)
-        chunks, times = len(storage.chunks), (storage.message_start_time, storage.message_end_time)
-        try:
-            write()
-            if isinstance(storage.bio, UncachedFile):
-                storage.bio.drain()      # its writes run behind: the block is in the file, or this raises
-        except OSError as exc:
-            if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
-                raise
-            release_reserve(self.path.parent)
-            if not isinstance(storage.bio, UncachedFile):     # its seek drops what did not fit
-                storage.bio.flush()
-            storage.bio.seek(start)
-            storage.bio.truncate()
-            storage.channel_stats.clear()
-            storage.channel_stats.update(stats)
-            del storage.chunks[chunks:]
-            storage.message_start_time, storage.message_end_time = times
-            self.disk_full = True
-            raise DiskFull(exc.errno, f"the disk filled while writing the bag ({exc.strerror}); it keeps the "
-                                      f"{self.samples} whole samples written before") from None
+        start, stats, chunks, times, counts, self.samples, self.last_stamp_ns = mark
+        if not isinstance(storage.bio, UncachedFile):     # its seek drops what did not fit
+            storage.bio.flush()
+        storage.bio.seek(start)
+        storage.bio.truncate()
+        storage.channel_stats.clear()
+        storage.channel_stats.update(stats)
+        del storage.chunks[chunks:]
+        storage.message_start_time, storage.message_end_time = times
+        self._writer.counts.clear()
+        self._writer.counts.update(counts)
+        self.disk_full = True
+        raise DiskFull(exc.errno, f"the disk filled while writing the bag ({exc.strerror}); it keeps the "
+                                  f"{self.samples} whole samples written before") from None
 
     def close(self, status: dict) -> None:
         """Write the status message and finalize the bag (idempotent)."""
         if self.closed:
             return
+        try:
+            self.settle()
+        except DiskFull as exc:      # the caller did not settle its last block: the status says what is kept
+            done = status.get("samples")
+            status = {**status, "samples": self.samples,
+                      "status": status.get("status") if str(status.get("status", "ok")) != "ok"
+                      else f"failed: disk full: {exc.strerror}"}
+            if done and "sim_time_s" in status:
+                status["sim_time_s"] = status["sim_time_s"] * self.samples / done
         text = json.dumps(status, sort_keys=True)
         self._writer.set_custom_data("hdd_bench.status", text)
         self._writer.write(self._conn[STATUS_TOPIC], self.last_stamp_ns, _string_msg(text))

@@ -258,7 +258,6 @@ class BlockRecorder:
         import threading
         self.bag, self.watch, self.ts_ns = bag, watch, ts_ns
         self.status = "ok"
-        self.samples = 0             # samples written
         self.error: BaseException | None = None
         self._queue = queue.Queue(maxsize=2)      # bounds the blocks in memory
         self._thread = threading.Thread(target=self._run, name="direct-recorder", daemon=True)
@@ -268,10 +267,20 @@ class BlockRecorder:
         """Block of samples ``k0 ...`` (as many as the arrays hold); ``status`` is the simulation's."""
         self._queue.put((k0, signals, snapshots, status))
 
+    @property
+    def samples(self) -> int:
+        """Samples the bag keeps (a block the disk did not take is not counted)."""
+        return self.bag.samples
+
     def _run(self) -> None:
         while True:
             item = self._queue.get()
             if item is None:
+                if self.error is None:
+                    try:
+                        self.bag.settle()     # each block's writes ran behind the next block's simulation
+                    except BaseException as exc:
+                        self.error = exc
                 return
             if self.status != "ok" or self.error is not None:
                 continue
@@ -290,7 +299,6 @@ class BlockRecorder:
                     if snaps:
                         self.bag.write_weights_block(topic, np.array([k for k, _ in snaps], dtype=np.int64) * self.ts_ns,
                                                      np.array([w for _, w in snaps]))
-                self.samples += m
                 self.status = status
             except BaseException as exc:      # handed to the simulating thread in close()
                 self.error = exc

@@ -236,8 +236,9 @@ class Recorder:
                     signals[names[i]] = values[:, j]
         try:
             self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
+            self.bag.settle()          # a graph run is slower than its disk: nothing gained by writing behind
         except DiskFull as exc:
-            self.error = f"disk full at t={self.flushed * self.ts_ns * 1e-9:.6f} s: {exc.strerror}"
+            self.error = f"disk full at t={self.bag.samples * self.ts_ns * 1e-9:.6f} s: {exc.strerror}"
             self.done.set()
             return
         if self.error is None and self.watch is not None:

@@ -120,6 +120,7 @@ class UncachedFile:
             return
         try:
             self.flush()
+            self._wait()                       # a last page the disk refused is an error, not a silent end
         finally:
             self._wait(raise_error=False)
             self._writes.put(None)
