@@ -423,7 +423,7 @@ def warm_worker(cfgs: list) -> dict:
     configuration in ``cfgs`` (one per controller set) from numba's cache, so the first run on
     the worker costs what the others do; returns the worker's pid and the wall time it took [s]."""
     t0 = time.perf_counter()
-    from . import analysis, bag  # noqa: F401 - the recording and the summary's imports
+    from . import analysis, bag, population  # noqa: F401 - the task's module, the recording's and the summary's
     from .direct import Cores, simulate_block
     for cfg in cfgs:
         try:
@@ -492,7 +492,9 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
                 startup = time.perf_counter() - t0
             t0 = time.perf_counter()
             if client is not None:
-                warm = list(client.run(warm_worker, one_per_set).values())
+                # on each worker's task thread, where its runs will run (client.run would use its event loop)
+                warm = client.gather([client.submit(warm_worker, one_per_set, workers=[w], pure=False)
+                                      for w in client.scheduler_info()["workers"]])
             else:
                 warm = [warm_worker(one_per_set)]
             warm_s = time.perf_counter() - t0
