@@ -95,3 +95,20 @@ def test_the_machines_own_two_process_ceiling_and_its_steal_time():
     assert m["one_s"] > 0 and m["two_s"] > 0
     assert 0.3 < m["speedup"] < 2.6          # two processes never do more than twice one's work
     assert m["steal_fraction"] is None or 0 <= m["steal_fraction"] <= 1
+
+
+def test_a_graph_mode_is_shown_at_the_median_of_its_turns_each_beside_its_own_floor(monkeypatch):
+    import hdd_bench.benchmark as bm
+    turns = iter([("floor", 200.0), ("mode", 300.0), ("floor", 250.0), ("mode", 500.0), ("floor", 150.0), ("mode", 260.0)])
+
+    def child(kind, mode, value, *extra):
+        want, us = next(turns)
+        assert kind == want and mode == "processes"       # each turn: its floor, then its run
+        return {"us_per_sample": us, "messages_per_sample": 18, "layout": "graph"} if kind == "floor" else \
+            {"mode": mode, "us_per_sample": us}
+    monkeypatch.setattr(bm, "_child", child)
+    row, floor = bm.graph_turns("processes", 0.2, 4000, turns=3)
+    assert row["ratio_to_floor_runs"] == pytest.approx([1.5, 2.0, 260 / 150])
+    # the median turn, its run and its own floor; not the median run over the median floor (300 / 200)
+    assert row["us_per_sample"] == 260.0 and floor["us_per_sample"] == row["floor_us_per_sample"] == 150.0
+    assert row["ratio_to_floor"] == pytest.approx(260 / 150) and row["us_per_sample_runs"] == [300.0, 500.0, 260.0]

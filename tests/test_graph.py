@@ -230,3 +230,16 @@ def test_a_diverging_controller_node_stops_the_run_with_its_reason(tmp_path):
         assert 0 < b.status["samples"] < 1000
     assert bags["single"].status["samples"] == bags["direct"].status["samples"]
     np.testing.assert_array_equal(bags["single"].signal("pes"), bags["direct"].signal("pes"))
+
+
+def test_a_graph_run_records_each_process_cpu_over_its_lockstep(three_modes):
+    """Where a graph run's CPU went: each node process's and the bench's, from the first /clock to
+    the last sample, bounded by what the machine's cores could give over that time."""
+    for mode, nodes in (("single", set()), ("processes", {"shaker", "drive_plant", "accel_pair", "servo",
+                                                          "fxlms_ff", "disturbance_observer"})):
+        status = read_run_bag(three_modes[mode][1] / "sine100_fxlmsdob").status
+        cpu, wall = status["lockstep_cpu_s"], status["lockstep_wall_s"]
+        assert set(cpu) == nodes | {"bench"}, (mode, cpu)
+        tick = 1.0 / os.sysconf("SC_CLK_TCK")               # /proc counts CPU in clock ticks
+        assert all(v >= 0 for v in cpu.values()) and cpu["bench"] > 0, (mode, cpu)
+        assert sum(cpu.values()) <= os.cpu_count() * wall + len(cpu) * tick, (mode, cpu, wall)

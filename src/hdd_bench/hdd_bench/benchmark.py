@@ -97,6 +97,7 @@ def _peak_rss_mb() -> float:
 # other load moves one such measurement by 2x within seconds: the three are taken in turn, this
 # many times, in one process, and each is the median of its own.
 DIRECT_REPEATS = 5
+GRAPH_TURNS = 3          # each graph mode's run and floor, measured in turn (graph_turns)
 
 
 def measure_simulation(duration_s: float, repeats: int = 1) -> dict:
@@ -191,15 +192,12 @@ def measure_mode(mode: str, duration_s: float, out: Path, repeats: int = 1) -> d
         wall = statistics.median(walls)
     else:
         from .graph import GraphRunner
-        from .floor import process_cpu_s
         with GraphRunner(mode, out / "logs") as graph:
             graph.run(full_run_config(0.005), out / "warm-up")     # starts the nodes, loads their compiled steps
-            pids = {**(graph.procs.pids() if graph.procs else {}), "bench": os.getpid()}
-            cpu0 = {n: process_cpu_s(p) for n, p in pids.items()}
             res = graph.run(cfg, path)
-            # every process's CPU over the whole run (its lifecycle transitions too, not only the lockstep)
-            cpu = {n: round(process_cpu_s(p) - cpu0[n], 3) for n, p in pids.items()}
-        wall = read_run_bag(path, topics=set()).status["lockstep_wall_s"]
+        # the lockstep's wall time and each process's CPU over it, as the floor's are measured
+        status = read_run_bag(path, topics=set()).status
+        wall, cpu = status["lockstep_wall_s"], status["lockstep_cpu_s"]
     run_rss = _peak_rss_mb()          # recording only; the analysis below adds the bag's signals
     if res.status != "ok":
         raise RuntimeError(f"{mode}: the benchmark run ended {res.status}")
@@ -601,11 +599,31 @@ def measure_population_scaling(repeats: int = 2) -> tuple[list[dict], dict]:
     return [best[1], best[2]], speedup
 
 
+def graph_turns(mode: str, graph_s: float, floor_samples: int, turns: int = GRAPH_TURNS) -> tuple[dict, dict]:
+    """``mode``'s row and its floor, measured in turn ``turns`` times (each in a fresh process, the
+    floor just before its run, so both see the same load): the row and floor of the turn whose
+    ratio is the median, with every turn's figures beside them (``*_runs``)."""
+    pairs = []
+    for _ in range(turns):
+        floor = _child("floor", mode, floor_samples)
+        pairs.append((_child("mode", mode, graph_s), floor))
+    ratios = [r["us_per_sample"] / f["us_per_sample"] for r, f in pairs]
+    row, floor = pairs[sorted(range(turns), key=ratios.__getitem__)[turns // 2]]
+    row.update({"floor_us_per_sample": floor["us_per_sample"], "floor_messages_per_sample": floor["messages_per_sample"],
+                "floor_layout": floor["layout"], "ratio_to_floor": row["us_per_sample"] / floor["us_per_sample"],
+                "us_per_sample_runs": [r["us_per_sample"] for r, _ in pairs],
+                "floor_us_per_sample_runs": [f["us_per_sample"] for _, f in pairs], "ratio_to_floor_runs": ratios})
+    return row, floor
+
+
 def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: int = 4000,
                   analysis_s: float = 60.0) -> dict:
     # the direct row carries its two ceilings, measured in turn with its runs (measure_mode): the
     # compiled loop without a bag, and the disk the bag goes to
-    rows = {m: _child("mode", m, direct_s if m == "direct" else graph_s) for m in ("direct", "single", "processes")}
+    rows = {"direct": _child("mode", "direct", direct_s)}
+    floors = {}
+    for m in ("single", "processes"):
+        rows[m], floors[m] = graph_turns(m, graph_s, floor_samples)
     d = rows["direct"]
     # the analysis of a long bag (about 1 GB a minute): written by one child, read by another
     with tempfile.TemporaryDirectory() as tmp:
@@ -617,12 +635,6 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
     plugin = [_child("plugin", m, secs, *(["--python-step"] if py else []))
               for m, secs, py in (("direct", direct_s / 2, False), ("direct", graph_s * 5, True),
                                   ("single", graph_s, False), ("processes", graph_s, False))]
-    floors = {m: _child("floor", m, floor_samples) for m in ("single", "processes")}
-    for m, f in floors.items():
-        rows[m]["floor_us_per_sample"] = f["us_per_sample"]
-        rows[m]["floor_messages_per_sample"] = f["messages_per_sample"]
-        rows[m]["floor_layout"] = f["layout"]
-        rows[m]["ratio_to_floor"] = rows[m]["us_per_sample"] / f["us_per_sample"]
     # the loop's two messages alone across processes: what the critical path's latency costs
     ring = _child("floor", "processes", floor_samples, "--layout", "ring")
     rows["processes"]["loop_ring_us_per_sample"] = ring["us_per_sample"]
@@ -660,6 +672,11 @@ def print_table(result: dict) -> None:
         print(f"  analysis of a {a['sim_s']:.0f} s bag ({a['bag_mb']:.0f} MB, {a['messages'] / 1e6:.1f} M messages): "
               f"{a['msgs_per_s'] / 1e6:.1f} M messages/s, peak {a['peak_rss_mb']:.0f} MB "
               f"({a['import_rss_mb']:.0f} MB of it the imports)")
+    for r in result["rows"]:
+        if r.get("ratio_to_floor_runs"):
+            spread = r["ratio_to_floor_runs"]
+            print(f"  {r['mode']}: the median of {len(spread)} turns, each its floor then its run, is shown "
+                  f"(x floor per turn {min(spread):.2f}-{max(spread):.2f})")
     print(f"  single: floor = a ring of {result['deliveries_per_sample']} messages in one executor (every delivery "
           "of a sample, to every reader and the bench: one thread makes them one after another)")
     pf = next((f for f in result.get("floors", []) if f.get("mode") == "processes" and f.get("layout") == "graph"), None)
@@ -672,7 +689,7 @@ def print_table(result: dict) -> None:
     if "cpu_s" in p:
         n = p["samples"]
         top = ", ".join(f"{name} {v / n * 1e6:.0f}" for name, v in sorted(p["cpu_s"].items(), key=lambda kv: -kv[1])[:3])
-        print(f"  processes: the run spent {p['cpu_us_per_sample']:.0f} us of CPU per sample across its processes "
+        print(f"  processes: over its lockstep the run spent {p['cpu_us_per_sample']:.0f} us of CPU per sample across its processes "
               f"(most: {top})")
     if "loop_ring_us_per_sample" in p:
         print(f"  processes: the loop's messages alone ({' -> '.join(result['loop_path'])}, a ring across processes): "

@@ -34,6 +34,7 @@ from hdd_common.wiring import consumers, run_topics
 
 from .bag import DiskFull, RunBagWriter
 from .direct import BLOCK, RunResult, RunWatch
+from .floor import process_cpu_s
 from .runconfig import BASE_NODES, RunConfig
 from .domain import claim_domain, release_domain
 
@@ -541,6 +542,7 @@ class GraphRunner:
                 pids = self.procs.pids()
             self._wait_matched(topics, nodes, readers)
             lockstep_t0 = time.perf_counter()
+            lockstep_cpu0 = self._cpu_s({name: pid for name, pid in pids.items() if name in nodes})
             self.bench.publish_clock(0, ts_ns)
             last, last_t = -1, time.monotonic()
             while not rec.done.wait(0.25):
@@ -575,6 +577,7 @@ class GraphRunner:
             raise
         finally:
             lockstep_s = time.perf_counter() - lockstep_t0 if lockstep_t0 is not None else None
+            lockstep_cpu = self._cpu_s(pids, since=lockstep_cpu0) if lockstep_t0 is not None else None   # this run's nodes
             with rec.lock:
                 rec.done.set()
                 rec.flush()
@@ -582,7 +585,8 @@ class GraphRunner:
             bag.close({"status": status, "samples": rec.flushed, "sim_time_s": rec.flushed * cfg.ts, "mode": self.mode,
                        "ros_domain_id": self.domain, "node_pids": pids,
                        "wall_s": round(time.perf_counter() - t0, 3), **rec.watch.record(),
-                       **({"lockstep_wall_s": round(lockstep_s, 3)} if lockstep_s is not None else {}),
+                       **({"lockstep_wall_s": round(lockstep_s, 3), "lockstep_cpu_s": lockstep_cpu}
+                          if lockstep_s is not None else {}),
                        **({"node_restarts": restarts} if restarts else {}),
                        **({"detected_after_s": round(detected, 3)} if detected is not None else {})})
             for name in nodes:
@@ -596,6 +600,23 @@ class GraphRunner:
         if progress:
             progress(rec.flushed, n, time.perf_counter() - t0)
         return RunResult(cfg.run_id, bag_path, rec.flushed, status, time.perf_counter() - t0)
+
+    @staticmethod
+    def _cpu_s(pids: dict, since: dict | None = None) -> dict:
+        """CPU time [s] of each node process in ``pids`` and of this process (``bench``: in single
+        mode every node), so far or ``since`` an earlier reading; a process gone is left out."""
+        out = {}
+        for name, pid in {**pids, "bench": os.getpid()}.items():
+            try:
+                out[name] = process_cpu_s(pid)
+            except (OSError, IndexError, ValueError):
+                continue
+            if since is not None:
+                if name not in since:
+                    del out[name]
+                    continue
+                out[name] = round(out[name] - since[name], 3)
+        return out
 
     def __exit__(self, *exc):
         # a second Ctrl-C must not cut the teardown short (that is what leaves orphans)
