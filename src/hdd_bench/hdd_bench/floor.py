@@ -253,13 +253,6 @@ def node_main(block: FloorBlock, samples: int, window: int, ts_ns: int) -> int:
     return 0
 
 
-def process_cpu_s(pid: int) -> float:
-    """User and system CPU time of process ``pid`` so far [s] (Linux /proc)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def stop_processes(procs, grace_s: float = 10.0) -> None:
     """Terminate each process, and kill one that has not ended within ``grace_s`` [s]."""
     for p in procs:
@@ -279,7 +272,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
     import rclpy
     from hdd_common.ros_node import localhost_env, make_executor
     from .domain import claim_domain, release_domain
-    from .graph import die_with_parent      # the launcher's own: children end with their parent
+    from .graph import die_with_parent, process_cpu_s      # the launcher's own: children end with their parent
     localhost_env()
     fb, topics = floor_layout(specs, target)
     domain = claim_domain()

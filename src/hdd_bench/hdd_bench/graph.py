@@ -34,7 +34,6 @@ from hdd_common.wiring import consumers, run_topics
 
 from .bag import DiskFull, RunBagWriter
 from .direct import BLOCK, RunResult, RunWatch
-from .floor import process_cpu_s
 from .runconfig import BASE_NODES, RunConfig
 from .domain import claim_domain, release_domain
 
@@ -356,6 +355,13 @@ class BenchNode(Node):
         if self.clock_pub is not None:
             self.destroy_publisher(self.clock_pub)
             self.clock_pub = None
+
+
+def process_cpu_s(pid: int) -> float:
+    """User and system CPU time of process ``pid`` so far [s] (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 class GraphRunner:
