@@ -272,7 +272,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
     import rclpy
     from hdd_common.ros_node import localhost_env, make_executor
     from .domain import claim_domain, release_domain
-    from .graph import die_with_parent, process_cpu_s      # the launcher's own: children end with their parent
+    from .graph import die_with_parent, processes_cpu_s      # the launcher's own: children end with their parent
     localhost_env()
     fb, topics = floor_layout(specs, target)
     domain = claim_domain()
@@ -301,7 +301,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
             if time.monotonic() > deadline:
                 raise RuntimeError("the floor graph did not connect in 120 s")
         pids = {b.name: p.pid for b, p in zip(fb, procs)} | {"bench": os.getpid()}
-        cpu0 = {n: process_cpu_s(pid) for n, pid in pids.items()}
+        cpu0 = processes_cpu_s(pids)
         t0 = time.perf_counter()
         bench.publish_clock(0)
         deadline = time.monotonic() + 600
@@ -310,7 +310,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
                 raise RuntimeError(f"the floor graph stalled at sample {bench.complete}: counts {bench.counts}")
             ex.spin_once(timeout_sec=0.05)
         wall = time.perf_counter() - t0
-        cpu = {n: round(process_cpu_s(pid) - cpu0[n], 4) for n, pid in pids.items()}
+        cpu = processes_cpu_s(pids, since=cpu0)
     finally:
         stop_processes(procs)
         # destroyed, not only left to the context's shutdown: a transient-local writer that outlives

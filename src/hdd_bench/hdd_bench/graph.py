@@ -364,6 +364,21 @@ def process_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def processes_cpu_s(pids: dict[str, int], since: dict | None = None) -> dict[str, float]:
+    """CPU time [s] of each process in ``pids`` (name: pid), so far or ``since`` an earlier reading
+    of the same; a process gone is left out.  A graph run's lockstep and its floor use it alike."""
+    out = {}
+    for name, pid in pids.items():
+        if since is not None and name not in since:
+            continue
+        try:
+            now = process_cpu_s(pid)
+        except (OSError, IndexError, ValueError):
+            continue
+        out[name] = now if since is None else round(now - since[name], 3)
+    return out
+
+
 class GraphRunner:
     """Runs bench runs on a node graph; use as a context manager around a campaign."""
 
@@ -547,8 +562,10 @@ class GraphRunner:
             if restarts:
                 pids = self.procs.pids()
             self._wait_matched(topics, nodes, readers)
+            # this run's nodes and the bench (in single mode, every node)
+            lockstep_pids = {**{name: pid for name, pid in pids.items() if name in nodes}, "bench": os.getpid()}
+            lockstep_cpu0 = processes_cpu_s(lockstep_pids)
             lockstep_t0 = time.perf_counter()
-            lockstep_cpu0 = self._cpu_s({name: pid for name, pid in pids.items() if name in nodes})
             self.bench.publish_clock(0, ts_ns)
             last, last_t = -1, time.monotonic()
             while not rec.done.wait(0.25):
@@ -583,7 +600,7 @@ class GraphRunner:
             raise
         finally:
             lockstep_s = time.perf_counter() - lockstep_t0 if lockstep_t0 is not None else None
-            lockstep_cpu = self._cpu_s(pids, since=lockstep_cpu0) if lockstep_t0 is not None else None   # this run's nodes
+            lockstep_cpu = processes_cpu_s(lockstep_pids, since=lockstep_cpu0) if lockstep_t0 is not None else None
             with rec.lock:
                 rec.done.set()
                 rec.flush()
@@ -606,23 +623,6 @@ class GraphRunner:
         if progress:
             progress(rec.flushed, n, time.perf_counter() - t0)
         return RunResult(cfg.run_id, bag_path, rec.flushed, status, time.perf_counter() - t0)
-
-    @staticmethod
-    def _cpu_s(pids: dict, since: dict | None = None) -> dict:
-        """CPU time [s] of each node process in ``pids`` and of this process (``bench``: in single
-        mode every node), so far or ``since`` an earlier reading; a process gone is left out."""
-        out = {}
-        for name, pid in {**pids, "bench": os.getpid()}.items():
-            try:
-                out[name] = process_cpu_s(pid)
-            except (OSError, IndexError, ValueError):
-                continue
-            if since is not None:
-                if name not in since:
-                    del out[name]
-                    continue
-                out[name] = round(out[name] - since[name], 3)
-        return out
 
     def __exit__(self, *exc):
         # a second Ctrl-C must not cut the teardown short (that is what leaves orphans)
