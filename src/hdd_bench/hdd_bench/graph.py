@@ -71,6 +71,12 @@ GOAL_STATE = {Transition.TRANSITION_CONFIGURE: State.PRIMARY_STATE_INACTIVE,
               Transition.TRANSITION_ACTIVATE: State.PRIMARY_STATE_ACTIVE,
               Transition.TRANSITION_DEACTIVATE: State.PRIMARY_STATE_INACTIVE,
               Transition.TRANSITION_CLEANUP: State.PRIMARY_STATE_UNCONFIGURED}
+# The bench asks for a transition by its label: a server resolves a label against its current
+# state and answers a repeated request with success=False, whereas an id the current state has
+# no transition for makes rclpy's LifecycleNode (Jazzy) raise in its service callback, which
+# ends the node's process (ros2/rclpy#1209).
+TRANSITION_LABEL = {Transition.TRANSITION_CONFIGURE: "configure", Transition.TRANSITION_ACTIVATE: "activate",
+                    Transition.TRANSITION_DEACTIVATE: "deactivate", Transition.TRANSITION_CLEANUP: "cleanup"}
 
 
 class GraphError(RuntimeError):
@@ -318,9 +324,9 @@ class BenchNode(Node):
         return self._call(GetState, f"/{node}/get_state", GetState.Request(), timeout).current_state.id
 
     def transition(self, node: str, transition_id: int, timeout: float = 10.0) -> None:
-        req = ChangeState.Request(transition=Transition(id=transition_id))
+        req = ChangeState.Request(transition=Transition(id=transition_id, label=TRANSITION_LABEL[transition_id]))
         if not self._call(ChangeState, f"/{node}/change_state", req, timeout).success:
-            # a repeated request finds the transition already made
+            # a repeated request (see _call) finds the transition already made
             if self.state(node, timeout) != GOAL_STATE.get(transition_id):
                 raise GraphError(f"{node}: lifecycle transition {transition_id} failed (see the node's log)")
 
