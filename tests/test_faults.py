@@ -96,6 +96,26 @@ def test_a_stalled_node_is_named_and_replaced(graph, tmp_path, node, cset):
     assert res.status == "ok"
 
 
+def test_a_stopped_process_is_told_from_a_waiting_one():
+    from hdd_bench.graph import stopped_processes
+    procs = {name: subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"]) for name in ("a", "b")}
+    try:
+        os.kill(procs["b"].pid, signal.SIGSTOP)
+        pids = {name: p.pid for name, p in procs.items()}
+        deadline = time.monotonic() + 10
+        while stopped_processes(pids) != ["b"] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert stopped_processes(pids) == ["b"]
+        os.kill(procs["b"].pid, signal.SIGCONT)
+        procs["a"].kill()
+        procs["a"].wait()
+        assert stopped_processes({**pids, "gone": 2 ** 22 + 1}) == []     # a waiting or ended process is not
+    finally:
+        for p in procs.values():
+            p.kill()
+            p.wait()
+
+
 def _assert_restarted(graph, res, tmp_path, node: str, old_pid: int, why_starts: str) -> None:
     """The run "after" went through on a fresh ``node``; its bag names the restart and why, and
     holds every sample, the same as the run "before"."""

@@ -363,11 +363,29 @@ class BenchNode(Node):
             self.clock_pub = None
 
 
+def _proc_stat(pid: int) -> list[str]:
+    """The fields of ``/proc/<pid>/stat`` after the command name, from the state on."""
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()
+
+
 def process_cpu_s(pid: int) -> float:
     """User and system CPU time of process ``pid`` so far [s] (Linux /proc)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
+    fields = _proc_stat(pid)
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def stopped_processes(pids: dict[str, int]) -> list[str]:
+    """The names in ``pids`` (name: pid) whose process is stopped by a signal or a tracer (state
+    T or t): a lockstep that stalls behind one is that process's doing, whatever the topics say."""
+    stopped = []
+    for name, pid in pids.items():
+        try:
+            if _proc_stat(pid)[0] in ("T", "t"):
+                stopped.append(name)
+        except (OSError, IndexError):
+            continue
+    return sorted(stopped)
 
 
 def processes_cpu_s(pids: dict[str, int], since: dict | None = None) -> dict[str, float]:
@@ -590,6 +608,11 @@ class GraphRunner:
                 if time.monotonic() - last_t > stall_s:
                     with rec.lock:
                         who, waiting = rec.stalled_nodes(), rec.waiting_for()
+                    # the topics name the node whose output is missing; a stopped writer can also
+                    # leave a sample delivered to the bench but not yet to its consumer (its
+                    # resends stopped with it), which then looks like the consumer's stall
+                    if self.procs is not None:
+                        who = stopped_processes({p: pid for p, pid in self.procs.pids().items() if p in nodes}) or who
                     status = (f"failed: {', '.join(who) or 'a node'} stalled at t={rec.complete * cfg.ts:.6f} s: "
                               f"no new sample for {stall_s:g} s, waiting for {', '.join(waiting)}")
                     detected = time.monotonic() - last_t
