@@ -124,3 +124,36 @@ def test_floor_graph_closes_every_sample(specs, mode):
     assert row["samples"] == 40 and row["messages_per_sample"] == 18
     assert row["nodes"] == [b.name for b in floor_blocks("base", specs)] + ["bench"]
     assert row["us_per_sample"] > 0 and set(row["cpu_s"]) >= {"bench"}
+
+
+def test_a_spin_slice_ends_at_its_future_at_its_timeout_or_at_shutdown():
+    """``spin_for``, the slice every bench process spins in (runs and floors alike)."""
+    import os
+    import threading
+    import time
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.node import Node
+    from rclpy.task import Future
+    from hdd_common.ros_node import make_executor, spin_for
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
+    node = Node("spin_slice", context=ctx, start_parameter_services=False, enable_rosout=False)
+    executor = make_executor(ctx)
+    executor.add_node(node)
+    try:
+        ticks, done = [], Future()
+        node.create_timer(0.01, lambda: (ticks.append(1), len(ticks) == 3 and done.set_result(True)))
+        t0 = time.monotonic()
+        spin_for(executor, 30.0, until=done)      # the future, not the 30 s, ends it
+        assert done.done() and len(ticks) == 3 and time.monotonic() - t0 < 20.0
+        spin_for(executor, 0.2)                   # no future: the timers keep firing to the end of the slice
+        assert len(ticks) > 3
+        threading.Timer(0.1, rclpy.try_shutdown, kwargs={"context": ctx}).start()
+        with pytest.raises(ExternalShutdownException):
+            spin_for(executor, 30.0)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -341,7 +341,8 @@ def measure_floor(mode: str, samples: int) -> dict:
     import rclpy
     from rclpy.node import Node
     from rclpy.serialization import serialize_message
-    from hdd_common.ros_node import localhost_env, make_executor, sample_qos
+    from rclpy.task import Future
+    from hdd_common.ros_node import localhost_env, make_executor, sample_qos, spin_for
     from .domain import claim_domain, release_domain
     from .graph import die_with_parent      # the launcher's own: children end with their parent
     localhost_env()
@@ -363,12 +364,14 @@ def measure_floor(mode: str, samples: int) -> dict:
         pub = bench.create_publisher(out_type, "/floor/hop1", sample_qos(1))
         data = bytes(serialize_message(out_type()))
         done = threading.Event()
+        finished = Future()            # done, for the executor's spin
         state = {"k": 0}
 
         def closed(_data):
             state["k"] += 1
             if state["k"] >= samples:
                 done.set()
+                finished.set_result(state["k"])
             else:
                 pub.publish(data)
         bench.create_subscription(_msg_class(path[0][1]), "/floor/hop0", closed, sample_qos(1), raw=True)
@@ -389,7 +392,7 @@ def measure_floor(mode: str, samples: int) -> dict:
         while not done.is_set():
             if time.monotonic() > deadline or ("t0" not in start and time.monotonic() > deadline - 540):
                 raise RuntimeError("the floor ring did not connect or stalled")
-            ex.spin_once(timeout_sec=0.05)
+            spin_for(ex, 0.05, until=finished)
         wall = time.perf_counter() - start["t0"]
     finally:
         from .floor import stop_processes

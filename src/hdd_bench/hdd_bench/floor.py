@@ -184,6 +184,7 @@ class FloorBench:
     def __init__(self, topics: list[Topic], samples: int, window: int, ts_ns: int, context=None):
         import threading
         from rclpy.node import Node
+        from rclpy.task import Future
         from rosgraph_msgs.msg import Clock
         from hdd_common.ros_node import CLOCK_QOS, sample_qos
         from hdd_common.topics import message_class
@@ -197,6 +198,7 @@ class FloorBench:
         self.complete = 0
         self.clock = 0
         self.done = threading.Event()
+        self.finished = Future()         # done, for the executor's spin (hdd_common.ros_node.spin_for)
         for i, t in enumerate(topics):
             self.node.create_subscription(message_class(t), t.name, lambda _d, i=i: self.on_message(i), qos, raw=True)
 
@@ -214,6 +216,7 @@ class FloorBench:
         self.complete = m
         if m == self.n:
             self.done.set()
+            self.finished.set_result(m)
         elif m - self.clock >= self.step:
             self.clock = m
             self.publish_clock(m)
@@ -270,7 +273,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
     process's executor (``single``) or one process each (``processes``), and the CPU time each
     process spent in that interval [s]."""
     import rclpy
-    from hdd_common.ros_node import localhost_env, make_executor
+    from hdd_common.ros_node import localhost_env, make_executor, spin_for
     from .domain import claim_domain, release_domain
     from .graph import die_with_parent, processes_cpu_s      # the launcher's own: children end with their parent
     localhost_env()
@@ -293,7 +296,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
         deadline = time.monotonic() + 120
         seen = None
         while True:              # every endpoint there, then a moment for every pair to match
-            ex.spin_once(timeout_sec=0.05)
+            spin_for(ex, 0.05)
             if bench.connected(fb):
                 seen = seen or time.monotonic()
                 if time.monotonic() - seen > 0.5:
@@ -308,7 +311,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
         while not bench.done.is_set():
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the floor graph stalled at sample {bench.complete}: counts {bench.counts}")
-            ex.spin_once(timeout_sec=0.05)
+            spin_for(ex, 0.05, until=bench.finished)
         wall = time.perf_counter() - t0
         cpu = processes_cpu_s(pids, since=cpu0)
     finally:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_common.ros_node import (CLOCK_QOS, DEFAULT_WINDOW, FAULT_QOS, index, localhost_env, make_executor,
+from hdd_common.ros_node import (CLOCK_QOS, DEFAULT_WINDOW, FAULT_QOS, index, localhost_env, make_executor, spin_for,
                                  sample_qos, stamp)
 from hdd_common.cdr import CdrLayoutError
 from hdd_common.controller_node import ControllerNode
@@ -438,11 +438,11 @@ class GraphRunner:
         return self
 
     def _spin(self) -> None:
-        # spin_once, so the loop can stop between callbacks when the runner exits (spin_once checks
-        # the context itself: a second check per message cost a tenth of the executor's time)
+        # in slices of 0.1 s, so the loop ends soon after the runner exits (the slice checks the
+        # context itself: a second check per message cost a tenth of the executor's time)
         while self.spinning:
             try:
-                self.executor.spin_once(timeout_sec=0.1)
+                spin_for(self.executor, 0.1)
             except rclpy.executors.ExternalShutdownException:
                 return
             except Exception as exc:  # a callback raised: the run that owns it fails on the stall check

@@ -15,9 +15,11 @@ from .params import ConfigError, Schema
 localhost_env()
 
 import rclpy  # noqa: E402
+import rclpy.executors  # noqa: E402
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.task import Future  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 
@@ -291,19 +293,35 @@ def make_executor(context=None):
 
     It dispatches each message as it arrives instead of rebuilding a wait set over every
     entity (the SingleThreadedExecutor's cost grows with the services a lifecycle node has):
-    about 14 us per message hop against 240 us here.  Spin it with ``spin_once`` in a loop
-    (:func:`spin_until_shutdown`): its ``spin()`` (rclpy 7.1.6) neither ends on SIGTERM nor
+    about 14 us per message hop against 240 us here.  Spin it in slices (:func:`spin_for`, in a
+    loop: :func:`spin_until_shutdown`): its ``spin()`` (rclpy 7.1.6) neither ends on SIGTERM nor
     answers the lifecycle services of a node in another process.
     """
     from rclpy.experimental import EventsExecutor
     return EventsExecutor(context=context)
 
 
+def spin_for(executor, timeout_sec: float, until=None) -> None:
+    """Run ``executor``'s callbacks for ``timeout_sec`` [s], or until the future ``until`` is done.
+
+    ``spin_once`` of the EventsExecutor returns to Python after every callback, and each return
+    costs a ``Context.ok()`` and enum lookups; ``spin_until_future_complete`` stays in its C++
+    loop until the timeout or the future.  A single-mode floor sample (19 callbacks in one
+    executor) took 318 us the first way and 231 us the second.  Raises rclpy's
+    ``ExternalShutdownException`` once the context shuts down.
+    """
+    executor.spin_until_future_complete(until if until is not None else Future(), timeout_sec=timeout_sec)
+
+
 def spin_until_shutdown(executor, context=None, keep_going=lambda: True) -> None:
-    """Spin ``executor`` until its context shuts down (SIGINT, SIGTERM) or ``keep_going()`` is false."""
+    """Spin ``executor`` until its context shuts down (SIGINT, SIGTERM) or ``keep_going()`` is
+    false (checked every 0.1 s)."""
     ok = (lambda: context.ok()) if context is not None else rclpy.ok
-    while ok() and keep_going():
-        executor.spin_once(timeout_sec=0.1)
+    try:
+        while ok() and keep_going():
+            spin_for(executor, 0.1)
+    except rclpy.executors.ExternalShutdownException:
+        return
 
 
 def spin_main(node_class, args=None) -> int:
@@ -326,4 +344,4 @@ def spin_main(node_class, args=None) -> int:
     return 0
 
 
-__all__ = ["SampleNode", "SampleFilterNode", "SampleJoinNode", "spin_main", "stamp", "index", "sample_qos", "CLOCK_QOS", "localhost_env", "Parameter"]
+__all__ = ["SampleNode", "SampleFilterNode", "SampleJoinNode", "spin_main", "spin_for", "spin_until_shutdown", "stamp", "index", "sample_qos", "CLOCK_QOS", "localhost_env", "Parameter"]
