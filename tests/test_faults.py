@@ -116,6 +116,55 @@ def test_a_stopped_process_is_told_from_a_waiting_one():
             p.wait()
 
 
+def test_a_bench_node_refuses_a_transition_its_state_has_not_and_stays_up(tmp_path):
+    """Asked by id for a transition its current state has not (ACTIVATE or CLEANUP while
+    unconfigured; a client's repeated request is the same case), a node of ours answers
+    success=False, as an rclcpp node does, and goes on answering; rclpy's own LifecycleNode
+    would raise in its service and end its spin."""
+    import threading
+
+    import rclpy
+    from lifecycle_msgs.msg import State, Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    from hdd_bench.graph import GraphRunner
+    from hdd_common.ros_node import make_executor
+    from hdd_plant.drive_plant_node import DrivePlantNode
+
+    with GraphRunner("processes", tmp_path) as runner:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=runner.domain)
+        node = DrivePlantNode(context=ctx)
+        executor = make_executor(ctx)
+        executor.add_node(node)
+        raised = []
+
+        def spin():
+            while ctx.ok():
+                try:
+                    executor.spin_once(timeout_sec=0.1)
+                except Exception as exc:     # what ends a node process's spin loop
+                    raised.append(exc)
+                    return
+        thread = threading.Thread(target=spin, daemon=True)
+        thread.start()
+
+        def by_id(transition: int) -> bool:
+            req = ChangeState.Request(transition=Transition(id=transition))
+            return runner.bench._call(ChangeState, "/drive_plant/change_state", req, 10.0).success
+        try:
+            assert by_id(Transition.TRANSITION_ACTIVATE) is False
+            assert runner.bench.state("drive_plant") == State.PRIMARY_STATE_UNCONFIGURED
+            assert by_id(Transition.TRANSITION_CLEANUP) is False
+            assert raised == []
+            assert runner.bench.state("drive_plant") == State.PRIMARY_STATE_UNCONFIGURED
+        finally:
+            rclpy.try_shutdown(context=ctx)
+            thread.join(timeout=5.0)
+            executor.shutdown()
+            node.destroy_node()
+
+
 def _assert_restarted(graph, res, tmp_path, node: str, old_pid: int, why_starts: str) -> None:
     """The run "after" went through on a fresh ``node``; its bag names the restart and why, and
     holds every sample, the same as the run "before"."""

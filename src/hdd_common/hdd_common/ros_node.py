@@ -66,6 +66,27 @@ def _ros_value(p, value):
     return value
 
 
+def _refusing_unregistered(on_change_state, logger):
+    """``on_change_state`` answering ``success = False`` where it would raise.
+
+    rclpy's LifecycleNode (Jazzy) raises in its change_state service when asked, by id, for a
+    transition the current state does not have (a client's repeated request, a wrong id), and
+    the exception ends the node's spin (ros2/rclpy#1209, fixed after Jazzy).  rclcpp answers
+    such a request ``success = False`` and stays up; so do our nodes.  The raise comes before
+    any state change, so refusing leaves the node where it was.
+    """
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+    def guarded(request, response):
+        try:
+            return on_change_state(request, response)
+        except _rclpy.RCLError as exc:
+            logger.warning(f"change_state {request.transition.id} {request.transition.label!r} refused: {exc}")
+            response.success = False
+            return response
+    return guarded
+
+
 class SampleNode(LifecycleNode):
     """Lifecycle node with schema-declared parameters; subclasses set up topics and a core."""
 
@@ -73,6 +94,9 @@ class SampleNode(LifecycleNode):
 
     def __init__(self, node_name: str, **kwargs):
         super().__init__(node_name, **kwargs)
+        srv = getattr(self, "_service_change_state", None)
+        if srv is not None:
+            srv.callback = _refusing_unregistered(srv.callback, self.get_logger())
         for p in self.schema.params:
             desc = ParameterDescriptor(description=f"{p.description} [{p.unit}]; allowed: {p.allowed()}")
             if p.type == "float_list" and not p.default:
