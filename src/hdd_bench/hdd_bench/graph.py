@@ -12,6 +12,7 @@ and clean up (a fresh core, fresh topics, no state carried over).
 from __future__ import annotations
 
 import ctypes
+import functools
 import importlib
 import os
 import signal
@@ -345,7 +346,7 @@ class BenchNode(Node):
         qos = sample_qos(window)
         for t in recorder.topics:
             self._subs.append(self.create_subscription(message_class(t), t.name,
-                                                       lambda m, t=t: recorder.on_message(t, m), qos, raw=True))
+                                                       functools.partial(recorder.on_message, t), qos, raw=True))
         from std_msgs.msg import String
         self._subs.append(self.create_subscription(String, FAULT_TOPIC, recorder.on_fault, FAULT_QOS))
         if recorder.weights:

@@ -9,6 +9,8 @@
 """
 from __future__ import annotations
 
+import functools
+
 from .env import localhost_env
 from .params import ConfigError, Schema
 
@@ -285,9 +287,17 @@ class SampleJoinNode(SampleNode):
     def setup_topics(self):
         self.send = self.publisher_for(self.output)
         self._bufs = [{} for _ in self.inputs]
+        self._lagged = [(buf, lag) for buf, (_, lag) in zip(self._bufs, self.inputs)]
         for i, (topic, _) in enumerate(self.inputs):
-            self.sample_sub(topic, lambda k, values, i=i: self.on_input(i, k, values))
+            # a partial, not a lambda: one Python frame less per delivery
+            self.sample_sub(topic, functools.partial(self.on_input, i))
         self.k = 0
+
+    def _ready(self, k: int) -> bool:
+        for buf, lag in self._lagged:
+            if k >= lag and k - lag not in buf:
+                return False
+        return True
 
     def on_input(self, i: int, k: int, values: tuple) -> None:
         if not self.active or self.failed or k >= self.samples:
@@ -295,9 +305,9 @@ class SampleJoinNode(SampleNode):
         self._bufs[i][k] = values
         while not self.failed:
             k = self.k
-            if any(k - lag >= 0 and k - lag not in buf for buf, (_, lag) in zip(self._bufs, self.inputs)):
+            if not self._ready(k):
                 return
-            values = [buf.pop(k - lag) if k - lag >= 0 else None for buf, (_, lag) in zip(self._bufs, self.inputs)]
+            values = [buf.pop(k - lag) if k >= lag else None for buf, lag in self._lagged]
             out = self.compute(k, values)
             if out is None:
                 return

@@ -4,6 +4,8 @@ Lockstep: outputs of k go out once the plant has advanced to k and the bench's c
 allows it (``k < clock + run.window``); the plant advances to k+1 only when the
 excitation of k and the command of k of every active controller have arrived.
 """
+import functools
+
 from hdd_common.ros_node import CLOCK_QOS, SampleNode, index, spin_main
 from hdd_common.topics import TOPIC_BY_NAME, command_topic
 from hdd_common.wiring import SIGNAL_TOPIC, plant_block
@@ -33,9 +35,9 @@ class DrivePlantNode(SampleNode):
         self.send_base = self.publisher_for(TOPIC_BY_NAME[base_accel])
         self.send_act = self.publisher_for(TOPIC_BY_NAME[actuation])
         exc = TOPIC_BY_NAME[SIGNAL_TOPIC["table_accel" if self.base_excited else "injection_v"]]
-        self.sample_sub(exc, lambda k, values: self.on_input(None, k, values))
+        self.sample_sub(exc, functools.partial(self.on_input, None))
         for c in self.controllers:
-            self.sample_sub(command_topic(c, "u"), lambda k, values, c=c: self.on_input(c, k, values))
+            self.sample_sub(command_topic(c, "u"), functools.partial(self.on_input, c))
         self.sub(Clock, "/clock", self.on_clock, CLOCK_QOS)
         self.k = 0                 # the plant's state is at sample k
         self.sent = -1             # outputs published up to this sample
