@@ -23,3 +23,41 @@ def defaults():
 def literal():
     from hdd_bench.config import build_run
     return build_run("sine100", "fb", drive="literal").params
+
+
+@pytest.fixture
+def spin_node():
+    """``spin_node(make_node, domain)``: a node in a context of its own, spun on a thread the way a
+    node process spins it; returns ``(node, raised)``, ``raised`` holding what ended the spin
+    (an exception out of a callback ends a node process).  Shut down after the test."""
+    import threading
+
+    import rclpy
+    from hdd_common.ros_node import make_executor
+    started = []
+
+    def start(make_node, domain: int):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        node = make_node(ctx)
+        executor = make_executor(ctx)
+        executor.add_node(node)
+        raised = []
+
+        def spin():
+            while ctx.ok():
+                try:
+                    executor.spin_once(timeout_sec=0.1)
+                except Exception as exc:     # noqa: BLE001 - recorded for the test
+                    raised.append(exc)
+                    return
+        thread = threading.Thread(target=spin, daemon=True)
+        thread.start()
+        started.append((ctx, thread, executor, node))
+        return node, raised
+    yield start
+    for ctx, thread, executor, node in started:
+        rclpy.try_shutdown(context=ctx)
+        thread.join(timeout=5.0)
+        executor.shutdown()
+        node.destroy_node()

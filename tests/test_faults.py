@@ -116,52 +116,28 @@ def test_a_stopped_process_is_told_from_a_waiting_one():
             p.wait()
 
 
-def test_a_bench_node_refuses_a_transition_its_state_has_not_and_stays_up(graph):
+def test_a_bench_node_refuses_a_transition_its_state_has_not_and_stays_up(graph, spin_node):
     """Asked by id for a transition its current state has not (ACTIVATE or CLEANUP while
     unconfigured; a client's repeated request is the same case), a node of ours answers
     success=False, as an rclcpp node does, and goes on answering; rclpy's own LifecycleNode
     would raise in its service and end its spin."""
-    import threading
-
-    import rclpy
     from lifecycle_msgs.msg import State, Transition
     from lifecycle_msgs.srv import ChangeState
 
-    from hdd_common.ros_node import make_executor
     from hdd_plant.drive_plant_node import DrivePlantNode
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=graph.domain)
     # renamed: the graph's own drive_plant may be up in this domain
-    node = DrivePlantNode(context=ctx, cli_args=["--ros-args", "-r", "__node:=refusing_plant"])
-    executor = make_executor(ctx)
-    executor.add_node(node)
-    raised = []
-
-    def spin():
-        while ctx.ok():
-            try:
-                executor.spin_once(timeout_sec=0.1)
-            except Exception as exc:     # what ends a node process's spin loop
-                raised.append(exc)
-                return
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
+    _, raised = spin_node(lambda ctx: DrivePlantNode(context=ctx, cli_args=["--ros-args", "-r", "__node:=refusing_plant"]),
+                          graph.domain)
 
     def by_id(transition: int) -> bool:
         req = ChangeState.Request(transition=Transition(id=transition))
         return graph.bench._call(ChangeState, "/refusing_plant/change_state", req, 10.0).success
-    try:
-        assert by_id(Transition.TRANSITION_ACTIVATE) is False
-        assert graph.bench.state("refusing_plant") == State.PRIMARY_STATE_UNCONFIGURED
-        assert by_id(Transition.TRANSITION_CLEANUP) is False
-        assert raised == []
-        assert graph.bench.state("refusing_plant") == State.PRIMARY_STATE_UNCONFIGURED
-    finally:
-        rclpy.try_shutdown(context=ctx)
-        thread.join(timeout=5.0)
-        executor.shutdown()
-        node.destroy_node()
+    assert by_id(Transition.TRANSITION_ACTIVATE) is False
+    assert graph.bench.state("refusing_plant") == State.PRIMARY_STATE_UNCONFIGURED
+    assert by_id(Transition.TRANSITION_CLEANUP) is False
+    assert raised == []
+    assert graph.bench.state("refusing_plant") == State.PRIMARY_STATE_UNCONFIGURED
 
 
 def _assert_restarted(graph, res, tmp_path, node: str, old_pid: int, why_starts: str) -> None:

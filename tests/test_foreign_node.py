@@ -79,20 +79,16 @@ def test_an_external_controller_outside_processes_mode_is_refused_before_anythin
     assert not (tmp_path / "out").exists()
 
 
-def test_a_transition_asked_again_leaves_a_stock_lifecycle_node_alive(tmp_path):
+def test_a_transition_asked_again_leaves_a_stock_lifecycle_node_alive(tmp_path, spin_node):
     """The bench asks again for a transition a node has not answered in 2 s.  A stock rclpy
     LifecycleNode whose configure outlasts that then finds the second CONFIGURE in a state with
     no such transition: asked by id, its executor raises and the process ends (ros2/rclpy#1209,
     seen when two benches started side by side); asked by label, it answers success=False and
     the bench goes on."""
-    import threading
-
-    import rclpy
     from lifecycle_msgs.msg import State, Transition
     from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
     from hdd_bench.graph import GraphRunner
-    from hdd_common.ros_node import make_executor
 
     class SlowToConfigure(LifecycleNode):
         configured = 0
@@ -103,29 +99,8 @@ def test_a_transition_asked_again_leaves_a_stock_lifecycle_node_alive(tmp_path):
             return TransitionCallbackReturn.SUCCESS
 
     with GraphRunner("processes", tmp_path) as runner:
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=runner.domain)
-        node = SlowToConfigure("slow_user_node", context=ctx)
-        executor = make_executor(ctx)
-        executor.add_node(node)
-        raised = []
-
-        def spin():
-            while ctx.ok():
-                try:
-                    executor.spin_once(timeout_sec=0.1)
-                except Exception as exc:     # what ends a node process's spin loop
-                    raised.append(exc)
-                    return
-        thread = threading.Thread(target=spin, daemon=True)
-        thread.start()
-        try:
-            runner.bench.transition("slow_user_node", Transition.TRANSITION_CONFIGURE, timeout=20.0)
-            runner.bench.transition("slow_user_node", Transition.TRANSITION_ACTIVATE, timeout=20.0)
-            assert runner.bench.state("slow_user_node") == State.PRIMARY_STATE_ACTIVE
-            assert raised == [] and node.configured == 1
-        finally:
-            rclpy.try_shutdown(context=ctx)
-            thread.join(timeout=5.0)
-            executor.shutdown()
-            node.destroy_node()
+        node, raised = spin_node(lambda ctx: SlowToConfigure("slow_user_node", context=ctx), runner.domain)
+        runner.bench.transition("slow_user_node", Transition.TRANSITION_CONFIGURE, timeout=20.0)
+        runner.bench.transition("slow_user_node", Transition.TRANSITION_ACTIVATE, timeout=20.0)
+        assert runner.bench.state("slow_user_node") == State.PRIMARY_STATE_ACTIVE
+        assert raised == [] and node.configured == 1
