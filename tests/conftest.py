@@ -28,12 +28,14 @@ def literal():
 @pytest.fixture
 def spin_node():
     """``spin_node(make_node, domain)``: a node in a context of its own, spun on a thread the way a
-    node process spins it; returns ``(node, raised)``, ``raised`` holding what ended the spin
-    (an exception out of a callback ends a node process).  Shut down after the test."""
+    node process spins it (:func:`hdd_common.ros_node.spin_for` slices); returns ``(node, raised)``,
+    ``raised`` holding what ended the spin (an exception out of a callback ends a node process).
+    Shut down after the test."""
     import threading
 
     import rclpy
-    from hdd_common.ros_node import make_executor
+    from rclpy.executors import ExternalShutdownException
+    from hdd_common.ros_node import make_executor, spin_for
     started = []
 
     def start(make_node, domain: int):
@@ -47,7 +49,9 @@ def spin_node():
         def spin():
             while ctx.ok():
                 try:
-                    executor.spin_once(timeout_sec=0.1)
+                    spin_for(executor, 0.1)
+                except ExternalShutdownException:
+                    return
                 except Exception as exc:     # noqa: BLE001 - recorded for the test
                     raised.append(exc)
                     return

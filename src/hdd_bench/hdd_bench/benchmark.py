@@ -337,7 +337,6 @@ def measure_floor(mode: str, samples: int) -> dict:
     """The middleware floor of ``mode``: a ring of :func:`floor_path` messages closed once per
     sample.  The bench is hop 0 (it takes the last message and sends the first); ring nodes 1 ..
     N-1 forward, all in this process and executor (``single``) or one process each (``processes``)."""
-    import threading
     import rclpy
     from rclpy.node import Node
     from rclpy.serialization import serialize_message
@@ -363,15 +362,13 @@ def measure_floor(mode: str, samples: int) -> dict:
         out_type = _msg_class(path[1][1])
         pub = bench.create_publisher(out_type, "/floor/hop1", sample_qos(1))
         data = bytes(serialize_message(out_type()))
-        done = threading.Event()
-        finished = Future()            # done, for the executor's spin
+        done = Future()                # the last sample closed; a future, so the executor's spin ends at it
         state = {"k": 0}
 
         def closed(_data):
             state["k"] += 1
             if state["k"] >= samples:
-                done.set()
-                finished.set_result(state["k"])
+                done.set_result(state["k"])
             else:
                 pub.publish(data)
         bench.create_subscription(_msg_class(path[0][1]), "/floor/hop0", closed, sample_qos(1), raw=True)
@@ -389,10 +386,10 @@ def measure_floor(mode: str, samples: int) -> dict:
                     pub.publish(data)
         bench.create_timer(0.1, kick_off)
         deadline = time.monotonic() + 600
-        while not done.is_set():
+        while not done.done():
             if time.monotonic() > deadline or ("t0" not in start and time.monotonic() > deadline - 540):
                 raise RuntimeError("the floor ring did not connect or stalled")
-            spin_for(ex, 0.05, until=finished)
+            spin_for(ex, 0.05, until=done)
         wall = time.perf_counter() - start["t0"]
     finally:
         from .floor import stop_processes

@@ -182,7 +182,6 @@ class FloorBench:
     publishes ``/clock`` as the recorder does; ``done`` once every topic has all ``samples``."""
 
     def __init__(self, topics: list[Topic], samples: int, window: int, ts_ns: int, context=None):
-        import threading
         from rclpy.node import Node
         from rclpy.task import Future
         from rosgraph_msgs.msg import Clock
@@ -197,8 +196,7 @@ class FloorBench:
         self.counts = [0] * len(topics)
         self.complete = 0
         self.clock = 0
-        self.done = threading.Event()
-        self.finished = Future()         # done, for the executor's spin (hdd_common.ros_node.spin_for)
+        self.done = Future()             # every sample in; a future, so the executor's spin ends at it
         for i, t in enumerate(topics):
             self.node.create_subscription(message_class(t), t.name, lambda _d, i=i: self.on_message(i), qos, raw=True)
 
@@ -215,8 +213,7 @@ class FloorBench:
             return
         self.complete = m
         if m == self.n:
-            self.done.set()
-            self.finished.set_result(m)
+            self.done.set_result(m)
         elif m - self.clock >= self.step:
             self.clock = m
             self.publish_clock(m)
@@ -308,10 +305,10 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
         t0 = time.perf_counter()
         bench.publish_clock(0)
         deadline = time.monotonic() + 600
-        while not bench.done.is_set():
+        while not bench.done.done():
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the floor graph stalled at sample {bench.complete}: counts {bench.counts}")
-            spin_for(ex, 0.05, until=bench.finished)
+            spin_for(ex, 0.05, until=bench.done)
         wall = time.perf_counter() - t0
         cpu = processes_cpu_s(pids, since=cpu0)
     finally:
