@@ -304,3 +304,44 @@ def test_reading_some_topics_loads_only_the_chunks_that_hold_them(chunked_bag, m
     loaded.clear()
     list(mcap_bulk.stream_mcap(mcap_file))
     assert len(set(loaded)) > 4                 # every chunk, when every topic is wanted
+    # a chunk holds one topic: the /drive/pes topic alone reads its own chunks' bytes, and
+    # those are the pes messages' bytes (a message record is its 31-byte header and its CDR)
+    sizes = {}
+    monkeypatch.setattr(mcap_bulk._Chunk, "load", lambda self, buf: (sizes.__setitem__(self.at, self.n), load(self, buf))[1])
+    pes = [p for p in mcap_bulk.stream_mcap(mcap_file, {"/drive/pes"}) if p.topic == "/drive/pes"]
+    count = sum(p.log_times.size for p in pes)
+    assert count == bag_samples(mcap_file) and len(sizes) == 3      # two whole blocks and the last, short one
+    assert sum(sizes.values()) == count * (mcap_bulk.MESSAGE_HEADER + pes[0].payloads.shape[1])
+
+
+def bag_samples(mcap_file) -> int:
+    """The samples a bag holds, as the mcap library counts the /drive/pes messages."""
+    with open(mcap_file, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    (cid,) = [c.id for c in summary.channels.values() if c.topic == "/drive/pes"]
+    return summary.statistics.channel_message_counts[cid]
+
+
+def test_weights_decode_in_bulk_as_rclpy_does_and_message_by_message_when_they_differ():
+    """Snapshots of one layout are cut out of their CDR in one numpy step; rclpy's own decoder
+    must read the same positions.  One snapshot whose names differ (a foreign writer's) sends
+    the whole topic through the per-message decoder, with the same result for the others."""
+    from sensor_msgs.msg import JointState
+
+    from hdd_bench.bag import WeightsLayout, decode_weights, weights_msg
+    rng = np.random.default_rng(3)
+    stamps = np.arange(5, dtype=np.int64) * 1_250_000_000 + 7
+    w = rng.normal(size=(5, 12))
+    payloads = WeightsLayout(12).encode(stamps, w)
+    for i in range(5):
+        msg = deserialize_message(payloads[i].tobytes(), JointState)
+        np.testing.assert_array_equal(msg.position, w[i])
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == divmod(int(stamps[i]), 1_000_000_000)
+        assert payloads[i].tobytes() == weights_msg(int(stamps[i]), w[i])
+    np.testing.assert_array_equal(decode_weights(payloads), w)
+    assert WeightsLayout(12).decode(payloads) is not None
+    odd = payloads.copy()
+    odd[2, payloads[2].tobytes().find(b"w1\x00")] = ord("v")          # one name is "v1", not "w1"
+    assert WeightsLayout(12).decode(odd) is None
+    np.testing.assert_array_equal(decode_weights(odd), w)
+    np.testing.assert_array_equal(decode_weights([p.tobytes() for p in payloads]), w)   # sizes that vary: a list

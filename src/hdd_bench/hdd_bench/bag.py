@@ -8,6 +8,7 @@ arrays (:mod:`hdd_common.cdr`).
 """
 from __future__ import annotations
 
+import functools
 import json
 import threading
 from dataclasses import dataclass, field
@@ -78,6 +79,35 @@ class WeightsLayout:
         out[:, p:p + 8 * self.taps] = np.ascontiguousarray(weights, dtype="<f8").view(np.uint8).reshape(n, -1)
         return out
 
+    def decode(self, payloads: np.ndarray) -> np.ndarray | None:
+        """``(n, size)`` uint8 CDR -> ``(n, taps)`` weights, or None unless every message is this
+        template but for its stamp and its positions (then it is decoded message by message)."""
+        p, size = self.positions, self.template.size
+        if payloads.ndim != 2 or payloads.shape[1] != size:
+            return None
+        fixed = np.ones(size, dtype=bool)
+        fixed[4:12] = fixed[p:p + 8 * self.taps] = False
+        if not np.array_equal(payloads[:, fixed], np.broadcast_to(self.template[fixed], (len(payloads), fixed.sum()))):
+            return None
+        return np.ascontiguousarray(payloads[:, p:p + 8 * self.taps]).view("<f8").astype(np.float64, copy=False)
+
+
+@functools.lru_cache(maxsize=8)
+def _weights_layout(taps: int, frame_id: str) -> WeightsLayout:
+    return WeightsLayout(taps, frame_id)
+
+
+def decode_weights(payloads) -> np.ndarray:
+    """Weights snapshots (``(n, size)`` uint8 CDR, or a list of each message's bytes) as an
+    ``(n, taps)`` array: in one numpy step when they share the first one's layout (a bench bag's
+    do: names, frame and taps are the run's), else one message at a time."""
+    first = TYPESTORE.deserialize_cdr(bytes(payloads[0]), WEIGHTS_TYPE)
+    if isinstance(payloads, np.ndarray) and first.velocity.size == 0 and first.effort.size == 0:
+        got = _weights_layout(len(first.position), first.header.frame_id).decode(payloads)
+        if got is not None:
+            return got
+    return np.array([TYPESTORE.deserialize_cdr(bytes(d), WEIGHTS_TYPE).position for d in payloads], dtype=float)
+
 
 class _BulkWriter(Writer):
     """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`).
@@ -91,12 +121,13 @@ class _BulkWriter(Writer):
 
 
 class _RecordsPool:
-    """Block layouts (:class:`BlockRecords`) kept from one bag to the next in a process, by their
-    channels and filled fields: a population worker writes a bag per run with the same topics, and laying a
-    10 000-sample block out anew is 8.75 MB of new memory (and its constant bytes) per bag.
-    A layout is taken by one writer at a time."""
+    """Block layouts (:class:`BlockRecords`, one per topic) kept from one bag to the next in a
+    process, by their channel and filled fields: a population worker writes a bag per run with the
+    same topics, and laying 10 000-sample blocks out anew is 8.75 MB of new memory (and its
+    constant bytes) per bag.  A layout is taken by one writer at a time; ``keep`` is about four
+    bags' worth."""
 
-    def __init__(self, keep: int = 4):
+    def __init__(self, keep: int = 32):
         self._free: dict[tuple, list[BlockRecords]] = {}
         self._lock = threading.Lock()
         self.keep = keep
@@ -145,27 +176,38 @@ class RunBagWriter:
         self.samples = 0
         self.last_stamp_ns = 0
         self.closed = False
-        self._records = None       # the block layout, made on the first block
+        self._records: dict[str, BlockRecords] = {}     # per topic, its block layout, made on the first block
         self._weights_layout = {}
         self.disk_full = False
         self._unsettled = None     # what the last block's rollback needs while its writes run behind
 
     def write_samples(self, stamps_ns: np.ndarray, signals: dict[str, np.ndarray]) -> None:
-        """Write one message per topic per stamp, interleaved in time order."""
+        """Write one message per topic per stamp: a chunk per topic per block.
+
+        A chunk holds one topic, so a reader that wants some topics reads only their chunks
+        (a population's summary reads the metrics' topics, under half of each bag's bytes);
+        readers in log-time order (rosbags, the ``mcap`` library) merge the block's chunks back
+        into the order a node graph sent them."""
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
-        if self._records is None or self._records.capacity < stamps_ns.size:
-            if self._records is not None:
-                _RECORDS.give_back(self._records)
-            self._records = _RECORDS.take([(self._conn[t.name].id, t.layout) for t in self.topics], stamps_ns.size,
-                                          tuple((t.name, tuple(t.columns())) for t in self.topics))
-        values = {}
+        parts = []
         for t in self.topics:
             cid = self._conn[t.name].id
+            rec = self._records.get(t.name)
+            if rec is None or rec.capacity < stamps_ns.size:
+                if rec is not None:
+                    _RECORDS.give_back(rec)
+                rec = self._records[t.name] = _RECORDS.take([(cid, t.layout)], stamps_ns.size,
+                                                            (t.name, tuple(t.columns())))
             names = list(t.signals)
-            values[cid] = {j: signals[names[idx]] for j, idx in enumerate(t.columns()) if idx is not None}
-        # one chunk per block, sample by sample in topic order, as a node graph would have sent them
-        records, offsets = self._records.fill(stamps_ns, values)
-        self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets))
+            parts.append(rec.fill(stamps_ns, {cid: {j: signals[names[idx]] for j, idx in enumerate(t.columns())
+                                                    if idx is not None}}))
+        storage = self._writer.storage
+
+        def write() -> None:
+            for i, (records, offsets) in enumerate(parts):
+                # flushed once, after the block's last chunk: a killed writer leaves whole blocks
+                storage.write_block(stamps_ns, records, offsets, flush=i == len(parts) - 1)
+        self._guarded(write)
         # rosbags (pinned 0.11.9) has no public way to count messages written around its writer;
         # metadata.yaml takes them from this private table (tests/test_bag.py checks the seam)
         for t in self.topics:
@@ -271,9 +313,9 @@ class RunBagWriter:
         self._writer.write(self._conn[STATUS_TOPIC], self.last_stamp_ns, _string_msg(text))
         self._writer.close()
         self.closed = True
-        if self._records is not None:
-            _RECORDS.give_back(self._records)
-            self._records = None
+        for rec in self._records.values():
+            _RECORDS.give_back(rec)
+        self._records.clear()
 
 
 @dataclass
@@ -365,8 +407,7 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
             bag.signals[sig] = values[:, topic.layout.fields.index(fld)]
     if len(raw.get(WEIGHTS_TOPIC, ())):
         try:
-            msgs = [TYPESTORE.deserialize_cdr(bytes(d), WEIGHTS_TYPE) for d in raw[WEIGHTS_TOPIC]]
-            bag.weights = np.array([m.position for m in msgs], dtype=float)
+            bag.weights = decode_weights(raw[WEIGHTS_TOPIC])
         except Exception as exc:
             raise BagError(f"{path}: topic {WEIGHTS_TOPIC}: not {WEIGHTS_TYPE} weights ({exc})") from None
         order = np.argsort(np.asarray(stamps[WEIGHTS_TOPIC]), kind="stable")

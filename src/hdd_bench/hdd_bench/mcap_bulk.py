@@ -155,7 +155,8 @@ class _Chunk:
         return buffer, self.records
 
 
-DEFINITIONS_PREFIX = 1 << 16     # bytes of a chunk read for the schemas and channels it starts with
+FIRST_PAGE = 4096                # bytes of a chunk read first for the schemas and channels it starts with
+DEFINITIONS_PREFIX = 1 << 16     # and then, if they go on past it
 
 
 def _walk(fh, end: int, topics: set[str] | None, uncached=None) -> Iterator[ChunkMessages]:
@@ -185,11 +186,15 @@ def _walk(fh, end: int, topics: set[str] | None, uncached=None) -> Iterator[Chun
             if p + 8 + n > length:
                 return
             chunk = _Chunk(fh.fileno(), body + p + 8, n, compression, size, uncached)
-            # the schemas and channels a chunk starts with, from its first bytes when it is not compressed
-            prefix = None
-            if not compression:
-                prefix = np.frombuffer(os.pread(fh.fileno(), min(n, DEFINITIONS_PREFIX), chunk.at), dtype=np.uint8)
-            if prefix is None or not _scan_definitions(prefix, schemas, channels) and prefix.size < n:
+            # the schemas and channels a chunk starts with, from its first bytes when it is not
+            # compressed: a page, which is all of a chunk that starts with a message, then more
+            complete = False
+            for first in (FIRST_PAGE, DEFINITIONS_PREFIX) if not compression else ():
+                prefix = np.frombuffer(os.pread(fh.fileno(), min(n, first), chunk.at), dtype=np.uint8)
+                complete = _scan_definitions(prefix, schemas, channels) or prefix.size == n
+                if complete:
+                    break
+            if not complete:
                 buffer, records = chunk.load(buffer)
                 if records is None:
                     return
@@ -444,9 +449,11 @@ def bulk_storage_class():
             super().__init__(path, compression)
             self.bio = reopen_uncached(self.bio)        # past the page cache: hdd_bench.uncached
 
-        def write_block(self, stamps_ns: np.ndarray, records: np.ndarray, offsets: dict[int, np.ndarray]) -> None:
+        def write_block(self, stamps_ns: np.ndarray, records: np.ndarray, offsets: dict[int, np.ndarray],
+                        flush: bool = True) -> None:
             """One chunk: the message ``records`` (uint8) of the samples at ``stamps_ns``, with
-            each channel's message ``offsets`` in them (:meth:`BlockRecords.fill`)."""
+            each channel's message ``offsets`` in them (:meth:`BlockRecords.fill`); ``flush``:
+            hand it to the file now (else with the next chunk flushed)."""
             if stamps_ns.size == 0:
                 return
             if self.chunk.bio.tell():
@@ -495,6 +502,7 @@ def bulk_storage_class():
             self.chunks.append(ci)
             self.message_start_time = min(t0, self.message_start_time)
             self.message_end_time = max(t1, self.message_end_time)
-            self.bio.flush()          # the chunk is in the file: a killed writer leaves whole chunks
+            if flush:
+                self.bio.flush()      # the chunk is in the file: a killed writer leaves whole chunks
 
     return BulkMcapStorage

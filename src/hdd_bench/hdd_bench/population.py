@@ -289,10 +289,14 @@ def _aside(path: Path) -> Path:
 
 
 def _worker_address() -> str | None:
+    """The Dask worker this task runs on, or None (run in this process: Dask is not imported
+    for it, which costs a serial population 0.5 s)."""
+    if "distributed" not in sys.modules:
+        return None
+    from distributed import get_worker
     try:
-        from dask.distributed import get_worker
         return get_worker().address
-    except (ImportError, ValueError):
+    except ValueError:
         return None
 
 
