@@ -117,6 +117,11 @@ def stream_mcap(path: Path | str, topics: set[str] | None = None) -> Iterator[Ch
             raise McapFormatError("not an MCAP file (no magic bytes)")
         from .uncached import AlignedBuffer, open_uncached_read
         fd = open_uncached_read(path)
+        if fd is not None and hasattr(os, "posix_fadvise"):
+            # the chunks come through fd; this descriptor reads records' headers and indexes,
+            # and the kernel's readahead (8 MB on this VM's disk) would read the chunks around
+            # them as well: a population's summary read 12 MB of a bag for the 5.5 MB it wanted
+            os.posix_fadvise(fh.fileno(), 0, 0, os.POSIX_FADV_RANDOM)
         try:
             yield from _walk(fh, end, topics, None if fd is None else (fd, AlignedBuffer()))
         finally:
