@@ -35,6 +35,31 @@ def test_population_throughput_counts_its_runs():
     assert phases == pytest.approx(w["busy_s"], rel=0.01)
     assert w["idle_s"] >= 0
     assert w["busy_s"] + w["idle_s"] == pytest.approx(row["wall_s"])
+    if "disk_written_mb" in row:       # Linux, on a block device: at least the bags the runs wrote
+        assert row["disk_written_mb"] >= 0.9 * row["bags_mb"] and 0 <= row["disk_busy_fraction"] <= 1.05
+
+
+def test_the_disk_counters_are_the_devices_bytes_and_busy_time(tmp_path):
+    """/proc/diskstats counts 512-byte sectors: a synced file of 8 MB written past the page cache
+    is at least 8 MB more written on the device that holds it."""
+    import os
+
+    from hdd_bench.benchmark import disk_counters, disk_traffic
+    from hdd_bench.uncached import reopen_uncached
+    assert disk_traffic(None, (1, 2, 3), 1.0) == {}
+    assert disk_traffic((0, 0, 0), (1e6, 3e6, 500), 2.0) == {"disk_read_mb": 1.0, "disk_written_mb": 3.0,
+                                                             "disk_busy_fraction": 0.25}
+    before = disk_counters(tmp_path)
+    if before is None:
+        pytest.skip("no block device behind the temporary folder (or not Linux)")
+    f = reopen_uncached(open(tmp_path / "probe", "wb"))
+    f.write(os.urandom(8 << 20))
+    f.close()
+    fd = os.open(tmp_path / "probe", os.O_RDONLY)
+    os.fsync(fd)
+    os.close(fd)
+    after = disk_counters(tmp_path)
+    assert after[1] - before[1] >= 8 << 20 and after[2] >= before[2]
 
 
 def test_the_workers_breakdown_accounts_for_the_wall_time():

@@ -498,18 +498,19 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
             warm_s = time.perf_counter() - t0
             os.sync()
             cpu0 = time.process_time()
-            steal0 = cpu_steal()
+            steal0, disk0 = cpu_steal(), disk_counters(Path(tmp))
             t0 = time.perf_counter()
             results = execute(pop.runs, Path(tmp) / "out", "direct", workers, client=client,
                               summary_threshold_m=pop.spec.threshold_m)
             wall = time.perf_counter() - t0
-            steal = steal_fraction(steal0, cpu_steal())
+            steal, disk = steal_fraction(steal0, cpu_steal()), disk_traffic(disk0, disk_counters(Path(tmp)), wall)
             main_cpu = time.process_time() - cpu0
         finally:
             if client is not None:
                 client.close()
             if cluster is not None:
                 cluster.close()
+        bags_mb = sum(f.stat().st_size for f in (Path(tmp) / "out").glob("*/*.mcap")) / 1e6
         t0 = time.perf_counter()
         summary, _ = summarize_population(Path(tmp) / "out", pop.header, pop.spec, results)
         summary_s = time.perf_counter() - t0
@@ -518,14 +519,42 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
     return {"workers": workers, "runs": len(results), "failed": failed, "sim_s_per_run": duration_s,
             "wall_s": wall, "runs_per_min": 60 * len(results) / wall, "cluster_start_s": startup,
             "design_s": design, "worker_start_s": warm_s, "summary_s": summary_s,
-            "summarized_runs": len(summary["runs"]),
+            "summarized_runs": len(summary["runs"]), "bags_mb": bags_mb,
             "end_to_end_runs_per_min": 60 * len(results) / (design + wall + summary_s),
             # the main process's CPU meanwhile: the runs themselves with one worker, else Dask's scheduler
             # and client (a LocalCluster's scheduler runs in this process)
             "main_cpu_s": main_cpu,
             # the machine's CPU time the hypervisor took meanwhile (a worker waiting for a core it has not got)
             "steal_fraction": steal,
+            # the disk meanwhile: the bags written, their metrics' chunks read back, the journal
+            **disk,
             "per_worker": per_worker}
+
+
+def disk_counters(folder: Path) -> tuple[int, int, int] | None:
+    """(bytes read, bytes written, ms busy) so far of the block device that holds ``folder``, from
+    Linux's /proc/diskstats (sectors of 512 bytes; "time spent doing I/Os"), or None where there
+    is no such device (another system, a filesystem with no block device of its own)."""
+    try:
+        dev = os.stat(folder).st_dev
+        with open("/proc/diskstats") as f:
+            for line in f:
+                v = line.split()
+                if len(v) > 12 and (int(v[0]), int(v[1])) == (os.major(dev), os.minor(dev)):
+                    return int(v[5]) * 512, int(v[9]) * 512, int(v[12])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def disk_traffic(before, after, wall_s: float) -> dict:
+    """What the device did between two :func:`disk_counters`: MB read and written (every process
+    on the machine, and the filesystem's journal, besides the runs) and the share of the wall
+    time it had I/O in flight (``busy_fraction``; 1 is a device that never waited for work)."""
+    if before is None or after is None or wall_s <= 0:
+        return {}
+    return {"disk_read_mb": (after[0] - before[0]) / 1e6, "disk_written_mb": (after[1] - before[1]) / 1e6,
+            "disk_busy_fraction": (after[2] - before[2]) / 1e3 / wall_s}
 
 
 def cpu_steal() -> tuple[int, int] | None:
@@ -574,7 +603,7 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def measure_population_scaling(repeats: int = 2) -> tuple[list[dict], dict]:
+def measure_population_scaling(repeats: int = 3) -> tuple[list[dict], dict]:
     """The population on 1 and on 2 workers, alternated ``repeats`` times, each in a fresh process;
     each worker count's fastest measurement is kept (the machine is shared: another process's
     burst only ever slows a measurement down).  Returns those rows and the speed-up of 2 workers
@@ -707,6 +736,10 @@ def print_table(result: dict) -> None:
                   f"{w['idle_s']:.2f} s; CPU {w['cpu_s']:.2f} s = {w['cpu_per_busy'] or 0:.2f} of its busy time")
         if p.get("steal_fraction") is not None:
             print(f"    the hypervisor took {100 * p['steal_fraction']:.0f} % of the machine's CPU time meanwhile")
+        if "disk_busy_fraction" in p:
+            print(f"    the disk read {p['disk_read_mb']:.0f} MB and wrote {p['disk_written_mb']:.0f} MB "
+                  f"({(p['disk_read_mb'] + p['disk_written_mb']) / p['wall_s']:.0f} MB/s), with I/O in flight "
+                  f"{100 * p['disk_busy_fraction']:.0f} % of the time")
     sp = result.get("population_speedup")
     if sp:
         print(f"  population: 2 workers / 1 worker = {sp['runs_per_min']:.2f}x runs per minute "
