@@ -243,3 +243,37 @@ def test_a_graph_run_records_each_process_cpu_over_its_lockstep(three_modes):
         tick = 1.0 / os.sysconf("SC_CLK_TCK")               # /proc counts CPU in clock ticks
         assert all(v >= 0 for v in cpu.values()) and cpu["bench"] > 0, (mode, cpu)
         assert sum(cpu.values()) <= os.cpu_count() * wall + len(cpu) * tick, (mode, cpu, wall)
+
+
+def test_in_one_process_every_node_keeps_sim_time_from_the_bench_clock_not_a_subscription_each(tmp_path):
+    """Single mode: every node runs on sim time (``use_sim_time`` true, its clock the run's), set
+    as the bench publishes /clock; the only /clock readers are the nodes that gate on it.  A node
+    told ``use_sim_time := false`` goes back to the system clock."""
+    from rclpy.parameter import Parameter
+
+    from hdd_bench.config import build_run
+    from hdd_bench.graph import GraphRunner
+    cfg = build_run("sine100", "fb", bench={"duration_s": 0.02, "settle_s": 0.0})
+    with GraphRunner("single", tmp_path / "logs") as graph:
+        sent, readers = [], []
+        publish = graph.bench.publish_clock
+
+        def publish_clock(k, ts_ns):
+            if len(sent) == 10:     # mid-run: the /clock readers, and the nodes' own /clock subscriptions
+                readers.append((graph.bench.count_subscribers("/clock"),
+                                sum(s.topic_name == "/clock" for n in graph.nodes.values() for s in n.subscriptions)))
+            sent.append(k * ts_ns)
+            publish(k, ts_ns)
+        graph.bench.publish_clock = publish_clock
+        assert graph.run(cfg, tmp_path / "run").status == "ok"
+        assert sent[-1] > 0
+        for name, node in graph.nodes.items():
+            assert node.get_parameter("use_sim_time").value is True, name
+            assert node.get_clock().ros_time_is_active, name
+            assert node.get_clock().now().nanoseconds == sent[-1], name
+        (count, gating), = readers
+        assert 0 < gating < len(graph.nodes) and count == gating
+        plant = graph.nodes["drive_plant"]
+        assert plant.set_parameters([Parameter("use_sim_time", value=False)])[0].successful
+        assert not plant.get_clock().ros_time_is_active
+        assert abs(plant.get_clock().now().nanoseconds - time.time_ns()) < 5e9

@@ -46,6 +46,7 @@ from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.time_source import TimeSource  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 # the fixed blocks' nodes; every controller's node is the generic one (hdd_common.controller_node)
@@ -273,11 +274,17 @@ class BenchNode(Node):
     def __init__(self, **kwargs):
         super().__init__("bench", **kwargs)
         self.clock_pub = None
+        # the sim-time clocks of the nodes in this process (single mode: follow_bench_clock), set
+        # from each /clock this node publishes
+        self.sim_clocks = TimeSource()
+        self.sim_clocks.ros_time_is_active = True
         self._service_clients = {}
         self._subs = []
 
     def publish_clock(self, k: int, ts_ns: int) -> None:
-        self.clock_pub.publish(Clock(clock=stamp(k, ts_ns)))
+        msg = Clock(clock=stamp(k, ts_ns))
+        self.clock_pub.publish(msg)
+        self.sim_clocks.clock_callback(msg)
 
     def _call(self, srv_type, name: str, request, timeout: float):
         cli = self._service_clients.get(name)
@@ -404,6 +411,21 @@ def processes_cpu_s(pids: dict[str, int], since: dict | None = None) -> dict[str
     return out
 
 
+def follow_bench_clock(node: Node, clocks: TimeSource) -> None:
+    """Let ``node`` (``use_sim_time``, in the bench's process) take its sim time from ``clocks``,
+    which the bench sets as it publishes /clock, instead of from a /clock subscription of its own.
+
+    Each node's rclpy ``TimeSource`` subscribes to /clock: in one process, eight subscriptions
+    were a delivery and a Python callback each per /clock, 25-35 us per sample of a run.  The
+    node keeps its ``use_sim_time`` parameter and its callback: set to false, its clock goes back
+    to the system's."""
+    for sub in list(node.subscriptions):
+        own = getattr(sub.callback, "__self__", None)
+        if isinstance(own, TimeSource) and sub.topic_name == "/clock":
+            own.detach_node()          # drops that subscription only
+    clocks.attach_clock(node.get_clock())
+
+
 class GraphRunner:
     """Runs bench runs on a node graph; use as a context manager around a campaign."""
 
@@ -463,6 +485,7 @@ class GraphRunner:
                     node = getattr(importlib.import_module(module), cls)(**kwargs)
                 else:
                     node = ControllerNode(self.specs[name], **kwargs)
+                follow_bench_clock(node, self.bench.sim_clocks)
                 self.nodes[name] = node
                 self.executor.add_node(node)
 
