@@ -243,11 +243,12 @@ class Recorder:
                 if i is not None:
                     signals[names[i]] = values[:, j]
         try:
+            # its pages are written behind, settled when the next block begins (or at close): the
+            # executor thread, which runs the nodes' callbacks in single mode, does not wait for
+            # the device (a disk stall of 0.2 s was an eighth of a 0.2 s run)
             self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
-            self.bag.settle()          # a graph run is slower than its disk: nothing gained by writing behind
         except DiskFull as exc:
-            self.error = f"disk full at t={self.bag.samples * self.ts_ns * 1e-9:.6f} s: {exc.strerror}"
-            self.done.set()
+            self._disk_full(exc)
             return
         if self.error is None and self.watch is not None:
             st = self.watch.block(signals, self.flushed)
@@ -255,6 +256,19 @@ class Recorder:
                 self.error = st.removeprefix("failed: ")
                 self.done.set()
         self.flushed = m
+
+    def settle(self) -> None:
+        """Wait for the last block's writes (at the end of a run)."""
+        try:
+            self.bag.settle()
+        except DiskFull as exc:
+            self._disk_full(exc)
+
+    def _disk_full(self, exc: DiskFull) -> None:
+        self.flushed = self.bag.samples        # what the bag kept: a block found late is taken back
+        if self.error is None:
+            self.error = f"disk full at t={self.bag.samples * self.ts_ns * 1e-9:.6f} s: {exc.strerror}"
+        self.done.set()
 
     def waiting_for(self) -> list[str]:
         return [t.name for t in self.topics if self.flushed + len(self.rows[t.name]) <= self.complete]
@@ -657,6 +671,9 @@ class GraphRunner:
             with rec.lock:
                 rec.done.set()
                 rec.flush()
+                rec.settle()
+            if rec.error and status == "ok":       # the last block did not fit
+                status = f"failed: {rec.error}"
             self.bench.stop_recording()
             bag.close({"status": status, "samples": rec.flushed, "sim_time_s": rec.flushed * cfg.ts, "mode": self.mode,
                        "ros_domain_id": self.domain, "node_pids": pids,
