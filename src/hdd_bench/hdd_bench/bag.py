@@ -205,7 +205,9 @@ class RunBagWriter:
 
         def write() -> None:
             for i, (records, offsets) in enumerate(parts):
-                # flushed once, after the block's last chunk: a killed writer leaves whole blocks
+                # flushed once, after the block's last chunk, so the file ends at a whole block; a
+                # writer killed mid-block leaves whole chunks of some topics, and recovery keeps
+                # the samples every topic has (recover_run_bag)
                 storage.write_block(stamps_ns, records, offsets, flush=i == len(parts) - 1)
         self._guarded(write)
         # rosbags (pinned 0.11.9) has no public way to count messages written around its writer;
