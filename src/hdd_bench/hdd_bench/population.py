@@ -293,7 +293,7 @@ def _worker_address() -> str | None:
     for it, which costs a serial population 0.5 s)."""
     if "distributed" not in sys.modules:
         return None
-    from distributed import get_worker
+    from dask.distributed import get_worker
     try:
         return get_worker().address
     except ValueError:
