@@ -94,6 +94,7 @@ class WeightsLayout:
 
 @functools.lru_cache(maxsize=8)
 def _weights_layout(taps: int, frame_id: str) -> WeightsLayout:
+    """The template of a controller's snapshots, made once per process (the writer's and the reader's)."""
     return WeightsLayout(taps, frame_id)
 
 
@@ -177,7 +178,6 @@ class RunBagWriter:
         self.last_stamp_ns = 0
         self.closed = False
         self._records: dict[str, BlockRecords] = {}     # per topic, its block layout, made on the first block
-        self._weights_layout = {}
         self.disk_full = False
         self._unsettled = None     # what the last block's rollback needs while its writes run behind
 
@@ -223,9 +223,7 @@ class RunBagWriter:
         if not len(stamps_ns):
             return
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
-        layout = self._weights_layout.get(topic)
-        if layout is None or layout.taps != weights.shape[1]:
-            layout = self._weights_layout[topic] = WeightsLayout(weights.shape[1], topic.strip("/").split("/")[0])
+        layout = _weights_layout(weights.shape[1], topic.strip("/").split("/")[0])
         conn = self._conn[topic]
         records, offsets = channel_records(conn.id, stamps_ns, layout.encode(stamps_ns, weights))
         self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets), new_block=False)
@@ -567,6 +565,20 @@ def _add(path: Path, cols: _Columns, topic: str, payloads) -> None:
         cols.add(payloads)
     except CdrLayoutError as exc:
         raise BagError(f"{path}: topic {topic}: {exc}") from None
+
+
+def bag_megabytes(bag: Path | str) -> float:
+    """The size of what a run has written so far [MB]: its MCAP file(s)."""
+    try:
+        return sum(f.stat().st_size for f in Path(bag).glob("*.mcap")) / 1e6
+    except OSError:
+        return 0.0
+
+
+def disk_full_reason(exc: DiskFull, t_s: float) -> str:
+    """A run's failure when the disk filled under the block that ends at ``t_s`` [s] (every
+    recorder says it in these words: ``failed: disk full at t=...``)."""
+    return f"disk full at t={t_s:.6f} s: {exc.strerror}"
 
 
 def unfinished_mcap(path: Path) -> Path | None:

@@ -169,7 +169,7 @@ def measure_mode(mode: str, duration_s: float, out: Path, repeats: int = 1) -> d
     import statistics
 
     from .analysis import analyze_run
-    from .bag import read_run_bag
+    from .bag import bag_megabytes, read_run_bag
     from .direct import run_direct
     cfg = full_run_config(duration_s)
     path = out / mode
@@ -187,7 +187,7 @@ def measure_mode(mode: str, duration_s: float, out: Path, repeats: int = 1) -> d
             res = run_direct(cfg, path)
             walls.append(time.perf_counter() - t0)
             os.sync()                       # the bag's own writeback is not the probe's
-            bag_mb = sum(f.stat().st_size for f in path.glob("*.mcap")) / 1e6
+            bag_mb = bag_megabytes(path)
             ceilings["disk_mb_per_s_runs"].append(measure_disk(out, bag_mb, 1))
         wall = statistics.median(walls)
     else:
@@ -201,7 +201,7 @@ def measure_mode(mode: str, duration_s: float, out: Path, repeats: int = 1) -> d
     run_rss = _peak_rss_mb()          # recording only; the analysis below adds the bag's signals
     if res.status != "ok":
         raise RuntimeError(f"{mode}: the benchmark run ended {res.status}")
-    bag_bytes = sum(f.stat().st_size for f in path.glob("*.mcap"))
+    bag_bytes = bag_megabytes(path) * 1e6
     t1 = time.perf_counter()
     bag = read_run_bag(path)
     analyze_run(bag)
@@ -235,25 +235,26 @@ def _direct_ceilings(ts: float, samples: int, walls: list[float], ceilings: dict
 
 def write_bag(duration_s: float, path: Path) -> dict:
     """A direct run of the full node set to ``path`` (for :func:`measure_analysis`)."""
+    from .bag import bag_megabytes
     from .direct import run_direct
     res = run_direct(full_run_config(duration_s), Path(path))
     if res.status != "ok":
         raise RuntimeError(f"the analysis benchmark's bag ended {res.status}")
-    return {"samples": res.samples, "bag_mb": sum(f.stat().st_size for f in Path(path).glob("*.mcap")) / 1e6}
+    return {"samples": res.samples, "bag_mb": bag_megabytes(path)}
 
 
 def measure_analysis(path: Path) -> dict:
     """Read and analyse one bag as ``hdd-bench analyze`` does, in a process of its own (so the
     peak memory is the reading's and the analysis's, above the imports': ``import_rss_mb``)."""
     from .analysis import analyze_run
-    from .bag import read_run_bag
+    from .bag import bag_megabytes, read_run_bag
     imports = _peak_rss_mb()
     t0 = time.perf_counter()
     bag = read_run_bag(path)
     analyze_run(bag)
     wall = time.perf_counter() - t0
     msgs = sum(s.size for s in bag.stamps_ns.values()) + bag.weights.shape[0]
-    return {"sim_s": bag.status["samples"] * bag.ts, "bag_mb": sum(f.stat().st_size for f in Path(path).glob("*.mcap")) / 1e6,
+    return {"sim_s": bag.status["samples"] * bag.ts, "bag_mb": bag_megabytes(path),
             "messages": msgs, "wall_s": wall, "msgs_per_s": msgs / wall, "peak_rss_mb": _peak_rss_mb(),
             "import_rss_mb": imports}
 
@@ -470,6 +471,7 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
     once per population, however large.  The throughput (``runs_per_min``) is from the first run
     submitted to the last result; the summary in the main process after it (``summary_s``) reads
     no bag the workers read already.  ``end_to_end_runs_per_min`` counts design, runs and summary."""
+    from .bag import bag_megabytes
     from .population import execute, load_population, summarize_population
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "population.yaml"
@@ -510,7 +512,7 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
                 client.close()
             if cluster is not None:
                 cluster.close()
-        bags_mb = sum(f.stat().st_size for f in (Path(tmp) / "out").glob("*/*.mcap")) / 1e6
+        bags_mb = sum(bag_megabytes(d) for d in (Path(tmp) / "out").iterdir() if d.is_dir())
         t0 = time.perf_counter()
         summary, _ = summarize_population(Path(tmp) / "out", pop.header, pop.spec, results)
         summary_s = time.perf_counter() - t0

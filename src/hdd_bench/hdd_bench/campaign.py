@@ -34,7 +34,7 @@ from hdd_common.params import ConfigError
 
 from . import __version__
 from .analysis import analyze_run, pair_reductions
-from .bag import BagError, RunBagWriter, read_run_bag, recover_run_bag, unfinished_mcap
+from .bag import BagError, RunBagWriter, bag_megabytes, read_run_bag, recover_run_bag, unfinished_mcap
 from .config import build_run, check_controller_cores, load_weights_from_bag
 from .controller_sets import Catalogue, builtin_sets
 from .report import write_report
@@ -208,14 +208,6 @@ def duration_text(seconds: float) -> str:
     if s < 86400:
         return f"{s // 3600} h {s % 3600 // 60:02d} min"
     return f"{s // 86400} d {s % 86400 // 3600} h"
-
-
-def bag_megabytes(bag: Path) -> float:
-    """The size of what a run has written so far [MB]."""
-    try:
-        return sum(f.stat().st_size for f in Path(bag).glob("*.mcap")) / 1e6
-    except OSError:
-        return 0.0
 
 
 def _finished(path: Path, cfg) -> bool | None:

@@ -20,7 +20,7 @@ from hdd_plant.accelerometer import AccelerometerPair, accel_step
 from hdd_plant.drive import DrivePlant, plant_output, plant_update
 from hdd_shaker.shaker import Shaker
 
-from .bag import DiskFull, RunBagWriter
+from .bag import DiskFull, RunBagWriter, disk_full_reason
 from .fused import PLANT_SIGNALS, SENSOR_SIGNALS, Composition
 from .runconfig import RunConfig
 
@@ -363,7 +363,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
             recorder.close()
         status = recorder.status
     except DiskFull as exc:
-        status = f"failed: disk full at t={recorder.samples * cfg.ts:.6f} s: {exc.strerror}"
+        status = f"failed: {disk_full_reason(exc, recorder.samples * cfg.ts)}"
     except BaseException as exc:
         status = f"failed: {type(exc).__name__}: {exc}" if not isinstance(exc, KeyboardInterrupt) else "failed: interrupted"
         raise

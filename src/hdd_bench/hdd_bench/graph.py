@@ -33,7 +33,7 @@ from hdd_common.registry import registered
 from hdd_common.topics import FAULT_TOPIC, message_class
 from hdd_common.wiring import consumers, run_topics
 
-from .bag import DiskFull, RunBagWriter
+from .bag import DiskFull, RunBagWriter, disk_full_reason
 from .direct import BLOCK, RunResult, RunWatch
 from .runconfig import BASE_NODES, RunConfig
 from .domain import claim_domain, release_domain
@@ -243,9 +243,9 @@ class Recorder:
                 if i is not None:
                     signals[names[i]] = values[:, j]
         try:
-            # its pages are written behind, settled when the next block begins (or at close): the
-            # executor thread, which runs the nodes' callbacks in single mode, does not wait for
-            # the device (a disk stall of 0.2 s was an eighth of a 0.2 s run)
+            # its pages are written behind, settled when the next block begins (the last one at
+            # the run's end, settle): the executor thread, which runs the nodes' callbacks in
+            # single mode, does not wait for the device (it stalls for up to 0.2 s at times)
             self.bag.write_samples((self.flushed + np.arange(count, dtype=np.int64)) * self.ts_ns, signals)
         except DiskFull as exc:
             self._disk_full(exc)
@@ -267,7 +267,7 @@ class Recorder:
     def _disk_full(self, exc: DiskFull) -> None:
         self.flushed = self.bag.samples        # what the bag kept: a block found late is taken back
         if self.error is None:
-            self.error = f"disk full at t={self.bag.samples * self.ts_ns * 1e-9:.6f} s: {exc.strerror}"
+            self.error = disk_full_reason(exc, self.bag.samples * self.ts_ns * 1e-9)
         self.done.set()
 
     def waiting_for(self) -> list[str]:
@@ -430,7 +430,8 @@ def follow_bench_clock(node: Node, clocks: TimeSource) -> None:
     which the bench sets as it publishes /clock, instead of from a /clock subscription of its own.
 
     Each node's rclpy ``TimeSource`` subscribes to /clock: in one process, eight subscriptions
-    were a delivery and a Python callback each per /clock, 25-35 us per sample of a run.  The
+    were a delivery and a Python callback each per /clock (a run came out 1-40 us per sample
+    faster without them, in alternated pairs).  The
     node keeps its ``use_sim_time`` parameter and its callback: set to false, its clock goes back
     to the system's."""
     for sub in list(node.subscriptions):
