@@ -345,3 +345,34 @@ def test_weights_decode_in_bulk_as_rclpy_does_and_message_by_message_when_they_d
     assert WeightsLayout(12).decode(odd) is None
     np.testing.assert_array_equal(decode_weights(odd), w)
     np.testing.assert_array_equal(decode_weights([p.tobytes() for p in payloads]), w)   # sizes that vary: a list
+
+
+def assert_same_bag(kept, read):
+    """Two RunBags hold the same configuration, status, stamps, signals and weights, bit for bit."""
+    assert kept.config == read.config and kept.status == read.status
+    assert set(kept.signals) <= set(read.signals) and set(kept.stamps_ns) <= set(read.stamps_ns)
+    for name, v in kept.signals.items():
+        assert v.dtype == read.signals[name].dtype and np.array_equal(v, read.signals[name]), name
+    for topic, st in kept.stamps_ns.items():
+        assert np.array_equal(st, read.stamps_ns[topic]), topic
+    assert np.array_equal(kept.weights, read.weights) and kept.weights.shape == read.weights.shape
+    assert np.array_equal(kept.weights_stamps_ns, read.weights_stamps_ns)
+
+
+def test_what_the_writer_keeps_is_what_the_bag_reads_back(tmp_path):
+    """RunBagWriter(keep=...) hands back, from memory, exactly what read_run_bag reads of those
+    signals' topics: an adapting FxLMS run (its weights too) and a run that never wrote a sample."""
+    from hdd_bench.analysis import METRIC_SIGNALS, metric_topics
+    cfg = build_run("random", "fxlms", bench={"duration_s": 0.6, "settle_s": 0.05},
+                    layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
+    res = run_direct(cfg, tmp_path / "run", keep=METRIC_SIGNALS)
+    read = read_run_bag(tmp_path / "run", topics=metric_topics())
+    assert res.kept.weights.shape[0] > 1 and set(res.kept.signals) == {"pes", "base_accel", "u_cmd"}
+    assert res.kept.signals["pes"].size == cfg.samples
+    assert_same_bag(res.kept, read)
+    assert run_direct(cfg, tmp_path / "plain").kept is None      # nothing kept unless asked
+    topics = run_topics("base", cfg.specs)
+    w = RunBagWriter(tmp_path / "empty", topics, {"run_id": "x", "topics": [t.name for t in topics]}, keep={"pes"})
+    w.close({"status": "failed: stopped", "samples": 0})
+    assert_same_bag(w.kept(), read_run_bag(tmp_path / "empty", topics={"/drive/pes"}))
+    assert w.kept().signals["pes"].size == 0

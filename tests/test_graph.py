@@ -277,3 +277,19 @@ def test_in_one_process_every_node_keeps_sim_time_from_the_bench_clock_not_a_sub
         assert plant.set_parameters([Parameter("use_sim_time", value=False)])[0].successful
         assert not plant.get_clock().ros_time_is_active
         assert abs(plant.get_clock().now().nanoseconds - time.time_ns()) < 5e9
+
+
+def test_what_a_graph_runs_writer_keeps_is_what_its_bag_reads_back(tmp_path):
+    """A population's worker summarizes a graph run from what the recorder's writer kept: the
+    blocks and the weights the nodes sent, as the bag holds them."""
+    from test_bag import assert_same_bag
+
+    from hdd_bench.analysis import METRIC_SIGNALS, metric_topics
+    from hdd_bench.config import build_run
+    from hdd_bench.graph import GraphRunner
+    cfg = build_run("random", "fxlms", bench={"duration_s": 0.3, "settle_s": 0.05},
+                    layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
+    with GraphRunner("single", tmp_path / "logs") as graph:
+        res = graph.run(cfg, tmp_path / "run", keep=METRIC_SIGNALS)
+    assert res.status == "ok" and res.kept.signals["pes"].size == cfg.samples and res.kept.weights.shape[0] > 1
+    assert_same_bag(res.kept, read_run_bag(tmp_path / "run", topics=metric_topics()))

@@ -107,6 +107,20 @@ def test_a_disk_that_fills_mid_run_keeps_every_whole_block_and_the_campaign_reco
         print(f"disk full: kept {kept} of {40_000} samples, campaign ended in {wall:.1f} s")
 
 
+def test_what_a_writer_keeps_of_a_run_the_disk_cut_short_is_what_its_bag_holds(tmp_path):
+    """The blocks the disk did not take are not in what the writer kept for the summary either."""
+    from hdd_bench.analysis import METRIC_SIGNALS, metric_topics
+    from test_bag import assert_same_bag
+    cfg = build_run("random", "fxlms", bench={"duration_s": 2.0, "settle_s": 0.01},
+                    layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
+    with tmpfs(tmp_path / "disk", "24M") as disk:
+        res = run_direct(cfg, disk / "run", keep=METRIC_SIGNALS)
+        assert res.status.startswith("failed: disk full at t="), res.status
+        assert 0 < res.samples < cfg.samples and res.kept.signals["pes"].size == res.samples
+        assert res.kept.weights_stamps_ns[-1] <= res.kept.stamps_ns["/drive/pes"][-1]
+        assert_same_bag(res.kept, read_run_bag(disk / "run", topics=metric_topics()))
+
+
 def test_a_second_bench_on_the_same_folder_is_refused_until_the_holder_ends(tmp_path):
     out = tmp_path / "out"
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from hdd_bench.outputs import OutputLock\n"

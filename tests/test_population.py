@@ -280,9 +280,9 @@ def test_worst_means_worse_and_a_refused_drive_is_a_lost_drive(monkeypatch, tmp_
     assert s["yield"] == pytest.approx(3 / 8)     # every clean drive over every drawn drive
 
 
-def test_the_summary_the_workers_read_back_is_the_summary_read_from_disk(tmp_path):
-    """The workers read their own bags back for the summary; the main process reading every bag
-    itself gives the same summary.json runs and statistics."""
+def test_the_summary_the_workers_keep_is_the_summary_read_from_disk(tmp_path):
+    """The workers summarize their runs from what their writers kept; the main process reading
+    every bag itself gives the same summary.json runs and statistics."""
     from hdd_bench.population import execute, summarize_population
     pop = load_population(write(tmp_path, drives=2, controllers="[fb, fxlms]"))
     out = tmp_path / "out"
@@ -320,19 +320,22 @@ def test_the_population_figure_is_drawn_when_a_set_has_no_finished_run(tmp_path)
 
 
 def test_the_metrics_from_the_topics_a_summary_reads_are_the_metrics_of_the_whole_bag(tmp_path):
-    """run_summary reads only analysis.metric_topics(); every metric of a sine, a stepped sine
-    injected at the actuator, a sweep and an adapting FxLMS run is what the whole bag gives."""
-    from hdd_bench.analysis import analyze_run, metric_topics
+    """run_summary reads only analysis.metric_topics(), or what the writer kept of METRIC_SIGNALS;
+    every metric of a sine, a stepped sine injected at the actuator, a sweep and an adapting FxLMS
+    run is what the whole bag gives."""
+    from hdd_bench.analysis import METRIC_SIGNALS, analyze_run, metric_topics
     from hdd_bench.config import build_run
     from hdd_bench.direct import run_direct
     seen = set()
     for profile, cset, layers in (("sine100", "fb", []), ("inputfr", "fb", []), ("sweep", "dob", []),
                                   ("random", "fxlms", [("t", {"fxlms_ff": {"mode": "adapt"}})])):
         cfg = build_run(profile, cset, bench={"duration_s": 0.3, "settle_s": 0.05}, layers=layers)
-        run_direct(cfg, tmp_path / cfg.run_id)
+        res = run_direct(cfg, tmp_path / cfg.run_id, keep=METRIC_SIGNALS)
         whole = analyze_run(read_run_bag(tmp_path / cfg.run_id))
         part = analyze_run(read_run_bag(tmp_path / cfg.run_id, topics=metric_topics()))
         assert json.dumps(part, sort_keys=True) == json.dumps(whole, sort_keys=True), profile
+        # what the writer kept of the metrics' signals, never read from the file, gives them too
+        assert json.dumps(analyze_run(res.kept), sort_keys=True) == json.dumps(whole, sort_keys=True), profile
         assert whole["pes_rms_um"] > 0
         seen |= set(whole)
     assert {"pes_amp_um", "pes_per_v_um", "pes_per_g_um", "fxlms_weights"} <= seen     # every branch ran

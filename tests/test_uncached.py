@@ -94,7 +94,8 @@ def test_a_chunk_read_past_the_page_cache_is_the_files_bytes(tmp_path):
 
 def test_a_block_the_disk_refuses_behind_the_writer_is_taken_back_whole(tmp_path, monkeypatch):
     """A block's pages are written while the next block is simulated, so a full disk is found a block
-    late: that block is then taken back, with its samples and message counts, and the bag says so."""
+    late: that block is then taken back, with its samples and message counts (and what the writer
+    kept of it in memory), and the bag says so."""
     import yaml
 
     import hdd_bench.uncached as uncached
@@ -120,7 +121,7 @@ def test_a_block_the_disk_refuses_behind_the_writer_is_taken_back_whole(tmp_path
             real(fd, view, at, name)
         monkeypatch.setattr(uncached, "_pwrite_pages", pwrite)
         path = tmp_path / settle.replace(" ", "_")
-        w = RunBagWriter(path, [TOPIC_BY_NAME["/drive/pes"]], {"run_id": "x"})
+        w = RunBagWriter(path, [TOPIC_BY_NAME["/drive/pes"]], {"run_id": "x"}, keep={"pes"})
         block(w, 0)
         block(w, 1)                            # handed over: the disk's refusal is still to come
         assert w.samples == 2 * n
@@ -137,6 +138,8 @@ def test_a_block_the_disk_refuses_behind_the_writer_is_taken_back_whole(tmp_path
         assert bag.status["sim_time_s"] == pytest.approx(n * 5e-5)
         assert bag.status["status"].startswith("failed: disk full"), bag.status
         assert np.array_equal(bag.signals["pes"], np.arange(n) * 1e-9)
+        # what the writer kept in memory for a summary lost the block with the bag
+        assert np.array_equal(w.kept().signals["pes"], bag.signals["pes"]) and w.kept().status == bag.status
         meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
         assert counts["/drive/pes"] == n and meta["message_count"] == sum(counts.values())

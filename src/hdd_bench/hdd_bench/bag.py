@@ -156,9 +156,15 @@ _RECORDS = _RecordsPool()
 
 
 class RunBagWriter:
-    """Write one run: ``write_samples`` per block, then ``close(status)``."""
+    """Write one run: ``write_samples`` per block, then ``close(status)``.
 
-    def __init__(self, path: Path, topics: list[Topic], config: dict, weights: list[str] = ()):
+    ``keep``: signals (names of :attr:`Topic.signals`) also kept in memory as they are written,
+    with the FxLMS weights; after ``close``, :meth:`kept` gives them as the bag holds them,
+    without reading the file back (a population's worker summarizes its run from them).
+    """
+
+    def __init__(self, path: Path, topics: list[Topic], config: dict, weights: list[str] = (),
+                 keep: frozenset[str] | set[str] = frozenset()):
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path} exists already; choose another --out or remove it")
@@ -174,6 +180,10 @@ class RunBagWriter:
         text = json.dumps({"format": BAG_FORMAT, **config}, sort_keys=True)
         self._writer.set_custom_data("hdd_bench.config", text)
         self._writer.write(self._conn[CONFIG_TOPIC], 0, _string_msg(text))
+        self._texts = {CONFIG_TOPIC: text}
+        self._keep = frozenset(keep)
+        self._kept: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []     # per block: stamps, signals
+        self._kept_weights: list[tuple[np.ndarray, np.ndarray]] = []        # WEIGHTS_TOPIC: stamps, weights
         self.samples = 0
         self.last_stamp_ns = 0
         self.closed = False
@@ -210,6 +220,9 @@ class RunBagWriter:
                 # the samples every topic has (recover_run_bag)
                 storage.write_block(stamps_ns, records, offsets, flush=i == len(parts) - 1)
         self._guarded(write)
+        if self._keep:
+            self._kept.append((stamps_ns.copy(), {s: np.array(v[:stamps_ns.size], dtype=float)
+                                                  for s, v in signals.items() if s in self._keep}))
         # rosbags (pinned 0.11.9) has no public way to count messages written around its writer;
         # metadata.yaml takes them from this private table (tests/test_bag.py checks the seam)
         for t in self.topics:
@@ -228,12 +241,16 @@ class RunBagWriter:
         records, offsets = channel_records(conn.id, stamps_ns, layout.encode(stamps_ns, weights))
         self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets), new_block=False)
         self._writer.counts[conn.id] += stamps_ns.size
+        if self._keep and topic == WEIGHTS_TOPIC:
+            self._kept_weights.append((stamps_ns.copy(), np.array(weights, dtype=float)))
 
     def write_weights(self, topic: str, stamp_ns: int, data: bytes | np.ndarray) -> None:
         """One snapshot on ``topic``: the CDR a node sent, or the array itself."""
         if not isinstance(data, (bytes, bytearray, memoryview)):
             data = weights_msg(stamp_ns, data, topic.strip("/").split("/")[0])
         self._writer.write(self._conn[topic], int(stamp_ns), bytes(data))
+        if self._keep and topic == WEIGHTS_TOPIC:
+            self._kept_weights.append((np.array([stamp_ns], dtype=np.int64), decode_weights([bytes(data)])))
 
     def _guarded(self, write, new_block: bool = True) -> None:
         """Run one block's ``write``; if the disk fills, give back the output folder's reserve, cut the
@@ -252,7 +269,8 @@ class RunBagWriter:
         storage = self._writer.storage
         mark = self._unsettled or (storage.bio.tell(), dict(storage.channel_stats), len(storage.chunks),
                                    (storage.message_start_time, storage.message_end_time),
-                                   dict(self._writer.counts), self.samples, self.last_stamp_ns)
+                                   dict(self._writer.counts), self.samples, self.last_stamp_ns,
+                                   len(self._kept), len(self._kept_weights))
         self._unsettled = None
         try:
             write()
@@ -280,7 +298,8 @@ class RunBagWriter:
             raise exc
         release_reserve(self.path.parent)
         storage = self._writer.storage
-        start, stats, chunks, times, counts, self.samples, self.last_stamp_ns = mark
+        start, stats, chunks, times, counts, self.samples, self.last_stamp_ns, kept, kept_weights = mark
+        del self._kept[kept:], self._kept_weights[kept_weights:]
         if not isinstance(storage.bio, UncachedFile):     # its seek drops what did not fit
             storage.bio.flush()
         storage.bio.seek(start)
@@ -308,7 +327,7 @@ class RunBagWriter:
                       else f"failed: disk full: {exc.strerror}"}
             if done and "sim_time_s" in status:
                 status["sim_time_s"] = status["sim_time_s"] * self.samples / done
-        text = json.dumps(status, sort_keys=True)
+        text = self._texts[STATUS_TOPIC] = json.dumps(status, sort_keys=True)
         self._writer.set_custom_data("hdd_bench.status", text)
         self._writer.write(self._conn[STATUS_TOPIC], self.last_stamp_ns, _string_msg(text))
         self._writer.close()
@@ -316,6 +335,27 @@ class RunBagWriter:
         for rec in self._records.values():
             _RECORDS.give_back(rec)
         self._records.clear()
+
+    def kept(self) -> RunBag:
+        """The closed bag as :func:`read_run_bag` would read it with the kept signals' topics, from
+        memory: its configuration and status, the kept signals (the samples the bag keeps, a block
+        the disk did not take is not among them) and the FxLMS weights."""
+        if not self.closed:
+            raise RuntimeError(f"{self.path}: close the bag before asking what it keeps")
+        bag = RunBag(self.path, json.loads(self._texts[CONFIG_TOPIC]), json.loads(self._texts[STATUS_TOPIC]))
+        for t in self.topics:
+            names = [s for s in t.signals if s in self._keep]
+            if not names:
+                continue
+            bag.stamps_ns[t.name] = np.concatenate([np.zeros(0, dtype=np.int64)] + [st for st, _ in self._kept])
+            for s in names:
+                bag.signals[s] = np.concatenate([np.zeros(0)] + [v[s] for _, v in self._kept])
+        if self._kept_weights:
+            stamps = np.concatenate([st for st, _ in self._kept_weights])
+            order = np.argsort(stamps, kind="stable")
+            bag.weights_stamps_ns = stamps[order]
+            bag.weights = np.concatenate([w for _, w in self._kept_weights])[order]
+        return bag
 
 
 @dataclass

@@ -461,7 +461,7 @@ def worker_breakdown(results: list[dict], wall_s: float, started: dict | None = 
 
 def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) -> dict:
     """Runs per minute of a small population (each drive: a training run, fb, iir, frozen fxlms),
-    each run read back by its worker for the summary, and where the time goes.
+    each run summarized by the worker that ran it, and where the time goes.
 
     Apart from the throughput, each timed on its own: the design of every run in the main
     process (``design_s``: the nominal designs, each drive's FxLMS pilot, the stability checks),
@@ -528,7 +528,7 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
             "main_cpu_s": main_cpu,
             # the machine's CPU time the hypervisor took meanwhile (a worker waiting for a core it has not got)
             "steal_fraction": steal,
-            # the disk meanwhile: the bags written, their metrics' chunks read back, the journal
+            # the disk meanwhile: the bags written, the journal
             **disk,
             "per_worker": per_worker}
 

@@ -37,6 +37,7 @@ class RunResult:
     samples: int
     status: str
     wall_s: float
+    kept: RunBag | None = None     # what the bag holds of the signals asked for (RunBagWriter.kept)
 
 
 class ControllerFailed(RuntimeError):
@@ -311,10 +312,11 @@ class BlockRecorder:
             raise self.error
 
 
-def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
+def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[str] = frozenset()) -> RunResult:
     """Simulate one run and record it; returns how it went.
 
-    ``progress(samples_done, samples_total, wall_s)`` is called after each block.
+    ``progress(samples_done, samples_total, wall_s)`` is called after each block.  ``keep``: signals
+    the result also carries as the bag holds them (``kept``, :meth:`RunBagWriter.kept`).
     """
     t0 = time.perf_counter()
     cores = Cores(cfg)
@@ -330,7 +332,8 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         notes.append(f"direct mode per sample in Python: {', '.join(slow)} has no compiled step (kernel_step); "
                      "the samples are the same, the run is slower")
         print(f"{cfg.run_id}: {notes[-1]}", file=sys.stderr)
-    bag = RunBagWriter(bag_path, topics, config, weights=[cfg.specs[n_].weights_topic for n_ in cores.layout.snapshotting])
+    bag = RunBagWriter(bag_path, topics, config, weights=[cfg.specs[n_].weights_topic for n_ in cores.layout.snapshotting],
+                      keep=keep)
     status = "ok"
     watch = RunWatch(cfg)
     recorder = BlockRecorder(bag, watch, ts_ns)
@@ -373,4 +376,4 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
         record["warnings"] = notes + record["warnings"]
         bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct",
                    "wall_s": round(time.perf_counter() - t0, 3), **record})
-    return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0)
+    return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0, bag.kept() if keep else None)

@@ -588,7 +588,8 @@ class GraphRunner:
             first = f"{exc} ({self.procs.describe(name)})"
         self._restart(name, params, restarts, first, transitions)
 
-    def run(self, cfg: RunConfig, bag_path: Path, progress=None) -> RunResult:
+    def run(self, cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[str] = frozenset()) -> RunResult:
+        """Run ``cfg`` on the graph into ``bag_path``; ``keep`` as for :func:`hdd_bench.direct.run_direct`."""
         t0 = time.perf_counter()
         nodes = list(BASE_NODES) + list(cfg.controllers)
         external = [n for n, s in cfg.specs.items() if s.external]
@@ -601,7 +602,7 @@ class GraphRunner:
         config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": self.mode, "samples": n,
                   "window": self.window}
         weights = [s.weights_topic for s in cfg.specs.values() if s.snapshots]
-        bag = RunBagWriter(bag_path, topics, config, weights=weights)
+        bag = RunBagWriter(bag_path, topics, config, weights=weights, keep=keep)
         rec = Recorder(topics, n, ts_ns, bag, lambda k: self.bench.publish_clock(k, ts_ns), self.window,
                        weights=weights, watch=RunWatch(cfg), consumers=readers)
         status = "ok"
@@ -693,7 +694,8 @@ class GraphRunner:
             self.retire_controllers()
         if progress:
             progress(rec.flushed, n, time.perf_counter() - t0)
-        return RunResult(cfg.run_id, bag_path, rec.flushed, status, time.perf_counter() - t0)
+        return RunResult(cfg.run_id, bag_path, rec.flushed, status, time.perf_counter() - t0,
+                         bag.kept() if keep else None)
 
     def __exit__(self, *exc):
         # a second Ctrl-C must not cut the teardown short (that is what leaves orphans)

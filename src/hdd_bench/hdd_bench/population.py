@@ -44,6 +44,7 @@ import numpy as np
 
 from hdd_common.params import ConfigError
 
+from .bag import RunBag
 from .campaign import (_check_keys, _names, frozen_sets, not_run_bag, plan_resume, resolve_weights, summarize,
                        write_atomically)
 from .outputs import OutputLock, check_disk, check_output_folder
@@ -307,17 +308,19 @@ def _result_of(path: Path, run_id: str, t0: float, **extra) -> dict:
             "wall_s": time.perf_counter() - t0, **extra}
 
 
-def run_summary(bag_path: Path, threshold_m: float) -> dict:
-    """What the population's summary needs of one finished bag, read back from disk: its metrics
+def run_summary(bag: RunBag | Path, threshold_m: float) -> dict:
+    """What the population's summary needs of one finished bag: its metrics
     (:func:`hdd_bench.analysis.analyze_run`, as summary.json has them) and, for a run that ended ok,
     the time off track beyond ``threshold_m`` [m] in the analysis window (fraction, excursions).
 
-    Run in the worker that wrote the bag, so the population's summary reads no bag of its own;
-    it reads only the topics the metrics need (:func:`hdd_bench.analysis.metric_topics`: half
-    the time of the whole bag)."""
+    Run in the worker that wrote the bag, so the population's summary reads no bag of its own.
+    ``bag``: what the writer kept of the metrics' signals (:meth:`RunBagWriter.kept`, the run this
+    worker just wrote), or the bag's folder, read back for the topics the metrics need
+    (:func:`hdd_bench.analysis.metric_topics`; a bag of an earlier invocation)."""
     from .analysis import analyze_run, metric_topics, window
     from .bag import read_run_bag
-    bag = read_run_bag(bag_path, topics=metric_topics())
+    if not isinstance(bag, RunBag):
+        bag = read_run_bag(bag, topics=metric_topics())
     metrics = analyze_run(bag)
     out = {"metrics": metrics}
     if metrics.get("status") == "ok" and "pes" in bag.signals:
@@ -334,9 +337,11 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     direct run, ``run`` of a graph run, ``summarize``, ``other``; their sum is ``wall_s``) and the
     CPU time of the worker process meanwhile (``cpu_s``, every thread's); the bag is the record.
 
-    With ``summary_threshold_m`` [m] the worker also reads the finished bag back for the
-    population's summary (:func:`run_summary`: ``summary`` in the result), so that reading runs
-    in parallel on the workers instead of one bag after another in the main process.
+    With ``summary_threshold_m`` [m] the worker also summarizes the run for the population's
+    summary (:func:`run_summary`: ``summary`` in the result), so that runs in parallel on the
+    workers instead of one bag after another in the main process.  A run it wrote is summarized
+    from the metrics' signals its writer kept as the bag holds them; a bag it did not write
+    (kept from an earlier attempt) is read back.
 
     The bag is written in an attempt folder under ``out/.attempts`` and renamed into place when
     finalized.  If ``out/<run id>`` is there already, finalized with this configuration, this is
@@ -346,6 +351,8 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     domain even if ``ROS_DOMAIN_ID`` names one (they cannot all have it)."""
     import os
     import tempfile
+
+    from .analysis import METRIC_SIGNALS
     from .bag import BagError, read_run_bag
     out_path = Path(out)
     final = out_path / cfg.run_id
@@ -360,7 +367,8 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         timings[name] = timings.get(name, 0.0) + now - mark[0]
         mark[0] = now
 
-    def result(path: Path, status: str | None = None, samples: int | None = None, **extra) -> dict:
+    def result(path: Path, status: str | None = None, samples: int | None = None, kept: RunBag | None = None,
+               **extra) -> dict:
         if status is None:         # a bag this task did not write: its status is in the bag
             r = _result_of(path, cfg.run_id, t0, **extra)
         else:
@@ -368,7 +376,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         phase("other")
         if summary_threshold_m is not None:
             try:
-                r["summary"] = run_summary(path, summary_threshold_m)
+                r["summary"] = run_summary(kept if kept is not None else path, summary_threshold_m)
             except BagError:
                 pass               # the main process records it as unreadable, as for any bag
             phase("summarize")
@@ -400,6 +408,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         {"run_id": cfg.run_id, "pid": os.getpid(), "worker": _worker_address(), "started": time.time(),
          "samples_planned": cfg.samples}))
     bag_path = attempt / cfg.run_id
+    keep = METRIC_SIGNALS if summary_threshold_m is not None else frozenset()
     phase("config")
     if weights_error is not None:
         not_run_bag(cfg, attempt, f"failed: not run: {weights_error}")
@@ -411,7 +420,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
 
         def progress(_done, _total, _wall):
             simulated[0] = time.perf_counter()     # the last block is simulated; the rest is the recording's
-        res = run_direct(cfg, bag_path, progress)
+        res = run_direct(cfg, bag_path, progress, keep=keep)
         if simulated[0] is not None:
             phase("simulate", simulated[0])
         phase("write")
@@ -420,7 +429,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         if own_domain:
             os.environ.pop("ROS_DOMAIN_ID", None)
         with GraphRunner(mode, out_path / "logs" / cfg.run_id) as graph:
-            res = graph.run(cfg, bag_path)
+            res = graph.run(cfg, bag_path, keep=keep)
         phase("run")
     try:
         os.rename(bag_path, final)           # atomic: out/<run id> is whole or absent
@@ -438,7 +447,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     if res is None:
         return result(final)
     # the run's own result: what its bag's status says, without reading the bag back
-    return result(final, res.status, res.samples)
+    return result(final, res.status, res.samples, res.kept)
 
 
 def collect_attempts(out: Path) -> list[dict]:
@@ -577,7 +586,7 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
     runs a run: Dask reruns the run (up to ``distributed.scheduler.allowed-failures`` times), then
     the run is recorded as failed; either way the population goes on.  ``deaths``, if given,
     receives the scheduler's ``remove-worker`` events ``(time, message)``.  With
-    ``summary_threshold_m``, each task also reads its bag back for the summary (:func:`run_task`).
+    ``summary_threshold_m``, each task also summarizes its run for the summary (:func:`run_task`).
     ``client``: a connected Dask client to submit to instead (left open).
     """
     progress = progress or (lambda result: None)
@@ -702,7 +711,7 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
 
 def summarize_population(out: Path, header: dict, spec: PopulationSpec, results: list[dict]) -> tuple[dict, dict]:
     """summary.json's runs (:func:`hdd_bench.campaign.summarize`) and the statistics across drives
-    (:func:`population_statistics`) of the bags in ``out``.  What the tasks of ``results`` read back
+    (:func:`population_statistics`) of the bags in ``out``.  What the tasks of ``results`` summarized
     already (their ``summary``, :func:`run_summary`) is taken as it is: only the other bags (of
     earlier invocations, or unreadable in the worker) are read here."""
     read = {r["run_id"]: r["summary"] for r in results if "summary" in r and (Path(out) / r["run_id"]).is_dir()}
