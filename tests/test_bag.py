@@ -376,3 +376,58 @@ def test_what_the_writer_keeps_is_what_the_bag_reads_back(tmp_path):
     w.close({"status": "failed: stopped", "samples": 0})
     assert_same_bag(w.kept(), read_run_bag(tmp_path / "empty", topics={"/drive/pes"}))
     assert w.kept().signals["pes"].size == 0
+
+
+def test_the_metadata_emitter_writes_yaml_that_pyyaml_and_ruamel_read_back_as_given():
+    """rosbag2_metadata.yaml_text against two independent parsers (YAML 1.1 and 1.2), on the
+    strings a configuration can hold: quotes, YAML's indicators, line breaks (also the ones only
+    YAML 1.1 breaks at), a tab, non-ASCII and astral characters, and keys YAML would misread."""
+    import io
+
+    import yaml
+    from ruamel.yaml import YAML
+
+    from hdd_bench.rosbag2_metadata import yaml_text
+    doc = {"text": "quotes ' \" \\ : { } [ ] # & * ! | > % @ ` - ? ,\ta\nline\r\n\u2028\x85 \u00b5m \u2206 \U0001f600 ",
+           "on": 1, "null": "null", "123": "0123", "": "", "n": None, "t": True, "big": 2 ** 63 + 1, "neg": -5,
+           "nested": {"list": [[], {}, [1, [2, "x"]], {"a": None, "b": [{"c": "d"}]}], "empty": {}, "none": []}}
+    text = yaml_text(doc)
+    assert yaml.safe_load(text) == doc
+    assert YAML(typ="safe").load(io.StringIO(text)) == doc
+    assert yaml_text({}) == "{}\n" and yaml.safe_load(yaml_text({"a": {}})) == {"a": {}}
+
+
+def test_the_bags_metadata_is_the_document_rosbags_writes(tmp_path, monkeypatch):
+    """Our writer emits the metadata itself (hdd_bench.rosbag2_metadata); metadata.yaml and the
+    MCAP's rosbag2 record read as the same documents as from rosbags' own Writer.close, for the
+    same bag, and rosbags reads the bag the same way."""
+    import yaml
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader, Writer
+
+    import hdd_bench.bag as bag_module
+    topics = [TOPIC_BY_NAME["/drive/pes"], TOPIC_BY_NAME["/drive/base_accel"]]
+    config = {"run_id": "x", "note": "quotes ' \" and : { } [ ] \u00b5m \U0001f600\nnext line"}
+
+    def write(where):
+        w = RunBagWriter(where / "b", topics, config, weights=["/fxlms_ff/weights"])
+        w.write_samples(np.arange(3, dtype=np.int64) * 50_000 + 7,
+                        {"pes_adc": np.zeros(3), "pes": np.ones(3), "track": np.zeros(3), "base_accel": np.ones(3)})
+        w.write_weights("/fxlms_ff/weights", 50_007, np.ones(4))
+        w.close({"status": "ok", "samples": 3, "warnings": ["a 'quoted' warning"]})
+        (mcap,) = (where / "b").glob("*.mcap")
+        with open(mcap, "rb") as fh:
+            (record,) = make_reader(fh).iter_metadata()
+        with Reader(where / "b") as reader:
+            seen = (reader.message_count, reader.duration, reader.start_time,
+                    [(c.topic, c.msgtype, c.msgcount, c.digest, c.msgdef) for c in reader.connections])
+        return yaml.safe_load((where / "b" / "metadata.yaml").read_text()), \
+            yaml.safe_load(record.metadata["serialized_metadata"]), seen
+
+    ours = write(tmp_path / "ours")
+    monkeypatch.setattr(bag_module._BulkWriter, "close", Writer.close)
+    monkeypatch.setattr(bag_module._BulkWriter, "add_connection", Writer.add_connection)
+    theirs = write(tmp_path / "rosbags")
+    assert ours == theirs
+    info = ours[0]["rosbag2_bagfile_information"]
+    assert info["message_count"] == 3 + 3 + 1 + 2 and json.loads(info["custom_data"]["hdd_bench.config"])["note"] == config["note"]

@@ -111,14 +111,45 @@ def decode_weights(payloads) -> np.ndarray:
 
 
 class _BulkWriter(Writer):
-    """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`).
+    """rosbags' writer whose MCAP storage also takes whole blocks (:mod:`hdd_bench.mcap_bulk`),
+    whose connections' message definitions are generated once per type in a process, and whose
+    metadata (metadata.yaml, the MCAP's metadata record) is emitted by
+    :mod:`hdd_bench.rosbag2_metadata`: rosbags' own emission is ruamel's representer, 5 ms per bag.
 
-    Its YAML (metadata.yaml, the MCAP's metadata record, each connection's QoS) is ruamel's,
-    which runs on libyaml when ``ruamel.yaml.clib`` is installed (it is pinned): ruamel's
-    pure-Python emitter and parser walk the run's 15 kB JSON configuration character by
-    character, 40-80 ms per bag written and as much per bag read."""
+    Each connection's QoS is still ruamel's YAML, which runs on libyaml when ``ruamel.yaml.clib``
+    is installed (it is pinned), as does the reading: ruamel's pure-Python emitter and parser walk
+    the run's 15 kB JSON configuration character by character, 40-80 ms per bag."""
 
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: bulk_storage_class()}
+
+    def add_connection(self, topic: str, msgtype: str, **kwargs):
+        if "msgdef" not in kwargs and "rihs01" not in kwargs:
+            kwargs.pop("typestore", None)
+            kwargs["msgdef"], kwargs["rihs01"] = _definition(msgtype)
+        return super().add_connection(topic, msgtype, **kwargs)
+
+    def close(self) -> None:
+        """rosbags' ``Writer.close`` for the uncompressed bags the bench writes (a compressed one
+        is rosbags' own): the storage closed with the metadata as its record, then metadata.yaml."""
+        from rosbags.rosbag2.enums import CompressionMode
+
+        from .rosbag2_metadata import bag_metadata, yaml_text
+        if self.compression_mode != CompressionMode.NONE:
+            return super().close()
+        info = bag_metadata(self, self.storage.path.name)
+        self.storage.close(self.version, yaml_text(info).strip())
+        self.storage = None
+        tmp = self.metapath.with_suffix(".yaml.tmp")
+        tmp.write_text(yaml_text({"rosbag2_bagfile_information": info}), "utf8")
+        tmp.replace(self.metapath)
+
+
+@functools.lru_cache(maxsize=None)
+def _definition(msgtype: str) -> tuple[str, str]:
+    """A message type's definition (ROS 2 ``.msg`` form) and RIHS01 hash, as rosbags' writer
+    generates them for every connection it adds."""
+    msgdef, _ = TYPESTORE.generate_msgdef(msgtype, ros_version=2)
+    return msgdef, TYPESTORE.hash_rihs01(msgtype)
 
 
 class _RecordsPool:
