@@ -97,7 +97,9 @@ def _peak_rss_mb() -> float:
 # other load moves one such measurement by 2x within seconds: the three are taken in turn, this
 # many times, in one process, and each is the median of its own.
 DIRECT_REPEATS = 5
-GRAPH_TURNS = 3          # each graph mode's run and floor, measured in turn (graph_turns)
+# each graph mode's run and floor, measured in turn (graph_turns): five, since the ratios of three
+# turns in one invocation ranged from 0.96x to 3.33x and their median moved with one turn
+GRAPH_TURNS = 5
 
 
 def measure_simulation(duration_s: float, repeats: int = 1) -> dict:
