@@ -84,8 +84,37 @@ def sensitivity_ratio(l_fb: np.ndarray, l_dob: np.ndarray) -> np.ndarray:
     return np.abs(1.0 + l_fb) / np.abs(1.0 + l_dob)
 
 
+def crossings(freq_fn, f_hz: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The gain crossings (``|L| = 1``) and phase crossings (``angle L = -180 deg``) of a loop [Hz].
+
+    python-control's rules for frequency data (``stability_margins`` of an FRD): a crossing lies
+    between two grid points where ``|L| - 1``, or ``angle(-L)`` with ``Re L <= 0``, changes sign,
+    and is found there by Brent's method.  Here it is found on the exact response ``freq_fn``
+    rather than on python-control's spline through the grid, which cost 2-3 s per loop (the
+    spline evaluated over the whole grid at every step) and is only as exact as the grid.
+    """
+    from scipy.optimize import brentq
+
+    def at(x: float) -> complex:
+        return complex(freq_fn(np.array([x]))[0])
+
+    def gain(x: float) -> float:
+        return abs(at(x)) - 1.0
+
+    def phase(x: float) -> float:
+        return float(np.angle(-at(x)))
+
+    i_gc = np.flatnonzero(np.diff(np.sign(np.abs(loop) - 1.0)))
+    i_pc = np.flatnonzero(np.diff(np.sign(np.angle(-loop))))
+    i_pc = i_pc[np.real(loop[i_pc]) <= 0]      # angle(-L) also jumps where L crosses the positive real axis
+    f_gc = np.array([brentq(gain, f_hz[i], f_hz[i + 1], xtol=1e-12 * f_hz[i]) for i in i_gc])
+    f_pc = np.array([brentq(phase, f_hz[i], f_hz[i + 1], xtol=1e-12 * f_hz[i]) for i in i_pc])
+    return f_gc, f_pc
+
+
 def margins(freq_fn, f_lo: float, f_hi: float, n: int = 20000) -> Margins:
-    """Every crossing and the margins of a loop ``L(f)``, by python-control's ``stability_margins``.
+    """Every crossing and the margins of a loop ``L(f)``, found as python-control's
+    ``stability_margins`` finds them in frequency data (:func:`crossings`), on the exact response.
 
     Parameters
     ----------
@@ -94,30 +123,30 @@ def margins(freq_fn, f_lo: float, f_hi: float, n: int = 20000) -> Margins:
     f_lo, f_hi : float
         The band searched [Hz]; for a sampled loop keep ``f_hi`` just below Nyquist.
     n : int
-        Points of the logarithmic grid the response is sampled on; python-control refines each
-        crossing between grid points on the interpolated response.
+        Points of the logarithmic grid the response is sampled on; each crossing is refined
+        between grid points on the exact response.
     """
-    import control
     f = np.geomspace(f_lo, f_hi, n)
     resp = freq_fn(f)
-    w = 2 * np.pi * f
-    gm, pm, _, w_pc, w_gc, _ = control.stability_margins(control.frd(resp, w), returnall=True)
-    if not len(w_gc):
+    f_gc, f_pc = crossings(freq_fn, f, resp)
+    if not len(f_gc):
         raise ValueError(f"the loop gain never crosses 1 between {f_lo:g} and {f_hi:g} Hz")
+    at_gc, at_pc = freq_fn(f_gc), freq_fn(f_pc)
+    # python-control's definitions: the phase margin in [-180, 180), the gain margin 1 / |L|
+    pm = np.remainder(np.angle(at_gc, deg=True), 360.0) - 180.0
     with np.errstate(divide="ignore"):      # |L| = 0 at a phase crossing: an infinite margin
-        gm_db = [float(20 * np.log10(g)) for g in gm]
+        gm_db = [float(20 * np.log10(g)) for g in 1.0 / np.abs(at_pc)]
     pm = [float(x) for x in pm]
     ipm = int(np.argmin(np.abs(pm)))
     igm = int(np.argmin(np.abs(gm_db))) if gm_db else None
     upper = [g for g in gm_db if g > 0]
     lower = [g for g in gm_db if g < 0]
-    # python-control's min |1 + L| comes from a spline through the grid; polish it on the exact response
     smin, f_sm = exact_stability_margin(freq_fn, f, resp)
     return Margins(
-        gain_crossings_hz=[float(x / (2 * np.pi)) for x in w_gc], phase_margins_deg=pm,
-        phase_crossings_hz=[float(x / (2 * np.pi)) for x in w_pc], gain_margins_db=gm_db,
-        crossover_hz=float(w_gc[ipm] / (2 * np.pi)), phase_margin_deg=pm[ipm],
-        phase_crossover_hz=float(w_pc[igm] / (2 * np.pi)) if igm is not None else float("nan"),
+        gain_crossings_hz=[float(x) for x in f_gc], phase_margins_deg=pm,
+        phase_crossings_hz=[float(x) for x in f_pc], gain_margins_db=gm_db,
+        crossover_hz=float(f_gc[ipm]), phase_margin_deg=pm[ipm],
+        phase_crossover_hz=float(f_pc[igm]) if igm is not None else float("nan"),
         gain_margin_db=gm_db[igm] if igm is not None else float("inf"),
         upper_gain_margin_db=min(upper) if upper else None, lower_gain_margin_db=max(lower) if lower else None,
         stability_margin=smin, stability_margin_hz=f_sm, sensitivity_peak_db=float(-20 * np.log10(smin)))

@@ -53,8 +53,12 @@ class StateSpace:
             points = np.exp(2j * np.pi * f_hz * self.dt)
         eye = np.eye(self.n_states)
         out = np.empty((f_hz.size, self.n_outputs, self.n_inputs), dtype=complex)
-        for i, p in enumerate(points):
-            out[i] = self.C @ np.linalg.solve(p * eye - self.A, self.B) + self.D
+        # (p I - A) x = B solved for a stack of points at once (one LAPACK solve each, no Python
+        # per point), in slices that keep the stack of matrices to a few MB
+        step = max(1, (4 << 20) // (16 * max(1, self.n_states) ** 2))
+        for i in range(0, points.size, step):
+            p = points[i:i + step, None, None]
+            out[i:i + step] = self.C @ np.linalg.solve(p * eye - self.A, self.B) + self.D
         return out
 
 
