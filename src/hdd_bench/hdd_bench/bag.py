@@ -368,9 +368,9 @@ class RunBagWriter:
         self._records.clear()
 
     def kept(self) -> RunBag:
-        """The closed bag as :func:`read_run_bag` would read it with the kept signals' topics, from
-        memory: its configuration and status, the kept signals (the samples the bag keeps, a block
-        the disk did not take is not among them) and the FxLMS weights."""
+        """The closed bag as :func:`read_run_bag` reads it, limited to the kept signals, from memory:
+        its configuration and status, the kept signals with their topics' stamps (the samples the
+        bag keeps: a block the disk did not take is not among them) and the FxLMS weights."""
         if not self.closed:
             raise RuntimeError(f"{self.path}: close the bag before asking what it keeps")
         bag = RunBag(self.path, json.loads(self._texts[CONFIG_TOPIC]), json.loads(self._texts[STATUS_TOPIC]))

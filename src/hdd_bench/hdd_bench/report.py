@@ -113,8 +113,8 @@ def open_loop_section(params: dict[str, dict], labels: dict[str, str], fig_dir: 
         loops[labels[tag]] = (ol, ol.report())
     png = bode_open_loop(loops, fig_dir / "open_loop_bode.png")
     lines = ["## Open loop (Fig. 2.12)", "",
-             "The margins are the smallest over every crossing (python-control's `stability_margins`); a "
-             "negative gain margin is a gain decrease that destabilizes.", "",
+             "The margins are the smallest over every crossing (python-control's choice; each crossing is "
+             "found on the exact response); a negative gain margin is a gain decrease that destabilizes.", "",
              *header("drive", "crossover [Hz]", "phase margin [deg]", "gain margin [dB]",
                      "gain decrease to instability [dB]", "min |1+L|", "sensitivity peak [dB]",
                      "DAC update delay [us]", "servo gain scale")]
