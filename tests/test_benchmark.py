@@ -137,3 +137,29 @@ def test_a_graph_mode_is_shown_at_the_median_of_its_turns_each_beside_its_own_fl
     # the median turn, its run and its own floor; not the median run over the median floor (300 / 200)
     assert row["us_per_sample"] == 260.0 and floor["us_per_sample"] == row["floor_us_per_sample"] == 150.0
     assert row["ratio_to_floor"] == pytest.approx(260 / 150) and row["us_per_sample_runs"] == [300.0, 500.0, 260.0]
+
+
+def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alternating_order(monkeypatch):
+    """A machine whose speed drifts: each pair's two measurements are taken together, 1 then 2
+    workers and then 2 then 1, and the speed-up is the median pair's ratio, not the fastest 2-worker
+    measurement over the fastest 1-worker one."""
+    import hdd_bench.benchmark as bm
+    # (workers, runs per minute) in the order they are asked for; the machine slows down over time
+    asked = iter([(1, 1000.0), (2, 1700.0), (2, 1300.0), (1, 800.0), (1, 700.0), (2, 1050.0)])
+    seen = []
+
+    def child(kind, mode, workers):
+        want, rpm = next(asked)
+        assert kind == "population" and mode == "direct" and workers == want
+        seen.append(workers)
+        return {"workers": workers, "runs_per_min": rpm, "end_to_end_runs_per_min": rpm / 2}
+    monkeypatch.setattr(bm, "_child", child)
+    monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": 1.9, "steal_fraction": 0.0})
+    rows, speedup = bm.measure_population_scaling(repeats=3)
+    assert seen == [1, 2, 2, 1, 1, 2]
+    assert speedup["runs_per_min_pairs"] == pytest.approx([1.7, 1.625, 1.5])
+    assert speedup["runs_per_min"] == pytest.approx(1.625) and speedup["end_to_end_runs_per_min"] == pytest.approx(1.625)
+    assert speedup["best_of_runs_per_min"] == pytest.approx(1.7)       # 1700 / 1000
+    assert [r["runs_per_min"] for r in rows] == [1000.0, 1700.0]        # each count's fastest, for its breakdown
+    assert rows[0]["repeats_runs_per_min"] == [1000.0, 800.0, 700.0]
+    assert speedup["ratio_to_machine"] == pytest.approx(1.625 / 1.9)

@@ -14,7 +14,8 @@ Each measurement runs in a fresh child process, so its peak memory is its own:
 - for ``direct``, its two ceilings: the fused loop without a bag, and the disk's synced write rate
   (the run and both ceilings each the median of five, taken in turn), and its ratio to the lower;
 - population throughput: runs per minute of a small drive population on 1 and 2 local workers
-  (alternated, the best of each kept), with where each worker's time went and the speed-up;
+  (five pairs, back to back in alternating order; the speed-up is the median pair's), with where
+  each worker's time went;
 - the analysis of the bag just written: messages decoded into arrays and analysed per second.
 - the analysis of a 60 s bag (about 1 GB, written in direct mode and deleted after) in a process
   of its own: its peak memory and messages per second (``analysis_60s``).
@@ -607,24 +608,36 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def measure_population_scaling(repeats: int = 3) -> tuple[list[dict], dict]:
-    """The population on 1 and on 2 workers, alternated ``repeats`` times, each in a fresh process;
-    each worker count's fastest measurement is kept (the machine is shared: another process's
-    burst only ever slows a measurement down).  Returns those rows and the speed-up of 2 workers
-    over 1: runs per minute (the runs, warm workers) and end to end (design, runs and summary)."""
+def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
+    """The population on 1 and on 2 workers, ``repeats`` pairs, each in a fresh process; returns
+    each worker count's fastest measurement (its row: where each worker's time went) and the
+    speed-up of 2 workers over 1.
+
+    The machine's speed drifts by up to 1.6x within minutes, so the two of a pair run back to
+    back, in alternating order (1 then 2 workers, then 2 then 1: a steady drift falls on both
+    sides), and the speed-up is the median of the pairs' ratios, as each graph mode's ratio is the
+    median of its turns: runs per minute (the runs, warm workers) and end to end (design, runs
+    and summary).  ``best_of_runs_per_min`` is the ratio of the two fastest measurements, paired
+    or not (the figure given before the pairs)."""
+    import statistics
     trials = {1: [], 2: []}
-    machine = []
-    for _ in range(repeats):
-        for w in (1, 2):
-            trials[w].append(_child("population", "direct", w))
+    pairs, machine = [], []
+    for i in range(repeats):
+        order = (1, 2) if i % 2 == 0 else (2, 1)
+        pair = {w: _child("population", "direct", w) for w in order}
+        for w in order:
+            trials[w].append(pair[w])
+        pairs.append(pair)
         machine.append(measure_parallel_cpu())
     best = {w: max(t, key=lambda r: r["runs_per_min"]) for w, t in trials.items()}
     for w, t in trials.items():
         best[w]["repeats_runs_per_min"] = [r["runs_per_min"] for r in t]
-    speedup = {"workers": [1, 2], "runs_per_min": best[2]["runs_per_min"] / best[1]["runs_per_min"],
-               "end_to_end_runs_per_min": max(r["end_to_end_runs_per_min"] for r in trials[2])
-               / max(r["end_to_end_runs_per_min"] for r in trials[1])}
-    # the machine's own ceiling, taken in turn with the trials: two CPU-bound processes against one
+    ratios = [p[2]["runs_per_min"] / p[1]["runs_per_min"] for p in pairs]
+    speedup = {"workers": [1, 2], "runs_per_min": statistics.median(ratios), "runs_per_min_pairs": ratios,
+               "end_to_end_runs_per_min": statistics.median(
+                   p[2]["end_to_end_runs_per_min"] / p[1]["end_to_end_runs_per_min"] for p in pairs),
+               "best_of_runs_per_min": best[2]["runs_per_min"] / best[1]["runs_per_min"]}
+    # the machine's own ceiling, taken in turn with the pairs: two CPU-bound processes against one
     ceiling = max(m["speedup"] for m in machine)
     speedup.update({"machine_speedup": ceiling, "machine_speedup_runs": [m["speedup"] for m in machine],
                     "machine_steal_fraction": [m["steal_fraction"] for m in machine],
@@ -746,8 +759,9 @@ def print_table(result: dict) -> None:
                   f"{100 * p['disk_busy_fraction']:.0f} % of the time")
     sp = result.get("population_speedup")
     if sp:
-        print(f"  population: 2 workers / 1 worker = {sp['runs_per_min']:.2f}x runs per minute "
-              f"({sp['end_to_end_runs_per_min']:.2f}x end to end) on {result['machine']['cpus']} cores")
+        pairs = ", ".join(f"{v:.2f}" for v in sp.get("runs_per_min_pairs", []))
+        print(f"  population: 2 workers / 1 worker = {sp['runs_per_min']:.2f}x runs per minute, the median of "
+              f"pairs {pairs} ({sp['end_to_end_runs_per_min']:.2f}x end to end) on {result['machine']['cpus']} cores")
         if "machine_speedup" in sp:
             steal = [f"{100 * f:.0f} %" for f in sp["machine_steal_fraction"] if f is not None]
             print(f"  population: this machine gives two CPU-bound processes {sp['machine_speedup']:.2f}x of one "
