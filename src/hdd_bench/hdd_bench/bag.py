@@ -382,10 +382,8 @@ class RunBagWriter:
             for s in names:
                 bag.signals[s] = np.concatenate([np.zeros(0)] + [v[s] for _, v in self._kept])
         if self._kept_weights:
-            stamps = np.concatenate([st for st, _ in self._kept_weights])
-            order = np.argsort(stamps, kind="stable")
-            bag.weights_stamps_ns = stamps[order]
-            bag.weights = np.concatenate([w for _, w in self._kept_weights])[order]
+            bag.set_weights(np.concatenate([st for st, _ in self._kept_weights]),
+                            np.concatenate([w for _, w in self._kept_weights]))
         return bag
 
 
@@ -404,6 +402,13 @@ class RunBag:
     @property
     def ts(self) -> float:
         return self.config["params"]["bench"]["sample_time_s"]
+
+    def set_weights(self, stamps_ns, weights: np.ndarray) -> None:
+        """The FxLMS snapshots ``weights[i]`` taken at ``stamps_ns[i]``, put in time order (a graph
+        run's arrive as the controller sends them, interleaved with the blocks' chunks)."""
+        stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        order = np.argsort(stamps_ns, kind="stable")
+        self.weights_stamps_ns, self.weights = stamps_ns[order], np.asarray(weights)[order]
 
     def signal(self, name: str) -> np.ndarray:
         if name not in self.signals:
@@ -481,9 +486,7 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
             bag.weights = decode_weights(raw[WEIGHTS_TOPIC])
         except Exception as exc:
             raise BagError(f"{path}: topic {WEIGHTS_TOPIC}: not {WEIGHTS_TYPE} weights ({exc})") from None
-        order = np.argsort(np.asarray(stamps[WEIGHTS_TOPIC]), kind="stable")
-        bag.weights_stamps_ns = np.asarray(stamps[WEIGHTS_TOPIC], dtype=np.int64)[order]
-        bag.weights = bag.weights[order]
+        bag.set_weights(stamps[WEIGHTS_TOPIC], bag.weights)
     missing = [t for t in config.get("topics", []) if t not in conns and t != WEIGHTS_TOPIC]
     if missing:
         raise BagError(f"{path}: topics {missing} listed in the configuration are missing from the bag")

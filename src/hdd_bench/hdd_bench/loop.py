@@ -57,6 +57,11 @@ class Margins:
         }
 
 
+def _at(freq_fn, f_hz: float) -> complex:
+    """``L`` at one frequency [Hz], from a response function over arrays (the root finders' probe)."""
+    return complex(freq_fn(np.array([f_hz]))[0])
+
+
 def exact_stability_margin(freq_fn, f_hz: np.ndarray, loop: np.ndarray) -> tuple[float, float]:
     """min |1 + L| [1] and where [Hz], refined on the exact response around every local minimum of
     the grid.
@@ -71,7 +76,7 @@ def exact_stability_margin(freq_fn, f_hz: np.ndarray, loop: np.ndarray) -> tuple
     i_min = [i for i in range(1, d.size - 1) if d[i] <= d[i - 1] and d[i] <= d[i + 1]]
     best = (float(d[int(np.argmin(d))]), float(f_hz[int(np.argmin(d))]))
     for i in i_min:
-        r = minimize_scalar(lambda x: float(np.abs(1.0 + freq_fn(np.array([x]))[0])),
+        r = minimize_scalar(lambda x: float(np.abs(1.0 + _at(freq_fn, x))),
                             bounds=(f_hz[i - 1], f_hz[i + 1]), method="bounded", options={"xatol": 1e-6 * f_hz[i]})
         if r.fun < best[0]:
             best = (float(r.fun), float(r.x))
@@ -95,14 +100,11 @@ def crossings(freq_fn, f_hz: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, 
     """
     from scipy.optimize import brentq
 
-    def at(x: float) -> complex:
-        return complex(freq_fn(np.array([x]))[0])
-
     def gain(x: float) -> float:
-        return abs(at(x)) - 1.0
+        return abs(_at(freq_fn, x)) - 1.0
 
     def phase(x: float) -> float:
-        return float(np.angle(-at(x)))
+        return float(np.angle(-_at(freq_fn, x)))
 
     i_gc = np.flatnonzero(np.diff(np.sign(np.abs(loop) - 1.0)))
     i_pc = np.flatnonzero(np.diff(np.sign(np.angle(-loop))))
