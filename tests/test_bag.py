@@ -431,3 +431,44 @@ def test_the_bags_metadata_is_the_document_rosbags_writes(tmp_path, monkeypatch)
     assert ours == theirs
     info = ours[0]["rosbag2_bagfile_information"]
     assert info["message_count"] == 3 + 3 + 1 + 2 and json.loads(info["custom_data"]["hdd_bench.config"])["note"] == config["note"]
+
+
+def test_a_killed_writers_hole_before_its_last_page_is_cut_off_by_recovery(chunked_bag, tmp_path):
+    """The pages of an uncached bag are written behind while a block's last partial page goes
+    through an ordinary descriptor: a writer killed in between leaves pages it never wrote (a
+    hole, read as zeros) before that page.  An MCAP reader skips zeros as empty records of an
+    unknown kind, 9 bytes each, and so reaches the page after the hole at some offset in it,
+    where its bytes may read as a message of channel 0.  Recovery reads nothing past the first
+    hole, and the samples it keeps are the ones written."""
+    import os
+    import struct
+
+    from hdd_bench.bag import recover_run_bag
+    from hdd_bench.direct import DIRECT_BLOCK
+    cfg, path = chunked_bag
+    (src,) = path.glob("*.mcap")
+    whole = src.read_bytes()
+    written = read_run_bag(path)
+    at = 8                                 # past the magic: the top-level records, to one past 3/5 of the file
+    while at < len(whole) * 3 // 5:
+        at += 9 + int.from_bytes(whole[at + 1:at + 9], "little")
+    hole = -(-at // 4096) * 4096           # the written pages end there; zeros from the record's end to it
+    last = hole + 3 * 4096                 # the page written through the other descriptor
+    landing = at + 9 * -(-(last - at) // 9)  # where zeros read as 9-byte records give way to that page
+    stray = struct.pack("<BQHIQQ", 5, 2 + 4 + 8 + 8 + 4, 0, 0, 1, 1) + b"junk"   # a message of channel 0
+    page = bytearray(4096)
+    page[landing - last:landing - last + len(stray)] = stray
+    bag = tmp_path / cfg.run_id
+    bag.mkdir()
+    with open(bag / src.name, "wb") as fh:
+        fh.write(whole[:at] + bytes(hole - at))
+        fh.seek(last)                      # never written: a hole, not zeros on disk
+        fh.write(page)
+    fd = os.open(bag / src.name, os.O_RDONLY)
+    assert os.lseek(fd, 0, os.SEEK_HOLE) == hole
+    os.close(fd)
+    status = recover_run_bag(bag)
+    kept = read_run_bag(bag)
+    assert 0 < status["samples"] < cfg.samples and status["samples"] % DIRECT_BLOCK == 0
+    for name in ("pes", "u_servo", "base_accel_meas"):
+        np.testing.assert_array_equal(kept.signal(name), written.signal(name)[:status["samples"]])

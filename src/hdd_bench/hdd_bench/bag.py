@@ -9,7 +9,9 @@ arrays (:mod:`hdd_common.cdr`).
 from __future__ import annotations
 
 import functools
+import io
 import json
+import os
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -661,6 +663,21 @@ def unfinished_mcap(path: Path) -> Path | None:
     return files[0] if files and not (Path(path) / "metadata.yaml").exists() else None
 
 
+class _Prefix(io.RawIOBase):
+    """The first ``end`` bytes of the binary file ``fh``, read from where it is."""
+
+    def __init__(self, fh, end: int):
+        self.fh, self.left = fh, end
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b) -> int:
+        got = self.fh.readinto(memoryview(b)[:min(len(b), self.left)])
+        self.left -= got
+        return got
+
+
 def recover_run_bag(path: Path | str) -> dict:
     """Rebuild a bag whose writer was killed: every message of the MCAP's complete chunks, cut to
     whole samples (every sample topic present), re-written as a finalized bag with a status record
@@ -674,13 +691,25 @@ def recover_run_bag(path: Path | str) -> dict:
         raise BagError(f"{path}: nothing to recover (it is finalized, or holds no .mcap file)")
     schemas, channels, messages = {}, {}, []
     with open(mcap, "rb") as fh:
+        # an uncached bag's pages are written behind, in order, while each block's last partial
+        # page goes through an ordinary descriptor: a writer killed in between leaves a hole of
+        # pages it never wrote and that page after it.  Only what lies before the first hole was
+        # written whole (the mcap reader would take the hole's zeros for records)
         try:
-            for rec in StreamReader(fh, record_size_limit=1 << 30).records:
+            whole = os.lseek(fh.fileno(), 0, os.SEEK_HOLE)
+        except (OSError, AttributeError):      # no SEEK_HOLE here: the records' own ends must do
+            whole = None
+        fh.seek(0)                             # the lseek moved the descriptor to the hole
+        data = io.BufferedReader(_Prefix(fh, whole)) if whole is not None else fh
+        try:
+            for rec in StreamReader(data, record_size_limit=1 << 30).records:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec.name
                 elif isinstance(rec, Channel):
                     channels[rec.id] = (rec.topic, rec.schema_id)
                 elif isinstance(rec, Message):
+                    if rec.channel_id not in channels:
+                        break            # not a record the writer made: the cut
                     messages.append((rec.channel_id, rec.log_time, rec.data))
         except Exception:  # the cut: a record or chunk the killed writer never finished
             pass
