@@ -73,6 +73,31 @@ def test_frozen_weights_do_not_move():
     np.testing.assert_array_equal(run(lms, x, d), w0)
 
 
+@pytest.mark.parametrize("n", [1, 3, 8])
+def test_a_delay_line_holds_the_last_n_samples_newest_first_across_its_wraps(n):
+    from hdd_controllers.fxlms import line_view, push
+    line, pos = np.zeros(2 * n), np.zeros(1, dtype=np.int64)
+    seen = []
+    for v in np.random.default_rng(n).standard_normal(5 * n + 2):
+        view = push(line, pos, 0, v)
+        seen.insert(0, v)
+        expect = (seen + [0.0] * n)[:n]
+        np.testing.assert_array_equal(view, expect)
+        np.testing.assert_array_equal(line_view(line, pos[0]), expect)
+
+
+def test_the_regressors_are_the_reference_and_its_filtered_copy_newest_first():
+    """X(k) is the last L+1 references and Xf(k) the same of G_out_hat * x (scipy's lfilter), after
+    the lines have wrapped many times."""
+    x, _ = problem(200, seed=5)
+    lms = FxLms(TAPS, 0.0, G_OUT, adapt=False)
+    for xk in x:
+        lms.output(xk)
+    xf = signal.lfilter(*G_OUT, x)
+    np.testing.assert_array_equal(lms.regressor, x[::-1][:TAPS])
+    np.testing.assert_allclose(lms.filtered_regressor, xf[::-1][:TAPS], rtol=1e-14, atol=1e-15)
+
+
 # --- the feedforward as the bench runs it --------------------------------------------------
 
 def test_multirate_filter_holds_its_command_between_updates():

@@ -70,32 +70,49 @@ def dot(a, b) -> float:
 
 
 @njit
-def shift_in(history, value) -> None:
-    """``history`` (newest first) moves back one sample and takes ``value`` in front.  (A
-    plain move measured faster here than a ring buffer: the compiler turns it into a memmove.)"""
-    for i in range(history.size - 1, 0, -1):
-        history[i] = history[i - 1]
-    history[0] = value
+def push(line, pos, slot: int, value: float):
+    """Put ``value`` in front of the delay line ``line`` (newest first) and return the line as a
+    view: ``line`` holds it twice over (``2 n`` samples for a line of ``n``), and ``pos[slot]`` is
+    where it starts.  Each sample is written at ``i`` and ``i + n``, so ``line[i:i + n]`` is always
+    the whole line in order and nothing moves: shifting a 323-sample line costs more than the
+    filter's multiply-adds over it.
+    """
+    n = line.size // 2
+    i = pos[slot] - 1
+    if i < 0:
+        i = n - 1
+    pos[slot] = i
+    line[i] = value
+    line[i + n] = value
+    return line[i:i + n]
+
+
+@njit
+def line_view(line, start: int):
+    """The delay line :func:`push` keeps in ``line``, newest first, from ``start`` (its
+    ``pos[slot]``; a view)."""
+    n = line.size // 2
+    return line[start:start + n]
 
 
 @njit
 def fxlms_output(lms: tuple, x_new: float) -> float:
     """Take the reference sample x(k); return y(k) = w^T X(k) [V] (eq. 3.7).
 
-    ``lms`` is :attr:`FxLms.kernel`.  The regressor X, the estimate's input history and the
-    filtered regressor Xf = G_out_hat X (all newest first) shift by one sample.
+    ``lms`` is :attr:`FxLms.kernel`.  The estimate's input history, the regressor X and the
+    filtered regressor Xf = G_out_hat X (delay lines, :func:`push`) each take one sample.
     """
-    w, x, xf, x_hist, h, _ = lms
-    shift_in(x_hist, x_new)
-    shift_in(x, x_new)
-    shift_in(xf, dot(h, x_hist))
-    return dot(w, x)
+    w, x, xf, x_hist, h, _, pos = lms
+    xf_new = dot(h, push(x_hist, pos, 1, x_new))
+    push(xf, pos, 2, xf_new)
+    return dot(w, push(x, pos, 0, x_new))
 
 
 @njit
 def fxlms_adapt(lms: tuple, eps: float) -> float:
     """w <- w - 2 mu eps Xf (eq. 3.10); returns max |w| (NaN when a weight is not finite)."""
-    w, _, xf, _, _, mu = lms
+    w, _, xf_line, _, _, mu, pos = lms
+    xf = line_view(xf_line, pos[2])
     g = 2.0 * mu * eps
     norm = 0.0
     finite = True
@@ -148,18 +165,32 @@ class FxLms:
         if a.size != 1:
             raise ValueError("fxlms: g_out_hat must be an FIR estimate (its impulse response, a = [1])")
         self.h = b / a[0]
-        self.x_hist = np.zeros(self.h.size)
+        # delay lines (push): the estimate's input history, X(k) and Xf(k), each held twice over;
+        # pos[0], pos[1], pos[2] are where X, the history and Xf start
+        self.x_hist = np.zeros(2 * self.h.size)
         self.w = np.zeros(self.taps) if weights is None else np.array(weights, dtype=float)
         if self.w.shape != (self.taps,):
             raise ValueError(f"fxlms: {self.w.size} weights for {self.taps} taps")
-        self.x = np.zeros(self.taps)     # regressor X(k), newest first
-        self.xf = np.zeros(self.taps)    # filtered regressor Xf(k)
+        self.x = np.zeros(2 * self.taps)
+        self.xf = np.zeros(2 * self.taps)
+        self.pos = np.zeros(3, dtype=np.int64)
         self.k = 0
 
     @property
     def kernel(self) -> tuple:
-        """What :func:`fxlms_output` and :func:`fxlms_adapt` take: weights, histories, G_out_hat, mu."""
-        return (self.w, self.x, self.xf, self.x_hist, self.h, self.mu)
+        """What :func:`fxlms_output` and :func:`fxlms_adapt` take: weights, delay lines, G_out_hat,
+        mu, where the lines start."""
+        return (self.w, self.x, self.xf, self.x_hist, self.h, self.mu, self.pos)
+
+    @property
+    def regressor(self) -> np.ndarray:
+        """X(k), newest first (a view)."""
+        return line_view(self.x, self.pos[0])
+
+    @property
+    def filtered_regressor(self) -> np.ndarray:
+        """Xf(k) = G_out_hat X(k), newest first (a view)."""
+        return line_view(self.xf, self.pos[2])
 
     def output(self, x: float) -> float:
         """Take the reference sample x(k); return the command y(k) [V]."""
