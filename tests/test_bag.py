@@ -472,3 +472,83 @@ def test_a_killed_writers_hole_before_its_last_page_is_cut_off_by_recovery(chunk
     assert 0 < status["samples"] < cfg.samples and status["samples"] % DIRECT_BLOCK == 0
     for name in ("pes", "u_servo", "base_accel_meas"):
         np.testing.assert_array_equal(kept.signal(name), written.signal(name)[:status["samples"]])
+
+
+@pytest.fixture(scope="module")
+def compressed_bags(tmp_path_factory):
+    """One adapting FxLMS run of four blocks, written as it is and with each compression."""
+    folder = tmp_path_factory.mktemp("compressed")
+    out = {}
+    for compression in ("none", "lz4", "zstd"):
+        cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 1.6, "settle_s": 0.05,
+                                                     "bag_compression": compression})
+        run_direct(cfg, folder / compression)
+        out[compression] = (cfg, folder / compression)
+    return out
+
+
+def _messages(path, topics):
+    (mcap_file,) = path.glob("*.mcap")
+    got = {}
+    with open(mcap_file, "rb") as fh:
+        for _, channel, message in make_reader(fh).iter_messages():
+            if channel.topic in topics:
+                got.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
+    return got
+
+
+@pytest.mark.parametrize("compression, smaller", [("lz4", 2.0), ("zstd", 3.0)])
+def test_a_compressed_bag_holds_the_same_messages_in_fewer_bytes(compressed_bags, compression, smaller):
+    """MCAP's own chunk compression: the mcap library, rosbags and the bench's reader find every
+    message of the run as the bag written uncompressed holds it."""
+    from rosbags.rosbag2 import Reader
+
+    from hdd_bench.analysis import metric_topics
+    from hdd_bench.bag import bag_megabytes
+    cfg, plain = compressed_bags["none"]
+    _, packed = compressed_bags[compression]
+    topics = {t.name for t in run_topics("base", cfg.specs)} | {"/fxlms_ff/weights"}
+    want, got = _messages(plain, topics), _messages(packed, topics)
+    assert set(got) == topics and all(got[t] == want[t] for t in topics)
+    (mcap_file,) = packed.glob("*.mcap")
+    with open(mcap_file, "rb") as fh:
+        kinds = {c.compression for c in make_reader(fh).get_summary().chunk_indexes}
+    assert kinds == {"", compression}         # the samples' chunks; rosbags' own (definitions, config) as they were
+    with Reader(plain) as a, Reader(packed) as b:
+        assert a.message_count == b.message_count > 0
+        assert sum(1 for _ in b.messages()) == b.message_count
+    a, b = read_run_bag(plain), read_run_bag(packed)
+    assert b.status["status"] == "ok" and set(a.signals) == set(b.signals)
+    for s in a.signals:
+        np.testing.assert_array_equal(a.signal(s), b.signal(s))
+    np.testing.assert_array_equal(a.weights, b.weights)
+    some = read_run_bag(packed, topics=metric_topics())      # a population's summary reads these
+    np.testing.assert_array_equal(some.signal("pes"), a.signal("pes"))
+    assert bag_megabytes(packed) * smaller < bag_megabytes(plain)
+    print(f"\n{compression}: {bag_megabytes(packed):.2f} MB against {bag_megabytes(plain):.2f} MB")
+
+
+def test_a_killed_compressed_writer_is_recovered_to_its_last_whole_block(compressed_bags, tmp_path):
+    import shutil
+
+    from hdd_bench.bag import recover_run_bag
+    from hdd_bench.direct import DIRECT_BLOCK
+    cfg, path = compressed_bags["lz4"]
+    written = read_run_bag(path)
+    cut = tmp_path / cfg.run_id
+    shutil.copytree(path, cut)
+    (cut / "metadata.yaml").unlink()                  # the writer never finished
+    (mcap_file,) = cut.glob("*.mcap")
+    data = mcap_file.read_bytes()
+    mcap_file.write_bytes(data[:len(data) * 2 // 3])
+    status = recover_run_bag(cut)
+    kept = read_run_bag(cut)
+    assert 0 < status["samples"] < cfg.samples and status["samples"] % DIRECT_BLOCK == 0
+    for name in ("pes", "u_fxlms", "base_accel_meas"):
+        np.testing.assert_array_equal(kept.signal(name), written.signal(name)[:status["samples"]])
+
+
+def test_an_unknown_bag_compression_is_refused_naming_the_choices():
+    from hdd_common.params import ConfigError
+    with pytest.raises(ConfigError, match=r"bag_compression.*(lz4|none)"):
+        build_run("sine100", "fb", bench={"bag_compression": "gzip"})

@@ -194,10 +194,17 @@ class RunBagWriter:
     ``keep``: signals (names of :attr:`Topic.signals`) also kept in memory as they are written,
     with the FxLMS weights; after ``close``, :meth:`kept` gives them as the bag holds them,
     without reading the file back (a population's worker summarizes its run from them).
+
+    ``compression``: the samples' chunks as written (``none``), or compressed with ``lz4`` or
+    ``zstd`` (the MCAP format's own chunk compression, which rosbags, the ``mcap`` library and
+    MCAP viewers read): ``bench.bag_compression``.
     """
 
     def __init__(self, path: Path, topics: list[Topic], config: dict, weights: list[str] = (),
-                 keep: frozenset[str] | set[str] = frozenset()):
+                 keep: frozenset[str] | set[str] = frozenset(), compression: str = "none"):
+        from .mcap_bulk import CHUNK_COMPRESSIONS
+        if compression != "none" and compression not in CHUNK_COMPRESSIONS:
+            raise BagError(f"bag compression {compression!r}; use none or one of {', '.join(CHUNK_COMPRESSIONS)}")
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path} exists already; choose another --out or remove it")
@@ -205,6 +212,7 @@ class RunBagWriter:
         self.topics = topics
         self._writer = _BulkWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
+        self._writer.storage.block_compression = "" if compression == "none" else compression
         self._conn = {t.name: self._writer.add_connection(t.name, t.msgtype, typestore=TYPESTORE) for t in topics}
         self._conn[CONFIG_TOPIC] = self._writer.add_connection(CONFIG_TOPIC, STRING, typestore=TYPESTORE)
         self._conn[STATUS_TOPIC] = self._writer.add_connection(STATUS_TOPIC, STRING, typestore=TYPESTORE)

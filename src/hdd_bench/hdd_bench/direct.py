@@ -333,7 +333,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
                      "the samples are the same, the run is slower")
         print(f"{cfg.run_id}: {notes[-1]}", file=sys.stderr)
     bag = RunBagWriter(bag_path, topics, config, weights=[cfg.specs[n_].weights_topic for n_ in cores.layout.snapshotting],
-                      keep=keep)
+                      keep=keep, compression=cfg.bench["bag_compression"])
     status = "ok"
     watch = RunWatch(cfg)
     recorder = BlockRecorder(bag, watch, ts_ns)

@@ -602,7 +602,8 @@ class GraphRunner:
         config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": self.mode, "samples": n,
                   "window": self.window}
         weights = [s.weights_topic for s in cfg.specs.values() if s.snapshots]
-        bag = RunBagWriter(bag_path, topics, config, weights=weights, keep=keep)
+        bag = RunBagWriter(bag_path, topics, config, weights=weights, keep=keep,
+                           compression=cfg.bench["bag_compression"])
         rec = Recorder(topics, n, ts_ns, bag, lambda k: self.bench.publish_clock(k, ts_ns), self.window,
                        weights=weights, watch=RunWatch(cfg), consumers=readers)
         status = "ok"

@@ -84,6 +84,21 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise McapFormatError(f"chunk compression {compression!r} is not supported")
 
 
+CHUNK_COMPRESSIONS = ("lz4", "zstd")      # what write_block compresses a block's chunks with ("" none)
+
+
+def _compress(compression: str, data: np.ndarray) -> bytes:
+    """A chunk's records compressed as the MCAP format names it: an LZ4 frame at its fastest
+    level, or zstd at level 1 (both release the interpreter lock: the simulation goes on)."""
+    if compression == "lz4":
+        import lz4.frame
+        return lz4.frame.compress(data)
+    if compression == "zstd":
+        import zstandard
+        return zstandard.ZstdCompressor(level=1).compress(data)
+    raise ValueError(f"chunk compression {compression!r}; use one of {CHUNK_COMPRESSIONS}")
+
+
 def read_mcap(path: Path | str, topics: set[str] | None = None) -> dict[str, ChannelData]:
     """Every message of every channel (or of ``topics``), by topic, from the complete chunks
     (all of them in memory: :func:`stream_mcap` takes them one chunk at a time)."""
@@ -453,6 +468,10 @@ def bulk_storage_class():
         def __init__(self, path, compression):
             super().__init__(path, compression)
             self.bio = reopen_uncached(self.bio)        # past the page cache: hdd_bench.uncached
+            # the compression of the chunks write_block writes (CHUNK_COMPRESSIONS, "" for none);
+            # rosbags' own chunks (the definitions, the configuration, the status) stay uncompressed,
+            # so a reader finds the channels without decompressing anything
+            self.block_compression = ""
 
         def write_block(self, stamps_ns: np.ndarray, records: np.ndarray, offsets: dict[int, np.ndarray],
                         flush: bool = True) -> None:
@@ -465,18 +484,19 @@ def bulk_storage_class():
                 self.close_chunk()              # whatever single messages came before, in order
             t0, t1 = int(stamps_ns[0]), int(stamps_ns[-1])
             # schema and channel records written so far sit in the pending chunk: keep them first
+            data = _compress(self.block_compression, records) if self.block_compression else memoryview(records)
             rec = BytesIO()
             write_uint64(rec, t0)
             write_uint64(rec, t1)
-            write_uint64(rec, records.size)
+            write_uint64(rec, records.size)         # uncompressed; the CRC 0: not computed
             write_uint32(rec, 0)
-            write_string(rec, self.compression)
-            write_uint64(rec, records.size)
+            write_string(rec, self.block_compression)
+            write_uint64(rec, len(data))
             chunk_start = self.bio.tell()
             self.bio.write(bytes([OP_CHUNK]))
-            self.bio.write((rec.tell() + records.size).to_bytes(8, "little"))
+            self.bio.write((rec.tell() + len(data)).to_bytes(8, "little"))
             self.bio.write(rec.getvalue())
-            self.bio.write(memoryview(records))
+            self.bio.write(data)
             chunk_end = self.bio.tell()
             index = []
             pair = np.empty(stamps_ns.size, dtype=INDEX_ENTRY)
@@ -501,8 +521,8 @@ def bulk_storage_class():
                 ci.write(cid.to_bytes(2, "little"))
                 write_uint64(ci, off)
             write_uint64(ci, self.bio.tell() - chunk_end)
-            write_string(ci, self.compression)
-            write_uint64(ci, records.size)
+            write_string(ci, self.block_compression)
+            write_uint64(ci, len(data))
             write_uint64(ci, records.size)
             self.chunks.append(ci)
             self.message_start_time = min(t0, self.message_start_time)

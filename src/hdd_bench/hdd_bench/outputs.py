@@ -56,10 +56,21 @@ def message_bytes(cfg) -> int:
     return per_sample
 
 
+# the most a compressed bag's sample chunks take of their bytes as written (bench.bag_compression):
+# 0.41-0.43 with lz4 and 0.31-0.33 with zstd across the controller sets and shaker profiles, so
+# the estimate allows a sixth more and still refuses only what cannot fit
+COMPRESSED_SHARE = {"none": 1.0, "lz4": 0.5, "zstd": 0.4}
+
+
+def sample_bytes(cfg) -> float:
+    """Bytes of bag per simulated sample as the run writes them (compressed, if it does)."""
+    return message_bytes(cfg) * COMPRESSED_SHARE[cfg.bench["bag_compression"]]
+
+
 def estimate_bag_bytes(cfg) -> int:
     """The bag a run will write [bytes], with the stated margin."""
     samples = cfg.samples
-    size = samples * message_bytes(cfg)
+    size = samples * sample_bytes(cfg)
     for name, spec in cfg.specs.items():
         if spec.snapshots:
             p = cfg.params[name]
@@ -82,10 +93,11 @@ def check_disk(out: Path, runs: list) -> None:
     if needed > free:
         mb = 1e-6
         raise ConfigError(f"--out {out}: the bags of {len(runs)} run(s) need about {needed * mb:,.0f} MB "
-                          f"({message_bytes(runs[0]) * 20_000 * mb:.1f} MB per simulated second at 20 kHz, "
+                          f"({sample_bytes(runs[0]) * 20_000 * mb:.1f} MB per simulated second at 20 kHz, "
                           f"{(MARGIN - 1) * 100:.0f} % margin), and {existing} has {free * mb:,.0f} MB free; shorten "
                           "the runs (bench.duration_s), free space, choose another --out, or set "
-                          "bench.check_disk: false to run anyway (a full disk then stops the run)")
+                          "bench.bag_compression: lz4 (or zstd), or bench.check_disk: false to run anyway (a full disk then "
+                          "stops the run)")
 
 
 class OutputLock:
