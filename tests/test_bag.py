@@ -552,3 +552,48 @@ def test_an_unknown_bag_compression_is_refused_naming_the_choices():
     from hdd_common.params import ConfigError
     with pytest.raises(ConfigError, match=r"bag_compression.*(lz4|none)"):
         build_run("sine100", "fb", bench={"bag_compression": "gzip"})
+
+
+def test_reading_some_topics_of_a_compressed_bag_decompresses_only_their_chunks(compressed_bags, monkeypatch):
+    from hdd_bench import mcap_bulk
+    _, path = compressed_bags["lz4"]
+    (mcap_file,) = path.glob("*.mcap")
+    unpacked = []
+    decompress = mcap_bulk._decompress
+    monkeypatch.setattr(mcap_bulk, "_decompress", lambda c, data, size: (unpacked.append(size), decompress(c, data, size))[1])
+    pes = [p for p in mcap_bulk.stream_mcap(mcap_file, {"/drive/pes"}) if p.topic == "/drive/pes"]
+    assert sum(p.log_times.size for p in pes) == bag_samples(mcap_file)
+    assert len(unpacked) == 4                   # its four blocks' chunks, no other topic's
+    unpacked.clear()
+    got = list(mcap_bulk.stream_mcap(mcap_file, {CONFIG_TOPIC, STATUS_TOPIC}))
+    assert [p.topic for p in got] == [CONFIG_TOPIC, STATUS_TOPIC] and unpacked == []
+
+
+def test_a_bag_whose_definitions_sit_in_compressed_chunks_reads_whole(tmp_path):
+    """rosbags' own writer with storage compression puts the schemas and channels in zstd chunks,
+    and a channel may be defined in one chunk and used in a later one: the bulk reader finds them
+    in the chunks it passed over, and agrees with the mcap library."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+
+    from hdd_bench.bag import TYPESTORE, _string_msg, weights_msg
+    from hdd_bench.mcap_bulk import read_mcap
+    path = tmp_path / "zstd"
+    w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with w:
+        a = w.add_connection("/a", "std_msgs/msg/String", typestore=TYPESTORE)
+        b = w.add_connection("/b", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
+        w.storage.close_chunk()               # a chunk of definitions alone; the messages in the next
+        for k in range(3):
+            w.write(a, k, _string_msg("x" * k))
+        w.write(b, 7, weights_msg(7, [1.0, 2.0]))
+    (mcap_file,) = path.glob("*.mcap")
+    with open(mcap_file, "rb") as fh:
+        assert {c.compression for c in make_reader(fh).get_summary().chunk_indexes} == {"zstd"}
+    with open(mcap_file, "rb") as fh:
+        want = [(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in make_reader(fh).iter_messages(log_time_order=False)]
+    got = read_mcap(mcap_file)
+    assert sorted(got) == ["/a", "/b"]
+    assert [(t, int(lt), bytes(d)) for t in ("/a", "/b")
+            for lt, d in zip(got[t].times(), got[t].payload())] == want

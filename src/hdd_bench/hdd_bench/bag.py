@@ -21,7 +21,7 @@ from rosbags.rosbag2 import Reader, Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
-from .mcap_bulk import BlockRecords, bulk_storage_class, channel_records
+from .mcap_bulk import CHUNK_COMPRESSIONS, BlockRecords, bulk_storage_class, channel_records, compress_chunks
 from .uncached import UncachedFile
 
 from hdd_common.cdr import CdrLayoutError
@@ -202,7 +202,6 @@ class RunBagWriter:
 
     def __init__(self, path: Path, topics: list[Topic], config: dict, weights: list[str] = (),
                  keep: frozenset[str] | set[str] = frozenset(), compression: str = "none"):
-        from .mcap_bulk import CHUNK_COMPRESSIONS
         if compression != "none" and compression not in CHUNK_COMPRESSIONS:
             raise BagError(f"bag compression {compression!r}; use none or one of {', '.join(CHUNK_COMPRESSIONS)}")
         self.path = Path(path)
@@ -253,13 +252,15 @@ class RunBagWriter:
             parts.append(rec.fill(stamps_ns, {cid: {j: signals[names[idx]] for j, idx in enumerate(t.columns())
                                                     if idx is not None}}))
         storage = self._writer.storage
+        compressed = compress_chunks(storage.block_compression, [r for r, _ in parts]) \
+            if storage.block_compression else [None] * len(parts)
 
         def write() -> None:
-            for i, (records, offsets) in enumerate(parts):
+            for i, ((records, offsets), packed) in enumerate(zip(parts, compressed)):
                 # flushed once, after the block's last chunk, so the file ends at a whole block; a
                 # writer killed mid-block leaves whole chunks of some topics, and recovery keeps
                 # the samples every topic has (recover_run_bag)
-                storage.write_block(stamps_ns, records, offsets, flush=i == len(parts) - 1)
+                storage.write_block(stamps_ns, records, offsets, flush=i == len(parts) - 1, compressed=packed)
         self._guarded(write)
         if self._keep:
             self._kept.append((stamps_ns.copy(), {s: np.array(v[:stamps_ns.size], dtype=float)

@@ -99,6 +99,21 @@ def _compress(compression: str, data: np.ndarray) -> bytes:
     raise ValueError(f"chunk compression {compression!r}; use one of {CHUNK_COMPRESSIONS}")
 
 
+_COMPRESSORS = None
+
+
+def compress_chunks(compression: str, records: list[np.ndarray]) -> list[bytes]:
+    """Each of a block's chunks compressed (:func:`_compress`), two at a time: the compressors
+    release the interpreter lock, so the block's chunks share the cores with the simulation
+    instead of queueing on the recorder's thread (a direct recording of the full node set, in turn
+    on this two-core machine: lz4 21 -> 26x real time, zstd 16 -> 21x)."""
+    global _COMPRESSORS
+    if _COMPRESSORS is None:
+        from concurrent.futures import ThreadPoolExecutor
+        _COMPRESSORS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="chunk-compress")
+    return list(_COMPRESSORS.map(lambda r: _compress(compression, r), records))
+
+
 def read_mcap(path: Path | str, topics: set[str] | None = None) -> dict[str, ChannelData]:
     """Every message of every channel (or of ``topics``), by topic, from the complete chunks
     (all of them in memory: :func:`stream_mcap` takes them one chunk at a time)."""
@@ -184,6 +199,10 @@ def _walk(fh, end: int, topics: set[str] | None, uncached=None) -> Iterator[Chun
     channels: dict[int, tuple[str, int]] = {}
     buffer = np.empty(0, dtype=np.uint8)       # the loaded chunk's records, reused for the next
     chunk: _Chunk | None = None
+    # compressed chunks passed over unread: the writers keep the definitions in uncompressed chunks
+    # (rosbags' own, this bench's), so one is decompressed only for a message a reader wants, or
+    # for a message of a channel not met yet, whose definition it may hold
+    unscanned: list[_Chunk] = []
     pos = len(MAGIC)
     while pos + 9 <= end:
         head = fh.read(9)
@@ -214,7 +233,9 @@ def _walk(fh, end: int, topics: set[str] | None, uncached=None) -> Iterator[Chun
                 complete = _scan_definitions(prefix, schemas, channels) or prefix.size == n
                 if complete:
                     break
-            if not complete:
+            if compression:
+                unscanned.append(chunk)
+            elif not complete:
                 buffer, records = chunk.load(buffer)
                 if records is None:
                     return
@@ -239,6 +260,14 @@ def _walk(fh, end: int, topics: set[str] | None, uncached=None) -> Iterator[Chun
                 return
             if cid not in channels:
                 _scan_definitions(records, schemas, channels, whole=True)
+            if cid not in channels and unscanned:
+                for earlier in unscanned:
+                    if earlier is not chunk:       # into a buffer of its own: the current chunk's records stay
+                        _, defs = earlier.load(np.empty(0, dtype=np.uint8))
+                        earlier.records = None
+                        if defs is not None:
+                            _scan_definitions(defs, schemas, channels, whole=True)
+                unscanned = []
             if cid in channels:
                 topic, sid = channels[cid]
                 if topics is None or topic in topics:
@@ -474,17 +503,20 @@ def bulk_storage_class():
             self.block_compression = ""
 
         def write_block(self, stamps_ns: np.ndarray, records: np.ndarray, offsets: dict[int, np.ndarray],
-                        flush: bool = True) -> None:
+                        flush: bool = True, compressed: bytes | None = None) -> None:
             """One chunk: the message ``records`` (uint8) of the samples at ``stamps_ns``, with
             each channel's message ``offsets`` in them (:meth:`BlockRecords.fill`); ``flush``:
-            hand it to the file now (else with the next chunk flushed)."""
+            hand it to the file now (else with the next chunk flushed).  With
+            ``block_compression``, ``compressed`` is the records compressed already
+            (:func:`compress_chunks`), or they are compressed here."""
             if stamps_ns.size == 0:
                 return
             if self.chunk.bio.tell():
                 self.close_chunk()              # whatever single messages came before, in order
             t0, t1 = int(stamps_ns[0]), int(stamps_ns[-1])
             # schema and channel records written so far sit in the pending chunk: keep them first
-            data = _compress(self.block_compression, records) if self.block_compression else memoryview(records)
+            data = memoryview(records) if not self.block_compression else \
+                compressed if compressed is not None else _compress(self.block_compression, records)
             rec = BytesIO()
             write_uint64(rec, t0)
             write_uint64(rec, t1)
