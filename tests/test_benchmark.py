@@ -163,3 +163,12 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     assert [r["runs_per_min"] for r in rows] == [1000.0, 1700.0]        # each count's fastest, for its breakdown
     assert rows[0]["repeats_runs_per_min"] == [1000.0, 800.0, 700.0]
     assert speedup["ratio_to_machine"] == pytest.approx(1.625 / 1.9)
+
+
+def test_a_compressed_bag_is_measured_with_its_size_and_cpu():
+    from hdd_bench.benchmark import measure_compressed
+    plain, packed = measure_compressed("none", 0.05), measure_compressed("lz4", 0.05)
+    assert plain["sim_s"] == packed["sim_s"] == pytest.approx(0.05)
+    assert plain["rtf"] > 0 and packed["rtf"] > 0 and packed["cpu_ms_per_sim_s"] > 0
+    # the full node set: 17.5 MB per simulated second as written, under half of it with lz4
+    assert 16 < plain["bag_mb_per_sim_s"] < 19 and packed["bag_mb_per_sim_s"] < 0.5 * plain["bag_mb_per_sim_s"]

@@ -295,6 +295,28 @@ def measure_plugin(mode: str, duration_s: float, python_step: bool) -> dict:
             "samples": res.samples, "rtf": res.samples * cfg.ts / wall, "us_per_sample": wall / res.samples * 1e6}
 
 
+def measure_compressed(compression: str, duration_s: float) -> dict:
+    """A direct run of the full node set with ``bench.bag_compression = compression``: its speed,
+    its bag per simulated second and the process's CPU per simulated second (the simulation, the
+    recording and the compression together)."""
+    from .bag import bag_megabytes
+    from .direct import run_direct
+    cfg = full_run_config(duration_s)
+    cfg.params["bench"]["bag_compression"] = compression
+    with tempfile.TemporaryDirectory() as tmp:
+        run_direct(full_run_config(0.01), Path(tmp) / "warm-up")     # the compiled cores, from the cache
+        os.sync()
+        cpu0, t0 = time.process_time(), time.perf_counter()
+        res = run_direct(cfg, Path(tmp) / "bag")
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        mb = bag_megabytes(Path(tmp) / "bag")
+    if res.status != "ok":
+        raise RuntimeError(f"compressed benchmark {compression}: {res.status}")
+    sim_s = res.samples * cfg.ts
+    return {"compression": compression, "sim_s": sim_s, "rtf": sim_s / wall, "bag_mb_per_sim_s": mb / sim_s,
+            "cpu_ms_per_sim_s": cpu / sim_s * 1e3}
+
+
 # ---- the floor: a ring of forwarding nodes with no work in the callbacks ----
 
 def _msg_class(msgtype: str):
@@ -681,6 +703,8 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
     plugin = [_child("plugin", m, secs, *(["--python-step"] if py else []))
               for m, secs, py in (("direct", direct_s / 2, False), ("direct", graph_s * 5, True),
                                   ("single", graph_s, False), ("processes", graph_s, False))]
+    # the bag compressed as bench.bag_compression offers, each in turn with an uncompressed run
+    compressed = [_child("compressed", c, direct_s) for c in ("none", "lz4", "zstd")]
     # the loop's two messages alone across processes: what the critical path's latency costs
     ring = _child("floor", "processes", floor_samples, "--layout", "ring")
     rows["processes"]["loop_ring_us_per_sample"] = ring["us_per_sample"]
@@ -690,6 +714,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
             "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
             "population_speedup": speedup,
             "plugin": {"controller": PLUGIN, "set": ["servo", PLUGIN], "rows": plugin},
+            "bag_compression": compressed,
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
@@ -770,6 +795,9 @@ def print_table(result: dict) -> None:
                   f"{sp['ratio_to_machine']:.2f} of that")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
+    for c in result.get("bag_compression", []):
+        print(f"  direct, bench.bag_compression {c['compression']:<4}: {c['rtf']:5.1f}x real time, "
+              f"{c['bag_mb_per_sim_s']:5.2f} MB of bag and {c['cpu_ms_per_sim_s']:3.0f} ms of CPU per simulated second")
     plug = result.get("plugin")
     if plug:
         print(f"the example plugin: {' + '.join(plug['set'])}, sine100, every topic recorded")
@@ -793,6 +821,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--population", nargs=2, metavar=("MODE", "WORKERS"), help=argparse.SUPPRESS)
     ap.add_argument("--ring-node", nargs=2, metavar=("INDEX", "MODE"), help=argparse.SUPPRESS)
     ap.add_argument("--plugin", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
+    ap.add_argument("--compressed", nargs=2, metavar=("COMPRESSION", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--python-step", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--write-bag", nargs=2, metavar=("PATH", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--analyse-bag", nargs=2, metavar=("PATH", "SECONDS"), help=argparse.SUPPRESS)
@@ -812,6 +841,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.plugin:
         print(json.dumps(measure_plugin(args.plugin[0], float(args.plugin[1]), args.python_step)))
+        return 0
+    if args.compressed:
+        print(json.dumps(measure_compressed(args.compressed[0], float(args.compressed[1]))))
         return 0
     if args.population:
         print(json.dumps(measure_population(int(float(args.population[1])))))
