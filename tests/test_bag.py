@@ -597,3 +597,24 @@ def test_a_bag_whose_definitions_sit_in_compressed_chunks_reads_whole(tmp_path):
     assert sorted(got) == ["/a", "/b"]
     assert [(t, int(lt), bytes(d)) for t in ("/a", "/b")
             for lt, d in zip(got[t].times(), got[t].payload())] == want
+
+
+def test_a_forked_process_compresses_with_threads_of_its_own():
+    """The chunk compressors' pool is per process: a child forked after its parent compressed
+    would otherwise queue its chunks on threads it does not have, and wait for ever."""
+    import multiprocessing
+
+    from hdd_bench.mcap_bulk import _decompress, compress_chunks
+    data = np.arange(50_000, dtype=np.uint8)
+    # both of the parent's threads made and idle, so a child's chunks would wait for them
+    assert all(_decompress("lz4", p, data.size) == data.tobytes() for p in compress_chunks("lz4", [data] * 8))
+
+    def child():
+        packed = compress_chunks("zstd", [data, data])
+        raise SystemExit(0 if all(_decompress("zstd", p, data.size) == data.tobytes() for p in packed) else 1)
+    proc = multiprocessing.get_context("fork").Process(target=child)
+    proc.start()
+    proc.join(30)
+    if proc.is_alive():
+        proc.kill()
+    assert proc.exitcode == 0

@@ -99,7 +99,7 @@ def _compress(compression: str, data: np.ndarray) -> bytes:
     raise ValueError(f"chunk compression {compression!r}; use one of {CHUNK_COMPRESSIONS}")
 
 
-_COMPRESSORS = None
+_COMPRESSORS: tuple[int, object] | None = None      # (the process it belongs to, its thread pool)
 
 
 def compress_chunks(compression: str, records: list[np.ndarray]) -> list[bytes]:
@@ -108,10 +108,11 @@ def compress_chunks(compression: str, records: list[np.ndarray]) -> list[bytes]:
     instead of queueing on the recorder's thread (a direct recording of the full node set, in turn
     on this two-core machine: lz4 21 -> 26x real time, zstd 16 -> 21x)."""
     global _COMPRESSORS
-    if _COMPRESSORS is None:
+    if _COMPRESSORS is None or _COMPRESSORS[0] != os.getpid():
+        # a forked child has the pool but not its threads: it makes its own
         from concurrent.futures import ThreadPoolExecutor
-        _COMPRESSORS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="chunk-compress")
-    return list(_COMPRESSORS.map(lambda r: _compress(compression, r), records))
+        _COMPRESSORS = (os.getpid(), ThreadPoolExecutor(max_workers=2, thread_name_prefix="chunk-compress"))
+    return list(_COMPRESSORS[1].map(lambda r: _compress(compression, r), records))
 
 
 def read_mcap(path: Path | str, topics: set[str] | None = None) -> dict[str, ChannelData]:
@@ -199,9 +200,10 @@ def _walk(fh, end: int, topics: set[str] | None, uncached=None) -> Iterator[Chun
     channels: dict[int, tuple[str, int]] = {}
     buffer = np.empty(0, dtype=np.uint8)       # the loaded chunk's records, reused for the next
     chunk: _Chunk | None = None
-    # compressed chunks passed over unread: the writers keep the definitions in uncompressed chunks
-    # (rosbags' own, this bench's), so one is decompressed only for a message a reader wants, or
-    # for a message of a channel not met yet, whose definition it may hold
+    # compressed chunks passed over unread: the bench's writer keeps the definitions in uncompressed
+    # chunks, so one is decompressed only for a message a reader wants, or (a writer that
+    # compresses its definitions too, as rosbags' storage compression does) for a message of a
+    # channel not met yet, whose definition it may hold
     unscanned: list[_Chunk] = []
     pos = len(MAGIC)
     while pos + 9 <= end:
