@@ -113,11 +113,13 @@ def test_a_disk_that_fills_mid_run_keeps_every_whole_block_and_the_campaign_reco
         print(f"disk full: kept {kept} of {40_000} samples, campaign ended in {wall:.1f} s")
 
 
-def test_what_a_writer_keeps_of_a_run_the_disk_cut_short_is_what_its_bag_holds(tmp_path):
-    """The blocks the disk did not take are not in what the writer kept for the summary either."""
+@pytest.mark.parametrize("compression, duration_s", [("none", 2.0), ("lz4", 6.0)])
+def test_what_a_writer_keeps_of_a_run_the_disk_cut_short_is_what_its_bag_holds(tmp_path, compression, duration_s):
+    """The blocks the disk did not take are not in what the writer kept for the summary either,
+    and a compressed bag is taken back to its last whole block as a plain one is."""
     from hdd_bench.analysis import METRIC_SIGNALS, metric_topics
     from test_bag import assert_same_bag
-    cfg = build_run("random", "fxlms", bench={"duration_s": 2.0, "settle_s": 0.01},
+    cfg = build_run("random", "fxlms", bench={"duration_s": duration_s, "settle_s": 0.01, "bag_compression": compression},
                     layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
     with tmpfs(tmp_path / "disk", "24M") as disk:
         res = run_direct(cfg, disk / "run", keep=METRIC_SIGNALS)
@@ -125,6 +127,9 @@ def test_what_a_writer_keeps_of_a_run_the_disk_cut_short_is_what_its_bag_holds(t
         assert 0 < res.samples < cfg.samples and res.kept.signals["pes"].size == res.samples
         assert res.kept.weights_stamps_ns[-1] <= res.kept.stamps_ns["/drive/pes"][-1]
         assert_same_bag(res.kept, read_run_bag(disk / "run", topics=metric_topics()))
+        whole = read_run_bag(disk / "run")
+        assert whole.status["samples"] == res.samples and res.samples % DIRECT_BLOCK == 0
+        assert all(whole.signal(s).size == res.samples for s in ("pes", "u_fxlms", "accel_a"))
 
 
 def test_a_second_bench_on_the_same_folder_is_refused_until_the_holder_ends(tmp_path):
