@@ -37,6 +37,17 @@ def field(msg, dotted):
     return msg
 
 
+def mcap_messages(mcap_file, topics=None) -> dict[str, list[tuple[int, bytes]]]:
+    """Every message (or those of ``topics``) as the mcap library reads them, in file order:
+    ``{topic: [(log_time, data), ...]}``."""
+    got = {}
+    with open(mcap_file, "rb") as fh:
+        for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+            if topics is None or channel.topic in topics:
+                got.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
+    return got
+
+
 def test_mcap_library_and_rclpy_decode_the_same_samples(short_bag):
     cfg, path, res = short_bag
     bag = read_run_bag(path)
@@ -145,10 +156,7 @@ def test_bulk_reader_agrees_with_the_mcap_library_message_for_message(tmp_path):
         w.write(b, 7, weights_msg(7, [1.0, 2.0]))
     for path in (tmp_path / "fx", late):
         (mcap_file,) = path.glob("*.mcap")
-        want = {}
-        with open(mcap_file, "rb") as fh:
-            for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
-                want.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
+        want = mcap_messages(mcap_file)
         got = read_mcap(mcap_file)
         assert set(got) == set(want)
         for topic, msgs in want.items():
@@ -227,10 +235,7 @@ def test_the_streamed_reading_is_the_whole_file_decoded_message_by_message(chunk
     cfg, path = chunked_bag
     bag = read_run_bag(path)
     (mcap_file,) = path.glob("*.mcap")
-    msgs = {}
-    with open(mcap_file, "rb") as fh:
-        for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
-            msgs.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
+    msgs = mcap_messages(mcap_file)
     sample_topics = [t for t in bag_topics(bag.config).values() if t.name in msgs]
     assert len(sample_topics) == len(bag.config["topics"]) and bag.weights.shape[0] > 2
     for topic in sample_topics:
@@ -487,16 +492,6 @@ def compressed_bags(tmp_path_factory):
     return out
 
 
-def _messages(path, topics):
-    (mcap_file,) = path.glob("*.mcap")
-    got = {}
-    with open(mcap_file, "rb") as fh:
-        for _, channel, message in make_reader(fh).iter_messages():
-            if channel.topic in topics:
-                got.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
-    return got
-
-
 @pytest.mark.parametrize("compression, smaller", [("lz4", 2.0), ("zstd", 3.0)])
 def test_a_compressed_bag_holds_the_same_messages_in_fewer_bytes(compressed_bags, compression, smaller):
     """MCAP's own chunk compression: the mcap library, rosbags and the bench's reader find every
@@ -508,7 +503,8 @@ def test_a_compressed_bag_holds_the_same_messages_in_fewer_bytes(compressed_bags
     cfg, plain = compressed_bags["none"]
     _, packed = compressed_bags[compression]
     topics = {t.name for t in run_topics("base", cfg.specs)} | {"/fxlms_ff/weights"}
-    want, got = _messages(plain, topics), _messages(packed, topics)
+    (plain_file,), (packed_file,) = plain.glob("*.mcap"), packed.glob("*.mcap")
+    want, got = mcap_messages(plain_file, topics), mcap_messages(packed_file, topics)
     assert set(got) == topics and all(got[t] == want[t] for t in topics)
     (mcap_file,) = packed.glob("*.mcap")
     with open(mcap_file, "rb") as fh:
@@ -591,12 +587,10 @@ def test_a_bag_whose_definitions_sit_in_compressed_chunks_reads_whole(tmp_path):
     (mcap_file,) = path.glob("*.mcap")
     with open(mcap_file, "rb") as fh:
         assert {c.compression for c in make_reader(fh).get_summary().chunk_indexes} == {"zstd"}
-    with open(mcap_file, "rb") as fh:
-        want = [(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in make_reader(fh).iter_messages(log_time_order=False)]
+    want = mcap_messages(mcap_file)
     got = read_mcap(mcap_file)
-    assert sorted(got) == ["/a", "/b"]
-    assert [(t, int(lt), bytes(d)) for t in ("/a", "/b")
-            for lt, d in zip(got[t].times(), got[t].payload())] == want
+    assert sorted(got) == sorted(want) == ["/a", "/b"]
+    assert {t: [(int(lt), bytes(d)) for lt, d in zip(got[t].times(), got[t].payload())] for t in got} == want
 
 
 def test_a_forked_process_compresses_with_threads_of_its_own():
