@@ -68,7 +68,10 @@ def test_the_size_estimate_covers_the_bag_a_run_writes(tmp_path):
         run_direct(cfg, tmp_path / cfg.run_id)
         actual = sum(f.stat().st_size for f in (tmp_path / cfg.run_id).iterdir())
         assert actual <= estimate_bag_bytes(cfg) <= 1.15 * actual, (cfg.run_id, actual, estimate_bag_bytes(cfg))
-    for compression in ("lz4", "zstd"):        # compressed: the share allowed covers it, with some room
+    from hdd_bench.mcap_bulk import CHUNK_COMPRESSIONS
+    from hdd_bench.outputs import COMPRESSED_SHARE
+    assert set(COMPRESSED_SHARE) == {"none", *CHUNK_COMPRESSIONS}      # a share for every compression offered
+    for compression in CHUNK_COMPRESSIONS:     # compressed: the share allowed covers it, with some room
         cfg = build_run("sine100", "fxlmsdob", bench={"duration_s": 0.5, "settle_s": 0.0, "bag_compression": compression},
                         layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
         run_direct(cfg, tmp_path / compression)

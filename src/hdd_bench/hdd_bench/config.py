@@ -30,6 +30,7 @@ from hdd_shaker.shaker import Shaker
 from .controller_sets import Catalogue, ControllerSet
 from .design import BenchDesignContext, design_order, linear_loop_decays
 from .files import config_dir, load_yaml
+from .mcap_bulk import CHUNK_COMPRESSIONS
 from .runconfig import BASE_NODES, RunConfig
 from .run_ids import run_id_of
 
@@ -60,7 +61,7 @@ BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags"
           "fastest to write on a disk that takes 200 MB/s or more), or compressed with MCAP's own chunk compression, "
           "which rosbags, the mcap library and MCAP viewers read: lz4 (7.5 MB per simulated second, about 20 ms "
           "more CPU per simulated second on the recorder) or zstd (5.6 MB, about 45 ms more)",
-          choices=("none", "lz4", "zstd")),
+          choices=("none", *CHUNK_COMPRESSIONS)),
     Param("allow_unstable", "bool", False, "",
           "run a configuration whose linearized closed loop is unstable (refused before the run otherwise); "
           "the PES limit then stops it", ),
