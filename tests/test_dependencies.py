@@ -23,6 +23,7 @@ DISTRIBUTIONS: dict[str, tuple[str | None, tuple[str, ...]]] = {
     "numpy": ("numpy", ("python3-numpy",)),
     "scipy": ("scipy", ("python3-scipy",)),
     "numba": ("numba", ("python3-numba",)),
+    "llvmlite": ("llvmlite", ("python3-llvmlite",)),
     "yaml": ("PyYAML", ("python3-yaml",)),
     "matplotlib": ("matplotlib", ("python3-matplotlib",)),
     "rosbags": ("rosbags", ("python3-rosbags-pip",)),

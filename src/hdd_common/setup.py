@@ -11,7 +11,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools", "numpy", "numba"],
+    install_requires=["setuptools", "numpy", "numba", "llvmlite"],
     zip_safe=True,
     maintainer="Virtual drive bench developers",
     maintainer_email="bench@example.invalid",
