@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 from hdd_common.jit import njit, precompile
+from hdd_common.lanes import dot_lanes
 
 
 def step_bound(xf: np.ndarray, taps: int, window: int | None = None) -> float:
@@ -48,25 +49,6 @@ def update_every(sample_time_s: float, update_period_s: float) -> int:
 
 class Diverged(RuntimeError):
     """The weights grew without bound; the message says when and how large."""
-
-
-@njit
-def dot(a, b) -> float:
-    """``sum(a * b)`` in four interleaved partial sums (a fixed order, so every mode gets the same
-    float; four chains instead of one keep a long FIR off the adder's latency)."""
-    n = a.size
-    s0 = s1 = s2 = s3 = 0.0
-    i = 0
-    while i + 4 <= n:
-        s0 += a[i] * b[i]
-        s1 += a[i + 1] * b[i + 1]
-        s2 += a[i + 2] * b[i + 2]
-        s3 += a[i + 3] * b[i + 3]
-        i += 4
-    while i < n:
-        s0 += a[i] * b[i]
-        i += 1
-    return (s0 + s1) + (s2 + s3)
 
 
 @njit
@@ -103,9 +85,9 @@ def fxlms_output(lms: tuple, x_new: float) -> float:
     filtered regressor Xf = G_out_hat X (delay lines, :func:`push`) each take one sample.
     """
     w, x, xf, x_hist, h, _, pos = lms
-    xf_new = dot(h, push(x_hist, pos, 1, x_new))
+    xf_new = dot_lanes(h, push(x_hist, pos, 1, x_new))
     push(xf, pos, 2, xf_new)
-    return dot(w, push(x, pos, 0, x_new))
+    return dot_lanes(w, push(x, pos, 0, x_new))
 
 
 @njit

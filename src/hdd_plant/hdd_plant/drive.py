@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from hdd_common.jit import njit, precompile
+from hdd_common.lanes import LANES, lane_blocks, matvec_lanes
 from hdd_common.wiring import summation_order
 
 from .actuator import ActuatorParams, actuator_ss
@@ -134,14 +135,10 @@ def plant_output(plant: tuple, noise_m: float):
 
     ``plant`` is :attr:`DrivePlant.kernel`; ``noise_m`` the PES noise of this sample [m].
     """
-    _, c, z, _, x_next, l_h, k_pes, adc, _ = plant
-    n = x_next.size
-    x_head = theta_base = accel = force = 0.0
-    for j in range(n):
-        x_head += c[X_HEAD, j] * z[j]
-        theta_base += c[THETA_BASE, j] * z[j]
-        accel += c[ACCEL_BASE, j] * z[j]
-        force += c[FORCE, j] * z[j]
+    _, c_blocks, z, _, _, l_h, k_pes, adc, _, y = plant
+    n = c_blocks.shape[1]
+    matvec_lanes(c_blocks, z[:n], y)          # the four output rows, each summed in state order
+    x_head, theta_base, accel, force = y[X_HEAD], y[THETA_BASE], y[ACCEL_BASE], y[FORCE]
     track = l_h * theta_base
     pes = x_head - track
     v = convert_v(k_pes * (pes + noise_m), adc[0], adc[1], adc[2], adc[3])
@@ -156,7 +153,7 @@ def plant_update(plant: tuple, u_cmd: float, table_accel: float, injection: floa
     The DAC value reaches the analog chain after the delay line (whole samples) and, within
     the sample, the fractional delay: ``x[k+1] = M [x[k], v_now, v_prev, table_accel[k]]``.
     """
-    m_t, _, z, queue, x_next, _, _, _, dac = plant
+    m_blocks, _, z, queue, x_next, _, _, _, dac, _ = plant
     v = convert_v(u_cmd, dac[0], dac[1], dac[2], dac[3]) + injection
     d1 = queue.size                       # whole delay + 1
     v_prev = queue[0]
@@ -164,19 +161,13 @@ def plant_update(plant: tuple, u_cmd: float, table_accel: float, injection: floa
     for i in range(d1 - 1):
         queue[i] = queue[i + 1]
     queue[d1 - 1] = v
-    n = x_next.size
+    n = z.size - 3
     z[n] = v_now
     z[n + 1] = v_prev
     z[n + 2] = table_accel
-    # column by column: each state's sum still runs over j in order, and the rows advance
-    # together (independent lanes the compiler vectorizes; skipping the zeros of the block
-    # triangular M measured slower)
-    for i in range(n):
-        x_next[i] = 0.0
-    for j in range(n + 3):
-        zj = z[j]
-        for i in range(n):
-            x_next[i] += m_t[j, i] * zj
+    # four states per vector, each state's sum over j in order (the floats of the scalar loop,
+    # 2.4 times as fast); x_next holds the padding rows too
+    matvec_lanes(m_blocks, z, x_next)
     for i in range(n):
         z[i] = x_next[i]
     return v
@@ -199,8 +190,9 @@ class DrivePlant:
         _, ga, _ = zoh_with_delay(self.analog.A, self.analog.B[:, 1:], ts, 0.0)
         # one matrix: x[k+1] = M @ [x[k], v_now, v_prev, table_accel[k]]
         self._m = np.hstack([phi, g0, g1, ga])
-        self._m_t = np.ascontiguousarray(self._m.T)
         self._c = self.analog.C.copy()
+        self._m_blocks = lane_blocks(self._m)
+        self._c_blocks = lane_blocks(self._c)
         self.l_h = params["actuator.l_h"]
         self.dac = Converter(params["dac.bits"], params["dac.span_v"], params["dac.quantize"])
         self.adc = Converter(params["adc.bits"], params["adc.span_v"], params["adc.quantize"])
@@ -215,11 +207,12 @@ class DrivePlant:
     def reset(self) -> None:
         """Zero state, empty delay line, noise generator re-seeded."""
         self._z = np.zeros(self.analog.n_states + 3)
-        self._x_next = np.zeros(self.analog.n_states)
+        self._x_next = np.zeros(self._m_blocks.shape[0] * LANES)    # the states and the padding rows
+        self._y = np.zeros(self._c_blocks.shape[0] * LANES)         # the output rows (and padding)
         self._dac_queue = np.zeros(self.whole_delay + 1)   # DAC values, newest last
         self._noise = NoiseStream(np.random.default_rng(self.p["seed"]), self.noise_rms)
-        self._kernel = (self._m_t, self._c, self._z, self._dac_queue, self._x_next, self.l_h, self.k_pes,
-                        self.adc.kernel, self.dac.kernel)
+        self._kernel = (self._m_blocks, self._c_blocks, self._z, self._dac_queue, self._x_next, self.l_h,
+                        self.k_pes, self.adc.kernel, self.dac.kernel, self._y)
         self.k = 0
 
     def pes_noise(self, n: int) -> np.ndarray:
