@@ -36,6 +36,15 @@ def test_loop_literal_reading_matches_the_independent_check(tmp_path):
     assert default["crossover_hz"] != lit["crossover_hz"]
 
 
+def test_a_reader_that_stops_early_ends_the_listing_quietly():
+    """``hdd-bench controllers | head -1``: the pipe closes under the listing; no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "hdd_bench.cli", "controllers"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()           # before the listing is written (the process is still importing)
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141 and "Traceback" not in err, err
+
+
 def test_run_writes_a_bag_and_prints_pes(tmp_path):
     r = bench("run", "--profile", "sine100", "--controllers", "fb", "--duration", "0.3", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr

@@ -680,13 +680,20 @@ def main(argv: list[str] | None = None) -> int:
     elif extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()        # a closed pipe shows here, not in the interpreter's exit
+        return code
     except (ConfigError, BagError) + _graph_errors() as exc:
         print(f"hdd-bench: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("hdd-bench: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (``hdd-bench controllers | head``): stop quietly, as a Unix tool does;
+        # stdout goes to devnull so the interpreter's own flush at exit does not raise again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":
