@@ -19,3 +19,16 @@ def test_wire_bytes_are_the_standard_message_both_ways():
         back = deserialize_message(ours, cls)
         assert back.header == msg.header and get_signals(back, t) == values, t.name
         assert wire(t).unpack(theirs) == (123457 * 50_000, values), t.name
+
+
+def test_signals_out_of_field_order_and_unused_fields():
+    """A topic whose table lists its signals against the message's field order, and fields no
+    signal uses: they travel as zeros and come back in the table's order."""
+    from hdd_common.topics import Topic
+    t = Topic("/x/backwards", "geometry_msgs/msg/AccelStamped", "x",
+              {"c": ("accel.angular.z", "1"), "a": ("accel.linear.x", "1"), "b": ("accel.angular.x", "1")}, "x", "")
+    data = wire(t).pack(7 * 50_000, (3.0, 1.0, 2.0))
+    msg = deserialize_message(data, message_class(t))
+    assert (msg.accel.linear.x, msg.accel.linear.y, msg.accel.linear.z) == (1.0, 0.0, 0.0)
+    assert (msg.accel.angular.x, msg.accel.angular.y, msg.accel.angular.z) == (2.0, 0.0, 3.0)
+    assert wire(t).unpack(data) == (7 * 50_000, (3.0, 1.0, 2.0))
