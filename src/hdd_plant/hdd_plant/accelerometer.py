@@ -110,7 +110,7 @@ class AccelerometerPair:
         theta_ddot : float
             Combined base angular acceleration [rad/s^2].
         """
-        noise = self.noise(1)[0]
+        noise = self._noise.next()
         return accel_step(self.kernel, float(base_accel), noise[0], noise[1])
 
     def precompile(self) -> None:
@@ -124,5 +124,5 @@ class AccelerometerPair:
 
     def take(self, base_accel: float) -> None:
         """The second half of :meth:`step`: take in ``base_accel`` [rad/s^2] of this sample."""
-        noise = self.noise(1)[0]
+        noise = self._noise.next()
         accel_take(self.kernel, float(base_accel), noise[0], noise[1])

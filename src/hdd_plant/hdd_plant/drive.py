@@ -231,7 +231,7 @@ class DrivePlant:
 
     def output(self) -> PlantOutput:
         """Outputs at the current sample k (depend on controls up to k-1)."""
-        return PlantOutput(*plant_output(self.kernel, self.pes_noise(1)[0]))
+        return PlantOutput(*plant_output(self.kernel, self._noise.next()))
 
     def update(self, u_cmd: float, table_accel: float, injection: float = 0.0) -> float:
         """Apply the control of sample k, advance to k+1; returns the DAC output [V]."""

@@ -15,7 +15,9 @@ class NoiseStream:
         self.rng, self.sigma, self.width = rng, float(sigma), width
         self._shape = (NOISE_BLOCK,) if width is None else (NOISE_BLOCK, width)
         self._block = np.zeros((0,) + self._shape[1:])
+        self._rows = None       # the block as Python floats, made when next() first reads it
         self._i = 0
+        self._zero = 0.0 if width is None else (0.0,) * width
 
     def take(self, n: int) -> np.ndarray:
         """The next ``n`` samples, shape ``(n,)`` or ``(n, width)``."""
@@ -25,10 +27,27 @@ class NoiseStream:
         i = 0
         while i < n:
             if self._i >= self._block.shape[0]:
-                self._block = self.rng.standard_normal(self._shape) * self.sigma
-                self._i = 0
+                self._refill()
             take = min(n - i, self._block.shape[0] - self._i)
             out[i:i + take] = self._block[self._i:self._i + take]
             self._i += take
             i += take
         return out
+
+    def next(self):
+        """The next sample: a float, or a tuple of ``width`` floats; the same stream as
+        :meth:`take` (a node takes one sample at a time, without an array per sample)."""
+        if self.sigma == 0.0:
+            return self._zero
+        if self._i >= self._block.shape[0]:
+            self._refill()
+        if self._rows is None:
+            rows = self._block.tolist()
+            self._rows = rows if self.width is None else [tuple(r) for r in rows]
+        self._i += 1
+        return self._rows[self._i - 1]
+
+    def _refill(self) -> None:
+        self._block = self.rng.standard_normal(self._shape) * self.sigma
+        self._rows = None
+        self._i = 0
