@@ -64,14 +64,13 @@ class ControllerNode(SampleJoinNode):
 
     def compute(self, k, values):
         args = [0.0 if values[g] is None else values[g][i] for g, i in self.picks]
-        t = k * self.ts_ns * 1e-9
         try:
             u = float(self.core.step(*args))
         except Exception as exc:       # a plugin's bug ends the run with its name, not the node
-            self.fault(f"raised {type(exc).__name__}: {exc} (t={t:.6f} s)")
+            self.fault(f"raised {type(exc).__name__}: {exc} (t={k * self.ts_ns * 1e-9:.6f} s)")
             return None
         if not math.isfinite(u):
-            self.fault(f"{failure_reason(self.core, k, u)} (t={t:.6f} s)")
+            self.fault(f"{failure_reason(self.core, k, u)} (t={k * self.ts_ns * 1e-9:.6f} s)")
             return None
         if self.snapshot_pub is not None and snapshot_due(k, self.samples, self.core.snapshot_every):
             msg = self._joint_state(name=self.names, position=[float(w) for w in self.core.snapshot()])

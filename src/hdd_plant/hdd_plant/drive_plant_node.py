@@ -61,8 +61,11 @@ class DrivePlantNode(SampleNode):
                 if k >= self.clock + self.window:
                     return
                 self.send_outputs(k)
-            if k not in self.excitation or any(k not in self.commands[c] for c in self.controllers):
+            if k not in self.excitation:
                 return
+            for c in self.controllers:
+                if k not in self.commands[c]:
+                    return
             e = self.excitation.pop(k)
             u = sum_commands({c: self.commands[c].pop(k) for c in self.controllers})
             v = self.core.update(u, e, 0.0) if self.base_excited else self.core.update(u, 0.0, e)
