@@ -137,6 +137,7 @@ def test_a_graph_mode_is_shown_at_the_median_of_its_turns_each_beside_its_own_fl
     # the median turn, its run and its own floor; not the median run over the median floor (300 / 200)
     assert row["us_per_sample"] == 260.0 and floor["us_per_sample"] == row["floor_us_per_sample"] == 150.0
     assert row["ratio_to_floor"] == pytest.approx(260 / 150) and row["us_per_sample_runs"] == [300.0, 500.0, 260.0]
+    assert row["ratio_of_fastest"] == pytest.approx(260 / 150)     # the fastest run, the fastest floor
 
 
 def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alternating_order(monkeypatch):

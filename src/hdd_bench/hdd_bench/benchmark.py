@@ -681,6 +681,9 @@ def graph_turns(mode: str, graph_s: float, floor_samples: int, turns: int = GRAP
                 "floor_layout": floor["layout"], "ratio_to_floor": row["us_per_sample"] / floor["us_per_sample"],
                 "us_per_sample_runs": [r["us_per_sample"] for r, _ in pairs],
                 "floor_us_per_sample_runs": [f["us_per_sample"] for _, f in pairs], "ratio_to_floor_runs": ratios})
+    # the fastest run over the fastest floor: each the least disturbed of its kind, so a burst of
+    # the machine's load in one turn moves it less than it moves that turn's ratio
+    row["ratio_of_fastest"] = min(row["us_per_sample_runs"]) / min(row["floor_us_per_sample_runs"])
     return row, floor
 
 
@@ -746,8 +749,10 @@ def print_table(result: dict) -> None:
     for r in result["rows"]:
         if r.get("ratio_to_floor_runs"):
             spread = r["ratio_to_floor_runs"]
+            fastest = (f"; the fastest run over the fastest floor {r['ratio_of_fastest']:.2f}"
+                       if "ratio_of_fastest" in r else "")
             print(f"  {r['mode']}: the median of {len(spread)} turns, each its floor then its run, is shown "
-                  f"(x floor per turn {min(spread):.2f}-{max(spread):.2f})")
+                  f"(x floor per turn {min(spread):.2f}-{max(spread):.2f}{fastest})")
     print(f"  single: floor = a ring of {result['deliveries_per_sample']} messages in one executor (every delivery "
           "of a sample, to every reader and the bench: one thread makes them one after another)")
     pf = next((f for f in result.get("floors", []) if f.get("mode") == "processes" and f.get("layout") == "graph"), None)
