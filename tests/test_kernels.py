@@ -2,6 +2,7 @@
 time or the direct mode's fused loop inlines it, and a cache that follows every edit."""
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -11,6 +12,28 @@ from hdd_common.jit import KERNEL_MODULES
 from hdd_plant.drive import sum_commands
 
 SRC = Path(__file__).resolve().parents[1] / "src"
+
+
+class _Kernel(NamedTuple):
+    gain: float
+    state: np.ndarray
+    inner: tuple
+
+
+def test_a_borrowed_kernel_keeps_its_names_and_writes_through_to_its_arrays():
+    from numba import njit
+
+    from hdd_common.jit import borrow
+
+    @njit
+    def step(kern):
+        k = borrow(kern)
+        k.state[0] += k.gain
+        k.inner[0][1] = 2.0 * k.gain
+        return k.state[0]
+    kern = _Kernel(1.5, np.zeros(3), (np.zeros(2),))
+    assert step(kern) == 1.5 and step(kern) == 3.0
+    assert kern.state[0] == 3.0 and kern.inner[0][1] == 3.0
 
 
 def test_every_module_with_a_compiled_step_keys_the_cache():

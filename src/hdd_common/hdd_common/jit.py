@@ -106,6 +106,12 @@ def _borrow(value):
         if value.layout != "C":
             raise errors.TypingError(f"borrow: a core's state array must be C-contiguous, not {value}")
         return lambda value: carray(_address_as_pointer(value.ctypes.data), value.shape, value.dtype)
+    if isinstance(value, types.BaseNamedTuple):
+        # a kernel with named fields keeps them: the steps read ``plant.z``, not ``plant[2]``
+        items = "".join(f"borrow(value[{i}]), " for i in range(len(value)))
+        scope = {"borrow": borrow, "kind": value.instance_class}
+        exec(f"def impl(value):\n    return kind({items})\n", scope)
+        return scope["impl"]
     if isinstance(value, types.BaseTuple):
         items = "".join(f"borrow(value[{i}]), " for i in range(len(value)))
         scope = {"borrow": borrow}

@@ -18,6 +18,7 @@ period Ts), holding its command in between, as the paper's 100 us feedforward di
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from hdd_common.jit import njit, precompile
@@ -77,25 +78,40 @@ def line_view(line, start: int):
     return line[start:start + n]
 
 
+# the slots of the delay lines in LmsKernel.pos (push)
+X_SLOT, HISTORY_SLOT, XF_SLOT = 0, 1, 2
+
+
+class LmsKernel(NamedTuple):
+    """What :func:`fxlms_output` and :func:`fxlms_adapt` take (the arrays themselves)."""
+
+    w: np.ndarray          # the weights w_0..w_L [V/(rad/s^2)]
+    x: np.ndarray          # the regressor X(k), a delay line (push)
+    xf: np.ndarray         # the filtered regressor Xf(k) = G_out_hat X(k), a delay line
+    x_hist: np.ndarray     # the input history G_out_hat filters, a delay line
+    h: np.ndarray          # G_out_hat's impulse response [m/V]
+    mu: float              # step size
+    pos: np.ndarray        # where each line starts, by slot (X_SLOT, HISTORY_SLOT, XF_SLOT)
+
+
 @njit
-def fxlms_output(lms: tuple, x_new: float) -> float:
+def fxlms_output(lms: LmsKernel, x_new: float) -> float:
     """Take the reference sample x(k); return y(k) = w^T X(k) [V] (eq. 3.7).
 
     ``lms`` is :attr:`FxLms.kernel`.  The estimate's input history, the regressor X and the
     filtered regressor Xf = G_out_hat X (delay lines, :func:`push`) each take one sample.
     """
-    w, x, xf, x_hist, h, _, pos = lms
-    xf_new = dot_lanes(h, push(x_hist, pos, 1, x_new))
-    push(xf, pos, 2, xf_new)
-    return dot_lanes(w, push(x, pos, 0, x_new))
+    xf_new = dot_lanes(lms.h, push(lms.x_hist, lms.pos, HISTORY_SLOT, x_new))
+    push(lms.xf, lms.pos, XF_SLOT, xf_new)
+    return dot_lanes(lms.w, push(lms.x, lms.pos, X_SLOT, x_new))
 
 
 @njit
-def fxlms_adapt(lms: tuple, eps: float) -> float:
+def fxlms_adapt(lms: LmsKernel, eps: float) -> float:
     """w <- w - 2 mu eps Xf (eq. 3.10); returns max |w| (NaN when a weight is not finite)."""
-    w, _, xf_line, _, _, mu, pos = lms
-    xf = line_view(xf_line, pos[2])
-    g = 2.0 * mu * eps
+    w = lms.w
+    xf = line_view(lms.xf, lms.pos[XF_SLOT])
+    g = 2.0 * lms.mu * eps
     norm = 0.0
     finite = True
     for i in range(w.size):
@@ -148,7 +164,7 @@ class FxLms:
             raise ValueError("fxlms: g_out_hat must be an FIR estimate (its impulse response, a = [1])")
         self.h = b / a[0]
         # delay lines (push): the estimate's input history, X(k) and Xf(k), each held twice over;
-        # pos[0], pos[1], pos[2] are where X, the history and Xf start
+        # pos says where each starts (X_SLOT, HISTORY_SLOT, XF_SLOT)
         self.x_hist = np.zeros(2 * self.h.size)
         self.w = np.zeros(self.taps) if weights is None else np.array(weights, dtype=float)
         if self.w.shape != (self.taps,):
@@ -159,20 +175,19 @@ class FxLms:
         self.k = 0
 
     @property
-    def kernel(self) -> tuple:
-        """What :func:`fxlms_output` and :func:`fxlms_adapt` take: weights, delay lines, G_out_hat,
-        mu, where the lines start."""
-        return (self.w, self.x, self.xf, self.x_hist, self.h, self.mu, self.pos)
+    def kernel(self) -> LmsKernel:
+        """What :func:`fxlms_output` and :func:`fxlms_adapt` take."""
+        return LmsKernel(self.w, self.x, self.xf, self.x_hist, self.h, self.mu, self.pos)
 
     @property
     def regressor(self) -> np.ndarray:
         """X(k), newest first (a view)."""
-        return line_view(self.x, self.pos[0])
+        return line_view(self.x, self.pos[X_SLOT])
 
     @property
     def filtered_regressor(self) -> np.ndarray:
         """Xf(k) = G_out_hat X(k), newest first (a view)."""
-        return line_view(self.xf, self.pos[2])
+        return line_view(self.xf, self.pos[XF_SLOT])
 
     def output(self, x: float) -> float:
         """Take the reference sample x(k); return the command y(k) [V]."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from hdd_common.jit import njit, precompile
@@ -129,31 +130,46 @@ def dac_update_delay_s(p: dict) -> float:
     return delay
 
 
+class PlantKernel(NamedTuple):
+    """What :func:`plant_output` and :func:`plant_update` take: the matrices, the state and the
+    converters (the arrays themselves, updated in place)."""
+
+    m_blocks: np.ndarray      # M of x[k+1] = M [x[k], v_now, v_prev, table_accel[k]], as lane_blocks
+    c_blocks: np.ndarray      # the output rows C (X_HEAD ... FORCE), as lane_blocks
+    z: np.ndarray             # [x[k], v_now, v_prev, table_accel[k]]
+    dac_queue: np.ndarray     # DAC values of the whole-sample delay, newest last [V]
+    x_next: np.ndarray        # x[k+1] and the lane blocks' padding rows
+    y: np.ndarray             # the output rows of this sample and padding
+    l_h: float                # head arm length [m]
+    k_pes: float              # PES gain [V/m]
+    adc: tuple                # the converters' kernels (Converter.kernel)
+    dac: tuple
+
+
 @njit
-def plant_output(plant: tuple, noise_m: float):
+def plant_output(plant: PlantKernel, noise_m: float):
     """``(pes_adc_m, pes_true_m, track_m, base_accel, force_n)`` of the current sample.
 
     ``plant`` is :attr:`DrivePlant.kernel`; ``noise_m`` the PES noise of this sample [m].
     """
-    _, c_blocks, z, _, _, l_h, k_pes, adc, _, y = plant
-    n = c_blocks.shape[1]
-    matvec_lanes(c_blocks, z[:n], y)          # the four output rows, each summed in state order
-    x_head, theta_base, accel, force = y[X_HEAD], y[THETA_BASE], y[ACCEL_BASE], y[FORCE]
-    track = l_h * theta_base
-    pes = x_head - track
-    v = convert_v(k_pes * (pes + noise_m), adc[0], adc[1], adc[2], adc[3])
-    return v / k_pes, pes, track, accel, force
+    y, adc = plant.y, plant.adc
+    n = plant.c_blocks.shape[1]
+    matvec_lanes(plant.c_blocks, plant.z[:n], y)      # the four output rows, each summed in state order
+    track = plant.l_h * y[THETA_BASE]
+    pes = y[X_HEAD] - track
+    v = convert_v(plant.k_pes * (pes + noise_m), adc[0], adc[1], adc[2], adc[3])
+    return v / plant.k_pes, pes, track, y[ACCEL_BASE], y[FORCE]
 
 
 @njit
-def plant_update(plant: tuple, u_cmd: float, table_accel: float, injection: float) -> float:
+def plant_update(plant: PlantKernel, u_cmd: float, table_accel: float, injection: float) -> float:
     """Apply the command of sample k [V] and the table acceleration [rad/s^2] held over it, and
     advance the state to k+1; returns the DAC output [V] (converter plus injection).
 
     The DAC value reaches the analog chain after the delay line (whole samples) and, within
     the sample, the fractional delay: ``x[k+1] = M [x[k], v_now, v_prev, table_accel[k]]``.
     """
-    m_blocks, _, z, queue, x_next, _, _, _, dac, _ = plant
+    z, queue, x_next, dac = plant.z, plant.dac_queue, plant.x_next, plant.dac
     v = convert_v(u_cmd, dac[0], dac[1], dac[2], dac[3]) + injection
     d1 = queue.size                       # whole delay + 1
     v_prev = queue[0]
@@ -167,7 +183,7 @@ def plant_update(plant: tuple, u_cmd: float, table_accel: float, injection: floa
     z[n + 2] = table_accel
     # four states per vector, each state's sum over j in order (the floats of the scalar loop,
     # 2.4 times as fast); x_next holds the padding rows too
-    matvec_lanes(m_blocks, z, x_next)
+    matvec_lanes(plant.m_blocks, z, x_next)
     for i in range(n):
         z[i] = x_next[i]
     return v
@@ -211,8 +227,8 @@ class DrivePlant:
         self._y = np.zeros(self._c_blocks.shape[0] * LANES)         # the output rows (and padding)
         self._dac_queue = np.zeros(self.whole_delay + 1)   # DAC values, newest last
         self._noise = NoiseStream(np.random.default_rng(self.p["seed"]), self.noise_rms)
-        self._kernel = (self._m_blocks, self._c_blocks, self._z, self._dac_queue, self._x_next, self.l_h,
-                        self.k_pes, self.adc.kernel, self.dac.kernel, self._y)
+        self._kernel = PlantKernel(self._m_blocks, self._c_blocks, self._z, self._dac_queue, self._x_next, self._y,
+                                   self.l_h, self.k_pes, self.adc.kernel, self.dac.kernel)
         self.k = 0
 
     def pes_noise(self, n: int) -> np.ndarray:
@@ -220,9 +236,9 @@ class DrivePlant:
         return self._noise.take(n)
 
     @property
-    def kernel(self) -> tuple:
-        """What :func:`plant_output` and :func:`plant_update` take: matrices, state, converters
-        (the arrays themselves, so the steps update this plant)."""
+    def kernel(self) -> PlantKernel:
+        """What :func:`plant_output` and :func:`plant_update` take (the arrays themselves, so the
+        steps update this plant)."""
         return self._kernel
 
     def precompile(self) -> None:
