@@ -266,13 +266,29 @@ def training_study(series: dict[str, tuple], ceilings: dict[str, float], title: 
         profile = label.split(", ")[-1]
         color = colors.setdefault(profile, f"C{len(colors)}")
         ax.semilogx(t, pct, marker="o", ms=3, color=color, ls="-" if "held" in label else "--", label=label)
-    for i, (profile, pct) in enumerate(sorted(ceilings.items(), key=lambda c: c[1])):
+    values = [v for _, pct in series.values() for v in pct if np.isfinite(v)] + list(ceilings.values())
+    top = max(values)
+    # each ceiling's label sits above its line, or below it where the next line is too close to
+    # leave room (two profiles' ceilings can lie a percent apart), and never on a label placed
+    # already: ``taken`` is the top of the labels so far
+    gap = 0.05 * (top + 6 - min(min(values), 0.0))      # a label's height in data units, about
+    levels = sorted(ceilings.values())
+
+    def crossed(lo, hi):
+        return [c for c in levels if lo < c < hi]
+    taken = -np.inf
+    for profile, pct in sorted(ceilings.items(), key=lambda c: c[1]):
         ax.axhline(pct, color=colors.get(profile, "k"), ls=":", lw=1.0)
-        # alternate above and below the line, so two close ceilings keep readable labels
-        ax.annotate(f"Wiener, {profile}", (0.99, pct), xycoords=("axes fraction", "data"), ha="right",
-                    va="bottom" if i % 2 else "top", fontsize=7, color=colors.get(profile, "k"))
-    top = max([max(pct) for _, pct in series.values()] + list(ceilings.values()))
-    ax.set_ylim(top=top + 6)       # room for the ceilings' labels
+        if crossed(pct, pct + gap) and pct - gap >= taken and not crossed(pct - gap, pct):
+            y, va, taken = pct, "top", pct
+        else:
+            y, va = max(pct, taken), "bottom"
+            while crossed(y, y + gap):          # sit on the next line up instead
+                y = min(crossed(y, y + gap))
+            taken = y + gap
+        ax.annotate(f"Wiener, {profile}", (0.99, y), xycoords=("axes fraction", "data"), ha="right",
+                    va=va, fontsize=7, color=colors.get(profile, "k"))
+    ax.set_ylim(top=max(top + 6, taken + 0.5 * gap))       # room for the ceilings' labels
     ax.set_xlabel("training [s]")
     ax.set_ylabel("reduction against feedback only [%]")
     ax.set_title(title)
