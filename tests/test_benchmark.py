@@ -155,7 +155,8 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
         seen.append(workers)
         return {"workers": workers, "runs_per_min": rpm, "end_to_end_runs_per_min": rpm / 2}
     monkeypatch.setattr(bm, "_child", child)
-    monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": 1.9, "steal_fraction": 0.0})
+    machine = iter([1.9, 1.3, 1.6])
+    monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": next(machine), "steal_fraction": 0.0})
     rows, speedup = bm.measure_population_scaling(repeats=3)
     assert seen == [1, 2, 2, 1, 1, 2]
     assert speedup["runs_per_min_pairs"] == pytest.approx([1.7, 1.625, 1.5])
@@ -164,6 +165,9 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     assert [r["runs_per_min"] for r in rows] == [1000.0, 1700.0]        # each count's fastest, for its breakdown
     assert rows[0]["repeats_runs_per_min"] == [1000.0, 800.0, 700.0]
     assert speedup["ratio_to_machine"] == pytest.approx(1.625 / 1.9)
+    # each pair against the machine's figure taken right after it
+    assert speedup["ratio_to_machine_pairs"] == pytest.approx([1.7 / 1.9, 1.625 / 1.3, 1.5 / 1.6])
+    assert speedup["ratio_to_machine_by_pair"] == pytest.approx(1.5 / 1.6)
 
 
 def test_a_compressed_bag_is_measured_with_its_size_and_cpu():

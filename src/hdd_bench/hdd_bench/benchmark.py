@@ -661,9 +661,13 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
                "best_of_runs_per_min": best[2]["runs_per_min"] / best[1]["runs_per_min"]}
     # the machine's own ceiling, taken in turn with the pairs: two CPU-bound processes against one
     ceiling = max(m["speedup"] for m in machine)
+    # and each pair over the machine's figure taken right after it: the machine's two-process
+    # speed-up itself went from 1.05 to 1.94 between pairs of one invocation
+    by_pair = [r / m["speedup"] for r, m in zip(ratios, machine)]
     speedup.update({"machine_speedup": ceiling, "machine_speedup_runs": [m["speedup"] for m in machine],
                     "machine_steal_fraction": [m["steal_fraction"] for m in machine],
-                    "ratio_to_machine": speedup["runs_per_min"] / ceiling})
+                    "ratio_to_machine": speedup["runs_per_min"] / ceiling,
+                    "ratio_to_machine_pairs": by_pair, "ratio_to_machine_by_pair": statistics.median(by_pair)})
     return [best[1], best[2]], speedup
 
 
@@ -798,6 +802,10 @@ def print_table(result: dict) -> None:
                   f"(measured {', '.join(f'{v:.2f}' for v in sp['machine_speedup_runs'])}; the hypervisor took "
                   f"{', '.join(steal) or 'n/a'} of its CPU meanwhile): the population reached "
                   f"{sp['ratio_to_machine']:.2f} of that")
+        if "ratio_to_machine_pairs" in sp:
+            print(f"  population: each pair over the machine's figure taken after it: "
+                  f"{', '.join(f'{v:.2f}' for v in sp['ratio_to_machine_pairs'])} "
+                  f"(median {sp['ratio_to_machine_by_pair']:.2f})")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
     for c in result.get("bag_compression", []):
