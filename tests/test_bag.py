@@ -525,9 +525,10 @@ def test_a_compressed_bag_holds_the_same_messages_in_fewer_bytes(compressed_bags
 
 
 def test_a_killed_compressed_writer_is_recovered_to_its_last_whole_block(compressed_bags, tmp_path):
+    """Recovery keeps the whole blocks, the snapshots taken in them, and the run's compression."""
     import shutil
 
-    from hdd_bench.bag import recover_run_bag
+    from hdd_bench.bag import bag_megabytes, recover_run_bag
     from hdd_bench.direct import DIRECT_BLOCK
     cfg, path = compressed_bags["lz4"]
     written = read_run_bag(path)
@@ -539,9 +540,19 @@ def test_a_killed_compressed_writer_is_recovered_to_its_last_whole_block(compres
     mcap_file.write_bytes(data[:len(data) * 2 // 3])
     status = recover_run_bag(cut)
     kept = read_run_bag(cut)
-    assert 0 < status["samples"] < cfg.samples and status["samples"] % DIRECT_BLOCK == 0
+    n = status["samples"]
+    assert 0 < n < cfg.samples and n % DIRECT_BLOCK == 0
     for name in ("pes", "u_fxlms", "base_accel_meas"):
-        np.testing.assert_array_equal(kept.signal(name), written.signal(name)[:status["samples"]])
+        np.testing.assert_array_equal(kept.signal(name), written.signal(name)[:n])
+    before = written.weights_stamps_ns < n * round(cfg.ts * 1e9)
+    np.testing.assert_array_equal(kept.weights, written.weights[before])
+    # rebuilt as it was written: the samples' chunks compressed, so it is no larger than what it kept
+    (rebuilt,) = cut.glob("*.mcap")
+    with open(rebuilt, "rb") as fh:
+        kinds = {c.compression for c in make_reader(fh).get_summary().chunk_indexes}
+    assert kinds == {"", "lz4"}
+    plain_per_sample = bag_megabytes(compressed_bags["none"][1]) / cfg.samples
+    assert bag_megabytes(cut) < 0.6 * plain_per_sample * n
 
 
 def test_an_unknown_bag_compression_is_refused_naming_the_choices():

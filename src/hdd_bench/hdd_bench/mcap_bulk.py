@@ -125,9 +125,11 @@ def read_mcap(path: Path | str, topics: set[str] | None = None) -> dict[str, Cha
     return out
 
 
-def stream_mcap(path: Path | str, topics: set[str] | None = None) -> Iterator[ChunkMessages]:
+def stream_mcap(path: Path | str, topics: set[str] | None = None, end: int | None = None) -> Iterator[ChunkMessages]:
     """The messages of every channel (or of ``topics``) of the file's complete chunks, chunk by
     chunk and channel by channel (:class:`ChunkMessages`, copies: valid after the next one).
+    ``end``: read no record that ends past this byte (a killed writer's file, up to where what
+    it wrote is whole).
 
     The file is read record by record into one buffer reused from chunk to chunk, so the memory
     is one chunk's, whatever the file's length.  A record cut short ends the reading, as does
@@ -141,7 +143,7 @@ def stream_mcap(path: Path | str, topics: set[str] | None = None) -> Iterator[Ch
     """
     path = Path(path)
     with open(path, "rb") as fh:
-        end = os.fstat(fh.fileno()).st_size
+        end = os.fstat(fh.fileno()).st_size if end is None else min(end, os.fstat(fh.fileno()).st_size)
         if end < len(MAGIC) * 2:
             raise McapFormatError(f"{path}: {end} bytes is too short for an MCAP file")
         if fh.read(len(MAGIC)) != MAGIC:
