@@ -53,12 +53,9 @@ KILLS = [("shaker", "fb"), ("drive_plant", "fb"), ("accel_pair", "iir"), ("servo
 
 
 @pytest.fixture(scope="module")
-def graph():
+def graph(tmp_path_factory):
     from hdd_bench.graph import GraphRunner
-    import tempfile
-    from pathlib import Path
-    logs = Path(tempfile.mkdtemp())
-    with GraphRunner("processes", logs) as runner:
+    with GraphRunner("processes", tmp_path_factory.mktemp("logs")) as runner:
         yield runner
 
 
