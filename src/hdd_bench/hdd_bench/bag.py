@@ -124,6 +124,15 @@ class _BulkWriter(Writer):
 
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: bulk_storage_class()}
 
+    def write_channel_block(self, conn, stamps_ns: np.ndarray, payloads: np.ndarray) -> None:
+        """Messages of one connection, all of one size (``(n, size)`` uint8 CDR at ``stamps_ns``),
+        as one chunk, counted for metadata.yaml."""
+        records, offsets = channel_records(conn.id, stamps_ns, payloads)
+        self.storage.write_block(stamps_ns, records, offsets)
+        # rosbags (pinned 0.11.9) has no public way to count messages written around its writer;
+        # metadata.yaml takes them from this private table (tests/test_bag.py checks the seam)
+        self.counts[conn.id] += stamps_ns.size
+
     def add_connection(self, topic: str, msgtype: str, **kwargs):
         if "msgdef" not in kwargs and "rihs01" not in kwargs:
             kwargs.pop("typestore", None)
@@ -265,8 +274,7 @@ class RunBagWriter:
         if self._keep:
             self._kept.append((stamps_ns.copy(), {s: np.array(v[:stamps_ns.size], dtype=float)
                                                   for s, v in signals.items() if s in self._keep}))
-        # rosbags (pinned 0.11.9) has no public way to count messages written around its writer;
-        # metadata.yaml takes them from this private table (tests/test_bag.py checks the seam)
+        # counted in rosbags' private table, as _BulkWriter.write_channel_block does
         for t in self.topics:
             self._writer.counts[self._conn[t.name].id] += stamps_ns.size
         self.samples += stamps_ns.size
@@ -279,10 +287,10 @@ class RunBagWriter:
             return
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
         layout = _weights_layout(weights.shape[1], topic.strip("/").split("/")[0])
-        conn = self._conn[topic]
-        records, offsets = channel_records(conn.id, stamps_ns, layout.encode(stamps_ns, weights))
-        self._guarded(lambda: self._writer.storage.write_block(stamps_ns, records, offsets), new_block=False)
-        self._writer.counts[conn.id] += stamps_ns.size
+        payloads = layout.encode(stamps_ns, weights)
+        # counted inside the guard: a block the disk did not take is taken back with its counts
+        self._guarded(lambda: self._writer.write_channel_block(self._conn[topic], stamps_ns, payloads),
+                      new_block=False)
         if self._keep and topic == WEIGHTS_TOPIC:
             self._kept_weights.append((stamps_ns.copy(), np.array(weights, dtype=float)))
 
@@ -834,21 +842,20 @@ class _SampleCopy:
 
 
 def _take(parts: list, n: int) -> tuple[np.ndarray, np.ndarray | list]:
-    """The first ``n`` messages of ``parts`` ``[(log times, payloads)]``, taken out of it."""
-    times, payloads, got = [], [], 0
+    """The first ``n`` messages of ``parts`` ``[(log times, payloads)]``, taken out of it: their log
+    times and payloads as :class:`hdd_bench.mcap_bulk.ChannelData` joins them."""
+    from .mcap_bulk import ChannelData
+    taken, got = ChannelData("", ""), 0
     while got < n:
         t, p = parts[0]
         k = min(n - got, len(t))
-        times.append(t[:k])
-        payloads.append(p[:k])
+        taken.parts.append((t[:k], p[:k]))
         if k == len(t):
             parts.pop(0)
         else:
             parts[0] = (t[k:], p[k:])
         got += k
-    if all(isinstance(p, np.ndarray) for p in payloads) and len({p.shape[1] for p in payloads}) == 1:
-        return np.concatenate(times), np.concatenate(payloads)
-    return np.concatenate(times), [bytes(m) for p in payloads for m in p]
+    return taken.times(), taken.payload()
 
 
 def _write_messages(writer: _BulkWriter, conn, times: np.ndarray, payloads) -> None:
@@ -858,9 +865,7 @@ def _write_messages(writer: _BulkWriter, conn, times: np.ndarray, payloads) -> N
         return
     stamps = np.asarray(times, dtype=np.int64)
     if isinstance(payloads, np.ndarray):
-        records, offsets = channel_records(conn.id, stamps, payloads)
-        writer.storage.write_block(stamps, records, offsets)
-        writer.counts[conn.id] += len(stamps)
+        writer.write_channel_block(conn, stamps, payloads)
     else:
         for stamp, data in zip(stamps, payloads):
             writer.write(conn, int(stamp), bytes(data))
