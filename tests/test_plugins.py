@@ -108,3 +108,30 @@ def test_an_unknown_controller_or_input_is_refused_before_anything_runs(tmp_path
     with pytest.raises(ConfigError, match="ext.*reads 'pes_adcc', which is no readable signal; readable: pes_adc"):
         load_campaign(campaign)
     assert not any(tmp_path.iterdir()) or all(p.suffix == ".yaml" for p in tmp_path.iterdir())
+
+
+def test_a_declaration_travels_to_another_process_by_its_locator():
+    """A population's workers get each run's declarations by ``module:ATTR``, as a node process
+    does; one changed after loading, or whose locator does not load here, travels whole."""
+    import dataclasses
+    import pickle
+
+    from hdd_common.registry import registered
+
+    import subprocess
+
+    servo = registered()["servo"]
+    assert len(pickle.dumps(servo)) < 300             # a name, not code: numba pickles a step by value
+    # in a fresh process: the module's own compiled step, not one rebuilt from pickled code, and
+    # the same object for every run that process is given
+    check = ("import pickle, sys; from hdd_controllers.plugins import SERVO; b = sys.stdin.buffer.read(); "
+             "s = pickle.loads(b); assert s.kernel_step is SERVO.kernel_step, s.kernel_step; "
+             "assert pickle.loads(b) is s; print(s.source)")
+    r = subprocess.run([sys.executable, "-c", check], input=pickle.dumps(servo), capture_output=True, timeout=120)
+    assert r.returncode == 0, r.stderr.decode()[-2000:]
+    assert r.stdout.decode().strip() == servo.source
+
+    changed = dataclasses.replace(uc.GAIN_FF, make_core=uc.Leaky)
+    assert pickle.loads(pickle.dumps(changed)).make_core is uc.Leaky
+    nowhere = dataclasses.replace(uc.GAIN_FF, locator="no_such_module:GAIN_FF")
+    assert pickle.loads(pickle.dumps(nowhere)) == nowhere

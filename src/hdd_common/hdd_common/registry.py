@@ -71,3 +71,28 @@ def load_spec(ref: str) -> ControllerSpec:
     if not isinstance(spec, ControllerSpec):
         raise ConfigError(f"controller {ref!r} is a {type(spec).__name__}, not a ControllerSpec")
     return ControllerSpec(**{**spec.__dict__, "source": spec.source or f"module {ref}", "locator": ref})
+
+
+@functools.lru_cache(maxsize=None)
+def _loaded(ref: str) -> ControllerSpec | None:
+    """``load_spec(ref)`` once per process, or None where it cannot be loaded here."""
+    try:
+        return load_spec(ref)
+    except ConfigError:
+        return None
+
+
+def loads_as_locator(spec: ControllerSpec) -> bool:
+    """Whether ``spec.locator`` loads a declaration equal to ``spec`` (so it can stand for it)."""
+    return _loaded(spec.locator) == spec
+
+
+@functools.lru_cache(maxsize=None)
+def spec_by_locator(ref: str, source: str) -> ControllerSpec:
+    """The declaration ``ref`` (``module:ATTR`` or a registered name) loads, with ``source`` as
+    where it was declared: what a pickled :class:`ControllerSpec` becomes in another process, the
+    same object for every run that process is given."""
+    spec = _loaded(ref)
+    if spec is None:
+        load_spec(ref)                  # raises the ConfigError that names the declaration and why
+    return spec if spec.source == source else ControllerSpec(**{**spec.__dict__, "source": source})
