@@ -129,12 +129,12 @@ def _slow_down_this_worker():
     from hdd_bench import direct
     if getattr(direct, "_slowed", False):
         return
-    block = direct.simulate_block
+    block = direct.next_block
 
     def slow(*args, **kw):
         _time.sleep(0.04)
         return block(*args, **kw)
-    direct.DIRECT_BLOCK, direct.simulate_block, direct._slowed = 500, slow, True
+    direct.DIRECT_BLOCK, direct.next_block, direct._slowed = 500, slow, True
 
 
 @pytest.mark.parametrize("allowed_failures", [3, 0], ids=["rerun", "no-rerun"])

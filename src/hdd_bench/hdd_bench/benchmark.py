@@ -108,20 +108,16 @@ def measure_simulation(duration_s: float, repeats: int = 1) -> dict:
     (the median of ``repeats`` runs, each on fresh cores)."""
     import statistics
 
-    import numpy as np
-    from .direct import DIRECT_BLOCK, Cores, simulate_block
+    from .direct import DIRECT_BLOCK, Cores, next_block
     cfg = full_run_config(duration_s)
     walls = []
     for _ in range(repeats):
         cores = Cores(cfg)
-        simulate_block(cores, cores.shaker.block(10), "base", {}, 0, cfg.samples)   # compiled before timing
+        next_block(cores, 10, "base", 0, cfg.samples)   # compiled before timing
         t0 = time.perf_counter()
         done = 10
-        while done < cfg.samples:
-            m = min(DIRECT_BLOCK, cfg.samples - done)
-            simulate_block(cores, cores.shaker.block(m), "base", {s: np.zeros(m) for s in cores.layout.signals}, done,
-                           cfg.samples)
-            done += m
+        while done < cfg.samples:       # the direct run's blocks, as run_direct makes them, not recorded
+            done += next_block(cores, min(DIRECT_BLOCK, cfg.samples - done), "base", done, cfg.samples, {})[1]
         walls.append(time.perf_counter() - t0)
     wall = statistics.median(walls)
     return {"samples": done - 10, "wall_s": wall, "rtf": (done - 10) * cfg.ts / wall,

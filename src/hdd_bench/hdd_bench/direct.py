@@ -68,19 +68,23 @@ class Cores:
         return self.layout.compiled
 
 
-def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[str, np.ndarray],
-                   k0: int = 0, samples: int = 0, snapshots: dict | None = None) -> int:
-    """Run ``len(excitation)`` lockstep samples from sample ``k0``, filling the signal arrays of ``out``
-    (any of :attr:`Composition.signals`); returns how many were done.
+EXCITATION = {"base": "table_accel", "plant_input": "injection_v"}    # the shaker's signal, by target
 
-    A controller that fails (an exception, a command that is not finite) raises
-    :class:`ControllerFailed` after ``out`` holds the samples before the one that failed.
+
+def simulate_rows(cores: Cores, excitation: np.ndarray, target: str, k0: int = 0, samples: int = 0,
+                  snapshots: dict | None = None) -> tuple[np.ndarray, int, ControllerFailed | None]:
+    """Run ``len(excitation)`` lockstep samples from sample ``k0``.
+
+    Returns ``(rows, done, failure)``: ``rows[cores.layout.row[signal], :done]`` are the samples
+    of each signal of :attr:`Composition.signals` (a fresh array each call, so a block's rows can
+    be handed on without a copy), and ``failure`` is None or the :class:`ControllerFailed` of
+    sample ``k0 + done``, the first that failed (``done`` samples before it are valid).
     Snapshots ``(k, array)`` of the controllers that declare them go to ``snapshots[name]`` on their
     schedule (``samples`` is the run's length, so the last sample is always one).
     """
     m = len(excitation)
     layout = cores.layout
-    rows = np.zeros((len(layout.signals), m))
+    rows = np.empty((len(layout.signals), m))        # the loop writes every row of each sample it does
     excitation = np.ascontiguousarray(excitation, dtype=float)
     pes_noise, accel_noise = cores.plant.pes_noise(m), cores.accel.noise(m)
     snaps = {n: (np.zeros(m // cores.snapshots_every[n] + 2, dtype=np.int64),
@@ -90,17 +94,37 @@ def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[
         done, failed = _compiled_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, samples, snaps)
     else:
         done, failed = _python_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, samples, snaps)
-    for name, arr in out.items():
-        if name in layout.row:
-            arr[:done] = rows[layout.row[name], :done]
     if snapshots is not None:
         for n, (ks, ws, count) in snaps.items():
             snapshots.setdefault(n, []).extend((int(ks[j]), ws[j].copy()) for j in range(count))
     cores.plant.k += done
-    if failed is not None:
-        name, reason = failed
-        raise ControllerFailed(name, k0 + done, reason)
+    return rows, done, None if failed is None else ControllerFailed(failed[0], k0 + done, failed[1])
+
+
+def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[str, np.ndarray],
+                   k0: int = 0, samples: int = 0, snapshots: dict | None = None) -> int:
+    """:func:`simulate_rows`, filling the arrays of ``out`` (any of :attr:`Composition.signals`);
+    returns how many samples were done.  A controller that fails raises its
+    :class:`ControllerFailed` after ``out`` holds the samples before the one that failed."""
+    rows, done, failure = simulate_rows(cores, excitation, target, k0, samples, snapshots)
+    for name, arr in out.items():
+        if name in cores.layout.row:
+            arr[:done] = rows[cores.layout.row[name], :done]
+    if failure is not None:
+        raise failure
     return done
+
+
+def next_block(cores: Cores, m: int, target: str, k0: int, samples: int,
+               snapshots: dict | None = None) -> tuple[dict[str, np.ndarray], int, ControllerFailed | None]:
+    """The direct mode's next block of ``m`` samples from ``k0``, the shaker's excitation
+    included: ``({signal: samples}, done, failure)`` as :func:`simulate_rows` (each signal's
+    array has ``done`` samples: views of the block's rows)."""
+    exc = cores.shaker.block(m)
+    rows, done, failure = simulate_rows(cores, exc, target, k0, samples, snapshots)
+    signals = {name: rows[r, :done] for name, r in cores.layout.row.items()}
+    signals[EXCITATION[target]] = exc[:done]
+    return signals, done, failure
 
 
 def _compiled_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, samples, snaps):
@@ -322,7 +346,8 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
     cores = Cores(cfg)
     target = cfg.params["shaker"]["profile.target"]
     topics = run_topics(target, cfg.specs)
-    signals = [s for t in topics for s in t.signals]
+    # every topic's signals, and what the watch reads
+    recorded = list(dict.fromkeys([s for t in topics for s in t.signals] + ["u_cmd", "dac_v", "force"]))
     n = cfg.samples
     ts_ns = int(round(cfg.ts * 1e9))
     config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": "direct", "samples": n}
@@ -344,18 +369,13 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
                 if recorder.status != "ok" or recorder.error is not None:
                     break
                 m = min(DIRECT_BLOCK, n - k0)
-                out = {s: np.zeros(m) for s in signals + ["u_cmd", "dac_v", "force"]}
-                exc = cores.shaker.block(m)
-                out["table_accel" if target == "base" else "injection_v"] = exc
                 snapshots = {}
+                block, m_done, failure = next_block(cores, m, target, k0, n, snapshots)
                 sim_status = "ok"
-                try:
-                    m_done = simulate_block(cores, exc, target, out, k0, n, snapshots)
-                except ControllerFailed as err:
+                if failure is not None:
                     # the samples before the one that failed are valid: keep them
-                    m_done = err.k - k0
-                    sim_status = f"failed: {err.name}: {err.reason} (t={err.k * cfg.ts:.6f} s)"
-                recorder.put(k0, {k: v[:m_done] for k, v in out.items()},
+                    sim_status = f"failed: {failure.name}: {failure.reason} (t={failure.k * cfg.ts:.6f} s)"
+                recorder.put(k0, {s: block[s] if s in block else np.zeros(m_done) for s in recorded},
                              {cfg.specs[name].weights_topic: snaps for name, snaps in snapshots.items()}, sim_status)
                 simulated += m_done
                 if progress:
