@@ -17,6 +17,13 @@ def test_one_at_a_time_and_in_blocks_give_the_same_samples(width):
         if len(got) < n:
             got += list(map(tuple, mixed.take(min(333, n - len(got))))) if width else list(mixed.take(min(333, n - len(got))))
     assert np.array_equal(np.array(got, dtype=float), blocks)
+    # numpy's normal sequence of that seed, scaled: however it is taken, in blocks larger than the
+    # stream's own too
+    shape = (n,) if width is None else (n, width)
+    assert np.array_equal(blocks, np.random.default_rng(5).standard_normal(shape) * 0.3)
+    big = NoiseStream(np.random.default_rng(5), 0.3, width)
+    assert np.array_equal(np.concatenate([big.take(5), big.take(NOISE_BLOCK + 100), [big.next()],
+                                          big.take(n - NOISE_BLOCK - 106)]), blocks)
     assert np.std(blocks) == pytest.approx(0.3, rel=0.05)
 
 

@@ -21,17 +21,18 @@ class NoiseStream:
 
     def take(self, n: int) -> np.ndarray:
         """The next ``n`` samples, shape ``(n,)`` or ``(n, width)``."""
-        out = np.zeros((n,) + self._shape[1:])
         if self.sigma == 0.0:
-            return out
-        i = 0
-        while i < n:
-            if self._i >= self._block.shape[0]:
-                self._refill()
-            take = min(n - i, self._block.shape[0] - self._i)
-            out[i:i + take] = self._block[self._i:self._i + take]
-            self._i += take
-            i += take
+            return np.zeros((n,) + self._shape[1:])
+        out = np.empty((n,) + self._shape[1:])
+        i = min(n, self._block.shape[0] - self._i)
+        out[:i] = self._block[self._i:self._i + i]
+        self._i += i
+        if i < n:
+            # the rest straight from the generator: its draws come in sequence whatever the size
+            # asked, so these are the samples the next blocks would have held
+            rest = out[i:]
+            self.rng.standard_normal(out=rest)
+            rest *= self.sigma
         return out
 
     def next(self):
