@@ -26,7 +26,7 @@ from numba.extending import intrinsic, overload
 # every module with an @njit function (a test checks the list against the sources)
 # (hdd_bench.fused writes the direct mode's loop; a plugin's own compiled steps are hashed into the
 # name of the loop that inlines them)
-KERNEL_MODULES = ("hdd_common.jit", "hdd_common.lanes", "hdd_plant.electronics", "hdd_plant.drive", "hdd_plant.accelerometer",
+KERNEL_MODULES = ("hdd_common.jit", "hdd_common.lanes", "hdd_common.sos", "hdd_plant.electronics", "hdd_plant.drive", "hdd_plant.accelerometer",
                   "hdd_controllers.iir", "hdd_controllers.lead_lag", "hdd_controllers.fxlms",
                   "hdd_controllers.dob", "hdd_controllers.plugins", "hdd_bench.fused", "hdd_bench.mcap_bulk")
 

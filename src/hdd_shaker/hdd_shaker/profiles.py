@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from hdd_common.sos import sosfilt
+
 G0 = 9.80665  # m/s^2 per G
 NOISE_BLOCK = 4096
 
@@ -193,7 +195,7 @@ class RandomBand(Profile):
         while self.pool.size < n:
             self.pool = np.concatenate([self.pool, self.rng.standard_normal(NOISE_BLOCK)])
         w, self.pool = self.pool[:n], self.pool[n:]
-        y, self.zi = signal.sosfilt(self.sos, w, zi=self.zi)
+        y, self.zi = sosfilt(self.sos, w, self.zi)     # scipy's floats, compiled
         return self.gain * y
 
 

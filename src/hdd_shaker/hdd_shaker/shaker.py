@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
+from hdd_common.sos import sosfilt
+
 from .profiles import check_level, make_profile
 
 CHUNK = 2000   # samples made at a time
@@ -44,7 +46,8 @@ class Shaker:
 
     def block(self, n: int) -> np.ndarray:
         if n > self._made.size:
-            self._made = np.concatenate([self._made, self._make(max(CHUNK, n - self._made.size))])
+            made = self._make(max(CHUNK, n - self._made.size))
+            self._made = np.concatenate([self._made, made]) if self._made.size else made
         out, self._made = self._made[:n], self._made[n:]
         return out
 
@@ -52,5 +55,5 @@ class Shaker:
         x = self.profile.block(n)
         if self.sos is None:
             return x
-        y, self.zi = signal.sosfilt(self.sos, x, zi=self.zi)
+        y, self.zi = sosfilt(self.sos, x, self.zi)
         return y
