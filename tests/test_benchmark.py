@@ -153,10 +153,18 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
         want, rpm = next(asked)
         assert kind == "population" and mode == "direct" and workers == want
         seen.append(workers)
-        return {"workers": workers, "runs_per_min": rpm, "end_to_end_runs_per_min": rpm / 2}
+        # 64 runs of 15 MB; with one worker the runs use 1.28 cores (the main process's CPU)
+        wall = 64 / rpm * 60
+        return {"workers": workers, "runs_per_min": rpm, "end_to_end_runs_per_min": rpm / 2, "runs": 64,
+                "wall_s": wall, "bags_mb": 960.0, "main_cpu_s": 1.28 * wall}
     monkeypatch.setattr(bm, "_child", child)
     machine = iter([1.9, 1.3, 1.6])
     monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": next(machine), "steal_fraction": 0.0})
+    # the disk: one writer, then two at once, after each pair
+    disk_one, disk_two = iter([300.0, 500.0, 900.0]), iter([420.0, 400.0, 100.0])
+    monkeypatch.setattr(bm, "measure_disk", lambda folder, mb, repeats=1: next(disk_one))
+    monkeypatch.setattr(bm, "measure_disk_writers", lambda folder, mb, writers: next(disk_two))
+    monkeypatch.setattr(bm.os, "cpu_count", lambda: 2)
     rows, speedup = bm.measure_population_scaling(repeats=3)
     assert seen == [1, 2, 2, 1, 1, 2]
     assert speedup["runs_per_min_pairs"] == pytest.approx([1.7, 1.625, 1.5])
@@ -168,6 +176,25 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     # each pair against the machine's figure taken right after it
     assert speedup["ratio_to_machine_pairs"] == pytest.approx([1.7 / 1.9, 1.625 / 1.3, 1.5 / 1.6])
     assert speedup["ratio_to_machine_by_pair"] == pytest.approx(1.5 / 1.6)
+    # each pair's ceiling: the lowest of the machine's figure, 2 cores / 1.28, and the disk's MB/s
+    # (the better of one writer and two) over the 1-worker run's 15 MB x runs per second
+    assert speedup["disk_mb_per_s_runs"] == [420.0, 500.0, 900.0]
+    disk = [420.0 / (15 * 1000 / 60), 500.0 / (15 * 800 / 60), 900.0 / (15 * 700 / 60)]
+    assert [c["disk"] for c in speedup["ceiling_pairs"]] == pytest.approx(disk)      # 1.68, 2.5, 5.14
+    assert [c["cores"] for c in speedup["ceiling_pairs"]] == pytest.approx([2 / 1.28] * 3)
+    assert [(c["limit"], c["ceiling"]) for c in speedup["ceiling_pairs"]] == \
+        [("cores", pytest.approx(1.5625)), ("machine", pytest.approx(1.3)), ("cores", pytest.approx(1.5625))]
+    assert speedup["ratio_to_ceiling_pairs"] == pytest.approx([1.7 / 1.5625, 1.625 / 1.3, 1.5 / 1.5625])
+    assert speedup["ratio_to_ceiling"] == pytest.approx(1.7 / 1.5625)
+
+
+def test_a_population_ceiling_is_the_disk_when_one_worker_already_writes_at_its_speed():
+    from hdd_bench.benchmark import population_ceiling
+    # one worker wrote 960 MB in 3 s (320 MB/s) using 0.8 of a core; the disk takes 400 MB/s
+    one = {"runs": 64, "wall_s": 3.0, "bags_mb": 960.0, "main_cpu_s": 2.4}
+    c = population_ceiling(one, machine_speedup=1.9, disk_mb_per_s=400.0, cpus=2)
+    assert c == {"machine": 1.9, "cores": pytest.approx(2.5), "disk": pytest.approx(1.25),
+                 "ceiling": pytest.approx(1.25), "limit": "disk"}
 
 
 def test_a_compressed_bag_is_measured_with_its_size_and_cpu():

@@ -626,6 +626,45 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def measure_disk_writers(folder: Path, megabytes: float, writers: int) -> float:
+    """MB/s all together of ``writers`` threads each writing ``megabytes`` to a file of its own in
+    ``folder`` as :func:`measure_disk` does (a population's workers write their bags at once)."""
+    import threading
+    subs = [Path(folder) / f"disk-probe-{i}" for i in range(writers)]
+    for d in subs:
+        d.mkdir()
+    try:
+        threads = [threading.Thread(target=measure_disk, args=(d, megabytes)) for d in subs]
+        t0 = time.perf_counter()
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        return writers * max(1, int(megabytes / 8.4)) * 8.388608 / (time.perf_counter() - t0)
+    finally:
+        for d in subs:
+            for f in d.iterdir():
+                f.unlink()
+            d.rmdir()
+
+
+def population_ceiling(one: dict, machine_speedup: float, disk_mb_per_s: float, cpus: int) -> dict:
+    """How far two workers can go past the 1-worker population ``one`` on this machine, by what
+    would stop them first: the machine's two-process figure (``machine``), the cores, since one
+    worker already keeps ``one``'s CPU time over its wall time busy (its recorder writes beside
+    its simulation: ``cores`` = cpus / that), and the disk, which takes ``disk_mb_per_s`` of bag
+    against the 1-worker population's own rate (``disk``); ``ceiling`` is the lowest, ``limit``
+    its name."""
+    with_one = {"machine": machine_speedup}
+    if one.get("main_cpu_s") and one.get("wall_s"):
+        # with one worker the runs run in the main process, so its CPU time is all of theirs
+        with_one["cores"] = cpus / (one["main_cpu_s"] / one["wall_s"])
+    if one.get("bags_mb") and one.get("wall_s") and disk_mb_per_s:
+        with_one["disk"] = disk_mb_per_s / (one["bags_mb"] / one["wall_s"])
+    limit = min(with_one, key=with_one.get)
+    return {**with_one, "ceiling": with_one[limit], "limit": limit}
+
+
 def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
     """The population on 1 and on 2 workers, ``repeats`` pairs, each in a fresh process; returns
     each worker count's fastest measurement (its row: where each worker's time went) and the
@@ -639,7 +678,7 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
     or not (the figure given before the pairs)."""
     import statistics
     trials = {1: [], 2: []}
-    pairs, machine = [], []
+    pairs, machine, disk = [], [], []
     for i in range(repeats):
         order = (1, 2) if i % 2 == 0 else (2, 1)
         pair = {w: _child("population", "direct", w) for w in order}
@@ -647,6 +686,10 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
             trials[w].append(pair[w])
         pairs.append(pair)
         machine.append(measure_parallel_cpu())
+        # the disk the bags went to, by one writer and by two at once (the most it took)
+        with tempfile.TemporaryDirectory() as tmp:
+            os.sync()
+            disk.append(max(measure_disk(Path(tmp), 400.0), measure_disk_writers(Path(tmp), 200.0, 2)))
     best = {w: max(t, key=lambda r: r["runs_per_min"]) for w, t in trials.items()}
     for w, t in trials.items():
         best[w]["repeats_runs_per_min"] = [r["runs_per_min"] for r in t]
@@ -664,6 +707,13 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
                     "machine_steal_fraction": [m["steal_fraction"] for m in machine],
                     "ratio_to_machine": speedup["runs_per_min"] / ceiling,
                     "ratio_to_machine_pairs": by_pair, "ratio_to_machine_by_pair": statistics.median(by_pair)})
+    # each pair against the lowest of its ceilings: the machine's figure, the cores the 1-worker
+    # run left, the disk over the 1-worker run's own writing (all measured with that pair)
+    ceilings = [population_ceiling(p[1], m["speedup"], d, os.cpu_count() or 1)
+                for p, m, d in zip(pairs, machine, disk)]
+    to_ceiling = [r / c["ceiling"] for r, c in zip(ratios, ceilings)]
+    speedup.update({"disk_mb_per_s_runs": disk, "ceiling_pairs": ceilings,
+                    "ratio_to_ceiling_pairs": to_ceiling, "ratio_to_ceiling": statistics.median(to_ceiling)})
     return [best[1], best[2]], speedup
 
 
@@ -802,6 +852,14 @@ def print_table(result: dict) -> None:
             print(f"  population: each pair over the machine's figure taken after it: "
                   f"{', '.join(f'{v:.2f}' for v in sp['ratio_to_machine_pairs'])} "
                   f"(median {sp['ratio_to_machine_by_pair']:.2f})")
+        if "ceiling_pairs" in sp:
+            each = "; ".join(
+                f"{c['ceiling']:.2f} ({', '.join(f'{k} {c[k]:.2f}' for k in ('machine', 'cores', 'disk') if k in c)})"
+                for c in sp["ceiling_pairs"])
+            print(f"  population: how far 2 workers could go past 1, pair by pair, the lowest of what stops them: {each}; "
+                  f"the disk took {', '.join(f'{v:.0f}' for v in sp['disk_mb_per_s_runs'])} MB/s")
+            print(f"  population: each pair over its ceiling: {', '.join(f'{v:.2f}' for v in sp['ratio_to_ceiling_pairs'])} "
+                  f"(median {sp['ratio_to_ceiling']:.2f})")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
     for c in result.get("bag_compression", []):
