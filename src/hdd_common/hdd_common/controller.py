@@ -108,19 +108,6 @@ class ControllerSpec:
     # ``module:ATTR`` that loads this declaration in another process (the entry point's value)
     locator: str = field(default="", compare=False)
 
-    def __reduce_ex__(self, protocol):
-        """Pickled as its locator when it has one and that locator loads this very declaration, so
-        another process (a Dask worker) imports it, as a node process does.  Pickled whole, its
-        compiled steps would travel as code: numba pickles a dispatcher's function by value, and
-        a population's scheduler and each worker rebuilt them for every run (2.5 ms a run's
-        configuration, against 0.1 ms now).  A declaration changed after loading (another
-        ``make_core`` by ``dataclasses.replace``) is not what its locator loads: it goes whole."""
-        if self.locator:
-            from .registry import loads_as_locator, spec_by_locator
-            if loads_as_locator(self):
-                return spec_by_locator, (self.locator, self.source)
-        return super().__reduce_ex__(protocol)
-
     @property
     def command_topic(self) -> str:
         return f"/{self.name}/command"

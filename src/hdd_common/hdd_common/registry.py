@@ -2,6 +2,7 @@
 ``hdd_bench.controllers`` (the built-in ones are registered the same way, by ``hdd_controllers``)."""
 from __future__ import annotations
 
+import copyreg
 import functools
 import importlib.metadata
 
@@ -85,6 +86,23 @@ def _loaded(ref: str) -> ControllerSpec | None:
 def loads_as_locator(spec: ControllerSpec) -> bool:
     """Whether ``spec.locator`` loads a declaration equal to ``spec`` (so it can stand for it)."""
     return _loaded(spec.locator) == spec
+
+
+def _pickle_spec(spec: ControllerSpec):
+    """A declaration is pickled as its locator when it has one and that locator loads this very
+    declaration, so another process (a Dask worker) imports it, as a node process does.  Pickled
+    whole, its compiled steps would travel as code: numba pickles a dispatcher's function by
+    value, and a population's scheduler and each worker rebuilt them for every run (2.5 ms a
+    run's configuration, against 0.1 ms now).  A declaration changed after loading (another
+    ``make_core`` by ``dataclasses.replace``) is not what its locator loads: it goes whole."""
+    if spec.locator and loads_as_locator(spec):
+        return spec_by_locator, (spec.locator, spec.source)
+    return spec.__reduce_ex__(2)
+
+
+# registered here, where declarations are loaded, rather than as ControllerSpec.__reduce__ (the
+# declaration's module does not import the registry); pickle and cloudpickle both consult it
+copyreg.pickle(ControllerSpec, _pickle_spec)
 
 
 @functools.lru_cache(maxsize=None)
