@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_common.controller import failure_reason
-from hdd_common.wiring import run_topics
+from hdd_common.wiring import excitation_signal, run_topics
 from hdd_plant.accelerometer import AccelerometerPair, accel_step
 from hdd_plant.drive import DrivePlant, plant_output, plant_update
 from hdd_shaker.shaker import Shaker
@@ -66,9 +66,6 @@ class Cores:
     @property
     def compiled(self) -> bool:
         return self.layout.compiled
-
-
-EXCITATION = {"base": "table_accel", "plant_input": "injection_v"}    # the shaker's signal, by target
 
 
 def simulate_rows(cores: Cores, excitation: np.ndarray, target: str, k0: int = 0, samples: int = 0,
@@ -123,7 +120,7 @@ def next_block(cores: Cores, m: int, target: str, k0: int, samples: int,
     exc = cores.shaker.block(m)
     rows, done, failure = simulate_rows(cores, exc, target, k0, samples, snapshots)
     signals = {name: rows[r, :done] for name, r in cores.layout.row.items()}
-    signals[EXCITATION[target]] = exc[:done]
+    signals[excitation_signal(target)] = exc[:done]
     return signals, done, failure
 
 

@@ -137,6 +137,12 @@ def blocks(controllers: dict[str, ControllerSpec]) -> list[Block]:
     return [SHAKER, plant_block(controllers), ACCEL_PAIR] + [controller_block(s) for s in controllers.values()]
 
 
+def excitation_signal(target: str) -> str:
+    """The signal the shaker drives for ``profile.target``: ``table_accel`` [rad/s^2] at the
+    base, ``injection_v`` [V] at the plant input."""
+    return "table_accel" if target == "base" else "injection_v"
+
+
 def run_topics(target: str, controllers: dict[str, ControllerSpec]) -> list[Topic]:
     """The sample topics a run records: the fixed table (the excitation the shaker drives) and one
     command topic per active controller."""

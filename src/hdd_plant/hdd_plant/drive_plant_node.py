@@ -8,7 +8,7 @@ import functools
 
 from hdd_common.ros_node import CLOCK_QOS, SampleNode, index, spin_main
 from hdd_common.topics import TOPIC_BY_NAME, command_topic
-from hdd_common.wiring import SIGNAL_TOPIC, plant_block
+from hdd_common.wiring import SIGNAL_TOPIC, excitation_signal, plant_block
 from rosgraph_msgs.msg import Clock
 
 from .drive import DrivePlant, sum_commands
@@ -34,7 +34,7 @@ class DrivePlantNode(SampleNode):
         self.send_pes = self.publisher_for(TOPIC_BY_NAME[pes])
         self.send_base = self.publisher_for(TOPIC_BY_NAME[base_accel])
         self.send_act = self.publisher_for(TOPIC_BY_NAME[actuation])
-        exc = TOPIC_BY_NAME[SIGNAL_TOPIC["table_accel" if self.base_excited else "injection_v"]]
+        exc = TOPIC_BY_NAME[SIGNAL_TOPIC[excitation_signal(self.run_value("run.excitation"))]]
         self.sample_sub(exc, functools.partial(self.on_input, None))
         for c in self.controllers:
             self.sample_sub(command_topic(c, "u"), functools.partial(self.on_input, c))
