@@ -124,35 +124,44 @@ def measure_simulation(duration_s: float, repeats: int = 1) -> dict:
             "us_per_sample": wall / (done - 10) * 1e6, "rtf_runs": [(done - 10) * cfg.ts / w for w in walls]}
 
 
+def _disk_probe_block():
+    import numpy as np
+    return np.random.default_rng(0).integers(0, 255, 1 << 23, dtype=np.uint8)   # 8 MB
+
+
+def write_disk_probe(path: Path, megabytes: float, block=None) -> int:
+    """Write about ``megabytes`` to a new file ``path`` in the bag's chunk size the way a bag is
+    written (:mod:`hdd_bench.uncached`: past the page cache where the filesystem allows), sync
+    it and remove it; returns the bytes written."""
+    from .uncached import reopen_uncached
+    block = _disk_probe_block() if block is None else block
+    f = reopen_uncached(open(path, "wb"))
+    try:
+        for _ in range(max(1, int(megabytes / 8.4))):
+            f.write(memoryview(block))
+    finally:
+        f.close()
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    size = path.stat().st_size
+    path.unlink()
+    return size
+
+
 def measure_disk(folder: Path, megabytes: float, repeats: int = 1) -> float:
     """MB/s of plain sequential writes of ``megabytes`` to a new file in ``folder`` (the most any
-    recording to that disk can sustain), written in the bag's chunk size the way a bag is
-    (:mod:`hdd_bench.uncached`: past the page cache where the filesystem allows) and synced
-    (the median of ``repeats``)."""
+    recording to that disk can sustain), written and synced by :func:`write_disk_probe` (the
+    median of ``repeats``)."""
     import statistics
-
-    import numpy as np
-
-    from .uncached import reopen_uncached
-    block = np.random.default_rng(0).integers(0, 255, 1 << 23, dtype=np.uint8)   # 8 MB
-    path = Path(folder) / "disk-probe"
+    block = _disk_probe_block()
     rates = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        f = reopen_uncached(open(path, "wb"))
-        try:
-            for _ in range(max(1, int(megabytes / 8.4))):
-                f.write(memoryview(block))
-        finally:
-            f.close()
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        wall = time.perf_counter() - t0
-        rates.append(path.stat().st_size / 1e6 / wall)
-        path.unlink()
+        size = write_disk_probe(Path(folder) / "disk-probe", megabytes, block)
+        rates.append(size / 1e6 / (time.perf_counter() - t0))
     return statistics.median(rates)
 
 
@@ -628,24 +637,14 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
 
 def measure_disk_writers(folder: Path, megabytes: float, writers: int) -> float:
     """MB/s all together of ``writers`` threads each writing ``megabytes`` to a file of its own in
-    ``folder`` as :func:`measure_disk` does (a population's workers write their bags at once)."""
-    import threading
-    subs = [Path(folder) / f"disk-probe-{i}" for i in range(writers)]
-    for d in subs:
-        d.mkdir()
-    try:
-        threads = [threading.Thread(target=measure_disk, args=(d, megabytes)) for d in subs]
-        t0 = time.perf_counter()
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        return writers * max(1, int(megabytes / 8.4)) * 8.388608 / (time.perf_counter() - t0)
-    finally:
-        for d in subs:
-            for f in d.iterdir():
-                f.unlink()
-            d.rmdir()
+    ``folder`` by :func:`write_disk_probe` (a population's workers write their bags at once)."""
+    from concurrent.futures import ThreadPoolExecutor
+    block = _disk_probe_block()
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(writers) as pool:
+        sizes = list(pool.map(lambda i: write_disk_probe(Path(folder) / f"disk-probe-{i}", megabytes, block),
+                              range(writers)))
+    return sum(sizes) / 1e6 / (time.perf_counter() - t0)
 
 
 def population_ceiling(one: dict, machine_speedup: float, disk_mb_per_s: float, cpus: int) -> dict:
