@@ -110,7 +110,6 @@ def spec_by_locator(ref: str, source: str) -> ControllerSpec:
     """The declaration ``ref`` (``module:ATTR`` or a registered name) loads, with ``source`` as
     where it was declared: what a pickled :class:`ControllerSpec` becomes in another process, the
     same object for every run that process is given."""
-    spec = _loaded(ref)
-    if spec is None:
-        load_spec(ref)                  # raises the ConfigError that names the declaration and why
+    # not loadable here: load_spec raises the ConfigError that names the declaration and why
+    spec = _loaded(ref) or load_spec(ref)
     return spec if spec.source == source else ControllerSpec(**{**spec.__dict__, "source": source})
