@@ -65,6 +65,48 @@ def test_off_track_time_and_events_match_a_sine():
     assert off_track(np.zeros(10), thr) == (0.0, 0)
 
 
+def test_a_drive_s_runs_go_to_dask_in_tasks_of_consecutive_runs_training_first(tmp_path):
+    from types import SimpleNamespace
+
+    from hdd_bench.population import task_groups, task_key
+    runs = [SimpleNamespace(run_id=f"{p}@d{d:03d}") for d in range(2) for p in ("train_fxlmsad", "random_fb",
+                                                                               "random_iir", "random_fxlms")]
+    by_id = lambda groups: [[r.run_id for r in g] for g in groups]  # noqa: E731
+    # 8 runs on 2 worker threads: one run a task keeps 8 tasks per thread within reach
+    assert by_id(task_groups(runs, 2)) == [[r.run_id] for r in runs]
+    assert by_id(task_groups(runs, 2, runs_per_task=3)) == [
+        ["train_fxlmsad@d000", "random_fb@d000", "random_iir@d000"], ["random_fxlms@d000"],
+        ["train_fxlmsad@d001", "random_fb@d001", "random_iir@d001"], ["random_fxlms@d001"]]
+    # 64 drives of 4 runs on 2 threads: ceil(256 / 16) = 16 runs a task, at most 8, and a task is one drive's
+    many = [SimpleNamespace(run_id=f"{p}@d{d:03d}") for d in range(64) for p in ("train_fxlmsad", "random_fb",
+                                                                                "random_iir", "random_fxlms")]
+    groups = task_groups(many, 2)
+    assert len(groups) == 64 and all(len({g_r.run_id.split("@")[1] for g_r in g}) == 1 and len(g) == 4 for g in groups)
+    assert task_key(groups[0]) == "runs-train_fxlmsad@d000..random_fxlms@d000"
+    assert task_key(groups[0][:1]) == "run-train_fxlmsad@d000"
+    with pytest.raises(ConfigError, match=r"runs_per_task \(--runs-per-task\) = 0: .*1 or more"):
+        task_groups(runs, 2, runs_per_task=0)
+    # refused before anything runs or is written
+    with pytest.raises(ConfigError, match="--runs-per-task"):
+        run_population(write(tmp_path), tmp_path / "out", workers=2, runs_per_task=0)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_worker_death_names_the_run_it_ran_those_it_had_finished_and_those_it_had_not_started():
+    from hdd_bench.population import worker_deaths
+    events = [(10.0, {"action": "remove-worker", "worker": "tcp://w1", "expected": False,
+                      "processing-tasks": ["runs-a..c", "run-d"], "lost-computed-tasks": []}),
+              (11.0, {"action": "remove-worker", "worker": "tcp://w2", "expected": True, "processing-tasks": ["run-e"]}),
+              (12.0, {"action": "add-worker", "worker": "tcp://w3"})]
+    attempts = [{"run_id": "b", "worker": "tcp://w1", "pid": 7}, {"run_id": "e", "worker": "tcp://w2", "pid": 8}]
+    (death,) = worker_deaths(events, attempts, {"runs-a..c": ["a", "b", "c"], "run-d": ["d"]},
+                             [{"run_id": "a", "reused": True}, {"run_id": "c"}, {"run_id": "d"}])
+    assert death == {"worker": "tcp://w1", "pid": 7, "detected": 10.0, "running": ["b"], "finished": ["a"],
+                     "queued": ["c", "d"], "results_lost_and_recomputed": []}
+    # without the task map, a key run-<id> is that one run
+    assert worker_deaths(events, attempts)[0]["queued"] == ["d"]
+
+
 def test_a_bad_distribution_is_refused_with_its_key(tmp_path):
     f = write(tmp_path)
     f.write_text(f.read_text().replace("{relative: 0.1}", "{lognormal: 0.1}"))
@@ -89,6 +131,9 @@ def test_serial_and_a_two_worker_cluster_give_the_same_population(tmp_path):
     serial = run_population(f, tmp_path / "serial", workers=1, quiet=True)
     cluster = run_population(f, tmp_path / "cluster", workers=2, quiet=True)
     assert _without_wall_times(serial) == _without_wall_times(cluster)
+    # two runs a task: each drive's [train, fb] then [iir, fxlms], which waits for the training's task
+    chunked = run_population(f, tmp_path / "chunked", workers=2, quiet=True, runs_per_task=2)
+    assert _without_wall_times(serial) == _without_wall_times(chunked)
     st = serial["population"]["statistics"]["drives"]
     assert set(st) == {"random_fb", "random_iir", "random_fxlms"} and st["random_fb"]["drives"] == 2
     # the IIR was designed once, on the nominal drive; the FxLMS trained on each drive
@@ -137,15 +182,34 @@ def _slow_down_this_worker():
     direct.DIRECT_BLOCK, direct.next_block, direct._slowed = 500, slow, True
 
 
+def _kill_one_mid_run(out, pids, killed: dict, stop, runs=None):
+    """SIGKILL the worker of the first attempt (of one of ``runs``, if given) with two chunks
+    (>= 1000 samples) on disk and no finished bag yet; ``killed`` gets its attempt.json and the time."""
+    import os
+    import signal
+    import time
+    while not stop.is_set():
+        for a in sorted((out / ".attempts").glob("*/attempt.json")):
+            try:
+                info = json.loads(a.read_text())
+            except (OSError, ValueError):
+                continue
+            mcap = sorted((a.parent / info["run_id"]).glob("*.mcap"))
+            if info["pid"] in pids and (runs is None or info["run_id"] in runs) and mcap \
+                    and mcap[0].stat().st_size > 700_000 and not (a.parent / info["run_id"] / "metadata.yaml").exists():
+                os.kill(info["pid"], signal.SIGKILL)
+                killed.update(info, t=time.time())
+                return
+        time.sleep(0.005)
+
+
 @pytest.mark.parametrize("allowed_failures", [3, 0], ids=["rerun", "no-rerun"])
 def test_a_worker_killed_mid_run_leaves_every_run_once_and_no_partial_bag_counted(tmp_path, allowed_failures):
     """Dask's default (3): the run is rerun on another worker and ends ok; 0: it is recorded as
     failed, naming the worker that died."""
     import os
-    import signal
     import sys
     import threading
-    import time
 
     import cloudpickle
     import dask
@@ -162,23 +226,7 @@ def test_a_worker_killed_mid_run_leaves_every_run_once_and_no_partial_bag_counte
         client.run(_slow_down_this_worker)
         pids = set(client.run(os.getpid).values())
         killed, stop = {}, threading.Event()
-
-        def kill_one_mid_run():
-            # the first attempt with two chunks (>= 1000 samples) on disk and no finished bag yet
-            while not stop.is_set():
-                for a in sorted((out / ".attempts").glob("*/attempt.json")):
-                    try:
-                        info = json.loads(a.read_text())
-                    except (OSError, ValueError):
-                        continue
-                    mcap = sorted((a.parent / info["run_id"]).glob("*.mcap"))
-                    if info["pid"] in pids and mcap and mcap[0].stat().st_size > 700_000 \
-                            and not (a.parent / info["run_id"] / "metadata.yaml").exists():
-                        os.kill(info["pid"], signal.SIGKILL)
-                        killed.update(info, t=time.time())
-                        return
-                time.sleep(0.005)
-        watcher = threading.Thread(target=kill_one_mid_run, daemon=True)
+        watcher = threading.Thread(target=_kill_one_mid_run, args=(out, pids, killed, stop), daemon=True)
         watcher.start()
         try:
             summary = run_population(f, out, scheduler=cluster.scheduler_address, quiet=True)
@@ -221,6 +269,62 @@ def test_a_worker_killed_mid_run_leaves_every_run_once_and_no_partial_bag_counte
           f"recorded: {summary['runs'][rid]['status']}; queued on it: {death['queued']}; "
           f"Dask noticed after {detection * 1e3:.0f} ms")
     assert -0.5 < detection < 10
+
+
+@pytest.mark.parametrize("allowed_failures", [3, 0], ids=["rerun", "no-rerun"])
+def test_a_worker_killed_in_the_middle_of_a_task_of_three_runs_keeps_the_one_it_finished(tmp_path, allowed_failures):
+    """A task runs three of a drive's runs; its worker is killed during the second.  The first
+    run's bag is kept either way (a rerun of the task does not run it again); the second is rerun
+    (Dask's default) or recorded as dying with its worker; the third, never started on that
+    worker, runs in the rerun or is recorded as queued."""
+    import os
+    import sys
+    import threading
+
+    import cloudpickle
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    from hdd_bench.population import task_groups
+
+    f = write(tmp_path, drives=2, duration=0.3, controllers="[fb, iir, dob]")
+    runs = load_population(f).runs
+    groups = task_groups(runs, 2, runs_per_task=3)
+    assert [len(g) for g in groups] == [3, 3]
+    second = {g[1].run_id: g for g in groups}          # the run to kill -> its task's runs
+    out = tmp_path / "out"
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                         silence_logs=40) as cluster, Client(cluster) as client:
+        client.run(_slow_down_this_worker)
+        pids = set(client.run(os.getpid).values())
+        killed, stop = {}, threading.Event()
+        watcher = threading.Thread(target=_kill_one_mid_run, args=(out, pids, killed, stop, set(second)), daemon=True)
+        watcher.start()
+        try:
+            summary = run_population(f, out, scheduler=cluster.scheduler_address, quiet=True, runs_per_task=3)
+        finally:
+            stop.set()
+            watcher.join(5)
+    assert killed, "no second run of a task was caught in progress"
+    first, mid, third = (r.run_id for r in second[killed["run_id"]])
+    assert sorted(summary["runs"]) == sorted(r.run_id for r in runs)
+    (death,) = summary["population"]["worker_deaths"]
+    assert death["pid"] == killed["pid"] and death["running"] == [mid]
+    assert first in death["finished"] and first not in death["queued"]
+    # the first run finished before the kill: its bag is the one kept, written once
+    assert summary["runs"][first]["status"] == "ok" and read_run_bag(out / first).status["status"] == "ok"
+    assert not list(out.glob(f"{first}.failed-*"))
+    assert (out / f"{mid}.failed-1" / "metadata.yaml").exists()
+    if allowed_failures:
+        assert all(m["status"] == "ok" for m in summary["runs"].values())
+    else:
+        who = f"{killed['worker']} (pid {killed['pid']})"
+        assert summary["runs"][mid]["status"] == f"failed: worker {who} died while running it (Dask reran it 0 times)"
+        assert third in death["queued"]
+        assert summary["runs"][third]["status"].startswith(f"failed: not run: worker {who} died with it in its queue")
+        assert read_run_bag(out / third, topics=set()).status["status"] == summary["runs"][third]["status"]
 
 
 def test_resume_keeps_the_finished_runs_and_runs_only_the_rest(tmp_path):

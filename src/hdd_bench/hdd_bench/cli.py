@@ -386,7 +386,8 @@ def cmd_population(args) -> int:
     from .population import run_population
     workers = args.workers or os.cpu_count() or 1
     summary = run_population(campaign_file(args.file), Path(args.out), mode=args.mode, workers=workers,
-                             scheduler=args.scheduler, quiet=args.quiet, resume=args.resume)
+                             scheduler=args.scheduler, quiet=args.quiet, resume=args.resume,
+                             runs_per_task=args.runs_per_task)
     stats = summary["population"]["statistics"]
     for name, s in [(n, s) for n, s in stats["drives"].items()] + [(f"sweep {n}", s) for n, s in stats["sweep"].items()]:
         p = s["pes_rms_um"]
@@ -602,6 +603,9 @@ def build_parser() -> argparse.ArgumentParser:
     mode_args(p)
     p.add_argument("--resume", action="store_true",
                    help="keep finished ok runs already in --out (same configuration), run only the rest")
+    p.add_argument("--runs-per-task", type=int, metavar="N",
+                   help="on Dask, how many of a drive's runs one task runs in turn (default: up to 8, fewer "
+                        "where that leaves under 8 tasks per worker; 1: a task per run)")
     p.set_defaults(func=cmd_population)
 
     p = sub.add_parser("report", help="rewrite report.md/.html of a campaign folder")

@@ -50,7 +50,7 @@ from .campaign import (_check_keys, _names, frozen_sets, not_run_bag, plan_resum
 from .outputs import OutputLock, check_disk, check_output_folder
 from .config import build_run
 from .files import load_yaml
-from .run_ids import parse_run_id, run_id_of
+from .run_ids import parse_run_id, run_id_of, tag_of
 from .runconfig import config_hash
 
 TOP_KEYS = {"campaign", "description", "defaults", "population"}
@@ -58,6 +58,8 @@ POPULATION_KEYS = {"drives", "seed", "vary", "fixed", "profiles", "controllers",
 SWEEP_KEYS = {"key", "offsets", "values", "controllers", "profiles"}
 DISTRIBUTIONS = ("normal", "uniform", "relative")
 TRACK_PITCH_M = 25.4e-3 / 2000        # 2000 tracks per inch
+MAX_RUNS_PER_TASK = 8                 # a Dask task's runs, at most (task_groups)
+TASKS_PER_SLOT = 8                    # Dask tasks per worker thread, at least, where runs allow (task_groups)
 
 
 @dataclass
@@ -514,31 +516,71 @@ class PopulationProgress:
         self.stream.flush()
 
 
-def _failed_task(cfg, out: Path, exc: BaseException, key: str) -> dict:
-    """The record of a run whose task erred on Dask (its workers died, it raised, or the training
-    run it waits for did): a bag saying why, unless a finished one is there."""
+def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,
+              summary_threshold_m: float | None = None) -> list[dict]:
+    """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task` for each);
+    ``after`` only orders the task after the tasks of the training runs it loads.
+
+    A run that raises does not stop the others: its entry is ``{"run_id": ..., "raised": "<type>: <why>"}``
+    and the main process records it (:func:`failed_records`)."""
+    results = []
+    for cfg in cfgs:
+        try:
+            results.append(run_task(cfg, out, mode, own_domain=own_domain, summary_threshold_m=summary_threshold_m))
+        except Exception as exc:  # noqa: BLE001 - one run's failure is its record, not its task's end
+            results.append({"run_id": cfg.run_id, "raised": f"{type(exc).__name__}: {exc}"})
+    return results
+
+
+def failed_records(cfgs: list, out: Path, exc: BaseException, key: str) -> list[dict]:
+    """The records of the runs of a Dask task that erred (its workers died, or the task of a
+    training run it waits for did): a run whose bag is finished keeps that bag and its status (it
+    ended before the worker died); every other run gets a bag saying why."""
     from dask.distributed import KilledWorker
-    if isinstance(exc, KilledWorker) and getattr(exc, "task", key) == key:
-        last = getattr(exc, "last_worker", None)
-        who = getattr(last, "address", None) or "?"
-        pid = getattr(last, "pid", None)
-        who = f"{who}{f' (pid {pid})' if pid else ''}"
-        started = False          # Dask counts the runs queued on a dying worker as well as the one it ran
-        for a in (out / ATTEMPTS).glob(f"{cfg.run_id}.*/attempt.json"):
+
+    from .bag import BagError
+    records = []
+    for cfg in cfgs:
+        final = out / cfg.run_id
+        if (final / "metadata.yaml").exists():
             try:
-                started |= json.loads(a.read_text()).get("worker") == getattr(last, "address", None)
-            except (OSError, ValueError):
+                records.append(_result_of(final, cfg.run_id, time.perf_counter(), kept_after_death=True))
+                continue
+            except BagError:       # not a readable bag after all: recorded as failed below
                 pass
-        if started:
-            status = (f"failed: worker {who} died while running it "
-                      f"(Dask reran it {getattr(exc, 'allowed_failures', '?')} times)")
+        if isinstance(exc, KilledWorker) and getattr(exc, "task", key) == key:
+            status = _death_status(cfg, out, exc)
+        elif isinstance(exc, KilledWorker):
+            status = f"failed: not run: the task it waits for, {exc.task}, killed its workers"
         else:
-            status = (f"failed: not run: worker {who} died with it in its queue, and Dask counts that as a "
-                      f"failure of the run (allowed-failures {getattr(exc, 'allowed_failures', '?')})")
-    elif isinstance(exc, KilledWorker):
-        status = f"failed: not run: the task it waits for, {exc.task}, killed its workers"
-    else:
-        status = f"failed: the run raised on its worker: {type(exc).__name__}: {exc}"
+            status = f"failed: the run raised on its worker: {type(exc).__name__}: {exc}"
+        records.append(_failed_record(cfg, out, status))
+    return records
+
+
+def _death_status(cfg, out: Path, exc) -> str:
+    """Why a run of a task whose workers kept dying has no bag: it was running on the last worker
+    that died, or it had not started there (queued on it, or after the run that was running)."""
+    last = getattr(exc, "last_worker", None)
+    who = getattr(last, "address", None) or "?"
+    pid = getattr(last, "pid", None)
+    who = f"{who}{f' (pid {pid})' if pid else ''}"
+    started = False
+    for a in (out / ATTEMPTS).glob(f"{cfg.run_id}.*/attempt.json"):
+        try:
+            started |= json.loads(a.read_text()).get("worker") == getattr(last, "address", None)
+        except (OSError, ValueError):
+            pass
+    if started:
+        return (f"failed: worker {who} died while running it "
+                f"(Dask reran it {getattr(exc, 'allowed_failures', '?')} times)")
+    # Dask fails every task queued on a dying worker as well as the one it ran
+    return (f"failed: not run: worker {who} died with it in its queue, and Dask counts that as a "
+            f"failure of its task (allowed-failures {getattr(exc, 'allowed_failures', '?')})")
+
+
+def _failed_record(cfg, out: Path, status: str) -> dict:
+    """The record of a run that ended without a finished bag: a bag saying why, in its place."""
     if not (out / cfg.run_id / "metadata.yaml").exists():
         if (out / cfg.run_id).exists():
             _aside(out / cfg.run_id)
@@ -546,23 +588,68 @@ def _failed_task(cfg, out: Path, exc: BaseException, key: str) -> dict:
     return {"run_id": cfg.run_id, "status": status, "samples": 0, "wall_s": 0.0}
 
 
-def worker_deaths(events: list, attempts: list[dict]) -> list[dict]:
-    """Unexpected worker removals from the scheduler's event log, with the runs that were running
-    on each (Dask's processing tasks) and the pid its interrupted attempts recorded."""
+def task_groups(runs: list, slots: int, runs_per_task: int | None = None) -> list[list]:
+    """The runs cut into Dask tasks: each drive's runs (one run-id tag) in their order, training
+    run first, in tasks of at most ``runs_per_task`` consecutive runs.
+
+    Each task costs Dask about 12 ms of CPU (scheduler and worker) whatever it runs, a fifth of a
+    1 s run's own; a task of several runs shares it.  By default a task takes up to
+    ``MAX_RUNS_PER_TASK`` runs, and fewer where the population would then have less than
+    ``TASKS_PER_SLOT`` tasks per worker thread (``slots``), which keeps the last tasks short enough
+    to balance the workers."""
+    if runs_per_task is None:
+        runs_per_task = min(MAX_RUNS_PER_TASK, -(-len(runs) // (TASKS_PER_SLOT * max(1, slots))))
+    check_runs_per_task(runs_per_task)
+    drives: dict[str, list] = {}
+    for cfg in runs:
+        drives.setdefault(tag_of(cfg.run_id), []).append(cfg)
+    return [d[i:i + runs_per_task] for d in drives.values() for i in range(0, len(d), runs_per_task)]
+
+
+def check_runs_per_task(runs_per_task: int | None) -> None:
+    """Refuse a task size below one run (None: the default of :func:`task_groups`)."""
+    if runs_per_task is not None and (not isinstance(runs_per_task, int) or runs_per_task < 1):
+        raise ConfigError(f"runs_per_task (--runs-per-task) = {runs_per_task!r}: a task runs at least one run; "
+                          "give a whole number, 1 or more")
+
+
+def task_key(cfgs: list) -> str:
+    """A task's Dask key: ``run-<run id>``, or ``runs-<first>..<last>`` for several runs."""
+    return f"run-{cfgs[0].run_id}" if len(cfgs) == 1 else f"runs-{cfgs[0].run_id}..{cfgs[-1].run_id}"
+
+
+def worker_deaths(events: list, attempts: list[dict], tasks: dict[str, list[str]] | None = None,
+                  results: list[dict] = ()) -> list[dict]:
+    """Unexpected worker removals from the scheduler's event log: for each, the run it was running
+    (its interrupted attempt, with the pid that attempt recorded), the runs of its tasks it had
+    finished (``finished``: bags kept, not rerun) and those it had not started (``queued``).
+
+    ``tasks``: each Dask key's run ids (:func:`task_key`); without it a key ``run-<id>`` is one run.
+    ``results``: the runs' results, whose ``reused`` or ``kept_after_death`` mark a finished bag kept."""
+    tasks = tasks or {}
+    kept = {r["run_id"] for r in results if r.get("reused") or r.get("kept_after_death")}
     out = []
     for stamp, msg in events:
         if not isinstance(msg, dict) or msg.get("action") != "remove-worker" or msg.get("expected"):
             continue
         addr = msg.get("worker")
-        running = sorted(k[len("run-"):] for k in msg.get("processing-tasks", ()) if str(k).startswith("run-"))
-        lost = sorted(k[len("run-"):] for k in msg.get("lost-computed-tasks", ()) if str(k).startswith("run-"))
+
+        def runs_of(keys):
+            ids = []
+            for k in keys:
+                k = str(k)
+                ids += tasks.get(k) or ([k[len("run-"):]] if k.startswith("run-") else [])
+            return sorted(ids)
+        # Dask's processing tasks of a worker are the one it runs and those queued on it
+        assigned = runs_of(msg.get("processing-tasks", ()))
+        lost = runs_of(msg.get("lost-computed-tasks", ()))
         mine = [a for a in attempts if a.get("worker") == addr]
         pids = sorted({a["pid"] for a in mine if a.get("pid")})
         started = {a["run_id"] for a in mine}
-        # Dask's processing tasks of a worker are the one it runs and those queued on it
         out.append({"worker": addr, "pid": pids[0] if len(pids) == 1 else (pids or None), "detected": stamp,
-                    "running": [r for r in running if r in started],
-                    "queued": [r for r in running if r not in started],
+                    "running": [r for r in assigned if r in started],
+                    "finished": [r for r in assigned if r not in started and r in kept],
+                    "queued": [r for r in assigned if r not in started and r not in kept],
                     "results_lost_and_recomputed": lost})
     return out
 
@@ -577,17 +664,20 @@ def local_cluster(workers: int):
 
 def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
             progress=None, deaths: list | None = None, summary_threshold_m: float | None = None,
-            client=None) -> list[dict]:
+            client=None, runs_per_task: int | None = None, tasks: dict | None = None) -> list[dict]:
     """Run every run; training runs before the runs that load them.
 
     ``workers = 1`` and no scheduler: one after another in this process.  Otherwise on Dask: a
     ``LocalCluster`` of ``workers`` single-threaded worker processes on 127.0.0.1, or the cluster
-    at ``scheduler`` (its workers must see ``out`` at the same path).  A worker that dies while it
-    runs a run: Dask reruns the run (up to ``distributed.scheduler.allowed-failures`` times), then
-    the run is recorded as failed; either way the population goes on.  ``deaths``, if given,
-    receives the scheduler's ``remove-worker`` events ``(time, message)``.  With
-    ``summary_threshold_m``, each task also summarizes its run for the summary (:func:`run_task`).
-    ``client``: a connected Dask client to submit to instead (left open).
+    at ``scheduler`` (its workers must see ``out`` at the same path).  A task runs several runs of
+    one drive (:func:`task_groups`, ``runs_per_task``), and its runs' progress arrives together.
+    A worker that dies while it runs a task: Dask reruns the task (up to
+    ``distributed.scheduler.allowed-failures`` times), which keeps the bags its runs had finished;
+    then the runs left are recorded as failed; either way the population goes on.  ``deaths``, if
+    given, receives the scheduler's ``remove-worker`` events ``(time, message)``, and ``tasks``
+    each task's key and run ids.  With ``summary_threshold_m``, each task also summarizes its runs
+    for the summary (:func:`run_task`).  ``client``: a connected Dask client to submit to instead
+    (left open).
     """
     progress = progress or (lambda result: None)
     results = []
@@ -604,25 +694,33 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
         client = Client(scheduler or cluster)
     try:
         t_start = time.time()
-        futures, trained, by_key = [], {}, {}
-        for cfg in runs:
-            ref = cfg.params["fxlms_ff"]["weights_from"] if "fxlms_ff" in cfg.controllers else ""
-            fut = client.submit(run_task, cfg, str(out), mode, after=trained.get(ref), own_domain=True,
-                                summary_threshold_m=summary_threshold_m, key=f"run-{cfg.run_id}", pure=False)
-            if cfg.controller_set == "fxlmsad" and cfg.profile == "train":
-                trained[cfg.run_id] = fut
+        groups = task_groups(runs, sum(client.nthreads().values()) or workers, runs_per_task)
+        futures, trainer, by_key = [], {}, {}
+        for cfgs in groups:
+            refs = {cfg.params["fxlms_ff"]["weights_from"] for cfg in cfgs if "fxlms_ff" in cfg.controllers}
+            after = [trainer[r] for r in sorted(refs) if r in trainer]
+            fut = client.submit(run_tasks, cfgs, str(out), mode, after=after, own_domain=True,
+                                summary_threshold_m=summary_threshold_m, key=task_key(cfgs), pure=False)
+            trainer.update({cfg.run_id: fut for cfg in cfgs if cfg.controller_set == "fxlmsad" and cfg.profile == "train"})
             futures.append(fut)
-            by_key[fut.key] = cfg
+            by_key[fut.key] = cfgs
+        if tasks is not None:
+            tasks.update({k: [c.run_id for c in cfgs] for k, cfgs in by_key.items()})
         done = as_completed(futures)
-        del futures, trained           # a result gathered is released: a dying worker takes nothing done with it
+        del futures, trainer           # a result gathered is released: a dying worker takes nothing done with it
         for fut in done:
+            cfgs = by_key[fut.key]
             try:
-                results.append(fut.result())
-            except Exception as exc:   # noqa: BLE001 - one run's failure is its record, not the population's end
-                results.append(_failed_task(by_key[fut.key], out, exc, fut.key))
+                records = fut.result()
+            except Exception as exc:   # noqa: BLE001 - one task's failure is its runs' records, not the population's end
+                records = failed_records(cfgs, out, exc, fut.key)
             fut.release()
             del fut
-            progress(results[-1])
+            for cfg, r in zip(cfgs, records):
+                if "raised" in r:
+                    r = _failed_record(cfg, out, f"failed: the run raised on its worker: {r['raised']}")
+                results.append(r)
+                progress(r)
         if deaths is not None:
             try:
                 deaths += [(t, m) for t, m in client.get_events("all") if t >= t_start - 1]
@@ -637,20 +735,22 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
 
 
 def run_population(path: Path, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
-                   quiet: bool = False, resume: bool = False) -> dict:
+                   quiet: bool = False, resume: bool = False, runs_per_task: int | None = None) -> dict:
     """Validate, run, summarize (``summary.json`` with its ``population`` section) and report.
 
     With ``resume``, runs whose bag in ``out`` is finished and ok with the same configuration are
-    kept; the rest (absent, unfinished, failed: moved to ``<run id>.failed-N``) run again."""
+    kept; the rest (absent, unfinished, failed: moved to ``<run id>.failed-N``) run again.
+    ``runs_per_task``: how many of a drive's runs a Dask task runs (default: :func:`task_groups`)."""
     t0 = time.perf_counter()
+    check_runs_per_task(runs_per_task)
     pop = load_population(path)
     out = check_output_folder(Path(out))
     with OutputLock(out):
-        return _run_population(pop, out, mode, workers, scheduler, quiet, resume, t0)
+        return _run_population(pop, out, mode, workers, scheduler, quiet, resume, t0, runs_per_task)
 
 
 def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | None, quiet: bool, resume: bool,
-                    t0: float) -> dict:
+                    t0: float, runs_per_task: int | None = None) -> dict:
     earlier = collect_attempts(out) if out.exists() else []      # a population killed as a whole
     runs = pop.runs
     if resume:
@@ -673,8 +773,9 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
         not_run_bag({"run_id": rid, "profile": profile, "controller_set": cset}, out, f"failed: not run: {reason}")
     progress = None if quiet else PopulationProgress(len(runs))
     events: list = []
+    tasks: dict = {}
     results = execute(runs, out, mode, workers, scheduler, progress, deaths=events,
-                      summary_threshold_m=pop.spec.threshold_m)
+                      summary_threshold_m=pop.spec.threshold_m, runs_per_task=runs_per_task, tasks=tasks)
     interrupted = collect_attempts(out)
     for cfg in runs:          # every run has its record, whatever happened to its task
         if not (out / cfg.run_id / "metadata.yaml").exists():
@@ -694,7 +795,7 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
                              "statistics": statistics,
                              "drives_drawn": pop.drives,
                              "runs_this_invocation": sorted(r.run_id for r in runs),
-                             "worker_deaths": worker_deaths(events, interrupted),
+                             "worker_deaths": worker_deaths(events, interrupted, tasks, results),
                              "interrupted_attempts": interrupted + [{**a, "earlier": True} for a in earlier]}
     write_atomically(out / "summary.json", json.dumps(summary, indent=1))
     from .population_report import write_population_report
