@@ -160,10 +160,15 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     monkeypatch.setattr(bm, "_child", child)
     machine = iter([1.9, 1.3, 1.6])
     monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": next(machine), "steal_fraction": 0.0})
-    # the disk: one writer, then two at once, after each pair
-    disk_one, disk_two = iter([300.0, 500.0, 900.0]), iter([420.0, 400.0, 100.0])
+    # the disk: one writer, then two at once, synced; then two writing the population's 960 MB as
+    # bags are written (not synced), after each pair
+    disk_one, disk_two, disk_bags = iter([300.0, 500.0, 900.0]), iter([420.0, 400.0, 100.0]), iter([350.0, 600.0, 50.0])
     monkeypatch.setattr(bm, "measure_disk", lambda folder, mb, repeats=1: next(disk_one))
-    monkeypatch.setattr(bm, "measure_disk_writers", lambda folder, mb, writers: next(disk_two))
+
+    def writers(folder, mb, writers, synced=True):
+        assert writers == 2 and mb == (200.0 if synced else 480.0)
+        return next(disk_two if synced else disk_bags)
+    monkeypatch.setattr(bm, "measure_disk_writers", writers)
     monkeypatch.setattr(bm.os, "cpu_count", lambda: 2)
     rows, speedup = bm.measure_population_scaling(repeats=3)
     assert seen == [1, 2, 2, 1, 1, 2]
@@ -177,10 +182,11 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     assert speedup["ratio_to_machine_pairs"] == pytest.approx([1.7 / 1.9, 1.625 / 1.3, 1.5 / 1.6])
     assert speedup["ratio_to_machine_by_pair"] == pytest.approx(1.5 / 1.6)
     # each pair's ceiling: the lowest of the machine's figure, 2 cores / 1.28, and the disk's MB/s
-    # (the better of one writer and two) over the 1-worker run's 15 MB x runs per second
+    # (the best of one writer and two synced, and two unsynced) over the 1-worker run's 15 MB x runs per second
     assert speedup["disk_mb_per_s_runs"] == [420.0, 500.0, 900.0]
-    disk = [420.0 / (15 * 1000 / 60), 500.0 / (15 * 800 / 60), 900.0 / (15 * 700 / 60)]
-    assert [c["disk"] for c in speedup["ceiling_pairs"]] == pytest.approx(disk)      # 1.68, 2.5, 5.14
+    assert speedup["disk_as_bags_mb_per_s_runs"] == [350.0, 600.0, 50.0]
+    disk = [420.0 / (15 * 1000 / 60), 600.0 / (15 * 800 / 60), 900.0 / (15 * 700 / 60)]
+    assert [c["disk"] for c in speedup["ceiling_pairs"]] == pytest.approx(disk)      # 1.68, 3.0, 5.14
     assert [c["cores"] for c in speedup["ceiling_pairs"]] == pytest.approx([2 / 1.28] * 3)
     assert [(c["limit"], c["ceiling"]) for c in speedup["ceiling_pairs"]] == \
         [("cores", pytest.approx(1.5625)), ("machine", pytest.approx(1.3)), ("cores", pytest.approx(1.5625))]

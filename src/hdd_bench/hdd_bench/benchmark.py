@@ -129,10 +129,10 @@ def _disk_probe_block():
     return np.random.default_rng(0).integers(0, 255, 1 << 23, dtype=np.uint8)   # 8 MB
 
 
-def write_disk_probe(path: Path, megabytes: float, block=None) -> int:
+def write_disk_probe(path: Path, megabytes: float, block=None, synced: bool = True) -> int:
     """Write about ``megabytes`` to a new file ``path`` in the bag's chunk size the way a bag is
     written (:mod:`hdd_bench.uncached`: past the page cache where the filesystem allows), sync
-    it and remove it; returns the bytes written."""
+    it (unless not ``synced``: a bag is not) and remove it; returns the bytes written."""
     from .uncached import reopen_uncached
     block = _disk_probe_block() if block is None else block
     f = reopen_uncached(open(path, "wb"))
@@ -141,11 +141,12 @@ def write_disk_probe(path: Path, megabytes: float, block=None) -> int:
             f.write(memoryview(block))
     finally:
         f.close()
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    if synced:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
     size = path.stat().st_size
     path.unlink()
     return size
@@ -635,14 +636,15 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def measure_disk_writers(folder: Path, megabytes: float, writers: int) -> float:
+def measure_disk_writers(folder: Path, megabytes: float, writers: int, synced: bool = True) -> float:
     """MB/s all together of ``writers`` threads each writing ``megabytes`` to a file of its own in
-    ``folder`` by :func:`write_disk_probe` (a population's workers write their bags at once)."""
+    ``folder`` by :func:`write_disk_probe` (a population's workers write their bags at once),
+    each synced at its end unless not ``synced``."""
     from concurrent.futures import ThreadPoolExecutor
     block = _disk_probe_block()
     t0 = time.perf_counter()
     with ThreadPoolExecutor(writers) as pool:
-        sizes = list(pool.map(lambda i: write_disk_probe(Path(folder) / f"disk-probe-{i}", megabytes, block),
+        sizes = list(pool.map(lambda i: write_disk_probe(Path(folder) / f"disk-probe-{i}", megabytes, block, synced),
                               range(writers)))
     return sum(sizes) / 1e6 / (time.perf_counter() - t0)
 
@@ -677,7 +679,7 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
     or not (the figure given before the pairs)."""
     import statistics
     trials = {1: [], 2: []}
-    pairs, machine, disk = [], [], []
+    pairs, machine, disk, as_bags = [], [], [], []
     for i in range(repeats):
         order = (1, 2) if i % 2 == 0 else (2, 1)
         pair = {w: _child("population", "direct", w) for w in order}
@@ -685,10 +687,14 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
             trials[w].append(pair[w])
         pairs.append(pair)
         machine.append(measure_parallel_cpu())
-        # the disk the bags went to, by one writer and by two at once (the most it took)
+        # the disk the bags went to, by one writer and by two at once, synced (the most it took);
+        # and as the two workers write their bags: the population's volume, not synced, which a
+        # host's write cache may take faster than it drains
         with tempfile.TemporaryDirectory() as tmp:
             os.sync()
             disk.append(max(measure_disk(Path(tmp), 400.0), measure_disk_writers(Path(tmp), 200.0, 2)))
+            as_bags.append(measure_disk_writers(Path(tmp), pair[1].get("bags_mb", 960.0) / 2, 2, synced=False))
+            os.sync()
     best = {w: max(t, key=lambda r: r["runs_per_min"]) for w, t in trials.items()}
     for w, t in trials.items():
         best[w]["repeats_runs_per_min"] = [r["runs_per_min"] for r in t]
@@ -708,10 +714,10 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
                     "ratio_to_machine_pairs": by_pair, "ratio_to_machine_by_pair": statistics.median(by_pair)})
     # each pair against the lowest of its ceilings: the machine's figure, the cores the 1-worker
     # run left, the disk over the 1-worker run's own writing (all measured with that pair)
-    ceilings = [population_ceiling(p[1], m["speedup"], d, os.cpu_count() or 1)
-                for p, m, d in zip(pairs, machine, disk)]
+    ceilings = [population_ceiling(p[1], m["speedup"], max(d, b), os.cpu_count() or 1)
+                for p, m, d, b in zip(pairs, machine, disk, as_bags)]
     to_ceiling = [r / c["ceiling"] for r, c in zip(ratios, ceilings)]
-    speedup.update({"disk_mb_per_s_runs": disk, "ceiling_pairs": ceilings,
+    speedup.update({"disk_mb_per_s_runs": disk, "disk_as_bags_mb_per_s_runs": as_bags, "ceiling_pairs": ceilings,
                     "ratio_to_ceiling_pairs": to_ceiling, "ratio_to_ceiling": statistics.median(to_ceiling)})
     return [best[1], best[2]], speedup
 
@@ -855,8 +861,11 @@ def print_table(result: dict) -> None:
             each = "; ".join(
                 f"{c['ceiling']:.2f} ({', '.join(f'{k} {c[k]:.2f}' for k in ('machine', 'cores', 'disk') if k in c)})"
                 for c in sp["ceiling_pairs"])
+            bags = sp.get("disk_as_bags_mb_per_s_runs")
             print(f"  population: how far 2 workers could go past 1, pair by pair, the lowest of what stops them: {each}; "
-                  f"the disk took {', '.join(f'{v:.0f}' for v in sp['disk_mb_per_s_runs'])} MB/s")
+                  f"the disk took {', '.join(f'{v:.0f}' for v in sp['disk_mb_per_s_runs'])} MB/s synced"
+                  + (f", {', '.join(f'{v:.0f}' for v in bags)} MB/s as two workers write their bags (not synced)"
+                     if bags else ""))
             print(f"  population: each pair over its ceiling: {', '.join(f'{v:.2f}' for v in sp['ratio_to_ceiling_pairs'])} "
                   f"(median {sp['ratio_to_ceiling']:.2f})")
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
