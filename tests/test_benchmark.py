@@ -160,6 +160,8 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     monkeypatch.setattr(bm, "_child", child)
     machine = iter([1.9, 1.3, 1.6])
     monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": next(machine), "steal_fraction": 0.0})
+    memory = iter([1.8, 1.9, 1.4])        # two processes streaming memory
+    monkeypatch.setattr(bm, "measure_parallel_memory", lambda: {"speedup": next(memory), "steal_fraction": 0.0})
     # the disk: one writer, then two at once, synced; then two writing the population's 960 MB as
     # bags are written (not synced), after each pair
     disk_one, disk_two, disk_bags = iter([300.0, 500.0, 900.0]), iter([420.0, 400.0, 100.0]), iter([350.0, 600.0, 50.0])
@@ -188,9 +190,10 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     disk = [420.0 / (15 * 1000 / 60), 600.0 / (15 * 800 / 60), 900.0 / (15 * 700 / 60)]
     assert [c["disk"] for c in speedup["ceiling_pairs"]] == pytest.approx(disk)      # 1.68, 3.0, 5.14
     assert [c["cores"] for c in speedup["ceiling_pairs"]] == pytest.approx([2 / 1.28] * 3)
+    assert speedup["memory_speedup_runs"] == [1.8, 1.9, 1.4]
     assert [(c["limit"], c["ceiling"]) for c in speedup["ceiling_pairs"]] == \
-        [("cores", pytest.approx(1.5625)), ("machine", pytest.approx(1.3)), ("cores", pytest.approx(1.5625))]
-    assert speedup["ratio_to_ceiling_pairs"] == pytest.approx([1.7 / 1.5625, 1.625 / 1.3, 1.5 / 1.5625])
+        [("cores", pytest.approx(1.5625)), ("machine", pytest.approx(1.3)), ("memory", pytest.approx(1.4))]
+    assert speedup["ratio_to_ceiling_pairs"] == pytest.approx([1.7 / 1.5625, 1.625 / 1.3, 1.5 / 1.4])
     assert speedup["ratio_to_ceiling"] == pytest.approx(1.7 / 1.5625)
 
 
@@ -201,6 +204,17 @@ def test_a_population_ceiling_is_the_disk_when_one_worker_already_writes_at_its_
     c = population_ceiling(one, machine_speedup=1.9, disk_mb_per_s=400.0, cpus=2)
     assert c == {"machine": 1.9, "cores": pytest.approx(2.5), "disk": pytest.approx(1.25),
                  "ceiling": pytest.approx(1.25), "limit": "disk"}
+    # on a disk twice as fast, two processes that stream memory at 1.4x of one stop them first
+    c = population_ceiling(one, machine_speedup=1.9, disk_mb_per_s=800.0, cpus=2, memory_speedup=1.4)
+    assert (c["limit"], c["ceiling"], c["disk"]) == ("memory", 1.4, pytest.approx(2.5))
+
+
+def test_two_processes_that_copy_memory_are_measured_like_the_pure_python_loop():
+    from hdd_bench.benchmark import measure_parallel_memory
+    m = measure_parallel_memory(copies=5)
+    # one process's copies against two at once: each at most as fast as alone, and at most 2x in all
+    # (a little more from timer noise on tiny runs)
+    assert m["one_s"] > 0 and m["two_s"] > 0 and 0.2 < m["speedup"] < 2.5
 
 
 def test_a_compressed_bag_is_measured_with_its_size_and_cpu():

@@ -611,12 +611,20 @@ def steal_fraction(before, after) -> float | None:
 CPU_LOOP = "import time; t = time.perf_counter(); x = 0\nfor i in range({n}): x += i\nprint(time.perf_counter() - t)"
 
 
-def measure_parallel_cpu(iterations: int = 10_000_000) -> dict:
+# a run's memory traffic without the run: 15 MB (a 1 s bag) copied over and over, with a write
+# every 4 kB so no copy is of an unchanged page
+MEMORY_LOOP = ("import time, numpy as np; a = np.ones(15_000_000 // 8); b = np.empty_like(a)\n"
+               "t = time.perf_counter()\nfor _ in range({n}): np.copyto(b, a); a[::512] += 1.0\n"
+               "print(time.perf_counter() - t)")
+
+
+def measure_parallel_cpu(iterations: int = 10_000_000, code: str | None = None) -> dict:
     """What two CPU-bound processes get on this machine against one: the same pure-Python loop
-    in one process, then in two at once (``speedup`` = 2 x one's time / the slower of the two).
-    On an idle machine with two cores it is 2; a shared or oversubscribed host (steal time)
-    gives less, and no population of two workers can scale past it."""
-    code = CPU_LOOP.format(n=iterations)
+    (or ``code``, which prints its own seconds) in one process, then in two at once
+    (``speedup`` = 2 x one's time / the slower of the two).  On an idle machine with two cores
+    it is 2; a shared or oversubscribed host (steal time) gives less, and no population of two
+    workers can scale past it."""
+    code = code or CPU_LOOP.format(n=iterations)
 
     def run(k: int) -> float:
         procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(k)]
@@ -636,6 +644,13 @@ def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def measure_parallel_memory(copies: int = 300) -> dict:
+    """:func:`measure_parallel_cpu` for memory-bound processes: each copies 15 MB, a 1 s run's
+    bag, ``copies`` times.  Two such processes share the caches and the memory bus, which a
+    pure-Python loop does not use, and a population's runs do."""
+    return measure_parallel_cpu(code=MEMORY_LOOP.format(n=copies))
+
+
 def measure_disk_writers(folder: Path, megabytes: float, writers: int, synced: bool = True) -> float:
     """MB/s all together of ``writers`` threads each writing ``megabytes`` to a file of its own in
     ``folder`` by :func:`write_disk_probe` (a population's workers write their bags at once),
@@ -649,14 +664,18 @@ def measure_disk_writers(folder: Path, megabytes: float, writers: int, synced: b
     return sum(sizes) / 1e6 / (time.perf_counter() - t0)
 
 
-def population_ceiling(one: dict, machine_speedup: float, disk_mb_per_s: float, cpus: int) -> dict:
+def population_ceiling(one: dict, machine_speedup: float, disk_mb_per_s: float, cpus: int,
+                       memory_speedup: float | None = None) -> dict:
     """How far two workers can go past the 1-worker population ``one`` on this machine, by what
-    would stop them first: the machine's two-process figure (``machine``), the cores, since one
+    would stop them first: the machine's two-process figure (``machine``; ``memory``, the same
+    for two processes that stream memory, :func:`measure_parallel_memory`), the cores, since one
     worker already keeps ``one``'s CPU time over its wall time busy (its recorder writes beside
     its simulation: ``cores`` = cpus / that), and the disk, which takes ``disk_mb_per_s`` of bag
     against the 1-worker population's own rate (``disk``); ``ceiling`` is the lowest, ``limit``
     its name."""
     with_one = {"machine": machine_speedup}
+    if memory_speedup:
+        with_one["memory"] = memory_speedup
     if one.get("main_cpu_s") and one.get("wall_s"):
         # with one worker the runs run in the main process, so its CPU time is all of theirs
         with_one["cores"] = cpus / (one["main_cpu_s"] / one["wall_s"])
@@ -679,7 +698,7 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
     or not (the figure given before the pairs)."""
     import statistics
     trials = {1: [], 2: []}
-    pairs, machine, disk, as_bags = [], [], [], []
+    pairs, machine, memory, disk, as_bags = [], [], [], [], []
     for i in range(repeats):
         order = (1, 2) if i % 2 == 0 else (2, 1)
         pair = {w: _child("population", "direct", w) for w in order}
@@ -687,6 +706,7 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
             trials[w].append(pair[w])
         pairs.append(pair)
         machine.append(measure_parallel_cpu())
+        memory.append(measure_parallel_memory())
         # the disk the bags went to, by one writer and by two at once, synced (the most it took);
         # and as the two workers write their bags: the population's volume, not synced, which a
         # host's write cache may take faster than it drains
@@ -714,10 +734,11 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
                     "ratio_to_machine_pairs": by_pair, "ratio_to_machine_by_pair": statistics.median(by_pair)})
     # each pair against the lowest of its ceilings: the machine's figure, the cores the 1-worker
     # run left, the disk over the 1-worker run's own writing (all measured with that pair)
-    ceilings = [population_ceiling(p[1], m["speedup"], max(d, b), os.cpu_count() or 1)
-                for p, m, d, b in zip(pairs, machine, disk, as_bags)]
+    ceilings = [population_ceiling(p[1], m["speedup"], max(d, b), os.cpu_count() or 1, mem["speedup"])
+                for p, m, mem, d, b in zip(pairs, machine, memory, disk, as_bags)]
     to_ceiling = [r / c["ceiling"] for r, c in zip(ratios, ceilings)]
-    speedup.update({"disk_mb_per_s_runs": disk, "disk_as_bags_mb_per_s_runs": as_bags, "ceiling_pairs": ceilings,
+    speedup.update({"memory_speedup_runs": [m["speedup"] for m in memory],
+                    "disk_mb_per_s_runs": disk, "disk_as_bags_mb_per_s_runs": as_bags, "ceiling_pairs": ceilings,
                     "ratio_to_ceiling_pairs": to_ceiling, "ratio_to_ceiling": statistics.median(to_ceiling)})
     return [best[1], best[2]], speedup
 
@@ -859,7 +880,7 @@ def print_table(result: dict) -> None:
                   f"(median {sp['ratio_to_machine_by_pair']:.2f})")
         if "ceiling_pairs" in sp:
             each = "; ".join(
-                f"{c['ceiling']:.2f} ({', '.join(f'{k} {c[k]:.2f}' for k in ('machine', 'cores', 'disk') if k in c)})"
+                f"{c['ceiling']:.2f} ({', '.join(f'{k} {c[k]:.2f}' for k in ('machine', 'memory', 'cores', 'disk') if k in c)})"
                 for c in sp["ceiling_pairs"])
             bags = sp.get("disk_as_bags_mb_per_s_runs")
             print(f"  population: how far 2 workers could go past 1, pair by pair, the lowest of what stops them: {each}; "
