@@ -732,8 +732,9 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
                     "machine_steal_fraction": [m["steal_fraction"] for m in machine],
                     "ratio_to_machine": speedup["runs_per_min"] / ceiling,
                     "ratio_to_machine_pairs": by_pair, "ratio_to_machine_by_pair": statistics.median(by_pair)})
-    # each pair against the lowest of its ceilings: the machine's figure, the cores the 1-worker
-    # run left, the disk over the 1-worker run's own writing (all measured with that pair)
+    # each pair against the lowest of its ceilings: the machine's figures (pure Python, memory),
+    # the cores the 1-worker run left, the disk over the 1-worker run's own writing (all measured
+    # with that pair)
     ceilings = [population_ceiling(p[1], m["speedup"], max(d, b), os.cpu_count() or 1, mem["speedup"])
                 for p, m, mem, d, b in zip(pairs, machine, memory, disk, as_bags)]
     to_ceiling = [r / c["ceiling"] for r, c in zip(ratios, ceilings)]

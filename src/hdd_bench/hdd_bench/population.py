@@ -580,7 +580,8 @@ def _death_status(cfg, out: Path, exc) -> str:
 
 
 def _failed_record(cfg, out: Path, status: str) -> dict:
-    """The record of a run that ended without a finished bag: a bag saying why, in its place."""
+    """A bag saying why (``status``) in the place of a run that has no finished bag (an unfinished
+    folder there is moved aside; a finished bag is left alone); returns the run's record."""
     if not (out / cfg.run_id / "metadata.yaml").exists():
         if (out / cfg.run_id).exists():
             _aside(out / cfg.run_id)
@@ -778,10 +779,7 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
                       summary_threshold_m=pop.spec.threshold_m, runs_per_task=runs_per_task, tasks=tasks)
     interrupted = collect_attempts(out)
     for cfg in runs:          # every run has its record, whatever happened to its task
-        if not (out / cfg.run_id / "metadata.yaml").exists():
-            if (out / cfg.run_id).exists():
-                _aside(out / cfg.run_id)
-            not_run_bag(cfg, out, "failed: not run: its task ended without a bag")
+        _failed_record(cfg, out, "failed: not run: its task ended without a bag")
     header = {**pop.header, "wall_s": {"population_runs": round(time.perf_counter() - t0, 1), "mode": mode,
                                         "workers": workers if scheduler is None else scheduler}}
     summary, statistics = summarize_population(out, header, pop.spec, results)
