@@ -39,6 +39,51 @@ def test_population_throughput_counts_its_runs():
         assert row["disk_written_mb"] >= 0.9 * row["bags_mb"] and 0 <= row["disk_busy_fraction"] <= 1.05
 
 
+def test_a_population_with_compressed_bags_writes_them_compressed():
+    """The benchmark's second population writes its bags with lz4: the same runs, and under half
+    the bytes (a compressed bag is 0.41-0.43 of the plain one)."""
+    from hdd_bench.benchmark import measure_population
+    plain = measure_population(1, drives=1, duration_s=0.06)
+    lz4 = measure_population(1, drives=1, duration_s=0.06, compression="lz4")
+    assert (plain["bag_compression"], lz4["bag_compression"]) == ("none", "lz4")
+    assert lz4["runs"] == plain["runs"] == 4 and lz4["failed"] == 0 and lz4["summarized_runs"] == 4
+    assert 0.2 * plain["bags_mb"] < lz4["bags_mb"] < 0.6 * plain["bags_mb"]
+    assert lz4["bags_mb_per_s"] == pytest.approx(lz4["bags_mb"] / lz4["wall_s"])
+
+
+def test_the_compressed_population_asks_its_children_for_compressed_bags(monkeypatch, capsys):
+    import hdd_bench.benchmark as bm
+    asked = []
+
+    def child(kind, mode, workers, *extra):
+        asked.append((workers, extra))
+        wall = 3.0 if workers == 1 else 2.0
+        return {"workers": workers, "runs_per_min": 192 / wall * 60, "end_to_end_runs_per_min": 1000.0, "runs": 192,
+                "wall_s": wall, "bags_mb": 1236.0, "main_cpu_s": 2.7, "sim_s_per_run": 1.0, "failed": 0,
+                "cluster_start_s": 1.0, "bags_mb_per_s": 1236.0 / wall}
+    monkeypatch.setattr(bm, "_child", child)
+    monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": 1.9, "steal_fraction": 0.0})
+    monkeypatch.setattr(bm, "measure_parallel_memory", lambda: {"speedup": 1.4, "steal_fraction": 0.0})
+    monkeypatch.setattr(bm, "measure_disk", lambda folder, mb, repeats=1: 500.0)
+    monkeypatch.setattr(bm, "measure_disk_writers", lambda folder, mb, writers, synced=True: 600.0)
+    rows, sp = bm.measure_population_scaling(repeats=1, compression="lz4")
+    assert asked == [(1, ("--bag-compression", "lz4")), (2, ("--bag-compression", "lz4"))]
+    assert sp["bag_compression"] == "lz4" and sp["runs_per_min"] == pytest.approx(1.5)
+    # one worker used 0.9 of a core: 2 cores allow 2.22x; the disk 600 MB/s over its 412 MB/s
+    assert sp["ceiling_pairs"][0]["limit"] == "disk" and sp["ceiling_pairs"][0]["ceiling"] == pytest.approx(600 / 412)
+    direct = {"mode": "direct", "sim_s": 10.0, "rtf": 60.0, "us_per_sample": 0.8, "peak_rss_mb": 300,
+              "bag_write_mb_per_s": 1000.0, "bag_write_msgs_per_s": 8e6, "analysis_msgs_per_s": 5e6,
+              "simulation_rtf": 120.0, "simulation_us_per_sample": 0.4, "bag_mb_per_sim_s": 17.5,
+              "disk_mb_per_s": 1300.0, "disk_rtf": 74.3}
+    bm.print_table({"full_set": "fxlmsdob", "rows": [direct], "deliveries_per_sample": 18, "loop_path": ["a"],
+                    "machine": {"cpus": 2}, "population": rows, "population_speedup": sp,
+                    "population_compressed": {"bag_compression": "lz4", "population": rows, "population_speedup": sp}})
+    out = capsys.readouterr().out
+    assert "its bags compressed (bench.bag_compression lz4)" in out
+    assert out.count("2 workers / 1 worker = 1.50x") == 2 and "bags written at 412 MB/s" in out
+    assert "two processes that only copy memory got 1.40x" in out
+
+
 def test_the_disk_counters_are_the_devices_bytes_and_busy_time(tmp_path):
     """/proc/diskstats counts 512-byte sectors: a synced file of 8 MB written past the page cache
     is at least 8 MB more written on the device that holds it."""
@@ -149,9 +194,9 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     asked = iter([(1, 1000.0), (2, 1700.0), (2, 1300.0), (1, 800.0), (1, 700.0), (2, 1050.0)])
     seen = []
 
-    def child(kind, mode, workers):
+    def child(kind, mode, workers, *extra):
         want, rpm = next(asked)
-        assert kind == "population" and mode == "direct" and workers == want
+        assert kind == "population" and mode == "direct" and workers == want and extra == ()     # bags uncompressed
         seen.append(workers)
         # 64 runs of 15 MB; with one worker the runs use 1.28 cores (the main process's CPU)
         wall = 64 / rpm * 60
@@ -190,11 +235,14 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     disk = [420.0 / (15 * 1000 / 60), 600.0 / (15 * 800 / 60), 900.0 / (15 * 700 / 60)]
     assert [c["disk"] for c in speedup["ceiling_pairs"]] == pytest.approx(disk)      # 1.68, 3.0, 5.14
     assert [c["cores"] for c in speedup["ceiling_pairs"]] == pytest.approx([2 / 1.28] * 3)
+    # two memory-copying processes are reported beside each pair, not taken as its ceiling
     assert speedup["memory_speedup_runs"] == [1.8, 1.9, 1.4]
+    assert [c["memory"] for c in speedup["ceiling_pairs"]] == [1.8, 1.9, 1.4]
     assert [(c["limit"], c["ceiling"]) for c in speedup["ceiling_pairs"]] == \
-        [("cores", pytest.approx(1.5625)), ("machine", pytest.approx(1.3)), ("memory", pytest.approx(1.4))]
-    assert speedup["ratio_to_ceiling_pairs"] == pytest.approx([1.7 / 1.5625, 1.625 / 1.3, 1.5 / 1.4])
+        [("cores", pytest.approx(1.5625)), ("machine", pytest.approx(1.3)), ("cores", pytest.approx(1.5625))]
+    assert speedup["ratio_to_ceiling_pairs"] == pytest.approx([1.7 / 1.5625, 1.625 / 1.3, 1.5 / 1.5625])
     assert speedup["ratio_to_ceiling"] == pytest.approx(1.7 / 1.5625)
+    assert speedup["bag_compression"] == "none"
 
 
 def test_a_population_ceiling_is_the_disk_when_one_worker_already_writes_at_its_speed():
@@ -204,9 +252,10 @@ def test_a_population_ceiling_is_the_disk_when_one_worker_already_writes_at_its_
     c = population_ceiling(one, machine_speedup=1.9, disk_mb_per_s=400.0, cpus=2)
     assert c == {"machine": 1.9, "cores": pytest.approx(2.5), "disk": pytest.approx(1.25),
                  "ceiling": pytest.approx(1.25), "limit": "disk"}
-    # on a disk twice as fast, two processes that stream memory at 1.4x of one stop them first
+    # on a disk twice as fast the machine's figure stops them first; two processes that only
+    # stream memory at 1.4x of one are shown beside it, not taken as the ceiling (a run is not that)
     c = population_ceiling(one, machine_speedup=1.9, disk_mb_per_s=800.0, cpus=2, memory_speedup=1.4)
-    assert (c["limit"], c["ceiling"], c["disk"]) == ("memory", 1.4, pytest.approx(2.5))
+    assert (c["limit"], c["ceiling"], c["disk"], c["memory"]) == ("machine", 1.9, pytest.approx(2.5), 1.4)
 
 
 def test_two_processes_that_copy_memory_are_measured_like_the_pure_python_loop():

@@ -433,7 +433,7 @@ def measure_floor(mode: str, samples: int) -> dict:
 
 
 POPULATION = """campaign: benchmark_population
-defaults: {{drive: rigid_once, bench: {{duration_s: {duration}, settle_s: 0.05, seed: 1}}}}
+defaults: {{drive: rigid_once, bench: {{duration_s: {duration}, settle_s: 0.05, seed: 1, bag_compression: {compression}}}}}
 population:
   drives: {drives}
   seed: 1
@@ -446,6 +446,12 @@ population:
 
 
 PHASES = ("config", "simulate", "write", "summarize", "other")     # of a population task (population.run_task)
+# drives of the benchmark's population, 4 runs each: 192 runs of 1 s take 4-10 s, so a stall of the
+# disk (up to 0.2 s here) or a worker's idle start and end moves a measurement by a few per cent
+# (with 64 runs, 1.4-2.8 s, by up to a sixth)
+POPULATION_DRIVES = 48
+# the compressed population's pairs (bench.bag_compression lz4), after the five uncompressed ones
+COMPRESSED_POPULATION_PAIRS = 3
 
 
 def warm_worker(cfgs: list) -> dict:
@@ -490,9 +496,11 @@ def worker_breakdown(results: list[dict], wall_s: float, started: dict | None = 
     return rows
 
 
-def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) -> dict:
+def measure_population(workers: int, drives: int = POPULATION_DRIVES, duration_s: float = 1.0,
+                       compression: str = "none") -> dict:
     """Runs per minute of a small population (each drive: a training run, fb, iir, frozen fxlms),
-    each run summarized by the worker that ran it, and where the time goes.
+    each run summarized by the worker that ran it, and where the time goes; its bags written with
+    ``bench.bag_compression = compression``.
 
     Apart from the throughput, each timed on its own: the design of every run in the main
     process (``design_s``: the nominal designs, each drive's FxLMS pilot, the stability checks),
@@ -506,7 +514,7 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
     from .population import execute, load_population, summarize_population
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "population.yaml"
-        f.write_text(POPULATION.format(drives=drives, duration=duration_s))
+        f.write_text(POPULATION.format(drives=drives, duration=duration_s, compression=compression))
         t0 = time.perf_counter()
         pop = load_population(f)
         design = time.perf_counter() - t0
@@ -550,9 +558,10 @@ def measure_population(workers: int, drives: int = 16, duration_s: float = 1.0) 
     failed = sum(r["status"] != "ok" for r in results)
     per_worker = worker_breakdown(results, wall, {w["pid"]: w["s"] for w in warm})
     return {"workers": workers, "runs": len(results), "failed": failed, "sim_s_per_run": duration_s,
+            "bag_compression": compression,
             "wall_s": wall, "runs_per_min": 60 * len(results) / wall, "cluster_start_s": startup,
             "design_s": design, "worker_start_s": warm_s, "summary_s": summary_s,
-            "summarized_runs": len(summary["runs"]), "bags_mb": bags_mb,
+            "summarized_runs": len(summary["runs"]), "bags_mb": bags_mb, "bags_mb_per_s": bags_mb / wall,
             "end_to_end_runs_per_min": 60 * len(results) / (design + wall + summary_s),
             # the main process's CPU meanwhile: the runs themselves with one worker, else Dask's scheduler
             # and client (a LocalCluster's scheduler runs in this process)
@@ -667,28 +676,31 @@ def measure_disk_writers(folder: Path, megabytes: float, writers: int, synced: b
 def population_ceiling(one: dict, machine_speedup: float, disk_mb_per_s: float, cpus: int,
                        memory_speedup: float | None = None) -> dict:
     """How far two workers can go past the 1-worker population ``one`` on this machine, by what
-    would stop them first: the machine's two-process figure (``machine``; ``memory``, the same
-    for two processes that stream memory, :func:`measure_parallel_memory`), the cores, since one
+    would stop them first: the machine's two-process figure (``machine``), the cores, since one
     worker already keeps ``one``'s CPU time over its wall time busy (its recorder writes beside
     its simulation: ``cores`` = cpus / that), and the disk, which takes ``disk_mb_per_s`` of bag
     against the 1-worker population's own rate (``disk``); ``ceiling`` is the lowest, ``limit``
-    its name."""
+    its name.
+
+    ``memory``, the same figure for two processes that only stream memory
+    (:func:`measure_parallel_memory`), is given beside them and is not a ceiling: two processes
+    running the population's runs on the disk took the CPU per run that one took alone
+    (23-28 ms), in minutes when the copies got 1.33-1.47x."""
     with_one = {"machine": machine_speedup}
-    if memory_speedup:
-        with_one["memory"] = memory_speedup
     if one.get("main_cpu_s") and one.get("wall_s"):
         # with one worker the runs run in the main process, so its CPU time is all of theirs
         with_one["cores"] = cpus / (one["main_cpu_s"] / one["wall_s"])
     if one.get("bags_mb") and one.get("wall_s") and disk_mb_per_s:
         with_one["disk"] = disk_mb_per_s / (one["bags_mb"] / one["wall_s"])
     limit = min(with_one, key=with_one.get)
-    return {**with_one, "ceiling": with_one[limit], "limit": limit}
+    return {**with_one, **({"memory": memory_speedup} if memory_speedup else {}),
+            "ceiling": with_one[limit], "limit": limit}
 
 
-def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
-    """The population on 1 and on 2 workers, ``repeats`` pairs, each in a fresh process; returns
-    each worker count's fastest measurement (its row: where each worker's time went) and the
-    speed-up of 2 workers over 1.
+def measure_population_scaling(repeats: int = 5, compression: str = "none") -> tuple[list[dict], dict]:
+    """The population (its bags written with ``bench.bag_compression = compression``) on 1 and on
+    2 workers, ``repeats`` pairs, each in a fresh process; returns each worker count's fastest
+    measurement (its row: where each worker's time went) and the speed-up of 2 workers over 1.
 
     The machine's speed drifts by up to 1.6x within minutes, so the two of a pair run back to
     back, in alternating order (1 then 2 workers, then 2 then 1: a steady drift falls on both
@@ -701,7 +713,8 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
     pairs, machine, memory, disk, as_bags = [], [], [], [], []
     for i in range(repeats):
         order = (1, 2) if i % 2 == 0 else (2, 1)
-        pair = {w: _child("population", "direct", w) for w in order}
+        pair = {w: _child("population", "direct", w, *(("--bag-compression", compression) if compression != "none" else ()))
+                for w in order}
         for w in order:
             trials[w].append(pair[w])
         pairs.append(pair)
@@ -713,13 +726,14 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
         with tempfile.TemporaryDirectory() as tmp:
             os.sync()
             disk.append(max(measure_disk(Path(tmp), 400.0), measure_disk_writers(Path(tmp), 200.0, 2)))
-            as_bags.append(measure_disk_writers(Path(tmp), pair[1].get("bags_mb", 960.0) / 2, 2, synced=False))
+            as_bags.append(measure_disk_writers(Path(tmp), pair[1]["bags_mb"] / 2, 2, synced=False))
             os.sync()
     best = {w: max(t, key=lambda r: r["runs_per_min"]) for w, t in trials.items()}
     for w, t in trials.items():
         best[w]["repeats_runs_per_min"] = [r["runs_per_min"] for r in t]
     ratios = [p[2]["runs_per_min"] / p[1]["runs_per_min"] for p in pairs]
-    speedup = {"workers": [1, 2], "runs_per_min": statistics.median(ratios), "runs_per_min_pairs": ratios,
+    speedup = {"workers": [1, 2], "bag_compression": compression,
+               "runs_per_min": statistics.median(ratios), "runs_per_min_pairs": ratios,
                "end_to_end_runs_per_min": statistics.median(
                    p[2]["end_to_end_runs_per_min"] / p[1]["end_to_end_runs_per_min"] for p in pairs),
                "best_of_runs_per_min": best[2]["runs_per_min"] / best[1]["runs_per_min"]}
@@ -732,9 +746,8 @@ def measure_population_scaling(repeats: int = 5) -> tuple[list[dict], dict]:
                     "machine_steal_fraction": [m["steal_fraction"] for m in machine],
                     "ratio_to_machine": speedup["runs_per_min"] / ceiling,
                     "ratio_to_machine_pairs": by_pair, "ratio_to_machine_by_pair": statistics.median(by_pair)})
-    # each pair against the lowest of its ceilings: the machine's figures (pure Python, memory),
-    # the cores the 1-worker run left, the disk over the 1-worker run's own writing (all measured
-    # with that pair)
+    # each pair against the lowest of its ceilings: the machine's figure, the cores the 1-worker
+    # run left, the disk over the 1-worker run's own writing (all measured with that pair)
     ceilings = [population_ceiling(p[1], m["speedup"], max(d, b), os.cpu_count() or 1, mem["speedup"])
                 for p, m, mem, d, b in zip(pairs, machine, memory, disk, as_bags)]
     to_ceiling = [r / c["ceiling"] for r, c in zip(ratios, ceilings)]
@@ -780,6 +793,9 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
         os.sync()
         d["analysis_60s"] = _child("analyse-bag", str(long_bag), analysis_s)
     population, speedup = measure_population_scaling()
+    # the same population with its bags compressed: 2.3x less disk for 1.5x the CPU, so where the
+    # disk holds two workers back, this shows how far they go when it does not
+    compressed_population, compressed_speedup = measure_population_scaling(COMPRESSED_POPULATION_PAIRS, "lz4")
     plugin = [_child("plugin", m, secs, *(["--python-step"] if py else []))
               for m, secs, py in (("direct", direct_s / 2, False), ("direct", graph_s * 5, True),
                                   ("single", graph_s, False), ("processes", graph_s, False))]
@@ -793,9 +809,63 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
             "deliveries_per_sample": len(deliveries_per_sample()),
             "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
             "population_speedup": speedup,
+            "population_compressed": {"bag_compression": "lz4", "population": compressed_population,
+                                      "population_speedup": compressed_speedup},
             "plugin": {"controller": PLUGIN, "set": ["servo", PLUGIN], "rows": plugin},
             "bag_compression": compressed,
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
+
+
+def _print_population(rows: list[dict], sp: dict | None, cpus: int) -> None:
+    """The population's lines of :func:`print_table`: each worker count's fastest row, where each
+    worker's time went, and the pairs' speed-up beside its ceilings."""
+    for p in rows:
+        start = f", after {p['cluster_start_s']:.1f} s starting the cluster" if p["workers"] > 1 else ""
+        print(f"  population: {p['runs']} runs of {p['sim_s_per_run']:g} s on {p['workers']} worker(s): "
+              f"{p['runs_per_min']:.0f} runs per minute ({p['wall_s']:.1f} s{start}; {p['failed']} failed"
+              + (f"; bags written at {p['bags_mb_per_s']:.0f} MB/s" if "bags_mb_per_s" in p else "") + "); "
+              f"end to end {p.get('end_to_end_runs_per_min', 0):.0f} per minute with the design "
+              f"({p.get('design_s', 0):.1f} s) and the summary ({p.get('summary_s', 0):.1f} s) in the main process")
+        for w in p.get("per_worker", []):
+            parts = ", ".join(f"{k} {w[f'{k}_s']:.2f}" for k in PHASES + ("run",) if f"{k}_s" in w)
+            start = f"warm-up {w['process_start_s']:.2f} s before; " if w.get("process_start_s") is not None else ""
+            print(f"    worker {w['pid']}: {w['tasks']} runs, {start}busy {w['busy_s']:.2f} s ({parts}), idle "
+                  f"{w['idle_s']:.2f} s; CPU {w['cpu_s']:.2f} s = {w['cpu_per_busy'] or 0:.2f} of its busy time")
+        if p.get("steal_fraction") is not None:
+            print(f"    the hypervisor took {100 * p['steal_fraction']:.0f} % of the machine's CPU time meanwhile")
+        if "disk_busy_fraction" in p:
+            print(f"    the disk read {p['disk_read_mb']:.0f} MB and wrote {p['disk_written_mb']:.0f} MB "
+                  f"({(p['disk_read_mb'] + p['disk_written_mb']) / p['wall_s']:.0f} MB/s), with I/O in flight "
+                  f"{100 * p['disk_busy_fraction']:.0f} % of the time")
+    if sp:
+        pairs = ", ".join(f"{v:.2f}" for v in sp.get("runs_per_min_pairs", []))
+        print(f"  population: 2 workers / 1 worker = {sp['runs_per_min']:.2f}x runs per minute, the median of "
+              f"pairs {pairs} ({sp['end_to_end_runs_per_min']:.2f}x end to end) on {cpus} cores")
+        if "machine_speedup" in sp:
+            steal = [f"{100 * f:.0f} %" for f in sp["machine_steal_fraction"] if f is not None]
+            print(f"  population: this machine gives two CPU-bound processes {sp['machine_speedup']:.2f}x of one "
+                  f"(measured {', '.join(f'{v:.2f}' for v in sp['machine_speedup_runs'])}; the hypervisor took "
+                  f"{', '.join(steal) or 'n/a'} of its CPU meanwhile): the population reached "
+                  f"{sp['ratio_to_machine']:.2f} of that")
+        if "ratio_to_machine_pairs" in sp:
+            print(f"  population: each pair over the machine's figure taken after it: "
+                  f"{', '.join(f'{v:.2f}' for v in sp['ratio_to_machine_pairs'])} "
+                  f"(median {sp['ratio_to_machine_by_pair']:.2f})")
+        if "ceiling_pairs" in sp:
+            each = "; ".join(
+                f"{c['ceiling']:.2f} ({', '.join(f'{k} {c[k]:.2f}' for k in ('machine', 'cores', 'disk') if k in c)})"
+                for c in sp["ceiling_pairs"])
+            bags = sp.get("disk_as_bags_mb_per_s_runs")
+            print(f"  population: how far 2 workers could go past 1, pair by pair, the lowest of what stops them: {each}; "
+                  f"the disk took {', '.join(f'{v:.0f}' for v in sp['disk_mb_per_s_runs'])} MB/s synced"
+                  + (f", {', '.join(f'{v:.0f}' for v in bags)} MB/s as two workers write their bags (not synced)"
+                     if bags else ""))
+            print(f"  population: each pair over its ceiling: {', '.join(f'{v:.2f}' for v in sp['ratio_to_ceiling_pairs'])} "
+                  f"(median {sp['ratio_to_ceiling']:.2f})")
+        if sp.get("memory_speedup_runs"):
+            print(f"  population: two processes that only copy memory got "
+                  f"{', '.join(f'{v:.2f}' for v in sp['memory_speedup_runs'])}x of one (not a ceiling: a run is "
+                  "not memory-bound; shown for a machine where the runs slow each other down)")
 
 
 def print_table(result: dict) -> None:
@@ -847,49 +917,12 @@ def print_table(result: dict) -> None:
     if "loop_ring_us_per_sample" in p:
         print(f"  processes: the loop's messages alone ({' -> '.join(result['loop_path'])}, a ring across processes): "
               f"{p['loop_ring_us_per_sample']:.0f} us per sample (the critical path's latency)")
-    for p in result.get("population", []):
-        start = f", after {p['cluster_start_s']:.1f} s starting the cluster" if p["workers"] > 1 else ""
-        print(f"  population: {p['runs']} runs of {p['sim_s_per_run']:g} s on {p['workers']} worker(s): "
-              f"{p['runs_per_min']:.0f} runs per minute ({p['wall_s']:.1f} s{start}; {p['failed']} failed); "
-              f"end to end {p.get('end_to_end_runs_per_min', 0):.0f} per minute with the design "
-              f"({p.get('design_s', 0):.1f} s) and the summary ({p.get('summary_s', 0):.1f} s) in the main process")
-        for w in p.get("per_worker", []):
-            parts = ", ".join(f"{k} {w[f'{k}_s']:.2f}" for k in PHASES + ("run",) if f"{k}_s" in w)
-            start = f"warm-up {w['process_start_s']:.2f} s before; " if w.get("process_start_s") is not None else ""
-            print(f"    worker {w['pid']}: {w['tasks']} runs, {start}busy {w['busy_s']:.2f} s ({parts}), idle "
-                  f"{w['idle_s']:.2f} s; CPU {w['cpu_s']:.2f} s = {w['cpu_per_busy'] or 0:.2f} of its busy time")
-        if p.get("steal_fraction") is not None:
-            print(f"    the hypervisor took {100 * p['steal_fraction']:.0f} % of the machine's CPU time meanwhile")
-        if "disk_busy_fraction" in p:
-            print(f"    the disk read {p['disk_read_mb']:.0f} MB and wrote {p['disk_written_mb']:.0f} MB "
-                  f"({(p['disk_read_mb'] + p['disk_written_mb']) / p['wall_s']:.0f} MB/s), with I/O in flight "
-                  f"{100 * p['disk_busy_fraction']:.0f} % of the time")
-    sp = result.get("population_speedup")
-    if sp:
-        pairs = ", ".join(f"{v:.2f}" for v in sp.get("runs_per_min_pairs", []))
-        print(f"  population: 2 workers / 1 worker = {sp['runs_per_min']:.2f}x runs per minute, the median of "
-              f"pairs {pairs} ({sp['end_to_end_runs_per_min']:.2f}x end to end) on {result['machine']['cpus']} cores")
-        if "machine_speedup" in sp:
-            steal = [f"{100 * f:.0f} %" for f in sp["machine_steal_fraction"] if f is not None]
-            print(f"  population: this machine gives two CPU-bound processes {sp['machine_speedup']:.2f}x of one "
-                  f"(measured {', '.join(f'{v:.2f}' for v in sp['machine_speedup_runs'])}; the hypervisor took "
-                  f"{', '.join(steal) or 'n/a'} of its CPU meanwhile): the population reached "
-                  f"{sp['ratio_to_machine']:.2f} of that")
-        if "ratio_to_machine_pairs" in sp:
-            print(f"  population: each pair over the machine's figure taken after it: "
-                  f"{', '.join(f'{v:.2f}' for v in sp['ratio_to_machine_pairs'])} "
-                  f"(median {sp['ratio_to_machine_by_pair']:.2f})")
-        if "ceiling_pairs" in sp:
-            each = "; ".join(
-                f"{c['ceiling']:.2f} ({', '.join(f'{k} {c[k]:.2f}' for k in ('machine', 'memory', 'cores', 'disk') if k in c)})"
-                for c in sp["ceiling_pairs"])
-            bags = sp.get("disk_as_bags_mb_per_s_runs")
-            print(f"  population: how far 2 workers could go past 1, pair by pair, the lowest of what stops them: {each}; "
-                  f"the disk took {', '.join(f'{v:.0f}' for v in sp['disk_mb_per_s_runs'])} MB/s synced"
-                  + (f", {', '.join(f'{v:.0f}' for v in bags)} MB/s as two workers write their bags (not synced)"
-                     if bags else ""))
-            print(f"  population: each pair over its ceiling: {', '.join(f'{v:.2f}' for v in sp['ratio_to_ceiling_pairs'])} "
-                  f"(median {sp['ratio_to_ceiling']:.2f})")
+    cpus = result.get("machine", {}).get("cpus")
+    _print_population(result.get("population", []), result.get("population_speedup"), cpus)
+    pc = result.get("population_compressed")
+    if pc:
+        print(f"  the same population, its bags compressed (bench.bag_compression {pc['bag_compression']}):")
+        _print_population(pc["population"], pc["population_speedup"], cpus)
     print("  graph modes: us/sample from the first /clock to the last recorded sample (lockstep_wall_s), "
           "without process start, discovery and lifecycle transitions")
     for c in result.get("bag_compression", []):
@@ -916,6 +949,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--layout", choices=("ring", "graph"), help=argparse.SUPPRESS)
     ap.add_argument("--simulation", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--population", nargs=2, metavar=("MODE", "WORKERS"), help=argparse.SUPPRESS)
+    ap.add_argument("--bag-compression", default="none", help=argparse.SUPPRESS)
     ap.add_argument("--ring-node", nargs=2, metavar=("INDEX", "MODE"), help=argparse.SUPPRESS)
     ap.add_argument("--plugin", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--compressed", nargs=2, metavar=("COMPRESSION", "SECONDS"), help=argparse.SUPPRESS)
@@ -943,7 +977,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(measure_compressed(args.compressed[0], float(args.compressed[1]))))
         return 0
     if args.population:
-        print(json.dumps(measure_population(int(float(args.population[1])))))
+        print(json.dumps(measure_population(int(float(args.population[1])), compression=args.bag_compression)))
         return 0
     if args.simulation:
         print(json.dumps(measure_simulation(float(args.simulation[1]))))
