@@ -412,6 +412,33 @@ def test_a_task_says_where_its_time_went(tmp_path):
     assert read_run_bag(tmp_path / "out" / r["run_id"], topics=set()).status["status"] == r["status"]
 
 
+def test_an_attempt_that_finishes_second_is_moved_aside_and_the_first_bag_kept(tmp_path, monkeypatch, capsys):
+    """Two attempts of one run (Dask can start a task again while the first still runs): the one
+    that renames its bag into place second finds the run's bag there, keeps it, and moves its own
+    beside it as ``<run id>.failed-N``."""
+    import os
+    import shutil
+    from pathlib import Path
+
+    from hdd_bench.population import run_task
+    pop = load_population(write(tmp_path, drives=1, controllers="[fb]"))
+    cfg, out = pop.runs[0], tmp_path / "out"
+    (out / f"{cfg.run_id}.failed-1").mkdir(parents=True)         # taken: the next free number is 2
+    rename = os.rename
+
+    def first_attempt_lands_first(src, dst):
+        if Path(dst) == out / cfg.run_id and not Path(dst).exists():
+            shutil.copytree(src, dst)          # the other attempt's bag, finished a moment before
+        rename(src, dst)
+    monkeypatch.setattr(os, "rename", first_attempt_lands_first)
+    r = run_task(cfg, str(out), "direct")
+    assert r["status"] == "ok" and r["reused"] is True
+    assert read_run_bag(out / cfg.run_id).status["status"] == "ok"
+    assert read_run_bag(out / f"{cfg.run_id}.failed-2").status["status"] == "ok"
+    assert not list((out / ".attempts").iterdir())
+    assert f"another attempt finished first; this one is {out / f'{cfg.run_id}.failed-2'}" in capsys.readouterr().err
+
+
 def test_the_population_figure_is_drawn_when_a_set_has_no_finished_run(tmp_path):
     from hdd_bench.population_report import box_and_histograms
     failed = {"drives": 2, "controller_set": "dob",

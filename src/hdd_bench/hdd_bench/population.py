@@ -281,12 +281,14 @@ def nominal_designs(spec: PopulationSpec, drive, base: dict, bench: dict, where:
 ATTEMPTS = ".attempts"
 
 
-def _aside(path: Path) -> Path:
-    """``path`` renamed to the first free ``<name>.failed-N`` beside it; returns the new path."""
+def _aside(path: Path, place: Path | None = None) -> Path:
+    """``path`` renamed to the first free ``<name>.failed-N`` beside ``place`` and named after it
+    (default: ``path`` itself); returns the new path."""
+    place = place or path
     n = 1
-    while path.with_name(f"{path.name}.failed-{n}").exists():
+    while place.with_name(f"{place.name}.failed-{n}").exists():
         n += 1
-    target = path.with_name(f"{path.name}.failed-{n}")
+    target = place.with_name(f"{place.name}.failed-{n}")
     path.rename(target)
     return target
 
@@ -436,10 +438,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     try:
         os.rename(bag_path, final)           # atomic: out/<run id> is whole or absent
     except OSError:                          # another attempt finished first (a duplicate): keep that one
-        n = 1
-        while (out_path / f"{cfg.run_id}.failed-{n}").exists():
-            n += 1
-        moved = bag_path.rename(out_path / f"{cfg.run_id}.failed-{n}")
+        moved = _aside(bag_path, final)
         (attempt / "attempt.json").unlink()
         attempt.rmdir()
         print(f"{cfg.run_id}: another attempt finished first; this one is {moved}", file=sys.stderr)
