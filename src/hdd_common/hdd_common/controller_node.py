@@ -67,17 +67,19 @@ class ControllerNode(SampleJoinNode):
         try:
             u = float(self.core.step(*args))
         except Exception as exc:       # a plugin's bug ends the run with its name, not the node
-            self.fault(f"raised {type(exc).__name__}: {exc} (t={k * self.ts_ns * 1e-9:.6f} s)")
-            return None
+            return self._fail(k, f"raised {type(exc).__name__}: {exc}")
         if not math.isfinite(u):
-            self.fault(f"{failure_reason(self.core, k, u)} (t={k * self.ts_ns * 1e-9:.6f} s)")
-            return None
+            return self._fail(k, failure_reason(self.core, k, u))
         if self.snapshot_pub is not None and snapshot_due(k, self.samples, self.core.snapshot_every):
             msg = self._joint_state(name=self.names, position=[float(w) for w in self.core.snapshot()])
             msg.header.stamp = stamp(k, self.ts_ns)
             msg.header.frame_id = self.spec.name
             self.snapshot_pub.publish(msg)
         return (u,)
+
+    def _fail(self, k: int, reason: str) -> None:
+        """Fault the run at sample ``k``, its simulated time [s] after the reason."""
+        self.fault(f"{reason} (t={k * self.ts_ns * 1e-9:.6f} s)")
 
 
 def controller_main(ref: str, args=None) -> int:
