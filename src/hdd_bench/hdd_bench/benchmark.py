@@ -685,7 +685,7 @@ def population_ceiling(one: dict, machine_speedup: float, disk_mb_per_s: float, 
     ``memory``, the same figure for two processes that only stream memory
     (:func:`measure_parallel_memory`), is given beside them and is not a ceiling: two processes
     running the population's runs on the disk took the CPU per run that one took alone
-    (23-28 ms), in minutes when the copies got 1.33-1.47x."""
+    (23-28 ms on a 2-core VM), and there 7 of 15 pairs went past the copies' figure."""
     with_one = {"machine": machine_speedup}
     if one.get("main_cpu_s") and one.get("wall_s"):
         # with one worker the runs run in the main process, so its CPU time is all of theirs
