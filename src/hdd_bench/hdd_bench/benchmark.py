@@ -450,7 +450,8 @@ PHASES = ("config", "simulate", "write", "summarize", "other")     # of a popula
 # disk (up to 0.2 s here) or a worker's idle start and end moves a measurement by a few per cent
 # (with 64 runs, 1.4-2.8 s, by up to a sixth)
 POPULATION_DRIVES = 48
-# the compressed population's pairs (bench.bag_compression lz4), after the five uncompressed ones
+# the compressed population: its bench.bag_compression, and its pairs after the five uncompressed ones
+COMPRESSED_POPULATION = "lz4"
 COMPRESSED_POPULATION_PAIRS = 3
 
 
@@ -795,7 +796,8 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
     population, speedup = measure_population_scaling()
     # the same population with its bags compressed: 2.3x less disk for 1.5x the CPU, so where the
     # disk holds two workers back, this shows how far they go when it does not
-    compressed_population, compressed_speedup = measure_population_scaling(COMPRESSED_POPULATION_PAIRS, "lz4")
+    compressed_population, compressed_speedup = measure_population_scaling(COMPRESSED_POPULATION_PAIRS,
+                                                                            COMPRESSED_POPULATION)
     plugin = [_child("plugin", m, secs, *(["--python-step"] if py else []))
               for m, secs, py in (("direct", direct_s / 2, False), ("direct", graph_s * 5, True),
                                   ("single", graph_s, False), ("processes", graph_s, False))]
@@ -809,7 +811,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
             "deliveries_per_sample": len(deliveries_per_sample()),
             "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
             "population_speedup": speedup,
-            "population_compressed": {"bag_compression": "lz4", "population": compressed_population,
+            "population_compressed": {"bag_compression": COMPRESSED_POPULATION, "population": compressed_population,
                                       "population_speedup": compressed_speedup},
             "plugin": {"controller": PLUGIN, "set": ["servo", PLUGIN], "rows": plugin},
             "bag_compression": compressed,
