@@ -170,8 +170,12 @@ class Recorder:
         self.rows = {t.name: [] for t in topics}
         self.flushed = 0          # samples written to the bag
         self.complete = 0         # every topic recorded below this sample
-        self.reached = {}         # samples recorded -> topics that have recorded that many (above complete)
         self.clock = 0
+        # the next count of samples at which the recording acts (a /clock step, a block, the end),
+        # and how many topics have reached it: a message only counts itself, and the recorder
+        # looks at every topic once they all have (once a clock step, not once a message)
+        self.target = min(self.clock_step, BLOCK, samples)
+        self.at_target = 0
         self.error: str | None = None
         self.done = threading.Event()
         self.lock = threading.Lock()
@@ -191,21 +195,27 @@ class Recorder:
                 self.done.set()
                 return
             rows.append(data)
-            self.reached[k + 1] = self.reached.get(k + 1, 0) + 1
-            if self.reached.get(self.complete + 1) != len(self.rows):
-                return
-            m = self.complete
-            while self.reached.get(m + 1) == len(self.rows):
-                del self.reached[m + 1]
-                m += 1
-            self.complete = m
-            if m - self.flushed >= BLOCK or m == self.n:
-                self.flush()
-            if m == self.n and not self.weights_pending:
-                self.done.set()
-            elif m - self.clock >= self.clock_step:
-                self.clock = m
-                self.publish_clock(m)
+            if k + 1 == self.target:
+                self.at_target += 1
+                if self.at_target == len(self.rows):
+                    self._reached_target()
+
+    def _recorded(self) -> int:
+        """Samples every topic has recorded."""
+        return self.flushed + min(len(rows) for rows in self.rows.values())
+
+    def _reached_target(self) -> None:
+        m = self.complete = self._recorded()
+        if m - self.flushed >= BLOCK or m == self.n:
+            self.flush()
+        if m == self.n and not self.weights_pending:
+            self.done.set()
+        elif m - self.clock >= self.clock_step:
+            self.clock = m
+            self.publish_clock(m)
+        # above m, so the topic at m has yet to reach it
+        self.target = min(self.clock + self.clock_step, self.flushed + BLOCK, self.n)
+        self.at_target = sum(self.flushed + len(rows) >= self.target for rows in self.rows.values())
 
     def on_weights(self, topic: str, msg) -> None:
         with self.lock:
@@ -225,7 +235,7 @@ class Recorder:
             self.done.set()
 
     def flush(self) -> None:
-        m = self.complete
+        m = self.complete = self._recorded()
         count = m - self.flushed
         if count <= 0 or self.bag.disk_full:      # a full disk ends the recording at the last whole block
             return
@@ -271,7 +281,9 @@ class Recorder:
         self.done.set()
 
     def waiting_for(self) -> list[str]:
-        return [t.name for t in self.topics if self.flushed + len(self.rows[t.name]) <= self.complete]
+        """The topics whose next sample every other topic is past or at: what the lockstep waits for."""
+        m = self._recorded()
+        return [t.name for t in self.topics if self.flushed + len(self.rows[t.name]) <= m]
 
     def stalled_nodes(self) -> list[str]:
         """The nodes that stopped: producers of topics the lockstep waits for that do not
