@@ -55,10 +55,22 @@ def _configure() -> None:
 _configure()
 
 
-def precompile(fn, *args) -> None:
-    """Compile ``fn`` (or load it from the cache) for the types of ``args``, without running it:
-    a node does this on *configure*, so its first sample does not wait for the compiler."""
-    fn.compile(tuple(numba.typeof(a) for a in args))
+def precompile(fn, *args):
+    """Compile ``fn`` (or load it from the cache) for the types of ``args``, without running it,
+    and return that compiled specialization: a node does this on *configure*, so its first sample
+    does not wait for the compiler.
+
+    A core's Python ``step`` calls the specialization once it has it.  Called from Python, the
+    dispatcher (``fn`` itself) resolves the type of every argument on every call, and for a step
+    whose state is a tuple of arrays that costs more than the step: the plant's update took 2.2 us
+    a call through the dispatcher and 0.6 us through its specialization.  The specialization
+    converts each argument to the type it was compiled for and checks no array's dtype or shape,
+    so a core passes it only arguments built as ``args`` were: its own kernel, which it builds
+    the same way every time, and numbers.
+    """
+    signature = tuple(numba.typeof(a) for a in args)
+    fn.compile(signature)
+    return fn.get_overload(signature)
 
 
 def njit(fn):

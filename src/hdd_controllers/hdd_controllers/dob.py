@@ -224,6 +224,7 @@ class DisturbanceObserver:
                              "lower cancel_radius")
         self.q = DiscreteFilter(*q_filter(params["q_cutoff_hz"], params["sample_time_s"]))
         self.d = d
+        self._step = dob_step         # precompile specializes it
         self.reset()
 
     def reset(self) -> None:
@@ -242,7 +243,7 @@ class DisturbanceObserver:
         return (*self.inverse.kernel, *self.q.kernel, self.u_hist, self._command)
 
     def precompile(self) -> None:
-        precompile(dob_step, self.kernel, 0.0, 0.0)
+        self._step = precompile(dob_step, self.kernel, 0.0, 0.0)
 
     def step(self, pes_m: float, u_servo_prev_v: float) -> float:
-        return dob_step(self.kernel, float(pes_m), float(u_servo_prev_v))
+        return self._step(self.kernel, float(pes_m), float(u_servo_prev_v))

@@ -236,6 +236,7 @@ class FxlmsFeedforward:
         self.lms = FxLms(params["taps"], params["mu"], (h, [1.0]), weights=weights, adapt=adapt,
                          weight_limit=params["weight_limit"])
         self.snapshot_every = max(1, int(round(params["snapshot_period_s"] / ts)))
+        self._command_step = fxlms_command       # precompile specializes it
         self.reset_hold()
 
     def reset_hold(self) -> None:
@@ -256,7 +257,7 @@ class FxlmsFeedforward:
         return (self.lms.kernel, self.every, bool(self.lms.adapting), float(self.lms.weight_limit), self._hold)
 
     def precompile(self) -> None:
-        precompile(fxlms_command, self.kernel, 0, 0.0, 0.0)
+        self._command_step = precompile(fxlms_command, self.kernel, 0, 0.0, 0.0)
 
     def failure_reason(self, k: int) -> str:
         """Why the command of base sample ``k`` was not finite: the weights ran away."""
@@ -267,7 +268,7 @@ class FxlmsFeedforward:
 
     def step(self, base_accel_meas: float, pes_m: float) -> float:
         """One base sample: the command [V], NaN once the weights ran away (see failure_reason)."""
-        command = fxlms_command(self.kernel, self.k, float(base_accel_meas), float(pes_m))
+        command = self._command_step(self.kernel, self.k, float(base_accel_meas), float(pes_m))
         self.k += 1
         return command
 

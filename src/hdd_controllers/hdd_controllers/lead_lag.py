@@ -64,6 +64,7 @@ class LeadLagServo:
         b, a = lead_lag_tustin(params["lead_lag.zeros_hz"], params["lead_lag.poles_hz"], self.ts)
         self.filter = DiscreteFilter(b, a)
         self.input_gain = (params["gain_scale"] * params["k_1"] * params["loopgain"] * params["pes_gain_v_per_m"])
+        self._step = servo_step       # precompile specializes it
 
     def reset(self) -> None:
         self.filter.reset()
@@ -74,11 +75,11 @@ class LeadLagServo:
         return (*self.filter.kernel, float(self.input_gain))
 
     def precompile(self) -> None:
-        precompile(servo_step, self.kernel, 0.0)
+        self._step = precompile(servo_step, self.kernel, 0.0)
 
     def step(self, pes_m: float) -> float:
         """PES reading [m] of sample k to DAC command [V] of sample k."""
-        return servo_step(self.kernel, float(pes_m))
+        return self._step(self.kernel, float(pes_m))
 
     def freqresp(self, f_hz) -> np.ndarray:
         """Response from PES [m] to command [V] (negative: the feedback sign)."""

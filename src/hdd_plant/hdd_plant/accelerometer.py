@@ -80,6 +80,7 @@ class AccelerometerPair:
         self._phi, self._gam, self._c = np.ascontiguousarray(phi), np.ascontiguousarray(gam[:, 0]), np.ascontiguousarray(lpf.C[0])
         self.sens = params["sensitivity_v_per_mps2"]
         self.adc = Converter(params["adc.bits"], params["adc.span_v"], params["adc.quantize"])
+        self._step, self._take, self._read = accel_step, accel_take, accel_read     # precompile specializes them
         self.reset()
 
     def reset(self) -> None:
@@ -111,18 +112,18 @@ class AccelerometerPair:
             Combined base angular acceleration [rad/s^2].
         """
         noise = self._noise.next()
-        return accel_step(self.kernel, float(base_accel), noise[0], noise[1])
+        return self._step(self._kernel, float(base_accel), noise[0], noise[1])
 
     def precompile(self) -> None:
-        for fn in (accel_step, accel_take):
-            precompile(fn, self.kernel, 0.0, 0.0, 0.0)
-        precompile(accel_read, self.kernel)
+        self._step = precompile(accel_step, self.kernel, 0.0, 0.0, 0.0)
+        self._take = precompile(accel_take, self.kernel, 0.0, 0.0, 0.0)
+        self._read = precompile(accel_read, self.kernel)
 
     def read(self) -> tuple[float, float, float]:
         """The readings the next :meth:`step` returns, without taking a sample in."""
-        return accel_read(self.kernel)
+        return self._read(self._kernel)
 
     def take(self, base_accel: float) -> None:
         """The second half of :meth:`step`: take in ``base_accel`` [rad/s^2] of this sample."""
         noise = self._noise.next()
-        accel_take(self.kernel, float(base_accel), noise[0], noise[1])
+        self._take(self._kernel, float(base_accel), noise[0], noise[1])

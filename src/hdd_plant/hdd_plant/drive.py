@@ -214,6 +214,7 @@ class DrivePlant:
         self.adc = Converter(params["adc.bits"], params["adc.span_v"], params["adc.quantize"])
         self.k_pes = params["pes.k_pes"]
         self.noise_rms = params["pes.noise_rms_m"]
+        self._output_step, self._update_step = plant_output, plant_update     # precompile specializes them
         self.reset()
 
     @property
@@ -242,16 +243,16 @@ class DrivePlant:
         return self._kernel
 
     def precompile(self) -> None:
-        precompile(plant_output, self.kernel, 0.0)
-        precompile(plant_update, self.kernel, 0.0, 0.0, 0.0)
+        self._output_step = precompile(plant_output, self.kernel, 0.0)
+        self._update_step = precompile(plant_update, self.kernel, 0.0, 0.0, 0.0)
 
     def output(self) -> PlantOutput:
         """Outputs at the current sample k (depend on controls up to k-1)."""
-        return PlantOutput(*plant_output(self.kernel, self._noise.next()))
+        return PlantOutput(*self._output_step(self._kernel, self._noise.next()))
 
     def update(self, u_cmd: float, table_accel: float, injection: float = 0.0) -> float:
         """Apply the control of sample k, advance to k+1; returns the DAC output [V]."""
-        v = plant_update(self.kernel, float(u_cmd), float(table_accel), float(injection))
+        v = self._update_step(self._kernel, float(u_cmd), float(table_accel), float(injection))
         self.k += 1
         return v
 
