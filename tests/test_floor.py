@@ -78,8 +78,10 @@ def _node(specs, name, ctx, samples=100, window=4):
 
 
 def _clock(m, ts_ns=50_000):
-    from hdd_bench.floor import _CLOCK, _ENCAPSULATION
-    return _CLOCK.pack(_ENCAPSULATION, *divmod(m * ts_ns, 1_000_000_000))
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    from hdd_common.ros_node import stamp
+    return bytes(serialize_message(Clock(clock=stamp(m, ts_ns))))
 
 
 def test_floor_plant_is_gated_by_the_clock_window_and_its_inputs(specs, ros_context):

@@ -32,3 +32,13 @@ def test_signals_out_of_field_order_and_unused_fields():
     assert (msg.accel.linear.x, msg.accel.linear.y, msg.accel.linear.z) == (1.0, 0.0, 0.0)
     assert (msg.accel.angular.x, msg.accel.angular.y, msg.accel.angular.z) == (2.0, 0.0, 3.0)
     assert wire(t).unpack(data) == (7 * 50_000, (3.0, 1.0, 2.0))
+
+
+def test_clock_bytes_are_the_standard_message_both_ways():
+    from rosgraph_msgs.msg import Clock
+    from hdd_common.topics import clock_cdr, clock_index
+    for k in (0, 1, 19_999, 20_000, 123_457, 2**31 // 50):      # across whole seconds
+        msg = Clock(clock=stamp(k, 50_000))
+        assert clock_cdr(k * 50_000) == bytes(serialize_message(msg)), k
+        assert deserialize_message(clock_cdr(k * 50_000), Clock) == msg, k
+        assert clock_index(bytes(serialize_message(msg)), 50_000) == k, k

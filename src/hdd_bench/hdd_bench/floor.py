@@ -22,17 +22,13 @@ from __future__ import annotations
 
 import json
 import os
-import struct
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
 
-from hdd_common.topics import Topic
+from hdd_common.topics import Topic, clock_cdr, clock_index
 from hdd_common.wiring import SAME_SAMPLE_TOPICS, SIGNAL_TOPIC, blocks, run_topics, topic_of
-
-_CLOCK = struct.Struct("<4siI")        # a rosgraph_msgs/Clock CDR: encapsulation, sec, nanosec
-_ENCAPSULATION = b"\x00\x01\x00\x00"  # little-endian CDR
 
 
 @dataclass(frozen=True)
@@ -83,11 +79,6 @@ def deliveries(target: str, specs: dict) -> list[str]:
     return [t.name for b in fb for t, _ in b.inputs] + [t.name for t in run_topics(target, specs)]
 
 
-def _clock_of(data: bytes, ts_ns: int) -> int:
-    _, sec, nanosec = _CLOCK.unpack_from(data)
-    return (sec * 1_000_000_000 + nanosec) // ts_ns
-
-
 def _premade(topic: Topic) -> bytes:
     """One message of ``topic`` as CDR, made once: every sample the floor sends is these bytes."""
     from hdd_common.topics import wire
@@ -135,7 +126,7 @@ class FloorNode:
             pub.publish(data)
 
     def on_clock(self, data: bytes) -> None:
-        self.clock = max(self.clock, _clock_of(data, self.ts_ns))
+        self.clock = max(self.clock, clock_index(data, self.ts_ns))
         if self.block.role == "source":
             upto = min(self.clock + self.window, self.n)
             while self.k < upto:
@@ -201,8 +192,7 @@ class FloorBench:
             self.node.create_subscription(message_class(t), t.name, lambda _d, i=i: self.on_message(i), qos, raw=True)
 
     def publish_clock(self, m: int) -> None:
-        sec, nanosec = divmod(m * self.ts_ns, 1_000_000_000)
-        self.clock_pub.publish(_CLOCK.pack(_ENCAPSULATION, sec, nanosec))
+        self.clock_pub.publish(clock_cdr(m * self.ts_ns))
 
     def on_message(self, i: int) -> None:
         self.counts[i] += 1

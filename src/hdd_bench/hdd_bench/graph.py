@@ -30,7 +30,7 @@ from hdd_common.ros_node import (CLOCK_QOS, DEFAULT_WINDOW, FAULT_QOS, index, lo
 from hdd_common.cdr import CdrLayoutError
 from hdd_common.controller_node import ControllerNode
 from hdd_common.registry import registered
-from hdd_common.topics import FAULT_TOPIC, message_class
+from hdd_common.topics import FAULT_TOPIC, clock_cdr, message_class
 from hdd_common.wiring import consumers, run_topics
 
 from .bag import DiskFull, RunBagWriter, disk_full_reason
@@ -304,13 +304,31 @@ class BenchNode(Node):
         # from each /clock this node publishes
         self.sim_clocks = TimeSource()
         self.sim_clocks.ros_time_is_active = True
+        self.drives_clocks = False
         self._service_clients = {}
         self._subs = []
 
     def publish_clock(self, k: int, ts_ns: int) -> None:
-        msg = Clock(clock=stamp(k, ts_ns))
-        self.clock_pub.publish(msg)
-        self.sim_clocks.clock_callback(msg)
+        # CDR bytes, as the samples go: a message object and its conversion cost more than the
+        # bytes' delivery (4.9 us to make one, 7.9 to publish it, against 3.7 for the bytes)
+        self.clock_pub.publish(clock_cdr(k * ts_ns))
+        if self.drives_clocks:
+            self.sim_clocks.clock_callback(Clock(clock=stamp(k, ts_ns)))
+
+    def drive_clock_of(self, node: Node) -> None:
+        """Let ``node`` (``use_sim_time``, in the bench's process) take its sim time from the bench,
+        which sets it as it publishes /clock, instead of from a /clock subscription of its own.
+
+        Each node's rclpy ``TimeSource`` subscribes to /clock: in one process, eight subscriptions
+        were a delivery and a Python callback each per /clock (a run came out 1-40 us per sample
+        faster without them, in alternated pairs).  The node keeps its ``use_sim_time`` parameter
+        and its callback: set to false, its clock goes back to the system's."""
+        for sub in list(node.subscriptions):
+            own = getattr(sub.callback, "__self__", None)
+            if isinstance(own, TimeSource) and sub.topic_name == "/clock":
+                own.detach_node()          # drops that subscription only
+        self.sim_clocks.attach_clock(node.get_clock())
+        self.drives_clocks = True
 
     def _call(self, srv_type, name: str, request, timeout: float):
         cli = self._service_clients.get(name)
@@ -437,22 +455,6 @@ def processes_cpu_s(pids: dict[str, int], since: dict | None = None) -> dict[str
     return out
 
 
-def follow_bench_clock(node: Node, clocks: TimeSource) -> None:
-    """Let ``node`` (``use_sim_time``, in the bench's process) take its sim time from ``clocks``,
-    which the bench sets as it publishes /clock, instead of from a /clock subscription of its own.
-
-    Each node's rclpy ``TimeSource`` subscribes to /clock: in one process, eight subscriptions
-    were a delivery and a Python callback each per /clock (a run came out 1-40 us per sample
-    faster without them, in alternated pairs).  The
-    node keeps its ``use_sim_time`` parameter and its callback: set to false, its clock goes back
-    to the system's."""
-    for sub in list(node.subscriptions):
-        own = getattr(sub.callback, "__self__", None)
-        if isinstance(own, TimeSource) and sub.topic_name == "/clock":
-            own.detach_node()          # drops that subscription only
-    clocks.attach_clock(node.get_clock())
-
-
 class GraphRunner:
     """Runs bench runs on a node graph; use as a context manager around a campaign."""
 
@@ -512,7 +514,7 @@ class GraphRunner:
                     node = getattr(importlib.import_module(module), cls)(**kwargs)
                 else:
                     node = ControllerNode(self.specs[name], **kwargs)
-                follow_bench_clock(node, self.bench.sim_clocks)
+                self.bench.drive_clock_of(node)
                 self.nodes[name] = node
                 self.executor.add_node(node)
 

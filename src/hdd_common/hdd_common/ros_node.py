@@ -208,6 +208,14 @@ class SampleNode(LifecycleNode):
             callback(stamp_ns // ts_ns, values)
         return self.sub(message_class(topic), topic.name, on_cdr, raw=True)
 
+    def clock_sub(self, callback):
+        """Subscribe to ``/clock``; ``callback(k)`` gets the sample index of each clock message
+        (read from the CDR as delivered, as :meth:`sample_sub` does)."""
+        from rosgraph_msgs.msg import Clock
+        from .topics import clock_index
+        ts_ns = self.ts_ns
+        return self.sub(Clock, "/clock", lambda data: callback(clock_index(data, ts_ns)), CLOCK_QOS, raw=True)
+
     def pub(self, msg_type, topic: str, qos=None):
         p = self.create_publisher(msg_type, topic, qos or self.qos)
         self._entities.append(p)

@@ -136,6 +136,21 @@ class Wire:
         return items[0] * 1_000_000_000 + items[1], values
 
 
+_CLOCK = struct.Struct("<4siI")        # a rosgraph_msgs/Clock: the encapsulation, clock.sec, clock.nanosec
+
+
+def clock_cdr(stamp_ns: int) -> bytes:
+    """The CDR of the ``/clock`` message (``rosgraph_msgs/Clock``) at ``stamp_ns`` [ns]."""
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    return _CLOCK.pack(ENCAPSULATION, sec, nanosec)
+
+
+def clock_index(data: bytes, ts_ns: int) -> int:
+    """The sample index a ``/clock`` message's CDR gives, at a base period of ``ts_ns`` [ns]."""
+    _, sec, nanosec = _CLOCK.unpack_from(data)
+    return (sec * 1_000_000_000 + nanosec) // ts_ns
+
+
 _WIRES: dict[tuple, Wire] = {}
 
 

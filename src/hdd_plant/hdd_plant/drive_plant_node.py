@@ -6,10 +6,9 @@ excitation of k and the command of k of every active controller have arrived.
 """
 import functools
 
-from hdd_common.ros_node import CLOCK_QOS, SampleNode, index, spin_main
+from hdd_common.ros_node import SampleNode, spin_main
 from hdd_common.topics import TOPIC_BY_NAME, command_topic
 from hdd_common.wiring import SIGNAL_TOPIC, excitation_signal, plant_block
-from rosgraph_msgs.msg import Clock
 
 from .drive import DrivePlant, sum_commands
 from .schema import DRIVE_PLANT
@@ -38,7 +37,7 @@ class DrivePlantNode(SampleNode):
         self.sample_sub(exc, functools.partial(self.on_input, None))
         for c in self.controllers:
             self.sample_sub(command_topic(c, "u"), functools.partial(self.on_input, c))
-        self.sub(Clock, "/clock", self.on_clock, CLOCK_QOS)
+        self.clock_sub(self.on_clock)
         self.k = 0                 # the plant's state is at sample k
         self.sent = -1             # outputs published up to this sample
         self.clock = -1
@@ -46,8 +45,8 @@ class DrivePlantNode(SampleNode):
         self.commands = {c: {} for c in self.controllers}
         self.last = None
 
-    def on_clock(self, msg: Clock):
-        self.clock = max(self.clock, index(msg.clock, self.ts_ns))
+    def on_clock(self, k: int):
+        self.clock = max(self.clock, k)
         self.advance()
 
     def on_input(self, controller, k: int, values: tuple):
