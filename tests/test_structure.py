@@ -241,9 +241,11 @@ def test_no_ros_in_the_cores():
                                f"{', '.join(ros)}")
                 todo.append((n, path + [n]))
     assert not bad, "no ROS in the cores:\n  " + "\n  ".join(bad)
-    # and the node modules do use ROS (the rule's complement, so the detector is not blind)
+    # and the node modules do use ROS (the rule's complement, so the detector is not blind): the
+    # node base imports it, a node reaches it through the base, the graph runner imports it itself
     assert any(is_ros(i.target) and i.module_level for i in IMPORTS["hdd_common.ros_node"])
-    assert any(is_ros(i.target) and i.module_level for i in IMPORTS["hdd_plant.drive_plant_node"])
+    assert "hdd_common.ros_node" in level["hdd_plant.drive_plant_node"]
+    assert any(is_ros(i.target) and i.module_level for i in IMPORTS["hdd_bench.graph"])
 
 
 # 2. the wiring's declaration against the live graph ---------------------------------------------
