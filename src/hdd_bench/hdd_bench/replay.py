@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hdd_common.ros_node import localhost_env
+from hdd_common.topics import clock_cdr
 
 from .bag import BagError, read_run_bag
 
@@ -228,7 +229,7 @@ def replay(path: Path | str, rate: float = 1.0, loop: bool = False, wait_subscri
                     if ahead > 0.002:
                         time.sleep(ahead)
                     if stamp != last:
-                        send(clock, Clock(clock=_time(stamp)))
+                        send(clock, clock_cdr(stamp))      # the CDR, as the recorded topics go
                         last = stamp
                     send(streams[conn.id], bytes(data))
                     count += 1
@@ -264,8 +265,3 @@ def replay(path: Path | str, rate: float = 1.0, loop: bool = False, wait_subscri
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     return published
-
-
-def _time(stamp_ns: int):
-    from builtin_interfaces.msg import Time
-    return Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
