@@ -1,4 +1,7 @@
 """The benchmark's parts run and report consistent quantities (its speeds are never asserted)."""
+import subprocess
+import sys
+
 import pytest
 
 from hdd_bench.benchmark import deliveries_per_sample, measure_floor, measure_mode
@@ -120,8 +123,6 @@ def test_the_workers_breakdown_accounts_for_the_wall_time():
 
 def test_the_bench_runs_openblas_on_one_thread_unless_told_otherwise():
     import os
-    import subprocess
-    import sys
     code = "import hdd_bench, os; print(os.environ['OPENBLAS_NUM_THREADS'])"
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
     assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.strip() == "1"
@@ -153,17 +154,25 @@ def test_the_table_shows_the_ceiling_ratio_and_the_long_analysis(capsys):
     assert "peak 440 MB" in out and "6.4 M messages/s" in out
 
 
-def test_the_machines_own_two_process_ceiling_and_its_steal_time():
+def test_the_machines_own_two_process_ceiling_and_its_steal_time(tmp_path):
     """The population's speed-up is set beside what two CPU-bound processes get on the machine,
-    and the share of CPU time the hypervisor took (/proc/stat's steal column)."""
+    and the share of CPU time the hypervisor took (/proc/stat's steal column).  The measurement's
+    arithmetic is checked on processes that report fixed times: what the machine's own processes
+    take is the benchmark's to print, not a test's to bound."""
     from hdd_bench.benchmark import cpu_steal, measure_parallel_cpu, steal_fraction
     assert steal_fraction((10, 1000), (40, 1100)) == pytest.approx(0.3)
     assert steal_fraction(None, (1, 2)) is None and steal_fraction((5, 100), (5, 100)) is None
-    st = cpu_steal()
-    assert st is None or 0 <= st[0] <= st[1]
-    m = measure_parallel_cpu(iterations=300_000)
-    assert m["one_s"] > 0 and m["two_s"] > 0
-    assert 0.3 < m["speedup"] < 2.6          # two processes never do more than twice one's work
+    if sys.platform.startswith("linux"):       # the bench runs on Linux, where /proc/stat exists
+        steal, total = cpu_steal()
+        assert 0 <= steal <= total and total > 0
+    # each process reports 0.3 s once alone; with two at once, the first to start 0.6 s and the
+    # second 0.5 s: the speed-up is two processes' work over the slower one's time
+    starts = tmp_path / "starts"
+    code = (""
+            f"f = open({str(starts)!r}, 'a+'); f.seek(0); n = len(f.read()); f.write('x'); f.close(); "
+            "print([0.3, 0.6, 0.5][n])")
+    m = measure_parallel_cpu(code=code)
+    assert (m["one_s"], m["two_s"]) == (0.3, 0.6) and m["speedup"] == pytest.approx(2 * 0.3 / 0.6)
     assert m["steal_fraction"] is None or 0 <= m["steal_fraction"] <= 1
 
 
@@ -258,12 +267,16 @@ def test_a_population_ceiling_is_the_disk_when_one_worker_already_writes_at_its_
     assert (c["limit"], c["ceiling"], c["disk"], c["memory"]) == ("machine", 1.9, pytest.approx(2.5), 1.4)
 
 
-def test_two_processes_that_copy_memory_are_measured_like_the_pure_python_loop():
-    from hdd_bench.benchmark import measure_parallel_memory
-    m = measure_parallel_memory(copies=5)
-    # one process's copies against two at once: each at most as fast as alone, and at most 2x in all
-    # (a little more from timer noise on tiny runs)
-    assert m["one_s"] > 0 and m["two_s"] > 0 and 0.2 < m["speedup"] < 2.5
+def test_two_processes_that_copy_memory_are_measured_like_the_pure_python_loop(monkeypatch):
+    """The memory figure is the CPU figure's measurement on code that copies a 1 s bag's 15 MB
+    ``copies`` times; that code runs and reports its own seconds."""
+    import hdd_bench.benchmark as bm
+    asked = []
+    monkeypatch.setattr(bm, "measure_parallel_cpu", lambda code=None, **kw: asked.append(code) or {"speedup": 1.0})
+    assert bm.measure_parallel_memory(copies=2) == {"speedup": 1.0}
+    assert asked == [bm.MEMORY_LOOP.format(n=2)]
+    r = subprocess.run([sys.executable, "-c", asked[0]], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and float(r.stdout) > 0
 
 
 def test_a_compressed_bag_is_measured_with_its_size_and_cpu():

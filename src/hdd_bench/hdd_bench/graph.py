@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_common.ros_node import (CLOCK_QOS, DEFAULT_WINDOW, FAULT_QOS, index, localhost_env, make_executor, spin_for,
-                                 sample_qos, stamp)
+from hdd_common.ros_node import (CLOCK_QOS, DEFAULT_WINDOW, FAULT_QOS, LOCKSTEP_QOS_TEXT, index, localhost_env,
+                                 lockstep_qos_problem, make_executor, sample_qos, spin_for, stamp)
 from hdd_common.cdr import CdrLayoutError
 from hdd_common.controller_node import ControllerNode
 from hdd_common.registry import registered
@@ -307,6 +307,8 @@ class BenchNode(Node):
         self.drives_clocks = False
         self._service_clients = {}
         self._subs = []
+        # node name -> the ids of its services' endpoints that an earlier process left in the graph
+        self._stale_servers: dict[str, set] = {}
 
     def publish_clock(self, k: int, ts_ns: int) -> None:
         # CDR bytes, as the samples go: a message object and its conversion cost more than the
@@ -330,12 +332,56 @@ class BenchNode(Node):
         self.sim_clocks.attach_clock(node.get_clock())
         self.drives_clocks = True
 
+    # the services the bench calls on a node; ROS 2's DDS mapping carries a service's requests on
+    # rq/<service>Request (the server's reader) and its answers on rr/<service>Reply (its writer)
+    LIFECYCLE_SERVICES = ("get_state", "change_state", "set_parameters")
+
+    def _server_endpoints(self, node: str) -> set:
+        """The ids of every endpoint in the graph that serves ``node``'s lifecycle and parameter services."""
+        ids = set()
+        for srv in self.LIFECYCLE_SERVICES:
+            for e in (self.get_subscriptions_info_by_topic(f"rq/{node}/{srv}Request", no_mangle=True)
+                      + self.get_publishers_info_by_topic(f"rr/{node}/{srv}Reply", no_mangle=True)):
+                ids.add((srv, e.endpoint_type.name, str(e.endpoint_gid)))
+        return ids
+
+    def expect_fresh(self, node: str) -> None:
+        """``node``'s process is about to be started: its first service call waits for the new
+        process's own servers.
+
+        A process that was killed stays in every participant's discovery until its lease runs out
+        (20 s in Fast DDS), so its dead servers keep ``wait_for_service`` satisfied; a request sent
+        before the fresh process's servers are matched is lost (service requests are volatile).
+        Before this wait, the first call to a restarted node on a loaded machine went unanswered
+        for 2-12 s (1-7 asks) and, in CI, for over 30 s."""
+        self._stale_servers[node] = self._server_endpoints(node)
+
+    def _await_fresh(self, node: str, deadline: float) -> None:
+        stale = self._stale_servers.get(node)
+        if stale is None:
+            return
+        want = {(srv, kind) for srv in self.LIFECYCLE_SERVICES for kind in ("SUBSCRIPTION", "PUBLISHER")}
+        while True:
+            fresh = {(srv, kind) for srv, kind, gid in self._server_endpoints(node) - stale}
+            if fresh >= want:
+                del self._stale_servers[node]
+                # its discovery of this node's clients can lag this node's of its servers, and
+                # rmw_fastrtps drops an answer whose client it has not matched within 100 ms
+                time.sleep(min(0.5, max(0.0, deadline - time.monotonic())))
+                return
+            if time.monotonic() >= deadline:
+                missing = ", ".join(sorted(f"{srv} {kind.lower()}" for srv, kind in want - fresh))
+                raise GraphError(f"/{node}: its new process's services are not in the graph after the wait "
+                                 f"(missing: {missing})")
+            time.sleep(0.05)
+
     def _call(self, srv_type, name: str, request, timeout: float):
         cli = self._service_clients.get(name)
         if cli is None:
             cli = self._service_clients[name] = self.create_client(srv_type, name)
         deadline = time.monotonic() + timeout
-        if not cli.wait_for_service(timeout_sec=timeout):
+        self._await_fresh(name.split("/")[1], deadline)
+        if not cli.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
             raise GraphError(f"{name}: service not available after {timeout:.0f} s (is the node running?)")
         # A request can go unanswered: sent while discovery still lists a server that has gone
         # (a node of an earlier graph in this domain), or answered only when the next request
@@ -506,6 +552,8 @@ class GraphRunner:
             if self.mode == "external":
                 continue       # started by the user (their console scripts); the bench waits for their services
             if self.mode == "processes":
+                if not self.procs.alive(name):
+                    self.bench.expect_fresh(name)
                 self.procs.start(name, self.specs.get(name))
             elif name not in self.nodes:
                 kwargs = dict(context=self.context, parameter_overrides=[Parameter("use_sim_time", value=True)])
@@ -526,10 +574,16 @@ class GraphRunner:
                     self.procs.stop(name)
 
     def _wait_matched(self, topics, nodes, readers: dict, timeout: float = 30.0) -> None:
+        """Wait until every run topic has its publisher and its readers (the bench's recorder and
+        the run's consumers), and refuse at once an endpoint of the run's nodes whose QoS cannot
+        match the lockstep's: counted alone, such an endpoint passes and the run stalls at t = 0."""
         deadline = time.monotonic() + timeout
         want = {t.name: 1 + sum(1 for c in readers.get(t.name, []) if c in nodes) for t in topics}
         want["/clock"] = 2   # shaker and plant (the nodes' time sources add more)
+        ours = set(nodes) | {self.bench.get_name()}
         while True:
+            for t in topics:
+                self._refuse_qos(t.name, ours)
             missing = [f"{name} ({self.bench.count_subscribers(name)}/{n} subscribers)" for name, n in want.items()
                        if self.bench.count_subscribers(name) < n or
                        (name != "/clock" and self.bench.count_publishers(name) < 1)]
@@ -538,6 +592,19 @@ class GraphRunner:
             if time.monotonic() > deadline:
                 raise GraphError(f"topics not connected after {timeout:.0f} s: {', '.join(missing)}")
             time.sleep(0.02)
+
+    def _refuse_qos(self, topic: str, nodes: set) -> None:
+        """GraphError naming the first endpoint of ``nodes`` on ``topic`` whose QoS the lockstep
+        cannot use, with the QoS to use (other readers, a viewer say, are not the run's)."""
+        for kind, endpoints in (("publisher", self.bench.get_publishers_info_by_topic(topic)),
+                                ("subscription", self.bench.get_subscriptions_info_by_topic(topic))):
+            for e in endpoints:
+                if e.node_name not in nodes:
+                    continue
+                wrong = lockstep_qos_problem(e.qos_profile)
+                if wrong:
+                    raise GraphError(f"{e.node_name}: its {kind} on {topic} has {wrong}, which the lockstep cannot "
+                                     f"use; create it with {LOCKSTEP_QOS_TEXT} (hdd_common.ros_node.sample_qos)")
 
     def _prepare(self, name: str, params: dict, restarts: dict) -> None:
         """Bring ``name`` to *unconfigured* and give it the run's parameters.  In processes mode a
@@ -625,6 +692,7 @@ class GraphRunner:
         lockstep_t0 = None
         stall_s = self.stall_s if self.stall_s is not None else cfg.bench["stall_timeout_s"]
         restarts = {}
+        recording = False
         try:
             run_params = {"run.samples": n, "run.window": self.window, "run.controllers": list(cfg.controllers),
                           "run.excitation": target}
@@ -633,6 +701,7 @@ class GraphRunner:
             if restarts:
                 pids = self.procs.pids()
             self.bench.record(rec, self.window)
+            recording = True
             for name in nodes:
                 self._configure(name, {**cfg.params[name], **run_params}, restarts)
             # consumers first, so nothing a node sends on activation finds its reader still inactive
@@ -678,7 +747,9 @@ class GraphRunner:
             if rec.error:
                 status = f"failed: {rec.error}"
         except GraphError as exc:
-            status = f"failed: {exc}"
+            if recording:     # a node that refused a transition says why on the fault topic, beside its answer
+                rec.done.wait(2.0)
+            status = f"failed: {rec.error or exc}"
         except KeyboardInterrupt:
             status = f"failed: interrupted at t={rec.complete * cfg.ts:.6f} s"
             raise
@@ -733,4 +804,3 @@ class GraphRunner:
         for node in list(self.nodes.values()) + [self.bench]:
             node.destroy_node()
         release_domain(self.domain)
-        return False

@@ -18,6 +18,7 @@ localhost_env()
 
 import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -44,6 +45,24 @@ def sample_qos(window: int) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(16, 2 * window + 8),
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
+
+def lockstep_qos_problem(qos) -> str | None:
+    """What keeps an endpoint of a sample topic with ``qos`` out of the lockstep, or None.
+
+    Every publisher and every lockstep reader of a sample topic is RELIABLE and TRANSIENT_LOCAL
+    (:func:`sample_qos`): a best-effort reader loses samples, and a volatile publisher matches
+    none of the transient-local readers, so either would stall the run at its first sample.
+    Only reliability and durability are checked: DDS discovery does not carry an endpoint's
+    history or depth (rclpy reports them as unknown and 0 for every endpoint)."""
+    wrong = []
+    if qos.reliability != ReliabilityPolicy.RELIABLE:
+        wrong.append(f"reliability {qos.reliability.name}")
+    if qos.durability != DurabilityPolicy.TRANSIENT_LOCAL:
+        wrong.append(f"durability {qos.durability.name}")
+    return ", ".join(wrong) or None
+
+
+LOCKSTEP_QOS_TEXT = "reliability RELIABLE, durability TRANSIENT_LOCAL, history KEEP_LAST depth >= max(16, 2 * run.window + 8)"
 
 FAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -139,6 +158,11 @@ class SampleNode(LifecycleNode):
 
     # lifecycle -------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        from std_msgs.msg import String
+        from .topics import FAULT_TOPIC
+        # first, so that a refusal reaches the bench with its reason, not only this node's log
+        self._fault_pub = self.pub(String, FAULT_TOPIC, FAULT_QOS)
+        self.failed = False
         try:
             params = self.schema_values()
             self.ts_ns = int(round(params["sample_time_s"] * 1e9))
@@ -148,13 +172,12 @@ class SampleNode(LifecycleNode):
             self.core = self.make_core(params)
             if hasattr(self.core, "precompile"):
                 self.core.precompile()      # the compiled steps, loaded now rather than at sample 0
-            from std_msgs.msg import String
-            from .topics import FAULT_TOPIC
-            self._fault_pub = self.pub(String, FAULT_TOPIC, FAULT_QOS)
-            self.failed = False
             self.setup_topics()
         except Exception as exc:        # a plugin's core may raise anything: refuse, named, and stay up
-            self.get_logger().error(f"configure refused: {type(exc).__name__}: {exc}")
+            self.fault(f"configure refused: {type(exc).__name__}: {exc}")
+            # delivered before the publisher goes: its transient-local history must not outlive
+            # this configure and fail the next run
+            self._fault_pub.wait_for_all_acked(Duration(seconds=2))
             self._destroy_entities()
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS
@@ -260,10 +283,11 @@ class SampleFilterNode(SampleNode):
         self.k = 0
 
     def on_sample(self, k: int, values: tuple):
-        if not self.active:
+        if not self.active or self.failed:
             return
-        if k != self.k:
-            self.get_logger().error(f"{self.input_topic}: sample {k} while expecting {self.k}")
+        if k != self.k:       # a producer's bug: the samples after it would be wrong, so end the run
+            self.fault(f"{self.input_topic}: sample {k} arrived while {self.k} was expected "
+                       f"(t={self.k * self.ts_ns * 1e-9:.6f} s)")
             return
         out = self.compute(values)
         self.k += 1
@@ -310,7 +334,11 @@ class SampleJoinNode(SampleNode):
     def on_input(self, i: int, k: int, values: tuple) -> None:
         if not self.active or self.failed or k >= self.samples:
             return
-        self._bufs[i][k] = values
+        buf, lag = self._lagged[i]
+        if k in buf or k < self.k - lag:     # sent twice: a producer's bug, the join would go wrong
+            self.fault(f"{self.inputs[i][0].name}: sample {k} arrived twice (t={self.k * self.ts_ns * 1e-9:.6f} s)")
+            return
+        buf[k] = values
         while not self.failed:
             k = self.k
             if not self._ready(k):
@@ -367,23 +395,62 @@ def spin_until_shutdown(executor, context=None, keep_going=lambda: True) -> None
 
 
 def spin_main(node_class, args=None) -> int:
-    """``main()`` of a node console script: init, spin, shut down cleanly (ros2/examples)."""
+    """``main()`` of a node console script: init, spin, shut down cleanly (ros2/examples).
+
+    Returns the process's exit status: 130 after a Ctrl-C (SIGINT), 0 after SIGTERM, wherever
+    it comes: while rclpy starts, the node is made, a lifecycle transition builds and compiles
+    its core, or the node spins; 2, with the reason on stderr, for ``--ros-args`` the node cannot
+    take (a malformed rule, a parameter value of the wrong type, a bad node name).
+
+    The two signals only ask the spin to stop (it looks every 0.1 s) rather than raise where
+    they land: raised inside a callback, a ``KeyboardInterrupt`` is logged by rclpy's
+    EventsExecutor with its stack, and rclpy's own handlers would shut the context down under
+    a transition still running.  A second Ctrl-C ends the process at once.
+    """
+    import os
+    import signal
+    import sys
+    import threading
+    from pathlib import Path
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, NameValidationException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.signals import SignalHandlerOptions
+    prog = Path(sys.argv[0]).stem
+    stops = []
+
+    def stop(signum, frame):
+        if stops and signum == signal.SIGINT:
+            sys.stderr.flush()
+            os._exit(130)
+        stops.append(signum)
+    ours = threading.current_thread() is threading.main_thread()      # signal.signal's condition
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)} if ours else {}
     localhost_env()
-    rclpy.init(args=args)
-    node = None
     try:
-        node = node_class()
-        executor = make_executor()
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO if ours else None)
+        except _rclpy.RCLError as exc:          # rcl's parse of --ros-args
+            print(f"{prog}: error: --ros-args: {str(exc).split(', at ')[0]}", file=sys.stderr)
+            return 2
+        node = None
+        try:
+            node = node_class()
+            executor = make_executor()
+            executor.add_node(node)
+            spin_until_shutdown(executor, keep_going=lambda: not stops)
+        except (InvalidParameterTypeException, InvalidParameterValueException, NameValidationException) as exc:
+            print(f"{prog}: error: --ros-args: {exc}", file=sys.stderr)
+            return 2
+        finally:
+            if node is not None:
+                node.destroy_node()
             rclpy.try_shutdown()
-    return 0
+    except KeyboardInterrupt:       # signals left to rclpy (not the main thread): its Ctrl-C raises
+        stops.append(signal.SIGINT)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 130 if signal.SIGINT in stops else 0
 
 
-__all__ = ["SampleNode", "SampleFilterNode", "SampleJoinNode", "spin_main", "spin_for", "spin_until_shutdown", "stamp", "index", "sample_qos", "CLOCK_QOS", "localhost_env", "Parameter"]
+__all__ = ["SampleNode", "SampleFilterNode", "SampleJoinNode", "spin_main", "spin_for", "spin_until_shutdown", "stamp", "index", "sample_qos", "lockstep_qos_problem", "CLOCK_QOS", "localhost_env", "Parameter"]
