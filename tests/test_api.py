@@ -141,7 +141,8 @@ def test_a_node_set_kept_up_takes_campaigns_from_bench_node_one_at_a_time(tmp_pa
     log, err = tmp_path / "launch.out", tmp_path / "launch.err"
     with open(log, "w") as fo, open(err, "w") as fe:
         launch = subprocess.Popen([str(BIN / "hdd-launch"), "--mode", "processes",
-                                   "--nodes", "shaker,drive_plant,accel_pair,servo"], stdout=fo, stderr=fe,
+                                   "--nodes", "shaker,drive_plant,accel_pair,servo", "--out", str(tmp_path / "launch")],
+                                  stdout=fo, stderr=fe,
                                   env=env_without_domain(), cwd=tmp_path, start_new_session=True)
     me = psutil.Process(launch.pid)
     children, held = [], None

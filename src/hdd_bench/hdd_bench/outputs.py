@@ -8,6 +8,7 @@ topics, and a margin for chunk headers, the summary section and metadata.
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import shutil
@@ -161,3 +162,51 @@ def release_reserve(folder: Path) -> bool:
         return True
     except OSError:
         return False
+
+
+@contextlib.contextmanager
+def taken_back_if_refused(out: Path):
+    """Run a campaign into ``out``; if it ends with an exception (refused, interrupted), remove what
+    it made that holds nothing: its lock file, and ``out`` and the parents it created when empty.
+
+    The campaign creates ``out`` and takes its lock before its last checks (the disk's room, the
+    nodes' domain), so a refusal would otherwise leave an empty folder behind.  Bags, logs and
+    anything that was there before are never touched.
+    """
+    out = Path(out).absolute()
+    made = [f for f in (out, *out.parents) if not f.exists()]     # deepest first
+    had_lock = (out / LOCK_NAME).exists()
+    try:
+        yield
+    except BaseException:
+        if not had_lock:
+            _drop_unheld_lock(out / LOCK_NAME)
+        for folder in made:
+            _remove_empty_tree(folder)
+        raise
+
+
+def _drop_unheld_lock(path: Path) -> None:
+    """Remove the output lock file ``path`` unless a bench holds it (then it is that bench's)."""
+    try:
+        fd = os.open(path, os.O_RDWR)
+    except OSError:
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        path.unlink()
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _remove_empty_tree(folder: Path) -> None:
+    """Remove ``folder`` and the folders under it, each only if it is empty (a file keeps it)."""
+    if not folder.is_dir():
+        return
+    for here, _, _ in os.walk(folder, topdown=False):
+        try:
+            os.rmdir(here)
+        except OSError:
+            pass

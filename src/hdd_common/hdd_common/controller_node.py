@@ -10,11 +10,17 @@ from __future__ import annotations
 import math
 import sys
 
-from .controller import ControllerSpec, failure_reason
-from .registry import load_spec, registered
-from .ros_node import SampleJoinNode, spin_main, stamp
-from .topics import TOPIC_BY_NAME, command_topic
-from .wiring import topic_of
+from .env import hold_interrupt
+
+_held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
+
+from .controller import ControllerSpec, failure_reason  # noqa: E402
+from .registry import load_spec, registered  # noqa: E402
+from .ros_node import SampleJoinNode, spin_main, stamp  # noqa: E402
+from .topics import TOPIC_BY_NAME, command_topic  # noqa: E402
+from .wiring import topic_of  # noqa: E402
+
+_held.release()
 
 
 def snapshot_due(k: int, samples: int, every: int) -> bool:
@@ -83,12 +89,27 @@ class ControllerNode(SampleJoinNode):
 
 
 def controller_main(ref: str, args=None) -> int:
-    """``main()`` of a controller's console script (``ref``: a registered name or ``module:ATTR``)."""
+    """``main()`` of a controller's console script (``ref``: a registered name or ``module:ATTR``).
+
+    Returns 2 for a controller that cannot be loaded, 130 after a Ctrl-C while its modules import
+    and its spec is built (held until then: see :func:`hdd_common.env.hold_interrupt`), and
+    otherwise what :func:`spin_main` returns.
+    """
     from .params import ConfigError
+    held = hold_interrupt()
+    spec = error = None
     try:
         spec = load_spec(ref)
-    except ConfigError as exc:
-        print(f"controller_node: error: {exc}", file=sys.stderr)
+    except ConfigError as exc:      # a plugin whose import a Ctrl-C broke is named too: the Ctrl-C wins
+        error = exc
+    except KeyboardInterrupt:       # a second Ctrl-C
+        return 130
+    finally:
+        interrupted = held.release(deliver=False)
+    if interrupted:
+        return 130
+    if error is not None:
+        print(f"controller_node: error: {error}", file=sys.stderr)
         return 2
     return spin_main(lambda **kw: ControllerNode(spec, **kw), args)
 

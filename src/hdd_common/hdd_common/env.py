@@ -1,6 +1,7 @@
 """Process-wide defaults the bench's entry points set before anything else is imported: the ROS
-graph kept on loopback (no rclpy import here: it must run before any rclpy context exists), and
-one BLAS thread (it must run before numpy is imported)."""
+graph kept on loopback (no rclpy import here: it must run before any rclpy context exists),
+one BLAS thread (it must run before numpy is imported), and a Ctrl-C during a node program's
+imports without a traceback."""
 import os
 
 
@@ -47,3 +48,86 @@ def keep_freed_memory(trim_bytes: int = 256 << 20, mmap_bytes: int = 32 << 20) -
     except (OSError, AttributeError):
         return False
     return bool(mallopt(_M_MMAP_THRESHOLD, mmap_bytes)) and bool(mallopt(_M_TRIM_THRESHOLD, trim_bytes))
+
+
+def quiet_interrupt() -> None:
+    """Let a Ctrl-C that nothing catches end the process without a traceback.
+
+    Python still ends the process by SIGINT after the hook (status 130 in a shell, as for a
+    Ctrl-C before Python handles signals at all); only the traceback goes.  Other exceptions,
+    and every exception in an interactive session, are shown as before.  Calling it again
+    changes nothing.
+    """
+    import sys
+    show = sys.excepthook
+    if getattr(show, "quiet_interrupt", False):
+        return
+
+    def hook(kind, value, tb):
+        if issubclass(kind, KeyboardInterrupt) and not (sys.flags.interactive or hasattr(sys, "ps1")):
+            return
+        show(kind, value, tb)
+    hook.quiet_interrupt = True
+    sys.excepthook = hook
+
+
+class HeldInterrupt:
+    """A Ctrl-C (SIGINT) held from creation to :meth:`release`, then given to the handler that
+    was in place (see :func:`hold_interrupt`)."""
+
+    def __init__(self):
+        import signal
+        import threading
+        self.arrived = False
+        self.previous = None
+        # signal.signal works in the main thread only, and would replace rclpy's own handler (a
+        # process that imports a node module after rclpy.init installed it: Ctrl-C is rclpy's
+        # then); an ignored Ctrl-C stays ignored
+        if (threading.current_thread() is threading.main_thread() and not rclpy_handles_signals()
+                and signal.getsignal(signal.SIGINT) != signal.SIG_IGN):
+            self.previous = signal.signal(signal.SIGINT, self._hold)
+
+    def _hold(self, signum, frame):
+        if self.arrived:                # a second Ctrl-C: the user insists, raise it where it lands
+            raise KeyboardInterrupt
+        self.arrived = True
+
+    def release(self, deliver: bool = True) -> bool:
+        """Put the previous handler back; with ``deliver``, act on a held Ctrl-C as it would have
+        (``KeyboardInterrupt`` raised here, for Python's default).  Returns whether one came."""
+        import os
+        import signal
+        if self.previous is None:
+            return False
+        previous, self.previous = self.previous, None
+        signal.signal(signal.SIGINT, previous)
+        if self.arrived and deliver:
+            if callable(previous):
+                previous(signal.SIGINT, None)
+            elif previous == signal.SIG_DFL:
+                os.kill(os.getpid(), signal.SIGINT)
+        return self.arrived
+
+
+def rclpy_handles_signals() -> bool:
+    """Whether rclpy's signal handlers are installed (read from rclpy if it is loaded, never by
+    loading it)."""
+    import sys
+    signals = sys.modules.get("rclpy.signals")
+    return signals is not None and signals.get_current_signal_handlers_options() != signals.SignalHandlerOptions.NO
+
+
+def hold_interrupt() -> HeldInterrupt:
+    """Hold Ctrl-C while a program's modules import, and raise it once they have.
+
+    A node program gets Ctrl-C as ``KeyboardInterrupt`` wherever it lands, and while numpy,
+    scipy, numba and rclpy import (seconds on a loaded machine) it lands inside them: in a C
+    extension's initialisation, which turns it into an ImportError, one that an optional import
+    may swallow (the program then runs on as if no Ctrl-C came) or that ends the program with a
+    traceback naming a missing library.  Held, it is raised after the imports, where Python code
+    of the program's own sees it; a second Ctrl-C is raised at once.  Imported as a library (the
+    bench imports the node modules), a module that holds it only delays a Ctrl-C by its imports.
+    Also :func:`quiet_interrupt`, for the held one is raised where no ``main`` catches it yet.
+    """
+    quiet_interrupt()
+    return HeldInterrupt()

@@ -3,6 +3,8 @@
 The node is the generic controller node made from the ``iir_ff`` declaration
 (:mod:`hdd_controllers.plugins`); this module only gives it its console script.
 """
+import sys
+
 from hdd_common.controller_node import controller_main
 
 
@@ -11,4 +13,4 @@ def main(args=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

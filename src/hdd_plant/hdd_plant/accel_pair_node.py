@@ -5,11 +5,19 @@ over the sample), so the node sends the readings of k+1 as soon as it has taken 
 acceleration of k, and those of sample 0 on activation.  The feedforwards then have their
 reading before the plant's sample arrives: the accelerometers are off the loop's critical path.
 """
-from hdd_common.ros_node import SampleFilterNode, spin_main
-from hdd_common import wiring
+import sys
 
-from .accelerometer import AccelerometerPair
-from .schema import ACCEL_PAIR
+from hdd_common.env import hold_interrupt
+
+_held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
+
+from hdd_common.ros_node import SampleFilterNode, spin_main  # noqa: E402
+from hdd_common import wiring  # noqa: E402
+
+from .accelerometer import AccelerometerPair  # noqa: E402
+from .schema import ACCEL_PAIR  # noqa: E402
+
+_held.release()
 
 
 class AccelPairNode(SampleFilterNode):
@@ -33,9 +41,11 @@ class AccelPairNode(SampleFilterNode):
         return self.core.read()
 
 
-def main(args=None):
+def main(args=None) -> int:
+    """``accel_pair_node [--ros-args ...]``: the node until SIGTERM (status 0) or Ctrl-C (130, at any
+    point of its start-up too)."""
     return spin_main(AccelPairNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -5,13 +5,20 @@ allows it (``k < clock + run.window``); the plant advances to k+1 only when the
 excitation of k and the command of k of every active controller have arrived.
 """
 import functools
+import sys
 
-from hdd_common.ros_node import SampleNode, spin_main
-from hdd_common.topics import TOPIC_BY_NAME, command_topic
-from hdd_common.wiring import SIGNAL_TOPIC, excitation_signal, plant_block
+from hdd_common.env import hold_interrupt
 
-from .drive import DrivePlant, sum_commands
-from .schema import DRIVE_PLANT
+_held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
+
+from hdd_common.ros_node import SampleNode, spin_main  # noqa: E402
+from hdd_common.topics import TOPIC_BY_NAME, command_topic  # noqa: E402
+from hdd_common.wiring import SIGNAL_TOPIC, excitation_signal, plant_block  # noqa: E402
+
+from .drive import DrivePlant, sum_commands  # noqa: E402
+from .schema import DRIVE_PLANT  # noqa: E402
+
+_held.release()
 
 
 class DrivePlantNode(SampleNode):
@@ -85,9 +92,11 @@ class DrivePlantNode(SampleNode):
         self.sent = k
 
 
-def main(args=None):
+def main(args=None) -> int:
+    """``drive_plant_node [--ros-args ...]``: the node until SIGTERM (status 0) or Ctrl-C (130, at any
+    point of its start-up too)."""
     return spin_main(DrivePlantNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

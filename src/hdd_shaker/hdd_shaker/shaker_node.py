@@ -1,10 +1,18 @@
 """Shaker node: publishes the excitation, ``run.window`` samples ahead of ``/clock``."""
-from hdd_common.ros_node import SampleNode, spin_main
-from hdd_common.topics import TOPIC_BY_NAME
-from hdd_common import wiring
+import sys
 
-from .schema import SHAKER
-from .shaker import Shaker
+from hdd_common.env import hold_interrupt
+
+_held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
+
+from hdd_common.ros_node import SampleNode, spin_main  # noqa: E402
+from hdd_common.topics import TOPIC_BY_NAME  # noqa: E402
+from hdd_common import wiring  # noqa: E402
+
+from .schema import SHAKER  # noqa: E402
+from .shaker import Shaker  # noqa: E402
+
+_held.release()
 
 
 class ShakerNode(SampleNode):
@@ -35,9 +43,11 @@ class ShakerNode(SampleNode):
             self.next_k = upto
 
 
-def main(args=None):
+def main(args=None) -> int:
+    """``shaker_node [--ros-args ...]``: the node until SIGTERM (status 0) or Ctrl-C (130, at any
+    point of its start-up too)."""
     return spin_main(ShakerNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
