@@ -4,7 +4,12 @@
 - ``GAIN_FF``: a static acceleration feedforward, a Python step only;
 - ``LEAKY_FF``: a first-order feedforward with a compiled step (the fused loop inlines it);
 - ``RAISES``, ``NOT_FINITE``, ``NOT_FINITE_COMPILED``, ``SILENT``: a gain feedforward that raises,
-  returns NaN, or never answers at sample ``FAIL_AT``.
+  returns NaN, or never answers at sample ``FAIL_AT``;
+- ``RAISES_COMPILED``: one whose compiled step raises at ``FAIL_AT`` (inside the fused loop in the
+  direct mode, inside ``step`` in the graph modes);
+- ``LOOP_RAISES``, ``LOOP_RAISES_COMPILED``: an in-loop controller (feedback from ``pes_adc``, a
+  negligible gain) that raises at ``FAIL_AT``, so inside the stability check before a run (0.2 s);
+- ``UNTYPABLE``: one whose compiled step numba cannot compile.
 """
 import math
 import time
@@ -84,3 +89,54 @@ RAISES = _spec("raises", lambda p: Gain(p, "raise"))
 NOT_FINITE = _spec("not_finite", lambda p: Gain(p, "nan"))
 NOT_FINITE_COMPILED = _spec("not_finite_compiled", GainKernel, kernel_step=nan_step)
 SILENT = _spec("silent", lambda p: Gain(p, "silent"))
+
+
+@njit
+def raising_step(state, k, x):
+    """u(k) = gain * x(k); raises at sample FAIL_AT."""
+    if k == FAIL_AT:
+        raise ValueError("the compiled step's own bug")
+    return state[0][0] * x
+
+
+class CompiledGain:
+    """u(k) = gain * x(k) through the compiled step ``fn``, called from ``step`` as the graph modes do."""
+
+    def __init__(self, params, fn):
+        self.kernel, self.k, self.fn = (np.array([params["gain"]]),), 0, fn
+
+    def step(self, x):
+        k, self.k = self.k, self.k + 1
+        return self.fn(self.kernel, k, float(x))
+
+
+class LoopGain(Gain):
+    """Gain on the PES as the ADC reads it (an in-loop controller); ``how`` as :class:`Gain`."""
+
+    def step(self, pes_adc):
+        return super().step(pes_adc)
+
+
+RAISES_COMPILED = _spec("raises_compiled", lambda p: CompiledGain(p, raising_step), kernel_step=raising_step)
+LOOP_RAISES = _spec("loop_raises", lambda p: LoopGain(p, "raise"), (Input("pes_adc"),), in_loop=True)
+LOOP_RAISES_COMPILED = _spec("loop_raises_compiled", lambda p: CompiledGain(p, raising_step), (Input("pes_adc"),),
+                             kernel_step=raising_step, in_loop=True)
+
+
+@njit
+def untypable_step(state, k, x):
+    """Calls what numba cannot compile (a Python class), as a first compiled step might."""
+    return state[0][0] * x + len(str(object()))
+
+
+UNTYPABLE = _spec("untypable", lambda p: CompiledGain(p, untypable_step), kernel_step=untypable_step)
+
+
+class UnloadableGain(Gain):
+    """A core whose compiled steps cannot be loaded: its node refuses to configure."""
+
+    def precompile(self):
+        raise RuntimeError("its compiled step could not be loaded")
+
+
+UNLOADABLE = _spec("unloadable", UnloadableGain)

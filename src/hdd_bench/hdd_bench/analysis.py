@@ -94,18 +94,19 @@ def metric_topics() -> set[str]:
 
 
 def analyze_run(bag: RunBag) -> dict:
-    """Metrics of one run bag, in the units of summary.json."""
+    """Metrics of one run bag, in the units of summary.json, with how it ended (``status``, and
+    ``run_status``: :meth:`hdd_bench.bag.RunStatus.to_json`)."""
     cfg = bag.config
     if "pes" not in bag.signals:      # a run that never started (its record says why)
         return {"profile": cfg["profile"], "controllers": cfg["controllers"],
-                "status": bag.status.get("status", "?"), "samples": 0}
+                "status": bag.status.get("status", "?"), "run_status": bag.run_status.to_json(), "samples": 0}
     sp = cfg["params"]["shaker"]
     radius = sp["g_radius_m"]
     w = window(bag)
     pes = bag.signal("pes")[w]
     base_g = to_g(bag.signal("base_accel")[w], radius)
     out = {"profile": cfg["profile"], "controllers": cfg["controllers"], "status": bag.status.get("status", "?"),
-           "samples": int(bag.signal("pes").size),
+           "run_status": bag.run_status.to_json(), "samples": int(bag.signal("pes").size),
            "pes_rms_um": float(np.sqrt(np.mean(pes ** 2)) * UM) if pes.size else None,
            "pes_peak_um": float(np.max(np.abs(pes)) * UM) if pes.size else None,
            "pes_3sigma_um": float(3 * np.std(pes) * UM) if pes.size else None,

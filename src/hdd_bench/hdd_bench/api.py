@@ -19,8 +19,25 @@
 - :func:`replay` publishes a bag back onto the graph with its ``/clock``;
 - :func:`controllers` and :func:`controller_sets` say what is installed and declared.
 
-Every run is validated before it starts: a bad name or value raises :class:`ConfigError` with the
-field and the fix.
+A run that fails does not raise: :meth:`Bench.run` returns its :class:`RunOutcome` with ``ok``
+False, ``status`` the message (``failed: my_ff: raised ValueError: ... (t=0.002000 s)``) and
+``run_status`` the same as data (:class:`RunStatus`: state, reason, node, t_s, cause, restarts,
+DAC saturation), and :func:`run_campaign` records it in the bag and ``summary.json`` and goes on.
+What raises, always with a message that names the thing and the fix:
+
+- :class:`ConfigError`: the run (or campaign) is refused before anything runs: a bad name or
+  value, a controller that fails in the stability check before the run (``... failed: my_ff:
+  raised ValueError: ... (t=0.002000 s)``), a run id whose bag exists already (a bag is never
+  overwritten: give another ``run_id``, remove the bag or use another ``out``), an output folder
+  the bench cannot use or another bench holds;
+- :class:`BagError`: a bag that cannot be read as a bench run;
+- :class:`GraphError`, :class:`DomainError` (graph modes): the node graph could not be started
+  or reached (a node that does not come up, no free ROS domain);
+- :class:`ReplayRefused`, :class:`ReplayIncomplete` (:func:`replay`): a matched reader it cannot
+  vouch for in lossless mode, named before anything is sent; a reader that missed messages, with
+  the bound where there is one.
+
+Ctrl-C finalizes the bag being written and raises KeyboardInterrupt.
 """
 from __future__ import annotations
 
@@ -29,12 +46,25 @@ from pathlib import Path
 from hdd_common.params import ConfigError
 from hdd_common.registry import registered
 
+from .bag import BagError, RunStatus
 from .campaign import run_campaign
 from .controller_sets import builtin_sets
+from .domain import DomainError
 from .session import Bench, NodeSet, RunOutcome
 
-__all__ = ["Bench", "NodeSet", "RunOutcome", "run_campaign", "replay", "controllers", "controller_sets",
-           "ConfigError"]
+__all__ = ["Bench", "NodeSet", "RunOutcome", "RunStatus", "run_campaign", "replay", "controllers", "controller_sets",
+           "ConfigError", "BagError", "GraphError", "DomainError", "ReplayRefused", "ReplayIncomplete"]
+
+
+def __getattr__(name: str):
+    # their modules load rclpy, which a direct-mode script does without
+    if name == "GraphError":
+        from .graph import GraphError
+        return GraphError
+    if name in ("ReplayRefused", "ReplayIncomplete"):
+        from . import replay as _replay_module
+        return getattr(_replay_module, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def controllers() -> dict:
@@ -48,12 +78,21 @@ def controller_sets() -> dict:
 
 
 def replay(bag: Path | str, rate: float = 1.0, loop: bool = False, wait_subscribers: int = 0, log=None,
-           lossless: bool | None = None, window: int = 5000) -> int:
-    """Publish a run bag onto the graph with ``/clock`` from its stamps; returns the messages sent.
+           lossless: bool | None = None, window: int | None = None, decimate: int = 1, max_rate: float | None = None,
+           reader_depth: int | str | None = None, allow_lossy_readers: bool = False):
+    """Publish a run bag onto the graph with ``/clock`` from its stamps, as ``hdd-bench replay`` does
+    with the same options; returns a ``hdd_bench.replay.ReplaySummary`` (``published``: the
+    messages sent; the rate reached; which readers are known to have got every message).
 
-    ``lossless`` (default: on when ``wait_subscribers`` is given) slows the pace to the slowest
-    reliable reader; a reader that fell behind raises ``hdd_bench.replay.ReplayIncomplete``
-    naming the topic, the reader and how many messages it may have missed."""
+    ``decimate`` sends every n-th message of each sample topic, ``max_rate`` [messages per wall
+    second] caps each sample topic's rate by a decimation.  ``lossless`` (default: on when
+    ``wait_subscribers`` is given) slows the pace to the slowest reliable reader, and raises
+    ``hdd_bench.replay.ReplayRefused`` before sending anything when a reader cannot be vouched for
+    (best-effort, or a queue shallower than what it is sent; Fast DDS does not report a reader's
+    depth, ``reader_depth`` says it: a number or ``"all"``), unless ``allow_lossy_readers``.  A
+    reader that fell behind raises ``hdd_bench.replay.ReplayIncomplete`` naming the topic, the
+    reader and how many messages it may have missed."""
     from .replay import replay as _replay
     return _replay(Path(bag), rate=rate, loop=loop, wait_subscribers=wait_subscribers, log=log or (lambda _t: None),
-                   lossless=lossless, window=window)
+                   lossless=lossless, window=window, decimate=decimate, max_rate=max_rate,
+                   reader_depth=reader_depth, allow_lossy_readers=allow_lossy_readers)

@@ -2,9 +2,10 @@
 
 A run bag holds every sample of every sample topic (:mod:`hdd_common.topics`),
 the run's full configuration as a ``std_msgs/String`` JSON message at t = 0
-and in ``metadata.yaml``'s ``custom_data``, and a status message at the end
-saying how the run ended.  Reading decodes each topic in bulk into numpy
-arrays (:mod:`hdd_common.cdr`).
+and in ``metadata.yaml``'s ``custom_data``, and a status record at the end
+saying how the run ended: the human ``status`` string and the same as data,
+``run_status`` (:class:`RunStatus`).  Reading decodes each topic in bulk into
+numpy arrays (:mod:`hdd_common.cdr`).
 """
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ import functools
 import io
 import json
 import os
+import re
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +25,7 @@ from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
 from .mcap_bulk import CHUNK_COMPRESSIONS, BlockRecords, bulk_storage_class, channel_records, compress_chunks
+from .runconfig import BASE_NODES
 from .uncached import UncachedFile
 
 from hdd_common.cdr import CdrLayoutError
@@ -30,7 +34,13 @@ from hdd_common.topics import (COMMAND_TYPE, CONFIG_TOPIC, STATUS_TOPIC, TOPIC_B
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 STRING = "std_msgs/msg/String"
-BAG_FORMAT = "hdd_bench.run/1"
+BAG_FORMAT = "hdd_bench.run/2"
+# /1: the same, except that a bag written before controllers were declared has no
+# controller_declarations in its configuration (its controllers are the registered built-ins)
+OLD_BAG_FORMAT = "hdd_bench.run/1"
+READ_FORMATS = (BAG_FORMAT, OLD_BAG_FORMAT)
+# the close-time fsyncs this process made: bags synced and seconds spent (hdd-bench benchmark shows them)
+SYNCS = {"bags": 0, "s": 0.0}
 
 
 class DiskFull(OSError):
@@ -39,6 +49,141 @@ class DiskFull(OSError):
 
 class BagError(RuntimeError):
     """A bag that cannot be read as a bench run; the message says what is wrong."""
+
+
+# what ended a run that is not ok: RunStatus.cause
+CAUSES = {
+    "controller": "a controller raised, or its command was not a finite number (node: the controller)",
+    "diverged": "the PES ran away (bench.pes_limit_m), or a controller's own state did (node: that controller)",
+    "dac_saturation": "the DAC clipped and bench.dac_saturation is fail",
+    "node_stopped": "a node's process ended (node: that node)",
+    "stalled": "no new sample for bench.stall_timeout_s (node: the node(s) the lockstep waits on)",
+    "graph": "the node graph could not do what the run needs (a service unanswered, a parameter or a QoS "
+             "refused, a sample out of order)",
+    "disk_full": "the disk filled",
+    "interrupted": "Ctrl-C or SIGTERM",
+    "unfinished": "the bench stopped while writing the bag (recovered, or not finalized)",
+    "worker_died": "the Dask worker running it died (a population)",
+    "unreadable": "the bag could not be read (summary.json only)",
+    "other": "anything else; the reason says what",
+}
+_TIME = r"t=(?P<t>[-+0-9.eE]+) s"
+_CAUSE_PREFIXES = (("diverged", "diverged"), ("disk full", "disk_full"), ("interrupted", "interrupted"),
+                   ("DAC saturated", "dac_saturation"), ("the bench stopped while writing", "unfinished"),
+                   ("bag not finalized", "unfinished"), ("unreadable bag", "unreadable"),
+                   ("topics not connected", "graph"))
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    """How a run ended, as data: the run's ``status`` string in fields.
+
+    Attributes
+    ----------
+    state : {'ok', 'failed', 'not_run'}
+        ``not_run``: the run could not start (its training run failed, the campaign stopped).
+    reason : str
+        What failed, in the status string's words ('' when ok): for a controller's fault its
+        reason alone (``raised ValueError: ...``), without the name and the time.
+    node : str or None
+        The controller or node that failed, when known (several stalled ones: ``"servo, iir_ff"``).
+    t_s : float or None
+        Simulated time of the sample that failed the run [s], when known.
+    cause : str or None
+        One of :data:`CAUSES` (None when ok or not run).
+    restarts : dict
+        ``{node: why}`` of the nodes started afresh before the run (the record's ``node_restarts``).
+    dac_saturated_samples : int
+        Samples whose command lay beyond the DAC's range.
+    """
+
+    state: str
+    reason: str = ""
+    node: str | None = None
+    t_s: float | None = None
+    cause: str | None = None
+    restarts: dict = field(default_factory=dict, hash=False)
+    dac_saturated_samples: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.state == "ok"
+
+    def to_json(self) -> dict:
+        return {"state": self.state, "reason": self.reason, "node": self.node, "t_s": self.t_s, "cause": self.cause,
+                "restarts": dict(self.restarts), "dac_saturated_samples": self.dac_saturated_samples}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "RunStatus":
+        return cls(str(data["state"]), str(data.get("reason", "")), data.get("node"), data.get("t_s"),
+                   data.get("cause"), dict(data.get("restarts") or {}), int(data.get("dac_saturated_samples") or 0))
+
+    @classmethod
+    def of_record(cls, record: dict, controllers=()) -> "RunStatus":
+        """The status record's ``run_status``, or, in a record written before it had one, the same
+        derived from its ``status`` string (``controllers``: the run's, which the string names)."""
+        if isinstance(record.get("run_status"), dict):
+            return cls.from_json(record["run_status"])
+        state, reason, node, t_s, cause = parse_status(str(record.get("status", "?")), controllers)
+        return cls(state, reason, node, t_s, cause, dict(record.get("node_restarts") or {}),
+                   int(record.get("dac_saturated_samples") or 0))
+
+
+def with_run_status(record: dict, controllers=()) -> dict:
+    """A status record with its ``run_status`` (derived from the rest when it has none)."""
+    return {**record, "run_status": RunStatus.of_record(record, controllers).to_json()}
+
+
+def parse_status(text: str, controllers=()) -> tuple[str, str, str | None, float | None, str | None]:
+    """``(state, reason, node, t_s, cause)`` of a run's status string (:class:`RunStatus`'s fields).
+
+    The strings have these forms: ``ok``; ``failed: not run: <why>``; ``failed: <node>: <reason>
+    (t=<t> s)`` (a node's fault; a controller's own when ``<node>`` is one of ``controllers``);
+    ``failed: <node>: <reason>`` (the graph); ``failed: <nodes> stopped|stalled at t=<t> s ...``;
+    and ``failed: <what> ... at t=<t> s ...`` (diverged, disk full, interrupted, ...).
+    """
+    if text == "ok":
+        return "ok", "", None, None, None
+    if not text.startswith("failed: "):
+        return "failed", text, None, _first_time(text), "other"
+    body = text[len("failed: "):]
+    if body.startswith("not run: "):
+        return "not_run", body[len("not run: "):], None, None, None
+    named = re.match(r"(?P<node>\w+): (?P<rest>.*)\Z", body, re.S)
+    node = None
+    if named and named["node"] in (*controllers, *BASE_NODES):
+        node, body = named["node"], named["rest"]
+    tail = re.search(r" \(" + _TIME + r"\)\Z", body)
+    t_s = float(tail["t"]) if tail else _first_time(body)
+    reason = body[:tail.start()] if tail else body
+    return "failed", reason, node or _acting_node(reason), t_s, _cause(reason, node, controllers, tail is not None)
+
+
+def _first_time(text: str) -> float | None:
+    m = re.search(r"\b" + _TIME, text)
+    return float(m["t"]) if m else None
+
+
+def _acting_node(reason: str) -> str | None:
+    """The nodes a ``<nodes> stopped|stalled at t=`` reason names (None for 'a node')."""
+    m = re.match(r"(?P<who>[\w, ]+?) (stopped|stalled) at t=", reason)
+    return m["who"] if m and m["who"] != "a node" else None
+
+
+def _cause(reason: str, node: str | None, controllers, at_sample: bool) -> str:
+    for prefix, cause in _CAUSE_PREFIXES:
+        if reason.startswith(prefix):
+            return cause
+    acting = re.match(r"[\w, ]+? (stopped|stalled) at t=", reason)
+    if acting:
+        return "node_stopped" if acting[1] == "stopped" else "stalled"
+    if re.match(r"worker .* died", reason):
+        return "worker_died"
+    if re.match(r"/[\w/]+: ", reason):
+        return "graph"            # a topic's sample out of order, named by the node or the recorder
+    if node is not None:
+        return "controller" if at_sample and node in controllers else "graph"
+    return "other"
 
 
 def _string_msg(text: str) -> bytes:
@@ -230,6 +375,7 @@ class RunBagWriter:
         self._writer.set_custom_data("hdd_bench.config", text)
         self._writer.write(self._conn[CONFIG_TOPIC], 0, _string_msg(text))
         self._texts = {CONFIG_TOPIC: text}
+        self._controllers = tuple(config.get("controllers", ()))     # the names a status string may give
         self._keep = frozenset(keep)
         self._kept: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []     # per block: stamps, signals
         self._kept_weights: list[tuple[np.ndarray, np.ndarray]] = []        # WEIGHTS_TOPIC: stamps, weights
@@ -365,7 +511,9 @@ class RunBagWriter:
                                   f"{self.samples} whole samples written before") from None
 
     def close(self, status: dict) -> None:
-        """Write the status message and finalize the bag (idempotent)."""
+        """Write the status record and finalize the bag (idempotent).  ``status`` holds the human
+        ``status`` string and what the run measured; ``run_status`` (:class:`RunStatus`) is added
+        from them."""
         if self.closed:
             return
         try:
@@ -377,10 +525,12 @@ class RunBagWriter:
                       else f"failed: disk full: {exc.strerror}"}
             if done and "sim_time_s" in status:
                 status["sim_time_s"] = status["sim_time_s"] * self.samples / done
+        status = with_run_status(status, self._controllers)
         text = self._texts[STATUS_TOPIC] = json.dumps(status, sort_keys=True)
         self._writer.set_custom_data("hdd_bench.status", text)
         self._writer.write(self._conn[STATUS_TOPIC], self.last_stamp_ns, _string_msg(text))
         self._writer.close()
+        sync_bag(self.path)
         self.closed = True
         for rec in self._records.values():
             _RECORDS.give_back(rec)
@@ -421,6 +571,12 @@ class RunBag:
     @property
     def ts(self) -> float:
         return self.config["params"]["bench"]["sample_time_s"]
+
+    @property
+    def run_status(self) -> RunStatus:
+        """How the run ended, as data (derived from the status string in a bag written before the
+        record held it)."""
+        return RunStatus.of_record(self.status, self.config.get("controllers", ()))
 
     def set_weights(self, stamps_ns, weights: np.ndarray) -> None:
         """The FxLMS snapshots ``weights[i]`` taken at ``stamps_ns[i]``, put in time order (a graph
@@ -478,8 +634,9 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
         config = json.loads(text(CONFIG_TOPIC))
     except Exception:
         raise BagError(f"{path}: {CONFIG_TOPIC} does not hold the bench's JSON configuration") from None
-    if config.get("format") != BAG_FORMAT:
-        raise BagError(f"{path}: configuration format {config.get('format')!r}, expected {BAG_FORMAT!r}")
+    if config.get("format") not in READ_FORMATS:
+        raise BagError(f"{path}: configuration format {config.get('format')!r}, expected one of "
+                       f"{', '.join(repr(f) for f in READ_FORMATS)}")
     status = json.loads(text(STATUS_TOPIC)) if len(raw.get(STATUS_TOPIC, ())) else {
         "status": "failed: bag not finalized (no status record; the bench stopped while writing)"}
     bag = RunBag(path, config, status)
@@ -497,8 +654,7 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
         except CdrLayoutError as exc:
             raise BagError(f"{path}: topic {name}: {exc}") from None
         bag.stamps_ns[name] = st
-        for i, sig in enumerate(topic.signals):
-            fld = topic.signals[sig][0]
+        for sig, (fld, _) in topic.signals.items():
             bag.signals[sig] = values[:, topic.layout.fields.index(fld)]
     if len(raw.get(WEIGHTS_TOPIC, ())):
         try:
@@ -517,10 +673,10 @@ def bag_topics(config: dict) -> dict[str, Topic]:
     configuration declares (so a bag stays readable where the plugin that wrote it is not installed)."""
     out = dict(TOPIC_BY_NAME)
     declared = config.get("controller_declarations")
-    if declared is None:   # written before controllers were declared: the registered built-ins
+    if declared is None and config.get("format") == OLD_BAG_FORMAT:   # the registered built-ins
         from hdd_common.registry import registered
         declared = {n: {"command": s.command} for n, s in registered().items() if n in config.get("controllers", [])}
-    for name, d in declared.items():
+    for name, d in (declared or {}).items():
         t = command_topic(name, d["command"])
         out[t.name] = t
     return out
@@ -590,7 +746,7 @@ def _config_of(payloads) -> dict | None:
         config = json.loads(TYPESTORE.deserialize_cdr(bytes(payloads[0]), STRING).data)
     except Exception:
         return None             # read_run_bag says what is wrong with it
-    return config if isinstance(config, dict) and config.get("format") == BAG_FORMAT else None
+    return config if isinstance(config, dict) and config.get("format") in READ_FORMATS else None
 
 
 def _messages(path: Path, reader, conns: dict, wanted: set[str] | None) -> tuple[dict, dict, dict]:
@@ -797,6 +953,7 @@ def recover_run_bag(path: Path | str) -> dict:
     status = {"status": f"failed: the bench stopped while writing this bag; recovered {samples} whole samples "
                         f"(t < {samples * ts_ns * 1e-9:.6f} s) from the MCAP's complete chunks",
               "samples": samples, "sim_time_s": samples * ts_ns * 1e-9, "recovered_from": mcap.name}
+    status = with_run_status(status, config.get("controllers", ()))
     status_text = json.dumps(status, sort_keys=True)
     writer.set_custom_data("hdd_bench.status", status_text)
     writer.write(status_conn, max(0, (samples - 1) * ts_ns), _string_msg(status_text))
@@ -807,7 +964,34 @@ def recover_run_bag(path: Path | str) -> dict:
     path.rmdir()
     tmp.rename(path)
     work.rmdir()
+    sync_bag(path)
     return status
+
+
+def sync_bag(path: Path) -> float:
+    """fsync a closed bag: each of its files, its folder (their names) and the folder above (the bag's
+    own name), so a run reported as finished survives a power cut.  Once per bag, at its close: the
+    blocks before are written without a sync.  Returns the seconds it took [s] (also counted in
+    :data:`SYNCS`)."""
+    t0 = time.perf_counter()
+    for f in sorted(path.iterdir()):
+        if f.is_file():
+            fsync_path(f)
+    fsync_path(path, directory=True)
+    fsync_path(path.parent, directory=True)
+    took = time.perf_counter() - t0
+    SYNCS["bags"] += 1
+    SYNCS["s"] += took
+    return took
+
+
+def fsync_path(path: Path, directory: bool = False) -> None:
+    """fsync a file's contents, or a folder's entries (``directory``: the names made or renamed in it)."""
+    fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 class _SampleCopy:

@@ -34,7 +34,7 @@ from hdd_common.params import ConfigError
 
 from . import __version__
 from .analysis import analyze_run, pair_reductions
-from .bag import BagError, RunBagWriter, bag_megabytes, read_run_bag, recover_run_bag, unfinished_mcap
+from .bag import BagError, RunBagWriter, RunStatus, bag_megabytes, read_run_bag, recover_run_bag, unfinished_mcap
 from .config import build_run, check_controller_cores, load_weights_from_bag
 from .controller_sets import Catalogue, builtin_sets
 from .report import write_report
@@ -65,8 +65,9 @@ def _names(value, where: str) -> list[str]:
     return value
 
 
-def load_campaign(path: Path) -> tuple[dict, list]:
-    """Parse and validate a campaign file; returns (header, [RunConfig])."""
+def load_campaign(path: Path, controllers: dict | None = None) -> tuple[dict, list]:
+    """Parse and validate a campaign file; returns (header, [RunConfig]).  ``controllers``:
+    declarations to use besides the registered ones (a launcher script's, as :class:`Bench` takes)."""
     path = Path(path)
     data = load_yaml(path)
     if isinstance(data, dict) and "population" in data:
@@ -79,7 +80,7 @@ def load_campaign(path: Path) -> tuple[dict, list]:
     _check_keys(defaults, DEFAULT_KEYS, f"{path}: defaults")
     if not isinstance(data["runs"], list) or not data["runs"]:
         raise ConfigError(f"{path}: 'runs' must be a non-empty list of run entries")
-    catalogue = Catalogue.load(data, str(path))
+    catalogue = Catalogue.load(data, str(path), controllers)
     runs, seen = [], set()
     for i, entry in enumerate(data["runs"]):
         where = f"{path}: runs[{i}]"
@@ -251,20 +252,27 @@ def plan_resume(runs: list, out: Path) -> tuple[list, list]:
 
 
 def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False, mode: str = "direct",
-                 window: int = 16, controller_processes: str = "campaign", bench=None) -> dict:
+                 window: int = 16, controller_processes: str = "campaign", bench=None,
+                 controllers: dict | None = None) -> dict:
     """Validate, run every run into ``out/<run id>``, write ``out/summary.json`` and the report.
 
     The runs go through a :class:`hdd_bench.session.Bench` in ``mode`` (or ``bench``, one of the
-    caller's, whose graph is then reused).  With ``resume``, runs whose bag is finished and ok with
-    the same configuration are kept and skipped; an unfinished or failed bag is moved to
-    ``<run id>.failed-N``.
+    caller's, whose graph is then reused, and whose ``controllers`` the campaign knows too).
+    ``controllers``: declarations to use besides the registered ones, as :class:`Bench` takes.
+    With ``resume``, runs whose bag is finished and ok with the same configuration are kept and
+    skipped; an unfinished or failed bag is moved to ``<run id>.failed-N``.
+
+    Every run is validated first (a refusal raises ConfigError and nothing runs); a run that fails
+    is recorded with its status, and the campaign goes on (``bench.on_failure``).  Returns the
+    summary (``summary.json``).
     """
     t0 = time.perf_counter()
     path = Path(path)
-    header, runs = load_campaign(path)
+    extra = {**getattr(bench, "extra_controllers", {}), **(controllers or {})}
+    header, runs = load_campaign(path, extra)
     out = Path(out)
     session = bench or Bench(mode, out, window, campaign=load_yaml(path), controller_processes=controller_processes,
-                             where=str(path))
+                             where=str(path), controllers=extra)
     for cfg in runs:
         session.refuse_mode(cfg)         # before anything runs
     check_output_folder(out)
@@ -300,11 +308,16 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
 
 
 def write_atomically(path: Path, text: str) -> None:
-    """Write a whole file or leave the old one: a full disk never leaves half a summary."""
+    """Write a whole file or leave the old one: a full disk never leaves half a summary, and a
+    power cut after it returns leaves the new one (its contents synced before the rename, the
+    folder's entry after)."""
+    from .bag import fsync_path
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         tmp.write_text(text)
+        fsync_path(tmp)
         os.replace(tmp, path)
+        fsync_path(path.parent, directory=True)
     finally:
         tmp.unlink(missing_ok=True)
 
@@ -377,7 +390,9 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None, metrics: d
             try:
                 bag = read_run_bag(d)
             except BagError as exc:
-                runs[d.name] = {"bag": d.name, "status": f"failed: unreadable bag: {exc}"}
+                text = f"failed: unreadable bag: {exc}"
+                runs[d.name] = {"bag": d.name, "status": text,
+                                "run_status": RunStatus.of_record({"status": text}).to_json()}
                 continue
             if bags_read is not None:      # the report reads them again otherwise; a population need not hold them
                 bags_read[d.name] = bag

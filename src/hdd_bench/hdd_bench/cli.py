@@ -291,19 +291,20 @@ def cmd_run(args) -> int:
     cfg = build_run(args.profile, args.controllers, drive=args.drive, layers=_layers(args), bench=bench,
                     catalogue=session.catalogue)
     session.refuse_mode(cfg)
-    from .outputs import OutputLock, check_disk, check_output_folder
-    path = check_output_folder(Path(args.out)) / cfg.run_id
-    if path.exists():
-        raise ConfigError(f"{path} exists already; choose another --out or remove it")
+    from .outputs import OutputLock, check_disk, check_output_folder, taken_back_if_refused
     from .campaign import Progress
-    bar = Progress(1, cfg.samples * cfg.ts)
+    with taken_back_if_refused(Path(args.out)):
+        path = check_output_folder(Path(args.out)) / cfg.run_id
+        if path.exists():
+            raise ConfigError(f"{path} exists already; choose another --out or remove it")
+        bar = Progress(1, cfg.samples * cfg.ts)
 
-    def progress(done, n, wall):
-        bar(1, cfg.run_id, done * cfg.ts, n * cfg.ts, wall, bag=path)
-    with OutputLock(Path(args.out)):
-        check_disk(Path(args.out), [cfg])
-        with session:
-            res = session.run_config(cfg, progress=progress)
+        def progress(done, n, wall):
+            bar(1, cfg.run_id, done * cfg.ts, n * cfg.ts, wall, bag=path)
+        with OutputLock(Path(args.out)):
+            check_disk(Path(args.out), [cfg])
+            with session:
+                res = session.run_config(cfg, progress=progress)
     bar(1, cfg.run_id, res.samples * cfg.ts, cfg.samples * cfg.ts, res.wall_s, final=True)
     m = analyze_run(read_run_bag(path))
     m["bag"] = str(path)
@@ -370,8 +371,10 @@ def cmd_controllers(args) -> int:
 def cmd_campaign(args) -> int:
     from .campaign import run_campaign
     from .files import campaign_file
-    summary = run_campaign(campaign_file(args.file), Path(args.out), quiet=args.quiet, resume=args.resume, mode=args.mode,
-                           window=args.window)
+    from .outputs import taken_back_if_refused
+    with taken_back_if_refused(Path(args.out)):
+        summary = run_campaign(campaign_file(args.file), Path(args.out), quiet=args.quiet, resume=args.resume,
+                               mode=args.mode, window=args.window)
     report = Path(args.out) / "report.md"     # run_campaign wrote it
     failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
     print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
@@ -428,20 +431,36 @@ def cmd_recover(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from .replay import ReplayIncomplete, replay
+    from .replay import ReplayIncomplete, ReplayRefused, replay
     try:
-        n = replay(Path(args.bag), rate=args.rate, loop=args.loop, wait_subscribers=args.wait_subscribers,
-                   lossless=args.lossless, window=args.window, log=lambda text: print(text, file=sys.stderr))
+        summary = replay(Path(args.bag), rate=args.rate, loop=args.loop, wait_subscribers=args.wait_subscribers,
+                         lossless=args.lossless, window=args.window, decimate=args.decimate, max_rate=args.max_rate,
+                         reader_depth=args.reader_depth, allow_lossy_readers=args.allow_lossy_readers,
+                         log=lambda text: print(text, file=sys.stderr))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    except ReplayRefused as exc:
+        print(f"hdd-bench: {exc}", file=sys.stderr)
+        return 2
     except ReplayIncomplete as exc:
         print(f"hdd-bench: {exc}", file=sys.stderr)
-        print(f"sent {exc.published} messages from {args.bag}; not every reader received them", file=sys.stderr)
+        sent = exc.summary.lines(verb="sent")[0] if exc.summary else f"sent {exc.published} messages from {args.bag}"
+        print(f"{sent}; not every reader received them", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130
-    print(f"replayed {n} messages from {args.bag}", file=sys.stderr)
+    print(summary, file=sys.stderr)
     return 0
+
+
+def _reader_depth(text: str):
+    """``--reader-depth``: a whole number of messages, or ``all``."""
+    if text == "all":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number of messages or 'all'") from None
 
 
 def cmd_analyze(args) -> int:
@@ -482,15 +501,15 @@ def cmd_analyze(args) -> int:
 
 def cmd_params(args) -> int:
     from .config import all_schemas
-    ALL_SCHEMAS = all_schemas()
+    schemas = all_schemas()
     if args.write:
         d = Path(args.write)
         d.mkdir(parents=True, exist_ok=True)
-        for name, schema in ALL_SCHEMAS.items():
+        for name, schema in schemas.items():
             (d / f"{name}.yaml").write_text(
                 "# Generated from the declared schema by `hdd-bench params --write`; do not edit, copy.\n"
                 + render_yaml(schema))
-        print(f"wrote {len(ALL_SCHEMAS)} parameter files to {d}")
+        print(f"wrote {len(schemas)} parameter files to {d}")
     if args.markdown:
         print(generated_blocks()["params"])
     if args.docs:
@@ -620,11 +639,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start once N subscribers have matched every sample topic")
     p.add_argument("--lossless", action=argparse.BooleanOptionalAction, default=None,
                    help="slow the pace to what the slowest reliable reader acknowledges, so every matched "
-                        "reader gets every message (default: on with --wait-subscribers, off without); "
-                        "either way a reader that fell behind is named and the exit status is 1")
-    p.add_argument("--window", type=int, default=5000, metavar="N",
-                   help="messages each topic's publisher keeps for readers that lag (default 5000); "
-                        "lossless mode waits for acknowledgements before overwriting any of them")
+                        "reader gets every message (default: on with --wait-subscribers, off without); refused "
+                        "(exit 2, nothing sent) while a reader cannot be vouched for; a reader that fell behind "
+                        "is named and the exit status is 1")
+    p.add_argument("--window", type=int, default=None, metavar="N",
+                   help="messages each topic's publisher keeps for readers that lag (default: a whole pass "
+                        "of the topic, 5000 to 20000); lossless mode waits for acknowledgements before "
+                        "overwriting any of them")
+    p.add_argument("--decimate", type=int, default=1, metavar="N",
+                   help="send every N-th message of each sample topic, /clock following (default 1: all)")
+    p.add_argument("--max-rate", type=float, default=None, metavar="HZ",
+                   help="at most HZ messages per wall second on each sample topic at the asked --rate, as a "
+                        "decimation (with --decimate, the larger wins): what a live plot needs")
+    p.add_argument("--reader-depth", type=_reader_depth, default=None, metavar="N|all",
+                   help="the queue depth of the readers, which Fast DDS does not report (KEEP_ALL: all); "
+                        "a reader counts as getting every message only if it keeps all the replay sends it")
+    p.add_argument("--allow-lossy-readers", action="store_true",
+                   help="with --lossless, replay even to readers it cannot vouch for (named; it is then "
+                        "lossless for the others only)")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("benchmark", help="every execution mode with the full node set, beside the middleware "

@@ -29,6 +29,7 @@ from hdd_shaker.shaker import Shaker
 
 from .controller_sets import Catalogue, ControllerSet
 from .design import BenchDesignContext, design_order, linear_loop_decays
+from .direct import ControllerFailed
 from .files import config_dir, load_yaml
 from .mcap_bulk import CHUNK_COMPRESSIONS
 from .runconfig import BASE_NODES, RunConfig
@@ -232,7 +233,8 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
         b["duration_s"] = natural if natural is not None else default_duration
     if b["duration_s"] <= b["settle_s"]:
         raise ConfigError(f"run {profile}_{cset.name}: bench.duration_s = {b['duration_s']} s must exceed "
-                          f"bench.settle_s = {b['settle_s']} s, or nothing is left to analyse")
+                          f"bench.settle_s = {b['settle_s']} s, or nothing is left to analyse; lower it, e.g. "
+                          "--set bench.settle_s=0.01 (bench: {settle_s: 0.01} in a campaign file)")
     rid = run_id or run_id_of(profile, cset.name)
     run = RunConfig(rid, profile, cset.name, copy.deepcopy(params), specs, cset.source)
     check_feedback_stable(run, origins)
@@ -275,14 +277,19 @@ _LOOP_CHECKED: dict[str, tuple[bool, float]] = {}   # the linear loop depends on
 
 def check_loop_stable(run: RunConfig) -> None:
     """With an in-loop controller besides the servo (the observer, a user's), the linearized loop's
-    impulse response must die out."""
+    impulse response must die out; a controller that fails in it refuses the run, named."""
     loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
     p = run.params
     if p["bench"]["allow_unstable"] or loop == ["servo"]:
         return
     key = json.dumps([p["bench"]["sample_time_s"], p["drive_plant"], *[[n, p[n]] for n in loop]], sort_keys=True)
     if key not in _LOOP_CHECKED:
-        _LOOP_CHECKED[key] = linear_loop_decays(run, loop)
+        try:
+            _LOOP_CHECKED[key] = linear_loop_decays(run, loop)
+        except ControllerFailed as exc:
+            raise ConfigError(f"run {run.run_id}: the stability check before the run (the linearized loop's impulse "
+                              f"response with {', '.join(loop)}) failed: {exc}; fix the controller, or set "
+                              "bench.allow_unstable: true to skip the check and let the run show it") from None
     stable, ratio = _LOOP_CHECKED[key]
     if not stable:
         raise _unstable(run, f"the loop with {', '.join(n for n in loop if n != 'servo')}",
@@ -312,5 +319,8 @@ def design_controllers(run: RunConfig, weights_loader=load_weights_from_bag) -> 
             spec.design(ctx)
         except ConfigError:
             raise
+        except ControllerFailed as exc:     # a controller failed in the loop the design simulated
+            raise ConfigError(f"{name} ({spec.source}): its design ran the loop (a pilot run or an impulse "
+                              f"response), which failed: {exc}") from None
         except Exception as exc:       # a plugin's design bug: named, not a traceback
             raise ConfigError(f"{name} ({spec.source}): its design failed: {type(exc).__name__}: {exc}") from None

@@ -12,16 +12,18 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
+from numba.core.errors import NumbaError
 
-from hdd_common.controller import failure_reason
+from hdd_common.controller import failure_reason, fault_text, raised_reason
 from hdd_common.wiring import excitation_signal, run_topics
 from hdd_plant.accelerometer import AccelerometerPair, accel_step
 from hdd_plant.drive import DrivePlant, plant_output, plant_update
 from hdd_shaker.shaker import Shaker
 
 from .bag import DiskFull, RunBagWriter, disk_full_reason
-from .fused import PLANT_SIGNALS, SENSOR_SIGNALS, Composition
+from .fused import NOT_FAILED, PLANT_SIGNALS, SENSOR_SIGNALS, Composition
 from .runconfig import RunConfig
 
 BLOCK = 2000   # samples per bag chunk in the graph modes
@@ -41,11 +43,13 @@ class RunResult:
 
 
 class ControllerFailed(RuntimeError):
-    """A controller raised, or gave a command that is not a finite number, at sample ``k``."""
+    """A controller raised, or gave a command that is not a finite number, at sample ``k``, of
+    simulated time ``t_s`` [s]; its message is :func:`hdd_common.controller.fault_text`'s, as a
+    run's status words it after ``failed: ``."""
 
-    def __init__(self, name: str, k: int, reason: str):
-        super().__init__(f"{name}: {reason}")
-        self.name, self.k, self.reason = name, k, reason
+    def __init__(self, name: str, k: int, reason: str, ts: float):
+        self.name, self.k, self.reason, self.t_s = name, k, reason, k * ts
+        super().__init__(fault_text(name, reason, self.t_s))
 
 
 class Cores:
@@ -57,6 +61,7 @@ class Cores:
         self.plant = DrivePlant(p["drive_plant"])
         self.accel = AccelerometerPair(p["accel_pair"])
         self.specs = cfg.specs
+        self.ts = cfg.ts
         self.controllers = {name: spec.make_core(p[name]) for name, spec in cfg.specs.items()}
         self.layout = Composition(cfg.specs)
         # the lagged inputs: row = signal, column = lag - 1 (carried from block to block)
@@ -95,7 +100,7 @@ def simulate_rows(cores: Cores, excitation: np.ndarray, target: str, k0: int = 0
         for n, (ks, ws, count) in snaps.items():
             snapshots.setdefault(n, []).extend((int(ks[j]), ws[j].copy()) for j in range(count))
     cores.plant.k += done
-    return rows, done, None if failed is None else ControllerFailed(failed[0], k0 + done, failed[1])
+    return rows, done, None if failed is None else ControllerFailed(failed[0], k0 + done, failed[1], cores.ts)
 
 
 def simulate_block(cores: Cores, excitation: np.ndarray, target: str, out: dict[str, np.ndarray],
@@ -135,16 +140,43 @@ def _compiled_block(cores, excitation, target, pes_noise, accel_noise, k0, rows,
             args += list(snaps[name])
             every[j] = cores.snapshots_every[name]
     loop = layout.compiled_loop()
-    done, failed = loop(cores.plant.kernel, cores.accel.kernel, *args, excitation, target == "base", pes_noise,
-                        accel_noise, k0, cores.history, rows, samples, every, count)
+    at = np.array([0, NOT_FAILED], dtype=np.int64)     # where the loop is: sample, controller
+    bad = np.zeros(1)                                    # the command that was not finite
+    raised = None
+    try:
+        done, failed = loop(cores.plant.kernel, cores.accel.kernel, *args, excitation, target == "base", pes_noise,
+                            accel_noise, k0, cores.history, rows, samples, every, count, at, bad)
+    except Exception as exc:
+        # a compiled step raised, or one does not compile: a plugin's bug ends its run, not the campaign
+        if at[1] != NOT_FAILED:
+            done, failed, raised = int(at[0]), int(at[1]), exc
+        else:
+            culprit = _step_that_does_not_compile(cores) if isinstance(exc, NumbaError) else None
+            if culprit is None:
+                raise                 # not in a controller's step: the bench's own error
+            done, (failed, raised) = 0, culprit
     for j, name in enumerate(layout.names):
         if name in snaps:
             snaps[name] = (*snaps[name], int(count[j]))
     if failed < 0:
         return done, None
     name = layout.names[failed]
-    value = float("nan")
-    return done, (name, failure_reason(cores.controllers[name], k0 + done, value))
+    if raised is not None:
+        return done, (name, raised_reason(raised))
+    return done, (name, failure_reason(cores.controllers[name], k0 + done, float(bad[0])))
+
+
+def _step_that_does_not_compile(cores) -> tuple[int, Exception] | None:
+    """The first controller whose compiled step numba cannot compile for what the loop gives it
+    (its kernel, the sample index, a float per input), with numba's error; None if each does."""
+    for j, name in enumerate(cores.layout.names):
+        spec = cores.specs[name]
+        try:
+            spec.kernel_step.compile((numba.typeof(cores.controllers[name].kernel), numba.int64,
+                                      *[numba.float64] * len(spec.inputs)))
+        except NumbaError as exc:
+            return j, exc
+    return None
 
 
 def _python_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, samples, snaps):
@@ -173,7 +205,7 @@ def _python_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, s
             try:
                 u = float(fn(k, *args))
             except Exception as exc:       # a plugin's bug ends its run, not the campaign
-                return i, (name, f"raised {type(exc).__name__}: {exc}")
+                return i, (name, raised_reason(exc))
             if not np.isfinite(u):
                 return i, (name, failure_reason(core, k, u))
             v[spec.command] = u
@@ -371,7 +403,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
                 sim_status = "ok"
                 if failure is not None:
                     # the samples before the one that failed are valid: keep them
-                    sim_status = f"failed: {failure.name}: {failure.reason} (t={failure.k * cfg.ts:.6f} s)"
+                    sim_status = f"failed: {failure}"
                 recorder.put(k0, {s: block[s] if s in block else np.zeros(m_done) for s in recorded},
                              {cfg.specs[name].weights_topic: snaps for name, snaps in snapshots.items()}, sim_status)
                 simulated += m_done

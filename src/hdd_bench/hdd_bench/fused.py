@@ -7,6 +7,13 @@ the plant update), stores it in the numba cache folder under a name that hashes 
 and the plugins' sources, and compiles it with the others: a user's compiled controller joins the
 loop exactly as the built-in ones do, and the machine code is cached across processes.
 
+The loop returns ``(samples done, -1)``, or ``(i, j)`` at the first command that is not finite
+(sample ``i`` of the block, controller ``j``; the command in ``bad[0]``).  A compiled step that
+raises takes the loop down with its exception (numba can catch it only without its message), so
+the loop keeps where it is in ``at``: ``at[0]`` the sample's index in the block, ``at[1]`` the
+controller whose step (or snapshot) runs, -1 outside them.  The arrays stay as they were when it
+raised, so the caller names the controller and keeps the samples before.
+
 :class:`Composition` also knows the layout both paths share: which signal goes in which row of the
 output block, and which signals a lag needs a history of.
 """
@@ -66,8 +73,10 @@ class Composition:
             params.append(f"c_{j}")
             borrows.append(f"    s_{j} = borrow(c_{j})")
             args = ", ".join(self.value(i) for i in spec.inputs)
-            body += [f"        {spec.command} = step_{j}(s_{j}, k, {args})",
+            body += [f"        at[1] = {j}",
+                     f"        {spec.command} = step_{j}(s_{j}, k, {args})",
                      f"        if not math.isfinite({spec.command}):",
+                     f"            bad[0] = {spec.command}",
                      f"            return i, {j}"]
             if spec.snapshots:
                 sn = spec.kernel_snapshot
@@ -78,6 +87,7 @@ class Composition:
                          f"            snap_w_{j}[snap_n[{j}], :] = snapshot_{j}(s_{j})",
                          f"            snap_n[{j}] += 1"]
         by_name = {n: s.command for n, s in self.specs.items()}
+        body.append(f"        at[1] = {NOT_FAILED}")
         body.append("        u_cmd = 0.0")
         body += [f"        u_cmd += {by_name[n]}" for n in self.order]
         body += ["        e = excitation[i]",
@@ -97,11 +107,12 @@ class Composition:
             *imports, "", "",
             "@njit_loop",
             f"def lockstep_block(plant, accel, {', '.join(params)}, excitation, base_target, pes_noise, "
-            "accel_noise, k0, hist, out, samples, snap_every, snap_n):",
+            "accel_noise, k0, hist, out, samples, snap_every, snap_n, at, bad):",
             "    plant_s, accel_s = borrow(plant), borrow(accel)",
             *borrows,
             "    for i in range(excitation.size):",
             "        k = k0 + i",
+            "        at[0] = i",
             f"        {', '.join(PLANT_SIGNALS)} = plant_output(plant_s, pes_noise[i])",
             f"        {', '.join(SENSOR_SIGNALS)} = accel_step(accel_s, base_accel, accel_noise[i, 0], accel_noise[i, 1])",
             *body,

@@ -12,7 +12,7 @@ from hdd_common.env import localhost_env
 from hdd_common.params import ConfigError
 
 from .analysis import analyze_run, reduction_pct
-from .bag import read_run_bag
+from .bag import RunStatus, read_run_bag
 from .config import build_run
 from .controller_sets import Catalogue, ControllerSet
 from .direct import RunResult, run_direct
@@ -24,7 +24,12 @@ MODES = ("direct", "single", "processes", "external")
 
 @dataclass
 class RunOutcome:
-    """What one run left: its id, bag, status and PES metrics (``hdd-bench analyze``'s)."""
+    """What one run left: its id, bag, status and PES metrics (``hdd-bench analyze``'s).
+
+    ``status`` is the human string (``ok``, ``failed: servo: raised ValueError: ... (t=0.002000 s)``);
+    ``run_status`` says the same as data (:class:`hdd_bench.bag.RunStatus`: state, reason, node,
+    t_s, cause, restarts, DAC saturation), as the bag's status record holds it.
+    """
 
     run_id: str
     bag: Path
@@ -33,10 +38,18 @@ class RunOutcome:
     wall_s: float
     metrics: dict = field(default_factory=dict)
     reduction_pct: float | None = None      # against this bench's feedback-only run of the profile
+    run_status: RunStatus | None = None
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    def to_json(self) -> dict:
+        """The outcome as JSON-ready data (the bag as a path string)."""
+        return {"run_id": self.run_id, "bag": str(self.bag), "status": self.status,
+                "run_status": self.run_status.to_json() if self.run_status is not None else None,
+                "samples": self.samples, "wall_s": self.wall_s, "metrics": self.metrics,
+                "reduction_pct": self.reduction_pct}
 
 
 def controller_set(controllers, catalogue: Catalogue, name: str | None = None) -> ControllerSet | str:
@@ -70,10 +83,14 @@ class Bench:
         A campaign file's ``controller_sets`` / ``external_controllers`` declarations to use.
     controllers : dict, optional
         Declarations (:class:`hdd_common.controller.ControllerSpec`) to use besides the registered
-        ones, by name; in ``processes`` mode each needs a ``locator`` (``module:ATTR``).
+        ones, by name (a campaign run on this bench may name them too); in ``processes`` mode each
+        needs a ``locator`` (``module:ATTR``).
     controller_processes : {'campaign', 'run'}
         ``processes`` mode: keep the controller processes up between runs, or start and stop them
         around each run.
+
+    A run that fails returns its outcome (``ok`` False); a run refused before it starts raises
+    :class:`ConfigError`, a run id whose bag exists already included (a bag is never overwritten).
     """
 
     def __init__(self, mode: str = "direct", out: Path | str = "bags", window: int = 16,
@@ -84,6 +101,7 @@ class Bench:
         localhost_env()
         self.mode, self.out, self.window = mode, Path(out), window
         self.catalogue = Catalogue.load(campaign, where or "launcher script", controllers)
+        self.extra_controllers = dict(controllers or {})     # a campaign run on this bench knows them too
         self.controller_processes = controller_processes
         self.graph = None
         self.results: dict[str, RunOutcome] = {}
@@ -133,12 +151,16 @@ class Bench:
                               "ROS_DOMAIN_ID to the domain you started it in (the bench then runs there)")
 
     def run_config(self, cfg, progress=None) -> RunResult:
-        """Run a validated configuration into ``out/<run id>``; returns how it went."""
+        """Run a validated configuration into ``out/<run id>``; returns how it went (a run that
+        failed too: its status says why).  A run id whose bag exists already is refused."""
         self.refuse_mode(cfg)
         if cfg.pending:
             raise ConfigError(f"run {cfg.run_id}: " + "; ".join(f"{n}: {w}" for n, w in cfg.pending.items())
                               + ", which only a campaign resolves; run it in a campaign, or name the bag directory")
         path = check_output_folder(self.out) / cfg.run_id
+        if path.exists():
+            raise ConfigError(f"run {cfg.run_id}: {path} exists already (a bag is never overwritten); give this run "
+                              f"another id (run_id=...), remove that bag, or use another out folder")
         if self.graph is None and self.mode != "direct":
             raise ConfigError("Bench: use it as a context manager (with Bench(...) as bench:) in a graph mode")
         with OutputLock(self.out):
@@ -148,13 +170,18 @@ class Bench:
             return self.graph.run(cfg, path, progress=progress)
 
     def run(self, profile: str, controllers="fb", **options) -> RunOutcome:
-        """Configure, run and analyse one run; options as :meth:`configure`."""
+        """Configure, run and analyse one run; options as :meth:`configure`.
+
+        Returns the run's :class:`RunOutcome`, whether it ended ok or failed (``outcome.ok``,
+        ``outcome.run_status``); raises :class:`ConfigError` when the run is refused before it starts.
+        """
         cfg = self.configure(profile, controllers, **options)
         t0 = time.perf_counter()
         res = self.run_config(cfg)
         bag = read_run_bag(res.bag)
         m = analyze_run(bag)
-        out = RunOutcome(cfg.run_id, res.bag, res.status, res.samples, round(time.perf_counter() - t0, 3), m)
+        out = RunOutcome(cfg.run_id, res.bag, res.status, res.samples, round(time.perf_counter() - t0, 3), m,
+                         run_status=bag.run_status)
         fb = self.results.get(fb_run_id(cfg.run_id, profile))
         if cfg.controller_set != "fb" and fb is not None and fb.samples and res.samples:
             out.reduction_pct = reduction_pct(m, fb.metrics)

@@ -21,8 +21,9 @@ The core (no rclpy) is any object with
 - optionally ``precompile()``, ``failure_reason(k) -> str`` (why the command of sample k was not finite),
   and, for a controller with ``snapshots``, ``snapshot() -> ndarray`` and ``snapshot_every`` [samples].
 
-A non-finite command, or an exception from ``step``, fails the run with the controller's name and
-the reason; the bag keeps what was recorded up to then.
+A non-finite command, or an exception from ``step`` or ``kernel_step``, fails the run with the
+controller's name, the reason and the sample's time, in every mode (:func:`fault_text`:
+``<controller>: raised ValueError: ... (t=0.002000 s)``); the bag keeps every sample before it.
 """
 from __future__ import annotations
 
@@ -164,8 +165,24 @@ class DesignContext:
 
 
 def failure_reason(core, k: int, value: float | None = None) -> str:
-    """Why a controller's command of sample ``k`` was unusable, in its own words when it has some."""
+    """Why a controller's command of sample ``k`` was unusable, in its own words when it has some
+    (``core.failure_reason(k)``; if that raises too, the bench's words and what it raised)."""
+    default = f"command {value!r} is not a finite number"
     explain = getattr(core, "failure_reason", None)
-    if explain is not None:
-        return explain(k)
-    return f"command {value!r} is not a finite number"
+    if explain is None:
+        return default
+    try:
+        return str(explain(k))
+    except Exception as exc:      # a plugin's bug in its explanation must not hide the fault itself
+        return f"{default} (its failure_reason raised {type(exc).__name__}: {exc})"
+
+
+def raised_reason(exc: BaseException) -> str:
+    """The reason of a step that raised ``exc``: ``raised <Error>: <message>``."""
+    return f"raised {type(exc).__name__}: {exc}"
+
+
+def fault_text(controller: str, reason: str, t_s: float) -> str:
+    """A controller's fault as every mode words it: ``<controller>: <reason> (t=<t_s> s)``, ``t_s``
+    the simulated time of the sample that failed [s]; a run's status is ``failed: `` and this."""
+    return f"{controller}: {reason} (t={t_s:.6f} s)"
