@@ -5,7 +5,7 @@ iir_ff:
     sample_time_s: 5.0e-05
     # numerator in z^-1; empty = the bench fits G_ref of the run's drive (hdd-bench iir-design shows the fit); allowed: a list of numbers [V/(rad/s^2)]
     b: []
-    # denominator in z^-1 (a[0] = 1); empty = designed with b; allowed: a list of numbers
+    # denominator in z^-1 (a[0] = 1), any order; every pole at |z| < 0.999; empty = designed with b; allowed: a list of numbers
     a: []
     # low end of the band the fit covers (the sensors are usable from 20 Hz); allowed: a number > 0 [Hz]
     fit_low_hz: 20.0

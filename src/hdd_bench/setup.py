@@ -33,7 +33,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         *config_data_files(),
     ],
-    install_requires=["setuptools", "hdd_common", "hdd_plant", "hdd_controllers", "hdd_shaker", "numpy", "scipy", "matplotlib", "PyYAML", "rosbags", "mcap",
+    install_requires=["setuptools", "hdd_common", "hdd_plant", "hdd_controllers", "hdd_shaker", "numpy", "numba", "scipy", "matplotlib", "PyYAML", "rosbags", "mcap",
                       "lz4", "zstandard", "dask[distributed]", "control", "markdown-it-py"],
     zip_safe=True,
     maintainer="Virtual drive bench developers",

@@ -1,4 +1,4 @@
-"""The performance benchmark (issue 7): the full node set in every execution mode, measured in one
+"""The performance benchmark: the full node set in every execution mode, measured in one
 invocation, beside the middleware floor of the same layout.
 
 Each measurement runs in a fresh child process, so its peak memory is its own:
@@ -13,6 +13,7 @@ Each measurement runs in a fresh child process, so its peak memory is its own:
   processes (the latency of the critical path alone);
 - for ``direct``, its two ceilings: the fused loop without a bag, and the disk's synced write rate
   (the run and both ceilings each the median of five, taken in turn), and its ratio to the lower;
+  and the seconds of the run spent in its bag's one fsync, at the close;
 - population throughput: runs per minute of a small drive population on 1 and 2 local workers
   (five pairs, back to back in alternating order; the speed-up is the median pair's), with where
   each worker's time went;
@@ -178,23 +179,24 @@ def measure_mode(mode: str, duration_s: float, out: Path, repeats: int = 1) -> d
     import statistics
 
     from .analysis import analyze_run
-    from .bag import bag_megabytes, read_run_bag
+    from .bag import SYNCS, bag_megabytes, read_run_bag
     from .direct import run_direct
     cfg = full_run_config(duration_s)
     path = out / mode
     if mode == "direct":
         run_direct(full_run_config(0.01), out / "warm-up")     # compiles the cores (cached on disk)
     os.sync()
-    walls, ceilings = [], {"simulation_rtf_runs": [], "disk_mb_per_s_runs": []}
+    walls, ceilings = [], {"simulation_rtf_runs": [], "disk_mb_per_s_runs": [], "close_sync_s_runs": []}
     if mode == "direct":
         for i in range(repeats):
             if i:
                 shutil.rmtree(path)         # the last run's bag is the one analysed below
             ceilings["simulation_rtf_runs"].append(measure_simulation(duration_s, 1)["rtf"])
             os.sync()
-            t0 = time.perf_counter()
+            t0, synced = time.perf_counter(), SYNCS["s"]
             res = run_direct(cfg, path)
             walls.append(time.perf_counter() - t0)
+            ceilings["close_sync_s_runs"].append(SYNCS["s"] - synced)     # the bag's one fsync, at its close
             os.sync()                       # the bag's own writeback is not the probe's
             bag_mb = bag_megabytes(path)
             ceilings["disk_mb_per_s_runs"].append(measure_disk(out, bag_mb, 1))
@@ -239,7 +241,9 @@ def _direct_ceilings(ts: float, samples: int, walls: list[float], ceilings: dict
             "simulation_rtf": statistics.median(sim), "simulation_us_per_sample": ts * 1e6 / statistics.median(sim),
             "disk_mb_per_s": statistics.median(disk), "disk_rtf": statistics.median(disk) / mb_per_sim_s,
             "ceiling_rtf": ceiling, "ratio_to_ceiling": statistics.median(rtf) / ceiling,
-            "ratio_to_ceiling_runs": [r / min(d / mb_per_sim_s, c) for r, c, d in zip(rtf, sim, disk)]}
+            "ratio_to_ceiling_runs": [r / min(d / mb_per_sim_s, c) for r, c, d in zip(rtf, sim, disk)],
+            **({"close_sync_s": statistics.median(ceilings["close_sync_s_runs"])}
+               if ceilings.get("close_sync_s_runs") else {})}
 
 
 def write_bag(duration_s: float, path: Path) -> dict:
@@ -890,6 +894,9 @@ def print_table(result: dict) -> None:
         print(f"  direct: {d['rtf']:.0f}x real time is {d['ratio_to_ceiling']:.2f} of its ceiling "
               f"(min(disk, fused loop) = {d['ceiling_rtf']:.0f}x); each the median of {len(d.get('rtf_runs', [1]))} "
               f"runs taken in turn" + (f" (per turn {min(spread):.2f}-{max(spread):.2f})" if spread else ""))
+    if "close_sync_s" in d:
+        print(f"  direct: the bag's fsync at its close (once per run, in the wall time) took "
+              f"{d['close_sync_s'] * 1e3:.1f} ms")
     a = d.get("analysis_60s")
     if a:
         print(f"  analysis of a {a['sim_s']:.0f} s bag ({a['bag_mb']:.0f} MB, {a['messages'] / 1e6:.1f} M messages): "

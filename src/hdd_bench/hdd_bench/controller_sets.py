@@ -18,6 +18,7 @@ nothing of ours) are declared under ``external_controllers:``.
 """
 from __future__ import annotations
 
+import difflib
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +46,12 @@ class ControllerSet:
     source: str = ""
 
 
+def did_you_mean(names, known) -> str:
+    """``' (did you mean dob?)'``: the nearest known names to misspelt ``names``, or '' if none is near."""
+    near = [m for n in names for m in difflib.get_close_matches(n, list(known), n=2, cutoff=0.6)]
+    return f" (did you mean {' or '.join(dict.fromkeys(near))}?)" if near else ""
+
+
 def _set(name: str, body, where: str, known: dict[str, ControllerSpec]) -> ControllerSet:
     here = f"{where}: controller set {name!r}"
     if not isinstance(body, dict):
@@ -57,8 +64,8 @@ def _set(name: str, body, where: str, known: dict[str, ControllerSpec]) -> Contr
         raise ConfigError(f"{here}: 'controllers' must be a non-empty list of controller names")
     unknown = [n for n in names if n not in known]
     if unknown:
-        raise ConfigError(f"{here}: unknown controller(s) {', '.join(unknown)}; registered: "
-                          f"{', '.join(sorted(known))} (hdd-bench controllers lists them; a plugin registers "
+        raise ConfigError(f"{here}: unknown controller(s) {', '.join(unknown)}{did_you_mean(unknown, known)}; "
+                          f"registered: {', '.join(sorted(known))} (hdd-bench controllers lists them; a plugin registers "
                           "under the entry-point group 'hdd_bench.controllers')")
     if len(set(names)) != len(names):
         raise ConfigError(f"{here}: a controller is listed twice")
@@ -157,7 +164,8 @@ class Catalogue:
 
     def get(self, name: str, where: str = "") -> ControllerSet:
         if name not in self.sets:
-            raise ConfigError(f"{where + ': ' if where else ''}controller set {name!r} unknown; known: "
+            raise ConfigError(f"{where + ': ' if where else ''}controller set {name!r} unknown"
+                              f"{did_you_mean([name], self.sets)}; known: "
                               f"{', '.join(self.sets)} (sets are declared in config/controller_sets.yaml or under "
                               "controller_sets: in a campaign file)")
         return self.sets[name]

@@ -67,7 +67,6 @@ def _points(bench: float | None, paper: float | None) -> str:
 
 
 run_tag = tag_of
-_rid = run_id_of
 
 
 def drive_label(tag: str, params: dict) -> str:
@@ -162,7 +161,7 @@ def _feedback_rows(tags, label, params, ok, bags, studies) -> list[Row]:
     rows = []
     for prof in SINES:
         for t in tags:
-            m = ok.get(_rid(prof, "fb", t))
+            m = ok.get(run_id_of(prof, "fb", t))
             if not m:
                 continue
             f = m["drive_freq_hz"]
@@ -179,10 +178,10 @@ def _feedback_rows(tags, label, params, ok, bags, studies) -> list[Row]:
                             f"{m['pes_amp_um']:.2f}", _diff(m["pes_amp_um"], PAPER_SINE_FB_UM[prof]),
                             why, f"loop model |S| l_h/w^2 gives {model:.2f} um", verdict))
     for t in tags:
-        m = ok.get(_rid("random", "fb", t))
+        m = ok.get(run_id_of("random", "fb", t))
         if not m:
             continue
-        hold = bags[_rid("random", "fb", t)].config["params"]["shaker"]["profile.hold_s"] * 1e3
+        hold = bags[run_id_of("random", "fb", t)].config["params"]["shaker"]["profile.hold_s"] * 1e3
         for paper_um, paper_g, where in ((PAPER_RANDOM_FB["pes_rms_um"], PAPER_RANDOM_FB["base_accel_rms_g"], "Ch. 4"),
                                          (PAPER_DOB_RANDOM["fb_um"], PAPER_DOB_RANDOM["fb_g"], "Ch. 6.1")):
             scaled = m["pes_rms_um"] * paper_g / m["base_accel_rms_g"]
@@ -194,7 +193,7 @@ def _feedback_rows(tags, label, params, ok, bags, studies) -> list[Row]:
                             "reproduces" if reproduced(scaled, paper_um) else
                             "differs, unsettled: the paper does not state the random update rate"))
     for t in tags:
-        m = ok.get(_rid("shock", "fb", t))
+        m = ok.get(run_id_of("shock", "fb", t))
         if not m:
             continue
         st = ((studies.get(t) or {}).get("shock") or {}).get("variants", [])
@@ -219,14 +218,14 @@ def _fxlms_rows(tags, label, params, ok, bags, studies) -> list[Row]:
     rows = []
     for prof in SINES:
         for t in tags:
-            m = ok.get(_rid(prof, "iir", t))
+            m = ok.get(run_id_of(prof, "iir", t))
             if not m or m.get("reduction_pct") is None:
                 continue
-            p = bags[_rid(prof, "iir", t)].config["params"]
+            p = bags[run_id_of(prof, "iir", t)].config["params"]
             why = (f"IIR fitted to G_ref (3.1), which leaves out the sensors' {p['accel_pair']['lpf.freq_hz']:g} Hz "
                    "LPF and gain error and the VCM LPF")
             model = (f"those filters alone leave {100 * feedforward_chain_residual(p, m['drive_freq_hz']):.0f} %")
-            stepped = _fr_ratio(ok, _rid("stepped", "iir", t), _rid("stepped", "fb", t), "pes_per_g_um",
+            stepped = _fr_ratio(ok, run_id_of("stepped", "iir", t), run_id_of("stepped", "fb", t), "pes_per_g_um",
                                 m["drive_freq_hz"])
             if stepped is not None:
                 model += f"; the stepped run leaves {100 * stepped:.0f} %"
@@ -236,9 +235,9 @@ def _fxlms_rows(tags, label, params, ok, bags, studies) -> list[Row]:
             rows.append(Row(f"reduction, fixed IIR, {prof}", label[t], NOT_PUBLISHED, f"{m['reduction_pct']:.0f} %",
                             "-", why, model, "not published"))
     for t in tags:
-        train = ok.get(_rid("train", "fxlmsad", t))
+        train = ok.get(run_id_of("train", "fxlmsad", t))
         if train:
-            ff = bags[_rid("train", "fxlmsad", t)].config["params"]["fxlms_ff"]
+            ff = bags[run_id_of("train", "fxlmsad", t)].config["params"]["fxlms_ff"]
             rows.append(Row("FIR taps, update period", label[t],
                             f"{PAPER_FXLMS['taps']} taps, {PAPER_FXLMS['update_period_s'] * 1e6:g} us",
                             f"{ff['taps']} taps, {ff['update_period_s'] * 1e6:g} us", "-", "the paper's best choice",
@@ -249,7 +248,7 @@ def _fxlms_rows(tags, label, params, ok, bags, studies) -> list[Row]:
                             "differs, unsettled: the paper's units are not stated"))
         study = (studies.get(t) or {}).get("fxlms")
         for prof in ("sine40", "sine60", "sine100", "sine200", "random", "shock"):
-            m = ok.get(_rid(prof, "fxlms", t))
+            m = ok.get(run_id_of(prof, "fxlms", t))
             if not m or m.get("reduction_pct") is None:
                 continue
             value = {"random": m["pes_rms_um"], "shock": m["pes_peak_um"]}.get(prof, m["pes_amp_um"])
@@ -288,7 +287,7 @@ def _fxlms_rows(tags, label, params, ok, bags, studies) -> list[Row]:
 
 def _stepped_band(runs, t, band) -> tuple[float, float] | None:
     """The observer's stepped-sine reduction [dB] at the two ends of ``band`` [Hz]."""
-    a, b = runs.get(_rid("stepped", "dob", t), {}), runs.get(_rid("stepped", "fb", t), {})
+    a, b = runs.get(run_id_of("stepped", "dob", t), {}), runs.get(run_id_of("stepped", "fb", t), {})
     if not a.get("pes_per_g_um") or not b.get("pes_per_g_um"):
         return None
     f = np.asarray(a["freq_hz"])
@@ -300,10 +299,10 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
     rows = []
     for prof in SINES:
         for t in tags:
-            m, fb = ok.get(_rid(prof, "dob", t)), ok.get(_rid(prof, "fb", t))
+            m, fb = ok.get(run_id_of(prof, "dob", t)), ok.get(run_id_of(prof, "fb", t))
             if not m or not fb or m.get("reduction_pct") is None:
                 continue
-            p = bags[_rid(prof, "dob", t)].config["params"]
+            p = bags[run_id_of(prof, "dob", t)].config["params"]
             o = p["disturbance_observer"]
             closed = fb["pes_amp_um"] * observer_ratio(p, m["drive_freq_hz"])
             paper_red = 100 * (1 - PAPER_SINE_DOB_UM[prof] / PAPER_SINE_FB_UM[prof])
@@ -322,10 +321,10 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
                             f"d = rho + sigma = {o['rho']} + {o['sigma']} = {o['delay_samples']} samples (paper 3 + 1)",
                             model, verdict))
     for t in tags:
-        m, fb = ok.get(_rid("random", "dob", t)), ok.get(_rid("random", "fb", t))
+        m, fb = ok.get(run_id_of("random", "dob", t)), ok.get(run_id_of("random", "fb", t))
         if m and fb and m.get("reduction_pct") is not None:
             al = ((studies.get(t) or {}).get("alignment") or {}).get("random") or {}
-            ideal = ok.get(_rid("random", "dobideal", t))
+            ideal = ok.get(run_id_of("random", "dobideal", t))
             model = ", ".join(x for x in (
                 f"loop closed form on the measured fb spectrum {al['loop_pct']:.0f} %" if al else "",
                 f"the same observer with an ideal PES ADC (run) {ideal['reduction_pct']:.0f} %" if ideal else "",
@@ -342,10 +341,10 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
                             f"{m['base_accel_rms_g']:.2f} G ({m['reduction_pct']:.0f} %)",
                             _points(m["reduction_pct"], p["reduction_pct"]), "normalized for the base levels, as the paper does",
                             model or "-", verdict))
-        m, fb = ok.get(_rid("shock", "dob", t)), ok.get(_rid("shock", "fb", t))
+        m, fb = ok.get(run_id_of("shock", "dob", t)), ok.get(run_id_of("shock", "fb", t))
         if m and fb and m.get("reduction_pct") is not None:
             al = ((studies.get(t) or {}).get("alignment") or {}).get("shock") or {}
-            ideal = ok.get(_rid("shock", "dobideal", t))
+            ideal = ok.get(run_id_of("shock", "dobideal", t))
             model = ", ".join(x for x in (
                 f"loop closed form on the measured fb trace {al['loop_pct']:.0f} %" if al else "",
                 f"ideal PES ADC (run) {ideal['reduction_pct']:.0f} %" if ideal else "",
@@ -363,7 +362,7 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
             if got is None:
                 continue
             al = (studies.get(t) or {}).get("alignment") or {}
-            obs = bags[_rid("stepped", "dob", t)].config["params"]["disturbance_observer"]
+            obs = bags[run_id_of("stepped", "dob", t)].config["params"]["disturbance_observer"]
             model = "; ".join(f"1 - Q z^-{d}: {-20 * np.log10(abs(leftover(obs, band[0], d)[0])):.0f} to "
                               f"{-20 * np.log10(abs(leftover(obs, band[1], d)[0])):.0f} dB"
                               for d in sorted({2, obs["delay_samples"]}))
@@ -390,17 +389,17 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
                         "differs, shown: the observer adds a second gain crossing, with the smallest margin at "
                         f"{ob['crossover_hz']:.0f} Hz (an independent check found the same)"))
     for t in tags:
-        m = ok.get(_rid("sine200", "dobq400", t))
+        m = ok.get(run_id_of("sine200", "dobq400", t))
         if m and m.get("reduction_pct") is not None:
-            p = bags[_rid("sine200", "dobq400", t)].config["params"]["disturbance_observer"]
+            p = bags[run_id_of("sine200", "dobq400", t)].config["params"]["disturbance_observer"]
             rows.append(Row("reduction with Q lowered to 400 Hz, sine200", label[t],
                             "degraded 200 Hz - 1 kHz (no value)", f"{m['reduction_pct']:.0f} %", "-",
                             f"Q {p['q_cutoff_hz']:g} Hz and PES noise on",
                             f"1 - |1 - Q z^-{p['delay_samples']}| at 200 Hz: "
                             f"{100 * (1 - abs(_leftover(p, 200.0))):.0f} %",
                             "reproduces (the observer's band ends below 200 Hz)"))
-        worse = _first_worse(runs, _rid("inputfr", "dobq400", t), _rid("inputfr", "fb", t), "pes_per_v_um")
-        low = _fr_ratio(runs, _rid("inputfr", "dobq400", t), _rid("inputfr", "fb", t), "pes_per_v_um", 20.0)
+        worse = _first_worse(runs, run_id_of("inputfr", "dobq400", t), run_id_of("inputfr", "fb", t), "pes_per_v_um")
+        low = _fr_ratio(runs, run_id_of("inputfr", "dobq400", t), run_id_of("inputfr", "fb", t), "pes_per_v_um", 20.0)
         if low is not None:
             rows.append(Row("input disturbance to PES, dobq400 / fb (Fig. 6.15)", label[t],
                             "rejected at low frequency, degraded from ~200 Hz",

@@ -1,5 +1,6 @@
-"""The population report: ``population.md`` and its figures, from ``summary.json``'s population
-section (itself computed from the bags)."""
+"""The population report: ``population.md``, the same as one HTML page (``population.html``,
+:mod:`hdd_bench.report_html`) and its figures, from ``summary.json``'s population section (itself
+computed from the bags)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,6 +13,7 @@ import numpy as np  # noqa: E402
 from hdd_common.md_table import header, row  # noqa: E402
 
 from .plots import _finish  # noqa: E402
+from .report_html import render  # noqa: E402
 
 
 def _fmt(v, nd=2) -> str:
@@ -120,6 +122,9 @@ def write_population_report(out: Path, summary: dict) -> Path:
                   f"{a['samples_planned']} samples on disk, kept as {a['moved_to'] or '-'}"
                   f"{' (an earlier invocation)' if a.get('earlier') else ''}" for a in cut]
         lines += [""]
+    md = "\n".join(lines) + "\n"
     path = out / "population.md"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    path.write_text(md, encoding="utf-8")
+    # beside it the same as one page, figures by their relative paths, as the campaign report's
+    (out / "population.html").write_text(render(md, f"Population {summary.get('campaign', '')}"), encoding="utf-8")
     return path

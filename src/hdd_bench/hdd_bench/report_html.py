@@ -1,4 +1,5 @@
-"""The bench's Markdown as one self-contained HTML page: the campaign report's ``report.html``.
+"""The bench's Markdown as one self-contained HTML page: the campaign report's ``report.html`` and
+the population report's ``population.html``.
 
 CommonMark with GFM tables (markdown-it-py), so a cell's ``\\|`` (see :mod:`hdd_common.md_table`)
 stays in its cell; a table of contents from the h2/h3 headings; figures inline by their relative

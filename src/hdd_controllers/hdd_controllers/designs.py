@@ -15,6 +15,10 @@ import numpy as np
 
 from hdd_common.params import ConfigError
 
+# the largest pole radius a fixed IIR feedforward may have: a fit with a lightly damped pair at
+# |z| = 0.9994 (a decay time of about 1700 samples, 83 ms at 50 us) diverged through the
+# reaction-torque loop
+IIR_POLE_RADIUS_LIMIT = 0.999
 # the pilot that sizes the FxLMS step: at most this much of the run, in windows of this length
 PILOT_S = 1.0
 PILOT_WINDOW_S = 0.1
@@ -28,13 +32,46 @@ def coefficients_given(params: dict, node: str) -> bool:
 
 
 def design_iir_ff(ctx) -> None:
-    """Fit the IIR feedforward to G_ref of the run's drive unless coefficients were given."""
+    """Fit the IIR feedforward to G_ref of the run's drive unless coefficients were given; either
+    way, refuse a denominator with a pole too near the unit circle (:func:`check_iir_poles`)."""
     from .feedforward import design_iir
     ff = ctx.params["iir_ff"]
-    if coefficients_given(ff, "iir_ff"):
-        return
-    d = design_iir(ctx.params["drive_plant"], ff["sample_time_s"], ff["fit_low_hz"], ff["fit_high_hz"])
-    ff.update(d.to_params())
+    if not coefficients_given(ff, "iir_ff"):
+        d = design_iir(ctx.params["drive_plant"], ff["sample_time_s"], ff["fit_low_hz"], ff["fit_high_hz"])
+        ff.update(d.to_params())
+    check_iir_poles(ff["a"], ff["sample_time_s"], "iir_ff.a")
+
+
+def check_iir_poles(a, ts: float, key: str, limit: float = IIR_POLE_RADIUS_LIMIT) -> None:
+    """Refuse a denominator ``a`` (in z^-1) with a pole at |z| >= ``limit``.
+
+    Parameters
+    ----------
+    a : sequence of float
+        Denominator coefficients, ``a[0]`` first.
+    ts : float
+        Sample period [s], to name the pole's frequency [Hz].
+    key : str
+        The parameter the message names.
+    limit : float
+        Largest pole radius accepted [1].
+
+    Raises
+    ------
+    ConfigError
+        Naming the key, the pole's |z| and frequency, and the fix.
+    """
+    poles = np.roots(np.asarray(a, dtype=float)) if len(a) > 1 else np.zeros(0)
+    near = poles[np.abs(poles) >= limit]
+    if near.size:
+        p = near[np.argmax(np.abs(near))]
+        f_hz = abs(np.angle(p)) / (2 * np.pi * ts)
+        why = "on or outside the unit circle: the filter is unstable" if abs(p) >= 1.0 else \
+            f"within {1 - limit:g} of the unit circle: the filter rings there and can drive the loop through the " \
+            "reaction torque"
+        raise ConfigError(f"iir_ff: {key} has a pole at |z| = {abs(p):.6g} ({f_hz:.1f} Hz at Ts = {ts * 1e6:g} us), "
+                          f"{why}; allowed: all poles at |z| < {limit:g}. Damp that pole (move it inward), or "
+                          "leave b and a empty and the bench fits G_ref (hdd-bench iir-design)")
 
 
 def observer_design(params: dict[str, dict]):

@@ -40,7 +40,7 @@ SERVO = ControllerSpec(
     make_core=LeadLagServo, kernel_step=servo_kernel, in_loop=True, required=True)
 
 IIR_FF = ControllerSpec(
-    "iir_ff", "fixed 3rd-order IIR acceleration feedforward fitted to G_ref (eq. 3.1)", schema.IIR_FF,
+    "iir_ff", "fixed IIR acceleration feedforward (by default a 3rd-order fit to G_ref, eq. 3.1)", schema.IIR_FF,
     inputs=(Input("base_accel_meas"),), command="u_iir",
     make_core=IirFeedforward, kernel_step=iir_kernel, design=designs.design_iir_ff)
 

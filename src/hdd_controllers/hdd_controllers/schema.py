@@ -15,11 +15,13 @@ SERVO = Schema("servo", "lead-lag feedback servo G_c, bilinear at Ts (eqs. 2.19,
           min=0, min_open=True, max=100.0),
 ))
 
-IIR_FF = Schema("iir_ff", "fixed 3rd-order IIR acceleration feedforward fitted to G_ref (eq. 3.1), bilinear at Ts", (
+IIR_FF = Schema("iir_ff", "fixed IIR acceleration feedforward: by default a 3rd-order fit to G_ref (eq. 3.1), "
+                "bilinear at Ts; given b and a, any order", (
     Param("sample_time_s", "float", 50e-6, "s", "feedforward sample period", min=1e-6, max=1e-3),
     Param("b", "float_list", [], "V/(rad/s^2)",
           "numerator in z^-1; empty = the bench fits G_ref of the run's drive (hdd-bench iir-design shows the fit)"),
-    Param("a", "float_list", [], "1", "denominator in z^-1 (a[0] = 1); empty = designed with b"),
+    Param("a", "float_list", [], "1",
+          "denominator in z^-1 (a[0] = 1), any order; every pole at |z| < 0.999; empty = designed with b"),
     Param("fit_low_hz", "float", 20.0, "Hz", "low end of the band the fit covers (the sensors are usable from 20 Hz)",
           min=0, min_open=True),
     Param("fit_high_hz", "float", 1000.0, "Hz", "high end of the fit band (the sensors' 1 kHz low-pass)",
