@@ -1,4 +1,4 @@
-"""The performance benchmark: ``hdd-bench benchmark`` (see :mod:`hdd_bench.benchmark`).
+"""The performance benchmark: ``hdd-bench benchmark`` (see :mod:`hdd_bench.perf.benchmark`).
 
     .venv/bin/python benchmarks/modes.py [--direct-s 1] [--graph-s 0.05] [--json]
 """
@@ -7,7 +7,7 @@ import sys
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-from hdd_bench.benchmark import main  # noqa: E402
+from hdd_bench.perf.benchmark import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -15,13 +15,13 @@ import pytest  # noqa: E402
 @pytest.fixture
 def defaults():
     """Validated default parameters of every node, for the rigid_once drive."""
-    from hdd_bench.config import build_run
+    from hdd_bench.run.build import build_run
     return build_run("sine100", "fb").params
 
 
 @pytest.fixture
 def literal():
-    from hdd_bench.config import build_run
+    from hdd_bench.run.build import build_run
     return build_run("sine100", "fb", drive="literal").params
 
 

@@ -13,10 +13,10 @@ import numpy as np
 import psutil
 import pytest
 
-from hdd_bench.analysis import analyze_run
+from hdd_bench.analysis.metrics import analyze_run
 from hdd_bench.api import Bench
-from hdd_bench.bag import read_run_bag
-from hdd_bench.domain import DomainError, claim_domain, release_domain
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.run.graph.domain import DomainError, claim_domain, release_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -77,7 +77,7 @@ def test_a_bench_in_direct_and_single_mode_records_the_same_samples(tmp_path, mo
 
 
 CLAIM = """import sys
-from hdd_bench.domain import DomainError, claim_domain
+from hdd_bench.run.graph.domain import DomainError, claim_domain
 try:
     print("claimed", claim_domain(int(sys.argv[1]), role=sys.argv[2]))
 except DomainError as exc:

@@ -9,12 +9,12 @@ import pytest
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import StoragePlugin
 
-from hdd_bench.bag import TYPESTORE, RunBagWriter, _string_msg
-from hdd_bench.campaign import summarize
-from hdd_bench.cli import main
-from hdd_bench.config import build_run
-from hdd_bench.direct import run_direct
-from hdd_bench.report import write_report
+from hdd_bench.bags.bag import TYPESTORE, RunBagWriter, _string_msg
+from hdd_bench.campaigns.campaign import summarize
+from hdd_bench.cli.commands import main
+from hdd_bench.run.build import build_run
+from hdd_bench.run.direct import run_direct
+from hdd_bench.reports.campaign_report import write_report
 from hdd_common.topics import CONFIG_TOPIC, TOPIC_BY_NAME
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from hdd_bench.cli import main
+from hdd_bench.cli.commands import main
 
 CORPUS = sorted((Path(__file__).parent / "bad_inputs").glob("*.yaml"))
 

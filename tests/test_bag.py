@@ -8,9 +8,9 @@ import pytest
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 
-from hdd_bench.bag import BagError, RunBagWriter, read_run_bag
-from hdd_bench.config import build_run
-from hdd_bench.direct import run_direct
+from hdd_bench.bags.bag import BagError, RunBagWriter, read_run_bag
+from hdd_bench.run.build import build_run
+from hdd_bench.run.direct import run_direct
 from hdd_common.registry import registered
 from hdd_common.topics import CONFIG_TOPIC, STATUS_TOPIC, TOPIC_BY_NAME
 from hdd_common.wiring import run_topics
@@ -118,7 +118,7 @@ def test_truncated_mcap_is_refused_with_a_message(short_bag, tmp_path):
 def test_foreign_bag_is_refused(tmp_path):
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import StoragePlugin
-    from hdd_bench.bag import TYPESTORE, _string_msg
+    from hdd_bench.bags.bag import TYPESTORE, _string_msg
     with Writer(tmp_path / "foreign", version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c = w.add_connection("/chatter", "std_msgs/msg/String", typestore=TYPESTORE)
         w.write(c, 0, _string_msg("hello"))
@@ -143,8 +143,8 @@ def test_bulk_reader_agrees_with_the_mcap_library_message_for_message(tmp_path):
     added after messages (as a rosbags writer does when a topic appears late)."""
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import StoragePlugin
-    from hdd_bench.bag import TYPESTORE, _string_msg, weights_msg
-    from hdd_bench.mcap_bulk import read_mcap
+    from hdd_bench.bags.bag import TYPESTORE, _string_msg, weights_msg
+    from hdd_bench.bags.mcap_bulk import read_mcap
     cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.12, "settle_s": 0.02})
     run_direct(cfg, tmp_path / "fx")
     late = tmp_path / "late"
@@ -219,7 +219,7 @@ def test_the_bags_yaml_is_emitted_and_parsed_by_libyaml_and_reads_back_whole(tmp
 @pytest.fixture(scope="module")
 def chunked_bag(tmp_path_factory):
     """An FxLMS run of two blocks (two sample chunks, weights between them) and a bit."""
-    from hdd_bench.direct import DIRECT_BLOCK
+    from hdd_bench.run.direct import DIRECT_BLOCK
     cfg = build_run("sine100", "fxlmsad", bench={"duration_s": (2 * DIRECT_BLOCK + 300) * 5e-5, "settle_s": 0.0})
     path = tmp_path_factory.mktemp("chunked") / cfg.run_id
     res = run_direct(cfg, path)
@@ -230,7 +230,7 @@ def chunked_bag(tmp_path_factory):
 def test_the_streamed_reading_is_the_whole_file_decoded_message_by_message(chunked_bag):
     """read_run_bag decodes each chunk as it reads it and keeps only the signals: stamps,
     signals and weights must be those of every message decoded one by one (the mcap library)."""
-    from hdd_bench.bag import TYPESTORE, bag_topics
+    from hdd_bench.bags.bag import TYPESTORE, bag_topics
     from hdd_common.topics import WEIGHTS_TOPIC, WEIGHTS_TYPE
     cfg, path = chunked_bag
     bag = read_run_bag(path)
@@ -245,7 +245,7 @@ def test_the_streamed_reading_is_the_whole_file_decoded_message_by_message(chunk
         for sig, (fld, _) in topic.signals.items():
             np.testing.assert_array_equal(bag.signal(sig), values[:, topic.layout.fields.index(fld)], err_msg=sig)
     # every chunk's copies survive the buffer's reuse for the next chunk
-    from hdd_bench.mcap_bulk import read_mcap
+    from hdd_bench.bags.mcap_bulk import read_mcap
     whole = read_mcap(mcap_file)
     for topic, expected in msgs.items():
         assert [bytes(p) for p in whole[topic].payload()] == [d for _, d in expected], topic
@@ -266,7 +266,7 @@ def test_streamed_columns_share_stamps_until_they_differ_and_outgrow_a_short_cou
     """The reader stores one topic's stamps for all that have the same, and sizes its arrays
     from metadata.yaml's counts: a topic whose stamps part from the first's mid-way, and counts
     below or above what the file holds, must still read back every message as written."""
-    from hdd_bench.bag import _Columns
+    from hdd_bench.bags.bag import _Columns
     layout = TOPIC_BY_NAME["/drive/pes"].layout
     rng = np.random.default_rng(3)
     chunks = [np.arange(k, k + n, dtype=np.int64) * 50_000 for k, n in ((0, 5), (5, 7), (12, 4))]
@@ -297,7 +297,8 @@ def test_streamed_columns_share_stamps_until_they_differ_and_outgrow_a_short_cou
 def test_reading_some_topics_loads_only_the_chunks_that_hold_them(chunked_bag, monkeypatch):
     """A chunk's records are read only when one of its messages is wanted: the status alone of
     a long bag costs its index records, not its samples."""
-    from hdd_bench import mcap_bulk
+    from hdd_bench.bags import mcap_bulk
+
     _, path = chunked_bag
     (mcap_file,) = path.glob("*.mcap")
     loaded = []
@@ -333,7 +334,7 @@ def test_weights_decode_in_bulk_as_rclpy_does_and_message_by_message_when_they_d
     the whole topic through the per-message decoder, with the same result for the others."""
     from sensor_msgs.msg import JointState
 
-    from hdd_bench.bag import WeightsLayout, decode_weights, weights_msg
+    from hdd_bench.bags.bag import WeightsLayout, decode_weights, weights_msg
     rng = np.random.default_rng(3)
     stamps = np.arange(5, dtype=np.int64) * 1_250_000_000 + 7
     w = rng.normal(size=(5, 12))
@@ -367,7 +368,7 @@ def assert_same_bag(kept, read):
 def test_what_the_writer_keeps_is_what_the_bag_reads_back(tmp_path):
     """RunBagWriter(keep=...) hands back, from memory, exactly what read_run_bag reads of those
     signals' topics: an adapting FxLMS run (its weights too) and a run that never wrote a sample."""
-    from hdd_bench.analysis import METRIC_SIGNALS, metric_topics
+    from hdd_bench.analysis.metrics import METRIC_SIGNALS, metric_topics
     cfg = build_run("random", "fxlms", bench={"duration_s": 0.6, "settle_s": 0.05},
                     layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
     res = run_direct(cfg, tmp_path / "run", keep=METRIC_SIGNALS)
@@ -392,7 +393,7 @@ def test_the_metadata_emitter_writes_yaml_that_pyyaml_and_ruamel_read_back_as_gi
     import yaml
     from ruamel.yaml import YAML
 
-    from hdd_bench.rosbag2_metadata import yaml_text
+    from hdd_bench.bags.rosbag2_metadata import yaml_text
     doc = {"text": "quotes ' \" \\ : { } [ ] # & * ! | > % @ ` - ? ,\ta\nline\r\n\u2028\x85 \u00b5m \u2206 \U0001f600 ",
            "on": 1, "null": "null", "123": "0123", "": "", "n": None, "t": True, "big": 2 ** 63 + 1, "neg": -5,
            "nested": {"list": [[], {}, [1, [2, "x"]], {"a": None, "b": [{"c": "d"}]}], "empty": {}, "none": []}}
@@ -403,14 +404,14 @@ def test_the_metadata_emitter_writes_yaml_that_pyyaml_and_ruamel_read_back_as_gi
 
 
 def test_the_bags_metadata_is_the_document_rosbags_writes(tmp_path, monkeypatch):
-    """Our writer emits the metadata itself (hdd_bench.rosbag2_metadata); metadata.yaml and the
+    """Our writer emits the metadata itself (hdd_bench.bags.rosbag2_metadata); metadata.yaml and the
     MCAP's rosbag2 record read as the same documents as from rosbags' own Writer.close, for the
     same bag, and rosbags reads the bag the same way."""
     import yaml
     from mcap.reader import make_reader
     from rosbags.rosbag2 import Reader, Writer
 
-    import hdd_bench.bag as bag_module
+    import hdd_bench.bags.bag as bag_module
     topics = [TOPIC_BY_NAME["/drive/pes"], TOPIC_BY_NAME["/drive/base_accel"]]
     config = {"run_id": "x", "note": "quotes ' \" and : { } [ ] \u00b5m \U0001f600\nnext line"}
 
@@ -448,8 +449,8 @@ def test_a_killed_writers_hole_before_its_last_page_is_cut_off_by_recovery(chunk
     import os
     import struct
 
-    from hdd_bench.bag import recover_run_bag
-    from hdd_bench.direct import DIRECT_BLOCK
+    from hdd_bench.bags.bag import recover_run_bag
+    from hdd_bench.run.direct import DIRECT_BLOCK
     cfg, path = chunked_bag
     (src,) = path.glob("*.mcap")
     whole = src.read_bytes()
@@ -498,8 +499,8 @@ def test_a_compressed_bag_holds_the_same_messages_in_fewer_bytes(compressed_bags
     message of the run as the bag written uncompressed holds it."""
     from rosbags.rosbag2 import Reader
 
-    from hdd_bench.analysis import metric_topics
-    from hdd_bench.bag import bag_megabytes
+    from hdd_bench.analysis.metrics import metric_topics
+    from hdd_bench.bags.bag import bag_megabytes
     cfg, plain = compressed_bags["none"]
     _, packed = compressed_bags[compression]
     topics = {t.name for t in run_topics("base", cfg.specs)} | {"/fxlms_ff/weights"}
@@ -528,8 +529,8 @@ def test_a_killed_compressed_writer_is_recovered_to_its_last_whole_block(compres
     """Recovery keeps the whole blocks, the snapshots taken in them, and the run's compression."""
     import shutil
 
-    from hdd_bench.bag import bag_megabytes, recover_run_bag
-    from hdd_bench.direct import DIRECT_BLOCK
+    from hdd_bench.bags.bag import bag_megabytes, recover_run_bag
+    from hdd_bench.run.direct import DIRECT_BLOCK
     cfg, path = compressed_bags["lz4"]
     written = read_run_bag(path)
     cut = tmp_path / cfg.run_id
@@ -562,7 +563,8 @@ def test_an_unknown_bag_compression_is_refused_naming_the_choices():
 
 
 def test_reading_some_topics_of_a_compressed_bag_decompresses_only_their_chunks(compressed_bags, monkeypatch):
-    from hdd_bench import mcap_bulk
+    from hdd_bench.bags import mcap_bulk
+
     _, path = compressed_bags["lz4"]
     (mcap_file,) = path.glob("*.mcap")
     unpacked = []
@@ -583,8 +585,8 @@ def test_a_bag_whose_definitions_sit_in_compressed_chunks_reads_whole(tmp_path):
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 
-    from hdd_bench.bag import TYPESTORE, _string_msg, weights_msg
-    from hdd_bench.mcap_bulk import read_mcap
+    from hdd_bench.bags.bag import TYPESTORE, _string_msg, weights_msg
+    from hdd_bench.bags.mcap_bulk import read_mcap
     path = tmp_path / "zstd"
     w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
     w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
@@ -609,7 +611,7 @@ def test_a_forked_process_compresses_with_threads_of_its_own():
     would otherwise queue its chunks on threads it does not have, and wait for ever."""
     import multiprocessing
 
-    from hdd_bench.mcap_bulk import _decompress, compress_chunks
+    from hdd_bench.bags.mcap_bulk import _decompress, compress_chunks
     data = np.arange(50_000, dtype=np.uint8)
     # both of the parent's threads made and idle, so a child's chunks would wait for them
     assert all(_decompress("lz4", p, data.size) == data.tobytes() for p in compress_chunks("lz4", [data] * 8))

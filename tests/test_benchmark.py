@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from hdd_bench.benchmark import deliveries_per_sample, measure_floor, measure_mode
+from hdd_bench.perf.benchmark import deliveries_per_sample, measure_floor, measure_mode
 
 
 def test_direct_measurement_reports_what_it_wrote_and_read(tmp_path):
@@ -27,7 +27,7 @@ def test_floor_ring_closes_once_per_sample():
 
 
 def test_population_throughput_counts_its_runs():
-    from hdd_bench.benchmark import measure_population
+    from hdd_bench.perf.benchmark import measure_population
     row = measure_population(1, drives=1, duration_s=0.06)
     assert row["runs"] == 4 and row["failed"] == 0 and row["runs_per_min"] > 0
     assert row["summarized_runs"] == 4 and row["end_to_end_runs_per_min"] <= row["runs_per_min"]
@@ -45,7 +45,7 @@ def test_population_throughput_counts_its_runs():
 def test_a_population_with_compressed_bags_writes_them_compressed():
     """The benchmark's second population writes its bags with lz4: the same runs, and under half
     the bytes (a compressed bag is 0.41-0.43 of the plain one)."""
-    from hdd_bench.benchmark import measure_population
+    from hdd_bench.perf.benchmark import measure_population
     plain = measure_population(1, drives=1, duration_s=0.06)
     lz4 = measure_population(1, drives=1, duration_s=0.06, compression="lz4")
     assert (plain["bag_compression"], lz4["bag_compression"]) == ("none", "lz4")
@@ -55,7 +55,7 @@ def test_a_population_with_compressed_bags_writes_them_compressed():
 
 
 def test_the_compressed_population_asks_its_children_for_compressed_bags(monkeypatch, capsys):
-    import hdd_bench.benchmark as bm
+    import hdd_bench.perf.benchmark as bm
     asked = []
 
     def child(kind, mode, workers, *extra):
@@ -92,8 +92,8 @@ def test_the_disk_counters_are_the_devices_bytes_and_busy_time(tmp_path):
     is at least 8 MB more written on the device that holds it."""
     import os
 
-    from hdd_bench.benchmark import disk_counters, disk_traffic
-    from hdd_bench.uncached import reopen_uncached
+    from hdd_bench.perf.benchmark import disk_counters, disk_traffic
+    from hdd_bench.bags.uncached import reopen_uncached
     assert disk_traffic(None, (1, 2, 3), 1.0) == {}
     assert disk_traffic((0, 0, 0), (1e6, 3e6, 500), 2.0) == {"disk_read_mb": 1.0, "disk_written_mb": 3.0,
                                                              "disk_busy_fraction": 0.25}
@@ -111,7 +111,7 @@ def test_the_disk_counters_are_the_devices_bytes_and_busy_time(tmp_path):
 
 
 def test_the_workers_breakdown_accounts_for_the_wall_time():
-    from hdd_bench.benchmark import worker_breakdown
+    from hdd_bench.perf.benchmark import worker_breakdown
     t = {"config": 0.1, "simulate": 0.2, "write": 0.3, "summarize": 0.1, "other": 0.0}
     results = [{"pid": p, "worker": f"w{p}", "wall_s": 0.7, "cpu_s": 0.5, "timings": t} for p in (1, 1, 2)]
     rows = worker_breakdown(results, 2.0, {1: 0.4, 2: 0.5})
@@ -131,7 +131,7 @@ def test_the_bench_runs_openblas_on_one_thread_unless_told_otherwise():
 
 
 def test_the_long_bag_analysis_counts_the_messages_it_read(tmp_path):
-    from hdd_bench.benchmark import measure_analysis, write_bag
+    from hdd_bench.perf.benchmark import measure_analysis, write_bag
     wrote = write_bag(0.02, tmp_path / "bag")
     row = measure_analysis(tmp_path / "bag")
     assert wrote["samples"] == 400 and row["sim_s"] == 400 * 50e-6 and row["bag_mb"] == wrote["bag_mb"]
@@ -140,7 +140,7 @@ def test_the_long_bag_analysis_counts_the_messages_it_read(tmp_path):
 
 
 def test_the_table_shows_the_ceiling_ratio_and_the_long_analysis(capsys):
-    from hdd_bench.benchmark import print_table
+    from hdd_bench.perf.benchmark import print_table
     direct = {"mode": "direct", "sim_s": 10.0, "rtf": 60.0, "us_per_sample": 0.8, "peak_rss_mb": 300,
               "bag_write_mb_per_s": 1000.0, "bag_write_msgs_per_s": 8e6, "analysis_msgs_per_s": 5e6,
               "simulation_rtf": 120.0, "simulation_us_per_sample": 0.4, "bag_mb_per_sim_s": 17.5,
@@ -159,7 +159,7 @@ def test_the_machines_own_two_process_ceiling_and_its_steal_time(tmp_path):
     and the share of CPU time the hypervisor took (/proc/stat's steal column).  The measurement's
     arithmetic is checked on processes that report fixed times: what the machine's own processes
     take is the benchmark's to print, not a test's to bound."""
-    from hdd_bench.benchmark import cpu_steal, measure_parallel_cpu, steal_fraction
+    from hdd_bench.perf.benchmark import cpu_steal, measure_parallel_cpu, steal_fraction
     assert steal_fraction((10, 1000), (40, 1100)) == pytest.approx(0.3)
     assert steal_fraction(None, (1, 2)) is None and steal_fraction((5, 100), (5, 100)) is None
     if sys.platform.startswith("linux"):       # the bench runs on Linux, where /proc/stat exists
@@ -177,7 +177,7 @@ def test_the_machines_own_two_process_ceiling_and_its_steal_time(tmp_path):
 
 
 def test_a_graph_mode_is_shown_at_the_median_of_its_turns_each_beside_its_own_floor(monkeypatch):
-    import hdd_bench.benchmark as bm
+    import hdd_bench.perf.benchmark as bm
     turns = iter([("floor", 200.0), ("mode", 300.0), ("floor", 250.0), ("mode", 500.0), ("floor", 150.0), ("mode", 260.0)])
 
     def child(kind, mode, value, *extra):
@@ -198,7 +198,7 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
     """A machine whose speed drifts: each pair's two measurements are taken together, 1 then 2
     workers and then 2 then 1, and the speed-up is the median pair's ratio, not the fastest 2-worker
     measurement over the fastest 1-worker one."""
-    import hdd_bench.benchmark as bm
+    import hdd_bench.perf.benchmark as bm
     # (workers, runs per minute) in the order they are asked for; the machine slows down over time
     asked = iter([(1, 1000.0), (2, 1700.0), (2, 1300.0), (1, 800.0), (1, 700.0), (2, 1050.0)])
     seen = []
@@ -255,7 +255,7 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
 
 
 def test_a_population_ceiling_is_the_disk_when_one_worker_already_writes_at_its_speed():
-    from hdd_bench.benchmark import population_ceiling
+    from hdd_bench.perf.benchmark import population_ceiling
     # one worker wrote 960 MB in 3 s (320 MB/s) using 0.8 of a core; the disk takes 400 MB/s
     one = {"runs": 64, "wall_s": 3.0, "bags_mb": 960.0, "main_cpu_s": 2.4}
     c = population_ceiling(one, machine_speedup=1.9, disk_mb_per_s=400.0, cpus=2)
@@ -270,7 +270,7 @@ def test_a_population_ceiling_is_the_disk_when_one_worker_already_writes_at_its_
 def test_two_processes_that_copy_memory_are_measured_like_the_pure_python_loop(monkeypatch):
     """The memory figure is the CPU figure's measurement on code that copies a 1 s bag's 15 MB
     ``copies`` times; that code runs and reports its own seconds."""
-    import hdd_bench.benchmark as bm
+    import hdd_bench.perf.benchmark as bm
     asked = []
     monkeypatch.setattr(bm, "measure_parallel_cpu", lambda code=None, **kw: asked.append(code) or {"speedup": 1.0})
     assert bm.measure_parallel_memory(copies=2) == {"speedup": 1.0}
@@ -280,7 +280,7 @@ def test_two_processes_that_copy_memory_are_measured_like_the_pure_python_loop(m
 
 
 def test_a_compressed_bag_is_measured_with_its_size_and_cpu():
-    from hdd_bench.benchmark import measure_compressed
+    from hdd_bench.perf.benchmark import measure_compressed
     plain, packed = measure_compressed("none", 0.05), measure_compressed("lz4", 0.05)
     assert plain["sim_s"] == packed["sim_s"] == pytest.approx(0.05)
     assert plain["rtf"] > 0 and packed["rtf"] > 0 and packed["cpu_ms_per_sim_s"] > 0

@@ -123,9 +123,9 @@ def test_resume_keeps_finished_runs_and_redoes_broken_ones(tmp_path):
 
 
 def test_analyze_a_folder_gives_reductions_psd_and_weight_convergence(tmp_path):
-    from hdd_bench.bag import read_run_bag
-    from hdd_bench.config import build_run
-    from hdd_bench.direct import run_direct
+    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.direct import run_direct
     for cset in ("fb", "dob", "fxlmsad"):
         run_direct(build_run("sine100", cset, bench={"duration_s": 0.4, "settle_s": 0.1}), tmp_path / f"sine100_{cset}")
     r = bench("analyze", str(tmp_path), "--json", "--psd")

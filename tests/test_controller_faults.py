@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from hdd_bench import api
-from hdd_bench.bag import read_run_bag
-from hdd_bench.campaign import load_campaign, run_campaign
-from hdd_bench.session import Bench
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.campaigns.campaign import load_campaign, run_campaign
+from hdd_bench.run.session import Bench
 from hdd_common.params import ConfigError
 
 HERE = Path(__file__).resolve().parent

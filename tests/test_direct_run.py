@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from hdd_bench.analysis import sine_amplitude, sine_phasor
-from hdd_bench.bag import read_run_bag
-from hdd_bench.config import build_run
-from hdd_bench.direct import run_direct
-from hdd_bench.loop import OpenLoop
+from hdd_bench.analysis.metrics import sine_amplitude, sine_phasor
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.run.build import build_run
+from hdd_bench.run.direct import run_direct
+from hdd_bench.analysis.loop import OpenLoop
 
 
 def predicted_pes_per_base_accel(params, f):
@@ -66,7 +66,7 @@ def test_stepped_input_injection_records_its_topic(tmp_path):
 
 
 def test_dac_saturation_is_counted_from_the_recorded_commands(tmp_path):
-    from hdd_bench.analysis import analyze_run
+    from hdd_bench.analysis.metrics import analyze_run
     calm = build_run("shock", "fb", bench={"duration_s": 0.08})
     hard = build_run("shock", "fb", bench={"duration_s": 0.08},
                      layers=[("test", {"shaker": {"profile.peak_g": 20.0, "profile.accept_shock_g": 20.0}})])   # non-operating

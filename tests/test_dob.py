@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from hdd_bench.config import build_run
+from hdd_bench.run.build import build_run
 from hdd_controllers.dob import DisturbanceObserver, design_observer, discretize_with_delay, q_filter
 from hdd_controllers.iir import DiscreteFilter
 from hdd_controllers.lead_lag import LeadLagServo
@@ -115,10 +115,10 @@ def test_disturbance_to_pes_matches_eq_5_1_in_simulation(run, f_hz):
 def test_bench_run_reduces_pes_as_the_sensitivity_ratio_predicts(tmp_path):
     """sine100 through the whole bench, fb and dob, ideal converters: the PES ratio equals
     S_dob / S_fb = (1 - Q z^-d)(1 + L) / ((1 - Q z^-d) + L + Q G_inv P) of the loop models."""
-    from hdd_bench.analysis import analyze_run
-    from hdd_bench.bag import read_run_bag
-    from hdd_bench.direct import run_direct
-    from hdd_bench.loop import ObserverOpenLoop, OpenLoop
+    from hdd_bench.analysis.metrics import analyze_run
+    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.run.direct import run_direct
+    from hdd_bench.analysis.loop import ObserverOpenLoop, OpenLoop
     ideal = [("test", {"drive_plant": {"adc.quantize": False, "dac.quantize": False},
                        "accel_pair": {"noise_density": 0.0}})]
     amps = {}
@@ -139,9 +139,9 @@ def test_the_quantized_pes_not_the_observer_itself_rails_the_dac(tmp_path):
     """The observer at Q 5 kHz saturates the DAC on the shock; with an ideal servo ADC it does not,
     and with no disturbance and no noise the PES stays exactly zero. PES noise alone is enough to
     rail it: the inverse's differentiators pass it up to near Nyquist."""
-    from hdd_bench.analysis import analyze_run
-    from hdd_bench.bag import read_run_bag
-    from hdd_bench.direct import run_direct
+    from hdd_bench.analysis.metrics import analyze_run
+    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.run.direct import run_direct
     sat = {}
     for profile, cset in (("shock", "fb"), ("shock", "dob"), ("shock", "dobideal"), ("quiet", "dob"),
                           ("quiet", "dobnoise")):

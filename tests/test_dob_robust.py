@@ -1,4 +1,4 @@
-"""The robust observer design over a population (hdd_bench.dob_robust): its stability verdict is the
+"""The robust observer design over a population (hdd_bench.studies.robust_observer): its stability verdict is the
 bench's own refusal, its predicted reduction is what a run measures, and what it proposes runs on
 every drive.  Eight drives drawn from config/campaigns/population.yaml's distributions."""
 import json
@@ -10,14 +10,15 @@ import yaml
 
 from hdd_common.params import ConfigError
 
-from hdd_bench import dob_robust as dr
-from hdd_bench.analysis import analyze_run
-from hdd_bench.bag import read_run_bag
-from hdd_bench.config import build_run
-from hdd_bench.design import linear_loop_decays
-from hdd_bench.direct import run_direct
-from hdd_bench.loop import ObserverOpenLoop
-from hdd_bench.population import read_population
+from hdd_bench.studies import robust_observer as dr
+
+from hdd_bench.analysis.metrics import analyze_run
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.run.build import build_run
+from hdd_bench.run.design import linear_loop_decays
+from hdd_bench.run.direct import run_direct
+from hdd_bench.analysis.loop import ObserverOpenLoop
+from hdd_bench.campaigns.population import read_population
 
 ROOT = Path(__file__).resolve().parents[1]
 Q_HZ = (5000.0, 2500.0, 1500.0, 700.0)
@@ -184,7 +185,7 @@ def test_bad_candidates_are_refused_by_name():
 
 
 def test_cli_population_json_and_plot(pop8, tmp_path, capsys):
-    from hdd_bench.cli import main
+    from hdd_bench.cli.commands import main
     png = tmp_path / "tradeoff.png"
     assert main(["dob-design", "--population", str(pop8), "--q-hz", "5000,1500", "--min-stability-margin", "0.1",
                  "--min-phase-margin-deg", "5", "--json", "--plot", str(png)]) == 0

@@ -6,7 +6,7 @@ import subprocess
 from pathlib import Path
 
 
-from hdd_bench.docs_gen import blocks_in, doc_files, generated_blocks, regenerate
+from hdd_bench.reports.docs_gen import blocks_in, doc_files, generated_blocks, regenerate
 
 ROOT = Path(__file__).resolve().parents[1]
 TEXT_SUFFIXES = (".md", ".py", ".yaml", ".yml", ".toml", ".cfg", ".xml", ".txt", ".lock")

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from hdd_bench.analysis import sine_amplitude
-from hdd_bench.bag import read_run_bag
-from hdd_bench.config import build_run
-from hdd_bench.direct import run_direct
+from hdd_bench.analysis.metrics import sine_amplitude
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.run.build import build_run
+from hdd_bench.run.direct import run_direct
 from hdd_controllers.feedforward import IirFeedforward, design_iir, g_ref
 from hdd_plant.actuator import pivot_partial_fractions
 from hdd_plant.drive import actuator_params

@@ -2,8 +2,8 @@
 gated like the nodes (its speed is only measured in the benchmark, never asserted here)."""
 import pytest
 
-from hdd_bench.benchmark import _full_set_specs, deliveries_per_sample
-from hdd_bench.floor import FloorNode, block_from_json, block_to_json, deliveries, floor_blocks, measure
+from hdd_bench.perf.benchmark import _full_set_specs, deliveries_per_sample
+from hdd_bench.perf.floor import FloorNode, block_from_json, block_to_json, deliveries, floor_blocks, measure
 from hdd_common.wiring import consumers, producers, run_topics
 
 

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hdd_bench.bag import read_run_bag
-from hdd_bench.campaign import run_campaign
-from hdd_bench.config import build_run
-from hdd_bench.direct import run_direct
-from hdd_bench.domain import claim_domain, release_domain
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.campaigns.campaign import run_campaign
+from hdd_bench.run.build import build_run
+from hdd_bench.run.direct import run_direct
+from hdd_bench.run.graph.domain import claim_domain, release_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 NODE = ROOT / "examples" / "foreign_node" / "foreign_iir_node.py"
@@ -88,7 +88,7 @@ def test_a_transition_asked_again_leaves_a_stock_lifecycle_node_alive(tmp_path, 
     from lifecycle_msgs.msg import State, Transition
     from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
-    from hdd_bench.graph import GraphRunner
+    from hdd_bench.run.graph.runner import GraphRunner
 
     class SlowToConfigure(LifecycleNode):
         configured = 0

@@ -116,8 +116,8 @@ def test_multirate_filter_holds_its_command_between_updates():
 def test_g_out_hat_is_the_closed_loop_at_the_update_period():
     """The bench's impulse response against P / (1 + L) from the loop model, held over two base
     periods and sampled every second one (the aliasing sum of a decimated system)."""
-    from hdd_bench.config import build_run
-    from hdd_bench.loop import OpenLoop
+    from hdd_bench.run.build import build_run
+    from hdd_bench.analysis.loop import OpenLoop
     cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.3})
     h = np.array(cfg.params["fxlms_ff"]["g_out_hat.impulse"])
     ts, n = cfg.ts, 2
@@ -134,7 +134,7 @@ def test_g_out_hat_is_the_closed_loop_at_the_update_period():
 
 
 def test_step_size_is_the_fraction_of_the_bound_and_recorded():
-    from hdd_bench.config import build_run
+    from hdd_bench.run.build import build_run
     cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.3})
     p = cfg.params["fxlms_ff"]
     assert p["step_bound"] > 0 and p["mu"] == pytest.approx(p["step_fraction"] * p["step_bound"], rel=1e-12)
@@ -142,9 +142,9 @@ def test_step_size_is_the_fraction_of_the_bound_and_recorded():
 
 
 def test_divergence_stops_the_run_with_a_readable_bag(tmp_path):
-    from hdd_bench.bag import read_run_bag
-    from hdd_bench.config import build_run
-    from hdd_bench.direct import run_direct
+    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.direct import run_direct
     cfg = build_run("sine200", "fxlmsad", bench={"duration_s": 1.0, "settle_s": 0.01},
                     layers=[("test", {"fxlms_ff": {"step_fraction": 1.0}})])
     res = run_direct(cfg, tmp_path / "bag")
@@ -154,16 +154,16 @@ def test_divergence_stops_the_run_with_a_readable_bag(tmp_path):
 
 
 def test_frozen_run_needs_weights_and_names_the_fix():
-    from hdd_bench.config import build_run
+    from hdd_bench.run.build import build_run
     from hdd_common.params import ConfigError
     with pytest.raises(ConfigError, match="weights_from"):
         build_run("sine100", "fxlms")
 
 
 def test_frozen_run_loads_and_keeps_the_trained_weights(tmp_path):
-    from hdd_bench.bag import final_weights, read_run_bag
-    from hdd_bench.config import build_run
-    from hdd_bench.direct import run_direct
+    from hdd_bench.bags.bag import final_weights, read_run_bag
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.direct import run_direct
     train = build_run("sine100", "fxlmsad", bench={"duration_s": 0.4, "settle_s": 0.01})
     assert run_direct(train, tmp_path / "train").status == "ok"
     w = final_weights(tmp_path / "train")
@@ -179,7 +179,7 @@ def test_frozen_run_loads_and_keeps_the_trained_weights(tmp_path):
 def test_campaign_records_why_a_frozen_run_could_not_start(tmp_path):
     """The training run diverges: it stops with its reason, and the frozen run that needed its
     weights is recorded as not run, with the reason, instead of vanishing from the summary."""
-    from hdd_bench.campaign import run_campaign
+    from hdd_bench.campaigns.campaign import run_campaign
     f = tmp_path / "c.yaml"
     f.write_text("campaign: t\nruns:\n"
                  "  - profiles: [train]\n    controllers: [fxlmsad]\n"

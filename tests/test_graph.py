@@ -13,7 +13,7 @@ import numpy as np
 import psutil
 import pytest
 
-from hdd_bench.bag import read_run_bag
+from hdd_bench.bags.bag import read_run_bag
 
 BIN = Path(sys.executable).parent
 CAMPAIGN = """campaign: modes
@@ -251,8 +251,8 @@ def test_in_one_process_every_node_keeps_sim_time_from_the_bench_clock_not_a_sub
     told ``use_sim_time := false`` goes back to the system clock."""
     from rclpy.parameter import Parameter
 
-    from hdd_bench.config import build_run
-    from hdd_bench.graph import GraphRunner
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.graph.runner import GraphRunner
     cfg = build_run("sine100", "fb", bench={"duration_s": 0.02, "settle_s": 0.0})
     with GraphRunner("single", tmp_path / "logs") as graph:
         sent, readers = [], []
@@ -284,9 +284,9 @@ def test_what_a_graph_runs_writer_keeps_is_what_its_bag_reads_back(tmp_path):
     blocks and the weights the nodes sent, as the bag holds them."""
     from test_bag import assert_same_bag
 
-    from hdd_bench.analysis import METRIC_SIGNALS, metric_topics
-    from hdd_bench.config import build_run
-    from hdd_bench.graph import GraphRunner
+    from hdd_bench.analysis.metrics import METRIC_SIGNALS, metric_topics
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.graph.runner import GraphRunner
     cfg = build_run("random", "fxlms", bench={"duration_s": 0.3, "settle_s": 0.05},
                     layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
     with GraphRunner("single", tmp_path / "logs") as graph:

@@ -6,8 +6,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hdd_bench.config import build_run
-from hdd_bench.direct import Cores, simulate_block
+from hdd_bench.run.build import build_run
+from hdd_bench.run.direct import Cores, simulate_block
 from hdd_common.jit import KERNEL_MODULES
 from hdd_plant.drive import sum_commands
 

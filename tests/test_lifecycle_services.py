@@ -28,7 +28,7 @@ def test_a_killed_nodes_fresh_process_gets_the_first_request_sent_to_it(tmp_path
     from lifecycle_msgs.msg import State
     from lifecycle_msgs.srv import GetState
 
-    from hdd_bench.graph import GraphRunner
+    from hdd_bench.run.graph.runner import GraphRunner
     with GraphRunner("processes", tmp_path / "logs") as graph:
         graph.ensure_nodes(["drive_plant"])
         assert graph.bench.state("drive_plant", timeout=120.0) == State.PRIMARY_STATE_UNCONFIGURED
@@ -49,9 +49,9 @@ def test_a_killed_nodes_fresh_process_gets_the_first_request_sent_to_it(tmp_path
 
 
 def test_a_node_whose_process_never_comes_up_is_named_with_what_is_missing(tmp_path, monkeypatch):
-    from hdd_bench.graph import GraphError, GraphRunner
+    from hdd_bench.run.graph.runner import GraphError, GraphRunner
     with GraphRunner("processes", tmp_path / "logs") as graph:
-        monkeypatch.setattr("hdd_bench.graph.node_command", lambda name, spec=None: ["sleep", "600"])
+        monkeypatch.setattr("hdd_bench.run.graph.runner.node_command", lambda name, spec=None: ["sleep", "600"])
         graph.ensure_nodes(["drive_plant"])
         with pytest.raises(GraphError, match=r"/drive_plant: its new process's services are not in the graph.*"
                                              r"missing: change_state publisher"):

@@ -8,8 +8,8 @@ import time
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hdd_bench.bag import read_run_bag
-from hdd_bench.config import build_run
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.run.build import build_run
 from hdd_common.ros_node import lockstep_qos_problem, sample_qos
 
 SHORT = {"duration_s": 0.05, "settle_s": 0.0}
@@ -27,7 +27,7 @@ def test_a_command_publisher_with_the_wrong_durability_is_refused_before_the_fir
     """The servo's command publisher made VOLATILE: it matches none of the transient-local readers,
     so counted as an endpoint it would pass and the run would stall at t = 0."""
     from hdd_common import ros_node
-    from hdd_bench.graph import GraphRunner
+    from hdd_bench.run.graph.runner import GraphRunner
     make_pub = ros_node.SampleNode.pub
 
     def pub(self, msg_type, topic, qos=None):

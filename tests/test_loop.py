@@ -3,7 +3,7 @@ import control
 import numpy as np
 import pytest
 
-from hdd_bench.loop import ObserverOpenLoop, OpenLoop, margins
+from hdd_bench.analysis.loop import ObserverOpenLoop, OpenLoop, margins
 
 
 def test_margins_of_a_textbook_loop():
@@ -127,5 +127,5 @@ def test_closed_loop_is_stable(defaults):
 
 @pytest.fixture
 def run_dob():
-    from hdd_bench.config import build_run
+    from hdd_bench.run.build import build_run
     return build_run("sine100", "dob").params

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import yaml
 
-from hdd_bench.bag import read_run_bag
-from hdd_bench.campaign import Progress, duration_text, run_campaign
-from hdd_bench.config import build_run
-from hdd_bench.direct import DIRECT_BLOCK, run_direct
-from hdd_bench.outputs import check_disk, estimate_bag_bytes
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.campaigns.campaign import Progress, duration_text, run_campaign
+from hdd_bench.run.build import build_run
+from hdd_bench.run.direct import DIRECT_BLOCK, run_direct
+from hdd_bench.bags.outputs import check_disk, estimate_bag_bytes
 from hdd_common.params import ConfigError
 
 BENCH = [sys.executable, "-m", "hdd_bench.cli"]
@@ -68,8 +68,8 @@ def test_the_size_estimate_covers_the_bag_a_run_writes(tmp_path):
         run_direct(cfg, tmp_path / cfg.run_id)
         actual = sum(f.stat().st_size for f in (tmp_path / cfg.run_id).iterdir())
         assert actual <= estimate_bag_bytes(cfg) <= 1.15 * actual, (cfg.run_id, actual, estimate_bag_bytes(cfg))
-    from hdd_bench.mcap_bulk import CHUNK_COMPRESSIONS
-    from hdd_bench.outputs import COMPRESSED_SHARE
+    from hdd_bench.bags.mcap_bulk import CHUNK_COMPRESSIONS
+    from hdd_bench.bags.outputs import COMPRESSED_SHARE
     assert set(COMPRESSED_SHARE) == {"none", *CHUNK_COMPRESSIONS}      # a share for every compression offered
     for compression in CHUNK_COMPRESSIONS:     # compressed: the share allowed covers it, with some room
         cfg = build_run("sine100", "fxlmsdob", bench={"duration_s": 0.5, "settle_s": 0.0, "bag_compression": compression},
@@ -120,7 +120,7 @@ def test_a_disk_that_fills_mid_run_keeps_every_whole_block_and_the_campaign_reco
 def test_what_a_writer_keeps_of_a_run_the_disk_cut_short_is_what_its_bag_holds(tmp_path, compression, duration_s):
     """The blocks the disk did not take are not in what the writer kept for the summary either,
     and a compressed bag is taken back to its last whole block as a plain one is."""
-    from hdd_bench.analysis import METRIC_SIGNALS, metric_topics
+    from hdd_bench.analysis.metrics import METRIC_SIGNALS, metric_topics
     from test_bag import assert_same_bag
     cfg = build_run("random", "fxlms", bench={"duration_s": duration_s, "settle_s": 0.01, "bag_compression": compression},
                     layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
@@ -137,7 +137,7 @@ def test_what_a_writer_keeps_of_a_run_the_disk_cut_short_is_what_its_bag_holds(t
 
 def test_a_second_bench_on_the_same_folder_is_refused_until_the_holder_ends(tmp_path):
     out = tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from hdd_bench.outputs import OutputLock\n"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from hdd_bench.bags.outputs import OutputLock\n"
                                f"with OutputLock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)"],
                               stdout=subprocess.PIPE, text=True)
     try:
@@ -175,8 +175,8 @@ def test_a_long_runs_progress_line_gives_a_readable_eta_and_the_bag_so_far(tmp_p
 
 
 def test_a_disk_that_fills_in_a_graph_run_keeps_the_whole_flushes(tmp_path):
-    from hdd_bench.direct import BLOCK
-    from hdd_bench.session import Bench
+    from hdd_bench.run.direct import BLOCK
+    from hdd_bench.run.session import Bench
     with tmpfs(tmp_path / "disk", "5M") as disk:
         camp = tmp_path / "c.yaml"
         camp.write_text(yaml.safe_dump({"campaign": "full", "runs": [

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from hdd_bench.config import build_run
-from hdd_bench.paper import equivalent_delay_s, feedforward_chain_residual, observer_ratio
+from hdd_bench.run.build import build_run
+from hdd_bench.studies.paper import equivalent_delay_s, feedforward_chain_residual, observer_ratio
 
 
 def ideal_chain(params):

@@ -3,8 +3,8 @@ from pathlib import Path
 
 import pytest
 
-from hdd_bench.docs_gen import project_specs
-from hdd_bench.config import all_schemas, build_run, load_param_file
+from hdd_bench.reports.docs_gen import project_specs
+from hdd_bench.run.build import all_schemas, build_run, load_param_file
 
 # this repository's own schemas (a user's other installed plugins are theirs)
 ALL_SCHEMAS = all_schemas(project_specs())
@@ -124,8 +124,8 @@ def test_every_campaign_file_in_the_repo_validates():
     paper campaign holds every run id of the paper's experiments."""
     from pathlib import Path
 
-    from hdd_bench.campaign import load_campaign
-    from hdd_bench.population import load_population
+    from hdd_bench.campaigns.campaign import load_campaign
+    from hdd_bench.campaigns.population import load_population
     files = sorted((Path(__file__).resolve().parents[1] / "config" / "campaigns").glob("*.yaml"))
     assert {f.stem for f in files} >= {"paper", "example_mass_centre", "population"}
     for f in files:

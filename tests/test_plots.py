@@ -4,7 +4,7 @@ from itertools import combinations
 import matplotlib.pyplot as plt
 import pytest
 
-import hdd_bench.plots as plots
+import hdd_bench.reports.plots as plots
 
 
 @pytest.mark.parametrize("ceilings", [{"random": 62.0, "sine40": 89.5, "shock": 90.3},
@@ -17,7 +17,7 @@ def test_close_wiener_ceilings_keep_their_labels_apart_and_off_the_other_lines(t
         fig.tight_layout()
         drawn.append(fig)
         return path
-    monkeypatch.setattr(plots, "_finish", keep)
+    monkeypatch.setattr(plots, "save_figure", keep)
     t = [0.5, 1.0, 2.0, 5.0, 10.0, 20.0]
     series = {f"random held, {p}": (t, [c * (1 - 0.5 ** (i + 1)) for i in range(len(t))]) for p, c in ceilings.items()}
     plots.training_study(series, ceilings, "test", tmp_path / "t.png")

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdd_bench.bag import read_run_bag
-from hdd_bench.session import Bench
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.run.session import Bench
 from hdd_common.params import ConfigError
 
 HERE = Path(__file__).resolve().parent
@@ -100,7 +100,7 @@ def test_an_unknown_controller_or_input_is_refused_before_anything_runs(tmp_path
     campaign = tmp_path / "c.yaml"
     campaign.write_text("controller_sets:\n  mine: {controllers: [servo, nope]}\n"
                         "runs:\n  - {profiles: [sine40], controllers: [mine]}\n")
-    from hdd_bench.campaign import load_campaign
+    from hdd_bench.campaigns.campaign import load_campaign
     with pytest.raises(ConfigError, match=rf"{campaign}: controller set 'mine': unknown controller\(s\) nope"):
         load_campaign(campaign)
     campaign.write_text("external_controllers:\n  ext: {inputs: [{signal: pes_adcc}], command: u_ext}\n"

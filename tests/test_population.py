@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from hdd_bench.bag import read_run_bag
-from hdd_bench.population import PopulationSpec, draw_drive, load_population, off_track, run_population
+from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.campaigns.population import PopulationSpec, draw_drive, load_population, off_track, run_population
 from hdd_common.params import ConfigError
 
 SMALL = """campaign: pop_test
@@ -68,7 +68,7 @@ def test_off_track_time_and_events_match_a_sine():
 def test_a_drive_s_runs_go_to_dask_in_tasks_of_consecutive_runs_training_first(tmp_path):
     from types import SimpleNamespace
 
-    from hdd_bench.population import task_groups, task_key
+    from hdd_bench.campaigns.population import task_groups, task_key
     runs = [SimpleNamespace(run_id=f"{p}@d{d:03d}") for d in range(2) for p in ("train_fxlmsad", "random_fb",
                                                                                "random_iir", "random_fxlms")]
     by_id = lambda groups: [[r.run_id for r in g] for g in groups]  # noqa: E731
@@ -93,7 +93,7 @@ def test_a_drive_s_runs_go_to_dask_in_tasks_of_consecutive_runs_training_first(t
 
 
 def test_a_worker_death_names_the_run_it_ran_those_it_had_finished_and_those_it_had_not_started():
-    from hdd_bench.population import worker_deaths
+    from hdd_bench.campaigns.population import worker_deaths
     events = [(10.0, {"action": "remove-worker", "worker": "tcp://w1", "expected": False,
                       "processing-tasks": ["runs-a..c", "run-d"], "lost-computed-tasks": []}),
               (11.0, {"action": "remove-worker", "worker": "tcp://w2", "expected": True, "processing-tasks": ["run-e"]}),
@@ -171,7 +171,8 @@ def _slow_down_this_worker():
     """On a worker: 500-sample blocks (one bag chunk each), 40 ms apiece, so a run is in progress
     long enough to be killed after some of its chunks are on disk.  A restarted worker is not slowed."""
     import time as _time
-    from hdd_bench import direct
+    from hdd_bench.run import direct
+
     if getattr(direct, "_slowed", False):
         return
     block = direct.next_block
@@ -285,7 +286,7 @@ def test_a_worker_killed_in_the_middle_of_a_task_of_three_runs_keeps_the_one_it_
     import dask
     from dask.distributed import Client, LocalCluster
 
-    from hdd_bench.population import task_groups
+    from hdd_bench.campaigns.population import task_groups
 
     f = write(tmp_path, drives=2, duration=0.3, controllers="[fb, iir, dob]")
     runs = load_population(f).runs
@@ -330,7 +331,7 @@ def test_a_worker_killed_in_the_middle_of_a_task_of_three_runs_keeps_the_one_it_
 def test_resume_keeps_the_finished_runs_and_runs_only_the_rest(tmp_path):
     import shutil
 
-    from hdd_bench.cli import build_parser
+    from hdd_bench.cli.commands import build_parser
 
     f = write(tmp_path, drives=3, duration=0.05, controllers="[fb]")
     out = tmp_path / "out"
@@ -362,8 +363,8 @@ def test_worst_means_worse_and_a_refused_drive_is_a_lost_drive(monkeypatch, tmp_
     """For a reduction the worst drive is the one with the smallest reduction; PES and time off
     track are worst where largest. The yield counts every drawn drive: a drive whose observer was
     refused as unstable is lost, not left out."""
-    import hdd_bench.bag as bag_module
-    from hdd_bench.population import PopulationSpec, population_statistics
+    import hdd_bench.bags.bag as bag_module
+    from hdd_bench.campaigns.population import PopulationSpec, population_statistics
 
     class Bag:          # a quiet drive: no off-track event (the statistics read only the PES)
         ts = 5e-5
@@ -387,7 +388,7 @@ def test_worst_means_worse_and_a_refused_drive_is_a_lost_drive(monkeypatch, tmp_
 def test_the_summary_the_workers_keep_is_the_summary_read_from_disk(tmp_path):
     """The workers summarize their runs from what their writers kept; the main process reading
     every bag itself gives the same summary.json runs and statistics."""
-    from hdd_bench.population import execute, summarize_population
+    from hdd_bench.campaigns.population import execute, summarize_population
     pop = load_population(write(tmp_path, drives=2, controllers="[fb, fxlms]"))
     out = tmp_path / "out"
     results = execute(pop.runs, out, "direct", 1, summary_threshold_m=pop.spec.threshold_m)
@@ -400,7 +401,7 @@ def test_the_summary_the_workers_keep_is_the_summary_read_from_disk(tmp_path):
 
 
 def test_a_task_says_where_its_time_went(tmp_path):
-    from hdd_bench.population import run_task
+    from hdd_bench.campaigns.population import run_task
     pop = load_population(write(tmp_path, drives=1, controllers="[fb]"))
     r = run_task(pop.runs[0], str(tmp_path / "out"), "direct", summary_threshold_m=pop.spec.threshold_m)
     assert r["status"] == "ok" and r["samples"] == pop.runs[0].samples
@@ -420,7 +421,7 @@ def test_an_attempt_that_finishes_second_is_moved_aside_and_the_first_bag_kept(t
     import shutil
     from pathlib import Path
 
-    from hdd_bench.population import run_task
+    from hdd_bench.campaigns.population import run_task
     pop = load_population(write(tmp_path, drives=1, controllers="[fb]"))
     cfg, out = pop.runs[0], tmp_path / "out"
     (out / f"{cfg.run_id}.failed-1").mkdir(parents=True)         # taken: the next free number is 2
@@ -440,7 +441,7 @@ def test_an_attempt_that_finishes_second_is_moved_aside_and_the_first_bag_kept(t
 
 
 def test_the_population_figure_is_drawn_when_a_set_has_no_finished_run(tmp_path):
-    from hdd_bench.population_report import box_and_histograms
+    from hdd_bench.reports.population_report import box_and_histograms
     failed = {"drives": 2, "controller_set": "dob",
               "per_drive": {"d0": {"pes_rms_um": None, "reduction_pct": None},
                             "d1": {"pes_rms_um": None, "reduction_pct": None}}}
@@ -454,9 +455,9 @@ def test_the_metrics_from_the_topics_a_summary_reads_are_the_metrics_of_the_whol
     """run_summary reads only analysis.metric_topics(), or what the writer kept of METRIC_SIGNALS;
     every metric of a sine, a stepped sine injected at the actuator, a sweep and an adapting FxLMS
     run is what the whole bag gives."""
-    from hdd_bench.analysis import METRIC_SIGNALS, analyze_run, metric_topics
-    from hdd_bench.config import build_run
-    from hdd_bench.direct import run_direct
+    from hdd_bench.analysis.metrics import METRIC_SIGNALS, analyze_run, metric_topics
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.direct import run_direct
     seen = set()
     for profile, cset, layers in (("sine100", "fb", []), ("inputfr", "fb", []), ("sweep", "dob", []),
                                   ("random", "fxlms", [("t", {"fxlms_ff": {"mode": "adapt"}})])):

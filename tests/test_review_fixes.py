@@ -7,11 +7,11 @@ import os
 import numpy as np
 import pytest
 
-import hdd_bench.bag as bag_module
+import hdd_bench.bags.bag as bag_module
 from hdd_bench.api import Bench
-from hdd_bench.bag import BAG_FORMAT, OLD_BAG_FORMAT, RunBagWriter, read_run_bag
-from hdd_bench.campaign import write_atomically
-from hdd_bench.controller_sets import Catalogue
+from hdd_bench.bags.bag import BAG_FORMAT, OLD_BAG_FORMAT, RunBagWriter, read_run_bag
+from hdd_bench.campaigns.campaign import write_atomically
+from hdd_bench.core.controller_sets import Catalogue
 from hdd_common.params import ConfigError
 from hdd_common.topics import TOPIC_BY_NAME, command_topic
 
@@ -121,7 +121,7 @@ def _stat(cset: str, rms: list[float]) -> dict:
 def test_the_population_report_has_its_html_page_beside_it(tmp_path):
     import re
 
-    from hdd_bench.population_report import write_population_report
+    from hdd_bench.reports.population_report import write_population_report
     summary = {"campaign": "pop", "population": {
         "drives": 3, "seed": 1, "fxlms": "adapting", "track_pitch_m": 1e-6, "write_inhibit_fraction": 0.1,
         "vary": {"drive_plant.actuator.l_h": "normal"}, "drives_drawn": {},
@@ -137,7 +137,7 @@ def test_the_population_report_has_its_html_page_beside_it(tmp_path):
 
 
 def test_the_benchmark_reports_the_close_fsync_of_the_direct_run(tmp_path, capsys):
-    from hdd_bench.benchmark import measure_mode, print_table
+    from hdd_bench.perf.benchmark import measure_mode, print_table
     row = measure_mode("direct", 0.02, tmp_path)
     assert len(row["close_sync_s_runs"]) == 1 and row["close_sync_s"] >= 0
     print_table({"full_set": "fxlmsdob", "rows": [row], "deliveries_per_sample": 18, "loop_path": ["a"]})

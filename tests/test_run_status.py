@@ -7,13 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from hdd_bench import bag as bag_module
-from hdd_bench.analysis import analyze_run
-from hdd_bench.bag import CAUSES, RunStatus, parse_status, read_run_bag
-from hdd_bench.campaign import summarize
-from hdd_bench.config import build_run
-from hdd_bench.direct import run_direct
-from hdd_bench.session import Bench
+from hdd_bench.bags import bag as bag_module
+
+from hdd_bench.analysis.metrics import analyze_run
+from hdd_bench.bags.bag import CAUSES, RunStatus, parse_status, read_run_bag
+from hdd_bench.campaigns.campaign import summarize
+from hdd_bench.run.build import build_run
+from hdd_bench.run.direct import run_direct
+from hdd_bench.run.session import Bench
 from hdd_common.topics import STATUS_TOPIC
 
 HERE = Path(__file__).resolve().parent

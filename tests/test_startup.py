@@ -241,7 +241,7 @@ def test_a_refused_bench_node_leaves_no_folder_behind(tmp_path, refusal):
 
 
 def test_a_bench_node_refused_by_a_bench_already_on_the_nodes_leaves_no_folder_behind(tmp_path):
-    from hdd_bench.domain import claim_domain, release_domain
+    from hdd_bench.run.graph.domain import claim_domain, release_domain
     camp = tmp_path / "c.yaml"
     camp.write_text(TINY)
     domain = claim_domain(int(os.environ["ROS_DOMAIN_ID"]), role="join")     # that other bench

@@ -180,11 +180,11 @@ def _describe(cycle, graph) -> str:
 
 def test_the_import_graph_has_every_module_and_no_cycle():
     # the collector sees what it should: relative, nested and `from . import module` imports
-    assert {"hdd_common.wiring", "hdd_bench.graph", "hdd_controllers.plugins", "hdd_plant.drive_plant_node",
+    assert {"hdd_common.wiring", "hdd_bench.run.graph.runner", "hdd_controllers.plugins", "hdd_plant.drive_plant_node",
             "hdd_shaker.shaker_node"} <= set(MODULES)
     graph = project_graph()
     assert {"hdd_controllers.designs", "hdd_controllers.schema"} <= set(graph["hdd_controllers.plugins"])
-    assert "hdd_common.controller_node" in graph["hdd_bench.graph"]
+    assert "hdd_common.controller_node" in graph["hdd_bench.run.graph.runner"]
     nested = {i.target for i in IMPORTS["hdd_common.ros_node"] if not i.module_level}
     assert "std_msgs.msg" in nested
     cycles = find_cycles(graph)
@@ -245,7 +245,7 @@ def test_no_ros_in_the_cores():
     # node base imports it, a node reaches it through the base, the graph runner imports it itself
     assert any(is_ros(i.target) and i.module_level for i in IMPORTS["hdd_common.ros_node"])
     assert "hdd_common.ros_node" in level["hdd_plant.drive_plant_node"]
-    assert any(is_ros(i.target) and i.module_level for i in IMPORTS["hdd_bench.graph"])
+    assert any(is_ros(i.target) and i.module_level for i in IMPORTS["hdd_bench.run.graph.runner"])
 
 
 # 2. the wiring's declaration against the live graph ---------------------------------------------
@@ -270,8 +270,8 @@ def _endpoints(node, topic: str, kind: str, participant: bytes) -> list[str]:
 
 
 def test_the_live_graph_is_the_declared_wiring(tmp_path):
-    from hdd_bench.config import build_run
-    from hdd_bench.graph import GraphRunner
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.graph.runner import GraphRunner
     from hdd_common.wiring import consumers, producers, run_topics, topic_of
     from hdd_common.topics import TOPICS
 
@@ -325,9 +325,9 @@ def test_the_live_graph_is_the_declared_wiring(tmp_path):
 
 @pytest.fixture(scope="module")
 def direct_bags(tmp_path_factory):
-    from hdd_bench.bag import read_run_bag
-    from hdd_bench.config import build_run
-    from hdd_bench.direct import run_direct
+    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.direct import run_direct
     tmp = tmp_path_factory.mktemp("direct")
     out = {}
     for cset, layers in (("fxlmsdob", [("t", {"fxlms_ff": {"mode": "adapt"}})]), ("iir", [])):

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from hdd_bench.uncached import ALIGN, STAGE, UncachedFile, reopen_uncached
+from hdd_bench.bags.uncached import ALIGN, STAGE, UncachedFile, reopen_uncached
 
 
 def _open(path):
@@ -47,7 +47,7 @@ def test_pieces_flushes_and_rewinds_leave_exactly_the_bytes_written(tmp_path):
 
 
 def test_a_bag_is_written_past_the_page_cache_where_the_filesystem_allows(tmp_path, monkeypatch):
-    from hdd_bench.bag import RunBagWriter, read_run_bag
+    from hdd_bench.bags.bag import RunBagWriter, read_run_bag
     from hdd_common.topics import TOPIC_BY_NAME
     _open(tmp_path / "probe").close()      # skips where O_DIRECT is refused
 
@@ -75,7 +75,7 @@ def test_a_bag_is_written_past_the_page_cache_where_the_filesystem_allows(tmp_pa
 
 
 def test_a_chunk_read_past_the_page_cache_is_the_files_bytes(tmp_path):
-    from hdd_bench.uncached import AlignedBuffer, open_uncached_read, pread_uncached
+    from hdd_bench.bags.uncached import AlignedBuffer, open_uncached_read, pread_uncached
     data = np.random.default_rng(5).integers(0, 256, 3 * STAGE + 1234, dtype=np.uint8).tobytes()
     path = tmp_path / "r"
     path.write_bytes(data)
@@ -98,8 +98,8 @@ def test_a_block_the_disk_refuses_behind_the_writer_is_taken_back_whole(tmp_path
     kept of it in memory), and the bag says so."""
     import yaml
 
-    import hdd_bench.uncached as uncached
-    from hdd_bench.bag import DiskFull, RunBagWriter, read_run_bag
+    import hdd_bench.bags.uncached as uncached
+    from hdd_bench.bags.bag import DiskFull, RunBagWriter, read_run_bag
     from hdd_common.topics import TOPIC_BY_NAME
     _open(tmp_path / "probe").close()
     real = uncached._pwrite_pages

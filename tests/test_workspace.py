@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from hdd_bench.files import campaign_file, locate_config
+from hdd_bench.core.files import campaign_file, locate_config
 from hdd_common.params import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,7 +36,7 @@ def fake_prefix(base: Path, with_config: bool = True) -> Path:
 
 def outside_module(tmp_path: Path) -> Path:
     """Where files.py would be in an installed copy (no checkout above it)."""
-    return tmp_path / "site-packages" / "hdd_bench" / "files.py"
+    return tmp_path / "site-packages" / "hdd_bench" / "core" / "files.py"
 
 
 def test_the_environment_variable_wins(tmp_path, monkeypatch):
@@ -166,7 +166,7 @@ def test_setup_sh_puts_the_install_on_the_paths(workspace):
 
 
 def test_the_installed_bench_runs_from_outside_the_checkout(workspace, tmp_path):
-    from hdd_bench.bag import read_run_bag
+    from hdd_bench.bags.bag import read_run_bag
     ws, env = workspace
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()

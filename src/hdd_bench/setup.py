@@ -42,9 +42,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "hdd-bench = hdd_bench.cli:main",
-            "hdd-launch = hdd_bench.launcher:main",
-            "bench_node = hdd_bench.launcher:bench_main",
+            "hdd-bench = hdd_bench.cli.commands:main",
+            "hdd-launch = hdd_bench.cli.launch:main",
+            "bench_node = hdd_bench.cli.launch:bench_main",
         ],
     },
 )

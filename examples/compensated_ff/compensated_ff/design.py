@@ -1,6 +1,6 @@
 """Design of a compensated IIR acceleration feedforward (pure functions, no ROS).
 
-Sampled-data picture, one sample ``k`` of the bench's lockstep (hdd_bench.direct)::
+Sampled-data picture, one sample ``k`` of the bench's lockstep (hdd_bench.run.direct)::
 
     PES[k] = x_h[k] - l_h theta_b[k]
     x_h    = P_cmd(z) u[k]               u: DAC command [V], the servo's and the feedforward's sum

@@ -46,11 +46,11 @@ from pathlib import Path
 from hdd_common.params import ConfigError
 from hdd_common.registry import registered
 
-from .bag import BagError, RunStatus
-from .campaign import run_campaign
-from .controller_sets import builtin_sets
-from .domain import DomainError
-from .session import Bench, NodeSet, RunOutcome
+from hdd_bench.bags import BagError, RunStatus
+from hdd_bench.campaigns import run_campaign
+from hdd_bench.core import builtin_sets
+from hdd_bench.run.graph import DomainError
+from hdd_bench.run import Bench, NodeSet, RunOutcome
 
 __all__ = ["Bench", "NodeSet", "RunOutcome", "RunStatus", "run_campaign", "replay", "controllers", "controller_sets",
            "ConfigError", "BagError", "GraphError", "DomainError", "ReplayRefused", "ReplayIncomplete"]
@@ -59,10 +59,10 @@ __all__ = ["Bench", "NodeSet", "RunOutcome", "RunStatus", "run_campaign", "repla
 def __getattr__(name: str):
     # their modules load rclpy, which a direct-mode script does without
     if name == "GraphError":
-        from .graph import GraphError
+        from hdd_bench.run.graph import GraphError
         return GraphError
     if name in ("ReplayRefused", "ReplayIncomplete"):
-        from . import replay as _replay_module
+        from hdd_bench.run import replay as _replay_module
         return getattr(_replay_module, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
@@ -81,18 +81,18 @@ def replay(bag: Path | str, rate: float = 1.0, loop: bool = False, wait_subscrib
            lossless: bool | None = None, window: int | None = None, decimate: int = 1, max_rate: float | None = None,
            reader_depth: int | str | None = None, allow_lossy_readers: bool = False):
     """Publish a run bag onto the graph with ``/clock`` from its stamps, as ``hdd-bench replay`` does
-    with the same options; returns a ``hdd_bench.replay.ReplaySummary`` (``published``: the
+    with the same options; returns a ``hdd_bench.run.replay.ReplaySummary`` (``published``: the
     messages sent; the rate reached; which readers are known to have got every message).
 
     ``decimate`` sends every n-th message of each sample topic, ``max_rate`` [messages per wall
     second] caps each sample topic's rate by a decimation.  ``lossless`` (default: on when
     ``wait_subscribers`` is given) slows the pace to the slowest reliable reader, and raises
-    ``hdd_bench.replay.ReplayRefused`` before sending anything when a reader cannot be vouched for
+    ``hdd_bench.run.replay.ReplayRefused`` before sending anything when a reader cannot be vouched for
     (best-effort, or a queue shallower than what it is sent; Fast DDS does not report a reader's
     depth, ``reader_depth`` says it: a number or ``"all"``), unless ``allow_lossy_readers``.  A
-    reader that fell behind raises ``hdd_bench.replay.ReplayIncomplete`` naming the topic, the
+    reader that fell behind raises ``hdd_bench.run.replay.ReplayIncomplete`` naming the topic, the
     reader and how many messages it may have missed."""
-    from .replay import replay as _replay
+    from hdd_bench.run import replay as _replay
     return _replay(Path(bag), rate=rate, loop=loop, wait_subscribers=wait_subscribers, log=log or (lambda _t: None),
                    lossless=lossless, window=window, decimate=decimate, max_rate=max_rate,
                    reader_depth=reader_depth, allow_lossy_readers=allow_lossy_readers)

@@ -2,7 +2,7 @@
 cannot go stale.
 
 Numba keys a cached function on its own source file only: change :func:`hdd_plant.drive.plant_update`
-and the fused loop of :mod:`hdd_bench.direct`, which inlines it, would load its old machine code.
+and the fused loop of :mod:`hdd_bench.run.direct`, which inlines it, would load its old machine code.
 So the cache lives in a folder named after a hash of every module that holds a compiled step
 (:data:`KERNEL_MODULES`) and of the numba version; editing any of them starts a fresh folder.
 The folder is under the Python environment (``<sys.prefix>/var/cache/hdd-bench-numba``), or
@@ -24,11 +24,11 @@ from numba.core import cgutils
 from numba.extending import intrinsic, overload
 
 # every module with an @njit function (a test checks the list against the sources)
-# (hdd_bench.fused writes the direct mode's loop; a plugin's own compiled steps are hashed into the
+# (hdd_bench.run.fused writes the direct mode's loop; a plugin's own compiled steps are hashed into the
 # name of the loop that inlines them)
 KERNEL_MODULES = ("hdd_common.jit", "hdd_common.lanes", "hdd_common.sos", "hdd_plant.electronics", "hdd_plant.drive", "hdd_plant.accelerometer",
                   "hdd_controllers.iir", "hdd_controllers.lead_lag", "hdd_controllers.fxlms",
-                  "hdd_controllers.dob", "hdd_controllers.plugins", "hdd_bench.fused", "hdd_bench.mcap_bulk")
+                  "hdd_controllers.dob", "hdd_controllers.plugins", "hdd_bench.run.fused", "hdd_bench.bags.mcap_bulk")
 
 
 @functools.lru_cache(maxsize=1)

@@ -1,0 +1,736 @@
+"""``hdd-bench``: the bench's command line.
+
+Subcommands: ``loop`` (open loop and margins), ``iir-design`` and ``dob-design`` (the
+controllers the bench designs, with their plots), ``run`` (one run to a bag),
+``campaign`` (a YAML list of runs, summary.json and a report), ``analyze``
+(metrics of bags), ``report`` (rewrite a campaign's report), ``replay`` (a bag back onto the
+ROS graph), ``config`` (which config folder is read, and why), ``params``
+(default parameter files and the tables of docs/ from the schemas).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from hdd_common.env import localhost_env  # noqa: E402
+
+# The graph stays on loopback unless the user asks otherwise (before any rclpy context); BLAS is
+# on one thread from the package's import (hdd_bench/__init__.py).
+localhost_env()
+
+from hdd_common.params import ConfigError, render_yaml  # noqa: E402
+
+from hdd_bench.bags import BagError  # noqa: E402
+from hdd_bench.reports import generated_blocks, write_docs  # noqa: E402
+
+
+def _parse_set(items: list[str]) -> dict[str, dict]:
+    """``node.key=value`` (value parsed as YAML) -> {node: {key: value}}."""
+    import yaml
+
+    from hdd_bench.core import YamlLoader
+    out: dict[str, dict] = {}
+    for item in items or []:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise ConfigError(f"--set {item!r}: expected node.parameter=value, e.g. drive_plant.pes.noise_rms_m=5e-8")
+        key, value = item.split("=", 1)
+        node, param = key.split(".", 1)
+        try:
+            # the campaign files' loader, so 1e-6 is a number here as well
+            out.setdefault(node, {})[param] = yaml.load(value, Loader=YamlLoader)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {item!r}: the value is not valid YAML") from None
+    return out
+
+
+def _layers(args) -> list:
+    from hdd_bench.run import load_param_file
+    layers = [(str(f), load_param_file(Path(f))) for f in (args.params or [])]
+    if getattr(args, "set", None):
+        layers.append(("--set", _parse_set(args.set)))
+    return layers
+
+
+def cmd_loop(args) -> int:
+    from hdd_bench.run import build_run
+    from hdd_bench.analysis import OpenLoop
+    from hdd_bench.reports import bode_open_loop
+    cfg = build_run("sine100", "fb", drive=args.drive, layers=_layers(args))
+    ol = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"])
+    rep = ol.report()
+    drive = cfg.bench["drive"]
+    png = Path(args.plot or f"bags/loop/open_loop_{Path(drive).stem}.png")
+    bode_open_loop({Path(drive).stem: (ol, rep)}, png)
+    rep["bode_png"] = str(png)
+    if args.json:
+        print(json.dumps(rep, indent=1))
+    else:
+        p = rep["paper"]
+        print(f"open loop, drive {drive}:")
+        print(f"  crossover     {rep['crossover_hz']:8.1f} Hz   (paper {p['crossover_hz']:.0f})")
+        print(f"  gain margin   {rep['gain_margin_db']:8.2f} dB   (paper {p['gain_margin_db']:.0f}) at "
+              f"{rep['phase_crossover_hz']:.0f} Hz")
+        print(f"  phase margin  {rep['phase_margin_deg']:8.1f} deg  (paper {p['phase_margin_deg']:.0f})")
+        _print_crossings(rep)
+        print(f"  Bode plot     {png}")
+    return 0
+
+
+def _print_crossings(rep: dict, indent: str = "  ") -> None:
+    """Every crossing of an open loop, and how close it comes to -1 (the margins' dict)."""
+    print(f"{indent}|L| = 1 at " + ", ".join(f"{c['freq_hz']:.0f} Hz (PM {c['phase_margin_deg']:.1f} deg)"
+                                           for c in rep["gain_crossings"]))
+    print(f"{indent}phase -180 deg at " + (", ".join(f"{c['freq_hz']:.0f} Hz (GM {c['gain_margin_db']:+.1f} dB)"
+                                                  for c in rep["phase_crossings"]) or "no frequency"))
+    print(f"{indent}min |1 + L| {rep['stability_margin']:.3f} at {rep['stability_margin_hz']:.0f} Hz, "
+          f"sensitivity peak {rep['sensitivity_peak_db']:.1f} dB")
+
+
+def cmd_iir_design(args) -> int:
+    import numpy as np
+    from hdd_controllers.feedforward import design_iir, g_ref
+    from hdd_bench.run import build_run
+    from hdd_bench.reports import frequency_response_with_phase
+    cfg = build_run("sine100", "iir", drive=args.drive, layers=_layers(args))
+    ff, drive = cfg.params["iir_ff"], cfg.params["drive_plant"]
+    d = design_iir(drive, ff["sample_time_s"], ff["fit_low_hz"], ff["fit_high_hz"])
+    f = np.geomspace(5.0, 0.45 / ff["sample_time_s"], 400)
+    zinv = np.exp(-2j * np.pi * f * ff["sample_time_s"])
+    disc = np.polyval(d.b[::-1], zinv) / np.polyval(d.a[::-1], zinv)
+    png = Path(args.plot or f"bags/loop/iir_design_{Path(cfg.bench['drive']).stem}.png")
+    frequency_response_with_phase({"G_ref (eq. 3.1)": (f, g_ref(drive, f)), "3rd-order IIR, bilinear": (f, disc)},
+                                  "feedforward [V/(rad/s^2)]",
+                                  f"G_ref and its IIR fit, {d.f_lo:g}-{d.f_hi:g} Hz ({cfg.bench['drive']})", png,
+                                  band=(d.f_lo, d.f_hi))
+    out = {"drive": cfg.bench["drive"], "band_hz": [d.f_lo, d.f_hi], "num_s": d.num.tolist(), "den_s": d.den.tolist(),
+           "b_z": d.b.tolist(), "a_z": d.a.tolist(), "poles_hz": (np.roots(d.den) / (2 * np.pi)).tolist(),
+           "max_mag_err_db": d.max_mag_err_db, "rms_mag_err_db": d.rms_mag_err_db,
+           "max_phase_err_deg": d.max_phase_err_deg, "plot": str(png)}
+    if args.json:
+        print(json.dumps(out, indent=1, default=str))
+    else:
+        print(f"IIR feedforward fit to G_ref, drive {out['drive']}, {d.f_lo:g}-{d.f_hi:g} Hz:")
+        print(f"  B(s) = {np.array2string(d.num, precision=6)}")
+        print(f"  A(s) = {np.array2string(d.den, precision=6)}")
+        print(f"  b(z^-1) = {np.array2string(d.b, precision=8)}")
+        print(f"  a(z^-1) = {np.array2string(d.a, precision=8)}")
+        print(f"  fit error: max {d.max_mag_err_db:.4f} dB (RMS {d.rms_mag_err_db:.4f} dB), max {d.max_phase_err_deg:.3f} deg")
+        print(f"  plot {png}")
+    return 0
+
+
+def _q_list(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--q-hz {text!r}: give cut-offs in Hz separated by commas, e.g. 5000,2500,1000") from None
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def cmd_dob_robust(args) -> int:
+    """``dob-design --population FILE``: the Q cut-off that keeps every drawn drive stable."""
+    from hdd_bench.studies import DEFAULT_Q_HZ, NOMINAL_Q_HZ, robust_design
+    from hdd_bench.reports import observer_tradeoff
+    if args.drive or args.params or args.set:
+        raise ConfigError("dob-design --population: the drives come from the population file; "
+                          "drop --drive/--params/--set (put values in the file's defaults or population.fixed)")
+    qs = _q_list(args.q_hz) if args.q_hz else list(DEFAULT_Q_HZ)
+    progress = None if args.json else (lambda i, n: print(f"\r  drive {i}/{n}", end="" if i < n else "\n",
+                                                          file=sys.stderr, flush=True))
+    r = robust_design(Path(args.population), qs, args.min_stability_margin, args.min_phase_margin_deg,
+                      progress=progress)
+    png = Path(args.plot or f"bags/loop/dob_robust_{Path(args.population).stem}.png")
+    observer_tradeoff(r, png)
+    out = {**r.to_dict(), "plot": str(png)}
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    n = len(r.candidates[0].drives)
+    f_hz = r.sine_hz
+    print(f"robust disturbance observer over {n} drawn drives of {args.population} (designed on the nominal drive):")
+    print(f"  criteria: every drive stable (closed-loop eigenvalues) and run (not refused by the bench), worst min |1 + L| >= {r.min_stability_margin:g}, "
+          f"worst phase margin >= {r.min_phase_margin_deg:g} deg, no DAC saturation in a {r.quiet['seconds']:g} s quiet "
+          f"run on the nominal drive (PES noise {r.quiet['pes_noise_rms_m'] * 1e6:g} um RMS, quantized converters)")
+    head = (["Q [Hz]", "stable", "run", "worst min|1+L|", "worst PM [deg]"] + [f"red. {f:g} Hz" for f in f_hz]
+            + ["red. random", "quiet DAC sat.", "meets"])
+    rows = []
+    for c in r.candidates:
+        (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
+        qr = c.quiet
+        sat = "-" if qr is None else ("refused" if qr["refused"] else
+                                      f"{qr['dac_saturations']} (peak {qr['u_cmd_peak_v']:.2f} V)")
+        meets = c.meets(r.min_stability_margin, r.min_phase_margin_deg)
+        rows.append([f"{c.q_cutoff_hz:g}", f"{len(c.stable)}/{n}", f"{len(c.working)}/{n}", f"{sm:.3f} ({sm_tag})",
+                     f"{pm:.1f} ({pm_tag})"]
+                    + [_pct(c.mean_reduction(f)) for f in f_hz] + [_pct(c.mean_reduction()), sat,
+                                                                    "yes" if meets and c.quiet_ok() else
+                                                                    ("margins only" if meets else "no")])
+    (fsm, fsm_tag), (fpm, fpm_tag) = r.feedback_worst("stability_margin"), r.feedback_worst("phase_margin_deg")
+    rows.append(["fb only", f"{n}/{n}", f"{n}/{n}", f"{fsm:.3f} ({fsm_tag})", f"{fpm:.1f} ({fpm_tag})"]
+                + ["0 %"] * len(f_hz) + ["0 %", "-", "(the floor)"])
+    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
+    print("  " + "  ".join(h.rjust(w) for h, w in zip(head, widths)))
+    for row in rows:
+        print("  " + "  ".join(x.rjust(w) for x, w in zip(row, widths)))
+    print("  (stable: closed-loop eigenvalues inside |z| = 1; run: stable and not refused by the bench's impulse check, "
+          "which also refuses a loop still ringing after 0.2 s; worst: over every drive, unstable ones included, with "
+          "the drive; reductions: the closed form 1 - |1+L_fb|/|1+L_dob|, mean over the drives that run)")
+    nominal = r.candidate(NOMINAL_Q_HZ)
+    if r.proposed is not None:
+        c = r.proposed
+        (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
+        print(f"  proposed: Q {c.q_cutoff_hz:g} Hz: {n}/{n} drives stable and run, worst min |1 + L| {sm:.3f} ({sm_tag}), "
+              f"worst PM {pm:.1f} deg ({pm_tag}), no DAC saturation when quiet")
+    else:
+        print(f"  proposed: none: no candidate meets min |1 + L| >= {r.min_stability_margin:g} and PM >= "
+              f"{r.min_phase_margin_deg:g} deg on every drive with a quiet DAC (the feedback loop alone reaches "
+              f"{fsm:.3f} and {fpm:.1f} deg); relax the thresholds or redesign the servo")
+        c = r.highest_all_stable
+        if c is not None:
+            (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
+            print(f"  highest Q with every drive stable and run: {c.q_cutoff_hz:g} Hz (worst min |1 + L| {sm:.3f} ({sm_tag}), "
+                  f"worst PM {pm:.1f} deg ({pm_tag}))")
+    f_top = max(f_hz)
+    if c is not None and nominal is not None and c is not nominal:
+        a_c, a_n = r.nominal[c.q_cutoff_hz], r.nominal[NOMINAL_Q_HZ]
+        print(f"  cost at {f_top:g} Hz against the nominal {NOMINAL_Q_HZ:g} Hz design: mean predicted reduction "
+              f"{_pct(c.mean_reduction(f_top))} over {len(c.working)} drives instead of {_pct(nominal.mean_reduction(f_top))} "
+              f"over the {len(nominal.working)} drives {NOMINAL_Q_HZ:g} Hz runs on; on the nominal drive "
+              f"{_pct(a_c.reduction[f_top])} instead of {_pct(a_n.reduction[f_top])}; random "
+              f"{_pct(c.mean_reduction())} instead of {_pct(nominal.mean_reduction())}")
+    print(f"  {r.wall_s['total']:.1f} s (linear loops {r.wall_s['linear']:.1f} s, quiet runs {r.wall_s['quiet_runs']:.1f} s);"
+          f" plot {png}")
+    return 0
+
+
+def cmd_dob_design(args) -> int:
+    if args.population:
+        return cmd_dob_robust(args)
+    for flag, value in (("--q-hz", args.q_hz), ("--plot", args.plot)):
+        if value:
+            raise ConfigError(f"dob-design {flag} is for the population design: add --population FILE")
+    from hdd_bench.run import build_run
+    from hdd_controllers.designs import observer_design
+
+    from hdd_bench.run import linear_loop_decays
+    from hdd_bench.analysis import open_loop_reports
+    from hdd_bench.reports import observer_figures
+    cfg = build_run("sine100", args.set_name, drive=args.drive, layers=_layers(args))
+    obs = cfg.params["disturbance_observer"]
+    d = observer_design(cfg.params)
+    figs = observer_figures({f"Q {obs['q_cutoff_hz']:g} Hz": cfg.params}, Path(args.plot_dir),
+                            Path(cfg.bench["drive"]).stem)
+    reports = {label: rep for label, (_, rep) in open_loop_reports(cfg.params).items()}
+    stable, ratio = linear_loop_decays(cfg, cfg.controllers)
+    out = {"drive": cfg.bench["drive"], **d.summary(), "q_cutoff_hz": obs["q_cutoff_hz"],
+           "extra_delay_s": obs["extra_delay_s"], "delay_includes_hold": obs["delay_includes_hold"],
+           "inverse_b": d.inv_b.tolist(), "inverse_a": d.inv_a.tolist(),
+           "open_loop": reports,
+           "linear_loop_stable": stable, "impulse_tail_ratio": ratio,
+           "plots": [str(p) for p in figs.values()]}
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    fmt = lambda zs: ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-12 else f"{z.real:.4g}" for z in zs)  # noqa: E731
+    print(f"disturbance observer, drive {out['drive']}, Q {obs['q_cutoff_hz']:g} Hz, extra delay "
+          f"{obs['extra_delay_s'] * 1e6:g} us ({'hold inside' if obs['delay_includes_hold'] else 'hold on top'}):")
+    print(f"  rho = {d.rho} (plant delay), sigma = {d.sigma} (uncancellable zeros), d = rho + sigma = {d.d} samples")
+    print(f"  zeros of B: cancellable [{fmt(d.cancellable)}], uncancellable [{fmt(d.uncancellable)}]")
+    for label, r in reports.items():
+        print(f"  open loop {label}: PM {r['phase_margin_deg']:.1f} deg at {r['crossover_hz']:.0f} Hz, "
+              f"GM {r['gain_margin_db']:.2f} dB at {r['phase_crossover_hz']:.0f} Hz (the smallest over every crossing)")
+        _print_crossings(r, indent="    ")
+    print(f"  linear loop {'stable' if stable else 'UNSTABLE'} (impulse response tail/peak {ratio:.1e})")
+    print(f"  plots {', '.join(str(p) for p in figs.values())}")
+    return 0
+
+
+def _print_design(cfg) -> None:
+    """What the bench designed for this run's controllers (the numbers the bag records)."""
+    if "fxlms_ff" in cfg.controllers:
+        p = cfg.params["fxlms_ff"]
+        line = f"  fxlms_ff: {p['taps']} taps every {p['update_period_s'] * 1e6:g} us, mode {p['mode']}"
+        if p["mode"] == "adapt":
+            line += (f", mu = {p['mu']:.4g} V^2/(m^2 (rad/s^2)^2)"
+                     + (f" = {p['step_fraction']:g} x bound {p['step_bound']:.4g}" if p["step_bound"] else ""))
+        if p["weights_from"]:
+            line += f", weights from {p['weights_from']}"
+        print(line)
+    if "disturbance_observer" in cfg.controllers:
+        p = cfg.params["disturbance_observer"]
+        print(f"  disturbance_observer: Q {p['q_cutoff_hz']:g} Hz, d = {p['delay_samples']} samples "
+              f"(hdd-bench dob-design shows rho, sigma and the zeros)")
+
+
+def _print_metrics(m: dict) -> None:
+    print(f"  status {m['status']}, {m['samples']} samples")
+    if m.get("pes_amp_um") is not None:
+        print(f"  PES amplitude at {m['drive_freq_hz']:g} Hz: {m['pes_amp_um']:.3f} um "
+              f"(base {m['base_accel_amp_g']:.3f} G)")
+    if m.get("pes_rms_um") is None:
+        return
+    print(f"  PES RMS {m['pes_rms_um']:.3f} um, peak {m['pes_peak_um']:.3f} um, 3-sigma {m['pes_3sigma_um']:.3f} um, "
+          f"base RMS {m['base_accel_rms_g']:.3f} G")
+
+
+def cmd_run(args) -> int:
+    from hdd_bench.analysis import analyze_run
+    from hdd_bench.bags import read_run_bag
+    from hdd_bench.run import build_run
+    from hdd_bench.run import Bench
+    bench = {"seed": args.seed} if args.seed is not None else {}
+    if args.duration is not None:
+        bench["duration_s"] = args.duration
+    session = Bench(args.mode, Path(args.out), window=args.window)
+    cfg = build_run(args.profile, args.controllers, drive=args.drive, layers=_layers(args), bench=bench,
+                    catalogue=session.catalogue)
+    session.refuse_mode(cfg)
+    from hdd_bench.bags import OutputLock, check_disk, check_output_folder, taken_back_if_refused
+    from hdd_bench.campaigns import Progress
+    with taken_back_if_refused(Path(args.out)):
+        path = check_output_folder(Path(args.out)) / cfg.run_id
+        if path.exists():
+            raise ConfigError(f"{path} exists already; choose another --out or remove it")
+        bar = Progress(1, cfg.samples * cfg.ts)
+
+        def progress(done, n, wall):
+            bar(1, cfg.run_id, done * cfg.ts, n * cfg.ts, wall, bag=path)
+        with OutputLock(Path(args.out)):
+            check_disk(Path(args.out), [cfg])
+            with session:
+                res = session.run_config(cfg, progress=progress)
+    bar(1, cfg.run_id, res.samples * cfg.ts, cfg.samples * cfg.ts, res.wall_s, final=True)
+    m = analyze_run(read_run_bag(path))
+    m["bag"] = str(path)
+    m["wall_s"] = res.wall_s
+    if args.json:
+        print(json.dumps(m, indent=1))
+    else:
+        print(f"{cfg.run_id}: bag {path} ({res.wall_s:.2f} s wall, "
+              f"{res.samples * cfg.ts / res.wall_s:.2f}x real time)")
+        _print_design(cfg)
+        _print_metrics(m)
+    return 0 if m["status"] == "ok" else 1
+
+
+def controllers_listing(campaign: Path | None = None) -> dict:
+    """What ``hdd-bench controllers --json`` prints: every controller and every set, with where
+    each was declared."""
+    from hdd_bench.core import Catalogue
+    from hdd_bench.core import load_yaml
+    data = load_yaml(campaign) if campaign else None
+    cat = Catalogue.load(data, str(campaign) if campaign else "")
+    ctrl = {}
+    for name, s in cat.specs.items():
+        ctrl[name] = {"description": s.description, "source": s.source,
+                      "inputs": [{"signal": i.signal, "lag": i.lag} for i in s.inputs],
+                      "command": s.command, "command_topic": s.command_topic,
+                      "update_period_s": s.schema["update_period_s"].default
+                      if any(p.name == "update_period_s" for p in s.schema.params) else "every sample",
+                      "compiled": s.compiled, "external": s.external, "in_loop": s.in_loop, "required": s.required,
+                      "designed_by_bench": s.design is not None,
+                      "parameters": [p.name for p in s.schema.params]}
+    sets = {name: {"controllers": list(c.controllers), "params": c.params, "description": c.description,
+                   "weights_from_run": c.weights_from_run, "source": c.source} for name, c in cat.sets.items()}
+    from hdd_common.wiring import readable_signals
+    return {"controllers": ctrl, "controller_sets": sets,
+            "readable_signals": readable_signals({s.command for s in cat.specs.values()})}
+
+
+def cmd_controllers(args) -> int:
+    from hdd_bench.core import campaign_file
+    listing = controllers_listing(campaign_file(args.campaign) if args.campaign else None)
+    if args.json:
+        print(json.dumps(listing, indent=1, default=str))
+        return 0
+    print("controllers (registered under the entry-point group hdd_bench.controllers"
+          + (f", and external ones declared in {args.campaign}" if args.campaign else "") + "):")
+    for name, c in listing["controllers"].items():
+        ins = ", ".join(f"{i['signal']}" + (f"[k-{i['lag']}]" if i["lag"] else "[k]") for i in c["inputs"])
+        kind = "external node" if c["external"] else "compiled step" if c["compiled"] else "Python step"
+        period = c["update_period_s"]
+        period = f"{period * 1e6:g} us" if isinstance(period, float) else period
+        print(f"  {name:22s} {ins} -> {c['command']} on {c['command_topic']}; {kind}; update {period}"
+              + ("; in the loop" if c["in_loop"] else "") + ("; required" if c["required"] else ""))
+        print(f"  {'':22s} {c['description']}  [{c['source']}]")
+    print("signals a controller may read (smallest lag in samples):")
+    print("  " + ", ".join(f"{sig} ({lag})" for sig, lag in listing["readable_signals"].items()))
+    print("controller sets:")
+    for name, c in listing["controller_sets"].items():
+        extra = f"; sets {json.dumps(c['params'])}" if c["params"] else ""
+        print(f"  {name:10s} {' + '.join(c['controllers'])}{extra}  [{c['source']}]")
+    return 0
+
+
+def cmd_campaign(args) -> int:
+    from hdd_bench.campaigns import run_campaign
+    from hdd_bench.core import campaign_file
+    from hdd_bench.bags import taken_back_if_refused
+    with taken_back_if_refused(Path(args.out)):
+        summary = run_campaign(campaign_file(args.file), Path(args.out), quiet=args.quiet, resume=args.resume,
+                               mode=args.mode, window=args.window)
+    report = Path(args.out) / "report.md"     # run_campaign wrote it
+    failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
+    print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
+          f"summary {Path(args.out) / 'summary.json'}, report {report}")
+    for k in failed:
+        print(f"  {k}: {summary['runs'][k].get('status')}")
+    return 0 if not failed else 1
+
+
+def cmd_population(args) -> int:
+    from hdd_bench.core import campaign_file
+    from hdd_bench.campaigns import run_population
+    workers = args.workers or os.cpu_count() or 1
+    summary = run_population(campaign_file(args.file), Path(args.out), mode=args.mode, workers=workers,
+                             scheduler=args.scheduler, quiet=args.quiet, resume=args.resume,
+                             runs_per_task=args.runs_per_task)
+    stats = summary["population"]["statistics"]
+    for name, s in [(n, s) for n, s in stats["drives"].items()] + [(f"sweep {n}", s) for n, s in stats["sweep"].items()]:
+        p = s["pes_rms_um"]
+        if p["n"]:
+            print(f"{name}: {s['drives']} drives, {s['failed']} failed; PES RMS mean {p['mean']:.3f} um, "
+                  f"3-sigma {p['three_sigma']:.3f} um, worst {p['worst']:.3f} um; yield {100 * s['yield']:.0f} %")
+        else:
+            print(f"{name}: no drive ran ({s['failed']} failed)")
+    print(f"population {summary['campaign']}: {len(summary['runs'])} runs; summary {Path(args.out) / 'summary.json'}, "
+          f"report {Path(args.out) / 'population.md'}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from hdd_bench.campaigns import summarize
+    from hdd_bench.reports import write_report
+    out = Path(args.dir)
+    if not (out / "summary.json").exists():
+        raise BagError(f"{out}: no summary.json; run 'hdd-bench campaign' into this folder first")
+    # the bags are the record: summary.json is rebuilt from them, keeping the campaign's header
+    header = {k: v for k, v in json.loads((out / "summary.json").read_text()).items() if k not in ("runs", "open_loop")}
+    bags: dict = {}
+    (out / "summary.json").write_text(json.dumps(summarize(out, header, bags), indent=1))
+    print(write_report(out, bags))
+    return 0
+
+
+def cmd_benchmark(args) -> int:
+    from hdd_bench.perf import main as benchmark_main
+    return benchmark_main(args.rest)
+
+
+def cmd_recover(args) -> int:
+    from hdd_bench.bags import recover_run_bag
+    status = recover_run_bag(Path(args.bag))
+    print(f"{args.bag}: {status['status']}")
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from hdd_bench.run import ReplayIncomplete, ReplayRefused, replay
+    try:
+        summary = replay(Path(args.bag), rate=args.rate, loop=args.loop, wait_subscribers=args.wait_subscribers,
+                         lossless=args.lossless, window=args.window, decimate=args.decimate, max_rate=args.max_rate,
+                         reader_depth=args.reader_depth, allow_lossy_readers=args.allow_lossy_readers,
+                         log=lambda text: print(text, file=sys.stderr))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    except ReplayRefused as exc:
+        print(f"hdd-bench: {exc}", file=sys.stderr)
+        return 2
+    except ReplayIncomplete as exc:
+        print(f"hdd-bench: {exc}", file=sys.stderr)
+        sent = exc.summary.lines(verb="sent")[0] if exc.summary else f"sent {exc.published} messages from {args.bag}"
+        print(f"{sent}; not every reader received them", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    print(summary, file=sys.stderr)
+    return 0
+
+
+def _reader_depth(text: str):
+    """``--reader-depth``: a whole number of messages, or ``all``."""
+    if text == "all":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number of messages or 'all'") from None
+
+
+def cmd_analyze(args) -> int:
+    from hdd_bench.analysis import analyze_run
+    from hdd_bench.bags import read_run_bag, unfinished_mcap
+    path = Path(args.path)
+    if path.is_dir() and not (path / "metadata.yaml").exists() and unfinished_mcap(path) is None:
+        bags = sorted(p for p in path.iterdir() if (p / "metadata.yaml").exists())
+        if not bags:
+            raise BagError(f"{path}: neither a bag (no metadata.yaml) nor a folder of bags")
+    else:
+        bags = [path]
+    from hdd_bench.analysis import pair_reductions, psd_summary
+    from hdd_bench.core import fb_run_id
+    results = {}
+    for b in bags:
+        bag = read_run_bag(b)
+        results[b.name] = m = analyze_run(bag)
+        if args.psd and m.get("samples"):
+            m["psd"] = psd_summary(bag)
+    pair_reductions(results)
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        for name, m in results.items():
+            print(name)
+            _print_metrics(m)
+            if m.get("reduction_pct") is not None:
+                print(f"  reduction against {fb_run_id(name, m['profile'])}: {m['reduction_pct']:.1f} %")
+            if m.get("fxlms_weights"):
+                c = m["fxlms_weights"]
+                print(f"  FxLMS weights: {c['snapshots']} snapshots, final |w| = {c['final_norm']:.4g} V/(rad/s^2), "
+                      f"within {100 * c['tolerance']:g} % of the final weights from t = {c['settling_time_s']:.3f} s")
+            if m.get("psd"):
+                print(f"  PES PSD peak at {m['psd']['pes_peak_hz']:.0f} Hz (--json for the spectra)")
+    return 0
+
+
+def cmd_params(args) -> int:
+    from hdd_bench.run import all_schemas
+    schemas = all_schemas()
+    if args.write:
+        d = Path(args.write)
+        d.mkdir(parents=True, exist_ok=True)
+        for name, schema in schemas.items():
+            (d / f"{name}.yaml").write_text(
+                "# Generated from the declared schema by `hdd-bench params --write`; do not edit, copy.\n"
+                + render_yaml(schema))
+        print(f"wrote {len(schemas)} parameter files to {d}")
+    if args.markdown:
+        print(generated_blocks()["params"])
+    if args.docs:
+        root = Path(args.docs)
+        changed = write_docs(root)
+        print(f"updated the generated blocks of {', '.join(str(p) for p in changed) or 'no file (all up to date)'}")
+    return 0
+
+
+CAMPAIGN_HELP = ("campaign file (e.g. config/campaigns/paper.yaml), or a bare name that is no file here, "
+                 "e.g. 'paper': <config folder>/campaigns/paper.yaml (hdd-bench config shows the folder)")
+
+
+def cmd_config(args) -> int:
+    from hdd_bench.core import locate_config
+    where = locate_config()
+    if args.json:
+        print(json.dumps({"config": str(where.path), "found_by": where.found_by,
+                          "looked_at": list(where.looked_at), "hdd_bench": str(Path(__file__).resolve().parent)},
+                         indent=1))
+        return 0
+    print(f"config folder: {where.path} (found by: {where.found_by})")
+    for place in where.looked_at:
+        print(f"  looked at {place}")
+    print(f"hdd_bench package: {Path(__file__).resolve().parent}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hdd-bench", description="Virtual HDD servo test bench")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def mode_args(p):
+        p.add_argument("--mode", choices=("direct", "single", "processes", "external"), default="direct",
+                       help="direct: the cores in one loop (fastest); single: every node in this process over "
+                            "rclpy; processes: one process per node over Fast DDS; external: on nodes started elsewhere in $ROS_DOMAIN_ID. "
+                            "Same samples in all.")
+        p.add_argument("--window", type=int, default=16,
+                       help="graph modes: samples a node may run ahead of the bench's /clock (default 16; the "
+                            "samples are the same for any window, 1 puts the clock on every sample's critical path)")
+
+    def config_args(p):
+        p.add_argument("--drive", help="named drive configuration (config/drives/<name>.yaml) or a YAML path")
+        p.add_argument("--params", action="append", metavar="FILE", help="ROS 2 parameter file (repeatable)")
+        p.add_argument("--set", action="append", metavar="NODE.KEY=VALUE", help="override one parameter")
+
+    p = sub.add_parser("loop", help="open loop of the nominal feedback loop: crossover and margins")
+    config_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", help="Bode plot PNG path (default bags/loop/open_loop_<drive>.png)")
+    p.set_defaults(func=cmd_loop)
+
+    p = sub.add_parser("iir-design", help="fit the fixed IIR feedforward to G_ref (eq. 3.1) and plot it")
+    config_args(p)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", help="PNG path (default bags/loop/iir_design_<drive>.png)")
+    p.set_defaults(func=cmd_iir_design)
+
+    p = sub.add_parser("dob-design", help="design the disturbance observer: rho, sigma, d, zeros, Figs. 5.6 and 5.11")
+    config_args(p)
+    p.add_argument("--set-name", default="dob", choices=("dob", "dobq400"), help="controller set whose Q is used")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot-dir", default="bags/loop", help="folder for the two PNGs")
+    p.add_argument("--population", metavar="FILE",
+                   help="a population file: the highest Q cut-off that keeps every drawn drive stable with margin "
+                        "(linearized loops; one short quiet run per cut-off), the trade-off table and plot")
+    p.add_argument("--q-hz", metavar="LIST", help="with --population: candidate cut-offs [Hz], comma-separated "
+                                                   "(default 5000,4000,3000,2500,2000,1500,1000,700,400)")
+    from hdd_bench.studies import MIN_PHASE_MARGIN_DEG, MIN_STABILITY_MARGIN
+    p.add_argument("--min-stability-margin", type=float, default=MIN_STABILITY_MARGIN,
+                   help=f"with --population: the worst min |1 + L| required over the drives "
+                        f"(default {MIN_STABILITY_MARGIN:g}: a sensitivity peak below 20 dB)")
+    p.add_argument("--min-phase-margin-deg", type=float, default=MIN_PHASE_MARGIN_DEG,
+                   help=f"with --population: the worst phase margin required over the drives [deg] "
+                        f"(default {MIN_PHASE_MARGIN_DEG:g})")
+    p.add_argument("--plot", help="with --population: trade-off PNG (default bags/loop/dob_robust_<file>.png)")
+    p.set_defaults(func=cmd_dob_design)
+
+    p = sub.add_parser("run", help="one run to a bag, then its PES metrics")
+    config_args(p)
+    p.add_argument("--profile", required=True, help="named profile: sine40, random, shock, stepped, ...")
+    p.add_argument("--controllers", default="fb",
+                   help="controller set: fb, iir, fxlms, dob, ... (hdd-bench controllers lists them)")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the profile's)")
+    p.add_argument("--seed", type=int)
+    mode_args(p)
+    p.add_argument("--out", default="bags", help="folder; the bag is OUT/<run id>")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("campaign", help="run a campaign file: bags, summary.json, report")
+    p.add_argument("file", help=CAMPAIGN_HELP)
+    p.add_argument("--out", required=True)
+    p.add_argument("--quiet", action="store_true")
+    mode_args(p)
+    p.add_argument("--resume", action="store_true",
+                   help="keep finished runs already in --out, redo unfinished ones (moved aside), then report")
+    p.set_defaults(func=cmd_campaign)
+
+    p = sub.add_parser("population", help="run a population campaign (drives drawn from distributions) on "
+                                          "parallel workers: bags, summary.json, population.md")
+    p.add_argument("file", help=CAMPAIGN_HELP)
+    p.add_argument("--out", required=True)
+    p.add_argument("--workers", type=int, default=0,
+                   help="local worker processes (default: one per CPU; 1 runs them here, one after another)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a Dask scheduler (tcp://host:8786) whose workers run the runs; --out must be visible "
+                        "to them at the same path")
+    p.add_argument("--quiet", action="store_true")
+    mode_args(p)
+    p.add_argument("--resume", action="store_true",
+                   help="keep finished ok runs already in --out (same configuration), run only the rest")
+    p.add_argument("--runs-per-task", type=int, metavar="N",
+                   help="on Dask, how many of a drive's runs one task runs in turn (default: up to 8, fewer "
+                        "where that leaves under 8 tasks per worker; 1: a task per run)")
+    p.set_defaults(func=cmd_population)
+
+    p = sub.add_parser("report", help="rewrite report.md/.html of a campaign folder")
+    p.add_argument("dir")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("replay", help="publish a run bag back onto the ROS graph with /clock from its stamps")
+    p.add_argument("bag")
+    p.add_argument("--rate", type=float, default=1.0, help="times real time in simulated seconds (default 1)")
+    p.add_argument("--loop", action="store_true", help="start again at the end until Ctrl-C")
+    p.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
+                   help="start once N subscribers have matched every sample topic")
+    p.add_argument("--lossless", action=argparse.BooleanOptionalAction, default=None,
+                   help="slow the pace to what the slowest reliable reader acknowledges, so every matched "
+                        "reader gets every message (default: on with --wait-subscribers, off without); refused "
+                        "(exit 2, nothing sent) while a reader cannot be vouched for; a reader that fell behind "
+                        "is named and the exit status is 1")
+    p.add_argument("--window", type=int, default=None, metavar="N",
+                   help="messages each topic's publisher keeps for readers that lag (default: a whole pass "
+                        "of the topic, 5000 to 20000); lossless mode waits for acknowledgements before "
+                        "overwriting any of them")
+    p.add_argument("--decimate", type=int, default=1, metavar="N",
+                   help="send every N-th message of each sample topic, /clock following (default 1: all)")
+    p.add_argument("--max-rate", type=float, default=None, metavar="HZ",
+                   help="at most HZ messages per wall second on each sample topic at the asked --rate, as a "
+                        "decimation (with --decimate, the larger wins): what a live plot needs")
+    p.add_argument("--reader-depth", type=_reader_depth, default=None, metavar="N|all",
+                   help="the queue depth of the readers, which Fast DDS does not report (KEEP_ALL: all); "
+                        "a reader counts as getting every message only if it keeps all the replay sends it")
+    p.add_argument("--allow-lossy-readers", action="store_true",
+                   help="with --lossless, replay even to readers it cannot vouch for (named; it is then "
+                        "lossless for the others only)")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("benchmark", help="every execution mode with the full node set, beside the middleware "
+                                         "floor; prints ratios measured in this one run (--json, --help)",
+                       add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=cmd_benchmark)
+
+    p = sub.add_parser("recover", help="rebuild a bag whose writer was killed (no metadata.yaml) from its MCAP")
+    p.add_argument("bag")
+    p.set_defaults(func=cmd_recover)
+
+    p = sub.add_parser("analyze", help="PES metrics of a bag or a folder of bags")
+    p.add_argument("path")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--psd", action="store_true", help="add Welch PSDs of PES and base acceleration")
+    p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("controllers", help="every registered controller (inputs, command, update period, "
+                                           "compiled or not) and every controller set, with where each is declared")
+    p.add_argument("--campaign", metavar="FILE", help="also the sets and external controllers this campaign "
+                                                      "declares (a path, or a bare name as for 'campaign')")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_controllers)
+
+    p = sub.add_parser("config", help="which config folder the bench reads (HDD_BENCH_CONFIG, else the checkout "
+                                      "this code runs from, else the installed share/hdd_bench/config) and "
+                                      "where the hdd_bench package is")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_config)
+
+    p = sub.add_parser("params", help="parameter files and tables from the declared schemas")
+    p.add_argument("--write", metavar="DIR", help="write <node>.yaml default parameter files")
+    p.add_argument("--markdown", action="store_true", help="print the parameter tables (Markdown)")
+    p.add_argument("--docs", metavar="ROOT", nargs="?", const=".",
+                   help="rewrite the generated blocks (parameter, topic and node tables, the node graph) of "
+                        "ROOT/README.md and ROOT/docs/*.md (default ROOT: the current folder)")
+    p.set_defaults(func=cmd_params)
+    return ap
+
+
+def _graph_errors():
+    """GraphError and DomainError, without importing rclpy for the direct mode."""
+    import sys as _sys
+    mods = [_sys.modules.get("hdd_bench.run.graph.runner"), _sys.modules.get("hdd_bench.run.graph.domain")]
+    errs = tuple(e for e in (getattr(mods[0], "GraphError", None), getattr(mods[1], "DomainError", None)) if e)
+    return errs
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hdd_bench.run.graph import install_stop_signals
+    install_stop_signals()
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if args.command == "benchmark":
+        args.rest = extra + args.rest       # its own options (argparse's REMAINDER skips a leading --flag)
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    try:
+        code = args.func(args)
+        sys.stdout.flush()        # a closed pipe shows here, not in the interpreter's exit
+        return code
+    except (ConfigError, BagError) + _graph_errors() as exc:
+        print(f"hdd-bench: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hdd-bench: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # the reader went away (``hdd-bench controllers | head``): stop quietly, as a Unix tool does;
+        # stdout goes to devnull so the interpreter's own flush at exit does not raise again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+
+
+if __name__ == "__main__":
+    sys.exit(main())

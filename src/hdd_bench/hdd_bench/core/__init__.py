@@ -1,0 +1,26 @@
+"""Configuration: the config files, a run's configuration, run ids, controller sets.
+
+Each name is loaded from its module on first use, so importing the layer costs nothing.
+"""
+from hdd_bench._exports import lazy_exports
+
+_EXPORTS = {
+    "Catalogue": "controller_sets",
+    "ControllerSet": "controller_sets",
+    "builtin_sets": "controller_sets",
+    "parse_sets": "controller_sets",
+    "YamlLoader": "files",
+    "campaign_file": "files",
+    "config_dir": "files",
+    "load_yaml": "files",
+    "locate_config": "files",
+    "fb_run_id": "run_ids",
+    "parse_run_id": "run_ids",
+    "run_id_of": "run_ids",
+    "tag_of": "run_ids",
+    "BASE_NODES": "runconfig",
+    "RunConfig": "runconfig",
+    "config_hash": "runconfig",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -1,0 +1,11 @@
+"""Performance: the benchmark and its floors.
+
+Each name is loaded from its module on first use, so importing the layer costs nothing.
+"""
+from hdd_bench._exports import lazy_exports
+
+_EXPORTS = {
+    "main": "benchmark",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

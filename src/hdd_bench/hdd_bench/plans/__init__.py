@@ -1,0 +1,1 @@
+"""Plans: what a campaign file and a population file ask for, validated before anything runs."""

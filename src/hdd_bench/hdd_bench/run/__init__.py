@@ -1,0 +1,28 @@
+"""Running one run: building its configuration, the direct mode, the graph modes, sessions, replay.
+
+Each name is loaded from its module on first use, so importing the layer costs nothing.
+"""
+from hdd_bench._exports import lazy_exports
+
+_EXPORTS = {
+    "all_schemas": "build",
+    "build_run": "build",
+    "check_controller_cores": "build",
+    "load_param_file": "build",
+    "load_weights_from_bag": "build",
+    "linear_loop_decays": "design",
+    "Cores": "direct",
+    "DIRECT_BLOCK": "direct",
+    "next_block": "direct",
+    "run_direct": "direct",
+    "simulate_block": "direct",
+    "simulate": "offline",
+    "ReplayIncomplete": "replay",
+    "ReplayRefused": "replay",
+    "replay": "replay",
+    "Bench": "session",
+    "NodeSet": "session",
+    "RunOutcome": "session",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -1,0 +1,326 @@
+"""Run configuration: schema defaults, a named drive configuration, overrides.
+
+Layers, each validated against the node schemas with the file it came from:
+
+1. the schema defaults (``hdd-bench params --write DIR`` writes them as parameter files);
+2. a drive configuration, ``config/drives/<name>.yaml`` (or a path);
+3. the controller set's parameters (``config/controller_sets.yaml`` or the campaign's own sets);
+4. campaign defaults, then the run's own overrides.
+
+Nothing runs until every layer of every run has passed.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from hdd_common.controller import ControllerSpec
+from hdd_common.params import ConfigError, Param, Schema, flatten
+from hdd_common.registry import registered
+from hdd_plant.accelerometer import AccelerometerPair
+from hdd_plant.drive import DrivePlant
+from hdd_plant.schema import ACCEL_PAIR, DRIVE_PLANT
+from hdd_shaker.schema import PROFILES, SHAKER
+from hdd_shaker.shaker import Shaker
+
+from hdd_bench.core import Catalogue, ControllerSet
+from hdd_bench.run.design import BenchDesignContext, design_order, linear_loop_decays
+from hdd_bench.run.direct import ControllerFailed
+from hdd_bench.core import config_dir, load_yaml
+from hdd_bench.bags import CHUNK_COMPRESSIONS
+from hdd_bench.core import BASE_NODES, RunConfig
+from hdd_bench.core import run_id_of
+
+BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags", (
+    Param("sample_time_s", "float", 50e-6, "s", "base sample period Ts shared by every node (20 kHz)",
+          min=1e-6, max=1e-3),
+    Param("seed", "int", 1, "1", "run seed; every node's generator is seeded from it", min=0),
+    Param("duration_s", "float", 0.0, "s", "run length in simulated time (0 = the profile's default)", min=0),
+    Param("settle_s", "float", 0.2, "s", "start of the analysed window (transients excluded)", min=0),
+    Param("drive", "str", "rigid_once", "", "named drive configuration: config/drives/<name>.yaml, or a path"),
+    Param("pes_limit_m", "float", 100e-6, "m",
+          "a |PES| beyond this stops the run as diverged (a track is 12.7 um at 2000 tpi; fb shock peaks ~10 um)",
+          min=0, min_open=True),
+    Param("stall_timeout_s", "float", 10.0, "s",
+          "graph modes: a run with no new sample for this long (wall time) stops as stalled, naming the node",
+          min=0.5),
+    Param("on_failure", "str", "continue", "",
+          "what a campaign does after a failed run: go on with the next run, or stop (the rest are recorded "
+          "as not run)", choices=("continue", "stop")),
+    Param("dac_saturation", "str", "warn", "",
+          "a run whose DAC clipped: 'warn' names it in the status record, 'fail' fails the run",
+          choices=("warn", "fail")),
+    Param("check_disk", "bool", True, "",
+          "refuse a run whose estimated bag (every topic, every sample, 5 % margin) exceeds the free space of "
+          "the output folder's disk; false runs it anyway and a full disk stops it"),
+    Param("bag_compression", "str", "none", "",
+          "the bag's sample chunks as written (none: 17.5 MB per simulated second of the full node set, the "
+          "fastest to write on a disk that takes 200 MB/s or more), or compressed with MCAP's own chunk compression, "
+          "which rosbags, the mcap library and MCAP viewers read: lz4 (7.5 MB per simulated second, about 20 ms "
+          "more CPU per simulated second on the recorder) or zstd (5.6 MB, about 45 ms more)",
+          choices=("none", *CHUNK_COMPRESSIONS)),
+    Param("allow_unstable", "bool", False, "",
+          "run a configuration whose linearized closed loop is unstable (refused before the run otherwise); "
+          "the PES limit then stops it", ),
+))
+
+BASE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR)}
+SEED_STREAMS = {"shaker": 1, "drive_plant": 2, "accel_pair": 3}
+
+
+def all_schemas(specs: dict[str, ControllerSpec] | None = None) -> dict[str, Schema]:
+    """Every node's schema: the bench, the fixed blocks, and each controller (the registered ones,
+    or ``specs``)."""
+    specs = registered() if specs is None else specs
+    return {"bench": BENCH, **BASE_SCHEMAS, **{n: s.schema for n, s in specs.items()}}
+
+
+def load_param_file(path: Path, schemas: dict[str, Schema] | None = None) -> dict[str, dict]:
+    """A ROS 2 parameter file -> ``{node: {flat params}}`` (not yet merged)."""
+    data = load_yaml(path)
+    schemas = schemas or all_schemas()
+    out = {}
+    for node, body in data.items():
+        if node not in schemas:
+            raise ConfigError(f"{path}: unknown node {node!r}; known: {', '.join(schemas)}")
+        if not isinstance(body, dict) or set(body) != {"ros__parameters"}:
+            raise ConfigError(f"{path}: {node}: expected exactly one key 'ros__parameters' under the node name")
+        out[node] = flatten(body["ros__parameters"] or {})
+    return out
+
+
+def drive_file(name: str) -> Path:
+    """The file of a named drive configuration (or ``name`` itself if it is a path)."""
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml"):
+        return p
+    f = config_dir() / "drives" / f"{name}.yaml"
+    if not f.exists():
+        known = sorted(x.stem for x in (config_dir() / "drives").glob("*.yaml"))
+        raise ConfigError(f"drive {name!r}: no {f}; named drive configurations: {', '.join(known)}")
+    return f
+
+
+def merge_layers(layers: list[tuple[str, dict[str, dict]]], schemas: dict[str, Schema]) -> dict[str, dict]:
+    """Validate every layer against the schemas and overlay them in order."""
+    values: dict[str, dict] = {node: {} for node in schemas}
+    for where, layer in layers:
+        for node, flat in layer.items():
+            if node not in schemas:
+                raise ConfigError(f"{where}: unknown node {node!r}; known: {', '.join(schemas)}")
+            schemas[node].validate(flat, where)   # checks keys and values of this layer alone
+            values[node].update(flatten(flat))
+    return {node: schemas[node].validate(v, "merged configuration") for node, v in values.items()}
+
+
+def _origins(layers: list[tuple[str, dict[str, dict]]]) -> dict[tuple[str, str], str]:
+    """(node, key) -> the last layer that set it, so an error found later can name the file."""
+    out = {}
+    for where, layer in layers:
+        for node, flat in layer.items():
+            for key in flatten(flat or {}):
+                out[(node, key)] = where
+    return out
+
+
+def _name_origin(exc: ConfigError, origins: dict[tuple[str, str], str]) -> ConfigError:
+    """Prefix a core's ``node: key = value ...`` message with where the value came from."""
+    m = re.match(r"(\w+): ([\w.]+) = ", str(exc))
+    where = origins.get((m.group(1), m.group(2))) if m else None
+    return ConfigError(f"{where}: {exc}") if where else exc
+
+
+def node_seed(run_seed: int, node: str) -> int:
+    """A node's generator seed, derived from the run seed (independent streams)."""
+    return int(np.random.SeedSequence([run_seed, SEED_STREAMS[node]]).generate_state(1)[0])
+
+
+def check_cores(params: dict[str, dict]) -> float | None:
+    """Build the fixed blocks' cores once, so a value the schemas cannot judge alone (a hold period
+    that is not a whole number of samples, a band above Nyquist) is refused before any run; returns
+    the profile's own duration, if it has one."""
+    try:
+        shaker = Shaker(params["shaker"])
+        DrivePlant(params["drive_plant"])
+        AccelerometerPair(params["accel_pair"])
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return shaker.natural_duration_s()
+
+
+def check_controller_cores(run: RunConfig) -> None:
+    """Build each active controller's core from its (designed) parameters: a refusal names it."""
+    for name, spec in run.specs.items():
+        if spec.external or name in run.pending:
+            continue
+        try:
+            spec.make_core(run.params[name])
+        except ConfigError:
+            raise
+        except ValueError as exc:
+            raise ConfigError(str(exc) if str(exc).startswith(name) else f"{name}: {exc}") from None
+        except Exception as exc:     # a plugin's bug: named, not a traceback
+            raise ConfigError(f"{name} ({spec.source}): its core could not be built: "
+                              f"{type(exc).__name__}: {exc}") from None
+
+
+def build_run(profile: str, controller_set, *, drive: str | None = None,
+              layers: list[tuple[str, dict[str, dict]]] = (), bench: dict | None = None,
+              run_id: str | None = None, weights_loader=None, catalogue: Catalogue | None = None) -> RunConfig:
+    """Assemble, design and validate one run.
+
+    Parameters
+    ----------
+    profile : str
+        A named profile (``sine40``, ``random``, ...).
+    controller_set : str or ControllerSet
+        A set's name (``fb``, ``iir``, ..., or one the catalogue knows) or a set itself.
+    drive : str, optional
+        Named drive configuration or file; default the bench parameter ``drive``.
+    layers : list of (where, {node: params})
+        Overrides after the drive configuration and the set's parameters, in order.
+    bench : dict, optional
+        Bench parameters (seed, duration_s, ...), overriding the layers.
+    weights_loader : callable, optional
+        ``ref -> weights or None`` for ``fxlms_ff.weights_from``; default: a bag directory.
+    catalogue : Catalogue, optional
+        The controllers and sets to resolve names in (default: the registered controllers and
+        ``config/controller_sets.yaml``).
+    """
+    weights_loader = weights_loader or load_weights_from_bag
+    catalogue = catalogue or Catalogue.load()
+    if profile not in PROFILES:
+        raise ConfigError(f"profile {profile!r} is not a named profile; known: {', '.join(PROFILES)}")
+    cset = controller_set if isinstance(controller_set, ControllerSet) else catalogue.get(controller_set)
+    specs = catalogue.specs_of(cset)
+    schemas = all_schemas(catalogue.specs)
+    preset = PROFILES[profile]
+    preset_bench = {k: v for k, v in preset["bench"].items() if v is not None}
+    default_duration = preset["bench"]["duration_s"]
+    bench_layer = dict(bench or {})
+    layers = [("profile " + profile, {"shaker": preset["shaker"], "bench": preset_bench})] + list(layers)
+    pre = merge_layers(layers + [("bench options", {"bench": bench_layer})], schemas)
+    drive_name = drive or pre["bench"]["drive"]
+    dfile = drive_file(drive_name)
+    set_layer = [(f"controller set {cset.name} ({cset.source})", cset.params)] if cset.params else []
+    all_layers = [(str(dfile), load_param_file(dfile, schemas))] + set_layer + layers + [
+        ("bench options", {"bench": {**bench_layer, "drive": drive_name}})]
+    params = merge_layers(all_layers, schemas)
+    b = params["bench"]
+    ts = b["sample_time_s"]
+    origins = _origins(all_layers)
+    for node in BASE_NODES + tuple(specs):
+        if "sample_time_s" not in params[node]:
+            continue
+        where = origins.get((node, "sample_time_s"))
+        if where is not None and abs(params[node]["sample_time_s"] - ts) > 1e-15:
+            # every node runs at the base period; a node's own value would be silently replaced
+            raise ConfigError(f"{where}: {node}: sample_time_s = {params[node]['sample_time_s']} s differs from "
+                              f"bench.sample_time_s = {ts} s; every node runs at the base period: set "
+                              f"bench.sample_time_s instead (or remove the key)")
+        params[node]["sample_time_s"] = ts
+    for node in SEED_STREAMS:
+        params[node]["seed"] = node_seed(b["seed"], node)
+    try:
+        natural = check_cores(params)
+    except ConfigError as exc:
+        raise _name_origin(exc, origins) from None
+    if b["duration_s"] == 0.0:
+        b["duration_s"] = natural if natural is not None else default_duration
+    if b["duration_s"] <= b["settle_s"]:
+        raise ConfigError(f"run {profile}_{cset.name}: bench.duration_s = {b['duration_s']} s must exceed "
+                          f"bench.settle_s = {b['settle_s']} s, or nothing is left to analyse; lower it, e.g. "
+                          "--set bench.settle_s=0.01 (bench: {settle_s: 0.01} in a campaign file)")
+    rid = run_id or run_id_of(profile, cset.name)
+    run = RunConfig(rid, profile, cset.name, copy.deepcopy(params), specs, cset.source)
+    check_feedback_stable(run, origins)
+    try:
+        design_controllers(run, weights_loader)
+        check_controller_cores(run)
+    except ConfigError as exc:
+        raise _name_origin(exc, origins) from None
+    check_loop_stable(run)
+    return run
+
+
+def _unstable(run: RunConfig, what: str, detail: str) -> ConfigError:
+    return ConfigError(f"run {run.run_id}: {what} is unstable ({detail}); check the drive_plant and servo values "
+                       "(e.g. servo.gain_scale, the drive file), or set bench.allow_unstable: true to run it anyway "
+                       "and let bench.pes_limit_m stop it")
+
+
+def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
+    """Refuse a drive and servo whose feedback loop, linearized, has a pole on or outside |z| = 1."""
+    from hdd_bench.analysis import OpenLoop
+    p = run.params
+    if p["bench"]["allow_unstable"]:
+        return
+    try:
+        ol = OpenLoop(p["drive_plant"], p["servo"])
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    poles = ol.closed_loop_poles()
+    z = poles[np.argmax(np.abs(poles))]
+    if abs(z) >= 1.0:
+        f = abs(np.angle(z)) / (2 * np.pi * p["bench"]["sample_time_s"])
+        wheres = sorted({w for (node, _), w in (origins or {}).items() if node in ("drive_plant", "servo")})
+        raise _unstable(run, "the feedback loop of this drive and servo",
+                        f"closed-loop pole at |z| = {abs(z):.4f}, {f:.0f} Hz; values from {', '.join(wheres)}")
+
+
+_LOOP_CHECKED: dict[str, tuple[bool, float]] = {}   # the linear loop depends on these keys only
+
+
+def check_loop_stable(run: RunConfig) -> None:
+    """With an in-loop controller besides the servo (the observer, a user's), the linearized loop's
+    impulse response must die out; a controller that fails in it refuses the run, named."""
+    loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
+    p = run.params
+    if p["bench"]["allow_unstable"] or loop == ["servo"]:
+        return
+    key = json.dumps([p["bench"]["sample_time_s"], p["drive_plant"], *[[n, p[n]] for n in loop]], sort_keys=True)
+    if key not in _LOOP_CHECKED:
+        try:
+            _LOOP_CHECKED[key] = linear_loop_decays(run, loop)
+        except ControllerFailed as exc:
+            raise ConfigError(f"run {run.run_id}: the stability check before the run (the linearized loop's impulse "
+                              f"response with {', '.join(loop)}) failed: {exc}; fix the controller, or set "
+                              "bench.allow_unstable: true to skip the check and let the run show it") from None
+    stable, ratio = _LOOP_CHECKED[key]
+    if not stable:
+        raise _unstable(run, f"the loop with {', '.join(n for n in loop if n != 'servo')}",
+                        f"its impulse response does not die out: tail/peak {ratio:.2g} after 0.2 s; "
+                        "`hdd-bench dob-design` shows the observer's margins")
+
+
+def load_weights_from_bag(ref: str):
+    """``weights_from`` as a bag directory: its final weights (None: not a path, a campaign run id)."""
+    from hdd_bench.bags import BagError, final_weights
+    if "/" not in ref and not Path(ref).exists():
+        return None
+    try:
+        return final_weights(ref)
+    except BagError as exc:
+        raise ConfigError(f"fxlms_ff: weights_from = {ref}: {exc}") from None
+
+
+def design_controllers(run: RunConfig, weights_loader=load_weights_from_bag) -> None:
+    """Run each active controller's design hook, the loop's controllers first."""
+    ctx = BenchDesignContext(run, weights_loader)
+    for name in design_order(run):
+        spec = run.specs[name]
+        if spec.design is None:
+            continue
+        try:
+            spec.design(ctx)
+        except ConfigError:
+            raise
+        except ControllerFailed as exc:     # a controller failed in the loop the design simulated
+            raise ConfigError(f"{name} ({spec.source}): its design ran the loop (a pilot run or an impulse "
+                              f"response), which failed: {exc}") from None
+        except Exception as exc:       # a plugin's design bug: named, not a traceback
+            raise ConfigError(f"{name} ({spec.source}): its design failed: {type(exc).__name__}: {exc}") from None
