@@ -7,7 +7,7 @@ import sys
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-from hdd_bench.perf.benchmark import main  # noqa: E402
+from hdd_bench.perf.benchmark import main
 
 if __name__ == "__main__":
     sys.exit(main())

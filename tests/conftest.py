@@ -2,14 +2,15 @@
 import os
 import random
 
+import pytest
+
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randint(1, 100)))
 os.environ.setdefault("MPLBACKEND", "Agg")
 # as the command line does, so in-process runs and the nodes they start share one BLAS setting
-from hdd_common.env import single_thread_blas  # noqa: E402
-single_thread_blas()
+from hdd_common.env import single_thread_blas
 
-import pytest  # noqa: E402
+single_thread_blas()
 
 
 @pytest.fixture
@@ -35,6 +36,7 @@ def spin_node():
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
+
     from hdd_common.ros_node import make_executor, spin_for
     started = []
 
@@ -52,7 +54,7 @@ def spin_node():
                     spin_for(executor, 0.1)
                 except ExternalShutdownException:
                     return
-                except Exception as exc:     # noqa: BLE001 - recorded for the test
+                except Exception as exc:     # recorded for the test
                     raised.append(exc)
                     return
         thread = threading.Thread(target=spin, daemon=True)

@@ -2,8 +2,7 @@
 import numpy as np
 import pytest
 
-from hdd_plant.actuator import (ActuatorParams, actuator_ss, actuator_tf_eval, mode_table,
-                                pivot_partial_fractions, pivot_tf)
+from hdd_plant.actuator import ActuatorParams, actuator_ss, actuator_tf_eval, mode_table, pivot_partial_fractions, pivot_tf
 from hdd_plant.drive import actuator_params
 
 P = ActuatorParams()

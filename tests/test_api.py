@@ -15,7 +15,7 @@ import pytest
 
 from hdd_bench.analysis.metrics import analyze_run
 from hdd_bench.api import Bench
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.run.graph.domain import DomainError, claim_domain, release_domain
 
 ROOT = Path(__file__).resolve().parents[1]

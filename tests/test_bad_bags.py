@@ -9,12 +9,13 @@ import pytest
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import StoragePlugin
 
-from hdd_bench.bags.bag import TYPESTORE, RunBagWriter, _string_msg
+from hdd_bench.bags.format import TYPESTORE, string_msg
+from hdd_bench.bags.writer import RunBagWriter
 from hdd_bench.campaigns.campaign import summarize
 from hdd_bench.cli.commands import main
+from hdd_bench.reports.campaign_report import write_report
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
-from hdd_bench.reports.campaign_report import write_report
 from hdd_common.topics import CONFIG_TOPIC, TOPIC_BY_NAME
 
 
@@ -45,8 +46,8 @@ def _foreign(dest, topics):
 
 def _wrong_type(dest):
     config = json.dumps({"format": "hdd_bench.run/1", "run_id": "x", "topics": ["/drive/pes"]})
-    return _foreign(dest, [(CONFIG_TOPIC, "std_msgs/msg/String", _string_msg(config)),
-                           ("/drive/pes", "std_msgs/msg/String", _string_msg("1.0"))])
+    return _foreign(dest, [(CONFIG_TOPIC, "std_msgs/msg/String", string_msg(config)),
+                           ("/drive/pes", "std_msgs/msg/String", string_msg("1.0"))])
 
 
 def _missing_topic(dest):
@@ -67,7 +68,7 @@ CORPUS = {
     "truncated mcap": (lambda g, d: _copy_with_mcap(g, d, cut=0.4), "cannot be read"),
     "garbage metadata": (lambda g, d: (d.mkdir(), (d / "metadata.yaml").write_text("not: a bag\n"), d)[2],
                          "cannot be read"),
-    "another program's bag": (lambda g, d: _foreign(d, [("/chatter", "std_msgs/msg/String", _string_msg("hi"))]),
+    "another program's bag": (lambda g, d: _foreign(d, [("/chatter", "std_msgs/msg/String", string_msg("hi"))]),
                               f"no {CONFIG_TOPIC} topic"),
     "topic of an unexpected type": (lambda g, d: _wrong_type(d), "/drive/pes has type std_msgs/msg/String"),
     "topic missing": (lambda g, d: _missing_topic(d), "['/base/accel']"),

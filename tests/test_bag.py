@@ -8,7 +8,9 @@ import pytest
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 
-from hdd_bench.bags.bag import BagError, RunBagWriter, read_run_bag
+from hdd_bench.bags.format import BagError
+from hdd_bench.bags.reader import read_run_bag
+from hdd_bench.bags.writer import RunBagWriter
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
 from hdd_common.registry import registered
@@ -118,10 +120,11 @@ def test_truncated_mcap_is_refused_with_a_message(short_bag, tmp_path):
 def test_foreign_bag_is_refused(tmp_path):
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import StoragePlugin
-    from hdd_bench.bags.bag import TYPESTORE, _string_msg
+
+    from hdd_bench.bags.format import TYPESTORE, string_msg
     with Writer(tmp_path / "foreign", version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c = w.add_connection("/chatter", "std_msgs/msg/String", typestore=TYPESTORE)
-        w.write(c, 0, _string_msg("hello"))
+        w.write(c, 0, string_msg("hello"))
     with pytest.raises(BagError, match=f"no {CONFIG_TOPIC} topic"):
         read_run_bag(tmp_path / "foreign")
 
@@ -143,15 +146,17 @@ def test_bulk_reader_agrees_with_the_mcap_library_message_for_message(tmp_path):
     added after messages (as a rosbags writer does when a topic appears late)."""
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import StoragePlugin
-    from hdd_bench.bags.bag import TYPESTORE, _string_msg, weights_msg
+
+    from hdd_bench.bags.format import TYPESTORE, string_msg
     from hdd_bench.bags.mcap_bulk import read_mcap
+    from hdd_bench.bags.weights import weights_msg
     cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.12, "settle_s": 0.02})
     run_direct(cfg, tmp_path / "fx")
     late = tmp_path / "late"
     with Writer(late, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         a = w.add_connection("/a", "std_msgs/msg/String", typestore=TYPESTORE)
         for k in range(5):
-            w.write(a, k, _string_msg("x" * k))
+            w.write(a, k, string_msg("x" * k))
         b = w.add_connection("/b", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
         w.write(b, 7, weights_msg(7, [1.0, 2.0]))
     for path in (tmp_path / "fx", late):
@@ -230,7 +235,7 @@ def chunked_bag(tmp_path_factory):
 def test_the_streamed_reading_is_the_whole_file_decoded_message_by_message(chunked_bag):
     """read_run_bag decodes each chunk as it reads it and keeps only the signals: stamps,
     signals and weights must be those of every message decoded one by one (the mcap library)."""
-    from hdd_bench.bags.bag import TYPESTORE, bag_topics
+    from hdd_bench.bags.format import TYPESTORE, bag_topics
     from hdd_common.topics import WEIGHTS_TOPIC, WEIGHTS_TYPE
     cfg, path = chunked_bag
     bag = read_run_bag(path)
@@ -266,7 +271,7 @@ def test_streamed_columns_share_stamps_until_they_differ_and_outgrow_a_short_cou
     """The reader stores one topic's stamps for all that have the same, and sizes its arrays
     from metadata.yaml's counts: a topic whose stamps part from the first's mid-way, and counts
     below or above what the file holds, must still read back every message as written."""
-    from hdd_bench.bags.bag import _Columns
+    from hdd_bench.bags.reader import _Columns
     layout = TOPIC_BY_NAME["/drive/pes"].layout
     rng = np.random.default_rng(3)
     chunks = [np.arange(k, k + n, dtype=np.int64) * 50_000 for k, n in ((0, 5), (5, 7), (12, 4))]
@@ -334,7 +339,7 @@ def test_weights_decode_in_bulk_as_rclpy_does_and_message_by_message_when_they_d
     the whole topic through the per-message decoder, with the same result for the others."""
     from sensor_msgs.msg import JointState
 
-    from hdd_bench.bags.bag import WeightsLayout, decode_weights, weights_msg
+    from hdd_bench.bags.weights import WeightsLayout, decode_weights, weights_msg
     rng = np.random.default_rng(3)
     stamps = np.arange(5, dtype=np.int64) * 1_250_000_000 + 7
     w = rng.normal(size=(5, 12))
@@ -411,7 +416,7 @@ def test_the_bags_metadata_is_the_document_rosbags_writes(tmp_path, monkeypatch)
     from mcap.reader import make_reader
     from rosbags.rosbag2 import Reader, Writer
 
-    import hdd_bench.bags.bag as bag_module
+    from hdd_bench.bags.rosbags_compat import BulkWriter
     topics = [TOPIC_BY_NAME["/drive/pes"], TOPIC_BY_NAME["/drive/base_accel"]]
     config = {"run_id": "x", "note": "quotes ' \" and : { } [ ] \u00b5m \U0001f600\nnext line"}
 
@@ -431,12 +436,13 @@ def test_the_bags_metadata_is_the_document_rosbags_writes(tmp_path, monkeypatch)
             yaml.safe_load(record.metadata["serialized_metadata"]), seen
 
     ours = write(tmp_path / "ours")
-    monkeypatch.setattr(bag_module._BulkWriter, "close", Writer.close)
-    monkeypatch.setattr(bag_module._BulkWriter, "add_connection", Writer.add_connection)
+    monkeypatch.setattr(BulkWriter, "close", Writer.close)
+    monkeypatch.setattr(BulkWriter, "add_connection", Writer.add_connection)
     theirs = write(tmp_path / "rosbags")
     assert ours == theirs
     info = ours[0]["rosbag2_bagfile_information"]
-    assert info["message_count"] == 3 + 3 + 1 + 2 and json.loads(info["custom_data"]["hdd_bench.config"])["note"] == config["note"]
+    assert info["message_count"] == 3 + 3 + 1 + 2
+    assert json.loads(info["custom_data"]["hdd_bench.config"])["note"] == config["note"]
 
 
 def test_a_killed_writers_hole_before_its_last_page_is_cut_off_by_recovery(chunked_bag, tmp_path):
@@ -449,7 +455,7 @@ def test_a_killed_writers_hole_before_its_last_page_is_cut_off_by_recovery(chunk
     import os
     import struct
 
-    from hdd_bench.bags.bag import recover_run_bag
+    from hdd_bench.bags.recovery import recover_run_bag
     from hdd_bench.run.direct import DIRECT_BLOCK
     cfg, path = chunked_bag
     (src,) = path.glob("*.mcap")
@@ -500,7 +506,7 @@ def test_a_compressed_bag_holds_the_same_messages_in_fewer_bytes(compressed_bags
     from rosbags.rosbag2 import Reader
 
     from hdd_bench.analysis.metrics import metric_topics
-    from hdd_bench.bags.bag import bag_megabytes
+    from hdd_bench.bags.format import bag_megabytes
     cfg, plain = compressed_bags["none"]
     _, packed = compressed_bags[compression]
     topics = {t.name for t in run_topics("base", cfg.specs)} | {"/fxlms_ff/weights"}
@@ -529,7 +535,8 @@ def test_a_killed_compressed_writer_is_recovered_to_its_last_whole_block(compres
     """Recovery keeps the whole blocks, the snapshots taken in them, and the run's compression."""
     import shutil
 
-    from hdd_bench.bags.bag import bag_megabytes, recover_run_bag
+    from hdd_bench.bags.format import bag_megabytes
+    from hdd_bench.bags.recovery import recover_run_bag
     from hdd_bench.run.direct import DIRECT_BLOCK
     cfg, path = compressed_bags["lz4"]
     written = read_run_bag(path)
@@ -585,8 +592,9 @@ def test_a_bag_whose_definitions_sit_in_compressed_chunks_reads_whole(tmp_path):
     from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 
-    from hdd_bench.bags.bag import TYPESTORE, _string_msg, weights_msg
+    from hdd_bench.bags.format import TYPESTORE, string_msg
     from hdd_bench.bags.mcap_bulk import read_mcap
+    from hdd_bench.bags.weights import weights_msg
     path = tmp_path / "zstd"
     w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
     w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
@@ -595,7 +603,7 @@ def test_a_bag_whose_definitions_sit_in_compressed_chunks_reads_whole(tmp_path):
         b = w.add_connection("/b", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
         w.storage.close_chunk()               # a chunk of definitions alone; the messages in the next
         for k in range(3):
-            w.write(a, k, _string_msg("x" * k))
+            w.write(a, k, string_msg("x" * k))
         w.write(b, 7, weights_msg(7, [1.0, 2.0]))
     (mcap_file,) = path.glob("*.mcap")
     with open(mcap_file, "rb") as fh:

@@ -1,6 +1,8 @@
 """The benchmark's parts run and report consistent quantities (its speeds are never asserted)."""
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -64,7 +66,7 @@ def test_the_compressed_population_asks_its_children_for_compressed_bags(monkeyp
         return {"workers": workers, "runs_per_min": 192 / wall * 60, "end_to_end_runs_per_min": 1000.0, "runs": 192,
                 "wall_s": wall, "bags_mb": 1236.0, "main_cpu_s": 2.7, "sim_s_per_run": 1.0, "failed": 0,
                 "cluster_start_s": 1.0, "bags_mb_per_s": 1236.0 / wall}
-    monkeypatch.setattr(bm, "_child", child)
+    monkeypatch.setattr(bm, "run_child", child)
     monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": 1.9, "steal_fraction": 0.0})
     monkeypatch.setattr(bm, "measure_parallel_memory", lambda: {"speedup": 1.4, "steal_fraction": 0.0})
     monkeypatch.setattr(bm, "measure_disk", lambda folder, mb, repeats=1: 500.0)
@@ -92,8 +94,8 @@ def test_the_disk_counters_are_the_devices_bytes_and_busy_time(tmp_path):
     is at least 8 MB more written on the device that holds it."""
     import os
 
-    from hdd_bench.perf.benchmark import disk_counters, disk_traffic
     from hdd_bench.bags.uncached import reopen_uncached
+    from hdd_bench.perf.probes import disk_counters, disk_traffic
     assert disk_traffic(None, (1, 2, 3), 1.0) == {}
     assert disk_traffic((0, 0, 0), (1e6, 3e6, 500), 2.0) == {"disk_read_mb": 1.0, "disk_written_mb": 3.0,
                                                              "disk_busy_fraction": 0.25}
@@ -139,6 +141,74 @@ def test_the_long_bag_analysis_counts_the_messages_it_read(tmp_path):
     assert row["peak_rss_mb"] >= row["import_rss_mb"] > 0
 
 
+def test_a_measurement_in_a_child_process_returns_what_it_measured_there(tmp_path):
+    """The benchmark's children (``python -m hdd_bench.perf._children``) hand back their result as
+    JSON; one that fails is named with its kind and its error output."""
+    from hdd_bench.perf.benchmark import run_child, write_bag
+    write_bag(0.02, tmp_path / "bag")
+    row = run_child("analyse-bag", str(tmp_path / "bag"), 0.02)
+    assert row["sim_s"] == 400 * 50e-6 and row["messages"] >= 8 * 400
+    with pytest.raises(RuntimeError, match="benchmark analyse-bag .*missing failed"):
+        run_child("analyse-bag", str(tmp_path / "missing"), 0.02)
+
+
+CHILD_KINDS = [      # a child's options -> the measurement it runs, with its arguments
+    (["--mode", "single", "0.2"], ("measure_mode", "single", 0.2, 1)),
+    (["--mode", "direct", "10"], ("measure_mode", "direct", 10.0, 5)),
+    (["--floor", "single", "4000"], ("measure_floor", "single", 4000)),
+    (["--floor", "processes", "4000"], ("measure_graph_floor", "processes", 4000)),
+    (["--floor", "processes", "4000", "--layout", "ring"], ("measure_floor", "processes", 4000)),
+    (["--simulation", "direct", "1.5"], ("measure_simulation", 1.5)),
+    (["--population", "direct", "2"], ("measure_population", 2, "none")),
+    (["--population", "direct", "1", "--bag-compression", "lz4"], ("measure_population", 1, "lz4")),
+    (["--plugin", "single", "0.2"], ("measure_plugin", "single", 0.2, False)),
+    (["--plugin", "direct", "1", "--python-step"], ("measure_plugin", "direct", 1.0, True)),
+    (["--compressed", "zstd", "10"], ("measure_compressed", "zstd", 10.0)),
+    (["--write-bag", "/some/bag", "60"], ("write_bag", 60.0, "/some/bag")),
+    (["--analyse-bag", "/some/bag", "60"], ("measure_analysis", "/some/bag")),
+]
+
+
+@pytest.mark.parametrize("argv, called", CHILD_KINDS, ids=[" ".join(a) for a, _ in CHILD_KINDS])
+def test_a_child_runs_the_measurement_its_options_name_and_prints_its_json(monkeypatch, capsys, argv, called):
+    import json
+
+    import hdd_bench.perf.benchmark as bm
+    from hdd_bench.perf import _children
+    calls = []
+
+    def recorder(name):
+        def measurement(*args, **kwargs):
+            if name == "measure_mode":      # its temporary folder is the child's own
+                args = [a for a in args if not isinstance(a, Path)]
+            calls.append((name, *(str(a) if isinstance(a, Path) else a for a in args), *kwargs.values()))
+            return {"measured": name}
+        return measurement
+    for name in ("measure_mode", "measure_floor", "measure_graph_floor", "measure_simulation", "measure_population",
+                 "measure_plugin", "measure_compressed", "write_bag", "measure_analysis"):
+        monkeypatch.setattr(bm, name, recorder(name))
+    assert _children.main(argv) == 0
+    assert calls == [called]
+    assert json.loads(capsys.readouterr().out) == {"measured": called[0]}
+
+
+def test_the_benchmark_command_takes_only_the_users_options(capsys):
+    """``hdd-bench benchmark`` lists and takes what a user sets; a child's options are refused
+    there (they are the child module's)."""
+    from hdd_bench.perf import _children
+    from hdd_bench.perf.benchmark import main
+    with pytest.raises(SystemExit) as done:
+        main(["--help"])
+    assert done.value.code == 0
+    shown = capsys.readouterr().out
+    assert all(o in shown for o in ("--direct-s", "--graph-s", "--floor-samples", "--analysis-s", "--json"))
+    child_options = {o for a in _children.parser()._actions for o in a.option_strings} - {"-h", "--help"}
+    assert len(child_options) == 12 and not child_options & set(re.findall(r"--[\w-]+", shown))
+    with pytest.raises(SystemExit) as done:
+        main(["--mode", "direct", "1"])
+    assert done.value.code == 2 and "unrecognized arguments: --mode direct 1" in capsys.readouterr().err
+
+
 def test_the_table_shows_the_ceiling_ratio_and_the_long_analysis(capsys):
     from hdd_bench.perf.benchmark import print_table
     direct = {"mode": "direct", "sim_s": 10.0, "rtf": 60.0, "us_per_sample": 0.8, "peak_rss_mb": 300,
@@ -159,7 +229,7 @@ def test_the_machines_own_two_process_ceiling_and_its_steal_time(tmp_path):
     and the share of CPU time the hypervisor took (/proc/stat's steal column).  The measurement's
     arithmetic is checked on processes that report fixed times: what the machine's own processes
     take is the benchmark's to print, not a test's to bound."""
-    from hdd_bench.perf.benchmark import cpu_steal, measure_parallel_cpu, steal_fraction
+    from hdd_bench.perf.probes import cpu_steal, measure_parallel_cpu, steal_fraction
     assert steal_fraction((10, 1000), (40, 1100)) == pytest.approx(0.3)
     assert steal_fraction(None, (1, 2)) is None and steal_fraction((5, 100), (5, 100)) is None
     if sys.platform.startswith("linux"):       # the bench runs on Linux, where /proc/stat exists
@@ -185,7 +255,7 @@ def test_a_graph_mode_is_shown_at_the_median_of_its_turns_each_beside_its_own_fl
         assert kind == want and mode == "processes"       # each turn: its floor, then its run
         return {"us_per_sample": us, "messages_per_sample": 18, "layout": "graph"} if kind == "floor" else \
             {"mode": mode, "us_per_sample": us}
-    monkeypatch.setattr(bm, "_child", child)
+    monkeypatch.setattr(bm, "run_child", child)
     row, floor = bm.graph_turns("processes", 0.2, 4000, turns=3)
     assert row["ratio_to_floor_runs"] == pytest.approx([1.5, 2.0, 260 / 150])
     # the median turn, its run and its own floor; not the median run over the median floor (300 / 200)
@@ -211,7 +281,7 @@ def test_the_population_speed_up_is_the_median_of_pairs_run_back_to_back_in_alte
         wall = 64 / rpm * 60
         return {"workers": workers, "runs_per_min": rpm, "end_to_end_runs_per_min": rpm / 2, "runs": 64,
                 "wall_s": wall, "bags_mb": 960.0, "main_cpu_s": 1.28 * wall}
-    monkeypatch.setattr(bm, "_child", child)
+    monkeypatch.setattr(bm, "run_child", child)
     machine = iter([1.9, 1.3, 1.6])
     monkeypatch.setattr(bm, "measure_parallel_cpu", lambda: {"speedup": next(machine), "steal_fraction": 0.0})
     memory = iter([1.8, 1.9, 1.4])        # two processes streaming memory
@@ -270,11 +340,11 @@ def test_a_population_ceiling_is_the_disk_when_one_worker_already_writes_at_its_
 def test_two_processes_that_copy_memory_are_measured_like_the_pure_python_loop(monkeypatch):
     """The memory figure is the CPU figure's measurement on code that copies a 1 s bag's 15 MB
     ``copies`` times; that code runs and reports its own seconds."""
-    import hdd_bench.perf.benchmark as bm
+    from hdd_bench.perf import probes
     asked = []
-    monkeypatch.setattr(bm, "measure_parallel_cpu", lambda code=None, **kw: asked.append(code) or {"speedup": 1.0})
-    assert bm.measure_parallel_memory(copies=2) == {"speedup": 1.0}
-    assert asked == [bm.MEMORY_LOOP.format(n=2)]
+    monkeypatch.setattr(probes, "measure_parallel_cpu", lambda code=None, **kw: asked.append(code) or {"speedup": 1.0})
+    assert probes.measure_parallel_memory(copies=2) == {"speedup": 1.0}
+    assert asked == [probes.MEMORY_LOOP.format(n=2)]
     r = subprocess.run([sys.executable, "-c", asked[0]], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and float(r.stdout) > 0
 

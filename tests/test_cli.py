@@ -123,7 +123,7 @@ def test_resume_keeps_finished_runs_and_redoes_broken_ones(tmp_path):
 
 
 def test_analyze_a_folder_gives_reductions_psd_and_weight_convergence(tmp_path):
-    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.bags.reader import read_run_bag
     from hdd_bench.run.build import build_run
     from hdd_bench.run.direct import run_direct
     for cset in ("fb", "dob", "fxlmsad"):

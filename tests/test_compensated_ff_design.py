@@ -2,14 +2,13 @@
 and the sensors' own time-domain steps and against G_ref, and the fit on both drive readings."""
 
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-from compensated_ff.design import (command_to_head, design_compensated_ff, sensor_path,  # noqa: E402
-                                   target_response)
-from hdd_controllers.feedforward import g_ref  # noqa: E402
-from hdd_plant.accelerometer import AccelerometerPair  # noqa: E402
-from hdd_plant.drive import DrivePlant  # noqa: E402
+from compensated_ff.design import command_to_head, design_compensated_ff, sensor_path, target_response
+from hdd_controllers.feedforward import g_ref
+from hdd_plant.accelerometer import AccelerometerPair
+from hdd_plant.drive import DrivePlant
 
 TS = 50e-6
 

@@ -14,14 +14,15 @@ import numpy as np
 import pytest
 
 from hdd_bench import api
-from hdd_bench.bags.bag import read_run_bag
-from hdd_bench.campaigns.campaign import load_campaign, run_campaign
+from hdd_bench.bags.reader import read_run_bag
+from hdd_bench.campaigns.campaign import run_campaign
+from hdd_bench.plans.campaign_file import load_campaign
 from hdd_bench.run.session import Bench
 from hdd_common.params import ConfigError
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-import user_controllers as uc  # noqa: E402
+import user_controllers as uc  # noqa: E402 - from tests/, put on sys.path above
 
 USER = {s.name: s for s in (uc.RAISES, uc.NOT_FINITE, uc.NOT_FINITE_COMPILED, uc.RAISES_COMPILED, uc.LOOP_RAISES,
                             uc.LOOP_RAISES_COMPILED, uc.UNTYPABLE)}

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
+from hdd_bench.analysis.loop import OpenLoop
 from hdd_bench.analysis.metrics import sine_amplitude, sine_phasor
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
-from hdd_bench.analysis.loop import OpenLoop
 
 
 def predicted_pes_per_base_accel(params, f):

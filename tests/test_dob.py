@@ -102,7 +102,7 @@ def test_disturbance_to_pes_matches_eq_5_1_in_simulation(run, f_hz):
     (a, b), *_ = np.linalg.lstsq(np.column_stack([np.sin(wt), np.cos(wt)]), y[tail], rcond=None)
     amp = (a + 1j * b) / 1e-3          # y = |H| sin(wt + arg H) = Re H sin + Im H cos
     zinv = np.exp(-2j * np.pi * f_hz * TS)
-    H = lambda b, a: np.polyval(np.asarray(b)[::-1], zinv) / np.polyval(np.asarray(a)[::-1], zinv)  # noqa: E731
+    H = lambda b, a: np.polyval(np.asarray(b)[::-1], zinv) / np.polyval(np.asarray(a)[::-1], zinv)
     gp = H(gp_num, gp_den)
     q = H(*q_filter(p["disturbance_observer"]["q_cutoff_hz"], TS))
     c = LeadLagServo(p["servo"]).freqresp(np.array([f_hz]))[0]
@@ -115,10 +115,10 @@ def test_disturbance_to_pes_matches_eq_5_1_in_simulation(run, f_hz):
 def test_bench_run_reduces_pes_as_the_sensitivity_ratio_predicts(tmp_path):
     """sine100 through the whole bench, fb and dob, ideal converters: the PES ratio equals
     S_dob / S_fb = (1 - Q z^-d)(1 + L) / ((1 - Q z^-d) + L + Q G_inv P) of the loop models."""
-    from hdd_bench.analysis.metrics import analyze_run
-    from hdd_bench.bags.bag import read_run_bag
-    from hdd_bench.run.direct import run_direct
     from hdd_bench.analysis.loop import ObserverOpenLoop, OpenLoop
+    from hdd_bench.analysis.metrics import analyze_run
+    from hdd_bench.bags.reader import read_run_bag
+    from hdd_bench.run.direct import run_direct
     ideal = [("test", {"drive_plant": {"adc.quantize": False, "dac.quantize": False},
                        "accel_pair": {"noise_density": 0.0}})]
     amps = {}
@@ -140,7 +140,7 @@ def test_the_quantized_pes_not_the_observer_itself_rails_the_dac(tmp_path):
     and with no disturbance and no noise the PES stays exactly zero. PES noise alone is enough to
     rail it: the inverse's differentiators pass it up to near Nyquist."""
     from hdd_bench.analysis.metrics import analyze_run
-    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.bags.reader import read_run_bag
     from hdd_bench.run.direct import run_direct
     sat = {}
     for profile, cset in (("shock", "fb"), ("shock", "dob"), ("shock", "dobideal"), ("quiet", "dob"),

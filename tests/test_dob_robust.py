@@ -8,17 +8,15 @@ import numpy as np
 import pytest
 import yaml
 
-from hdd_common.params import ConfigError
-
-from hdd_bench.studies import robust_observer as dr
-
+from hdd_bench.analysis.loop import ObserverOpenLoop
 from hdd_bench.analysis.metrics import analyze_run
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
+from hdd_bench.plans.population_spec import read_population
 from hdd_bench.run.build import build_run
 from hdd_bench.run.design import linear_loop_decays
 from hdd_bench.run.direct import run_direct
-from hdd_bench.analysis.loop import ObserverOpenLoop
-from hdd_bench.campaigns.population import read_population
+from hdd_bench.studies import robust_observer as dr
+from hdd_common.params import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 Q_HZ = (5000.0, 2500.0, 1500.0, 700.0)

@@ -5,7 +5,6 @@ import re
 import subprocess
 from pathlib import Path
 
-
 from hdd_bench.reports.docs_gen import blocks_in, doc_files, generated_blocks, regenerate
 
 ROOT = Path(__file__).resolve().parents[1]

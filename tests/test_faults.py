@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.campaigns.campaign import run_campaign, summarize
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
@@ -96,7 +96,7 @@ def test_a_stalled_node_is_named_and_replaced(graph, tmp_path, node, cset):
 
 
 def test_a_stopped_process_is_told_from_a_waiting_one():
-    from hdd_bench.run.graph.runner import stopped_processes
+    from hdd_bench.run.graph.processes import stopped_processes
     procs = {name: subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"]) for name in ("a", "b")}
     try:
         os.kill(procs["b"].pid, signal.SIGSTOP)

@@ -4,13 +4,13 @@ import pytest
 from scipy import signal
 
 from hdd_bench.analysis.metrics import sine_amplitude
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
+from hdd_common.params import ConfigError
 from hdd_controllers.feedforward import IirFeedforward, design_iir, g_ref
 from hdd_plant.actuator import pivot_partial_fractions
 from hdd_plant.drive import actuator_params
-from hdd_common.params import ConfigError
 
 
 def k_chain(p):

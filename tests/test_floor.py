@@ -47,6 +47,7 @@ _CREATED: list = []      # floor nodes of the unit tests, destroyed with their c
 @pytest.fixture
 def ros_context():
     import os
+
     import rclpy
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))     # this test run's (conftest)
@@ -80,6 +81,7 @@ def _node(specs, name, ctx, samples=100, window=4):
 def _clock(m, ts_ns=50_000):
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
+
     from hdd_common.ros_node import stamp
     return bytes(serialize_message(Clock(clock=stamp(m, ts_ns))))
 
@@ -132,12 +134,12 @@ def test_a_spin_slice_ends_at_its_future_at_its_timeout_or_at_shutdown():
     """``spin_for``, the slice every bench process spins in (runs and floors alike)."""
     import os
     import threading
-    import time
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from rclpy.task import Future
+
     from hdd_common.ros_node import make_executor, spin_for
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
@@ -147,9 +149,8 @@ def test_a_spin_slice_ends_at_its_future_at_its_timeout_or_at_shutdown():
     try:
         ticks, done = [], Future()
         node.create_timer(0.01, lambda: (ticks.append(1), len(ticks) == 3 and done.set_result(True)))
-        t0 = time.monotonic()
         spin_for(executor, 30.0, until=done)      # the future, not the 30 s, ends it
-        assert done.done() and len(ticks) == 3 and time.monotonic() - t0 < 20.0
+        assert done.done() and len(ticks) == 3    # a timer every 10 ms: a spin to 30 s would have ticked on
         spin_for(executor, 0.2)                   # no future: the timers keep firing to the end of the slice
         assert len(ticks) > 3
         threading.Timer(0.1, rclpy.try_shutdown, kwargs={"context": ctx}).start()

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.campaigns.campaign import run_campaign
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
@@ -69,6 +69,7 @@ def test_a_foreign_node_gives_the_samples_of_the_equivalent_plugin(tmp_path, mon
 
 def test_an_external_controller_outside_processes_mode_is_refused_before_anything_runs(tmp_path):
     import pytest
+
     from hdd_common.params import ConfigError
     campaign = tmp_path / "c.yaml"
     campaign.write_text("external_controllers:\n  ext: {inputs: [{signal: pes_adc}], command: u_ext}\n"

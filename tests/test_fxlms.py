@@ -116,8 +116,8 @@ def test_multirate_filter_holds_its_command_between_updates():
 def test_g_out_hat_is_the_closed_loop_at_the_update_period():
     """The bench's impulse response against P / (1 + L) from the loop model, held over two base
     periods and sampled every second one (the aliasing sum of a decimated system)."""
-    from hdd_bench.run.build import build_run
     from hdd_bench.analysis.loop import OpenLoop
+    from hdd_bench.run.build import build_run
     cfg = build_run("sine100", "fxlmsad", bench={"duration_s": 0.3})
     h = np.array(cfg.params["fxlms_ff"]["g_out_hat.impulse"])
     ts, n = cfg.ts, 2
@@ -142,7 +142,7 @@ def test_step_size_is_the_fraction_of_the_bound_and_recorded():
 
 
 def test_divergence_stops_the_run_with_a_readable_bag(tmp_path):
-    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.bags.reader import read_run_bag
     from hdd_bench.run.build import build_run
     from hdd_bench.run.direct import run_direct
     cfg = build_run("sine200", "fxlmsad", bench={"duration_s": 1.0, "settle_s": 0.01},
@@ -161,7 +161,7 @@ def test_frozen_run_needs_weights_and_names_the_fix():
 
 
 def test_frozen_run_loads_and_keeps_the_trained_weights(tmp_path):
-    from hdd_bench.bags.bag import final_weights, read_run_bag
+    from hdd_bench.bags.reader import final_weights, read_run_bag
     from hdd_bench.run.build import build_run
     from hdd_bench.run.direct import run_direct
     train = build_run("sine100", "fxlmsad", bench={"duration_s": 0.4, "settle_s": 0.01})

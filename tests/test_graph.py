@@ -13,7 +13,7 @@ import numpy as np
 import psutil
 import pytest
 
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
 
 BIN = Path(sys.executable).parent
 CAMPAIGN = """campaign: modes

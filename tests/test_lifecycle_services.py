@@ -49,9 +49,10 @@ def test_a_killed_nodes_fresh_process_gets_the_first_request_sent_to_it(tmp_path
 
 
 def test_a_node_whose_process_never_comes_up_is_named_with_what_is_missing(tmp_path, monkeypatch):
-    from hdd_bench.run.graph.runner import GraphError, GraphRunner
+    from hdd_bench.run.graph.errors import GraphError
+    from hdd_bench.run.graph.runner import GraphRunner
     with GraphRunner("processes", tmp_path / "logs") as graph:
-        monkeypatch.setattr("hdd_bench.run.graph.runner.node_command", lambda name, spec=None: ["sleep", "600"])
+        monkeypatch.setattr("hdd_bench.run.graph.processes.node_command", lambda name, spec=None: ["sleep", "600"])
         graph.ensure_nodes(["drive_plant"])
         with pytest.raises(GraphError, match=r"/drive_plant: its new process's services are not in the graph.*"
                                              r"missing: change_state publisher"):

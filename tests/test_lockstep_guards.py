@@ -8,7 +8,7 @@ import time
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.run.build import build_run
 from hdd_common.ros_node import lockstep_qos_problem, sample_qos
 
@@ -26,8 +26,8 @@ def test_the_lockstep_qos_is_reliable_and_transient_local():
 def test_a_command_publisher_with_the_wrong_durability_is_refused_before_the_first_sample(tmp_path, monkeypatch):
     """The servo's command publisher made VOLATILE: it matches none of the transient-local readers,
     so counted as an endpoint it would pass and the run would stall at t = 0."""
-    from hdd_common import ros_node
     from hdd_bench.run.graph.runner import GraphRunner
+    from hdd_common import ros_node
     make_pub = ros_node.SampleNode.pub
 
     def pub(self, msg_type, topic, qos=None):
@@ -48,12 +48,13 @@ def test_a_command_publisher_with_the_wrong_durability_is_refused_before_the_fir
 def active_accel_pair(spin_node):
     """An accelerometer-pair node configured and active in a context of its own, with a listener on
     the fault topic; no other node runs, so the test hands it samples itself."""
-    from std_msgs.msg import String
     from rclpy.node import Node
-    from hdd_common.topics import FAULT_TOPIC
-    from hdd_common.ros_node import FAULT_QOS
-    from hdd_plant.accel_pair_node import AccelPairNode
     from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from hdd_common.ros_node import FAULT_QOS
+    from hdd_common.topics import FAULT_TOPIC
+    from hdd_plant.accel_pair_node import AccelPairNode
     domain = int(os.environ["ROS_DOMAIN_ID"])
     node, raised = spin_node(lambda ctx: AccelPairNode(context=ctx, parameter_overrides=[
         Parameter("run.samples", value=100)]), domain)

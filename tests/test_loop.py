@@ -9,7 +9,7 @@ from hdd_bench.analysis.loop import ObserverOpenLoop, OpenLoop, margins
 def test_margins_of_a_textbook_loop():
     # L(s) = 2 / (s + 1)^3: phase -180 at w = sqrt(3), |L| = 2/8 -> GM = 20 log10(4) = 12.04 dB;
     # |L| = 1 at w = sqrt(2^(2/3) - 1), PM = 180 - 3 atan(w)
-    L = lambda f: 2.0 / (2j * np.pi * f + 1) ** 3  # noqa: E731
+    L = lambda f: 2.0 / (2j * np.pi * f + 1) ** 3
     m = margins(L, 1e-3, 10.0)
     wc = np.sqrt(2 ** (2 / 3) - 1)
     assert m.crossover_hz == pytest.approx(wc / (2 * np.pi), rel=1e-6)
@@ -22,7 +22,7 @@ def test_every_crossing_of_a_loop_with_a_resonance():
     """L(s) = K wn^2 / (s (s^2 + 2 zeta wn s + wn^2)): the lightly damped mode lifts |L| back over 1,
     so it crosses three times, and its phase passes -180 deg exactly at wn, where |L| > 1."""
     K, wn, zeta = 1.0, 10.0, 0.01
-    L = lambda f: K * wn ** 2 / ((2j * np.pi * f) * ((2j * np.pi * f) ** 2 + 2 * zeta * wn * 2j * np.pi * f + wn ** 2))  # noqa: E731
+    L = lambda f: K * wn ** 2 / ((2j * np.pi * f) * ((2j * np.pi * f) ** 2 + 2 * zeta * wn * 2j * np.pi * f + wn ** 2))
     m = margins(L, 1e-2, 10.0, n=40000)
     # |L| = 1: x (wn^2 - x)^2 + (2 zeta wn)^2 x^2 = K^2 wn^4 with x = w^2, a cubic in x
     x = np.roots([1.0, -2 * wn ** 2 + (2 * zeta * wn) ** 2, wn ** 4, -(K * wn ** 2) ** 2])
@@ -47,7 +47,7 @@ def _observer_loop_in_python_control(ol):
     """The observer loop L = -P (C - Q G_inv) / (1 - Q z^-d) built from python-control objects."""
     pm = ol.plant_model
     ts = pm.dt
-    z = lambda b, a: control.tf(np.asarray(b, float), np.asarray(a, float), ts)  # noqa: E731  (z^-1 = z coefficients, equal lengths)
+    z = lambda b, a: control.tf(np.asarray(b, float), np.asarray(a, float), ts)  # z^-1 = z coefficients, equal lengths
 
     def pad(b, a):
         n = max(len(b), len(a))

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import yaml
 
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.outputs import check_disk, estimate_bag_bytes
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.campaigns.campaign import Progress, duration_text, run_campaign
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import DIRECT_BLOCK, run_direct
-from hdd_bench.bags.outputs import check_disk, estimate_bag_bytes
 from hdd_common.params import ConfigError
 
 BENCH = [sys.executable, "-m", "hdd_bench.cli"]
@@ -68,8 +68,8 @@ def test_the_size_estimate_covers_the_bag_a_run_writes(tmp_path):
         run_direct(cfg, tmp_path / cfg.run_id)
         actual = sum(f.stat().st_size for f in (tmp_path / cfg.run_id).iterdir())
         assert actual <= estimate_bag_bytes(cfg) <= 1.15 * actual, (cfg.run_id, actual, estimate_bag_bytes(cfg))
-    from hdd_bench.bags.mcap_bulk import CHUNK_COMPRESSIONS
     from hdd_bench.bags.outputs import COMPRESSED_SHARE
+    from hdd_bench.core.bench_schema import CHUNK_COMPRESSIONS
     assert set(COMPRESSED_SHARE) == {"none", *CHUNK_COMPRESSIONS}      # a share for every compression offered
     for compression in CHUNK_COMPRESSIONS:     # compressed: the share allowed covers it, with some room
         cfg = build_run("sine100", "fxlmsdob", bench={"duration_s": 0.5, "settle_s": 0.0, "bag_compression": compression},
@@ -120,8 +120,9 @@ def test_a_disk_that_fills_mid_run_keeps_every_whole_block_and_the_campaign_reco
 def test_what_a_writer_keeps_of_a_run_the_disk_cut_short_is_what_its_bag_holds(tmp_path, compression, duration_s):
     """The blocks the disk did not take are not in what the writer kept for the summary either,
     and a compressed bag is taken back to its last whole block as a plain one is."""
-    from hdd_bench.analysis.metrics import METRIC_SIGNALS, metric_topics
     from test_bag import assert_same_bag
+
+    from hdd_bench.analysis.metrics import METRIC_SIGNALS, metric_topics
     cfg = build_run("random", "fxlms", bench={"duration_s": duration_s, "settle_s": 0.01, "bag_compression": compression},
                     layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
     with tmpfs(tmp_path / "disk", "24M") as disk:

@@ -7,16 +7,22 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from hdd_bench.analysis.fxlms_wiener import filtered_regressor, wiener_weights
 from hdd_bench.analysis.metrics import analyze_run, reduction_pct, window
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.analysis.observer_alignment import (
+    filter_leftover,
+    filter_response,
+    implied_alignment,
+    leftover,
+    sine_reduction_pct,
+    spectral_ratio,
+)
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
-from hdd_bench.analysis.fxlms_wiener import filtered_regressor, wiener_weights
-from hdd_bench.analysis.observer_alignment import (filter_leftover, filter_response, implied_alignment, leftover,
-                                          sine_reduction_pct, spectral_ratio)
 from hdd_bench.run.offline import run, simulate
-from hdd_bench.studies.shock import variants
 from hdd_bench.studies.report_studies import loop_ratio, paper_sine_reductions
+from hdd_bench.studies.shock import variants
 
 OBS = {"q_cutoff_hz": 5000.0, "sample_time_s": 50e-6}
 

@@ -3,12 +3,13 @@ from pathlib import Path
 
 import pytest
 
+from hdd_bench.core.bench_schema import all_schemas
 from hdd_bench.reports.docs_gen import project_specs
-from hdd_bench.run.build import all_schemas, build_run, load_param_file
+from hdd_bench.run.build import build_run, load_param_file
+from hdd_common.params import ConfigError, render_yaml
 
 # this repository's own schemas (a user's other installed plugins are theirs)
 ALL_SCHEMAS = all_schemas(project_specs())
-from hdd_common.params import ConfigError, render_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -124,8 +125,8 @@ def test_every_campaign_file_in_the_repo_validates():
     paper campaign holds every run id of the paper's experiments."""
     from pathlib import Path
 
-    from hdd_bench.campaigns.campaign import load_campaign
-    from hdd_bench.campaigns.population import load_population
+    from hdd_bench.plans.campaign_file import load_campaign
+    from hdd_bench.plans.population_spec import load_population
     files = sorted((Path(__file__).resolve().parents[1] / "config" / "campaigns").glob("*.yaml"))
     assert {f.stem for f in files} >= {"paper", "example_mass_centre", "population"}
     for f in files:

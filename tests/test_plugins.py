@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdd_bench.bags.bag import read_run_bag
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.run.session import Bench
 from hdd_common.params import ConfigError
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-import user_controllers as uc  # noqa: E402
+import user_controllers as uc  # noqa: E402 - from tests/, put on sys.path above
 
 USER = {s.name: s for s in (uc.GAIN_FF, uc.LEAKY_FF, uc.RAISES, uc.NOT_FINITE, uc.NOT_FINITE_COMPILED, uc.SILENT)}
 RUN = dict(duration_s=0.02, bench={"settle_s": 0.0})
@@ -100,7 +100,7 @@ def test_an_unknown_controller_or_input_is_refused_before_anything_runs(tmp_path
     campaign = tmp_path / "c.yaml"
     campaign.write_text("controller_sets:\n  mine: {controllers: [servo, nope]}\n"
                         "runs:\n  - {profiles: [sine40], controllers: [mine]}\n")
-    from hdd_bench.campaigns.campaign import load_campaign
+    from hdd_bench.plans.campaign_file import load_campaign
     with pytest.raises(ConfigError, match=rf"{campaign}: controller set 'mine': unknown controller\(s\) nope"):
         load_campaign(campaign)
     campaign.write_text("external_controllers:\n  ext: {inputs: [{signal: pes_adcc}], command: u_ext}\n"
@@ -115,10 +115,9 @@ def test_a_declaration_travels_to_another_process_by_its_locator():
     does; one changed after loading, or whose locator does not load here, travels whole."""
     import dataclasses
     import pickle
+    import subprocess
 
     from hdd_common.registry import registered
-
-    import subprocess
 
     servo = registered()["servo"]
     assert len(pickle.dumps(servo)) < 300             # a name, not code: numba pickles a step by value

@@ -5,8 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from hdd_bench.bags.bag import read_run_bag
-from hdd_bench.campaigns.population import PopulationSpec, draw_drive, load_population, off_track, run_population
+from hdd_bench.bags.reader import read_run_bag
+from hdd_bench.campaigns.population import run_population
+from hdd_bench.campaigns.population.statistics import off_track
+from hdd_bench.plans.population_spec import PopulationSpec, draw_drive, load_population
 from hdd_common.params import ConfigError
 
 SMALL = """campaign: pop_test
@@ -68,10 +70,10 @@ def test_off_track_time_and_events_match_a_sine():
 def test_a_drive_s_runs_go_to_dask_in_tasks_of_consecutive_runs_training_first(tmp_path):
     from types import SimpleNamespace
 
-    from hdd_bench.campaigns.population import task_groups, task_key
+    from hdd_bench.campaigns.population.cluster import task_groups, task_key
     runs = [SimpleNamespace(run_id=f"{p}@d{d:03d}") for d in range(2) for p in ("train_fxlmsad", "random_fb",
                                                                                "random_iir", "random_fxlms")]
-    by_id = lambda groups: [[r.run_id for r in g] for g in groups]  # noqa: E731
+    by_id = lambda groups: [[r.run_id for r in g] for g in groups]
     # 8 runs on 2 worker threads: one run a task keeps 8 tasks per thread within reach
     assert by_id(task_groups(runs, 2)) == [[r.run_id] for r in runs]
     assert by_id(task_groups(runs, 2, runs_per_task=3)) == [
@@ -93,7 +95,7 @@ def test_a_drive_s_runs_go_to_dask_in_tasks_of_consecutive_runs_training_first(t
 
 
 def test_a_worker_death_names_the_run_it_ran_those_it_had_finished_and_those_it_had_not_started():
-    from hdd_bench.campaigns.population import worker_deaths
+    from hdd_bench.campaigns.population.deaths import worker_deaths
     events = [(10.0, {"action": "remove-worker", "worker": "tcp://w1", "expected": False,
                       "processing-tasks": ["runs-a..c", "run-d"], "lost-computed-tasks": []}),
               (11.0, {"action": "remove-worker", "worker": "tcp://w2", "expected": True, "processing-tasks": ["run-e"]}),
@@ -171,6 +173,7 @@ def _slow_down_this_worker():
     """On a worker: 500-sample blocks (one bag chunk each), 40 ms apiece, so a run is in progress
     long enough to be killed after some of its chunks are on disk.  A restarted worker is not slowed."""
     import time as _time
+
     from hdd_bench.run import direct
 
     if getattr(direct, "_slowed", False):
@@ -286,7 +289,7 @@ def test_a_worker_killed_in_the_middle_of_a_task_of_three_runs_keeps_the_one_it_
     import dask
     from dask.distributed import Client, LocalCluster
 
-    from hdd_bench.campaigns.population import task_groups
+    from hdd_bench.campaigns.population.cluster import task_groups
 
     f = write(tmp_path, drives=2, duration=0.3, controllers="[fb, iir, dob]")
     runs = load_population(f).runs
@@ -363,8 +366,9 @@ def test_worst_means_worse_and_a_refused_drive_is_a_lost_drive(monkeypatch, tmp_
     """For a reduction the worst drive is the one with the smallest reduction; PES and time off
     track are worst where largest. The yield counts every drawn drive: a drive whose observer was
     refused as unstable is lost, not left out."""
-    import hdd_bench.bags.bag as bag_module
-    from hdd_bench.campaigns.population import PopulationSpec, population_statistics
+    import hdd_bench.bags as bags
+    from hdd_bench.campaigns.population.statistics import population_statistics
+    from hdd_bench.plans.population_spec import PopulationSpec
 
     class Bag:          # a quiet drive: no off-track event (the statistics read only the PES)
         ts = 5e-5
@@ -372,7 +376,7 @@ def test_worst_means_worse_and_a_refused_drive_is_a_lost_drive(monkeypatch, tmp_
 
         def signal(self, name):
             return np.zeros(100)
-    monkeypatch.setattr(bag_module, "read_run_bag", lambda *a, **k: Bag())
+    monkeypatch.setattr(bags, "read_run_bag", lambda *a, **k: Bag())
     runs = {f"random_dob@d00{i}": {"status": "ok", "profile": "random", "pes_rms_um": rms, "reduction_pct": red}
             for i, (rms, red) in enumerate([(0.5, 52.0), (0.9, 20.0), (0.6, 40.0)])}
     runs.update({f"random_dob@d00{i}": {"status": "failed: the linearized loop is unstable", "profile": "random"}
@@ -388,7 +392,8 @@ def test_worst_means_worse_and_a_refused_drive_is_a_lost_drive(monkeypatch, tmp_
 def test_the_summary_the_workers_keep_is_the_summary_read_from_disk(tmp_path):
     """The workers summarize their runs from what their writers kept; the main process reading
     every bag itself gives the same summary.json runs and statistics."""
-    from hdd_bench.campaigns.population import execute, summarize_population
+    from hdd_bench.campaigns.population.cluster import execute
+    from hdd_bench.campaigns.population.statistics import summarize_population
     pop = load_population(write(tmp_path, drives=2, controllers="[fb, fxlms]"))
     out = tmp_path / "out"
     results = execute(pop.runs, out, "direct", 1, summary_threshold_m=pop.spec.threshold_m)
@@ -401,7 +406,7 @@ def test_the_summary_the_workers_keep_is_the_summary_read_from_disk(tmp_path):
 
 
 def test_a_task_says_where_its_time_went(tmp_path):
-    from hdd_bench.campaigns.population import run_task
+    from hdd_bench.campaigns.population.tasks import run_task
     pop = load_population(write(tmp_path, drives=1, controllers="[fb]"))
     r = run_task(pop.runs[0], str(tmp_path / "out"), "direct", summary_threshold_m=pop.spec.threshold_m)
     assert r["status"] == "ok" and r["samples"] == pop.runs[0].samples
@@ -421,7 +426,7 @@ def test_an_attempt_that_finishes_second_is_moved_aside_and_the_first_bag_kept(t
     import shutil
     from pathlib import Path
 
-    from hdd_bench.campaigns.population import run_task
+    from hdd_bench.campaigns.population.tasks import run_task
     pop = load_population(write(tmp_path, drives=1, controllers="[fb]"))
     cfg, out = pop.runs[0], tmp_path / "out"
     (out / f"{cfg.run_id}.failed-1").mkdir(parents=True)         # taken: the next free number is 2
@@ -440,15 +445,29 @@ def test_an_attempt_that_finishes_second_is_moved_aside_and_the_first_bag_kept(t
     assert f"another attempt finished first; this one is {out / f'{cfg.run_id}.failed-2'}" in capsys.readouterr().err
 
 
-def test_the_population_figure_is_drawn_when_a_set_has_no_finished_run(tmp_path):
-    from hdd_bench.reports.population_report import box_and_histograms
+def test_the_population_figure_is_drawn_when_a_set_has_no_finished_run(tmp_path, monkeypatch):
+    """A set whose every run failed is left out of the box plot (the table says so); with no set
+    left, the plot says that no run finished; the others' boxes are their drives' PES RMS."""
+    import matplotlib.image
+
+    import hdd_bench.reports.population_report as pr
     failed = {"drives": 2, "controller_set": "dob",
               "per_drive": {"d0": {"pes_rms_um": None, "reduction_pct": None},
                             "d1": {"pes_rms_um": None, "reduction_pct": None}}}
     ok = {"drives": 2, "controller_set": "fb",
           "per_drive": {"d0": {"pes_rms_um": 1.1, "reduction_pct": None}, "d1": {"pes_rms_um": 1.3, "reduction_pct": None}}}
-    for stats in ({"dob": failed}, {"dob": failed, "fb": ok}):
-        assert box_and_histograms(stats, tmp_path / "box.png").stat().st_size > 0
+    save, drawn = pr.save_figure, []
+    monkeypatch.setattr(pr, "save_figure", lambda fig, path: drawn.append(fig) or save(fig, path))
+    pr.box_and_histograms({"dob": failed}, tmp_path / "none.png")
+    boxes = drawn[-1].axes[0]
+    assert [t.get_text() for t in boxes.texts] == ["no run finished"] and not boxes.lines
+    png = pr.box_and_histograms({"dob": failed, "fb": ok}, tmp_path / "box.png")
+    boxes = drawn[-1].axes[0]
+    assert [t.get_text() for t in boxes.get_xticklabels()] == ["fb"] and not boxes.texts
+    # the box's median line is at the median of the two finished drives
+    assert any(len(line.get_ydata()) == 2 and np.allclose(line.get_ydata(), 1.2) for line in boxes.lines)
+    height, width = matplotlib.image.imread(png).shape[:2]
+    assert (width, height) == (round(11 * 110), round(4.2 * 110))      # the figure's size at the report's dpi
 
 
 def test_the_metrics_from_the_topics_a_summary_reads_are_the_metrics_of_the_whole_bag(tmp_path):

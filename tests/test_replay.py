@@ -15,11 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdd_bench.bags.bag import bag_topics, read_run_bag
+from hdd_bench.bags.format import bag_topics
+from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
 from hdd_bench.run.graph.domain import claim_domain, release_domain
-from hdd_bench.run.replay import (ALL, ReaderQoS, ReplaySummary, decimation, reader_fix, reader_shortfall)
+from hdd_bench.run.replay import ALL, ReaderQoS, ReplaySummary, decimation, reader_fix, reader_shortfall
 
 READER = str(Path(__file__).with_name("replay_reader.py"))
 RATE_LINE = re.compile(r"^replayed (\d+) messages from \S+ of [\d.e+-]+ s in [\d.]+ s: [\d.e+-]+x real time "
@@ -157,7 +158,7 @@ def test_the_summary_says_the_rate_reached_and_when_it_fell_short():
 
 
 def test_bad_options_are_refused_with_the_fix(short_bag):
-    from hdd_bench.run.replay import replay
+    from hdd_bench.run.replay import replay_bag as replay
     for kwargs, words in [({"decimate": 0}, "--decimate 0"), ({"max_rate": -1.0}, "--max-rate -1.0"),
                           ({"reader_depth": "deep"}, "--reader-depth deep"), ({"rate": 0}, "--rate 0")]:
         with pytest.raises(ValueError, match=re.escape(words)):

@@ -6,8 +6,9 @@ import sys
 from html.parser import HTMLParser
 
 import pytest
-from hdd_bench.studies.paper import verdict_kind
+
 from hdd_bench.reports.report_html import render
+from hdd_bench.studies.paper import verdict_kind
 from hdd_common.md_table import cell, header, row
 
 

@@ -7,9 +7,11 @@ import os
 import numpy as np
 import pytest
 
-import hdd_bench.bags.bag as bag_module
+import hdd_bench.bags.writer as writer_module
 from hdd_bench.api import Bench
-from hdd_bench.bags.bag import BAG_FORMAT, OLD_BAG_FORMAT, RunBagWriter, read_run_bag
+from hdd_bench.bags.format import BAG_FORMAT, OLD_BAG_FORMAT
+from hdd_bench.bags.reader import read_run_bag
+from hdd_bench.bags.writer import RunBagWriter
 from hdd_bench.campaigns.campaign import write_atomically
 from hdd_bench.core.controller_sets import Catalogue
 from hdd_common.params import ConfigError
@@ -54,12 +56,12 @@ def test_a_bag_is_synced_once_at_its_close_not_per_block(tmp_path, monkeypatch):
                     {s: np.zeros(3) for s in TOPIC_BY_NAME["/drive/pes"].signals})
     w.settle()
     assert synced == []                 # two blocks written, nothing synced yet
-    before = dict(bag_module.SYNCS)
+    before = dict(writer_module.SYNCS)
     w.close({"status": "ok", "samples": 6})
     files = sorted(str(f) for f in (tmp_path / "bag").iterdir())
     assert sorted(synced[:len(files)]) == files       # every file of the bag ...
     assert synced[len(files):] == [str(tmp_path / "bag"), str(tmp_path)]   # ... its folder, the folder above
-    assert bag_module.SYNCS["bags"] == before["bags"] + 1 and bag_module.SYNCS["s"] >= before["s"]
+    assert writer_module.SYNCS["bags"] == before["bags"] + 1 and writer_module.SYNCS["s"] >= before["s"]
 
 
 def test_a_summary_is_synced_before_and_after_its_rename(tmp_path, monkeypatch):

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from hdd_bench.bags import bag as bag_module
-
 from hdd_bench.analysis.metrics import analyze_run
-from hdd_bench.bags.bag import CAUSES, RunStatus, parse_status, read_run_bag
+from hdd_bench.bags import writer as writer_module
+from hdd_bench.bags.reader import read_run_bag
+from hdd_bench.bags.status import CAUSES, RunStatus, parse_status
 from hdd_bench.campaigns.campaign import summarize
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
@@ -19,7 +19,7 @@ from hdd_common.topics import STATUS_TOPIC
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-import user_controllers as uc  # noqa: E402
+import user_controllers as uc  # noqa: E402 - from tests/, put on sys.path above
 
 RUN = {"duration_s": 0.02, "settle_s": 0.0}
 
@@ -74,7 +74,7 @@ def test_a_bag_written_before_the_record_held_run_status_reads_the_same_fields(t
         new = bench.run("sine100", ["servo", "raises"], duration_s=0.02, bench={"settle_s": 0.0})
     new_diverged, _ = _unstable(tmp_path, "new_diverged")
     with monkeypatch.context() as m:
-        m.setattr(bag_module, "with_run_status", lambda record, controllers=(): dict(record))
+        m.setattr(writer_module, "with_run_status", lambda record, controllers=(): dict(record))
         with Bench("direct", tmp_path / "old", controllers={"raises": uc.RAISES}) as bench:
             old = bench.run("sine100", ["servo", "raises"], duration_s=0.02, bench={"settle_s": 0.0})
         old_diverged, _ = _unstable(tmp_path, "old_diverged")

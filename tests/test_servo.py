@@ -10,7 +10,7 @@ Z, P, TS = [64.0, 67.0], [6.1, 3280.0], 50e-6
 
 
 def continuous_tf():
-    w = lambda f: 2 * np.pi * f  # noqa: E731
+    w = lambda f: 2 * np.pi * f
     return np.poly([-w(z) for z in Z]), np.poly([-w(p) for p in P])
 
 

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 PACKAGES = ("hdd_common", "hdd_plant", "hdd_controllers", "hdd_shaker", "hdd_bench")
 CORE_PACKAGES = ("hdd_plant", "hdd_controllers", "hdd_shaker")
-COMMON_ROS_MODULES = ("hdd_common.ros_node", "hdd_common.controller_node")
+COMMON_ROS_MODULES = ("hdd_common.ros_node", "hdd_common.controller_node", "hdd_common.rclpy_compat")
 ROS_TOP_LEVEL = {"rclpy", "rcl_interfaces", "builtin_interfaces", "rosidl_runtime_py", "rosidl_parser",
                  "rosidl_runtime_c", "rpyutils", "rosbag2_py", "launch", "launch_ros", "ament_index_python",
                  "rmw", "rcutils", "type_description_interfaces", "service_msgs", "unique_identifier_msgs"}
@@ -272,8 +272,8 @@ def _endpoints(node, topic: str, kind: str, participant: bytes) -> list[str]:
 def test_the_live_graph_is_the_declared_wiring(tmp_path):
     from hdd_bench.run.build import build_run
     from hdd_bench.run.graph.runner import GraphRunner
-    from hdd_common.wiring import consumers, producers, run_topics, topic_of
     from hdd_common.topics import TOPICS
+    from hdd_common.wiring import consumers, producers, run_topics, topic_of
 
     captured = {}
 
@@ -325,7 +325,7 @@ def test_the_live_graph_is_the_declared_wiring(tmp_path):
 
 @pytest.fixture(scope="module")
 def direct_bags(tmp_path_factory):
-    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.bags.reader import read_run_bag
     from hdd_bench.run.build import build_run
     from hdd_bench.run.direct import run_direct
     tmp = tmp_path_factory.mktemp("direct")

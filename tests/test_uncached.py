@@ -47,7 +47,8 @@ def test_pieces_flushes_and_rewinds_leave_exactly_the_bytes_written(tmp_path):
 
 
 def test_a_bag_is_written_past_the_page_cache_where_the_filesystem_allows(tmp_path, monkeypatch):
-    from hdd_bench.bags.bag import RunBagWriter, read_run_bag
+    from hdd_bench.bags.reader import read_run_bag
+    from hdd_bench.bags.writer import RunBagWriter
     from hdd_common.topics import TOPIC_BY_NAME
     _open(tmp_path / "probe").close()      # skips where O_DIRECT is refused
 
@@ -56,7 +57,7 @@ def test_a_bag_is_written_past_the_page_cache_where_the_filesystem_allows(tmp_pa
         n = 30_000
         w.write_samples(np.arange(n, dtype=np.int64) * 50_000,
                         {"pes_adc": np.zeros(n), "pes": np.arange(n) * 1e-9, "track": np.zeros(n)})
-        kind = type(w._writer.storage.bio)
+        kind = type(w._writer.file)
         w.close({"status": "ok", "samples": n})
         return kind, read_run_bag(folder / "b")
     kind, bag = write(tmp_path / "direct")
@@ -99,7 +100,8 @@ def test_a_block_the_disk_refuses_behind_the_writer_is_taken_back_whole(tmp_path
     import yaml
 
     import hdd_bench.bags.uncached as uncached
-    from hdd_bench.bags.bag import DiskFull, RunBagWriter, read_run_bag
+    from hdd_bench.bags.reader import read_run_bag
+    from hdd_bench.bags.writer import DiskFull, RunBagWriter
     from hdd_common.topics import TOPIC_BY_NAME
     _open(tmp_path / "probe").close()
     real = uncached._pwrite_pages

@@ -36,6 +36,7 @@ def test_signals_out_of_field_order_and_unused_fields():
 
 def test_clock_bytes_are_the_standard_message_both_ways():
     from rosgraph_msgs.msg import Clock
+
     from hdd_common.topics import clock_cdr, clock_index
     for k in (0, 1, 19_999, 20_000, 123_457, 2**31 // 50):      # across whole seconds
         msg = Clock(clock=stamp(k, 50_000))

@@ -166,7 +166,7 @@ def test_setup_sh_puts_the_install_on_the_paths(workspace):
 
 
 def test_the_installed_bench_runs_from_outside_the_checkout(workspace, tmp_path):
-    from hdd_bench.bags.bag import read_run_bag
+    from hdd_bench.bags.reader import read_run_bag
     ws, env = workspace
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()

@@ -21,7 +21,7 @@ bench:
     dac_saturation: warn
     # refuse a run whose estimated bag (every topic, every sample, 5 % margin) exceeds the free space of the output folder's disk; false runs it anyway and a full disk stops it; allowed: true or false
     check_disk: true
-    # the bag's sample chunks as written (none: 17.5 MB per simulated second of the full node set, the fastest to write on a disk that takes 200 MB/s or more), or compressed with MCAP's own chunk compression, which rosbags, the mcap library and MCAP viewers read: lz4 (7.5 MB per simulated second, about 20 ms more CPU per simulated second on the recorder) or zstd (5.6 MB, about 45 ms more); allowed: one of 'none', 'lz4', 'zstd'
+    # the bag's sample chunks as written (none: the largest bag, the fastest to write where the disk keeps up), or compressed with MCAP's own chunk compression, which rosbags, the mcap library and MCAP viewers read: lz4 (under half the bytes, for more CPU on the recorder) or zstd (smaller still, for more CPU still); sizes and costs in docs/performance.md; allowed: one of 'none', 'lz4', 'zstd'
     bag_compression: none
     # run a configuration whose linearized closed loop is unstable (refused before the run otherwise); the PES limit then stops it; allowed: true or false
     allow_unstable: false

@@ -14,8 +14,8 @@ the bench then sets b and a and drives its lifecycle in a ``--mode processes`` r
 """
 import os
 
-from geometry_msgs.msg import AccelStamped, Vector3Stamped
 import rclpy
+from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter

@@ -42,28 +42,29 @@ Ctrl-C finalizes the bag being written and raises KeyboardInterrupt.
 from __future__ import annotations
 
 from pathlib import Path
-
-from hdd_common.params import ConfigError
-from hdd_common.registry import registered
+from typing import TYPE_CHECKING
 
 from hdd_bench.bags import BagError, RunStatus
 from hdd_bench.campaigns import run_campaign
 from hdd_bench.core import builtin_sets
-from hdd_bench.run.graph import DomainError
 from hdd_bench.run import Bench, NodeSet, RunOutcome
+from hdd_bench.run.graph import DomainError, GraphError
+from hdd_common.params import ConfigError
+from hdd_common.registry import registered
+
+if TYPE_CHECKING:
+    # served by __getattr__ below when first asked for: their module loads rclpy
+    from hdd_bench.run import ReplayIncomplete, ReplayRefused
 
 __all__ = ["Bench", "NodeSet", "RunOutcome", "RunStatus", "run_campaign", "replay", "controllers", "controller_sets",
            "ConfigError", "BagError", "GraphError", "DomainError", "ReplayRefused", "ReplayIncomplete"]
 
 
 def __getattr__(name: str):
-    # their modules load rclpy, which a direct-mode script does without
-    if name == "GraphError":
-        from hdd_bench.run.graph import GraphError
-        return GraphError
+    # its module loads rclpy, which a direct-mode script does without
     if name in ("ReplayRefused", "ReplayIncomplete"):
-        from hdd_bench.run import replay as _replay_module
-        return getattr(_replay_module, name)
+        import hdd_bench.run
+        return getattr(hdd_bench.run, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -92,7 +93,7 @@ def replay(bag: Path | str, rate: float = 1.0, loop: bool = False, wait_subscrib
     depth, ``reader_depth`` says it: a number or ``"all"``), unless ``allow_lossy_readers``.  A
     reader that fell behind raises ``hdd_bench.run.replay.ReplayIncomplete`` naming the topic, the
     reader and how many messages it may have missed."""
-    from hdd_bench.run import replay as _replay
-    return _replay(Path(bag), rate=rate, loop=loop, wait_subscribers=wait_subscribers, log=log or (lambda _t: None),
-                   lossless=lossless, window=window, decimate=decimate, max_rate=max_rate,
-                   reader_depth=reader_depth, allow_lossy_readers=allow_lossy_readers)
+    from hdd_bench.run import replay_bag
+    return replay_bag(Path(bag), rate=rate, loop=loop, wait_subscribers=wait_subscribers, log=log or (lambda _t: None),
+                      lossless=lossless, window=window, decimate=decimate, max_rate=max_rate,
+                      reader_depth=reader_depth, allow_lossy_readers=allow_lossy_readers)

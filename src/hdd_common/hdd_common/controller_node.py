@@ -14,11 +14,11 @@ from .env import hold_interrupt
 
 _held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
 
-from .controller import ControllerSpec, failure_reason  # noqa: E402
-from .registry import load_spec, registered  # noqa: E402
-from .ros_node import SampleJoinNode, spin_main, stamp  # noqa: E402
-from .topics import TOPIC_BY_NAME, command_topic  # noqa: E402
-from .wiring import topic_of  # noqa: E402
+from .controller import ControllerSpec, failure_reason
+from .registry import load_spec, registered
+from .ros_node import SampleJoinNode, spin_main, stamp
+from .topics import TOPIC_BY_NAME, command_topic
+from .wiring import topic_of
 
 _held.release()
 

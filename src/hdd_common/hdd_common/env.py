@@ -16,9 +16,8 @@ def single_thread_blas() -> None:
 
     The bench's matrices are tiny (a plant of a few states, a fit of three columns): a BLAS
     thread pool gains nothing on them, and its threads keep spinning after each call, on the
-    cores the fused loop and the bag recorder need.  Measured on a loaded 2-core machine: the
-    direct mode's setup (the plant's ``expm``) 2-3 ms with one thread against 45-50 ms with
-    the pool, and a 10 s direct run 0.21 s against 0.65 s.  Has no effect once numpy is loaded.
+    cores the fused loop and the bag recorder need (a direct run took three times as long with the
+    pool on a loaded 2-core machine).  Has no effect once numpy is loaded.
     """
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

@@ -26,7 +26,8 @@ from numba.extending import intrinsic, overload
 # every module with an @njit function (a test checks the list against the sources)
 # (hdd_bench.run.fused writes the direct mode's loop; a plugin's own compiled steps are hashed into the
 # name of the loop that inlines them)
-KERNEL_MODULES = ("hdd_common.jit", "hdd_common.lanes", "hdd_common.sos", "hdd_plant.electronics", "hdd_plant.drive", "hdd_plant.accelerometer",
+KERNEL_MODULES = ("hdd_common.jit", "hdd_common.lanes", "hdd_common.sos",
+                  "hdd_plant.electronics", "hdd_plant.drive", "hdd_plant.accelerometer",
                   "hdd_controllers.iir", "hdd_controllers.lead_lag", "hdd_controllers.fxlms",
                   "hdd_controllers.dob", "hdd_controllers.plugins", "hdd_bench.run.fused", "hdd_bench.bags.mcap_bulk")
 
@@ -62,8 +63,8 @@ def precompile(fn, *args):
 
     A core's Python ``step`` calls the specialization once it has it.  Called from Python, the
     dispatcher (``fn`` itself) resolves the type of every argument on every call, and for a step
-    whose state is a tuple of arrays that costs more than the step: the plant's update took 2.2 us
-    a call through the dispatcher and 0.6 us through its specialization.  The specialization
+    whose state is a tuple of arrays that costs more than the step (docs/performance.md gives the
+    figures).  The specialization
     converts each argument to the type it was compiled for and checks no array's dtype or shape,
     so a core passes it only arguments built as ``args`` were: its own kernel, which it builds
     the same way every time, and numbers.
@@ -106,7 +107,7 @@ def borrow(value):
 
     Numba counts references to each array a compiled step takes from its state tuple, with an
     atomic operation per array per call; in a loop of small steps that costs more than their
-    arithmetic (3x for the fused loop).  A loop that borrows the states once up front runs
+    arithmetic.  A loop that borrows the states once up front runs
     without it.  The views are valid while the caller holds the arrays (for the whole call).
     """
     raise TypeError("borrow is only available inside compiled code")
@@ -138,8 +139,8 @@ def store_unaligned(buf, offset, value):
 
     The bytes are the machine's own order; the bench writes little-endian CDR and MCAP, so the
     callers check for a little-endian machine.  No bounds check: the caller guarantees
-    ``offset + itemsize <= buf.size``.  (A byte-by-byte copy costs one store per byte and, with
-    numba's negative-index handling on every index, about 2.5 times as long for a bag's block.)
+    ``offset + itemsize <= buf.size``.  (A byte-by-byte copy costs one store per byte, and
+    numba's negative-index handling on every index.)
     """
     raise TypeError("store_unaligned is only available inside compiled code")
 

@@ -12,9 +12,9 @@ scalar code, on any machine with IEEE doubles:
   elements ``l, l + 4, l + 8, ...``; the tail goes to ``s_0``; then ``(s_0 + s_1) + (s_2 + s_3)``),
   the four sums being one vector's lanes.
 
-For the plant's 18-state update this measured 2.4 times faster than the scalar loop, for the
-FxLMS's 323-tap filter of G_out_hat 1.3 times (a single chain of vector adds: more partial sums
-would be faster, with other floats).  Callers use them inside compiled code only.
+They are faster than the scalar loop for the plant's 18-state update and, less so, for the
+FxLMS's 323-tap filter of G_out_hat (a single chain of vector adds: more partial sums would be
+faster, with other floats); docs/performance.md and CHANGELOG.md give the figures.  Callers use them inside compiled code only.
 """
 from __future__ import annotations
 

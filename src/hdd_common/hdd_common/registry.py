@@ -92,8 +92,7 @@ def _pickle_spec(spec: ControllerSpec):
     """A declaration is pickled as its locator when it has one and that locator loads this very
     declaration, so another process (a Dask worker) imports it, as a node process does.  Pickled
     whole, its compiled steps would travel as code: numba pickles a dispatcher's function by
-    value, and a population's scheduler and each worker rebuilt them for every run (2.5 ms a
-    run's configuration, against 0.1 ms now).  A declaration changed after loading (another
+    value, and a population's scheduler and each worker rebuilt them for every run.  A declaration changed after loading (another
     ``make_core`` by ``dataclasses.replace``) is not what its locator loads: it goes whole."""
     if spec.locator and loads_as_locator(spec):
         return spec_by_locator, (spec.locator, spec.source)

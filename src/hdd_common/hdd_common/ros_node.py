@@ -12,24 +12,21 @@ from __future__ import annotations
 import functools
 
 from .env import localhost_env
+from .lockstep import DEFAULT_WINDOW, sample_depth
 from .params import ConfigError, Schema
+from .rclpy_compat import RCLError, refuse_unregistered_transitions
 
 localhost_env()
 
-import rclpy  # noqa: E402
-import rclpy.executors  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.task import Future  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult  # noqa: E402
-from builtin_interfaces.msg import Time  # noqa: E402
-
-# How far the nodes may run ahead of the bench's recording.  The samples never depend on it;
-# with 1 the bench's clock is on every sample's critical path, with 16 the loop is only
-# plant -> PES -> controllers -> commands -> plant, and the shaker streams ahead.
-DEFAULT_WINDOW = 16
+import rclpy
+import rclpy.executors
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.duration import Duration
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 
 RUN_PARAMS = {
     "run.samples": (0, "samples in the run (set by the bench)"),
@@ -42,7 +39,7 @@ RUN_PARAMS = {
 def sample_qos(window: int) -> QoSProfile:
     """Reliable, and deep enough that lockstep never overwrites an unread sample; transient-local
     so a subscription matched a moment late still receives what was already sent."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(16, 2 * window + 8),
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=sample_depth(window),
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
@@ -87,27 +84,6 @@ def _ros_value(p, value):
     return value
 
 
-def _refusing_unregistered(on_change_state, logger):
-    """``on_change_state`` answering ``success = False`` where it would raise.
-
-    rclpy's LifecycleNode (Jazzy) raises in its change_state service when asked, by id, for a
-    transition the current state does not have (a client's repeated request, a wrong id), and
-    the exception ends the node's spin (ros2/rclpy#1209, fixed after Jazzy).  rclcpp answers
-    such a request ``success = False`` and stays up; so do our nodes.  The raise comes before
-    any state change, so refusing leaves the node where it was.
-    """
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-    def guarded(request, response):
-        try:
-            return on_change_state(request, response)
-        except _rclpy.RCLError as exc:
-            logger.warning(f"change_state {request.transition.id} {request.transition.label!r} refused: {exc}")
-            response.success = False
-            return response
-    return guarded
-
-
 class SampleNode(LifecycleNode):
     """Lifecycle node with schema-declared parameters; subclasses set up topics and a core."""
 
@@ -115,9 +91,7 @@ class SampleNode(LifecycleNode):
 
     def __init__(self, node_name: str, **kwargs):
         super().__init__(node_name, **kwargs)
-        srv = getattr(self, "_service_change_state", None)
-        if srv is not None:
-            srv.callback = _refusing_unregistered(srv.callback, self.get_logger())
+        refuse_unregistered_transitions(self)     # a transition its state lacks: success=False, as rclcpp
         for p in self.schema.params:
             desc = ParameterDescriptor(description=f"{p.description} [{p.unit}]; allowed: {p.allowed()}")
             if p.type == "float_list" and not p.default:
@@ -159,6 +133,7 @@ class SampleNode(LifecycleNode):
     # lifecycle -------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         from std_msgs.msg import String
+
         from .topics import FAULT_TOPIC
         # first, so that a refusal reaches the bench with its reason, not only this node's log
         self._fault_pub = self.pub(String, FAULT_TOPIC, FAULT_QOS)
@@ -235,6 +210,7 @@ class SampleNode(LifecycleNode):
         """Subscribe to ``/clock``; ``callback(k)`` gets the sample index of each clock message
         (read from the CDR as delivered, as :meth:`sample_sub` does)."""
         from rosgraph_msgs.msg import Clock
+
         from .topics import clock_index
         ts_ns = self.ts_ns
         return self.sub(Clock, "/clock", lambda data: callback(clock_index(data, ts_ns)), CLOCK_QOS, raw=True)
@@ -362,10 +338,11 @@ def make_executor(context=None):
     """The executor every bench process spins (one per process): rclpy's EventsExecutor.
 
     It dispatches each message as it arrives instead of rebuilding a wait set over every
-    entity (the SingleThreadedExecutor's cost grows with the services a lifecycle node has):
-    about 14 us per message hop against 240 us here.  Spin it in slices (:func:`spin_for`, in a
-    loop: :func:`spin_until_shutdown`): its ``spin()`` (rclpy 7.1.6) neither ends on SIGTERM nor
-    answers the lifecycle services of a node in another process.
+    entity (the SingleThreadedExecutor's cost grows with the services a lifecycle node has: a
+    message hop costs it many times the EventsExecutor's, docs/performance.md).  Spin it in
+    slices (:func:`spin_for`, in a loop: :func:`spin_until_shutdown`): its ``spin()`` (in the
+    rclpy of :mod:`hdd_common.rclpy_compat`) neither ends on SIGTERM nor answers the lifecycle
+    services of a node in another process.
     """
     from rclpy.experimental import EventsExecutor
     return EventsExecutor(context=context)
@@ -376,9 +353,9 @@ def spin_for(executor, timeout_sec: float, until=None) -> None:
 
     ``spin_once`` of the EventsExecutor returns to Python after every callback, and each return
     costs a ``Context.ok()`` and enum lookups; ``spin_until_future_complete`` stays in its C++
-    loop until the timeout or the future.  A single-mode floor sample (19 callbacks in one
-    executor) took 318 us the first way and 231 us the second.  Raises rclpy's
-    ``ExternalShutdownException`` once the context shuts down.
+    loop until the timeout or the future, which makes a single-mode sample markedly cheaper
+    (docs/performance.md).  Raises rclpy's ``ExternalShutdownException`` once the context shuts
+    down.
     """
     executor.spin_until_future_complete(until if until is not None else Future(), timeout_sec=timeout_sec)
 
@@ -412,8 +389,8 @@ def spin_main(node_class, args=None) -> int:
     import sys
     import threading
     from pathlib import Path
+
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, NameValidationException
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.signals import SignalHandlerOptions
     prog = Path(sys.argv[0]).stem
     stops = []
@@ -429,7 +406,7 @@ def spin_main(node_class, args=None) -> int:
     try:
         try:
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO if ours else None)
-        except _rclpy.RCLError as exc:          # rcl's parse of --ros-args
+        except RCLError as exc:          # rcl's parse of --ros-args
             print(f"{prog}: error: --ros-args: {str(exc).split(', at ')[0]}", file=sys.stderr)
             return 2
         node = None
@@ -453,4 +430,5 @@ def spin_main(node_class, args=None) -> int:
     return 130 if signal.SIGINT in stops else 0
 
 
-__all__ = ["SampleNode", "SampleFilterNode", "SampleJoinNode", "spin_main", "spin_for", "spin_until_shutdown", "stamp", "index", "sample_qos", "lockstep_qos_problem", "CLOCK_QOS", "localhost_env", "Parameter"]
+__all__ = ["SampleNode", "SampleFilterNode", "SampleJoinNode", "spin_main", "spin_for", "spin_until_shutdown", "stamp", "index",
+           "sample_qos", "lockstep_qos_problem", "CLOCK_QOS", "localhost_env", "Parameter"]

@@ -1,8 +1,8 @@
-"""``scipy.signal.sosfilt``'s recursion, compiled: the same floats, at less than half the cost.
+"""``scipy.signal.sosfilt``'s recursion, compiled: the same floats, at a fraction of the cost.
 
 The shaker filters every sample it makes (the washout high-pass, the band-limited random
-profile's band-pass).  scipy's ``sosfilt`` took 23 ns a sample for one section on the benchmark's
-machine, a twentieth of a whole lockstep sample of the direct mode; this takes 10 ns, and
+profile's band-pass).  Called per sample, scipy's ``sosfilt`` costs a noticeable share of a
+whole lockstep sample of the direct mode (docs/performance.md); this costs less than half, and
 releases the interpreter while it runs.  It is the same transposed direct form II, section by
 section, with the same operations in the same order, so each output is bit for bit scipy's
 (a test checks it against scipy for several orders and block splits).

@@ -106,8 +106,7 @@ class Wire:
         # field index of each signal, in the table's order
         self.at = [layout.fields.index(f) for f, _ in topic.signals.values()]
         # the fields no signal uses are pad bytes (zeros when packed, skipped when unpacked), so
-        # one struct call moves the signals alone: packing a command (one double of three) takes
-        # 0.37 us against 0.95 us with every field
+        # one struct call moves the signals alone (a command is one double of three fields)
         order = sorted(range(len(self.at)), key=self.at.__getitem__)
         in_order = order == list(range(len(self.at)))
         self._sort = None if in_order else operator.itemgetter(*order)
@@ -164,8 +163,16 @@ def wire(topic: Topic) -> Wire:
 
 def message_class(topic: Topic):
     """The rclpy message class of a topic (imported on demand: this module needs no ROS)."""
+    return msgtype_class(topic.msgtype)
+
+
+def msgtype_class(msgtype: str):
+    """The rclpy message class of a type string ``pkg/msg/Name``, imported on demand.
+
+    Raises ``ImportError`` (no package ``pkg`` here) or ``AttributeError`` (no message ``Name``
+    in it)."""
     import importlib
-    pkg, _, name = topic.msgtype.split("/")
+    pkg, _, name = msgtype.split("/")
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 

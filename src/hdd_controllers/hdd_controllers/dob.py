@@ -27,11 +27,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from hdd_plant.actuator import bearing_tf, rigid_body, quadratic_mode
+from hdd_common.jit import njit, precompile
+from hdd_plant.actuator import bearing_tf, quadratic_mode, rigid_body
 from hdd_plant.drive import actuator_params
 from hdd_plant.electronics import lowpass
 from hdd_plant.lti import StateSpace, gain, parallel, series, zoh_with_delay
-from hdd_common.jit import njit, precompile
 
 from .iir import DiscreteFilter, tdf2_step
 
@@ -125,7 +125,7 @@ class ObserverDesign:
                 "delay_samples": self.d + int(extra_samples), "rho": self.rho, "sigma": self.sigma}
 
     def summary(self) -> dict:
-        fmt = lambda zs: [[float(z.real), float(z.imag)] for z in zs]   # noqa: E731
+        fmt = lambda zs: [[float(z.real), float(z.imag)] for z in zs]
         return {"rho": self.rho, "sigma": self.sigma, "d": self.d, "zeros": fmt(self.zeros),
                 "cancellable": fmt(self.cancellable), "uncancellable": fmt(self.uncancellable)}
 

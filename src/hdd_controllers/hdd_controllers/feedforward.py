@@ -20,10 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from hdd_common.jit import precompile
 from hdd_plant.actuator import actuator_tf_eval
 from hdd_plant.drive import actuator_params
-
-from hdd_common.jit import precompile
 
 from .iir import DiscreteFilter, tdf2_step
 

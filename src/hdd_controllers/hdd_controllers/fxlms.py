@@ -21,6 +21,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+
 from hdd_common.jit import njit, precompile
 from hdd_common.lanes import dot_lanes
 

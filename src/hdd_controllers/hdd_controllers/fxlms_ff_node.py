@@ -1,4 +1,5 @@
-"""FxLMS feedforward node (managed): measured base acceleration and PES of sample k in, command of k out; the weights on /fxlms_ff/weights.
+"""FxLMS feedforward node (managed): measured base acceleration and PES of sample k in, command of k out;
+the weights on /fxlms_ff/weights.
 
 The node is the generic controller node made from the ``fxlms_ff`` declaration
 (:mod:`hdd_controllers.plugins`); this module only gives it its console script.

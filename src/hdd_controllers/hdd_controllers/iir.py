@@ -8,6 +8,7 @@ the observer and the direct mode's fused loop all call that one function.
 from __future__ import annotations
 
 import numpy as np
+
 from hdd_common.jit import njit
 
 

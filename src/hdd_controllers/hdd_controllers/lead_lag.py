@@ -12,8 +12,8 @@ negative) and filtered by G_c; the result is the DAC command in volts.
 from __future__ import annotations
 
 import numpy as np
-from hdd_common.jit import njit, precompile
 
+from hdd_common.jit import njit, precompile
 from hdd_plant.lti import bilinear_first_order
 
 from .iir import DiscreteFilter, tdf2_step

@@ -11,11 +11,11 @@ from hdd_common.env import hold_interrupt
 
 _held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
 
-from hdd_common.ros_node import SampleFilterNode, spin_main  # noqa: E402
-from hdd_common import wiring  # noqa: E402
+from hdd_common import wiring
+from hdd_common.ros_node import SampleFilterNode, spin_main
 
-from .accelerometer import AccelerometerPair  # noqa: E402
-from .schema import ACCEL_PAIR  # noqa: E402
+from .accelerometer import AccelerometerPair
+from .schema import ACCEL_PAIR
 
 _held.release()
 

@@ -13,12 +13,12 @@ k-1 (no algebraic loop through the reaction-torque path).
 from __future__ import annotations
 
 import numpy as np
+
 from hdd_common.jit import njit, precompile
 
 from .electronics import Converter, convert_v, lowpass
-from .noise import NoiseStream
 from .lti import zoh_integrals
-
+from .noise import NoiseStream
 
 
 @njit

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+
 from hdd_common.jit import njit, precompile
 from hdd_common.lanes import LANES, lane_blocks, matvec_lanes
 from hdd_common.wiring import summation_order
@@ -30,7 +31,6 @@ from .actuator import ActuatorParams, actuator_ss
 from .electronics import Converter, convert_v, lowpass, notch_bank
 from .lti import StateSpace, gain, series, zoh_with_delay
 from .noise import NoiseStream
-
 
 
 def actuator_params(p: dict) -> ActuatorParams:

@@ -11,12 +11,12 @@ from hdd_common.env import hold_interrupt
 
 _held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
 
-from hdd_common.ros_node import SampleNode, spin_main  # noqa: E402
-from hdd_common.topics import TOPIC_BY_NAME, command_topic  # noqa: E402
-from hdd_common.wiring import SIGNAL_TOPIC, excitation_signal, plant_block  # noqa: E402
+from hdd_common.ros_node import SampleNode, spin_main
+from hdd_common.topics import TOPIC_BY_NAME, command_topic
+from hdd_common.wiring import SIGNAL_TOPIC, excitation_signal, plant_block
 
-from .drive import DrivePlant, sum_commands  # noqa: E402
-from .schema import DRIVE_PLANT  # noqa: E402
+from .drive import DrivePlant, sum_commands
+from .schema import DRIVE_PLANT
 
 _held.release()
 

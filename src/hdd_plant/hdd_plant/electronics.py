@@ -6,11 +6,11 @@ the converters are memoryless quantizers with a bit depth and a range.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-import math
-
 import numpy as np
+
 from hdd_common.jit import njit
 
 from .actuator import normalized_mode

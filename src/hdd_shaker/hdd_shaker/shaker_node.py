@@ -5,12 +5,12 @@ from hdd_common.env import hold_interrupt
 
 _held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
 
-from hdd_common.ros_node import SampleNode, spin_main  # noqa: E402
-from hdd_common.topics import TOPIC_BY_NAME  # noqa: E402
-from hdd_common import wiring  # noqa: E402
+from hdd_common import wiring
+from hdd_common.ros_node import SampleNode, spin_main
+from hdd_common.topics import TOPIC_BY_NAME
 
-from .schema import SHAKER  # noqa: E402
-from .shaker import Shaker  # noqa: E402
+from .schema import SHAKER
+from .shaker import Shaker
 
 _held.release()
 

@@ -95,8 +95,8 @@ def crossings(freq_fn, f_hz: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, 
     python-control's rules for frequency data (``stability_margins`` of an FRD): a crossing lies
     between two grid points where ``|L| - 1``, or ``angle(-L)`` with ``Re L <= 0``, changes sign,
     and is found there by Brent's method.  Here it is found on the exact response ``freq_fn``
-    rather than on python-control's spline through the grid, which cost 2-3 s per loop (the
-    spline evaluated over the whole grid at every step) and is only as exact as the grid.
+    rather than on python-control's spline through the grid, which is slow (the spline is
+    evaluated over the whole grid at every step) and only as exact as the grid.
     """
     from scipy.optimize import brentq
 

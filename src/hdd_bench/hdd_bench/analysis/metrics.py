@@ -13,11 +13,10 @@ import math
 import numpy as np
 from scipy import signal as sps
 
-from hdd_plant.electronics import Converter
-from hdd_shaker.profiles import G0, stepped_schedule
-
 from hdd_bench.bags import RunBag
 from hdd_bench.core import fb_run_id, parse_run_id
+from hdd_plant.electronics import Converter
+from hdd_shaker.profiles import G0, stepped_schedule
 
 UM = 1e6
 
@@ -95,7 +94,7 @@ def metric_topics() -> set[str]:
 
 def analyze_run(bag: RunBag) -> dict:
     """Metrics of one run bag, in the units of summary.json, with how it ended (``status``, and
-    ``run_status``: :meth:`hdd_bench.bags.bag.RunStatus.to_json`)."""
+    ``run_status``: :meth:`hdd_bench.bags.status.RunStatus.to_json`)."""
     cfg = bag.config
     if "pes" not in bag.signals:      # a run that never started (its record says why)
         return {"profile": cfg["profile"], "controllers": cfg["controllers"],

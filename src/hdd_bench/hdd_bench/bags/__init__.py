@@ -1,25 +1,24 @@
-"""Recording: run bags written, read, recovered; MCAP chunks; output folders.
+"""Recording: run bags written, read, recovered; their statuses; MCAP chunks; output folders.
 
 Each name is loaded from its module on first use, so importing the layer costs nothing.
 """
 from hdd_bench._exports import lazy_exports
 
 _EXPORTS = {
-    "BagError": "bag",
-    "DiskFull": "bag",
-    "RunBag": "bag",
-    "RunBagWriter": "bag",
-    "RunStatus": "bag",
-    "SYNCS": "bag",
-    "bag_megabytes": "bag",
-    "bag_topics": "bag",
-    "disk_full_reason": "bag",
-    "final_weights": "bag",
-    "fsync_path": "bag",
-    "read_run_bag": "bag",
-    "recover_run_bag": "bag",
-    "unfinished_mcap": "bag",
-    "CHUNK_COMPRESSIONS": "mcap_bulk",
+    "BagError": "format",
+    "bag_megabytes": "format",
+    "bag_topics": "format",
+    "unfinished_mcap": "format",
+    "RunStatus": "status",
+    "DiskFull": "writer",
+    "RunBagWriter": "writer",
+    "SYNCS": "writer",
+    "disk_full_reason": "writer",
+    "fsync_path": "writer",
+    "RunBag": "reader",
+    "final_weights": "reader",
+    "read_run_bag": "reader",
+    "recover_run_bag": "recovery",
     "OutputLock": "outputs",
     "check_disk": "outputs",
     "check_output_folder": "outputs",

@@ -3,15 +3,18 @@ channel, gathered with numpy through the chunks' message indexes instead of one 
 per message.
 
 The bench's sample topics have a fixed payload size per topic, so a chunk's messages of one
-channel are a strided copy out of the chunk's bytes: a bag of a million messages reads in well
-under a second.  Messages of varying size (the configuration, the status, the weights) come
-back as a list of ``bytes``.  The file is read one record at a time into one reused buffer
-(:func:`stream_mcap`), so reading holds one chunk, not the file: a caller that keeps only what it
-needs of each chunk (:func:`hdd_bench.bags.bag.read_run_bag` keeps the signals) reads a bag of any
-length in the memory of its result.  Only what the MCAP specification defines is read
-(https://mcap.dev/spec): records, chunks, message indexes; compressed chunks are decompressed
-with the ``mcap`` library's own decoders.  A file cut short yields the complete chunks before the
-cut.
+channel are a strided copy out of the chunk's bytes.  Messages of varying size (the
+configuration, the status, the weights) come back as a list of ``bytes``.  The file is read one
+record at a time into one reused buffer (:func:`stream_mcap`), so reading holds one chunk, not
+the file: a caller that keeps only what it needs of each chunk
+(:func:`hdd_bench.bags.reader.read_run_bag` keeps the signals) reads a bag of any length in the
+memory of its result.  Only what the MCAP specification defines is read (https://mcap.dev/spec):
+records, chunks, message indexes; compressed chunks are decompressed with the ``mcap`` library's
+own decoders.  A file cut short yields the complete chunks before the cut.
+
+The writing side's numpy is here too: a block's message records laid out for one chunk
+(:class:`BlockRecords`, :func:`channel_records`) and compressed (:func:`compress_chunks`); the
+storage that writes the chunk is rosbags' (:func:`hdd_bench.bags.rosbags_compat.bulk_storage_class`).
 """
 from __future__ import annotations
 
@@ -25,6 +28,8 @@ from typing import Iterator
 import numpy as np
 
 from hdd_common.jit import njit, store_unaligned
+
+from hdd_bench.core import CHUNK_COMPRESSIONS     # what a block's chunks are compressed with ("" none)
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F
@@ -84,10 +89,7 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise McapFormatError(f"chunk compression {compression!r} is not supported")
 
 
-CHUNK_COMPRESSIONS = ("lz4", "zstd")      # what write_block compresses a block's chunks with ("" none)
-
-
-def _compress(compression: str, data: np.ndarray) -> bytes:
+def compress_chunk(compression: str, data: np.ndarray) -> bytes:
     """A chunk's records compressed as the MCAP format names it: an LZ4 frame at its fastest
     level, or zstd at level 1 (both release the interpreter lock: the simulation goes on)."""
     if compression == "lz4":
@@ -103,16 +105,15 @@ _COMPRESSORS: tuple[int, object] | None = None      # (the process it belongs to
 
 
 def compress_chunks(compression: str, records: list[np.ndarray]) -> list[bytes]:
-    """Each of a block's chunks compressed (:func:`_compress`), two at a time: the compressors
+    """Each of a block's chunks compressed (:func:`compress_chunk`), two at a time: the compressors
     release the interpreter lock, so the block's chunks share the cores with the simulation
-    instead of queueing on the recorder's thread (a direct recording of the full node set, in turn
-    on this two-core machine: lz4 21 -> 26x real time, zstd 16 -> 21x)."""
+    instead of queueing on the recorder's thread."""
     global _COMPRESSORS
     if _COMPRESSORS is None or _COMPRESSORS[0] != os.getpid():
         # a forked child has the pool but not its threads: it makes its own
         from concurrent.futures import ThreadPoolExecutor
         _COMPRESSORS = (os.getpid(), ThreadPoolExecutor(max_workers=2, thread_name_prefix="chunk-compress"))
-    return list(_COMPRESSORS[1].map(lambda r: _compress(compression, r), records))
+    return list(_COMPRESSORS[1].map(lambda r: compress_chunk(compression, r), records))
 
 
 def read_mcap(path: Path | str, topics: set[str] | None = None) -> dict[str, ChannelData]:
@@ -428,7 +429,7 @@ class BlockRecords:
                 r[f"{cid}.strlen"] = len(layout.frame_id.encode()) + 1
                 r[f"{cid}.frame"] = layout.frame_id.encode() + b"\x00"
         # where each block's varying bytes go in a row, and each channel's message offsets
-        at = lambda name: self.records.dtype.fields[name][1]      # noqa: E731
+        at = lambda name: self.records.dtype.fields[name][1]
         self._stamp_offsets = np.array([at(f"{cid}.{h}") for cid in self.columns for h in ("log", "pub")],
                                        dtype=np.int64)
         self._sec_offsets = np.array([at(f"{cid}.sec") for cid in self.columns], dtype=np.int64)
@@ -482,88 +483,3 @@ def channel_records(cid: int, stamps_ns: np.ndarray, payloads: np.ndarray) -> tu
     out[:, :MESSAGE_HEADER] = head.view(np.uint8).reshape(n, MESSAGE_HEADER)
     out[:, MESSAGE_HEADER:] = payloads
     return out.reshape(-1), {cid: np.arange(n, dtype=np.int64) * row}
-
-
-def bulk_storage_class():
-    """rosbags' MCAP storage writer with one more method, ``write_block``: a block of samples
-    becomes one chunk with its message indexes in a few numpy operations.  Everything else
-    (schemas, channels, summary, statistics, metadata.yaml) stays rosbags' own.
-
-    It reaches into McapWriter's chunk state (``chunk``, ``close_chunk``), which rosbags does not
-    publish: written against the pinned rosbags 0.11.9, and the tests read every such bag back
-    with the mcap library and rosbags message for message (tests/test_bag.py)."""
-    from rosbags.rosbag2.storage_mcap import McapWriter, write_string, write_uint32, write_uint64
-
-    from hdd_bench.bags.uncached import reopen_uncached
-    from io import BytesIO
-
-    class BulkMcapStorage(McapWriter):
-        def __init__(self, path, compression):
-            super().__init__(path, compression)
-            self.bio = reopen_uncached(self.bio)        # past the page cache: hdd_bench.bags.uncached
-            # the compression of the chunks write_block writes (CHUNK_COMPRESSIONS, "" for none);
-            # rosbags' own chunks (the definitions, the configuration, the status) stay uncompressed,
-            # so a reader finds the channels without decompressing anything
-            self.block_compression = ""
-
-        def write_block(self, stamps_ns: np.ndarray, records: np.ndarray, offsets: dict[int, np.ndarray],
-                        flush: bool = True, compressed: bytes | None = None) -> None:
-            """One chunk: the message ``records`` (uint8) of the samples at ``stamps_ns``, with
-            each channel's message ``offsets`` in them (:meth:`BlockRecords.fill`); ``flush``:
-            hand it to the file now (else with the next chunk flushed).  With
-            ``block_compression``, ``compressed`` is the records compressed already
-            (:func:`compress_chunks`), or they are compressed here."""
-            if stamps_ns.size == 0:
-                return
-            if self.chunk.bio.tell():
-                self.close_chunk()              # whatever single messages came before, in order
-            t0, t1 = int(stamps_ns[0]), int(stamps_ns[-1])
-            # schema and channel records written so far sit in the pending chunk: keep them first
-            data = memoryview(records) if not self.block_compression else \
-                compressed if compressed is not None else _compress(self.block_compression, records)
-            rec = BytesIO()
-            write_uint64(rec, t0)
-            write_uint64(rec, t1)
-            write_uint64(rec, records.size)         # uncompressed; the CRC 0: not computed
-            write_uint32(rec, 0)
-            write_string(rec, self.block_compression)
-            write_uint64(rec, len(data))
-            chunk_start = self.bio.tell()
-            self.bio.write(bytes([OP_CHUNK]))
-            self.bio.write((rec.tell() + len(data)).to_bytes(8, "little"))
-            self.bio.write(rec.getvalue())
-            self.bio.write(data)
-            chunk_end = self.bio.tell()
-            index = []
-            pair = np.empty(stamps_ns.size, dtype=INDEX_ENTRY)
-            pair["log_time"] = stamps_ns
-            for cid, offs in offsets.items():
-                index.append((cid, self.bio.tell()))
-                pair["offset"] = offs
-                body = pair.tobytes()
-                self.bio.write(bytes([OP_MESSAGE_INDEX]))
-                self.bio.write((2 + 4 + len(body)).to_bytes(8, "little"))
-                self.bio.write(cid.to_bytes(2, "little"))
-                self.bio.write(len(body).to_bytes(4, "little"))
-                self.bio.write(body)
-                self.channel_stats[cid] += stamps_ns.size
-            ci = BytesIO()
-            write_uint64(ci, t0)
-            write_uint64(ci, t1)
-            write_uint64(ci, chunk_start)
-            write_uint64(ci, chunk_end - chunk_start)
-            write_uint32(ci, len(index) * 10)
-            for cid, off in index:
-                ci.write(cid.to_bytes(2, "little"))
-                write_uint64(ci, off)
-            write_uint64(ci, self.bio.tell() - chunk_end)
-            write_string(ci, self.block_compression)
-            write_uint64(ci, len(data))
-            write_uint64(ci, records.size)
-            self.chunks.append(ci)
-            self.message_start_time = min(t0, self.message_start_time)
-            self.message_end_time = max(t1, self.message_end_time)
-            if flush:
-                self.bio.flush()      # the chunk is in the file: a killed writer leaves whole chunks
-
-    return BulkMcapStorage

@@ -1,20 +1,18 @@
-"""A rosbag2 bag's metadata (``metadata.yaml`` and the MCAP's ``rosbag2`` metadata record) as
-rosbags' ``Writer.close`` builds it, emitted as block YAML by a small emitter of our own.
+"""The emitter of a rosbag2 bag's metadata (``metadata.yaml`` and the MCAP's ``rosbag2`` metadata
+record): the document rosbags' ``Writer.close`` builds
+(:func:`hdd_bench.bags.rosbags_compat.bag_metadata`) as block YAML, by a small emitter of our own.
 
-rosbags emits it with ruamel's ``YAML(typ='safe')``: twice per bag, about 5 ms of a population
-task's 45 ms of CPU, most of it ruamel's representer (in Python even over libyaml).  The document
-is a fixed tree of mappings, lists, integers and strings, so it needs no general emitter:
-:func:`yaml_text` writes each string as a double-quoted scalar (JSON's escapes are YAML's) and
-everything else as YAML's own plain forms.  ``tests/test_bag.py`` checks that PyYAML, ruamel
-and rosbags read the same document from it as from the one rosbags writes.
+rosbags emits it with ruamel's ``YAML(typ='safe')``, twice per bag, most of the cost ruamel's
+representer (in Python even over libyaml).  The document is a fixed tree of mappings, lists,
+integers and strings, so it needs no general emitter: :func:`yaml_text` writes each string as a
+double-quoted scalar (JSON's escapes are YAML's) and everything else as YAML's own plain forms.
+``tests/test_bag.py`` checks that PyYAML, ruamel and rosbags read the same document from it as
+from the one rosbags writes.
 """
 from __future__ import annotations
 
 import json
 import re
-
-from rosbags.interfaces import ConnectionExtRosbag2
-from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
 
 _PLAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.]*\Z")
 # beyond printable ASCII: escaped, so a character YAML 1.1 takes for a line break (NEL, LS, PS)
@@ -74,32 +72,3 @@ def yaml_text(value: dict) -> str:
         _lines(value, 0, out)
         return "\n".join(out) + "\n"
     return "{}\n"
-
-
-def bag_metadata(writer, file_name: str) -> dict:
-    """What rosbags' ``Writer.close`` (pinned 0.11.9) writes as ``rosbag2_bagfile_information``
-    for an uncompressed bag: the same keys, counts and times, for ``writer``'s connections."""
-    duration = max(0, writer.max_timestamp - writer.min_timestamp)
-    start = writer.min_timestamp
-    count = sum(writer.counts.values())
-    dump_qos = dump_qos_v9 if writer.version >= 9 else dump_qos_v8
-    return {
-        "version": writer.version,
-        "storage_identifier": writer.storage_plugin.name.lower(),
-        "relative_file_paths": [file_name],
-        "duration": {"nanoseconds": duration},
-        "starting_time": {"nanoseconds_since_epoch": start},
-        "message_count": count,
-        "topics_with_message_count": [
-            {"topic_metadata": {"name": c.topic, "type": c.msgtype, "serialization_format": c.ext.serialization_format,
-                                "offered_qos_profiles": dump_qos(c.ext.offered_qos_profiles),
-                                "type_description_hash": c.digest},
-             "message_count": writer.counts[c.id]}
-            for c in writer.connections if isinstance(c.ext, ConnectionExtRosbag2)],
-        "compression_format": "",
-        "compression_mode": "",
-        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
-                   "duration": {"nanoseconds": duration}, "message_count": count}],
-        "custom_data": writer.custom_data or None,
-        "ros_distro": "rosbags",
-    }

@@ -3,8 +3,8 @@
 A bag is written once, front to back, at 17.5 MB per simulated second, and read later if at
 all.  Buffered, every byte is first copied into page-cache pages the kernel must find for it:
 on a virtual machine whose host takes freed guest memory back (virtio-balloon free page
-reporting), each of those pages is a fault on the host, and writing a bag ran at 30-500 MB/s
-while the disk took 600-900 MB/s.  Written with ``O_DIRECT`` from one staging buffer that
+reporting), each of those pages is a fault on the host, and writing a bag ran at a fraction
+of the disk's rate.  Written with ``O_DIRECT`` from one staging buffer that
 is reused (so its memory stays mapped), the bytes go from that buffer to the device.
 
 ``O_DIRECT`` wants the buffer, the file offset and the length aligned to the device's block:

@@ -1,26 +1,10 @@
-"""Campaigns: a YAML list of runs, every run validated before the first starts.
+"""Campaigns run: every run of a campaign file (:mod:`hdd_bench.plans.campaign_file`) into its
+bag under the output folder, training runs first, then ``summary.json`` and the report.
 
-::
-
-    campaign: default
-    defaults:                 # every run inherits these
-      drive: rigid_once
-      bench: {seed: 1}
-      params: {shaker: {washout_hz: 1.0}}
-    runs:
-      - profiles: [sine40, sine60]
-        controllers: [fb]
-      - profiles: [sine40]
-        controllers: [fb]
-        drive: literal
-        tag: literal          # run id sine40_fb@literal
-
-Run ids are ``<profile>_<controller set>`` , with ``@<tag>``
-when a run entry carries a tag.
-
-Frozen FxLMS runs (``fxlms``, ``fxlmsdob``) start from the final weights of the campaign's
-``train_fxlmsad`` run with the same tag unless ``fxlms_ff.weights_from`` names another run or
-a bag; runs are reordered so that every training run comes before the runs that load it.
+A frozen FxLMS run loads its training run's final weights just before it runs; a run that
+fails is recorded with its status, and the campaign goes on (``bench.on_failure``).  With
+resume, a finished bag of the same configuration is kept and an unfinished or failed one moved
+aside.
 """
 from __future__ import annotations
 
@@ -28,135 +12,33 @@ import json
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-from hdd_common.params import ConfigError
-
-from hdd_bench import __version__
 from hdd_bench.analysis import analyze_run, pair_reductions
-from hdd_bench.bags import BagError, RunBagWriter, RunStatus, bag_megabytes, read_run_bag, recover_run_bag, unfinished_mcap
-from hdd_bench.run import build_run, check_controller_cores, load_weights_from_bag
-from hdd_bench.core import Catalogue, builtin_sets
-from hdd_bench.reports import write_report
-from hdd_bench.run import Bench
+from hdd_bench.bags import (
+    BagError,
+    OutputLock,
+    RunBagWriter,
+    RunStatus,
+    bag_megabytes,
+    check_disk,
+    check_output_folder,
+    read_run_bag,
+    recover_run_bag,
+    unfinished_mcap,
+)
 from hdd_bench.core import load_yaml
-from hdd_bench.bags import OutputLock, check_disk, check_output_folder
-from hdd_bench.core import run_id_of
-from hdd_bench.core import config_hash
-
-TOP_KEYS = {"campaign", "description", "defaults", "runs", "controller_sets", "external_controllers"}
-DEFAULT_KEYS = {"drive", "bench", "params"}
-RUN_KEYS = {"profiles", "controllers", "drive", "tag", "bench", "params"}
-
-
-def check_keys(d: dict, allowed: set, where: str) -> None:
-    if not isinstance(d, dict):
-        raise ConfigError(f"{where}: expected a mapping, got {type(d).__name__}")
-    extra = set(d) - allowed
-    if extra:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(extra))}; allowed: {', '.join(sorted(allowed))}")
-
-
-def name_list(value, where: str) -> list[str]:
-    if isinstance(value, str):
-        return [value]
-    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
-        raise ConfigError(f"{where}: expected a non-empty list of names, got {value!r}")
-    return value
-
-
-def load_campaign(path: Path, controllers: dict | None = None) -> tuple[dict, list]:
-    """Parse and validate a campaign file; returns (header, [RunConfig]).  ``controllers``:
-    declarations to use besides the registered ones (a launcher script's, as :class:`Bench` takes)."""
-    path = Path(path)
-    data = load_yaml(path)
-    if isinstance(data, dict) and "population" in data:
-        raise ConfigError(f"{path}: a population campaign (it has 'population:'); run it with "
-                          f"hdd-bench population {path} --out DIR")
-    check_keys(data, TOP_KEYS, str(path))
-    if "runs" not in data:
-        raise ConfigError(f"{path}: no 'runs' list; a campaign lists its runs under 'runs:'")
-    defaults = data.get("defaults") or {}
-    check_keys(defaults, DEFAULT_KEYS, f"{path}: defaults")
-    if not isinstance(data["runs"], list) or not data["runs"]:
-        raise ConfigError(f"{path}: 'runs' must be a non-empty list of run entries")
-    catalogue = Catalogue.load(data, str(path), controllers)
-    runs, seen = [], set()
-    for i, entry in enumerate(data["runs"]):
-        where = f"{path}: runs[{i}]"
-        check_keys(entry, RUN_KEYS, where)
-        for key in ("profiles", "controllers"):
-            if key not in entry:
-                raise ConfigError(f"{where}: missing '{key}'")
-        tag = entry.get("tag")
-        if tag is not None and (not isinstance(tag, str) or not tag.isidentifier()):
-            raise ConfigError(f"{where}: tag {tag!r} must be a short identifier (letters, digits, _)")
-        layers = []
-        for src, label in ((defaults, "defaults"), (entry, f"runs[{i}]")):
-            params = src.get("params") or {}
-            if not isinstance(params, dict):
-                raise ConfigError(f"{path}: {label}: params must map node names to parameters")
-            layers.append((f"{path}: {label}: params", params))
-        bench = {**(defaults.get("bench") or {}), **(entry.get("bench") or {})}
-        drive = entry.get("drive", defaults.get("drive"))
-        for profile in name_list(entry["profiles"], f"{where}: profiles"):
-            for name in name_list(entry["controllers"], f"{where}: controllers"):
-                cset = catalogue.get(name, f"{where}: controllers")
-                rid = run_id_of(profile, name, tag)
-                if rid in seen:
-                    raise ConfigError(f"{where}: run {rid} appears twice; give one of them a tag")
-                seen.add(rid)
-                run_layers = layers
-                if cset.weights_from_run:
-                    train = cset.weights_from_run + (f"@{tag}" if tag else "")
-                    run_layers = [(f"controller set {name}: loads the weights of {train}",
-                                   {"fxlms_ff": {"weights_from": train}})] + layers
-                try:
-                    runs.append(build_run(profile, cset, drive=drive, layers=run_layers, bench=bench, run_id=rid,
-                                          weights_loader=_defer_run_ids, catalogue=catalogue))
-                except ConfigError as exc:
-                    raise ConfigError(f"{where} ({rid}): {exc}") from None
-    runs = order_by_weights(runs, path)
-    header = {"campaign": data.get("campaign", path.stem), "description": data.get("description", ""),
-              "config_hash": config_hash([r.to_json() for r in runs]), "version": __version__}
-    return header, runs
-
-
-def frozen_sets() -> set[str]:
-    """The shipped sets whose runs load a campaign run's trained weights."""
-    return {n for n, s in builtin_sets().items() if s.weights_from_run}
-
-
-def _weights_ref(cfg) -> str:
-    return cfg.params["fxlms_ff"]["weights_from"] if "fxlms_ff" in cfg.controllers else ""
-
-
-def _defer_run_ids(ref: str):
-    """At validation, a run id is resolved later (its bag does not exist yet); a bag path now."""
-    return load_weights_from_bag(ref) if "/" in ref else None
-
-
-def order_by_weights(runs: list, path: Path) -> list:
-    """Every run whose weights another run loads goes first (stable otherwise)."""
-    ids = {r.run_id for r in runs}
-    needed = set()
-    for r in runs:
-        ref = _weights_ref(r)
-        if ref and "/" not in ref:
-            if ref not in ids:
-                raise ConfigError(f"{path}: run {r.run_id} loads its FxLMS weights from run {ref!r}, which this "
-                                  f"campaign does not have; add 'profiles: [train], controllers: [fxlmsad]' with "
-                                  f"the same tag, or set fxlms_ff.weights_from to a bag directory")
-            if _weights_ref(next(x for x in runs if x.run_id == ref)):
-                raise ConfigError(f"{path}: run {ref} (the weights of {r.run_id}) itself loads weights; "
-                                  f"train from zero weights (controllers: fxlmsad)")
-            needed.add(ref)
-    return [r for r in runs if r.run_id in needed] + [r for r in runs if r.run_id not in needed]
+from hdd_bench.plans import load_campaign, weights_ref
+from hdd_bench.reports import write_report
+from hdd_bench.run import Bench, check_controller_cores, load_weights_from_bag
+from hdd_common.lockstep import DEFAULT_WINDOW
+from hdd_common.params import ConfigError
 
 
 def resolve_weights(cfg, out: Path) -> None:
     """Load the final weights of the campaign run a frozen run names (just before it runs)."""
-    ref = _weights_ref(cfg)
+    ref = weights_ref(cfg)
     if not ref or "/" in ref or cfg.params["fxlms_ff"]["weights"]:
         return
     w = load_weights_from_bag(str(out / ref))
@@ -251,8 +133,30 @@ def plan_resume(runs: list, out: Path) -> tuple[list, list]:
     return todo, done
 
 
+def runs_to_run(runs: list, out: Path, resume: bool, quiet: bool = False) -> list:
+    """The runs of ``runs`` to run into ``out``, before any runs.
+
+    With ``resume``, those without a finished, ok bag of their configuration there
+    (:func:`plan_resume`, which moves unfinished or failed bags aside; said on stderr unless
+    ``quiet``); without, all of them, and a bag of any of them there already is refused.  Either
+    way the disk must have room for the bags of those to run (:func:`hdd_bench.bags.check_disk`).
+    """
+    if resume:
+        runs, kept = plan_resume(runs, out) if out.exists() else (runs, [])
+        if not quiet:
+            print(f"resume: {len(kept)} finished run(s) kept, {len(runs)} to run", file=sys.stderr)
+    else:
+        clash = [r.run_id for r in runs if (out / r.run_id).exists()]
+        if clash:
+            raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
+                              "choose another --out, remove them, or add --resume to keep finished runs")
+    if runs:
+        check_disk(out, runs)
+    return runs
+
+
 def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False, mode: str = "direct",
-                 window: int = 16, controller_processes: str = "campaign", bench=None,
+                 window: int = DEFAULT_WINDOW, controller_processes: str = "campaign", bench=None,
                  controllers: dict | None = None) -> dict:
     """Validate, run every run into ``out/<run id>``, write ``out/summary.json`` and the report.
 
@@ -277,17 +181,7 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
         session.refuse_mode(cfg)         # before anything runs
     check_output_folder(out)
     with OutputLock(out):
-        if resume:
-            runs, done = plan_resume(runs, out) if out.exists() else (runs, [])
-            if done and not quiet:
-                print(f"resume: {len(done)} finished run(s) kept, {len(runs)} to run", file=sys.stderr)
-        else:
-            clash = [r.run_id for r in runs if (out / r.run_id).exists()]
-            if clash:
-                raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist "
-                                  "already; choose another --out, remove them, or add --resume to keep finished runs")
-        if runs:
-            check_disk(out, runs)
+        runs = runs_to_run(runs, out, resume, quiet)
         session.out = out
         if bench is None:
             with session:
@@ -370,6 +264,14 @@ def not_run_bag(cfg, out: Path, status: str) -> str:
     return status
 
 
+@dataclass
+class _Kept:
+    """What :func:`summarize` keeps of a bag for the campaign's open loop."""
+
+    params: dict | None     # the parameters the bag recorded (None: not read, its metrics came from elsewhere)
+    status: str | None      # the run's status
+
+
 def summarize(out: Path, header: dict, bags_read: dict | None = None, metrics: dict | None = None) -> dict:
     """summary.json of the bags under ``out`` (read back from disk, not from memory).
 
@@ -380,12 +282,12 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None, metrics: d
     from hdd_bench.analysis import OpenLoop
     metrics = metrics or {}
     runs = {}
-    meta = {}          # run id -> (controller set, parameters, status): what is kept of each bag
+    kept: dict[str, _Kept] = {}      # run id -> what is kept of its bag
     for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists() and ".failed-" not in p.name
                     and p.name != "logs"):
         if d.name in metrics:
             m = dict(metrics[d.name])
-            meta[d.name] = (None, None, m.get("status"))     # the parameters are read below if needed
+            kept[d.name] = _Kept(params=None, status=m.get("status"))     # the parameters are read below if needed
         else:
             try:
                 bag = read_run_bag(d)
@@ -396,22 +298,23 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None, metrics: d
                 continue
             if bags_read is not None:      # the report reads them again otherwise; a population need not hold them
                 bags_read[d.name] = bag
-            meta[d.name] = (bag.config["controller_set"], bag.config.get("params"), bag.status.get("status"))
+            kept[d.name] = _Kept(params=bag.config.get("params"), status=bag.status.get("status"))
             m = analyze_run(bag)
         m["bag"] = d.name
         runs[d.name] = m
     pair_reductions(runs)
     # the open loop of the campaign's first drive, from the parameters its bag recorded
-    first_id = next((k for k, v in meta.items() if v[2] == "ok"), next(iter(meta), None))
-    first = meta.get(first_id)
-    if first is not None and first[1] is None and first_id in metrics:
+    first_id = next((k for k, v in kept.items() if v.status == "ok"), next(iter(kept), None))
+    first = kept.get(first_id)
+    if first is not None and first.params is None and first_id in metrics:
         try:
-            first = (None, read_run_bag(Path(out) / first_id, topics=set()).config.get("params"), first[2])
+            first = _Kept(params=read_run_bag(Path(out) / first_id, topics=set()).config.get("params"),
+                          status=first.status)
         except BagError:
             first = None
     open_loop = None
-    if first is not None and first[1]:
-        p = first[1]
+    if first is not None and first.params:
+        p = first.params
         try:
             rep = OpenLoop(p["drive_plant"], p["servo"]).report()
             open_loop = {k: rep[k] for k in ("crossover_hz", "gain_margin_db", "phase_margin_deg", "stability_margin",

@@ -5,7 +5,8 @@ controllers the bench designs, with their plots), ``run`` (one run to a bag),
 ``campaign`` (a YAML list of runs, summary.json and a report), ``analyze``
 (metrics of bags), ``report`` (rewrite a campaign's report), ``replay`` (a bag back onto the
 ROS graph), ``config`` (which config folder is read, and why), ``params``
-(default parameter files and the tables of docs/ from the schemas).
+(default parameter files and the tables of docs/ from the schemas).  The results they print as
+text are :mod:`hdd_bench.reports.tables`'s.
 """
 from __future__ import annotations
 
@@ -15,16 +16,18 @@ import os
 import sys
 from pathlib import Path
 
-from hdd_common.env import localhost_env  # noqa: E402
+from hdd_common.env import localhost_env
+from hdd_common.lockstep import DEFAULT_WINDOW
 
 # The graph stays on loopback unless the user asks otherwise (before any rclpy context); BLAS is
 # on one thread from the package's import (hdd_bench/__init__.py).
 localhost_env()
 
-from hdd_common.params import ConfigError, render_yaml  # noqa: E402
-
-from hdd_bench.bags import BagError  # noqa: E402
-from hdd_bench.reports import generated_blocks, write_docs  # noqa: E402
+from hdd_bench.bags import BagError
+from hdd_bench.cli.errors import user_errors
+from hdd_bench.core import MODES
+from hdd_bench.reports import generated_blocks, write_docs
+from hdd_common.params import ConfigError, render_yaml
 
 
 def _parse_set(items: list[str]) -> dict[str, dict]:
@@ -55,9 +58,9 @@ def _layers(args) -> list:
 
 
 def cmd_loop(args) -> int:
-    from hdd_bench.run import build_run
     from hdd_bench.analysis import OpenLoop
     from hdd_bench.reports import bode_open_loop
+    from hdd_bench.run import build_run
     cfg = build_run("sine100", "fb", drive=args.drive, layers=_layers(args))
     ol = OpenLoop(cfg.params["drive_plant"], cfg.params["servo"])
     rep = ol.report()
@@ -68,32 +71,23 @@ def cmd_loop(args) -> int:
     if args.json:
         print(json.dumps(rep, indent=1))
     else:
-        p = rep["paper"]
-        print(f"open loop, drive {drive}:")
-        print(f"  crossover     {rep['crossover_hz']:8.1f} Hz   (paper {p['crossover_hz']:.0f})")
-        print(f"  gain margin   {rep['gain_margin_db']:8.2f} dB   (paper {p['gain_margin_db']:.0f}) at "
-              f"{rep['phase_crossover_hz']:.0f} Hz")
-        print(f"  phase margin  {rep['phase_margin_deg']:8.1f} deg  (paper {p['phase_margin_deg']:.0f})")
-        _print_crossings(rep)
-        print(f"  Bode plot     {png}")
+        from hdd_bench.reports import open_loop_lines
+        _print_lines(open_loop_lines(rep, drive, png))
     return 0
 
 
-def _print_crossings(rep: dict, indent: str = "  ") -> None:
-    """Every crossing of an open loop, and how close it comes to -1 (the margins' dict)."""
-    print(f"{indent}|L| = 1 at " + ", ".join(f"{c['freq_hz']:.0f} Hz (PM {c['phase_margin_deg']:.1f} deg)"
-                                           for c in rep["gain_crossings"]))
-    print(f"{indent}phase -180 deg at " + (", ".join(f"{c['freq_hz']:.0f} Hz (GM {c['gain_margin_db']:+.1f} dB)"
-                                                  for c in rep["phase_crossings"]) or "no frequency"))
-    print(f"{indent}min |1 + L| {rep['stability_margin']:.3f} at {rep['stability_margin_hz']:.0f} Hz, "
-          f"sensitivity peak {rep['sensitivity_peak_db']:.1f} dB")
+def _print_lines(lines: list[str]) -> None:
+    """Print a result's lines (:mod:`hdd_bench.reports.tables` makes them)."""
+    for line in lines:
+        print(line)
 
 
 def cmd_iir_design(args) -> int:
     import numpy as np
-    from hdd_controllers.feedforward import design_iir, g_ref
-    from hdd_bench.run import build_run
+
     from hdd_bench.reports import frequency_response_with_phase
+    from hdd_bench.run import build_run
+    from hdd_controllers.feedforward import design_iir, g_ref
     cfg = build_run("sine100", "iir", drive=args.drive, layers=_layers(args))
     ff, drive = cfg.params["iir_ff"], cfg.params["drive_plant"]
     d = design_iir(drive, ff["sample_time_s"], ff["fit_low_hz"], ff["fit_high_hz"])
@@ -112,13 +106,8 @@ def cmd_iir_design(args) -> int:
     if args.json:
         print(json.dumps(out, indent=1, default=str))
     else:
-        print(f"IIR feedforward fit to G_ref, drive {out['drive']}, {d.f_lo:g}-{d.f_hi:g} Hz:")
-        print(f"  B(s) = {np.array2string(d.num, precision=6)}")
-        print(f"  A(s) = {np.array2string(d.den, precision=6)}")
-        print(f"  b(z^-1) = {np.array2string(d.b, precision=8)}")
-        print(f"  a(z^-1) = {np.array2string(d.a, precision=8)}")
-        print(f"  fit error: max {d.max_mag_err_db:.4f} dB (RMS {d.rms_mag_err_db:.4f} dB), max {d.max_phase_err_deg:.3f} deg")
-        print(f"  plot {png}")
+        from hdd_bench.reports import iir_design_lines
+        _print_lines(iir_design_lines(d, out["drive"], png))
     return 0
 
 
@@ -129,14 +118,10 @@ def _q_list(text: str) -> list[float]:
         raise ConfigError(f"--q-hz {text!r}: give cut-offs in Hz separated by commas, e.g. 5000,2500,1000") from None
 
 
-def _pct(x) -> str:
-    return "-" if x is None else f"{100 * x:.0f} %"
-
-
 def cmd_dob_robust(args) -> int:
     """``dob-design --population FILE``: the Q cut-off that keeps every drawn drive stable."""
-    from hdd_bench.studies import DEFAULT_Q_HZ, NOMINAL_Q_HZ, robust_design
-    from hdd_bench.reports import observer_tradeoff
+    from hdd_bench.reports import observer_tradeoff, robust_observer_lines
+    from hdd_bench.studies import DEFAULT_Q_HZ, robust_design
     if args.drive or args.params or args.set:
         raise ConfigError("dob-design --population: the drives come from the population file; "
                           "drop --drive/--params/--set (put values in the file's defaults or population.fixed)")
@@ -151,61 +136,7 @@ def cmd_dob_robust(args) -> int:
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
-    n = len(r.candidates[0].drives)
-    f_hz = r.sine_hz
-    print(f"robust disturbance observer over {n} drawn drives of {args.population} (designed on the nominal drive):")
-    print(f"  criteria: every drive stable (closed-loop eigenvalues) and run (not refused by the bench), worst min |1 + L| >= {r.min_stability_margin:g}, "
-          f"worst phase margin >= {r.min_phase_margin_deg:g} deg, no DAC saturation in a {r.quiet['seconds']:g} s quiet "
-          f"run on the nominal drive (PES noise {r.quiet['pes_noise_rms_m'] * 1e6:g} um RMS, quantized converters)")
-    head = (["Q [Hz]", "stable", "run", "worst min|1+L|", "worst PM [deg]"] + [f"red. {f:g} Hz" for f in f_hz]
-            + ["red. random", "quiet DAC sat.", "meets"])
-    rows = []
-    for c in r.candidates:
-        (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
-        qr = c.quiet
-        sat = "-" if qr is None else ("refused" if qr["refused"] else
-                                      f"{qr['dac_saturations']} (peak {qr['u_cmd_peak_v']:.2f} V)")
-        meets = c.meets(r.min_stability_margin, r.min_phase_margin_deg)
-        rows.append([f"{c.q_cutoff_hz:g}", f"{len(c.stable)}/{n}", f"{len(c.working)}/{n}", f"{sm:.3f} ({sm_tag})",
-                     f"{pm:.1f} ({pm_tag})"]
-                    + [_pct(c.mean_reduction(f)) for f in f_hz] + [_pct(c.mean_reduction()), sat,
-                                                                    "yes" if meets and c.quiet_ok() else
-                                                                    ("margins only" if meets else "no")])
-    (fsm, fsm_tag), (fpm, fpm_tag) = r.feedback_worst("stability_margin"), r.feedback_worst("phase_margin_deg")
-    rows.append(["fb only", f"{n}/{n}", f"{n}/{n}", f"{fsm:.3f} ({fsm_tag})", f"{fpm:.1f} ({fpm_tag})"]
-                + ["0 %"] * len(f_hz) + ["0 %", "-", "(the floor)"])
-    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
-    print("  " + "  ".join(h.rjust(w) for h, w in zip(head, widths)))
-    for row in rows:
-        print("  " + "  ".join(x.rjust(w) for x, w in zip(row, widths)))
-    print("  (stable: closed-loop eigenvalues inside |z| = 1; run: stable and not refused by the bench's impulse check, "
-          "which also refuses a loop still ringing after 0.2 s; worst: over every drive, unstable ones included, with "
-          "the drive; reductions: the closed form 1 - |1+L_fb|/|1+L_dob|, mean over the drives that run)")
-    nominal = r.candidate(NOMINAL_Q_HZ)
-    if r.proposed is not None:
-        c = r.proposed
-        (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
-        print(f"  proposed: Q {c.q_cutoff_hz:g} Hz: {n}/{n} drives stable and run, worst min |1 + L| {sm:.3f} ({sm_tag}), "
-              f"worst PM {pm:.1f} deg ({pm_tag}), no DAC saturation when quiet")
-    else:
-        print(f"  proposed: none: no candidate meets min |1 + L| >= {r.min_stability_margin:g} and PM >= "
-              f"{r.min_phase_margin_deg:g} deg on every drive with a quiet DAC (the feedback loop alone reaches "
-              f"{fsm:.3f} and {fpm:.1f} deg); relax the thresholds or redesign the servo")
-        c = r.highest_all_stable
-        if c is not None:
-            (sm, sm_tag), (pm, pm_tag) = c.worst("stability_margin"), c.worst("phase_margin_deg")
-            print(f"  highest Q with every drive stable and run: {c.q_cutoff_hz:g} Hz (worst min |1 + L| {sm:.3f} ({sm_tag}), "
-                  f"worst PM {pm:.1f} deg ({pm_tag}))")
-    f_top = max(f_hz)
-    if c is not None and nominal is not None and c is not nominal:
-        a_c, a_n = r.nominal[c.q_cutoff_hz], r.nominal[NOMINAL_Q_HZ]
-        print(f"  cost at {f_top:g} Hz against the nominal {NOMINAL_Q_HZ:g} Hz design: mean predicted reduction "
-              f"{_pct(c.mean_reduction(f_top))} over {len(c.working)} drives instead of {_pct(nominal.mean_reduction(f_top))} "
-              f"over the {len(nominal.working)} drives {NOMINAL_Q_HZ:g} Hz runs on; on the nominal drive "
-              f"{_pct(a_c.reduction[f_top])} instead of {_pct(a_n.reduction[f_top])}; random "
-              f"{_pct(c.mean_reduction())} instead of {_pct(nominal.mean_reduction())}")
-    print(f"  {r.wall_s['total']:.1f} s (linear loops {r.wall_s['linear']:.1f} s, quiet runs {r.wall_s['quiet_runs']:.1f} s);"
-          f" plot {png}")
+    _print_lines(robust_observer_lines(r, args.population, png))
     return 0
 
 
@@ -215,17 +146,15 @@ def cmd_dob_design(args) -> int:
     for flag, value in (("--q-hz", args.q_hz), ("--plot", args.plot)):
         if value:
             raise ConfigError(f"dob-design {flag} is for the population design: add --population FILE")
-    from hdd_bench.run import build_run
-    from hdd_controllers.designs import observer_design
-
-    from hdd_bench.run import linear_loop_decays
     from hdd_bench.analysis import open_loop_reports
-    from hdd_bench.reports import observer_figures
+    from hdd_bench.reports import draw_observer_figures, observer_design_lines
+    from hdd_bench.run import build_run, linear_loop_decays
+    from hdd_controllers.designs import observer_design
     cfg = build_run("sine100", args.set_name, drive=args.drive, layers=_layers(args))
     obs = cfg.params["disturbance_observer"]
     d = observer_design(cfg.params)
-    figs = observer_figures({f"Q {obs['q_cutoff_hz']:g} Hz": cfg.params}, Path(args.plot_dir),
-                            Path(cfg.bench["drive"]).stem)
+    figs = draw_observer_figures({f"Q {obs['q_cutoff_hz']:g} Hz": cfg.params}, Path(args.plot_dir),
+                                 Path(cfg.bench["drive"]).stem)
     reports = {label: rep for label, (_, rep) in open_loop_reports(cfg.params).items()}
     stable, ratio = linear_loop_decays(cfg, cfg.controllers)
     out = {"drive": cfg.bench["drive"], **d.summary(), "q_cutoff_hz": obs["q_cutoff_hz"],
@@ -237,53 +166,14 @@ def cmd_dob_design(args) -> int:
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
-    fmt = lambda zs: ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-12 else f"{z.real:.4g}" for z in zs)  # noqa: E731
-    print(f"disturbance observer, drive {out['drive']}, Q {obs['q_cutoff_hz']:g} Hz, extra delay "
-          f"{obs['extra_delay_s'] * 1e6:g} us ({'hold inside' if obs['delay_includes_hold'] else 'hold on top'}):")
-    print(f"  rho = {d.rho} (plant delay), sigma = {d.sigma} (uncancellable zeros), d = rho + sigma = {d.d} samples")
-    print(f"  zeros of B: cancellable [{fmt(d.cancellable)}], uncancellable [{fmt(d.uncancellable)}]")
-    for label, r in reports.items():
-        print(f"  open loop {label}: PM {r['phase_margin_deg']:.1f} deg at {r['crossover_hz']:.0f} Hz, "
-              f"GM {r['gain_margin_db']:.2f} dB at {r['phase_crossover_hz']:.0f} Hz (the smallest over every crossing)")
-        _print_crossings(r, indent="    ")
-    print(f"  linear loop {'stable' if stable else 'UNSTABLE'} (impulse response tail/peak {ratio:.1e})")
-    print(f"  plots {', '.join(str(p) for p in figs.values())}")
+    _print_lines(observer_design_lines(out["drive"], obs, d, reports, stable, ratio, list(figs.values())))
     return 0
-
-
-def _print_design(cfg) -> None:
-    """What the bench designed for this run's controllers (the numbers the bag records)."""
-    if "fxlms_ff" in cfg.controllers:
-        p = cfg.params["fxlms_ff"]
-        line = f"  fxlms_ff: {p['taps']} taps every {p['update_period_s'] * 1e6:g} us, mode {p['mode']}"
-        if p["mode"] == "adapt":
-            line += (f", mu = {p['mu']:.4g} V^2/(m^2 (rad/s^2)^2)"
-                     + (f" = {p['step_fraction']:g} x bound {p['step_bound']:.4g}" if p["step_bound"] else ""))
-        if p["weights_from"]:
-            line += f", weights from {p['weights_from']}"
-        print(line)
-    if "disturbance_observer" in cfg.controllers:
-        p = cfg.params["disturbance_observer"]
-        print(f"  disturbance_observer: Q {p['q_cutoff_hz']:g} Hz, d = {p['delay_samples']} samples "
-              f"(hdd-bench dob-design shows rho, sigma and the zeros)")
-
-
-def _print_metrics(m: dict) -> None:
-    print(f"  status {m['status']}, {m['samples']} samples")
-    if m.get("pes_amp_um") is not None:
-        print(f"  PES amplitude at {m['drive_freq_hz']:g} Hz: {m['pes_amp_um']:.3f} um "
-              f"(base {m['base_accel_amp_g']:.3f} G)")
-    if m.get("pes_rms_um") is None:
-        return
-    print(f"  PES RMS {m['pes_rms_um']:.3f} um, peak {m['pes_peak_um']:.3f} um, 3-sigma {m['pes_3sigma_um']:.3f} um, "
-          f"base RMS {m['base_accel_rms_g']:.3f} G")
 
 
 def cmd_run(args) -> int:
     from hdd_bench.analysis import analyze_run
     from hdd_bench.bags import read_run_bag
-    from hdd_bench.run import build_run
-    from hdd_bench.run import Bench
+    from hdd_bench.run import Bench, build_run
     bench = {"seed": args.seed} if args.seed is not None else {}
     if args.duration is not None:
         bench["duration_s"] = args.duration
@@ -312,18 +202,15 @@ def cmd_run(args) -> int:
     if args.json:
         print(json.dumps(m, indent=1))
     else:
-        print(f"{cfg.run_id}: bag {path} ({res.wall_s:.2f} s wall, "
-              f"{res.samples * cfg.ts / res.wall_s:.2f}x real time)")
-        _print_design(cfg)
-        _print_metrics(m)
+        from hdd_bench.reports import run_lines
+        _print_lines(run_lines(cfg, path, res.wall_s, res.samples, m))
     return 0 if m["status"] == "ok" else 1
 
 
 def controllers_listing(campaign: Path | None = None) -> dict:
     """What ``hdd-bench controllers --json`` prints: every controller and every set, with where
     each was declared."""
-    from hdd_bench.core import Catalogue
-    from hdd_bench.core import load_yaml
+    from hdd_bench.core import Catalogue, load_yaml
     data = load_yaml(campaign) if campaign else None
     cat = Catalogue.load(data, str(campaign) if campaign else "")
     ctrl = {}
@@ -349,58 +236,32 @@ def cmd_controllers(args) -> int:
     if args.json:
         print(json.dumps(listing, indent=1, default=str))
         return 0
-    print("controllers (registered under the entry-point group hdd_bench.controllers"
-          + (f", and external ones declared in {args.campaign}" if args.campaign else "") + "):")
-    for name, c in listing["controllers"].items():
-        ins = ", ".join(f"{i['signal']}" + (f"[k-{i['lag']}]" if i["lag"] else "[k]") for i in c["inputs"])
-        kind = "external node" if c["external"] else "compiled step" if c["compiled"] else "Python step"
-        period = c["update_period_s"]
-        period = f"{period * 1e6:g} us" if isinstance(period, float) else period
-        print(f"  {name:22s} {ins} -> {c['command']} on {c['command_topic']}; {kind}; update {period}"
-              + ("; in the loop" if c["in_loop"] else "") + ("; required" if c["required"] else ""))
-        print(f"  {'':22s} {c['description']}  [{c['source']}]")
-    print("signals a controller may read (smallest lag in samples):")
-    print("  " + ", ".join(f"{sig} ({lag})" for sig, lag in listing["readable_signals"].items()))
-    print("controller sets:")
-    for name, c in listing["controller_sets"].items():
-        extra = f"; sets {json.dumps(c['params'])}" if c["params"] else ""
-        print(f"  {name:10s} {' + '.join(c['controllers'])}{extra}  [{c['source']}]")
+    from hdd_bench.reports import controllers_lines
+    _print_lines(controllers_lines(listing, args.campaign))
     return 0
 
 
 def cmd_campaign(args) -> int:
+    from hdd_bench.bags import taken_back_if_refused
     from hdd_bench.campaigns import run_campaign
     from hdd_bench.core import campaign_file
-    from hdd_bench.bags import taken_back_if_refused
     with taken_back_if_refused(Path(args.out)):
         summary = run_campaign(campaign_file(args.file), Path(args.out), quiet=args.quiet, resume=args.resume,
                                mode=args.mode, window=args.window)
-    report = Path(args.out) / "report.md"     # run_campaign wrote it
-    failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
-    print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; "
-          f"summary {Path(args.out) / 'summary.json'}, report {report}")
-    for k in failed:
-        print(f"  {k}: {summary['runs'][k].get('status')}")
-    return 0 if not failed else 1
+    from hdd_bench.reports import campaign_lines, failed_runs
+    _print_lines(campaign_lines(summary, Path(args.out)))      # run_campaign wrote its summary and report
+    return 0 if not failed_runs(summary) else 1
 
 
 def cmd_population(args) -> int:
-    from hdd_bench.core import campaign_file
     from hdd_bench.campaigns import run_population
+    from hdd_bench.core import campaign_file
     workers = args.workers or os.cpu_count() or 1
     summary = run_population(campaign_file(args.file), Path(args.out), mode=args.mode, workers=workers,
                              scheduler=args.scheduler, quiet=args.quiet, resume=args.resume,
                              runs_per_task=args.runs_per_task)
-    stats = summary["population"]["statistics"]
-    for name, s in [(n, s) for n, s in stats["drives"].items()] + [(f"sweep {n}", s) for n, s in stats["sweep"].items()]:
-        p = s["pes_rms_um"]
-        if p["n"]:
-            print(f"{name}: {s['drives']} drives, {s['failed']} failed; PES RMS mean {p['mean']:.3f} um, "
-                  f"3-sigma {p['three_sigma']:.3f} um, worst {p['worst']:.3f} um; yield {100 * s['yield']:.0f} %")
-        else:
-            print(f"{name}: no drive ran ({s['failed']} failed)")
-    print(f"population {summary['campaign']}: {len(summary['runs'])} runs; summary {Path(args.out) / 'summary.json'}, "
-          f"report {Path(args.out) / 'population.md'}")
+    from hdd_bench.reports import population_lines
+    _print_lines(population_lines(summary, Path(args.out)))
     return 0
 
 
@@ -431,12 +292,12 @@ def cmd_recover(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from hdd_bench.run import ReplayIncomplete, ReplayRefused, replay
+    from hdd_bench.run import ReplayIncomplete, ReplayRefused, replay_bag
     try:
-        summary = replay(Path(args.bag), rate=args.rate, loop=args.loop, wait_subscribers=args.wait_subscribers,
-                         lossless=args.lossless, window=args.window, decimate=args.decimate, max_rate=args.max_rate,
-                         reader_depth=args.reader_depth, allow_lossy_readers=args.allow_lossy_readers,
-                         log=lambda text: print(text, file=sys.stderr))
+        summary = replay_bag(Path(args.bag), rate=args.rate, loop=args.loop, wait_subscribers=args.wait_subscribers,
+                             lossless=args.lossless, window=args.window, decimate=args.decimate, max_rate=args.max_rate,
+                             reader_depth=args.reader_depth, allow_lossy_readers=args.allow_lossy_readers,
+                             log=lambda text: print(text, file=sys.stderr))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     except ReplayRefused as exc:
@@ -474,7 +335,6 @@ def cmd_analyze(args) -> int:
     else:
         bags = [path]
     from hdd_bench.analysis import pair_reductions, psd_summary
-    from hdd_bench.core import fb_run_id
     results = {}
     for b in bags:
         bag = read_run_bag(b)
@@ -485,22 +345,13 @@ def cmd_analyze(args) -> int:
     if args.json:
         print(json.dumps(results, indent=1))
     else:
-        for name, m in results.items():
-            print(name)
-            _print_metrics(m)
-            if m.get("reduction_pct") is not None:
-                print(f"  reduction against {fb_run_id(name, m['profile'])}: {m['reduction_pct']:.1f} %")
-            if m.get("fxlms_weights"):
-                c = m["fxlms_weights"]
-                print(f"  FxLMS weights: {c['snapshots']} snapshots, final |w| = {c['final_norm']:.4g} V/(rad/s^2), "
-                      f"within {100 * c['tolerance']:g} % of the final weights from t = {c['settling_time_s']:.3f} s")
-            if m.get("psd"):
-                print(f"  PES PSD peak at {m['psd']['pes_peak_hz']:.0f} Hz (--json for the spectra)")
+        from hdd_bench.reports import analysis_lines
+        _print_lines(analysis_lines(results))
     return 0
 
 
 def cmd_params(args) -> int:
-    from hdd_bench.run import all_schemas
+    from hdd_bench.core import all_schemas
     schemas = all_schemas()
     if args.write:
         d = Path(args.write)
@@ -543,11 +394,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     def mode_args(p):
-        p.add_argument("--mode", choices=("direct", "single", "processes", "external"), default="direct",
+        p.add_argument("--mode", choices=MODES, default="direct",
                        help="direct: the cores in one loop (fastest); single: every node in this process over "
-                            "rclpy; processes: one process per node over Fast DDS; external: on nodes started elsewhere in $ROS_DOMAIN_ID. "
-                            "Same samples in all.")
-        p.add_argument("--window", type=int, default=16,
+                            "rclpy; processes: one process per node over Fast DDS; external: on nodes started elsewhere in "
+                            "$ROS_DOMAIN_ID. Same samples in all.")
+        p.add_argument("--window", type=int, default=DEFAULT_WINDOW,
                        help="graph modes: samples a node may run ahead of the bench's /clock (default 16; the "
                             "samples are the same for any window, 1 puts the clock on every sample's critical path)")
 
@@ -698,14 +549,6 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _graph_errors():
-    """GraphError and DomainError, without importing rclpy for the direct mode."""
-    import sys as _sys
-    mods = [_sys.modules.get("hdd_bench.run.graph.runner"), _sys.modules.get("hdd_bench.run.graph.domain")]
-    errs = tuple(e for e in (getattr(mods[0], "GraphError", None), getattr(mods[1], "DomainError", None)) if e)
-    return errs
-
-
 def main(argv: list[str] | None = None) -> int:
     from hdd_bench.run.graph import install_stop_signals
     install_stop_signals()
@@ -719,7 +562,7 @@ def main(argv: list[str] | None = None) -> int:
         code = args.func(args)
         sys.stdout.flush()        # a closed pipe shows here, not in the interpreter's exit
         return code
-    except (ConfigError, BagError) + _graph_errors() as exc:
+    except user_errors() as exc:
         print(f"hdd-bench: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

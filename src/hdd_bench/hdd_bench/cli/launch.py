@@ -30,16 +30,12 @@ import sys
 import time
 from pathlib import Path
 
+from hdd_bench.cli.errors import user_errors
 from hdd_common.env import hold_interrupt, localhost_env, quiet_interrupt
+from hdd_common.lockstep import DEFAULT_WINDOW
 
 localhost_env()
 quiet_interrupt()       # a Ctrl-C before main runs ends the command without a traceback
-
-
-def graph_errors() -> tuple:
-    """GraphError, without importing rclpy for the direct mode."""
-    graph = sys.modules.get("hdd_bench.run.graph.runner")
-    return (graph.GraphError,) if graph is not None else ()
 
 
 def parser() -> argparse.ArgumentParser:
@@ -56,7 +52,7 @@ def parser() -> argparse.ArgumentParser:
                                        "for <config folder>/campaigns/paper.yaml")
     ap.add_argument("--out", help="output folder: the campaign's bags, and the node processes' logs in OUT/logs "
                                   "(also without --campaign)")
-    ap.add_argument("--window", type=int, default=16,
+    ap.add_argument("--window", type=int, default=DEFAULT_WINDOW,
                     help="graph modes: samples a node may run ahead of /clock (>= 1; never changes a sample)")
     ap.add_argument("--controller-processes", choices=("campaign", "run"), default="campaign",
                     help="processes mode: keep controller processes for the campaign, or start and stop "
@@ -78,9 +74,7 @@ def launch(argv=None) -> int:
     install_stop_signals()
     held = hold_interrupt()
     from hdd_common.params import ConfigError
-
-    from hdd_bench.bags import BagError
-    from hdd_bench.run.graph import DomainError
+    errors = user_errors()
     args = parser().parse_args(argv)
     import_what_runs(args.mode)
     held.release()          # a Ctrl-C during the imports: raised here
@@ -95,16 +89,16 @@ def launch(argv=None) -> int:
             raise ConfigError("--mode direct has no node set to keep up; give --campaign FILE --out DIR")
         return keep_up(args.mode, [n.strip() for n in args.nodes.split(",") if n.strip()],
                        node_log_folder(args.out))
-    except (ConfigError, BagError, DomainError) + graph_errors() as exc:
+    except errors as exc:
         print(f"hdd-launch: error: {exc}", file=sys.stderr)
         return 2
 
 
 def campaign(args) -> int:
     """Run ``args.campaign`` into ``args.out``; the exit status (0 every run ok, 1 one failed)."""
+    from hdd_bench.bags import taken_back_if_refused
     from hdd_bench.campaigns import run_campaign
     from hdd_bench.core import campaign_file
-    from hdd_bench.bags import taken_back_if_refused
     out = Path(args.out)
     with taken_back_if_refused(out):
         summary = run_campaign(campaign_file(args.campaign), out, mode=args.mode, window=args.window,
@@ -116,17 +110,17 @@ def import_what_runs(mode: str) -> None:
     """Import the modules a campaign or a node set in ``mode`` needs (seconds of numpy, scipy, numba,
     rclpy) while the caller holds Ctrl-C (:func:`hdd_common.env.hold_interrupt`), not in the middle
     of the campaign."""
-    from hdd_bench.campaigns import campaign  # noqa: F401
-    from hdd_bench.core import files
+    from hdd_bench.campaigns import campaign  # noqa: F401 - imported to be loaded now
     if mode != "direct":
-        from hdd_bench.run.graph import runner as graph  # noqa: F401
+        from hdd_bench.run.graph import runner as graph  # noqa: F401 - imported to be loaded now
 
 
 def campaign_status(summary: dict, out: Path) -> int:
-    """Print the campaign's one-line result; 0 when every run is ok, else 1."""
-    failed = [k for k, v in summary["runs"].items() if v.get("status") != "ok"]
-    print(f"campaign {summary['campaign']}: {len(summary['runs'])} runs, {len(failed)} failed; {out / 'summary.json'}")
-    return 0 if not failed else 1
+    """Print the campaign's result (as ``hdd-bench campaign`` does); 0 when every run is ok, else 1."""
+    from hdd_bench.reports import campaign_lines, failed_runs
+    for line in campaign_lines(summary, out):
+        print(line)
+    return 0 if not failed_runs(summary) else 1
 
 
 def node_log_folder(out: str | None) -> Path:
@@ -172,10 +166,9 @@ def bench_main(args=None) -> int:
 
 def bench(args=None) -> int:
     held = hold_interrupt()
-    from hdd_common.params import ConfigError
-
-    from hdd_bench.bags import BagError
     from hdd_bench.run.graph import DomainError, domain_from_env, install_stop_signals
+    from hdd_common.params import ConfigError
+    errors = user_errors()
     try:
         domain_from_env()       # before rclpy, which would raise a bare RCLError on it
         settings = bench_arguments(args)
@@ -188,15 +181,15 @@ def bench(args=None) -> int:
         return 2
     held.release()              # a Ctrl-C during the start-up: raised here
     install_stop_signals()      # SIGTERM and Ctrl-C finish the bag being written, as hdd-launch does
+    from hdd_bench.bags import taken_back_if_refused
     from hdd_bench.campaigns import run_campaign
     from hdd_bench.core import campaign_file
-    from hdd_bench.bags import taken_back_if_refused
     out = Path(settings["out"])
     try:
         with taken_back_if_refused(out):
             summary = run_campaign(campaign_file(settings["campaign"]), out, mode="external",
                                    window=settings["window"])
-    except (ConfigError, BagError, DomainError) + graph_errors() as exc:
+    except errors as exc:
         print(f"bench_node: error: {exc}", file=sys.stderr)
         return 2
     return campaign_status(summary, out)
@@ -211,15 +204,16 @@ BENCH_PARAMETERS = (("campaign", "", "a campaign file (a path, or a bare name su
 def bench_arguments(args=None) -> dict:
     """``campaign``, ``out`` and ``window`` from ``--ros-args -p NAME:=VALUE``, read with rclpy's own
     parser; :class:`ConfigError` naming a malformed argument or a value of the wrong type."""
-    from hdd_common.params import ConfigError
     import rclpy
     from rclpy.exceptions import InvalidParameterTypeException
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.node import Node
+
+    from hdd_common.params import ConfigError
+    from hdd_common.rclpy_compat import RCLError
     context = rclpy.Context()
     try:
         rclpy.init(args=args, context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    except _rclpy.RCLError as exc:
+    except RCLError as exc:
         raise ConfigError(f"--ros-args: {str(exc).split(', at ')[0]}") from None
     values = {}
     try:

@@ -1,10 +1,16 @@
-"""Configuration: the config files, a run's configuration, run ids, controller sets.
+"""Configuration: the bench's parameter schema and modes, the config files, a run's configuration,
+run ids, controller sets.
 
 Each name is loaded from its module on first use, so importing the layer costs nothing.
 """
 from hdd_bench._exports import lazy_exports
 
 _EXPORTS = {
+    "BASE_SCHEMAS": "bench_schema",
+    "BENCH": "bench_schema",
+    "CHUNK_COMPRESSIONS": "bench_schema",
+    "MODES": "bench_schema",
+    "all_schemas": "bench_schema",
     "Catalogue": "controller_sets",
     "ControllerSet": "controller_sets",
     "builtin_sets": "controller_sets",

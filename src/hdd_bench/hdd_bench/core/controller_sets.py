@@ -23,12 +23,11 @@ import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hdd_bench.core.files import config_dir, load_yaml
 from hdd_common.controller import ControllerSpec, Input
 from hdd_common.params import ConfigError, Param, Schema
 from hdd_common.registry import registered
 from hdd_common.wiring import check_input, check_run, check_specs
-
-from hdd_bench.core.files import config_dir, load_yaml
 
 SET_KEYS = {"description", "controllers", "params", "weights_from_run"}
 EXTERNAL_KEYS = {"description", "inputs", "command", "parameters", "in_loop"}

@@ -10,7 +10,6 @@ import yaml
 
 from hdd_common.params import ConfigError
 
-
 CONFIG_ENV = "HDD_BENCH_CONFIG"
 
 

@@ -6,9 +6,8 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 
-from hdd_common.controller import ControllerSpec
-
 from hdd_bench import __version__
+from hdd_common.controller import ControllerSpec
 
 BASE_NODES = ("shaker", "drive_plant", "accel_pair")
 

@@ -1,4 +1,4 @@
-"""Performance: the benchmark and its floors.
+"""Performance: the benchmark, its floors, the machine's probes and the benchmark's child processes.
 
 Each name is loaded from its module on first use, so importing the layer costs nothing.
 """

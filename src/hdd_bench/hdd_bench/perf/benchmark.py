@@ -1,7 +1,9 @@
 """The performance benchmark: the full node set in every execution mode, measured in one
 invocation, beside the middleware floor of the same layout.
 
-Each measurement runs in a fresh child process, so its peak memory is its own:
+Each measurement runs in a fresh child process (:mod:`hdd_bench.perf._children`), so its peak
+memory is its own, and each is set beside what the machine gives it at that time
+(:mod:`hdd_bench.perf.probes`: the disk, two processes against one, steal time):
 
 - a run with the full node set (shaker, plant, accelerometer pair, servo, FxLMS adapting, disturbance
   observer, the bench recording every topic) for a fixed simulated duration, per mode;
@@ -35,12 +37,39 @@ import tempfile
 import time
 from pathlib import Path
 
+from hdd_bench.perf.probes import (
+    cpu_steal,
+    disk_counters,
+    disk_traffic,
+    measure_disk,
+    measure_disk_writers,
+    measure_parallel_cpu,
+    measure_parallel_memory,
+    steal_fraction,
+)
+from hdd_common.topics import msgtype_class
+
 FULL_SET = "fxlmsdob"
+CHILDREN = "hdd_bench.perf._children"       # the module a measurement's child process runs
+
+
+def child_command(kind: str, *args) -> list[str]:
+    """The command line of a child process that runs measurement ``kind`` with ``args``
+    (:mod:`hdd_bench.perf._children` parses it)."""
+    return [sys.executable, "-m", CHILDREN, f"--{kind}", *(str(a) for a in args)]
+
+
+def run_child(kind: str, mode: str, value: float, *extra: str) -> dict:
+    """Run one measurement in a fresh process and return its JSON."""
+    r = subprocess.run(child_command(kind, mode, value, *extra), capture_output=True, text=True, timeout=3600)
+    if r.returncode != 0:
+        raise RuntimeError(f"benchmark {kind} {mode} failed:\n{r.stderr[-3000:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def _full_set_specs():
-    from hdd_common.registry import registered
     from hdd_bench.core import builtin_sets
+    from hdd_common.registry import registered
     return {n: registered()[n] for n in builtin_sets()[FULL_SET].controllers}
 
 
@@ -77,12 +106,10 @@ FLOOR_LAYOUT = {"single": "ring", "processes": "graph"}     # what each mode's f
 def measure_graph_floor(mode: str, samples: int) -> dict:
     """The floor in the run's layout (:mod:`hdd_bench.perf.floor`): the full set's blocks as no-op nodes,
     the window of the runs, the base period of the benchmark's runs."""
-    from hdd_common.ros_node import DEFAULT_WINDOW
     from hdd_bench.perf import floor
+    from hdd_common.lockstep import DEFAULT_WINDOW
     ts_ns = int(round(full_run_config(0.001).ts * 1e9))
     return floor.measure(mode, samples, _full_set_specs(), DEFAULT_WINDOW, ts_ns)
-
-
 
 
 def full_run_config(duration_s: float):
@@ -95,12 +122,12 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-# The direct mode's run and its two ceilings take a fraction of a second each, and the machine's
-# other load moves one such measurement by 2x within seconds: the three are taken in turn, this
-# many times, in one process, and each is the median of its own.
+# The direct mode's run and its two ceilings are short, and the machine's other load moves one
+# such measurement a long way within seconds: the three are taken in turn, this many times, in one
+# process, and each is the median of its own.
 DIRECT_REPEATS = 5
-# each graph mode's run and floor, measured in turn (graph_turns): five, since the ratios of three
-# turns in one invocation ranged from 0.96x to 3.33x and their median moved with one turn
+# each graph mode's run and floor, measured in turn (graph_turns): five, since three turns of one
+# invocation spread so far that their median moved with one turn (docs/performance.md)
 GRAPH_TURNS = 5
 
 
@@ -123,48 +150,6 @@ def measure_simulation(duration_s: float, repeats: int = 1) -> dict:
     wall = statistics.median(walls)
     return {"samples": done - 10, "wall_s": wall, "rtf": (done - 10) * cfg.ts / wall,
             "us_per_sample": wall / (done - 10) * 1e6, "rtf_runs": [(done - 10) * cfg.ts / w for w in walls]}
-
-
-def _disk_probe_block():
-    import numpy as np
-    return np.random.default_rng(0).integers(0, 255, 1 << 23, dtype=np.uint8)   # 8 MB
-
-
-def write_disk_probe(path: Path, megabytes: float, block=None, synced: bool = True) -> int:
-    """Write about ``megabytes`` to a new file ``path`` in the bag's chunk size the way a bag is
-    written (:mod:`hdd_bench.bags.uncached`: past the page cache where the filesystem allows), sync
-    it (unless not ``synced``: a bag is not) and remove it; returns the bytes written."""
-    from hdd_bench.bags import reopen_uncached
-    block = _disk_probe_block() if block is None else block
-    f = reopen_uncached(open(path, "wb"))
-    try:
-        for _ in range(max(1, int(megabytes / 8.4))):
-            f.write(memoryview(block))
-    finally:
-        f.close()
-    if synced:
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    size = path.stat().st_size
-    path.unlink()
-    return size
-
-
-def measure_disk(folder: Path, megabytes: float, repeats: int = 1) -> float:
-    """MB/s of plain sequential writes of ``megabytes`` to a new file in ``folder`` (the most any
-    recording to that disk can sustain), written and synced by :func:`write_disk_probe` (the
-    median of ``repeats``)."""
-    import statistics
-    block = _disk_probe_block()
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        size = write_disk_probe(Path(folder) / "disk-probe", megabytes, block)
-        rates.append(size / 1e6 / (time.perf_counter() - t0))
-    return statistics.median(rates)
 
 
 def measure_mode(mode: str, duration_s: float, out: Path, repeats: int = 1) -> dict:
@@ -220,8 +205,8 @@ def measure_mode(mode: str, duration_s: float, out: Path, repeats: int = 1) -> d
     msgs = sum(s.size for s in bag.stamps_ns.values()) + bag.weights.shape[0]
     return {"mode": mode, "samples": res.samples, "sim_s": res.samples * cfg.ts, "wall_s": wall,
             "rtf": res.samples * cfg.ts / wall, "us_per_sample": wall / res.samples * 1e6,
-            "peak_rss_mb": run_rss, "analysis_peak_rss_mb": _peak_rss_mb(), "bag_mb": bag_bytes / 1e6, "bag_write_mb_per_s": bag_bytes / 1e6 / wall,
-            "bag_messages": msgs, "bag_write_msgs_per_s": msgs / wall,
+            "peak_rss_mb": run_rss, "analysis_peak_rss_mb": _peak_rss_mb(), "bag_mb": bag_bytes / 1e6,
+            "bag_write_mb_per_s": bag_bytes / 1e6 / wall, "bag_messages": msgs, "bag_write_msgs_per_s": msgs / wall,
             "analysis_msgs_per_s": msgs / analysis_s, "analysis_s": analysis_s,
             "bag_mb_per_sim_s": bag_bytes / 1e6 / (res.samples * cfg.ts),
             **({"cpu_s": cpu, "cpu_us_per_sample": sum(cpu.values()) / res.samples * 1e6} if mode != "direct" else {}),
@@ -280,9 +265,9 @@ def measure_plugin(mode: str, duration_s: float, python_step: bool) -> dict:
     gets in ``mode``, with its compiled step or (``python_step``) as a Python step only."""
     import dataclasses
 
-    from hdd_common.registry import registered
     from hdd_bench.bags import read_run_bag
     from hdd_bench.run import Bench
+    from hdd_common.registry import registered
     spec = registered()[PLUGIN]
     if python_step:
         spec = dataclasses.replace(spec, kernel_step=None)
@@ -329,23 +314,18 @@ def measure_compressed(compression: str, duration_s: float) -> dict:
 
 # ---- the floor: a ring of forwarding nodes with no work in the callbacks ----
 
-def _msg_class(msgtype: str):
-    import importlib
-    pkg, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
-
-
 def _ring_node(i: int, path: list[tuple[str, str]], context=None):
     """Node ``i`` of the ring: on hop i's message it sends hop i+1's, a CDR made once (no work in
     the callback; raw subscriptions, as the bench's nodes have)."""
     from rclpy.node import Node
     from rclpy.serialization import serialize_message
+
     from hdd_common.ros_node import sample_qos
     node = Node(f"ring_{i}", context=context, start_parameter_services=False, enable_rosout=False)
-    out_type = _msg_class(path[(i + 1) % len(path)][1])
+    out_type = msgtype_class(path[(i + 1) % len(path)][1])
     pub = node.create_publisher(out_type, f"/floor/hop{(i + 1) % len(path)}", sample_qos(1))
     data = bytes(serialize_message(out_type()))
-    node.create_subscription(_msg_class(path[i][1]), f"/floor/hop{i}", lambda _m: pub.publish(data), sample_qos(1),
+    node.create_subscription(msgtype_class(path[i][1]), f"/floor/hop{i}", lambda _m: pub.publish(data), sample_qos(1),
                              raw=True)
     return node
 
@@ -353,6 +333,7 @@ def _ring_node(i: int, path: list[tuple[str, str]], context=None):
 def ring_node_main(i: int, mode: str) -> int:
     """A ring node in its own process (``processes`` floor)."""
     import rclpy
+
     from hdd_common.ros_node import localhost_env, make_executor, spin_until_shutdown
     localhost_env()
     rclpy.init()
@@ -377,9 +358,13 @@ def measure_floor(mode: str, samples: int) -> dict:
     from rclpy.node import Node
     from rclpy.serialization import serialize_message
     from rclpy.task import Future
+
+    from hdd_bench.run.graph import (
+        claim_domain,
+        die_with_parent,  # the launcher's own: children end with their parent
+        release_domain,
+    )
     from hdd_common.ros_node import localhost_env, make_executor, sample_qos, spin_for
-    from hdd_bench.run.graph import claim_domain, release_domain
-    from hdd_bench.run.graph import die_with_parent      # the launcher's own: children end with their parent
     localhost_env()
     path = floor_path(mode)
     hops = len(path)
@@ -390,12 +375,12 @@ def measure_floor(mode: str, samples: int) -> dict:
     try:
         if mode == "processes":
             env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
-            procs = [subprocess.Popen([sys.executable, "-m", "hdd_bench.perf.benchmark", "--ring-node", str(i), mode],
-                                      env=env, preexec_fn=die_with_parent) for i in range(1, hops)]
+            procs = [subprocess.Popen(child_command("ring-node", i, mode), env=env, preexec_fn=die_with_parent)
+                     for i in range(1, hops)]
         else:
             ring = [_ring_node(i, path, ctx) for i in range(1, hops)]
         bench = Node("ring_bench", context=ctx, start_parameter_services=False, enable_rosout=False)
-        out_type = _msg_class(path[1][1])
+        out_type = msgtype_class(path[1][1])
         pub = bench.create_publisher(out_type, "/floor/hop1", sample_qos(1))
         data = bytes(serialize_message(out_type()))
         done = Future()                # the last sample closed; a future, so the executor's spin ends at it
@@ -407,7 +392,7 @@ def measure_floor(mode: str, samples: int) -> dict:
                 done.set_result(state["k"])
             else:
                 pub.publish(data)
-        bench.create_subscription(_msg_class(path[0][1]), "/floor/hop0", closed, sample_qos(1), raw=True)
+        bench.create_subscription(msgtype_class(path[0][1]), "/floor/hop0", closed, sample_qos(1), raw=True)
         ex = make_executor(ctx)
         for n in ring + [bench]:
             ex.add_node(n)
@@ -449,10 +434,10 @@ population:
 """
 
 
-PHASES = ("config", "simulate", "write", "summarize", "other")     # of a population task (population.run_task)
-# drives of the benchmark's population, 4 runs each: 192 runs of 1 s take 4-10 s, so a stall of the
-# disk (up to 0.2 s here) or a worker's idle start and end moves a measurement by a few per cent
-# (with 64 runs, 1.4-2.8 s, by up to a sixth)
+PHASES = ("config", "simulate", "write", "summarize", "other")     # of a population task (population.tasks.run_task)
+# drives of the benchmark's population, 4 runs each (192 runs of 1 s): enough that a stall of the
+# disk or a worker's idle start and end moves a measurement by a few per cent, where a third of
+# them left it moved by much more (docs/performance.md)
 POPULATION_DRIVES = 48
 # the compressed population: its bench.bag_compression, and its pairs after the five uncompressed ones
 COMPRESSED_POPULATION = "lz4"
@@ -465,8 +450,7 @@ def warm_worker(cfgs: list) -> dict:
     the worker costs what the others do; returns the worker's pid and the wall time it took [s]."""
     t0 = time.perf_counter()
     from hdd_bench.analysis import metrics as analysis  # noqa: F401 - the task's module, the recording's and the summary's
-    from hdd_bench.bags import bag
-    from hdd_bench.campaigns import population
+    from hdd_bench.bags import RunBagWriter, read_run_bag  # noqa: F401 - the bag writer's and reader's modules
     from hdd_bench.run import Cores, simulate_block
     for cfg in cfgs:
         try:
@@ -479,7 +463,7 @@ def warm_worker(cfgs: list) -> dict:
 
 def worker_breakdown(results: list[dict], wall_s: float, started: dict | None = None) -> list[dict]:
     """Where each worker's time went while the runs ran (``wall_s``, first submit to last result):
-    per worker process, its tasks' phases (population.run_task's ``timings``), their CPU time, and
+    per worker process, its tasks' phases (population.tasks.run_task's ``timings``), their CPU time, and
     what is left (``idle_s``: waiting for a task, or for its result to be taken); ``started`` gives
     each worker's warm-up by pid (``process_start_s``: its imports and compiled cores, before)."""
     out: dict[int, dict] = {}
@@ -518,7 +502,8 @@ def measure_population(workers: int, drives: int = POPULATION_DRIVES, duration_s
     submitted to the last result; the summary in the main process after it (``summary_s``) reads
     no bag the workers read already.  ``end_to_end_runs_per_min`` counts design, runs and summary."""
     from hdd_bench.bags import bag_megabytes
-    from hdd_bench.campaigns import execute, load_population, summarize_population
+    from hdd_bench.campaigns import execute, summarize_population
+    from hdd_bench.plans import load_population
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "population.yaml"
         f.write_text(POPULATION.format(drives=drives, duration=duration_s, compression=compression))
@@ -580,106 +565,6 @@ def measure_population(workers: int, drives: int = POPULATION_DRIVES, duration_s
             "per_worker": per_worker}
 
 
-def disk_counters(folder: Path) -> tuple[int, int, int] | None:
-    """(bytes read, bytes written, ms busy) so far of the block device that holds ``folder``, from
-    Linux's /proc/diskstats (sectors of 512 bytes; "time spent doing I/Os"), or None where there
-    is no such device (another system, a filesystem with no block device of its own)."""
-    try:
-        dev = os.stat(folder).st_dev
-        with open("/proc/diskstats") as f:
-            for line in f:
-                v = line.split()
-                if len(v) > 12 and (int(v[0]), int(v[1])) == (os.major(dev), os.minor(dev)):
-                    return int(v[5]) * 512, int(v[9]) * 512, int(v[12])
-    except (OSError, ValueError):
-        pass
-    return None
-
-
-def disk_traffic(before, after, wall_s: float) -> dict:
-    """What the device did between two :func:`disk_counters`: MB read and written (every process
-    on the machine, and the filesystem's journal, besides the runs) and the share of the wall
-    time it had I/O in flight (``busy_fraction``; 1 is a device that never waited for work)."""
-    if before is None or after is None or wall_s <= 0:
-        return {}
-    return {"disk_read_mb": (after[0] - before[0]) / 1e6, "disk_written_mb": (after[1] - before[1]) / 1e6,
-            "disk_busy_fraction": (after[2] - before[2]) / 1e3 / wall_s}
-
-
-def cpu_steal() -> tuple[int, int] | None:
-    """(steal, total) CPU time of the whole machine so far, in clock ticks (Linux's /proc/stat):
-    the time the hypervisor ran something else while this machine's CPUs wanted to run."""
-    try:
-        with open("/proc/stat") as f:
-            fields = [int(v) for v in f.readline().split()[1:]]
-    except (OSError, ValueError):
-        return None
-    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
-
-
-def steal_fraction(before, after) -> float | None:
-    """The share of the machine's CPU time the hypervisor took between two :func:`cpu_steal`."""
-    if before is None or after is None or after[1] <= before[1]:
-        return None
-    return (after[0] - before[0]) / (after[1] - before[1])
-
-
-CPU_LOOP = "import time; t = time.perf_counter(); x = 0\nfor i in range({n}): x += i\nprint(time.perf_counter() - t)"
-
-
-# a run's memory traffic without the run: 15 MB (a 1 s bag) copied over and over, with a write
-# every 4 kB so no copy is of an unchanged page
-MEMORY_LOOP = ("import time, numpy as np; a = np.ones(15_000_000 // 8); b = np.empty_like(a)\n"
-               "t = time.perf_counter()\nfor _ in range({n}): np.copyto(b, a); a[::512] += 1.0\n"
-               "print(time.perf_counter() - t)")
-
-
-def measure_parallel_cpu(iterations: int = 10_000_000, code: str | None = None) -> dict:
-    """What two CPU-bound processes get on this machine against one: the same pure-Python loop
-    (or ``code``, which prints its own seconds) in one process, then in two at once
-    (``speedup`` = 2 x one's time / the slower of the two).  On an idle machine with two cores
-    it is 2; a shared or oversubscribed host (steal time) gives less, and no population of two
-    workers can scale past it."""
-    code = code or CPU_LOOP.format(n=iterations)
-
-    def run(k: int) -> float:
-        procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(k)]
-        return max(float(p.communicate(timeout=600)[0]) for p in procs)
-    one = run(1)
-    st0 = cpu_steal()
-    two = run(2)
-    return {"one_s": one, "two_s": two, "speedup": 2 * one / two, "steal_fraction": steal_fraction(st0, cpu_steal())}
-
-
-def _child(kind: str, mode: str, value: float, *extra: str) -> dict:
-    """Run one measurement in a fresh process and return its JSON."""
-    r = subprocess.run([sys.executable, "-m", "hdd_bench.perf.benchmark", f"--{kind}", mode, str(value), *extra],
-                       capture_output=True, text=True, timeout=3600)
-    if r.returncode != 0:
-        raise RuntimeError(f"benchmark {kind} {mode} failed:\n{r.stderr[-3000:]}")
-    return json.loads(r.stdout.strip().splitlines()[-1])
-
-
-def measure_parallel_memory(copies: int = 300) -> dict:
-    """:func:`measure_parallel_cpu` for memory-bound processes: each copies 15 MB, a 1 s run's
-    bag, ``copies`` times.  Two such processes share the caches and the memory bus, which a
-    pure-Python loop does not use, and a population's runs do."""
-    return measure_parallel_cpu(code=MEMORY_LOOP.format(n=copies))
-
-
-def measure_disk_writers(folder: Path, megabytes: float, writers: int, synced: bool = True) -> float:
-    """MB/s all together of ``writers`` threads each writing ``megabytes`` to a file of its own in
-    ``folder`` by :func:`write_disk_probe` (a population's workers write their bags at once),
-    each synced at its end unless not ``synced``."""
-    from concurrent.futures import ThreadPoolExecutor
-    block = _disk_probe_block()
-    t0 = time.perf_counter()
-    with ThreadPoolExecutor(writers) as pool:
-        sizes = list(pool.map(lambda i: write_disk_probe(Path(folder) / f"disk-probe-{i}", megabytes, block, synced),
-                              range(writers)))
-    return sum(sizes) / 1e6 / (time.perf_counter() - t0)
-
-
 def population_ceiling(one: dict, machine_speedup: float, disk_mb_per_s: float, cpus: int,
                        memory_speedup: float | None = None) -> dict:
     """How far two workers can go past the 1-worker population ``one`` on this machine, by what
@@ -691,8 +576,8 @@ def population_ceiling(one: dict, machine_speedup: float, disk_mb_per_s: float, 
 
     ``memory``, the same figure for two processes that only stream memory
     (:func:`measure_parallel_memory`), is given beside them and is not a ceiling: two processes
-    running the population's runs on the disk took the CPU per run that one took alone
-    (23-28 ms on a 2-core VM), and there 7 of 15 pairs went past the copies' figure."""
+    running the population's runs on the disk took the CPU per run that one took alone, and
+    pairs went past the copies' figure (docs/performance.md)."""
     with_one = {"machine": machine_speedup}
     if one.get("main_cpu_s") and one.get("wall_s"):
         # with one worker the runs run in the main process, so its CPU time is all of theirs
@@ -709,9 +594,9 @@ def measure_population_scaling(repeats: int = 5, compression: str = "none") -> t
     2 workers, ``repeats`` pairs, each in a fresh process; returns each worker count's fastest
     measurement (its row: where each worker's time went) and the speed-up of 2 workers over 1.
 
-    The machine's speed drifts by up to 1.6x within minutes, so the two of a pair run back to
-    back, in alternating order (1 then 2 workers, then 2 then 1: a steady drift falls on both
-    sides), and the speed-up is the median of the pairs' ratios, as each graph mode's ratio is the
+    The machine's speed drifts within minutes, so the two of a pair run back to back, in
+    alternating order (1 then 2 workers, then 2 then 1: a steady drift falls on both sides),
+    and the speed-up is the median of the pairs' ratios, as each graph mode's ratio is the
     median of its turns: runs per minute (the runs, warm workers) and end to end (design, runs
     and summary).  ``best_of_runs_per_min`` is the ratio of the two fastest measurements, paired
     or not (the figure given before the pairs)."""
@@ -720,7 +605,7 @@ def measure_population_scaling(repeats: int = 5, compression: str = "none") -> t
     pairs, machine, memory, disk, as_bags = [], [], [], [], []
     for i in range(repeats):
         order = (1, 2) if i % 2 == 0 else (2, 1)
-        pair = {w: _child("population", "direct", w, *(("--bag-compression", compression) if compression != "none" else ()))
+        pair = {w: run_child("population", "direct", w, *(("--bag-compression", compression) if compression != "none" else ()))
                 for w in order}
         for w in order:
             trials[w].append(pair[w])
@@ -747,7 +632,7 @@ def measure_population_scaling(repeats: int = 5, compression: str = "none") -> t
     # the machine's own ceiling, taken in turn with the pairs: two CPU-bound processes against one
     ceiling = max(m["speedup"] for m in machine)
     # and each pair over the machine's figure taken right after it: the machine's two-process
-    # speed-up itself went from 1.05 to 1.94 between pairs of one invocation
+    # speed-up itself moves between pairs of one invocation (docs/performance.md)
     by_pair = [r / m["speedup"] for r, m in zip(ratios, machine)]
     speedup.update({"machine_speedup": ceiling, "machine_speedup_runs": [m["speedup"] for m in machine],
                     "machine_steal_fraction": [m["steal_fraction"] for m in machine],
@@ -770,8 +655,8 @@ def graph_turns(mode: str, graph_s: float, floor_samples: int, turns: int = GRAP
     ratio is the median, with every turn's figures beside them (``*_runs``)."""
     pairs = []
     for _ in range(turns):
-        floor = _child("floor", mode, floor_samples)
-        pairs.append((_child("mode", mode, graph_s), floor))
+        floor = run_child("floor", mode, floor_samples)
+        pairs.append((run_child("mode", mode, graph_s), floor))
     ratios = [r["us_per_sample"] / f["us_per_sample"] for r, f in pairs]
     row, floor = pairs[sorted(range(turns), key=ratios.__getitem__)[turns // 2]]
     row.update({"floor_us_per_sample": floor["us_per_sample"], "floor_messages_per_sample": floor["messages_per_sample"],
@@ -788,7 +673,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
                   analysis_s: float = 60.0) -> dict:
     # the direct row carries its two ceilings, measured in turn with its runs (measure_mode): the
     # compiled loop without a bag, and the disk the bag goes to
-    rows = {"direct": _child("mode", "direct", direct_s)}
+    rows = {"direct": run_child("mode", "direct", direct_s)}
     floors = {}
     for m in ("single", "processes"):
         rows[m], floors[m] = graph_turns(m, graph_s, floor_samples)
@@ -796,21 +681,21 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
     # the analysis of a long bag (about 1 GB a minute): written by one child, read by another
     with tempfile.TemporaryDirectory() as tmp:
         long_bag = Path(tmp) / "analysis"
-        _child("write-bag", str(long_bag), analysis_s)
+        run_child("write-bag", str(long_bag), analysis_s)
         os.sync()
-        d["analysis_60s"] = _child("analyse-bag", str(long_bag), analysis_s)
+        d["analysis_60s"] = run_child("analyse-bag", str(long_bag), analysis_s)
     population, speedup = measure_population_scaling()
-    # the same population with its bags compressed: 2.3x less disk for 1.5x the CPU, so where the
+    # the same population with its bags compressed: less disk for more CPU, so where the
     # disk holds two workers back, this shows how far they go when it does not
     compressed_population, compressed_speedup = measure_population_scaling(COMPRESSED_POPULATION_PAIRS,
                                                                             COMPRESSED_POPULATION)
-    plugin = [_child("plugin", m, secs, *(["--python-step"] if py else []))
+    plugin = [run_child("plugin", m, secs, *(["--python-step"] if py else []))
               for m, secs, py in (("direct", direct_s / 2, False), ("direct", graph_s * 5, True),
                                   ("single", graph_s, False), ("processes", graph_s, False))]
     # the bag compressed as bench.bag_compression offers, each in turn with an uncompressed run
-    compressed = [_child("compressed", c, direct_s) for c in ("none", "lz4", "zstd")]
+    compressed = [run_child("compressed", c, direct_s) for c in ("none", "lz4", "zstd")]
     # the loop's two messages alone across processes: what the critical path's latency costs
-    ring = _child("floor", "processes", floor_samples, "--layout", "ring")
+    ring = run_child("floor", "processes", floor_samples, "--layout", "ring")
     rows["processes"]["loop_ring_us_per_sample"] = ring["us_per_sample"]
     floors["processes_loop_ring"] = ring
     return {"full_set": FULL_SET, "loop_path": [t for t, _ in loop_path()],
@@ -923,8 +808,8 @@ def print_table(result: dict) -> None:
     if "cpu_s" in p:
         n = p["samples"]
         top = ", ".join(f"{name} {v / n * 1e6:.0f}" for name, v in sorted(p["cpu_s"].items(), key=lambda kv: -kv[1])[:3])
-        print(f"  processes: over its lockstep the run spent {p['cpu_us_per_sample']:.0f} us of CPU per sample across its processes "
-              f"(most: {top})")
+        print(f"  processes: over its lockstep the run spent {p['cpu_us_per_sample']:.0f} us of CPU per sample across its "
+              f"processes (most: {top})")
     if "loop_ring_us_per_sample" in p:
         print(f"  processes: the loop's messages alone ({' -> '.join(result['loop_path'])}, a ring across processes): "
               f"{p['loop_ring_us_per_sample']:.0f} us per sample (the critical path's latency)")
@@ -947,6 +832,7 @@ def print_table(result: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``hdd-bench benchmark [--json]``: measure, then print the table (or the JSON)."""
     import argparse
     ap = argparse.ArgumentParser(prog="hdd-bench benchmark", description=__doc__.split("\n\n")[0])
     ap.add_argument("--direct-s", type=float, default=10.0, help="simulated seconds in direct mode (default 10)")
@@ -955,49 +841,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--analysis-s", type=float, default=60.0,
                     help="simulated seconds of the bag whose analysis is measured (default 60: about 1 GB, deleted after)")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--mode", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
-    ap.add_argument("--floor", nargs=2, metavar=("MODE", "SAMPLES"), help=argparse.SUPPRESS)
-    ap.add_argument("--layout", choices=("ring", "graph"), help=argparse.SUPPRESS)
-    ap.add_argument("--simulation", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
-    ap.add_argument("--population", nargs=2, metavar=("MODE", "WORKERS"), help=argparse.SUPPRESS)
-    ap.add_argument("--bag-compression", default="none", help=argparse.SUPPRESS)
-    ap.add_argument("--ring-node", nargs=2, metavar=("INDEX", "MODE"), help=argparse.SUPPRESS)
-    ap.add_argument("--plugin", nargs=2, metavar=("MODE", "SECONDS"), help=argparse.SUPPRESS)
-    ap.add_argument("--compressed", nargs=2, metavar=("COMPRESSION", "SECONDS"), help=argparse.SUPPRESS)
-    ap.add_argument("--python-step", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--write-bag", nargs=2, metavar=("PATH", "SECONDS"), help=argparse.SUPPRESS)
-    ap.add_argument("--analyse-bag", nargs=2, metavar=("PATH", "SECONDS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    if args.ring_node is not None:
-        return ring_node_main(int(args.ring_node[0]), args.ring_node[1])
-    if args.mode:
-        with tempfile.TemporaryDirectory() as tmp:
-            repeats = DIRECT_REPEATS if args.mode[0] == "direct" else 1
-            print(json.dumps(measure_mode(args.mode[0], float(args.mode[1]), Path(tmp), repeats)))
-        return 0
-    if args.write_bag:
-        print(json.dumps(write_bag(float(args.write_bag[1]), Path(args.write_bag[0]))))
-        return 0
-    if args.analyse_bag:
-        print(json.dumps(measure_analysis(Path(args.analyse_bag[0]))))
-        return 0
-    if args.plugin:
-        print(json.dumps(measure_plugin(args.plugin[0], float(args.plugin[1]), args.python_step)))
-        return 0
-    if args.compressed:
-        print(json.dumps(measure_compressed(args.compressed[0], float(args.compressed[1]))))
-        return 0
-    if args.population:
-        print(json.dumps(measure_population(int(float(args.population[1])), compression=args.bag_compression)))
-        return 0
-    if args.simulation:
-        print(json.dumps(measure_simulation(float(args.simulation[1]))))
-        return 0
-    if args.floor:
-        mode, samples = args.floor[0], int(float(args.floor[1]))
-        layout = args.layout or FLOOR_LAYOUT[mode]
-        print(json.dumps(measure_graph_floor(mode, samples) if layout == "graph" else measure_floor(mode, samples)))
-        return 0
     result = run_benchmark(args.direct_s, args.graph_s, args.floor_samples, args.analysis_s)
     if args.json:
         print(json.dumps(result, indent=1))

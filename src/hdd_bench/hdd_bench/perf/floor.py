@@ -94,6 +94,7 @@ class FloorNode:
         from rclpy.node import Node
         from rclpy.parameter import Parameter
         from rosgraph_msgs.msg import Clock
+
         from hdd_common.ros_node import CLOCK_QOS, sample_qos
         from hdd_common.topics import message_class
         self.block, self.n, self.window, self.ts_ns = block, samples, window, ts_ns
@@ -176,6 +177,7 @@ class FloorBench:
         from rclpy.node import Node
         from rclpy.task import Future
         from rosgraph_msgs.msg import Clock
+
         from hdd_common.ros_node import CLOCK_QOS, sample_qos
         from hdd_common.topics import message_class
         self.n, self.ts_ns = samples, ts_ns
@@ -227,6 +229,7 @@ def floor_layout(specs: dict, target: str = "base") -> tuple[list[FloorBlock], l
 def node_main(block: FloorBlock, samples: int, window: int, ts_ns: int) -> int:
     """One floor node in its own process (``processes``): spins until terminated."""
     import rclpy
+
     from hdd_common.ros_node import localhost_env, make_executor, spin_until_shutdown
     localhost_env()
     rclpy.init()
@@ -260,9 +263,14 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
     process's executor (``single``) or one process each (``processes``), and the CPU time each
     process spent in that interval [s]."""
     import rclpy
+
+    from hdd_bench.run.graph import (  # the launcher's own: children end with their parent
+        claim_domain,
+        die_with_parent,
+        processes_cpu_s,
+        release_domain,
+    )
     from hdd_common.ros_node import localhost_env, make_executor, spin_for
-    from hdd_bench.run.graph import claim_domain, release_domain
-    from hdd_bench.run.graph import die_with_parent, processes_cpu_s      # the launcher's own: children end with their parent
     localhost_env()
     fb, topics = floor_layout(specs, target)
     domain = claim_domain()

@@ -1,1 +1,24 @@
-"""Plans: what a campaign file and a population file ask for, validated before anything runs."""
+"""Plans: what a campaign file and a population file ask for, validated before anything runs.
+
+Each name is loaded from its module on first use, so importing the layer costs nothing.
+"""
+from hdd_bench._exports import lazy_exports
+
+_EXPORTS = {
+    "check_keys": "campaign_file",
+    "frozen_sets": "campaign_file",
+    "load_campaign": "campaign_file",
+    "name_list": "campaign_file",
+    "order_by_weights": "campaign_file",
+    "weights_ref": "campaign_file",
+    "Population": "population_spec",
+    "PopulationFile": "population_spec",
+    "PopulationSpec": "population_spec",
+    "draw_drive": "population_spec",
+    "load_population": "population_spec",
+    "nominal_designs": "population_spec",
+    "parse_spec": "population_spec",
+    "read_population": "population_spec",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

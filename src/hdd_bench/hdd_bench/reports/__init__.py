@@ -1,4 +1,5 @@
-"""Reports: the campaign and population reports, HTML, plots, generated docs.
+"""Reports: the campaign and population reports, HTML, plots, generated docs, the command line's
+result tables.
 
 Each name is loaded from its module on first use, so importing the layer costs nothing.
 """
@@ -8,11 +9,21 @@ _EXPORTS = {
     "write_report": "campaign_report",
     "generated_blocks": "docs_gen",
     "write_docs": "docs_gen",
-    "observer_figures": "observer_figures",
+    "draw_observer_figures": "observer_figures",
     "bode_open_loop": "plots",
     "frequency_response_with_phase": "plots",
     "observer_tradeoff": "plots",
     "write_population_report": "population_report",
+    "analysis_lines": "tables",
+    "campaign_lines": "tables",
+    "controllers_lines": "tables",
+    "failed_runs": "tables",
+    "iir_design_lines": "tables",
+    "observer_design_lines": "tables",
+    "open_loop_lines": "tables",
+    "population_lines": "tables",
+    "robust_observer_lines": "tables",
+    "run_lines": "tables",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

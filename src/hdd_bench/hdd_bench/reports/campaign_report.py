@@ -10,19 +10,39 @@ import json
 from pathlib import Path
 
 import numpy as np
-from hdd_common.md_table import header, row
 
+from hdd_bench.analysis import OpenLoop, leftover, open_loop_reports
 from hdd_bench.bags import read_run_bag
-from hdd_bench.core import fb_run_id, parse_run_id, tag_of
-from hdd_bench.analysis import OpenLoop, open_loop_reports
-from hdd_bench.reports.observer_figures import observer_figures
-from hdd_bench.studies import (PAPER_DOB_RANDOM, PAPER_DOB_SHOCK, PAPER_DOB_STEPPED, PAPER_FXLMS_FROZEN, PAPER_SHOCK_FB_UM, REPRODUCED_POINTS, SINES, chapter_tables, drive_label, fb_pes_model_um, markdown, run_tag,
-                    verdict_summary)
-from hdd_bench.studies import campaign_studies, paper_sine_reductions
-from hdd_bench.analysis import leftover
-from hdd_bench.reports.plots import (alignment_sweep, bode_open_loop, convergence, frequency_response, pes_psd, pes_traces,
-                    training_study)
+from hdd_bench.core import fb_run_id, parse_run_id, run_id_of, tag_of
+from hdd_bench.reports.observer_figures import draw_observer_figures
+from hdd_bench.reports.plots import (
+    alignment_sweep,
+    bode_open_loop,
+    convergence,
+    frequency_response,
+    pes_psd,
+    pes_traces,
+    training_study,
+)
 from hdd_bench.reports.report_html import render
+from hdd_bench.studies import (
+    PAPER_DOB_RANDOM,
+    PAPER_DOB_SHOCK,
+    PAPER_DOB_STEPPED,
+    PAPER_FXLMS_FROZEN,
+    PAPER_SHOCK_FB_UM,
+    REPRODUCED_POINTS,
+    SINES,
+    campaign_studies,
+    chapter_tables,
+    drive_label,
+    fb_pes_model_um,
+    markdown,
+    paper_sine_reductions,
+    run_tag,
+    verdict_summary,
+)
+from hdd_common.md_table import header, row
 
 
 def _fmt(x, nd=2):
@@ -42,20 +62,19 @@ def reduction_matrix(runs: dict, labels: dict[str, str]) -> list[str]:
     """Reduction against feedback only [%], controller set x profile, one table per drive tag."""
     lines = []
     for tag, label in labels.items():
-        suffix = f"@{tag}" if tag else ""
         # the paper's sets first, then any other set the campaign ran (a user's controllers)
         found = {parse_run_id(r, m.get("profile")).controller_set for r, m in runs.items()
                  if m.get("profile") and tag_of(r) == tag}
         order = list(MATRIX_SETS) + sorted(found - set(MATRIX_SETS) - {"fb"})
-        profiles = [p for p in MATRIX_PROFILES if any(f"{p}_{c}{suffix}" in runs for c in order)]
-        sets = [c for c in order if any(f"{p}_{c}{suffix}" in runs for p in profiles)]
+        profiles = [p for p in MATRIX_PROFILES if any(run_id_of(p, c, tag) in runs for c in order)]
+        sets = [c for c in order if any(run_id_of(p, c, tag) in runs for p in profiles)]
         if not sets:
             continue
         lines += [f"Drive `{label}`:", "", *header("set", *profiles)]
         for c in sets:
             cells = []
             for p in profiles:
-                m = runs.get(f"{p}_{c}{suffix}")
+                m = runs.get(run_id_of(p, c, tag))
                 cells.append("-" if m is None else (_pct(m.get("reduction_pct")) if m.get("status") == "ok"
                                                     else "failed"))
             lines.append(row(c, *cells))
@@ -154,7 +173,7 @@ def observer_section(bags: dict, labels: dict[str, str], out: Path) -> list[str]
                 designs.setdefault(f"Q {p['disturbance_observer']['q_cutoff_hz']:g} Hz", p)
         if not designs:
             continue
-        figs = observer_figures(designs, out / "figures", label.split()[0] if not tag else tag)
+        figs = draw_observer_figures(designs, out / "figures", label.split()[0] if not tag else tag)
         rows = [row(q, p["disturbance_observer"]["rho"], p["disturbance_observer"]["sigma"],
                     p["disturbance_observer"]["delay_samples"]) for q, p in designs.items()]
         lines += [f"Drive `{label}`:", "", *header("design", "rho", "sigma", "d"), *rows, ""]
@@ -195,8 +214,8 @@ def observer_dac_section(runs: dict, bags: dict) -> list[str]:
     lines = ["## The observer and the DAC", "",
              f"In the runs below the DAC saturated on {obs_sat} samples with the observer and a quantized PES, "
              f"{ideal_sat} with the same observer and an ideal servo ADC, and {fb_sat} with feedback alone. The same "
-             "runs with an ideal servo ADC (`drive_plant.adc.quantize: false`, set `dobideal`) and runs with no disturbance at all "
-             f"(profile `quiet`), with and without PES noise, show what does it: the {bits}-bit PES (one count is "
+             "runs with an ideal servo ADC (`drive_plant.adc.quantize: false`, set `dobideal`) and runs with no disturbance "
+             f"at all (profile `quiet`), with and without PES noise, show what does it: the {bits}-bit PES (one count is "
              f"{pes_count_um(bags):.3f} um) and any PES noise pass through the inverse's "
              "differentiators, which Q passes up to near Nyquist.", "",
              *header("run", "Q [Hz]", "servo ADC", "PES noise [um RMS]", "DAC saturations", "PES amplitude [um]",
@@ -244,24 +263,24 @@ def fxlms_section(runs: dict, bags: dict, out: Path) -> list[str]:
 def alignment_figure(al: dict, runs: dict, bags: dict, tag: str, label: str, out: Path) -> Path:
     """1 - Q z^-d over frequency for each d, with Table 6.1, Fig. 6.1's band ends, and this campaign's
     observer runs (sines and the stepped sine)."""
-    suffix = f"@{tag}" if tag else ""
     rid = next(r for r in sorted(bags) if tag_of(r) == tag and parse_run_id(r).controller_set == "dob")
     obs = bags[rid].config["params"]["disturbance_observer"]
     f = np.geomspace(10.0, 2000.0, 300)
     curves = {f"1 - Q z^-{d}" + (" (the bench's design)" if d == al["design_d"] else ""):
               (f, -20 * np.log10(np.abs(leftover(obs, f, d)))) for d in al["d"]}
-    to_db = lambda pct: -20 * np.log10(1 - np.asarray(pct) / 100)     # noqa: E731
+    to_db = lambda pct: -20 * np.log10(1 - np.asarray(pct) / 100)
     paper = paper_sine_reductions()
     points = {"paper, Table 6.1": (list(paper), to_db(list(paper.values())))}
     bands = [(b, v) for b, v in PAPER_DOB_STEPPED]
     points["paper, Fig. 6.1 band ends"] = ([x for b, _ in bands for x in b], [x for _, v in bands for x in v])
-    sines = [(m["drive_freq_hz"], m["reduction_pct"]) for p in SINES if (m := runs.get(f"{p}_dob{suffix}"))
+    sines = [(m["drive_freq_hz"], m["reduction_pct"]) for p in SINES if (m := runs.get(run_id_of(p, "dob", tag)))
              and m.get("reduction_pct") is not None]
     if sines:
         points["bench, sine runs"] = ([s[0] for s in sines], to_db([s[1] for s in sines]))
-    a, b = runs.get(f"stepped_dob{suffix}", {}), runs.get(f"stepped_fb{suffix}", {})
+    a, b = runs.get(run_id_of("stepped", "dob", tag), {}), runs.get(run_id_of("stepped", "fb", tag), {})
     if a.get("pes_per_g_um") and b.get("pes_per_g_um"):
-        points["bench, stepped run"] = (a["freq_hz"], 20 * np.log10(np.asarray(b["pes_per_g_um"]) / np.asarray(a["pes_per_g_um"])))
+        points["bench, stepped run"] = (a["freq_hz"],
+                                        20 * np.log10(np.asarray(b["pes_per_g_um"]) / np.asarray(a["pes_per_g_um"])))
     name = tag or label.split()[0]
     return alignment_sweep(curves, points, f"Observer reduction and its alignment d, Q {obs['q_cutoff_hz']:g} Hz ({label})",
                            out / "figures" / f"dob_alignment_{name}.png")
@@ -327,14 +346,13 @@ def fxlms_study_section(studies: dict, labels: dict[str, str], runs: dict, out: 
         st = (studies.get(tag) or {}).get("fxlms")
         if not st:
             continue
-        suffix = f"@{tag}" if tag else ""
         lines += [f"Drive `{label}`, the same FIR (40 taps at 100 us) on each profile:", "",
                   *header("profile", "frozen LMS, this campaign (20 s of training)", "Wiener within the DAC, predicted",
                           "Wiener within the DAC, run frozen", "command penalty [m^2/V^2]", "max |w*| [V/(rad/s^2)]",
                           "Wiener unconstrained, predicted / run (DAC saturations)", "w* fitted on random, run here")]
         for prof in st["profiles"]:
             w = st["wiener"][prof]
-            lms = runs.get(f"{prof}_fxlms{suffix}", {}).get("reduction_pct")
+            lms = runs.get(run_id_of(prof, "fxlms", tag), {}).get("reduction_pct")
             u = w["unconstrained"]
             lines.append(row(prof, _pct(lms), _pct(w["predicted_pct"]), _pct(w["simulated_pct"]),
                              f"{w['command_penalty']:.2g}", f"{w['max_abs_weight']:.3g}",
@@ -345,7 +363,7 @@ def fxlms_study_section(studies: dict, labels: dict[str, str], runs: dict, out: 
         for r in st["training"]:
             lines.append(row(r["signal"], f"{r['seconds']:g}", *[_pct(r["reduction_pct"][p]) for p in st["profiles"]],
                              f"{r['max_abs_weight']:.3g}"))
-        lines += ["", fxlms_verdict(st, runs.get(f"random_fxlms{suffix}", {}).get("reduction_pct")), ""]
+        lines += ["", fxlms_verdict(st, runs.get(run_id_of("random", "fxlms", tag), {}).get("reduction_pct")), ""]
         shown = ("random", "sine40", "shock")
         series = {}
         for r in st["training"]:

@@ -46,7 +46,9 @@ def node_table(specs: dict) -> str:
             ins += ", the command of every active controller [k], `/clock`"
         if b.name == "shaker":
             ins = "`/clock` (streams `run.window` samples ahead)"
-        outs = ", ".join(f"`{t}`" for t in b.outputs) + (f", `{spec.weights_topic}`" if spec is not None and spec.snapshots else "")
+        outs = ", ".join(f"`{t}`" for t in b.outputs)
+        if spec is not None and spec.snapshots:
+            outs += f", `{spec.weights_topic}`"
         rows.append(row(f"`{b.name}` ({start})", pkg, ins, outs))
     rows.append(row("`bench` (`bench_node`, or inside `hdd-bench` / `hdd-launch`)", "hdd_bench",
                     "every sample topic, the snapshot topics, `/bench/faults`",
@@ -108,9 +110,8 @@ def _excitation(shaker: dict) -> str:
 
 def profile_table() -> str:
     """The named profiles, from the shaker's profile presets and defaults as a run resolves them."""
-    from hdd_shaker.schema import PROFILES
-
     from hdd_bench.run import build_run
+    from hdd_shaker.schema import PROFILES
     rows = header("profile", "excitation", "run length [s]", "analysed from [s]")
     for name in PROFILES:
         cfg = build_run(name, "fb")
@@ -134,11 +135,9 @@ def controller_set_table() -> str:
 def generated_blocks() -> dict[str, str]:
     """Every generated block by name: ``params`` (one table per node's schema), ``topics``,
     ``nodes``, ``graph``, ``profiles`` and ``controller_sets``."""
-    from hdd_common.wiring import markdown_table as topic_table
-
+    from hdd_bench.core import all_schemas
     from hdd_common.params import markdown_table
-
-    from hdd_bench.run import all_schemas
+    from hdd_common.wiring import markdown_table as topic_table
     specs = project_specs()
     return {"params": "\n".join(markdown_table(s) for s in all_schemas(specs).values()), "topics": topic_table(specs),
             "nodes": node_table(specs), "graph": mermaid_graph(specs), "profiles": profile_table(),

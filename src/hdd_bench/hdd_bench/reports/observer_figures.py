@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_controllers.designs import observer_design
 from hdd_bench.analysis import open_loop_reports
 from hdd_bench.reports.plots import bode_open_loop, frequency_response_with_phase, nyquist_open_loop
+from hdd_controllers.designs import observer_design
 
 
 def q_responses(obs: dict, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -23,7 +23,7 @@ def q_responses(obs: dict, f_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q, 1.0 - q * zinv_d
 
 
-def observer_figures(param_sets: dict[str, dict], plot_dir: Path, name: str) -> dict[str, Path]:
+def draw_observer_figures(param_sets: dict[str, dict], plot_dir: Path, name: str) -> dict[str, Path]:
     """Write the three figures for one drive; ``param_sets`` maps a label (e.g. 'Q 5000 Hz') to a run's
     params, so designs with different Q share the Q plot.  Returns figure kind -> PNG path."""
     plot_dir = Path(plot_dir)

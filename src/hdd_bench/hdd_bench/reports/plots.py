@@ -8,10 +8,10 @@ import matplotlib
 import matplotlib.ticker
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from hdd_bench.analysis import UM, psd  # noqa: E402
+from hdd_bench.analysis import UM, psd
 
 
 def save_figure(fig, path: Path) -> Path:

@@ -8,12 +8,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from hdd_common.md_table import header, row  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from hdd_bench.reports.plots import save_figure  # noqa: E402
-from hdd_bench.reports.report_html import render  # noqa: E402
+from hdd_bench.reports.plots import save_figure
+from hdd_bench.reports.report_html import render
+from hdd_common.md_table import header, row
 
 
 def _fmt(v, nd=2) -> str:

@@ -5,7 +5,6 @@ Each name is loaded from its module on first use, so importing the layer costs n
 from hdd_bench._exports import lazy_exports
 
 _EXPORTS = {
-    "all_schemas": "build",
     "build_run": "build",
     "check_controller_cores": "build",
     "load_param_file": "build",
@@ -19,7 +18,7 @@ _EXPORTS = {
     "simulate": "offline",
     "ReplayIncomplete": "replay",
     "ReplayRefused": "replay",
-    "replay": "replay",
+    "replay_bag": "replay",
     "Bench": "session",
     "NodeSet": "session",
     "RunOutcome": "session",

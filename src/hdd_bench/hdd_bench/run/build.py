@@ -1,6 +1,7 @@
 """Run configuration: schema defaults, a named drive configuration, overrides.
 
-Layers, each validated against the node schemas with the file it came from:
+Layers, each validated against the node schemas (:mod:`hdd_bench.core.bench_schema`) with the file
+it came from:
 
 1. the schema defaults (``hdd-bench params --write DIR`` writes them as parameter files);
 2. a drive configuration, ``config/drives/<name>.yaml`` (or a path);
@@ -18,65 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_common.controller import ControllerSpec
-from hdd_common.params import ConfigError, Param, Schema, flatten
-from hdd_common.registry import registered
-from hdd_plant.accelerometer import AccelerometerPair
-from hdd_plant.drive import DrivePlant
-from hdd_plant.schema import ACCEL_PAIR, DRIVE_PLANT
-from hdd_shaker.schema import PROFILES, SHAKER
-from hdd_shaker.shaker import Shaker
-
-from hdd_bench.core import Catalogue, ControllerSet
+from hdd_bench.core import BASE_NODES, Catalogue, ControllerSet, RunConfig, all_schemas, config_dir, load_yaml, run_id_of
 from hdd_bench.run.design import BenchDesignContext, design_order, linear_loop_decays
 from hdd_bench.run.direct import ControllerFailed
-from hdd_bench.core import config_dir, load_yaml
-from hdd_bench.bags import CHUNK_COMPRESSIONS
-from hdd_bench.core import BASE_NODES, RunConfig
-from hdd_bench.core import run_id_of
+from hdd_common.params import ConfigError, Schema, flatten
+from hdd_plant.accelerometer import AccelerometerPair
+from hdd_plant.drive import DrivePlant
+from hdd_shaker.schema import PROFILES
+from hdd_shaker.shaker import Shaker
 
-BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags", (
-    Param("sample_time_s", "float", 50e-6, "s", "base sample period Ts shared by every node (20 kHz)",
-          min=1e-6, max=1e-3),
-    Param("seed", "int", 1, "1", "run seed; every node's generator is seeded from it", min=0),
-    Param("duration_s", "float", 0.0, "s", "run length in simulated time (0 = the profile's default)", min=0),
-    Param("settle_s", "float", 0.2, "s", "start of the analysed window (transients excluded)", min=0),
-    Param("drive", "str", "rigid_once", "", "named drive configuration: config/drives/<name>.yaml, or a path"),
-    Param("pes_limit_m", "float", 100e-6, "m",
-          "a |PES| beyond this stops the run as diverged (a track is 12.7 um at 2000 tpi; fb shock peaks ~10 um)",
-          min=0, min_open=True),
-    Param("stall_timeout_s", "float", 10.0, "s",
-          "graph modes: a run with no new sample for this long (wall time) stops as stalled, naming the node",
-          min=0.5),
-    Param("on_failure", "str", "continue", "",
-          "what a campaign does after a failed run: go on with the next run, or stop (the rest are recorded "
-          "as not run)", choices=("continue", "stop")),
-    Param("dac_saturation", "str", "warn", "",
-          "a run whose DAC clipped: 'warn' names it in the status record, 'fail' fails the run",
-          choices=("warn", "fail")),
-    Param("check_disk", "bool", True, "",
-          "refuse a run whose estimated bag (every topic, every sample, 5 % margin) exceeds the free space of "
-          "the output folder's disk; false runs it anyway and a full disk stops it"),
-    Param("bag_compression", "str", "none", "",
-          "the bag's sample chunks as written (none: 17.5 MB per simulated second of the full node set, the "
-          "fastest to write on a disk that takes 200 MB/s or more), or compressed with MCAP's own chunk compression, "
-          "which rosbags, the mcap library and MCAP viewers read: lz4 (7.5 MB per simulated second, about 20 ms "
-          "more CPU per simulated second on the recorder) or zstd (5.6 MB, about 45 ms more)",
-          choices=("none", *CHUNK_COMPRESSIONS)),
-    Param("allow_unstable", "bool", False, "",
-          "run a configuration whose linearized closed loop is unstable (refused before the run otherwise); "
-          "the PES limit then stops it", ),
-))
-
-BASE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR)}
 SEED_STREAMS = {"shaker": 1, "drive_plant": 2, "accel_pair": 3}
-
-
-def all_schemas(specs: dict[str, ControllerSpec] | None = None) -> dict[str, Schema]:
-    """Every node's schema: the bench, the fixed blocks, and each controller (the registered ones,
-    or ``specs``)."""
-    specs = registered() if specs is None else specs
-    return {"bench": BENCH, **BASE_SCHEMAS, **{n: s.schema for n, s in specs.items()}}
 
 
 def load_param_file(path: Path, schemas: dict[str, Schema] | None = None) -> dict[str, dict]:

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from hdd_common.controller import DesignContext
-
+from hdd_bench.core import RunConfig
 from hdd_bench.run.direct import Cores, simulate_block
 from hdd_bench.run.fused import Composition
-from hdd_bench.core import RunConfig
+from hdd_common.controller import DesignContext
 
 
 def linearized(params: dict[str, dict]) -> dict[str, dict]:

@@ -11,20 +11,23 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 from numba.core.errors import NumbaError
 
+from hdd_bench.bags import DiskFull, RunBagWriter, disk_full_reason
+from hdd_bench.core import RunConfig
+from hdd_bench.run.fused import NOT_FAILED, PLANT_SIGNALS, SENSOR_SIGNALS, Composition
 from hdd_common.controller import failure_reason, fault_text, raised_reason
 from hdd_common.wiring import excitation_signal, run_topics
 from hdd_plant.accelerometer import AccelerometerPair, accel_step
 from hdd_plant.drive import DrivePlant, plant_output, plant_update
 from hdd_shaker.shaker import Shaker
 
-from hdd_bench.bags import DiskFull, RunBagWriter, disk_full_reason
-from hdd_bench.run.fused import NOT_FAILED, PLANT_SIGNALS, SENSOR_SIGNALS, Composition
-from hdd_bench.core import RunConfig
+if TYPE_CHECKING:
+    from hdd_bench.bags import RunBag
 
 BLOCK = 2000   # samples per bag chunk in the graph modes
 # samples per simulated block in the direct mode (one bag chunk, one progress report): 0.5 s at

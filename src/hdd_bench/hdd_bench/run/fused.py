@@ -135,7 +135,7 @@ class Composition:
     def compiled_loop(self):
         """The compiled ``lockstep_block`` of this composition (written and imported once)."""
         # the sources are hashed once per composition (once per run), not once per block: reading
-        # and hashing the packages' files took 0.8 ms a call, 16 ms of a 10 s direct run
+        # and hashing the packages' files is a measurable share of a direct run (docs/performance.md)
         if self._key is None:
             self._key = (tuple(self.names), self.plugin_sources_hash())
         key = self._key

@@ -3,7 +3,7 @@
 A study may need dozens of runs, or runs too long to record (two minutes of FxLMS training would be
 2 GB of bag).  :func:`simulate` runs a validated :class:`RunConfig` on the same cores and the same
 lockstep as the direct mode (so the samples are the ones a bag of that run would hold) and returns
-a :class:`~hdd_bench.bags.bag.RunBag` held in memory, so :func:`hdd_bench.analysis.metrics.analyze_run` gives its
+a :class:`~hdd_bench.bags.reader.RunBag` held in memory, so :func:`hdd_bench.analysis.metrics.analyze_run` gives its
 metrics exactly as it does for a recorded run.
 """
 from __future__ import annotations
@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from hdd_bench.bags import RunBag
+from hdd_bench.core import RunConfig
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import DIRECT_BLOCK, Cores, simulate_block
-from hdd_bench.core import RunConfig
 
 # what the analysis reads of a run (analyze_run: PES, the base acceleration, the DAC command)
 ANALYSED = ("pes", "base_accel", "u_cmd")

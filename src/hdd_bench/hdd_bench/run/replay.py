@@ -2,8 +2,9 @@
 bytes themselves), in log-time order, with ``/clock`` set from the stamps, so a node or tool
 with ``use_sim_time`` sees the run again.
 
-The pace is ``rate`` times real time in simulated seconds; the replay reports the rate it reached
-(to a reader in another process a 20 kHz run of seven topics went at 0.02-0.2x on a two-core VM).
+The pace is ``rate`` times real time in simulated seconds; the replay reports the rate it reached,
+which for a 20 kHz run to a reader in another process is well below real time: every message is
+published on its own, from Python (docs/performance.md has the figure).
 ``decimate`` (every n-th message of each sample topic, ``/clock`` following) and ``max_rate`` (a
 per-topic maximum of messages per wall second, turned into a decimation) send fewer, which is what
 a live plot needs.
@@ -46,7 +47,6 @@ rclcpp's own ``/clock`` readers keep one, best-effort).
 """
 from __future__ import annotations
 
-import importlib
 import math
 import os
 import tempfile
@@ -55,12 +55,11 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hdd_common.ros_node import localhost_env
-from hdd_common.topics import clock_cdr
-
 from hdd_bench.bags import BagError, bag_topics, read_run_bag
+from hdd_common.ros_node import localhost_env
+from hdd_common.topics import clock_cdr, msgtype_class
 
-DEFAULT_WINDOW = 5000          # the least a publisher keeps by default [messages]
+MIN_AUTO_WINDOW = 5000         # the least a publisher keeps by default [messages]
 MAX_AUTO_WINDOW = 20_000       # the most it keeps by default (a whole pass of 1 s at 20 kHz; memory)
 ALL = math.inf                 # the depth of a KEEP_ALL history
 VIEWER_DEPTH = 10              # ROS's default depth: most nodes, viewers and `ros2 topic echo` keep it
@@ -207,7 +206,7 @@ class _Stream:
     pub: object
     count: int = 0              # messages of the topic in the bag (one pass)
     every: int = 1              # the replay sends every `every`-th of them
-    window: int = DEFAULT_WINDOW  # messages its publisher keeps
+    window: int = MIN_AUTO_WINDOW  # messages its publisher keeps
     sample: bool = False        # a sample topic (decimated, its readers judged)
     index: int = 0              # messages of the topic met in this pass
     sent: int = 0
@@ -335,9 +334,9 @@ def _prompt_heartbeats():
 
 
 def _message_class(msgtype: str):
-    pkg, _, name = msgtype.split("/")
+    """The message class of a bag's type string; a :class:`BagError` naming a type not installed."""
     try:
-        return getattr(importlib.import_module(f"{pkg}.msg"), name)
+        return msgtype_class(msgtype)
     except (ImportError, AttributeError):
         raise BagError(f"message type {msgtype} is not installed here; cannot publish it") from None
 
@@ -398,7 +397,7 @@ class _Replay:
         self.everything = list(self.streams.values()) + [self.clock]
         types = {c.id: _message_class(c.msgtype) for c in reader.connections}
         for key, s in [*self.streams.items(), (None, self.clock)]:
-            s.window = opts.window or min(max(s.per_pass, DEFAULT_WINDOW), MAX_AUTO_WINDOW)
+            s.window = opts.window or min(max(s.per_pass, MIN_AUTO_WINDOW), MAX_AUTO_WINDOW)
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=s.window, reliability=ReliabilityPolicy.RELIABLE)
             s.pub = node.create_publisher(types[key] if key is not None else Clock, s.topic, qos)
         self.grace = Duration(seconds=grace_s)
@@ -697,7 +696,7 @@ def _shortfall_text(shortfalls: list[dict], wait_timeout_s: float, summary: Repl
     return text + ("\n" + "\n".join(rest) if rest else "")
 
 
-def replay(path: Path | str, rate: float = 1.0, loop: bool = False, wait_subscribers: int = 0,
+def replay_bag(path: Path | str, rate: float = 1.0, loop: bool = False, wait_subscribers: int = 0,
            wait_timeout_s: float = 30.0, log=print, lossless: bool | None = None,
            window: int | None = None, decimate: int = 1, max_rate: float | None = None,
            reader_depth: int | str | None = None, allow_lossy_readers: bool = False) -> ReplaySummary:
@@ -711,7 +710,7 @@ def replay(path: Path | str, rate: float = 1.0, loop: bool = False, wait_subscri
     wait_timeout_s : [s] how long to wait for them, and for acknowledgements.
     lossless : pace by the slowest reader's acknowledgements (default: ``bool(wait_subscribers)``).
     window : messages each publisher keeps for readers that lag (None: a whole pass of its topic,
-        ``DEFAULT_WINDOW`` to ``MAX_AUTO_WINDOW``).
+        ``MIN_AUTO_WINDOW`` to ``MAX_AUTO_WINDOW``).
     decimate : send every n-th message of each sample topic (``/clock`` following).
     max_rate : [messages per wall second] the most each sample topic may send, at ``rate``; turned
         into a decimation (the larger of the two wins).

@@ -8,18 +8,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hdd_common.env import localhost_env
-from hdd_common.params import ConfigError
-
 from hdd_bench.analysis import analyze_run, reduction_pct
-from hdd_bench.bags import RunStatus, read_run_bag
+from hdd_bench.bags import OutputLock, RunStatus, check_disk, check_output_folder, read_run_bag
+from hdd_bench.core import MODES, Catalogue, ControllerSet, fb_run_id
 from hdd_bench.run.build import build_run
-from hdd_bench.core import Catalogue, ControllerSet
 from hdd_bench.run.direct import RunResult, run_direct
-from hdd_bench.bags import OutputLock, check_disk, check_output_folder
-from hdd_bench.core import fb_run_id
-
-MODES = ("direct", "single", "processes", "external")
+from hdd_common.env import localhost_env
+from hdd_common.lockstep import DEFAULT_WINDOW
+from hdd_common.params import ConfigError
 
 
 @dataclass
@@ -27,7 +23,7 @@ class RunOutcome:
     """What one run left: its id, bag, status and PES metrics (``hdd-bench analyze``'s).
 
     ``status`` is the human string (``ok``, ``failed: servo: raised ValueError: ... (t=0.002000 s)``);
-    ``run_status`` says the same as data (:class:`hdd_bench.bags.bag.RunStatus`: state, reason, node,
+    ``run_status`` says the same as data (:class:`hdd_bench.bags.status.RunStatus`: state, reason, node,
     t_s, cause, restarts, DAC saturation), as the bag's status record holds it.
     """
 
@@ -93,7 +89,7 @@ class Bench:
     :class:`ConfigError`, a run id whose bag exists already included (a bag is never overwritten).
     """
 
-    def __init__(self, mode: str = "direct", out: Path | str = "bags", window: int = 16,
+    def __init__(self, mode: str = "direct", out: Path | str = "bags", window: int = DEFAULT_WINDOW,
                  campaign: dict | None = None, controller_processes: str = "campaign", where: str = "",
                  controllers: dict | None = None):
         if mode not in MODES:
@@ -198,7 +194,7 @@ class NodeSet:
     """
 
     def __init__(self, mode: str, names, log_dir: Path | str = "bags/logs"):
-        from hdd_bench.run.graph.runner import node_names
+        from hdd_bench.run.graph.processes import node_names
         if mode not in ("processes", "single"):
             raise ConfigError(f"node set mode {mode!r}: processes or single")
         unknown = [n for n in names if n not in node_names()]

@@ -20,10 +20,8 @@ import math
 
 import numpy as np
 
-from hdd_bench.analysis import analyze_run, reduction_pct, sine_amplitude, window
-from hdd_bench.run import build_run
-from hdd_bench.analysis import WienerProblem
-from hdd_bench.run import simulate
+from hdd_bench.analysis import WienerProblem, analyze_run, reduction_pct, sine_amplitude, window
+from hdd_bench.run import build_run, simulate
 
 TRAINING_S = (5.0, 20.0, 60.0, 120.0)
 # training signal -> shaker parameters (both at the profile's 0.53 G RMS)

@@ -10,11 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from hdd_common.md_table import header, row
 
-from hdd_bench.analysis import leftover
-from hdd_bench.analysis import PAPER, ObserverOpenLoop, OpenLoop, open_loop_reports, sensitivity_ratio
+from hdd_bench.analysis import PAPER, ObserverOpenLoop, OpenLoop, leftover, open_loop_reports, sensitivity_ratio
 from hdd_bench.core import run_id_of, tag_of
+from hdd_common.md_table import header, row
 
 # The dissertation's published simulation values.  Sines at 1 G, feedback only and with the
 # observer at Q 5 kHz (Table 6.1) [um]:
@@ -333,7 +332,8 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
             verdict = ("reproduces" if points_reproduced(m["reduction_pct"], p["reduction_pct"]) else
                        "falls short, shown: the alignment d = 5, and the 10-bit PES costs a few points; even d = 2 "
                        "leaves the paper's 86 % out of reach, so part of the gap is unsettled (the random spectrum: "
-                       "the update rate is not printed)" if al and al["closed_form_pct"][2] < p["reduction_pct"] - REPRODUCED_POINTS
+                       "the update rate is not printed)"
+                       if al and al["closed_form_pct"][2] < p["reduction_pct"] - REPRODUCED_POINTS
                        else "falls short, shown: the alignment (alignment study)")
             rows.append(Row("observer, random: PES RMS per base RMS (reduction) (Ch. 6.1)", label[t],
                             f"{p['fb_um']} um at {p['fb_g']} G -> {p['dob_um']} um at {p['dob_g']} G ({p['reduction_pct']} %)",
@@ -366,7 +366,7 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
             model = "; ".join(f"1 - Q z^-{d}: {-20 * np.log10(abs(leftover(obs, band[0], d)[0])):.0f} to "
                               f"{-20 * np.log10(abs(leftover(obs, band[1], d)[0])):.0f} dB"
                               for d in sorted({2, obs["delay_samples"]}))
-            to_pct = lambda db: 100 * (1 - 10 ** (-db / 20))    # noqa: E731
+            to_pct = lambda db: 100 * (1 - 10 ** (-db / 20))
             short = got[0] < hi_db - 3 or got[1] < lo_db - 3
             rows.append(Row(f"observer, stepped sines {band[0]:g}-{band[1]:g} Hz: reduction [dB] (Fig. 6.1)", label[t],
                             f"{hi_db:g} to {lo_db:g} dB ({to_pct(hi_db):.0f}-{to_pct(lo_db):.0f} %)",

@@ -14,14 +14,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from hdd_bench.analysis import window
-from hdd_bench.run import build_run
-from hdd_bench.run import linear_loop_decays
-from hdd_bench.studies.fxlms import study as fxlms_study
-from hdd_bench.analysis import ObserverOpenLoop, OpenLoop
-from hdd_bench.analysis import (PAPER_RHO, PAPER_SIGMA, SWEEP_D, filter_leftover, filter_response, implied_alignment,
-                                 leftover, sine_reduction_pct, spectral_ratio)
+from hdd_bench.analysis import (
+    PAPER_RHO,
+    PAPER_SIGMA,
+    SWEEP_D,
+    ObserverOpenLoop,
+    OpenLoop,
+    filter_leftover,
+    filter_response,
+    implied_alignment,
+    leftover,
+    sine_reduction_pct,
+    spectral_ratio,
+    window,
+)
 from hdd_bench.core import parse_run_id, run_id_of, tag_of
+from hdd_bench.run import build_run, linear_loop_decays
+from hdd_bench.studies.fxlms import study as fxlms_study
 from hdd_bench.studies.shock import mount_mode, shock_peaks
 
 # Table 6.1: feedback only and with the observer at Q 5 kHz [um], 1 G sines

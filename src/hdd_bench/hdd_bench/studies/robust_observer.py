@@ -2,13 +2,13 @@
 stable, and what it costs in PES reduction.
 
 The observer is designed once, on the nominal drive (the population's practice,
-:func:`hdd_bench.campaigns.population.nominal_designs`), and given to every drawn drive.  For each candidate
+:func:`hdd_bench.plans.population_spec.nominal_designs`), and given to every drawn drive.  For each candidate
 ``q_cutoff_hz`` and each drive the linearized loops alone are assessed (seconds, no campaign):
 
 * stability: the eigenvalues of the closed loop composed from the plant's own sampled model
   (:meth:`hdd_plant.drive.DrivePlant.loop_model`), the servo, the observer's inverse, Q and the
   ``z^-d`` delay -- the loop :func:`hdd_bench.run.design.linear_loop_decays` simulates when the bench
-  decides whether to refuse a run.  That check (3 ms) is run too: it also refuses a loop that is
+  decides whether to refuse a run.  That check (a few milliseconds) is run too: it also refuses a loop that is
   stable but rings too long (an arm-mode pole at |z| = 0.9999 has not decayed by 1e-3 after its
   0.2 s), and a drive the bench refuses is lost whatever its eigenvalues say;
 * the observer loop's margins (:meth:`hdd_bench.analysis.loop.ObserverOpenLoop.margins`): min |1 + L| and
@@ -31,11 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hdd_common.params import ConfigError
-
-from hdd_bench.run import build_run
 from hdd_bench.analysis import Margins, ObserverOpenLoop, OpenLoop, exact_stability_margin, margins, sensitivity_ratio
-from hdd_bench.campaigns import PopulationFile, draw_drive, nominal_designs, read_population
+from hdd_bench.plans import PopulationFile, draw_drive, nominal_designs, read_population
+from hdd_bench.run import build_run
+from hdd_common.params import ConfigError
 
 DEFAULT_Q_HZ = (5000.0, 4000.0, 3000.0, 2500.0, 2000.0, 1500.0, 1000.0, 700.0, 400.0)
 SINE_HZ = (40.0, 100.0, 200.0)
@@ -47,10 +46,10 @@ MIN_PHASE_MARGIN_DEG = 5.0
 QUIET_S = 0.3
 # PES noise of the quiet run when the population sets none: the bench's 'PES noise on' (dobq400's)
 QUIET_PES_NOISE_RMS_M = 0.05e-6
-# Points of the margins' log grid, 1 Hz to Nyquist.  The bench's default (20000) costs ~2-3 s a
-# loop in python-control's crossing search (it evaluates its spline point by point); 2000 gives the
-# phase margin to ~0.005 deg (tested against 20000) in a tenth of the time, and min |1 + L| is
-# polished on the exact response anyway (loop.exact_stability_margin).
+# Points of the margins' log grid, 1 Hz to Nyquist.  The bench's default (20000) makes
+# python-control's crossing search slow over a population (it evaluates its spline point by point);
+# 2000 gives the phase margin to ~0.005 deg (tested against 20000), and min |1 + L| is polished on
+# the exact response anyway (loop.exact_stability_margin).
 GRID_POINTS = 2000
 NOMINAL_Q_HZ = 5000.0      # the paper's design, what the cost is quoted against
 
@@ -86,6 +85,7 @@ def closed_loop(params: dict[str, dict], plant_model=None):
         :func:`hdd_bench.run.design.linearized`.
     """
     import control
+
     from hdd_controllers.dob import q_filter
     from hdd_controllers.lead_lag import LeadLagServo
     from hdd_plant.drive import DrivePlant
@@ -192,9 +192,8 @@ def assess_drive(tag: str, run, q_list, sine_hz=SINE_HZ,
     :func:`hdd_bench.analysis.loop.margins` (python-control: every crossing) on that grid, min |1 + L|
     polished on the exact response (:func:`hdd_bench.analysis.loop.exact_stability_margin`).
     """
-    from hdd_plant.drive import DrivePlant
-
     from hdd_bench.run import linear_loop_decays
+    from hdd_plant.drive import DrivePlant
     params = run.params
     loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
     plant = DrivePlant(params["drive_plant"])
@@ -238,7 +237,7 @@ def _margins_or_none(freq_fn, f: np.ndarray, n: int) -> Margins | None:
 
 def observer_designs(pf: PopulationFile, q_list) -> dict[float, dict[str, dict]]:
     """The observer designed on the nominal drive for each cut-off [Hz], as the parameter layer
-    every drawn drive gets (:func:`hdd_bench.campaigns.population.nominal_designs`)."""
+    every drawn drive gets (:func:`hdd_bench.plans.population_spec.nominal_designs`)."""
     spec = replace(pf.spec, controllers=["dob"], sweep=None)
     # the nominal drive itself may be unstable with some Q: the design is still what is assessed
     bench = {**pf.bench, "allow_unstable": True}
@@ -485,5 +484,6 @@ def robust_design(path: Path, q_list=DEFAULT_Q_HZ, min_stability_margin: float =
                     None)
     t_end = time.perf_counter()
     return RobustDesign(str(path), candidates, min_stability_margin, min_phase_margin_deg, tuple(sine_hz), nominal,
-                        proposed, feedback, {"seconds": quiet_s, "pes_noise_rms_m": noise}, wall_s={"designs": round(t_design - t0, 2), "linear": round(t_linear - t_design, 2),
-                                          "quiet_runs": round(t_end - t_linear, 2), "total": round(t_end - t0, 2)})
+                        proposed, feedback, {"seconds": quiet_s, "pes_noise_rms_m": noise},
+                        wall_s={"designs": round(t_design - t0, 2), "linear": round(t_linear - t_design, 2),
+                                "quiet_runs": round(t_end - t_linear, 2), "total": round(t_end - t0, 2)})

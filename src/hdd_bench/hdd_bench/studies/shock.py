@@ -11,12 +11,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
 from scipy import signal
 
 from hdd_bench.analysis import UM, analyze_run
-from hdd_bench.run import build_run
-from hdd_bench.run import simulate
+from hdd_bench.run import build_run, simulate
 
 SPECTRUM_POINTS = 1 << 18     # 0.08 Hz bins at 20 kHz
 

@@ -1,0 +1,125 @@
+"""The Dask side of a population: its runs cut into tasks, the local cluster, and the execution of
+every task (one after another in this process, or on the cluster's workers)."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from hdd_bench.campaigns.population.deaths import failed_records
+from hdd_bench.campaigns.population.tasks import failed_record, run_task, run_tasks
+from hdd_bench.core import tag_of
+from hdd_common.params import ConfigError
+
+MAX_RUNS_PER_TASK = 8                 # a Dask task's runs, at most (task_groups)
+TASKS_PER_SLOT = 8                    # Dask tasks per worker thread, at least, where runs allow (task_groups)
+
+
+def task_groups(runs: list, slots: int, runs_per_task: int | None = None) -> list[list]:
+    """The runs cut into Dask tasks: each drive's runs (one run-id tag) in their order, training
+    run first, in tasks of at most ``runs_per_task`` consecutive runs.
+
+    Each task costs Dask CPU time in the scheduler and the worker whatever it runs, a fair share
+    of a short run's own (docs/performance.md); a task of several runs shares it.  By default a
+    task takes up to ``MAX_RUNS_PER_TASK`` runs, and fewer where the population would then have
+    less than ``TASKS_PER_SLOT`` tasks per worker thread (``slots``), which keeps the last tasks
+    short enough to balance the workers."""
+    if runs_per_task is None:
+        runs_per_task = min(MAX_RUNS_PER_TASK, -(-len(runs) // (TASKS_PER_SLOT * max(1, slots))))
+    check_runs_per_task(runs_per_task)
+    drives: dict[str, list] = {}
+    for cfg in runs:
+        drives.setdefault(tag_of(cfg.run_id), []).append(cfg)
+    return [d[i:i + runs_per_task] for d in drives.values() for i in range(0, len(d), runs_per_task)]
+
+
+def check_runs_per_task(runs_per_task: int | None) -> None:
+    """Refuse a task size below one run (None: the default of :func:`task_groups`)."""
+    if runs_per_task is not None and (not isinstance(runs_per_task, int) or runs_per_task < 1):
+        raise ConfigError(f"runs_per_task (--runs-per-task) = {runs_per_task!r}: a task runs at least one run; "
+                          "give a whole number, 1 or more")
+
+
+def task_key(cfgs: list) -> str:
+    """A task's Dask key: ``run-<run id>``, or ``runs-<first>..<last>`` for several runs."""
+    return f"run-{cfgs[0].run_id}" if len(cfgs) == 1 else f"runs-{cfgs[0].run_id}..{cfgs[-1].run_id}"
+
+
+def local_cluster(workers: int):
+    """A Dask ``LocalCluster`` of ``workers`` single-threaded worker processes on 127.0.0.1 (the
+    one :func:`execute` starts, and the benchmark's)."""
+    from dask.distributed import LocalCluster
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address=None, silence_logs=40)
+
+
+def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
+            progress=None, deaths: list | None = None, summary_threshold_m: float | None = None,
+            client=None, runs_per_task: int | None = None, tasks: dict | None = None) -> list[dict]:
+    """Run every run; training runs before the runs that load them.
+
+    ``workers = 1`` and no scheduler: one after another in this process.  Otherwise on Dask: a
+    ``LocalCluster`` of ``workers`` single-threaded worker processes on 127.0.0.1, or the cluster
+    at ``scheduler`` (its workers must see ``out`` at the same path).  A task runs several runs of
+    one drive (:func:`task_groups`, ``runs_per_task``), and its runs' progress arrives together.
+    A worker that dies while it runs a task: Dask reruns the task (up to
+    ``distributed.scheduler.allowed-failures`` times), which keeps the bags its runs had finished;
+    then the runs left are recorded as failed; either way the population goes on.  ``deaths``, if
+    given, receives the scheduler's ``remove-worker`` events ``(time, message)``, and ``tasks``
+    each task's key and run ids.  With ``summary_threshold_m``, each task also summarizes its runs
+    for the summary (:func:`hdd_bench.campaigns.population.tasks.run_task`).  ``client``: a
+    connected Dask client to submit to instead (left open).
+    """
+    progress = progress or (lambda result: None)
+    results = []
+    if scheduler is None and workers == 1 and client is None:
+        for cfg in runs:
+            results.append(run_task(cfg, str(out), mode, summary_threshold_m=summary_threshold_m))
+            progress(results[-1])
+        return results
+    from dask.distributed import Client, as_completed
+    cluster, own_client = None, client is None
+    if client is None and scheduler is None:
+        cluster = local_cluster(workers)
+    if client is None:
+        client = Client(scheduler or cluster)
+    try:
+        t_start = time.time()
+        groups = task_groups(runs, sum(client.nthreads().values()) or workers, runs_per_task)
+        futures, trainer, by_key = [], {}, {}
+        for cfgs in groups:
+            refs = {cfg.params["fxlms_ff"]["weights_from"] for cfg in cfgs if "fxlms_ff" in cfg.controllers}
+            after = [trainer[r] for r in sorted(refs) if r in trainer]
+            fut = client.submit(run_tasks, cfgs, str(out), mode, after=after, own_domain=True,
+                                summary_threshold_m=summary_threshold_m, key=task_key(cfgs), pure=False)
+            trainer.update({cfg.run_id: fut for cfg in cfgs if cfg.controller_set == "fxlmsad" and cfg.profile == "train"})
+            futures.append(fut)
+            by_key[fut.key] = cfgs
+        if tasks is not None:
+            tasks.update({k: [c.run_id for c in cfgs] for k, cfgs in by_key.items()})
+        done = as_completed(futures)
+        del futures, trainer           # a result gathered is released: a dying worker takes nothing done with it
+        for fut in done:
+            cfgs = by_key[fut.key]
+            try:
+                records = fut.result()
+            except Exception as exc:   # one task's failure is its runs' records, not the population's end
+                records = failed_records(cfgs, out, exc, fut.key)
+            fut.release()
+            del fut
+            for cfg, r in zip(cfgs, records):
+                if "raised" in r:
+                    r = failed_record(cfg, out, f"failed: the run raised on its worker: {r['raised']}")
+                results.append(r)
+                progress(r)
+        if deaths is not None:
+            try:
+                deaths += [(t, m) for t, m in client.get_events("all") if t >= t_start - 1]
+            except Exception as exc:  # the runs are recorded; the log is a bonus
+                print(f"population: could not read the scheduler's events ({exc})", file=sys.stderr)
+    finally:
+        if own_client:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    return results

@@ -1,0 +1,267 @@
+"""A population's tasks: a run, or several of one drive's runs, on whichever worker, each run
+through an attempt folder; what a run that died there left is moved aside.
+
+A run writes its bag into an attempt folder, out/.attempts/<run id>.<pid>.<random>/<run id>
+(beside it attempt.json: the worker and process that runs it), and renames the finished bag to
+out/<run id> in one step: out/<run id> is always a whole, finalized bag or absent.  A worker
+that dies mid-run leaves its attempt folder behind; Dask reruns the task elsewhere (a fresh
+attempt folder, no collision), and after the population the leftover is recovered (its complete
+chunks) and moved to out/<run id>.failed-N, which summaries leave out.
+
+Dask pickles the task functions by their module path: a worker imports this module to run them.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from hdd_bench.bags import RunBag
+from hdd_bench.campaigns.campaign import not_run_bag, resolve_weights
+from hdd_bench.campaigns.population.statistics import off_track
+from hdd_common.params import ConfigError
+
+ATTEMPTS = ".attempts"
+
+
+def aside(path: Path, place: Path | None = None) -> Path:
+    """``path`` renamed to the first free ``<name>.failed-N`` beside ``place`` and named after it
+    (default: ``path`` itself); returns the new path."""
+    place = place or path
+    n = 1
+    while place.with_name(f"{place.name}.failed-{n}").exists():
+        n += 1
+    target = place.with_name(f"{place.name}.failed-{n}")
+    path.rename(target)
+    return target
+
+
+def _worker_address() -> str | None:
+    """The Dask worker this task runs on, or None (run in this process: Dask is not imported
+    for it: a serial population would wait for an import it has no use for)."""
+    if "distributed" not in sys.modules:
+        return None
+    from dask.distributed import get_worker
+    try:
+        return get_worker().address
+    except ValueError:
+        return None
+
+
+def result_of(path: Path, run_id: str, t0: float, **extra) -> dict:
+    from hdd_bench.bags import read_run_bag
+    bag = read_run_bag(path, topics=set())
+    return {"run_id": run_id, "status": bag.status.get("status"), "samples": int(bag.status.get("samples", 0) or 0),
+            "wall_s": time.perf_counter() - t0, **extra}
+
+
+def run_summary(bag: RunBag | Path, threshold_m: float) -> dict:
+    """What the population's summary needs of one finished bag: its metrics
+    (:func:`hdd_bench.analysis.metrics.analyze_run`, as summary.json has them) and, for a run that ended ok,
+    the time off track beyond ``threshold_m`` [m] in the analysis window (fraction, excursions).
+
+    Run in the worker that wrote the bag, so the population's summary reads no bag of its own.
+    ``bag``: what the writer kept of the metrics' signals (:meth:`RunBagWriter.kept`, the run this
+    worker just wrote), or the bag's folder, read back for the topics the metrics need
+    (:func:`hdd_bench.analysis.metrics.metric_topics`; a bag of an earlier invocation)."""
+    from hdd_bench.analysis import analyze_run, metric_topics, window
+    from hdd_bench.bags import read_run_bag
+    if not isinstance(bag, RunBag):
+        bag = read_run_bag(bag, topics=metric_topics())
+    metrics = analyze_run(bag)
+    out = {"metrics": metrics}
+    if metrics.get("status") == "ok" and "pes" in bag.signals:
+        frac, events = off_track(bag.signal("pes")[window(bag)], threshold_m)
+        out["off_track"] = [frac, events]
+    return out
+
+
+def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool = False,
+             summary_threshold_m: float | None = None) -> dict:
+    """Run one run into ``out/<run id>`` (in a worker process); ``after`` only orders it after its
+    training run.  Returns what the progress line needs, where the task's time went
+    (``timings``, seconds of wall time: ``config`` before the run, ``simulate`` and ``write`` of a
+    direct run, ``run`` of a graph run, ``summarize``, ``other``; their sum is ``wall_s``) and the
+    CPU time of the worker process meanwhile (``cpu_s``, every thread's); the bag is the record.
+
+    With ``summary_threshold_m`` [m] the worker also summarizes the run for the population's
+    summary (:func:`run_summary`: ``summary`` in the result), so that runs in parallel on the
+    workers instead of one bag after another in the main process.  A run it wrote is summarized
+    from the metrics' signals its writer kept as the bag holds them; a bag it did not write
+    (kept from an earlier attempt) is read back.
+
+    The bag is written in an attempt folder under ``out/.attempts`` and renamed into place when
+    finalized.  If ``out/<run id>`` is there already, finalized with this configuration, this is
+    Dask rerunning a task whose result it lost with its worker: the bag is the result, it is kept.
+
+    ``own_domain``: runs on other workers run at the same time, so a graph run claims a free ROS
+    domain even if ``ROS_DOMAIN_ID`` names one (they cannot all have it)."""
+    import os
+    import tempfile
+
+    from hdd_bench.analysis import METRIC_SIGNALS
+    from hdd_bench.bags import BagError, read_run_bag
+    out_path = Path(out)
+    final = out_path / cfg.run_id
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    timings: dict[str, float] = {}
+    mark = [t0]
+
+    def phase(name: str, until: float | None = None) -> None:
+        """The wall time since the last mark goes to ``name``."""
+        now = time.perf_counter() if until is None else until
+        timings[name] = timings.get(name, 0.0) + now - mark[0]
+        mark[0] = now
+
+    def result(path: Path, status: str | None = None, samples: int | None = None, kept: RunBag | None = None,
+               **extra) -> dict:
+        if status is None:         # a bag this task did not write: its status is in the bag
+            r = result_of(path, cfg.run_id, t0, **extra)
+        else:
+            r = {"run_id": cfg.run_id, "status": status, "samples": int(samples), **extra}
+        phase("other")
+        if summary_threshold_m is not None:
+            try:
+                r["summary"] = run_summary(kept if kept is not None else path, summary_threshold_m)
+            except BagError:
+                pass               # the main process records it as unreadable, as for any bag
+            phase("summarize")
+        r["wall_s"] = time.perf_counter() - t0
+        r["timings"] = timings
+        r["cpu_s"] = time.process_time() - cpu0
+        r["pid"] = os.getpid()
+        r["worker"] = _worker_address()
+        return r
+
+    try:
+        resolve_weights(cfg, out_path)
+        weights_error = None
+    except ConfigError as exc:
+        weights_error = exc
+    if final.exists():
+        try:
+            if read_run_bag(final, topics=set()).config.get("config_hash") == cfg.to_json()["config_hash"]:
+                phase("config")
+                return result(final, reused=True)
+        except BagError:
+            pass
+        moved = aside(final)
+        print(f"{cfg.run_id}: {final} was not a finished bag of this run; moved to {moved.name}", file=sys.stderr)
+    attempts = out_path / ATTEMPTS
+    attempts.mkdir(parents=True, exist_ok=True)
+    attempt = Path(tempfile.mkdtemp(prefix=f"{cfg.run_id}.{os.getpid()}.", dir=attempts))
+    (attempt / "attempt.json").write_text(json.dumps(
+        {"run_id": cfg.run_id, "pid": os.getpid(), "worker": _worker_address(), "started": time.time(),
+         "samples_planned": cfg.samples}))
+    bag_path = attempt / cfg.run_id
+    keep = METRIC_SIGNALS if summary_threshold_m is not None else frozenset()
+    phase("config")
+    if weights_error is not None:
+        not_run_bag(cfg, attempt, f"failed: not run: {weights_error}")
+        res = None
+        phase("write")
+    elif mode == "direct":
+        from hdd_bench.run import run_direct
+        simulated = [None]
+
+        def progress(_done, _total, _wall):
+            simulated[0] = time.perf_counter()     # the last block is simulated; the rest is the recording's
+        res = run_direct(cfg, bag_path, progress, keep=keep)
+        if simulated[0] is not None:
+            phase("simulate", simulated[0])
+        phase("write")
+    else:
+        from hdd_bench.run.graph import GraphRunner
+        if own_domain:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+        with GraphRunner(mode, out_path / "logs" / cfg.run_id) as graph:
+            res = graph.run(cfg, bag_path, keep=keep)
+        phase("run")
+    try:
+        os.rename(bag_path, final)           # atomic: out/<run id> is whole or absent
+    except OSError:                          # another attempt finished first (a duplicate): keep that one
+        moved = aside(bag_path, final)
+        (attempt / "attempt.json").unlink()
+        attempt.rmdir()
+        print(f"{cfg.run_id}: another attempt finished first; this one is {moved}", file=sys.stderr)
+        return result(final, reused=True)
+    (attempt / "attempt.json").unlink()
+    attempt.rmdir()
+    if res is None:
+        return result(final)
+    # the run's own result: what its bag's status says, without reading the bag back
+    return result(final, res.status, res.samples, res.kept)
+
+
+def collect_attempts(out: Path) -> list[dict]:
+    """The attempts under ``out/.attempts`` that never finished (their process died): each bag is
+    recovered from its complete chunks where it can be and moved to ``out/<run id>.failed-N``."""
+    from hdd_bench.bags import BagError, read_run_bag, recover_run_bag, unfinished_mcap
+    attempts = Path(out) / ATTEMPTS
+    found = []
+    for d in sorted(attempts.iterdir()) if attempts.is_dir() else []:
+        try:
+            info = json.loads((d / "attempt.json").read_text())
+        except (OSError, ValueError):
+            info = {"run_id": d.name.split(".")[0]}
+        rid = info["run_id"]
+        entry = {"run_id": rid, "worker": info.get("worker"), "pid": info.get("pid"), "started": info.get("started"),
+                 "samples_planned": info.get("samples_planned"), "samples_kept": 0, "moved_to": None}
+        bag = d / rid
+        if bag.exists():
+            if unfinished_mcap(bag) is not None:
+                try:
+                    entry["samples_kept"] = recover_run_bag(bag)["samples"]
+                except BagError as exc:
+                    entry["recovery"] = str(exc)
+            else:
+                try:
+                    entry["samples_kept"] = int(read_run_bag(bag, topics=set()).status.get("samples", 0) or 0)
+                except BagError as exc:
+                    entry["recovery"] = str(exc)
+            n = 1
+            while (Path(out) / f"{rid}.failed-{n}").exists():
+                n += 1
+            target = Path(out) / f"{rid}.failed-{n}"
+            bag.rename(target)
+            entry["moved_to"] = target.name
+        for f in d.iterdir():
+            f.unlink() if f.is_file() else None
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+        found.append(entry)
+    try:
+        attempts.rmdir()
+    except OSError:
+        pass
+    return found
+
+
+def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,
+              summary_threshold_m: float | None = None) -> list[dict]:
+    """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task` for each);
+    ``after`` only orders the task after the tasks of the training runs it loads.
+
+    A run that raises does not stop the others: its entry is ``{"run_id": ..., "raised": "<type>: <why>"}``
+    and the main process records it (:func:`hdd_bench.campaigns.population.deaths.failed_records`)."""
+    results = []
+    for cfg in cfgs:
+        try:
+            results.append(run_task(cfg, out, mode, own_domain=own_domain, summary_threshold_m=summary_threshold_m))
+        except Exception as exc:  # one run's failure is its record, not its task's end
+            results.append({"run_id": cfg.run_id, "raised": f"{type(exc).__name__}: {exc}"})
+    return results
+
+
+def failed_record(cfg, out: Path, status: str) -> dict:
+    """A bag saying why (``status``) in the place of a run that has no finished bag (an unfinished
+    folder there is moved aside; a finished bag is left alone); returns the run's record."""
+    if not (out / cfg.run_id / "metadata.yaml").exists():
+        if (out / cfg.run_id).exists():
+            aside(out / cfg.run_id)
+        not_run_bag(cfg, out, status)
+    return {"run_id": cfg.run_id, "status": status, "samples": 0, "wall_s": 0.0}

@@ -1,0 +1,256 @@
+"""Population files: N drives drawn (seeded) from distributions over named parameters, every
+drive x profile x controller set a run, every run built (validated) before anything runs.
+
+::
+
+    campaign: population_demo
+    defaults: {drive: rigid_once, bench: {duration_s: 1.0, settle_s: 0.2}}
+    population:
+      drives: 100
+      seed: 2026
+      vary:                                    # node.key: a distribution, drawn per drive
+        drive_plant.actuator.l_gy: {normal: [0.096e-3, 0.05e-3]}     # mean, sd
+        drive_plant.actuator.k_h: {relative: 0.10}                    # normal around the nominal, sd 10 %
+        accel_pair.gain_error_a: {uniform: [-0.02, 0.02]}
+      fixed: {drive_plant: {pes.noise_rms_m: 5.0e-9}}                 # every drive
+      profiles: [random]
+      controllers: [fb, iir, fxlms, dob]
+      fxlms: train                             # train on each drive, then freeze (the paper) | adapt
+      off_track: {track_pitch_m: 12.7e-6, write_inhibit_fraction: 0.15}
+      sweep:                                   # the mass-centre sweep: one drive per value
+        key: drive_plant.actuator.l_gy
+        offsets: [-0.2e-3, -0.1e-3, 0.0, 0.1e-3, 0.2e-3]
+        controllers: [fb, iir, fxlms]
+
+Drive ``i`` draws from ``numpy.random.default_rng([seed, i])``, keys in sorted order, so a drive's
+values depend on the seed and its index only (not on N, nor on which worker runs it).  The fixed
+IIR and the observer are designed once, on the nominal drive (the paper's practice); the FxLMS
+estimates its secondary path and trains on each drive.  Run ids carry the drive as a tag:
+``random_iir@d007``, ``random_fxlms@s002`` (sweep value 2).  A run the bench refuses (an unstable
+loop) is kept with its reason (:attr:`Population.refused`), not raised.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hdd_bench.core import config_hash, load_yaml, run_id_of
+from hdd_bench.plans.campaign_file import check_keys, frozen_sets, name_list
+from hdd_bench.run import build_run
+from hdd_common.params import ConfigError
+
+TOP_KEYS = {"campaign", "description", "defaults", "population"}
+POPULATION_KEYS = {"drives", "seed", "vary", "fixed", "profiles", "controllers", "fxlms", "off_track", "sweep"}
+SWEEP_KEYS = {"key", "offsets", "values", "controllers", "profiles"}
+DISTRIBUTIONS = ("normal", "uniform", "relative")
+TRACK_PITCH_M = 25.4e-3 / 2000        # 2000 tracks per inch
+
+
+@dataclass
+class PopulationSpec:
+    drives: int
+    seed: int
+    vary: dict[str, dict]
+    fixed: dict[str, dict]
+    profiles: list[str]
+    controllers: list[str]
+    fxlms: str = "train"
+    track_pitch_m: float = TRACK_PITCH_M
+    write_inhibit_fraction: float = 0.15
+    sweep: dict | None = None
+    nominal: dict[str, dict] = field(default_factory=dict)    # node -> key -> nominal value of every varied key
+
+    @property
+    def threshold_m(self) -> float:
+        """|PES| beyond which writing is inhibited [m]."""
+        return self.write_inhibit_fraction * self.track_pitch_m
+
+
+def _split(key: str, where: str) -> tuple[str, str]:
+    node, _, name = key.partition(".")
+    if not name:
+        raise ConfigError(f"{where}: {key!r} must name a node and a key, e.g. drive_plant.actuator.l_gy")
+    return node, name
+
+
+def parse_spec(pop: dict, where: str) -> PopulationSpec:
+    check_keys(pop, POPULATION_KEYS, where)
+    for key in ("drives", "profiles", "controllers"):
+        if key not in pop:
+            raise ConfigError(f"{where}: missing '{key}'")
+    drives = pop["drives"]
+    if not isinstance(drives, int) or drives < 1:
+        raise ConfigError(f"{where}: drives = {drives!r}; give a whole number of drives >= 1")
+    vary = pop.get("vary") or {}
+    if not isinstance(vary, dict):
+        raise ConfigError(f"{where}: vary must map node.key to a distribution")
+    for key, dist in vary.items():
+        _split(key, f"{where}: vary")
+        if not isinstance(dist, dict) or len(dist) != 1 or next(iter(dist)) not in DISTRIBUTIONS:
+            raise ConfigError(f"{where}: vary: {key}: {dist!r}; give one of {{normal: [mean, sd]}}, "
+                              "{uniform: [low, high]}, {relative: sd_fraction}")
+        (kind, arg), = dist.items()
+        ok = (isinstance(arg, (int, float)) and arg >= 0) if kind == "relative" else \
+            (isinstance(arg, list) and len(arg) == 2 and all(isinstance(a, (int, float)) for a in arg))
+        if not ok or (kind == "uniform" and arg[0] > arg[1]) or (kind == "normal" and arg[1] < 0):
+            raise ConfigError(f"{where}: vary: {key}: {kind} {arg!r} is not a valid argument "
+                              "(normal: [mean, sd >= 0]; uniform: [low, high], low <= high; relative: a fraction >= 0)")
+    fxlms = pop.get("fxlms", "train")
+    if fxlms not in ("train", "adapt"):
+        raise ConfigError(f"{where}: fxlms = {fxlms!r}; use train (train each drive, then freeze) or adapt")
+    off = pop.get("off_track") or {}
+    check_keys(off, {"track_pitch_m", "write_inhibit_fraction"}, f"{where}: off_track")
+    sweep = pop.get("sweep")
+    if sweep is not None:
+        check_keys(sweep, SWEEP_KEYS, f"{where}: sweep")
+        if "key" not in sweep or ("offsets" in sweep) == ("values" in sweep):
+            raise ConfigError(f"{where}: sweep needs a key and either offsets (from the nominal) or values")
+        _split(sweep["key"], f"{where}: sweep")
+    spec = PopulationSpec(drives=drives, seed=int(pop.get("seed", 0)), vary=vary, fixed=pop.get("fixed") or {},
+                          profiles=name_list(pop["profiles"], f"{where}: profiles"),
+                          controllers=name_list(pop["controllers"], f"{where}: controllers"), fxlms=fxlms,
+                          track_pitch_m=float(off.get("track_pitch_m", TRACK_PITCH_M)),
+                          write_inhibit_fraction=float(off.get("write_inhibit_fraction", 0.15)), sweep=sweep)
+    if not 0 < spec.write_inhibit_fraction < 1 or spec.track_pitch_m <= 0:
+        raise ConfigError(f"{where}: off_track: write_inhibit_fraction must lie in (0, 1) and track_pitch_m be > 0")
+    return spec
+
+
+def draw_drive(spec: PopulationSpec, i: int) -> dict[str, dict]:
+    """The varied values of drive ``i``: ``{node: {key: value}}``."""
+    rng = np.random.default_rng([spec.seed, i])
+    out: dict[str, dict] = {}
+    for key in sorted(spec.vary):
+        (kind, arg), = spec.vary[key].items()
+        node, name = _split(key, "vary")
+        if kind == "normal":
+            value = rng.normal(arg[0], arg[1])
+        elif kind == "uniform":
+            value = rng.uniform(arg[0], arg[1])
+        else:
+            value = spec.nominal[node][name] * (1.0 + rng.normal(0.0, arg))
+        out.setdefault(node, {})[name] = float(value)
+    return out
+
+
+def _merge(*layers: dict[str, dict]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for layer in layers:
+        for node, values in layer.items():
+            out.setdefault(node, {}).update(values)
+    return out
+
+
+@dataclass
+class Population:
+    header: dict
+    spec: PopulationSpec
+    runs: list                      # RunConfig, training runs first
+    refused: list[tuple]            # (run id, profile, controller set, reason): runs the bench refused
+    drives: dict[str, dict]         # tag -> varied values
+
+
+@dataclass
+class PopulationFile:
+    """A population file read and checked, with the nominal drive's values of the varied keys
+    filled in (``spec.nominal``), before any drive's run is built."""
+
+    path: Path
+    data: dict
+    spec: PopulationSpec
+    drive: str | None               # the named drive configuration every drive starts from
+    bench: dict                     # defaults.bench
+    base: dict[str, dict]           # defaults.params and population.fixed: every drive's first layer
+    where: str                      # how error messages name the population section
+    nominal: dict[str, dict]        # the nominal drive's validated parameters (feedback only)
+
+    def layers(self, designs: dict[str, dict], tag: str, varied: dict[str, dict]) -> list[tuple[str, dict]]:
+        """The parameter layers of drive ``tag``: the fixed values, the nominal designs, its drawn values."""
+        return [(f"{self.where}: fixed", self.base), (f"{self.where}: nominal designs", designs),
+                (f"{self.where}: drive {tag}", varied)]
+
+
+def read_population(path: Path) -> PopulationFile:
+    """Parse a population file; build the nominal drive only (the values the relative spreads scale)."""
+    path = Path(path)
+    data = load_yaml(path)
+    check_keys(data, TOP_KEYS, str(path))
+    if "population" not in data:
+        raise ConfigError(f"{path}: no 'population' section")
+    defaults = data.get("defaults") or {}
+    check_keys(defaults, {"drive", "bench", "params"}, f"{path}: defaults")
+    spec = parse_spec(data["population"], f"{path}: population")
+    drive, bench = defaults.get("drive"), dict(defaults.get("bench") or {})
+    base = _merge(defaults.get("params") or {}, spec.fixed)
+    where = f"{path}: population"
+    nominal = build_run(spec.profiles[0], "fb", drive=drive, layers=[(f"{where}: fixed", base)], bench=bench,
+                        run_id="nominal")
+    keys = list(spec.vary) + ([spec.sweep["key"]] if spec.sweep else [])
+    for key in keys:
+        node, name = _split(key, where)
+        if node not in nominal.params or name not in nominal.params[node]:
+            raise ConfigError(f"{where}: {key} is not a parameter of the run (node {node!r}); see `hdd-bench params`")
+        spec.nominal.setdefault(node, {})[name] = nominal.params[node][name]
+    return PopulationFile(path, data, spec, drive, bench, base, where, nominal.params)
+
+
+def load_population(path: Path) -> Population:
+    """Parse a population campaign and build (validate) every run before anything runs."""
+    pf = read_population(path)
+    path, data, spec, drive, bench, base, where = pf.path, pf.data, pf.spec, pf.drive, pf.bench, pf.base, pf.where
+    designs = nominal_designs(spec, drive, base, bench, where)
+    FROZEN_SETS = frozen_sets()
+    sets = [("fxlmsad" if c in FROZEN_SETS and spec.fxlms == "adapt" else c) for c in spec.controllers]
+    entries = [(f"d{i:03d}", draw_drive(spec, i), spec.profiles, sets) for i in range(spec.drives)]
+    if spec.sweep:
+        node, name = _split(spec.sweep["key"], where)
+        values = spec.sweep.get("values") or [spec.nominal[node][name] + o for o in spec.sweep["offsets"]]
+        sweep_sets = [("fxlmsad" if c in FROZEN_SETS and spec.fxlms == "adapt" else c)
+                      for c in name_list(spec.sweep.get("controllers", spec.controllers), f"{where}: sweep: controllers")]
+        sweep_profiles = name_list(spec.sweep.get("profiles", spec.profiles), f"{where}: sweep: profiles")
+        entries += [(f"s{j:03d}", {node: {name: float(v)}}, sweep_profiles, sweep_sets) for j, v in enumerate(values)]
+    runs, refused, drives = [], [], {}
+    for tag, varied, profiles, csets in entries:
+        drives[tag] = varied
+        layers = pf.layers(designs, tag, varied)
+        wanted = [(p, c) for p in profiles for c in csets]
+        if any(c in FROZEN_SETS for _, c in wanted):
+            wanted = [("train", "fxlmsad")] + wanted
+        for profile, cset in wanted:
+            rid = run_id_of(profile, cset, tag)
+            run_layers = layers
+            if cset in FROZEN_SETS:
+                run_layers = [("population: frozen runs load the drive's training run",
+                               {"fxlms_ff": {"weights_from": run_id_of("train", "fxlmsad", tag)}})] + layers
+            try:
+                runs.append(build_run(profile, cset, drive=drive, layers=run_layers, bench=bench, run_id=rid,
+                                      weights_loader=lambda ref: None))
+            except ConfigError as exc:
+                refused.append((rid, profile, cset, str(exc)))
+    train = [r for r in runs if r.controller_set == "fxlmsad" and r.profile == "train"]
+    runs = train + [r for r in runs if r not in train]
+    header = {"campaign": data.get("campaign", path.stem), "description": data.get("description", ""),
+              "config_hash": config_hash([r.to_json() for r in runs] + [r[0] for r in refused]),
+              "population": {"drives": spec.drives, "seed": spec.seed, "vary": spec.vary, "fixed": spec.fixed,
+                             "fxlms": spec.fxlms, "track_pitch_m": spec.track_pitch_m,
+                             "write_inhibit_fraction": spec.write_inhibit_fraction, "sweep": spec.sweep}}
+    return Population(header, spec, runs, refused, drives)
+
+
+def nominal_designs(spec: PopulationSpec, drive, base: dict, bench: dict, where: str) -> dict[str, dict]:
+    """The fixed IIR and the observer designed on the nominal drive, as parameters every drive gets."""
+    out: dict[str, dict] = {}
+    sets = set(spec.controllers) | set((spec.sweep or {}).get("controllers", []))
+    if {"iir"} & sets:
+        cfg = build_run(spec.profiles[0], "iir", drive=drive, layers=[(f"{where}: fixed", base)], bench=bench,
+                        run_id="nominal_iir")
+        out["iir_ff"] = {"b": cfg.params["iir_ff"]["b"], "a": cfg.params["iir_ff"]["a"]}
+    if {"dob", "dobq400", "fxlmsdob"} & sets:
+        cfg = build_run(spec.profiles[0], "dob", drive=drive, layers=[(f"{where}: fixed", base)], bench=bench,
+                        run_id="nominal_dob")
+        p = cfg.params["disturbance_observer"]
+        out["disturbance_observer"] = {k: p[k] for k in ("inverse.b", "inverse.a", "delay_samples")}
+    return out
+

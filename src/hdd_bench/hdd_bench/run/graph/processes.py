@@ -1,0 +1,137 @@
+"""The nodes a graph can run and their processes: each node's class or command, the launcher's
+process table (``processes`` mode), and what /proc says of a process (stopped or not, CPU time)."""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from hdd_common.registry import registered
+
+# the fixed blocks' nodes; every controller's node is the generic one (hdd_common.controller_node)
+BASE_NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
+                     "drive_plant": ("hdd_plant.drive_plant_node", "DrivePlantNode"),
+                     "accel_pair": ("hdd_plant.accel_pair_node", "AccelPairNode")}
+
+
+def node_command(name: str, spec=None) -> list[str]:
+    """The command that starts a node's process (a controller's: ``controller_node NAME``, or its
+    declaration's ``module:ATTR`` when it is not registered)."""
+    if name in BASE_NODE_CLASSES:
+        return [sys.executable, "-m", BASE_NODE_CLASSES[name][0]]
+    ref = name if name in registered() or spec is None or not spec.locator else spec.locator
+    return [sys.executable, "-m", "hdd_common.controller_node", ref]
+
+
+def node_names() -> list[str]:
+    """Every node a launcher can start: the fixed blocks and each registered controller."""
+    return list(BASE_NODE_CLASSES) + list(registered())
+
+
+def die_with_parent() -> None:
+    """In the child: get SIGTERM when the bench dies, so no node outlives it."""
+    try:
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class NodeProcesses:
+    """The launcher's process table: one OS process per node, logs under ``log_dir``."""
+
+    def __init__(self, log_dir: Path):
+        self.log_dir = Path(log_dir)
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, spec=None) -> None:
+        if name in self.procs and self.procs[name].poll() is None:
+            return
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log = open(self.log_dir / f"{name}.log", "ab")
+        cmd = node_command(name, spec) + ["--ros-args", "-r", f"__node:={name}", "-p", "use_sim_time:=true"]
+        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                            env=dict(os.environ), preexec_fn=die_with_parent)
+        log.close()
+
+    def alive(self, name: str) -> bool:
+        return name in self.procs and self.procs[name].poll() is None
+
+    def describe(self, name: str) -> str:
+        """The node process's state and the last line of its log, for an error message."""
+        p = self.procs.get(name)
+        state = ("not started" if p is None else f"process {p.pid} running" if p.poll() is None
+                 else f"process {p.pid} ended with {p.returncode}")
+        log = self.log_dir / f"{name}.log"
+        try:
+            lines = log.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            lines = []
+        return f"{state}; log {log}" + (f": {lines[-1][-200:]}" if lines else " is empty")
+
+    def pids(self) -> dict[str, int]:
+        return {n: p.pid for n, p in self.procs.items() if p.poll() is None}
+
+    def kill(self, name: str) -> None:
+        """End a node that stopped answering (SIGKILL works on a stopped process too)."""
+        p = self.procs.pop(name, None)
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait()
+
+    def stop(self, name: str, timeout: float = 5.0) -> None:
+        p = self.procs.pop(name, None)
+        if p is None or p.poll() is not None:
+            return
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+    def stop_all(self) -> None:
+        for name in list(self.procs):
+            self.stop(name)
+
+
+def _proc_stat(pid: int) -> list[str]:
+    """The fields of ``/proc/<pid>/stat`` after the command name, from the state on."""
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()
+
+
+def process_cpu_s(pid: int) -> float:
+    """User and system CPU time of process ``pid`` so far [s] (Linux /proc)."""
+    fields = _proc_stat(pid)
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def stopped_processes(pids: dict[str, int]) -> list[str]:
+    """The names in ``pids`` (name: pid) whose process is stopped by a signal or a tracer (state
+    T or t): a lockstep that stalls behind one is that process's doing, whatever the topics say."""
+    stopped = []
+    for name, pid in pids.items():
+        try:
+            if _proc_stat(pid)[0] in ("T", "t"):
+                stopped.append(name)
+        except (OSError, IndexError):
+            continue
+    return sorted(stopped)
+
+
+def processes_cpu_s(pids: dict[str, int], since: dict | None = None) -> dict[str, float]:
+    """CPU time [s] of each process in ``pids`` (name: pid), so far or ``since`` an earlier reading
+    of the same; a process gone is left out.  A graph run's lockstep and its floor use it alike."""
+    out = {}
+    for name, pid in pids.items():
+        if since is not None and name not in since:
+            continue
+        try:
+            now = process_cpu_s(pid)
+        except (OSError, IndexError, ValueError):
+            continue
+        out[name] = now if since is None else round(now - since[name], 3)
+    return out
