@@ -269,7 +269,8 @@ def _endpoints(node, topic: str, kind: str, participant: bytes) -> list[str]:
     return sorted(i.node_name for i in infos if bytes(i.endpoint_gid)[:12] == participant)
 
 
-def test_the_live_graph_is_the_declared_wiring(tmp_path):
+@pytest.mark.parametrize("profile", ["sine100", "runout"])    # a table motion, a track motion
+def test_the_live_graph_is_the_declared_wiring(tmp_path, profile):
     from hdd_bench.run.build import build_run
     from hdd_bench.run.graph.runner import GraphRunner
     from hdd_common.topics import TOPICS
@@ -289,7 +290,7 @@ def test_the_live_graph_is_the_declared_wiring(tmp_path):
             captured["pubs"] = {t: _endpoints(self.bench, t, "pub", me) for t in names}
             captured["nodes"] = sorted(self.nodes)
 
-    cfg = build_run("sine100", "fxlmsdob", bench={"duration_s": 0.02, "settle_s": 0.0},
+    cfg = build_run(profile, "fxlmsdob", bench={"duration_s": 0.02, "settle_s": 0.0},
                     layers=[("t", {"fxlms_ff": {"mode": "adapt"}})])
     with Inspecting("single", tmp_path / "logs") as graph:
         res = graph.run(cfg, tmp_path / cfg.run_id)

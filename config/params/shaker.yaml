@@ -10,9 +10,9 @@ shaker:
     # high-pass keeping the table's velocity and stroke bounded (0 = off); allowed: a number >= 0 and <= 5 [Hz]
     washout_hz: 1.0
     profile:
-      # signal shape; allowed: one of 'sine', 'multisine', 'stepped', 'sweep', 'random_uniform', 'random_band', 'shock', 'quiet_then_sine'
+      # signal shape; allowed: one of 'sine', 'multisine', 'stepped', 'sweep', 'random_uniform', 'random_band', 'shock', 'quiet_then_sine', 'runout'
       kind: sine
-      # base = table acceleration; plant_input = volts added at the DAC output; allowed: one of 'base', 'plant_input'
+      # base = table acceleration; plant_input = volts added at the DAC output; track = metres added to the track's position (the runout profile); allowed: one of 'base', 'plant_input', 'track'
       target: base
       # 0-to-peak level of sine-type profiles; allowed: a number >= 0 [G]
       amplitude_g: 1.0
@@ -52,6 +52,12 @@ shaker:
       start_s: 0.05
       # quiet period before the sine of quiet_then_sine; allowed: a number >= 0 [s]
       quiet_s: 0.2
+      # spindle frequency of the runout profile: the 5.25-inch drive spins at 3600 rpm; allowed: a number > 0 [Hz]
+      spindle_hz: 60.0
+      # 0-to-peak repeatable runout at harmonics 1..N of the spindle frequency: 2 um at the fundamental (about 1/6 of the 12.7 um track pitch at 2000 tpi: the disk stack's eccentricity on its spindle), falling off over the harmonics (disk and clamp distortion); the feedback loop leaves about one PES ADC count (0.09 um) of each; allowed: a list of numbers >= 0 [m]
+      runout_amplitudes_m: [2.0e-06, 5.0e-07, 2.0e-07]
+      # phase of each runout harmonic at t = 0, one per entry of profile.runout_amplitudes_m; allowed: a list of numbers [deg]
+      runout_phases_deg: [0.0, 0.0, 0.0]
       # highest vibration level run without complaint (0-to-peak; sqrt(2) x RMS for random): the drive's operating spec is 0.25 G, the paper tested at 1 G; raise it to run beyond on purpose; allowed: a number >= 0 [G]
       accept_level_g: 1.0
       # highest shock peak run without complaint (operating spec 2 G, non-operating 20 G); allowed: a number >= 0 [G]

@@ -32,7 +32,8 @@ RUN_PARAMS = {
     "run.samples": (0, "samples in the run (set by the bench)"),
     "run.window": (DEFAULT_WINDOW, "samples a node may run ahead of /clock (1 = strict lockstep; set by the bench)"),
     "run.controllers": (["servo"], "controllers whose commands the plant sums (set by the bench)"),
-    "run.excitation": ("base", "what the shaker drives: base (table acceleration) or plant_input (volts)"),
+    "run.excitation": ("base", "what the shaker drives: base (table acceleration), plant_input (volts) or "
+                               "track (runout, metres)"),
 }
 
 

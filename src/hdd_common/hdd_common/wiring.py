@@ -6,7 +6,8 @@ benchmark's critical path, the docs' tables and the tests all read it from here.
 
 ::
 
-    sample k:  shaker        -> table_accel[k]  (or injection_v[k] at the plant input)
+    sample k:  shaker        -> table_accel[k]  (or injection_v[k] at the plant input, or
+                                runout_m[k] of the track)
                drive_plant   -> pes_adc, pes, track, base_accel [k]     (commands <= k-1)
                accel_pair    -> accel_a, accel_b, base_accel_meas [k]   (base_accel <= k-1)
                controllers   -> u_<name>[k] from their declared inputs (lag 0: sample k)
@@ -15,7 +16,9 @@ benchmark's critical path, the docs' tables and the tests all read it from here.
 
 The plant's output of k depends on the commands up to k-1 (the computation delay), so no
 algebraic loop can form: a controller may read the plant's and the sensors' signals of its own
-sample, but the commands and the DAC output only of earlier samples (lag >= 1).
+sample, but the commands and the DAC output only of earlier samples (lag >= 1).  The excitation
+of k acts from k+1 on, whichever its target: the table acceleration of k, held over the sample,
+and the track runout of k (``track[k+1] = l_h theta_base[k+1] + runout_m[k]``) alike.
 """
 from __future__ import annotations
 
@@ -31,7 +34,10 @@ SIGNAL_TOPIC: dict[str, str] = {s: t.name for t in TOPICS for s in t.signals}
 # topics whose samples of k exist before the commands of k: readable at lag 0
 SAME_SAMPLE_TOPICS = ("/drive/pes", "/drive/base_accel", "/accel_pair/base_accel")
 # the true excitation is the bench's, not a sensor's: no controller reads it
-HIDDEN_TOPICS = ("/shaker/table_accel", "/shaker/input_injection")
+HIDDEN_TOPICS = ("/shaker/table_accel", "/shaker/input_injection", "/shaker/track_runout")
+# profile.target -> the signal the shaker drives for it (the plant takes each as its own input)
+EXCITATIONS: dict[str, str] = {"base": "table_accel", "plant_input": "injection_v", "track": "runout_m"}
+EXCITATION_SIGNALS = tuple(EXCITATIONS.values())
 
 
 @dataclass(frozen=True)
@@ -44,14 +50,14 @@ class Block:
     outputs: tuple[str, ...]
 
 
-SHAKER = Block("shaker", "source", (), ("/shaker/table_accel", "/shaker/input_injection"))
+SHAKER = Block("shaker", "source", (), tuple(SIGNAL_TOPIC[s] for s in EXCITATION_SIGNALS))
 ACCEL_PAIR = Block("accel_pair", "sensor", (Input("base_accel", 1),), ("/accel_pair/base_accel",))
 BASE_BLOCKS = ("shaker", "drive_plant", "accel_pair")
 
 
 def plant_block(controllers: dict[str, ControllerSpec]) -> Block:
     """The drive plant: the excitation and every active controller's command of sample k."""
-    inputs = (Input("table_accel"), Input("injection_v")) + tuple(Input(s.command) for s in controllers.values())
+    inputs = tuple(Input(s) for s in EXCITATION_SIGNALS) + tuple(Input(s.command) for s in controllers.values())
     return Block("drive_plant", "plant", inputs, ("/drive/pes", "/drive/base_accel", "/drive/actuation"))
 
 
@@ -139,15 +145,18 @@ def blocks(controllers: dict[str, ControllerSpec]) -> list[Block]:
 
 def excitation_signal(target: str) -> str:
     """The signal the shaker drives for ``profile.target``: ``table_accel`` [rad/s^2] at the
-    base, ``injection_v`` [V] at the plant input."""
-    return "table_accel" if target == "base" else "injection_v"
+    base, ``injection_v`` [V] at the plant input, ``runout_m`` [m] on the track."""
+    if target not in EXCITATIONS:
+        raise ConfigError(f"profile.target = {target!r}: not a target; one of {', '.join(EXCITATIONS)}")
+    return EXCITATIONS[target]
 
 
 def run_topics(target: str, controllers: dict[str, ControllerSpec]) -> list[Topic]:
-    """The sample topics a run records: the fixed table (the excitation the shaker drives) and one
-    command topic per active controller."""
-    skip = "/shaker/input_injection" if target == "base" else "/shaker/table_accel"
-    return [t for t in TOPICS if t.name != skip] + [command_topic(s.name, s.command) for s in controllers.values()]
+    """The sample topics a run records: the fixed table (of the excitation topics, only the one the
+    shaker drives for ``target``) and one command topic per active controller."""
+    drives = SIGNAL_TOPIC[excitation_signal(target)]
+    skip = {SIGNAL_TOPIC[s] for s in EXCITATION_SIGNALS} - {drives}
+    return [t for t in TOPICS if t.name not in skip] + [command_topic(s.name, s.command) for s in controllers.values()]
 
 
 def topic_of(signal: str, controllers: dict[str, ControllerSpec]) -> str:
@@ -162,7 +171,7 @@ def consumers(controllers: dict[str, ControllerSpec]) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {}
     for b in blocks(controllers):
         for inp in b.inputs:
-            if inp.signal in ("table_accel", "injection_v") or inp.signal in SIGNAL_TOPIC or \
+            if inp.signal in EXCITATION_SIGNALS or inp.signal in SIGNAL_TOPIC or \
                     any(s.command == inp.signal for s in controllers.values()):
                 topic = topic_of(inp.signal, controllers)
                 if b.name not in out.setdefault(topic, []):

@@ -14,6 +14,9 @@ Inputs
     ``u_cmd`` [V]     sum of the active controllers' commands, before the DAC
     ``table_accel``   shaker-table angular acceleration [rad/s^2], held over the sample
     ``injection`` [V] signal added at the DAC output (plant-input frequency response)
+    ``runout`` [m]    the track's repeatable runout; that of sample k is in the track of k+1,
+                      ``track[k+1] = l_h theta_base[k+1] + runout[k]``, as the table
+                      acceleration of k first shows in the outputs of k+1
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ import numpy as np
 
 from hdd_common.jit import njit, precompile
 from hdd_common.lanes import LANES, lane_blocks, matvec_lanes
-from hdd_common.wiring import summation_order
+from hdd_common.wiring import EXCITATIONS, summation_order
 
 from .actuator import ActuatorParams, actuator_ss
 from .electronics import Converter, convert_v, lowpass, notch_bank
@@ -140,6 +143,7 @@ class PlantKernel(NamedTuple):
     dac_queue: np.ndarray     # DAC values of the whole-sample delay, newest last [V]
     x_next: np.ndarray        # x[k+1] and the lane blocks' padding rows
     y: np.ndarray             # the output rows of this sample and padding
+    runout: np.ndarray        # the track runout of the last update [m] (1 element): in this sample's track
     l_h: float                # head arm length [m]
     k_pes: float              # PES gain [V/m]
     adc: tuple                # the converters' kernels (Converter.kernel)
@@ -155,21 +159,24 @@ def plant_output(plant: PlantKernel, noise_m: float):
     y, adc = plant.y, plant.adc
     n = plant.c_blocks.shape[1]
     matvec_lanes(plant.c_blocks, plant.z[:n], y)      # the four output rows, each summed in state order
-    track = plant.l_h * y[THETA_BASE]
+    track = plant.l_h * y[THETA_BASE] + plant.runout[0]
     pes = y[X_HEAD] - track
     v = convert_v(plant.k_pes * (pes + noise_m), adc[0], adc[1], adc[2], adc[3])
     return v / plant.k_pes, pes, track, y[ACCEL_BASE], y[FORCE]
 
 
 @njit
-def plant_update(plant: PlantKernel, u_cmd: float, table_accel: float, injection: float) -> float:
-    """Apply the command of sample k [V] and the table acceleration [rad/s^2] held over it, and
-    advance the state to k+1; returns the DAC output [V] (converter plus injection).
+def plant_update(plant: PlantKernel, u_cmd: float, table_accel: float, injection: float, runout: float) -> float:
+    """Apply the command of sample k [V], the table acceleration [rad/s^2] held over it, the
+    injection [V] and the track runout [m] of k, and advance the state to k+1; returns the DAC
+    output [V] (converter plus injection).
 
     The DAC value reaches the analog chain after the delay line (whole samples) and, within
-    the sample, the fractional delay: ``x[k+1] = M [x[k], v_now, v_prev, table_accel[k]]``.
+    the sample, the fractional delay: ``x[k+1] = M [x[k], v_now, v_prev, table_accel[k]]``.  The
+    runout is kept for :func:`plant_output`: the track of k+1 is ``l_h theta_base[k+1] + runout``.
     """
     z, queue, x_next, dac = plant.z, plant.dac_queue, plant.x_next, plant.dac
+    plant.runout[0] = runout
     v = convert_v(u_cmd, dac[0], dac[1], dac[2], dac[3]) + injection
     d1 = queue.size                       # whole delay + 1
     v_prev = queue[0]
@@ -189,6 +196,63 @@ def plant_update(plant: PlantKernel, u_cmd: float, table_accel: float, injection
     return v
 
 
+# profile.target -> its code in :func:`plant_excite` (the wiring's targets, in its order)
+TARGET_CODES = {target: i for i, target in enumerate(EXCITATIONS)}
+TARGET_BASE, TARGET_PLANT_INPUT, TARGET_TRACK = (TARGET_CODES[t] for t in ("base", "plant_input", "track"))
+
+
+def target_code(target: str) -> int:
+    """The code :func:`plant_excite` takes for a ``profile.target`` (base, plant_input, track)."""
+    if target not in TARGET_CODES:
+        raise ValueError(f"profile.target = {target!r}: not a target; one of {', '.join(TARGET_CODES)}")
+    return TARGET_CODES[target]
+
+
+@njit
+def plant_excite(plant: PlantKernel, u_cmd: float, target: int, excitation: float) -> float:
+    """:func:`plant_update` with the shaker's one signal of sample k routed to its input by
+    ``target`` (:func:`target_code`): table acceleration, injection or track runout, the other
+    two 0.0.  Every mode routes it here, so they hand the plant the same floats."""
+    if target == TARGET_BASE:
+        return plant_update(plant, u_cmd, excitation, 0.0, 0.0)
+    if target == TARGET_PLANT_INPUT:
+        return plant_update(plant, u_cmd, 0.0, excitation, 0.0)
+    return plant_update(plant, u_cmd, 0.0, 0.0, excitation)
+
+
+def delay_split(p: dict) -> tuple[int, float]:
+    """The DAC update delay (:func:`dac_update_delay_s`) as whole samples and the fraction left [s]."""
+    ts = p["sample_time_s"]
+    delay = dac_update_delay_s(p)
+    whole = int(math.floor(delay / ts + 1e-9))
+    frac = delay - whole * ts
+    return whole, (0.0 if frac < 1e-12 else frac)
+
+
+def with_dac_delay_line(phi: np.ndarray, g0: np.ndarray, g1: np.ndarray, whole_delay: int):
+    """``(A, B)`` of ``x[k+1] = phi x + g0 v_now + g1 v_prev`` with the DAC's delay line as states.
+
+    The states after ``x`` are ``w_i = v[k-i]``, i = 1 .. d+1 (d = ``whole_delay`` samples); the
+    input is the DAC value ``v[k]``.  ``v_now`` is ``v[k-d]`` and ``v_prev`` is ``v[k-d-1]``, the
+    two values the fractional delay splits the sample between (:func:`plant_update`).
+    """
+    n, d = phi.shape[0], whole_delay
+    nd = d + 1
+    A = np.zeros((n + nd, n + nd))
+    B = np.zeros((n + nd, 1))
+    A[:n, :n] = phi
+    if d == 0:
+        B[:n] = g0
+        A[:n, n:n + 1] = g1
+    else:
+        A[:n, n + d - 1:n + d] = g0
+        A[:n, n + d:n + d + 1] = g1
+    B[n, 0] = 1.0
+    for i in range(1, nd):
+        A[n + i, n + i - 1] = 1.0
+    return A, B
+
+
 class DrivePlant:
     """Discrete drive plant; see the module docstring for the timing contract."""
 
@@ -196,11 +260,7 @@ class DrivePlant:
         self.p = params
         ts = params["sample_time_s"]
         self.ts = ts
-        delay = dac_update_delay_s(params)
-        self.whole_delay = int(math.floor(delay / ts + 1e-9))
-        frac = delay - self.whole_delay * ts
-        if frac < 1e-12:
-            frac = 0.0
+        self.whole_delay, frac = delay_split(params)
         self.analog = analog_model(params)
         phi, g0, g1 = zoh_with_delay(self.analog.A, self.analog.B[:, :1], ts, frac)
         _, ga, _ = zoh_with_delay(self.analog.A, self.analog.B[:, 1:], ts, 0.0)
@@ -214,7 +274,8 @@ class DrivePlant:
         self.adc = Converter(params["adc.bits"], params["adc.span_v"], params["adc.quantize"])
         self.k_pes = params["pes.k_pes"]
         self.noise_rms = params["pes.noise_rms_m"]
-        self._output_step, self._update_step = plant_output, plant_update     # precompile specializes them
+        # precompile specializes them
+        self._output_step, self._update_step, self._excite_step = plant_output, plant_update, plant_excite
         self.reset()
 
     @property
@@ -227,9 +288,10 @@ class DrivePlant:
         self._x_next = np.zeros(self._m_blocks.shape[0] * LANES)    # the states and the padding rows
         self._y = np.zeros(self._c_blocks.shape[0] * LANES)         # the output rows (and padding)
         self._dac_queue = np.zeros(self.whole_delay + 1)   # DAC values, newest last
+        self._runout = np.zeros(1)                          # no runout before the first update
         self._noise = NoiseStream(np.random.default_rng(self.p["seed"]), self.noise_rms)
         self._kernel = PlantKernel(self._m_blocks, self._c_blocks, self._z, self._dac_queue, self._x_next, self._y,
-                                   self.l_h, self.k_pes, self.adc.kernel, self.dac.kernel)
+                                   self._runout, self.l_h, self.k_pes, self.adc.kernel, self.dac.kernel)
         self.k = 0
 
     def pes_noise(self, n: int) -> np.ndarray:
@@ -244,15 +306,24 @@ class DrivePlant:
 
     def precompile(self) -> None:
         self._output_step = precompile(plant_output, self.kernel, 0.0)
-        self._update_step = precompile(plant_update, self.kernel, 0.0, 0.0, 0.0)
+        self._update_step = precompile(plant_update, self.kernel, 0.0, 0.0, 0.0, 0.0)
+        self._excite_step = precompile(plant_excite, self.kernel, 0.0, TARGET_BASE, 0.0)
 
     def output(self) -> PlantOutput:
         """Outputs at the current sample k (depend on controls up to k-1)."""
         return PlantOutput(*self._output_step(self._kernel, self._noise.next()))
 
-    def update(self, u_cmd: float, table_accel: float, injection: float = 0.0) -> float:
-        """Apply the control of sample k, advance to k+1; returns the DAC output [V]."""
-        v = self._update_step(self._kernel, float(u_cmd), float(table_accel), float(injection))
+    def update(self, u_cmd: float, table_accel: float, injection: float = 0.0, runout: float = 0.0) -> float:
+        """Apply the control [V] and the excitation of sample k (table acceleration [rad/s^2],
+        injection [V], track runout [m]), advance to k+1; returns the DAC output [V]."""
+        v = self._update_step(self._kernel, float(u_cmd), float(table_accel), float(injection), float(runout))
+        self.k += 1
+        return v
+
+    def excite(self, u_cmd: float, target: int, excitation: float) -> float:
+        """:meth:`update` with the shaker's signal of sample k routed by ``target``
+        (:func:`target_code`) through :func:`plant_excite`; returns the DAC output [V]."""
+        v = self._excite_step(self._kernel, float(u_cmd), int(target), float(excitation))
         self.k += 1
         return v
 
@@ -268,24 +339,9 @@ class DrivePlant:
         """
         full = self.analog.n_states
         n = full - 2                       # table states are the last two
-        d = self.whole_delay
-        phi = self._m[:n, :n]
-        g0 = self._m[:n, full:full + 1]
-        g1 = self._m[:n, full + 1:full + 2]
-        # delay line states w_1 = v[k-1], ..., w_{d+1} = v[k-d-1]
-        nd = d + 1
-        A = np.zeros((n + nd, n + nd))
-        B = np.zeros((n + nd, 1))
-        A[:n, :n] = phi
-        if d == 0:
-            B[:n] = g0
-            A[:n, n:n + 1] = g1
-        else:
-            A[:n, n + d - 1:n + d] = g0
-            A[:n, n + d:n + d + 1] = g1
-        B[n, 0] = 1.0
-        for i in range(1, nd):
-            A[n + i, n + i - 1] = 1.0
+        A, B = with_dac_delay_line(self._m[:n, :n], self._m[:n, full:full + 1], self._m[:n, full + 1:full + 2],
+                                   self.whole_delay)
+        nd = self.whole_delay + 1
         if output not in ("pes", "head"):
             raise ValueError(f"loop_model: output {output!r}; use 'pes' or 'head'")
         c_out = (self._c[X_HEAD] - (self.l_h * self._c[THETA_BASE] if output == "pes" else 0.0))[:n]

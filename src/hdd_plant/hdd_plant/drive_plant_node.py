@@ -15,7 +15,7 @@ from hdd_common.ros_node import SampleNode, spin_main
 from hdd_common.topics import TOPIC_BY_NAME, command_topic
 from hdd_common.wiring import SIGNAL_TOPIC, excitation_signal, plant_block
 
-from .drive import DrivePlant, sum_commands
+from .drive import DrivePlant, sum_commands, target_code
 from .schema import DRIVE_PLANT
 
 _held.release()
@@ -35,7 +35,8 @@ class DrivePlantNode(SampleNode):
         self.controllers = list(self.run_value("run.controllers"))
         if not self.controllers or not all(c.isidentifier() for c in self.controllers):
             raise ValueError(f"run.controllers = {self.controllers}: name the run's controllers")
-        self.base_excited = self.run_value("run.excitation") == "base"
+        # the shaker's one signal goes to the plant input the run's profile.target names
+        self.target = target_code(self.run_value("run.excitation"))
         pes, base_accel, actuation = plant_block({}).outputs         # the wiring's
         self.send_pes = self.publisher_for(TOPIC_BY_NAME[pes])
         self.send_base = self.publisher_for(TOPIC_BY_NAME[base_accel])
@@ -74,7 +75,7 @@ class DrivePlantNode(SampleNode):
                     return
             e = self.excitation.pop(k)
             u = sum_commands({c: self.commands[c].pop(k) for c in self.controllers})
-            v = self.core.update(u, e, 0.0) if self.base_excited else self.core.update(u, 0.0, e)
+            v = self.core.excite(u, self.target, e)
             actuation = (v, self.last.force_n, u)
             self.k += 1
             # the PES of k+1 before the actuation of k: the controllers wait for the PES (the loop's

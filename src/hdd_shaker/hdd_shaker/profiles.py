@@ -3,8 +3,9 @@
 Levels are in G of tangential acceleration at ``g_radius_m`` from the
 actuator axis (1 G = 9.80665 / 0.070 rad/s^2 by default),
 0-to-peak for sines.  Every generator here returns table *angular*
-acceleration in rad/s^2 (or volts for the plant-input target) and produces
-the same samples whatever block sizes it is asked for.
+acceleration in rad/s^2 (or volts for the plant-input target, metres of track
+motion for the runout profile) and produces the same samples whatever block
+sizes it is asked for.
 """
 from __future__ import annotations
 
@@ -19,7 +20,10 @@ from hdd_common.sos import sosfilt
 G0 = 9.80665  # m/s^2 per G
 NOISE_BLOCK = 4096
 
-KINDS = ("sine", "multisine", "stepped", "sweep", "random_uniform", "random_band", "shock", "quiet_then_sine")
+KINDS = ("sine", "multisine", "stepped", "sweep", "random_uniform", "random_band", "shock", "quiet_then_sine",
+         "runout")
+# the kinds that move the track rather than the table or the plant input, and the one target they take
+TRACK_KINDS = ("runout",)
 
 
 def g_to_rad_s2(level_g: float, radius_m: float) -> float:
@@ -209,9 +213,49 @@ class Shock(Profile):
         return np.where(on, self.level("profile.peak_g") * np.sin(np.pi * np.clip(tau, 0, T) / T), 0.0)
 
 
+class Runout(Profile):
+    """Repeatable runout of the track: ``sum_n a_n sin(2 pi n f_spin t + phi_n)`` [m], n = 1..N.
+
+    The track's motion under the head that repeats every revolution (the disk's eccentricity on
+    its spindle, its distortion by the clamp): harmonics of the spindle frequency, amplitudes
+    ``profile.runout_amplitudes_m`` (0-to-peak), phases ``profile.runout_phases_deg``.  No
+    washout: it is no table motion.
+    """
+
+    def __init__(self, p, ts, seed):
+        super().__init__(p, ts, seed)
+        a = np.asarray(p["profile.runout_amplitudes_m"], dtype=float)
+        phi = np.asarray(p["profile.runout_phases_deg"], dtype=float)
+        check_runout_lists(p)
+        self.a = a
+        self.w = 2 * np.pi * p["profile.spindle_hz"] * np.arange(1, a.size + 1)    # rad/s of each harmonic
+        self.phase = np.radians(phi)
+
+    def drive_frequency_hz(self):
+        return self.p["profile.spindle_hz"]
+
+    def _block(self, k0, n, t):
+        out = np.zeros(n)
+        for a, w, phi in zip(self.a, self.w, self.phase):   # harmonic by harmonic: the same sum in any block
+            out += a * np.sin(w * t + phi)
+        return out
+
+
+def check_runout_lists(p: dict) -> None:
+    """One phase per runout harmonic, and at least one harmonic."""
+    a, phi = p["profile.runout_amplitudes_m"], p["profile.runout_phases_deg"]
+    if not len(a):
+        raise ValueError("shaker: profile.runout_amplitudes_m = []: give at least one harmonic's amplitude [m] "
+                         "(e.g. [2e-6]; [0.0] for no runout)")
+    if len(phi) != len(a):
+        raise ValueError(f"shaker: profile.runout_phases_deg = {list(phi)} needs one phase per entry of "
+                         f"profile.runout_amplitudes_m ({len(a)}); e.g. profile.runout_phases_deg: "
+                         f"{[0.0] * len(a)}")
+
+
 _CLASSES = {"sine": Sine, "multisine": MultiSine, "stepped": Stepped, "sweep": Sweep,
             "random_uniform": RandomUniform, "random_band": RandomBand, "shock": Shock,
-            "quiet_then_sine": QuietThenSine}
+            "quiet_then_sine": QuietThenSine, "runout": Runout}
 
 
 # The drive's specification (the dissertation): vibration 5-500 Hz and half-sine shock, operating.
@@ -219,10 +263,31 @@ OPERATING_VIBRATION_G = 0.25
 OPERATING_SHOCK_G = 2.0
 
 
+def check_target(p: dict) -> None:
+    """A runout moves the track and nothing else does: ``profile.kind`` runout takes
+    ``profile.target`` track, and track takes runout only."""
+    kind, target = p["profile.kind"], p["profile.target"]
+    if kind in TRACK_KINDS and target != "track":
+        raise ValueError(f"shaker: profile.kind = {kind} is track motion, but profile.target = {target}; set "
+                         "shaker.profile.target: track (the named profile runout does)")
+    if target == "track" and kind not in TRACK_KINDS:
+        raise ValueError(f"shaker: profile.target = track takes the track's runout only, not profile.kind = {kind}; "
+                         f"set shaker.profile.kind: runout, or shaker.profile.target: base for a table motion")
+
+
 def check_frequencies(p: dict) -> None:
     """The profile's frequencies must lie below Nyquist, and a stepped or swept range must rise."""
     nyq = 0.5 / p["sample_time_s"]
     kind = p["profile.kind"]
+    if kind == "runout":
+        check_runout_lists(p)
+        harmonics = len(p["profile.runout_amplitudes_m"])
+        top = harmonics * p["profile.spindle_hz"]
+        if top >= nyq:
+            raise ValueError(f"shaker: profile.spindle_hz = {p['profile.spindle_hz']:g} Hz puts harmonic {harmonics} of "
+                             f"profile.runout_amplitudes_m at {top:g} Hz, not below Nyquist ({nyq:g} Hz at Ts = "
+                             f"{p['sample_time_s']:g} s); lower profile.spindle_hz below {nyq / harmonics:g} Hz or "
+                             "give fewer harmonics")
     keys = {"sine": ["profile.freq_hz"], "quiet_then_sine": ["profile.freq_hz"], "multisine": ["profile.freqs_hz"],
             "stepped": ["profile.f_start_hz", "profile.f_stop_hz"],
             "sweep": ["profile.f_start_hz", "profile.f_stop_hz"]}.get(kind, [])
@@ -238,7 +303,9 @@ def check_frequencies(p: dict) -> None:
 
 def check_level(p: dict) -> None:
     """Refuse a base excitation beyond the drive's operating spec and beyond the level the
-    configuration accepts (``profile.accept_level_g``, ``profile.accept_shock_g``)."""
+    configuration accepts (``profile.accept_level_g``, ``profile.accept_shock_g``); a kind that does
+    not fit its target, or a frequency at or above Nyquist, is refused too."""
+    check_target(p)
     check_frequencies(p)
     if p["profile.target"] != "base":
         return

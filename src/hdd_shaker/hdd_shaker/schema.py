@@ -12,7 +12,8 @@ SHAKER = Schema("shaker", "rotary shake table: test signal in G of tangential ba
           "high-pass keeping the table's velocity and stroke bounded (0 = off)", min=0, max=5.0),
     Param("profile.kind", "str", "sine", "", "signal shape", choices=KINDS),
     Param("profile.target", "str", "base", "",
-          "base = table acceleration; plant_input = volts added at the DAC output", choices=("base", "plant_input")),
+          "base = table acceleration; plant_input = volts added at the DAC output; track = metres added to the "
+          "track's position (the runout profile)", choices=("base", "plant_input", "track")),
     Param("profile.amplitude_g", "float", 1.0, "G", "0-to-peak level of sine-type profiles", min=0),
     Param("profile.amplitude_v", "float", 0.05, "V", "0-to-peak level when the target is the plant input", min=0),
     Param("profile.freq_hz", "float", 100.0, "Hz", "frequency of sine and quiet_then_sine", min=0, min_open=True),
@@ -36,6 +37,15 @@ SHAKER = Schema("shaker", "rotary shake table: test signal in G of tangential ba
     Param("profile.pulse_s", "float", 10e-3, "s", "half-sine shock duration", min=0, min_open=True),
     Param("profile.start_s", "float", 0.05, "s", "time of the shock's onset", min=0),
     Param("profile.quiet_s", "float", 0.2, "s", "quiet period before the sine of quiet_then_sine", min=0),
+    Param("profile.spindle_hz", "float", 60.0, "Hz",
+          "spindle frequency of the runout profile: the 5.25-inch drive spins at 3600 rpm", min=0, min_open=True),
+    Param("profile.runout_amplitudes_m", "float_list", [2e-6, 0.5e-6, 0.2e-6], "m",
+          "0-to-peak repeatable runout at harmonics 1..N of the spindle frequency: 2 um at the fundamental "
+          "(about 1/6 of the 12.7 um track pitch at 2000 tpi: the disk stack's eccentricity on its spindle), "
+          "falling off over the harmonics (disk and clamp distortion); the feedback loop leaves about one PES "
+          "ADC count (0.09 um) of each", min=0),
+    Param("profile.runout_phases_deg", "float_list", [0.0, 0.0, 0.0], "deg",
+          "phase of each runout harmonic at t = 0, one per entry of profile.runout_amplitudes_m"),
     Param("profile.accept_level_g", "float", 1.0, "G",
           "highest vibration level run without complaint (0-to-peak; sqrt(2) x RMS for random): the drive's "
           "operating spec is 0.25 G, the paper tested at 1 G; raise it to run beyond on purpose", min=0),
@@ -64,4 +74,6 @@ PROFILES: dict[str, dict] = {
     # no disturbance at all: what the loop does on its converters and noise alone (long enough to
     # see the observer rail the DAC on PES noise; at Q 5 kHz it runs away within the first second)
     "quiet": {"shaker": {"profile.kind": "sine", "profile.amplitude_g": 0.0}, "bench": {"duration_s": 0.5}},
+    # the track's repeatable runout at the spindle frequency and its harmonics; the table stands still
+    "runout": {"shaker": {"profile.kind": "runout", "profile.target": "track"}, "bench": {"duration_s": 1.0}},
 }

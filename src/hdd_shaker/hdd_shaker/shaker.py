@@ -5,7 +5,8 @@ acceleration passes a 2nd-order Butterworth high-pass (``washout_hz``, 1 Hz by
 default): two zeros at DC keep the table's velocity and angle bounded under
 any profile (a sine started at zero phase has a mean velocity, a held random
 signal a random-walk velocity).  At 10 Hz it changes the level by 0.005 %.
-The plant-input target (injected volts) is not washed out.
+The plant-input target (injected volts) and the track target (the runout, metres of
+track motion, which is no motion of the table) are not washed out.
 
 This block has no feedback through it, so it runs block-wise: samples are made
 ``CHUNK`` at a time and handed out as asked (the graph's shaker node asks for a few
@@ -24,7 +25,8 @@ CHUNK = 2000   # samples made at a time
 
 
 class Shaker:
-    """``block(n)`` -> next ``n`` samples of table acceleration [rad/s^2] or injection [V]."""
+    """``block(n)`` -> next ``n`` samples of table acceleration [rad/s^2], injection [V] or track
+    runout [m], as ``profile.target`` says."""
 
     def __init__(self, params: dict):
         check_level(params)

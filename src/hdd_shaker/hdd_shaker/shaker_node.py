@@ -26,8 +26,8 @@ class ShakerNode(SampleNode):
         return Shaker(params)
 
     def setup_topics(self):
-        table_accel, input_injection = wiring.SHAKER.outputs     # the wiring's
-        name = table_accel if self.target == "base" else input_injection
+        # the wiring's topic of the signal this profile's target drives
+        name = wiring.SIGNAL_TOPIC[wiring.excitation_signal(self.target)]
         self.send = self.publisher_for(TOPIC_BY_NAME[name])
         self.clock_sub(self.on_clock)
         self.next_k = 0

@@ -58,7 +58,7 @@ def block_from_json(text: str) -> FloorBlock:
 
 
 def floor_blocks(target: str, specs: dict) -> list[FloorBlock]:
-    """The wiring's blocks with their run topics (``target``: base or plant_input): the same
+    """The wiring's blocks with their run topics (``target``: a ``profile.target``): the same
     subscriptions the nodes of a run make, one per (node, topic)."""
     topics = {t.name: t for t in run_topics(target, specs)}
     out = []

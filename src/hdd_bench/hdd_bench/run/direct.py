@@ -23,7 +23,7 @@ from hdd_bench.run.fused import NOT_FAILED, PLANT_SIGNALS, SENSOR_SIGNALS, Compo
 from hdd_common.controller import failure_reason, fault_text, raised_reason
 from hdd_common.wiring import excitation_signal, run_topics
 from hdd_plant.accelerometer import AccelerometerPair, accel_step
-from hdd_plant.drive import DrivePlant, plant_output, plant_update
+from hdd_plant.drive import DrivePlant, plant_excite, plant_output, target_code
 from hdd_shaker.shaker import Shaker
 
 if TYPE_CHECKING:
@@ -147,7 +147,7 @@ def _compiled_block(cores, excitation, target, pes_noise, accel_noise, k0, rows,
     bad = np.zeros(1)                                    # the command that was not finite
     raised = None
     try:
-        done, failed = loop(cores.plant.kernel, cores.accel.kernel, *args, excitation, target == "base", pes_noise,
+        done, failed = loop(cores.plant.kernel, cores.accel.kernel, *args, excitation, target_code(target), pes_noise,
                             accel_noise, k0, cores.history, rows, samples, every, count, at, bad)
     except Exception as exc:
         # a compiled step raised, or one does not compile: a plugin's bug ends its run, not the campaign
@@ -197,7 +197,7 @@ def _python_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, s
             fn = (lambda step: lambda k, *x: step(*x))(core.step)
         steps.append((name, spec, core, fn))
     count = {n: 0 for n in snaps}
-    base = target == "base"
+    code = target_code(target)
     for i in range(excitation.size):
         k = k0 + i
         v = dict(zip(PLANT_SIGNALS, plant_output(plant_k, pes_noise[i])))
@@ -222,7 +222,7 @@ def _python_block(cores, excitation, target, pes_noise, accel_noise, k0, rows, s
             u_cmd += v[cores.specs[name].command]
         e = float(excitation[i])
         v["u_cmd"] = u_cmd
-        v["dac_v"] = plant_update(plant_k, u_cmd, e, 0.0) if base else plant_update(plant_k, u_cmd, 0.0, e)
+        v["dac_v"] = plant_excite(plant_k, u_cmd, code, e)
         for name, r in layout.row.items():
             rows[r, i] = v[name]
         for sig, h in layout.history_row.items():

@@ -3,9 +3,10 @@
 For a set of controllers that all have a compiled step, this writes the lockstep loop of
 :mod:`hdd_common.wiring` as the source of a small module (shaker value in, plant output, sensor
 readings, every controller's step with its declared inputs, the command sum in the wiring's order,
-the plant update), stores it in the numba cache folder under a name that hashes the composition
-and the plugins' sources, and compiles it with the others: a user's compiled controller joins the
-loop exactly as the built-in ones do, and the machine code is cached across processes.
+the plant update with the shaker's value routed by ``profile.target``), stores it in the numba
+cache folder under a name that hashes the composition and the plugins' sources, and compiles it
+with the others: a user's compiled controller joins the loop exactly as the built-in ones do, and
+the machine code is cached across processes.
 
 The loop returns ``(samples done, -1)``, or ``(i, j)`` at the first command that is not finite
 (sample ``i`` of the block, controller ``j``; the command in ``bad[0]``).  A compiled step that
@@ -90,9 +91,8 @@ class Composition:
         body.append(f"        at[1] = {NOT_FAILED}")
         body.append("        u_cmd = 0.0")
         body += [f"        u_cmd += {by_name[n]}" for n in self.order]
-        body += ["        e = excitation[i]",
-                 "        dac_v = plant_update(plant_s, u_cmd, e, 0.0) if base_target else "
-                 "plant_update(plant_s, u_cmd, 0.0, e)"]
+        # the shaker's signal goes to the plant input profile.target names (target: its code)
+        body += ["        dac_v = plant_excite(plant_s, u_cmd, target, excitation[i])"]
         body += [f"        out[{r}, i] = {name}" for name, r in self.row.items()]
         for sig, h in self.history_row.items():
             for lag in range(self.history_len - 1, 0, -1):
@@ -103,10 +103,10 @@ class Composition:
             "import math", "",
             "from hdd_common.jit import borrow, njit_loop",
             "from hdd_plant.accelerometer import accel_step",
-            "from hdd_plant.drive import plant_output, plant_update",
+            "from hdd_plant.drive import plant_excite, plant_output",
             *imports, "", "",
             "@njit_loop",
-            f"def lockstep_block(plant, accel, {', '.join(params)}, excitation, base_target, pes_noise, "
+            f"def lockstep_block(plant, accel, {', '.join(params)}, excitation, target, pes_noise, "
             "accel_noise, k0, hist, out, samples, snap_every, snap_n, at, bad):",
             "    plant_s, accel_s = borrow(plant), borrow(accel)",
             *borrows,
