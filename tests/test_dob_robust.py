@@ -12,9 +12,9 @@ from hdd_bench.analysis.loop import ObserverOpenLoop
 from hdd_bench.analysis.metrics import analyze_run
 from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.plans.population_spec import read_population
-from hdd_bench.run.build import build_run
-from hdd_bench.run.design import linear_loop_decays
+from hdd_bench.run.build import build_run, loop_verdict
 from hdd_bench.run.direct import run_direct
+from hdd_bench.run.stability import linear_loop_decays
 from hdd_bench.studies import robust_observer as dr
 from hdd_common.params import ConfigError
 
@@ -60,22 +60,25 @@ def _run(pf, designs, q, tag, profile="sine100", extra=(), allow_unstable=False,
 
 def test_the_eigenvalues_give_the_benchs_own_refusal(pf, designs):
     """At Q 5 kHz some of the eight drives are stable and some not; the closed loop's eigenvalues
-    and linear_loop_decays (the impulse response the bench refuses a run by) agree on every one."""
+    (python-control's feedback of the observer's closed form), the poles of the loop the bench
+    builds from the declared linear models (what it refuses a run by) and linear_loop_decays (the
+    impulse check of a loop without a model) agree on every one."""
     verdicts = {}
     for tag in dr.drawn_drives(pf):
         run = _run(pf, designs, 5000.0, tag, allow_unstable=True)
         radius = dr.spectral_radius(run.params)
         decays, ratio = linear_loop_decays(run, ("servo", "disturbance_observer"))
         assert (radius < 1.0) == decays, (tag, radius, ratio)
+        assert abs(loop_verdict(run).radius - radius) < 1e-9
         verdicts[tag] = decays
     assert any(verdicts.values()) and not all(verdicts.values()), verdicts
 
 
-def test_a_drive_stable_but_ringing_is_refused_by_the_bench_and_counted_lost(tmp_path):
+def test_a_drive_stable_but_ringing_is_run_by_the_bench_from_its_poles(tmp_path):
     """Drives 65 and 77 of the real population (a drive depends on the seed and its index only) have,
-    at Q 5 kHz, an arm-mode pole at |z| ~ 0.9999: stable by the eigenvalues, but the impulse has not
-    decayed by 1e-3 after 0.2 s, so the bench refuses them.  The assessment says both, and counts
-    them lost."""
+    at Q 5 kHz, an arm-mode pole at |z| ~ 0.9999: slow to ring down (the impulse is not down by
+    1e-3 after 0.2 s, which once made the bench refuse them), but stable.  The bench now checks the
+    observer's loop from its declared linear model's poles, so it runs them; the assessment says so."""
     data = yaml.safe_load((ROOT / "config/campaigns/population.yaml").read_text())
     data["population"].update({"controllers": ["fb", "dob"]})
     data["population"].pop("sweep")
@@ -88,10 +91,11 @@ def test_a_drive_stable_but_ringing_is_refused_by_the_bench_and_counted_lost(tmp
         run = dr.drive_run(pf, designs[5000.0], tag, drives[tag])
         _, (a,) = dr.assess_drive(tag, run, [5000.0])
         assert 0.9998 < a.spectral_radius < 1.0 and a.stable
-        assert not a.accepted and a.impulse_tail_ratio > 1e-3 and not a.works
-        with pytest.raises(ConfigError, match="does not die out"):
-            build_run("random", "dob", drive=pf.drive, layers=pf.layers(designs[5000.0], tag, drives[tag]),
-                      bench=pf.bench)
+        assert a.accepted and a.works
+        built = build_run("random", "dob", drive=pf.drive, layers=pf.layers(designs[5000.0], tag, drives[tag]),
+                          bench=pf.bench)
+        verdict = loop_verdict(built)
+        assert verdict.stable and abs(verdict.radius - a.spectral_radius) < 1e-9
 
 
 def test_the_margins_are_the_observer_loops_and_the_dip_is_found_exactly(pf, designs):

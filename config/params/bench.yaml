@@ -25,3 +25,5 @@ bench:
     bag_compression: none
     # run a configuration whose linearized closed loop is unstable (refused before the run otherwise); the PES limit then stops it; allowed: true or false
     allow_unstable: false
+    # for a loop with an in-loop controller that declares no linear model: how long the pre-run check follows the linearized loop's impulse response (it must decay over the second half); allowed: a number >= 0.01 and <= 30 [s]
+    stability_horizon_s: 1.0

@@ -41,7 +41,12 @@ def _designed(key: str) -> dict:
     return design_compensated_ff(drive, accel, ts, f_lo, f_hi, order=order).to_params()
 
 
+def linear_model(params: dict) -> dict:
+    """The filter itself: the command per measured base acceleration, b / a in z^-1."""
+    return {"base_accel_meas": (params["b"], params["a"])}
+
+
 CONTROLLER = ControllerSpec(
     "comp_ff", "IIR feedforward compensating the sensors' low-pass and gain, the VCM low-pass and the loop delay",
     SCHEMA, inputs=(Input("base_accel_meas"),), command="u_comp",
-    make_core=CompensatedFeedforward, kernel_step=comp_ff_step, design=design)
+    make_core=CompensatedFeedforward, kernel_step=comp_ff_step, design=design, linear_model=linear_model)

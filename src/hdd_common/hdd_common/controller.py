@@ -90,6 +90,16 @@ class ControllerSpec:
     external : bool
         A node the user starts (no core here): the bench sets its parameters and drives its
         lifecycle in a ``processes`` run; ``make_core`` is unused.
+    linear_model : callable, optional
+        ``linear_model(params) -> {input signal: transfer}``: the command's linear response to each
+        declared input *as ``step`` gets it* (the bench adds the input's lag), at the parameter
+        values the run uses (after ``design``).  A transfer is a discrete python-control
+        ``TransferFunction`` or ``StateSpace``, a ``(b, a)`` pair of coefficient arrays in
+        ascending powers of z^-1 (``scipy.signal.lfilter``'s convention), or a number (a static
+        gain) [command V per unit of the input].  An input left out contributes nothing.  With a
+        model the controller gets the loop analysis (``hdd-bench loop --controllers``) and the
+        stability check from the closed loop's poles; a core that changes with time (an adapting
+        FxLMS) declares the model of its present state.
     """
 
     name: str
@@ -105,6 +115,7 @@ class ControllerSpec:
     snapshots: bool = False
     kernel_snapshot: Callable | None = None
     external: bool = False
+    linear_model: Callable[[dict], dict] | None = None
     source: str = field(default="", compare=False)    # where it was declared (filled by the registry)
     # ``module:ATTR`` that loads this declaration in another process (the entry point's value)
     locator: str = field(default="", compare=False)

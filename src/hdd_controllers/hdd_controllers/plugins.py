@@ -10,7 +10,7 @@ from __future__ import annotations
 from hdd_common.controller import ControllerSpec, Input
 from hdd_common.jit import njit
 
-from . import designs, schema
+from . import designs, linear_models, schema
 from .dob import DisturbanceObserver, dob_step
 from .feedforward import IirFeedforward
 from .fxlms import FxlmsFeedforward, fxlms_command, fxlms_weights
@@ -37,18 +37,20 @@ def dob_kernel(obs, k, pes_adc_m, u_servo_prev_v):
 SERVO = ControllerSpec(
     "servo", "lead-lag feedback servo G_c, bilinear at Ts (eqs. 2.19, 2.20)", schema.SERVO,
     inputs=(Input("pes_adc"),), command="u_servo",
-    make_core=LeadLagServo, kernel_step=servo_kernel, in_loop=True, required=True)
+    make_core=LeadLagServo, kernel_step=servo_kernel, in_loop=True, required=True,
+    linear_model=linear_models.servo_model)
 
 IIR_FF = ControllerSpec(
     "iir_ff", "fixed IIR acceleration feedforward (by default a 3rd-order fit to G_ref, eq. 3.1)", schema.IIR_FF,
     inputs=(Input("base_accel_meas"),), command="u_iir",
-    make_core=IirFeedforward, kernel_step=iir_kernel, design=designs.design_iir_ff)
+    make_core=IirFeedforward, kernel_step=iir_kernel, design=designs.design_iir_ff,
+    linear_model=linear_models.iir_model)
 
 FXLMS_FF = ControllerSpec(
     "fxlms_ff", "adaptive FIR acceleration feedforward by filtered-x LMS (eqs. 3.7, 3.10)", schema.FXLMS_FF,
     inputs=(Input("base_accel_meas"), Input("pes_adc")), command="u_fxlms",
     make_core=FxlmsFeedforward, kernel_step=fxlms_command, design=designs.design_fxlms,
-    snapshots=True, kernel_snapshot=fxlms_weights)
+    snapshots=True, kernel_snapshot=fxlms_weights, linear_model=linear_models.fxlms_model)
 
 # the servo's command of the previous sample: the observer adds its own to make u(k-1)
 DISTURBANCE_OBSERVER = ControllerSpec(
@@ -56,4 +58,4 @@ DISTURBANCE_OBSERVER = ControllerSpec(
     schema.DISTURBANCE_OBSERVER,
     inputs=(Input("pes_adc"), Input("u_servo", lag=1)), command="u_dob",
     make_core=DisturbanceObserver, kernel_step=dob_kernel, design=designs.design_disturbance_observer,
-    in_loop=True)
+    in_loop=True, linear_model=linear_models.disturbance_observer_model)

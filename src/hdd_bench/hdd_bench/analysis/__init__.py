@@ -6,6 +6,11 @@ from hdd_bench._exports import lazy_exports
 
 _EXPORTS = {
     "WienerProblem": "fxlms_wiener",
+    "LinearLoop": "linear_loop",
+    "closed_form_reduction_pct": "linear_loop",
+    "controller_state_space": "linear_loop",
+    "loop_report": "linear_loop",
+    "tdf2_realization": "linear_loop",
     "Margins": "loop",
     "ObserverOpenLoop": "loop",
     "OpenLoop": "loop",
@@ -17,6 +22,8 @@ _EXPORTS = {
     "METRIC_SIGNALS": "metrics",
     "UM": "metrics",
     "analyze_run": "metrics",
+    "controller_set_of": "metrics",
+    "harmonic_phasors": "metrics",
     "metric_topics": "metrics",
     "pair_reductions": "metrics",
     "psd": "metrics",

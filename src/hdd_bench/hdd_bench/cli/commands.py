@@ -3,7 +3,7 @@
 Subcommands: ``loop`` (open loop and margins), ``iir-design`` and ``dob-design`` (the
 controllers the bench designs, with their plots), ``run`` (one run to a bag),
 ``campaign`` (a YAML list of runs, summary.json and a report), ``analyze``
-(metrics of bags), ``report`` (rewrite a campaign's report), ``replay`` (a bag back onto the
+(metrics of bags), ``report`` (the report of any folder of run bags), ``replay`` (a bag back onto the
 ROS graph), ``config`` (which config folder is read, and why), ``params``
 (default parameter files and the tables of docs/ from the schemas).  The results they print as
 text are :mod:`hdd_bench.reports.tables`'s.
@@ -58,6 +58,8 @@ def _layers(args) -> list:
 
 
 def cmd_loop(args) -> int:
+    if args.controllers or args.export or args.campaign:
+        return cmd_set_loop(args)
     from hdd_bench.analysis import OpenLoop
     from hdd_bench.reports import bode_open_loop
     from hdd_bench.run import build_run
@@ -74,6 +76,48 @@ def cmd_loop(args) -> int:
         from hdd_bench.reports import open_loop_lines
         _print_lines(open_loop_lines(rep, drive, png))
     return 0
+
+
+def cmd_set_loop(args) -> int:
+    """``loop --controllers SET``: the linear loop of any set, from the controllers' declared models."""
+    from hdd_bench.analysis import LinearLoop, loop_report
+    from hdd_bench.core import Catalogue, campaign_file, load_yaml
+    from hdd_bench.reports import loop_figure, set_loop_lines
+    from hdd_bench.run import build_run
+    where = campaign_file(args.campaign) if args.campaign else None
+    catalogue = Catalogue.load(load_yaml(where) if where else None, str(where or ""))
+    label = args.controllers or "fb"
+    cfg = build_run(args.profile, label, drive=args.drive, layers=_layers(args), catalogue=catalogue,
+                    weights_loader=lambda ref: None)
+    notes = [f"{n} is left out: its parameters are completed just before a campaign's run ({what})"
+             for n, what in cfg.pending.items()]
+    specs = {n: s for n, s in cfg.specs.items() if n not in cfg.pending}
+    loop = LinearLoop(cfg.params, specs)
+    fb = build_run(args.profile, "fb", drive=args.drive, layers=_layers(args), catalogue=catalogue)
+    baseline = LinearLoop(fb.params, fb.specs)
+    rep = loop_report(loop, baseline, _report_frequencies(cfg.params["shaker"]))
+    drive = Path(cfg.bench["drive"]).stem
+    safe = label.replace("+", "_")
+    png = Path(args.plot or f"bags/loop/loop_{safe}_{drive}.png")
+    loops = {label: loop} if label == "fb" else {label: loop, "fb": baseline}
+    loop_figure(loops, png, f"linear loop of {label} ({', '.join(specs)}), drive {drive}, profile {args.profile}")
+    exported = [str(loop.export(Path(e))) for e in (args.export or [])]
+    rep.update({"set": label, "drive": cfg.bench["drive"], "profile": args.profile, "figure": str(png),
+                "exported": exported, "notes": notes})
+    if args.json:
+        print(json.dumps(rep, indent=1))
+    else:
+        _print_lines(set_loop_lines(rep, label, cfg.bench["drive"], png, notes, exported))
+    return 0 if rep["stable"] else 1
+
+
+def _report_frequencies(shaker: dict) -> tuple[float, ...]:
+    """Where ``loop --controllers`` quotes the closed-form reduction: the runout's harmonics for a
+    runout profile, else 40, 60, 100 and 200 Hz and a sine profile's own frequency."""
+    if shaker["profile.kind"] == "runout":
+        return tuple(n * shaker["profile.spindle_hz"] for n in range(1, len(shaker["profile.runout_amplitudes_m"]) + 1))
+    extra = {shaker["profile.freq_hz"]} if shaker["profile.kind"] in ("sine", "quiet_then_sine") else set()
+    return tuple(sorted({40.0, 60.0, 100.0, 200.0} | extra))
 
 
 def _print_lines(lines: list[str]) -> None:
@@ -148,7 +192,7 @@ def cmd_dob_design(args) -> int:
             raise ConfigError(f"dob-design {flag} is for the population design: add --population FILE")
     from hdd_bench.analysis import open_loop_reports
     from hdd_bench.reports import draw_observer_figures, observer_design_lines
-    from hdd_bench.run import build_run, linear_loop_decays
+    from hdd_bench.run import build_run, loop_verdict
     from hdd_controllers.designs import observer_design
     cfg = build_run("sine100", args.set_name, drive=args.drive, layers=_layers(args))
     obs = cfg.params["disturbance_observer"]
@@ -156,17 +200,19 @@ def cmd_dob_design(args) -> int:
     figs = draw_observer_figures({f"Q {obs['q_cutoff_hz']:g} Hz": cfg.params}, Path(args.plot_dir),
                                  Path(cfg.bench["drive"]).stem)
     reports = {label: rep for label, (_, rep) in open_loop_reports(cfg.params).items()}
-    stable, ratio = linear_loop_decays(cfg, cfg.controllers)
+    verdict = loop_verdict(cfg)
     out = {"drive": cfg.bench["drive"], **d.summary(), "q_cutoff_hz": obs["q_cutoff_hz"],
            "extra_delay_s": obs["extra_delay_s"], "delay_includes_hold": obs["delay_includes_hold"],
            "inverse_b": d.inv_b.tolist(), "inverse_a": d.inv_a.tolist(),
            "open_loop": reports,
-           "linear_loop_stable": stable, "impulse_tail_ratio": ratio,
+           "linear_loop_stable": verdict.stable, "closed_loop_max_pole_radius": verdict.radius,
+           "closed_loop_max_pole_hz": verdict.freq_hz,
            "plots": [str(p) for p in figs.values()]}
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
-    _print_lines(observer_design_lines(out["drive"], obs, d, reports, stable, ratio, list(figs.values())))
+    _print_lines(observer_design_lines(out["drive"], obs, d, reports, verdict.stable,
+                                       f"the declared models' {verdict.words()}", list(figs.values())))
     return 0
 
 
@@ -178,7 +224,9 @@ def cmd_run(args) -> int:
     if args.duration is not None:
         bench["duration_s"] = args.duration
     session = Bench(args.mode, Path(args.out), window=args.window)
-    cfg = build_run(args.profile, args.controllers, drive=args.drive, layers=_layers(args), bench=bench,
+    from hdd_bench.core import resolve_controllers
+    controllers = resolve_controllers(args.controllers, session.catalogue, "--controllers")
+    cfg = build_run(args.profile, controllers, drive=args.drive, layers=_layers(args), bench=bench,
                     catalogue=session.catalogue)
     session.refuse_mode(cfg)
     from hdd_bench.bags import OutputLock, check_disk, check_output_folder, taken_back_if_refused
@@ -196,14 +244,13 @@ def cmd_run(args) -> int:
             with session:
                 res = session.run_config(cfg, progress=progress)
     bar(1, cfg.run_id, res.samples * cfg.ts, cfg.samples * cfg.ts, res.wall_s, final=True)
-    m = analyze_run(read_run_bag(path))
+    m = analyze_run(read_run_bag(path))        # its wall_s is the one the bag records
     m["bag"] = str(path)
-    m["wall_s"] = res.wall_s
     if args.json:
         print(json.dumps(m, indent=1))
     else:
         from hdd_bench.reports import run_lines
-        _print_lines(run_lines(cfg, path, res.wall_s, res.samples, m))
+        _print_lines(run_lines(cfg, path, m.get("wall_s") or res.wall_s, res.samples, m))
     return 0 if m["status"] == "ok" else 1
 
 
@@ -221,7 +268,7 @@ def controllers_listing(campaign: Path | None = None) -> dict:
                       "update_period_s": s.schema["update_period_s"].default
                       if any(p.name == "update_period_s" for p in s.schema.params) else "every sample",
                       "compiled": s.compiled, "external": s.external, "in_loop": s.in_loop, "required": s.required,
-                      "designed_by_bench": s.design is not None,
+                      "designed_by_bench": s.design is not None, "linear_model": s.linear_model is not None,
                       "parameters": [p.name for p in s.schema.params]}
     sets = {name: {"controllers": list(c.controllers), "params": c.params, "description": c.description,
                    "weights_from_run": c.weights_from_run, "source": c.source} for name, c in cat.sets.items()}
@@ -266,16 +313,12 @@ def cmd_population(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from hdd_bench.campaigns import summarize
-    from hdd_bench.reports import write_report
-    out = Path(args.dir)
-    if not (out / "summary.json").exists():
-        raise BagError(f"{out}: no summary.json; run 'hdd-bench campaign' into this folder first")
-    # the bags are the record: summary.json is rebuilt from them, keeping the campaign's header
-    header = {k: v for k, v in json.loads((out / "summary.json").read_text()).items() if k not in ("runs", "open_loop")}
-    bags: dict = {}
-    (out / "summary.json").write_text(json.dumps(summarize(out, header, bags), indent=1))
-    print(write_report(out, bags))
+    from hdd_bench.campaigns import report_folder
+    # the bags are the record: summary.json is rebuilt from them (a campaign's header kept)
+    done = report_folder(Path(args.dir))
+    for name, why in done.refused.items():
+        print(f"hdd-bench: refused {name}: {why}", file=sys.stderr)
+    print(done.report)
     return 0
 
 
@@ -407,10 +450,21 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--params", action="append", metavar="FILE", help="ROS 2 parameter file (repeatable)")
         p.add_argument("--set", action="append", metavar="NODE.KEY=VALUE", help="override one parameter")
 
-    p = sub.add_parser("loop", help="open loop of the nominal feedback loop: crossover and margins")
+    p = sub.add_parser("loop", help="the linear loop: margins at every crossing, |S|, |T|, closed-loop poles; "
+                                    "the nominal feedback loop beside the paper's, or any controller set's")
     config_args(p)
+    p.add_argument("--controllers", metavar="SET",
+                   help="a controller set: a named one (fb, dob, ...), one the --campaign declares, or an ad-hoc "
+                        "one (servo+peak_filter); every controller needs a declared linear model")
+    p.add_argument("--profile", default="sine100",
+                   help="the run's profile, which design hooks may read (default sine100)")
+    p.add_argument("--campaign", metavar="FILE", help="a campaign file whose controller_sets to know")
+    p.add_argument("--export", action="append", metavar="FILE",
+                   help="write L, S, T to FILE.npz (state spaces and responses) or FILE.csv (responses); "
+                        "repeatable")
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.add_argument("--plot", help="Bode plot PNG path (default bags/loop/open_loop_<drive>.png)")
+    p.add_argument("--plot", help="PNG path (default bags/loop/open_loop_<drive>.png, or "
+                                  "bags/loop/loop_<set>_<drive>.png with --controllers)")
     p.set_defaults(func=cmd_loop)
 
     p = sub.add_parser("iir-design", help="fit the fixed IIR feedforward to G_ref (eq. 3.1) and plot it")
@@ -442,8 +496,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="one run to a bag, then its PES metrics")
     config_args(p)
     p.add_argument("--profile", required=True, help="named profile: sine40, random, shock, stepped, ...")
-    p.add_argument("--controllers", default="fb",
-                   help="controller set: fb, iir, fxlms, dob, ... (hdd-bench controllers lists them)")
+    p.add_argument("--controllers", default="fb", metavar="SET|A+B+...",
+                   help="a controller set (fb, iir, fxlms, dob, ...) or controllers joined by '+', the servo among "
+                        "them (servo+peak_filter: run id <profile>_servo+peak_filter); hdd-bench controllers lists both")
     p.add_argument("--duration", type=float, help="simulated seconds (default: the profile's)")
     p.add_argument("--seed", type=int)
     mode_args(p)
@@ -478,8 +533,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "where that leaves under 8 tasks per worker; 1: a task per run)")
     p.set_defaults(func=cmd_population)
 
-    p = sub.add_parser("report", help="rewrite report.md/.html of a campaign folder")
-    p.add_argument("dir")
+    p = sub.add_parser("report", help="summary.json and report.md/.html of any folder of run bags (a campaign's, "
+                                      "hdd-bench run --out's, a script's), rebuilt from the bags")
+    p.add_argument("dir", help="the folder holding the run bags (one sub-folder per run)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("replay", help="publish a run bag back onto the ROS graph with /clock from its stamps")

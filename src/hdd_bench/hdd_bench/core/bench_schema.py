@@ -50,6 +50,10 @@ BENCH = Schema("bench", "sequences runs, owns the simulated clock, records bags"
     Param("allow_unstable", "bool", False, "",
           "run a configuration whose linearized closed loop is unstable (refused before the run otherwise); "
           "the PES limit then stops it", ),
+    Param("stability_horizon_s", "float", 1.0, "s",
+          "for a loop with an in-loop controller that declares no linear model: how long the pre-run "
+          "check follows the linearized loop's impulse response (it must decay over the second half)",
+          min=0.01, max=30.0),
 ))
 
 BASE_SCHEMAS: dict[str, Schema] = {s.node: s for s in (SHAKER, DRIVE_PLANT, ACCEL_PAIR)}

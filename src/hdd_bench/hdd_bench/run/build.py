@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from hdd_bench.core import BASE_NODES, Catalogue, ControllerSet, RunConfig, all_schemas, config_dir, load_yaml, run_id_of
-from hdd_bench.run.design import BenchDesignContext, design_order, linear_loop_decays
+from hdd_bench.run.design import BenchDesignContext, design_order
 from hdd_bench.run.direct import ControllerFailed
+from hdd_bench.run.stability import PoleCheck, impulse_check, modelled_controllers, pole_check
 from hdd_common.params import ConfigError, Schema, flatten
 from hdd_plant.accelerometer import AccelerometerPair
 from hdd_plant.drive import DrivePlant
@@ -129,8 +130,10 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
     ----------
     profile : str
         A named profile (``sine40``, ``random``, ...).
-    controller_set : str or ControllerSet
-        A set's name (``fb``, ``iir``, ..., or one the catalogue knows) or a set itself.
+    controller_set : str, list of str or ControllerSet
+        A set's name (``fb``, ``iir``, ..., or one the catalogue knows), the controllers of an
+        ad-hoc set (``servo+iir_ff`` or ``["servo", "iir_ff"]``: :func:`hdd_bench.core.resolve_controllers`),
+        or a set itself.
     drive : str, optional
         Named drive configuration or file; default the bench parameter ``drive``.
     layers : list of (where, {node: params})
@@ -147,7 +150,12 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
     catalogue = catalogue or Catalogue.load()
     if profile not in PROFILES:
         raise ConfigError(f"profile {profile!r} is not a named profile; known: {', '.join(PROFILES)}")
-    cset = controller_set if isinstance(controller_set, ControllerSet) else catalogue.get(controller_set)
+    if isinstance(controller_set, ControllerSet):
+        cset = controller_set
+    else:               # a set's name, controllers joined by '+', or a list of them
+        from hdd_bench.core import resolve_controllers
+        named = resolve_controllers(controller_set, catalogue)
+        cset = catalogue.get(named) if isinstance(named, str) else catalogue.unnamed_set(named)
     specs = catalogue.specs_of(cset)
     schemas = all_schemas(catalogue.specs)
     preset = PROFILES[profile]
@@ -224,29 +232,69 @@ def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
                         f"closed-loop pole at |z| = {abs(z):.4f}, {f:.0f} Hz; values from {', '.join(wheres)}")
 
 
-_LOOP_CHECKED: dict[str, tuple[bool, float]] = {}   # the linear loop depends on these keys only
+_LOOP_CHECKED: dict[str, object] = {}   # the verdicts, by the keys the linear loop depends on
+
+
+def loop_verdict(run: RunConfig):
+    """The stability check the bench makes before ``run``: a :class:`PoleCheck` of the modelled
+    controllers when every in-loop one declares a model, an :class:`ImpulseCheck` of the in-loop
+    ones when one does not, None when only the servo is left (:func:`check_feedback_stable`'s)."""
+    p = run.params
+    loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
+    modelled = modelled_controllers(run)
+    unmodelled = [n for n in loop if n not in modelled]
+    if unmodelled:
+        names, method = loop, "impulse"
+    elif modelled != ["servo"] and "servo" in modelled:
+        names, method = modelled, "poles"
+    else:
+        return None
+    horizon = p["bench"]["stability_horizon_s"]
+    key = json.dumps([method, horizon, p["bench"]["sample_time_s"], p["drive_plant"], p["accel_pair"],
+                      *[[n, p[n]] for n in names]], sort_keys=True, default=str)
+    if key not in _LOOP_CHECKED:
+        _LOOP_CHECKED[key] = pole_check(run, names) if method == "poles" else impulse_check(run, names, horizon)
+    return _LOOP_CHECKED[key]
 
 
 def check_loop_stable(run: RunConfig) -> None:
-    """With an in-loop controller besides the servo (the observer, a user's), the linearized loop's
-    impulse response must die out; a controller that fails in it refuses the run, named."""
-    loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
-    p = run.params
-    if p["bench"]["allow_unstable"] or loop == ["servo"]:
+    """With a controller besides the servo, the linearized loop must be stable (:func:`loop_verdict`);
+    a controller that fails in the impulse check refuses the run, named."""
+    if run.params["bench"]["allow_unstable"]:
         return
-    key = json.dumps([p["bench"]["sample_time_s"], p["drive_plant"], *[[n, p[n]] for n in loop]], sort_keys=True)
-    if key not in _LOOP_CHECKED:
-        try:
-            _LOOP_CHECKED[key] = linear_loop_decays(run, loop)
-        except ControllerFailed as exc:
-            raise ConfigError(f"run {run.run_id}: the stability check before the run (the linearized loop's impulse "
-                              f"response with {', '.join(loop)}) failed: {exc}; fix the controller, or set "
-                              "bench.allow_unstable: true to skip the check and let the run show it") from None
-    stable, ratio = _LOOP_CHECKED[key]
-    if not stable:
-        raise _unstable(run, f"the loop with {', '.join(n for n in loop if n != 'servo')}",
-                        f"its impulse response does not die out: tail/peak {ratio:.2g} after 0.2 s; "
-                        "`hdd-bench dob-design` shows the observer's margins")
+    try:
+        verdict = loop_verdict(run)
+    except ControllerFailed as exc:
+        loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
+        raise ConfigError(f"run {run.run_id}: the stability check before the run (the linearized loop's impulse "
+                          f"response with {', '.join(loop)}) failed: {exc}; fix the controller, or set "
+                          "bench.allow_unstable: true to skip the check and let the run show it") from None
+    if verdict is None or verdict.stable:
+        return
+    if isinstance(verdict, PoleCheck):
+        others = [n for n in verdict.controllers if n != "servo"]
+        if verdict.culprit:
+            blame = (f"without {verdict.culprit} it is stable, so {verdict.culprit}'s values allow it "
+                     f"({verdict.culprit}: {_short_params(run.params[verdict.culprit])})")
+        else:
+            blame = f"no one of {', '.join(others)} alone makes it so: their combination does"
+        raise ConfigError(f"run {run.run_id}: the loop with {', '.join(others)} is unstable ({verdict.words()}, "
+                          f"z = {verdict.pole.real:.6f}{verdict.pole.imag:+.6f}j, from the declared linear models); "
+                          f"{blame}; change them (`hdd-bench loop --controllers {'+'.join(verdict.controllers)}` "
+                          "shows the loop), or set bench.allow_unstable: true to run it anyway")
+    loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
+    unmodelled = [n for n in loop if n not in modelled_controllers(run)]
+    raise _unstable(run, f"the loop with {', '.join(n for n in loop if n != 'servo')}",
+                    f"its {verdict.words()}: it does not decay; {', '.join(unmodelled)} declares no linear model, "
+                    "so the check simulated the loop; declare one for the exact check from the poles, or raise "
+                    "bench.stability_horizon_s for a slowly ringing but stable loop")
+
+
+def _short_params(values: dict) -> str:
+    """A controller's scalar parameters, for a message (lists and designed arrays left out)."""
+    return ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                     for k, v in values.items() if isinstance(v, (int, float, str)) and not isinstance(v, bool)
+                     and k != "sample_time_s")
 
 
 def load_weights_from_bag(ref: str):

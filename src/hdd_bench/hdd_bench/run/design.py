@@ -84,16 +84,3 @@ class BenchDesignContext(DesignContext):
 def design_order(run: RunConfig) -> list[str]:
     """The loop's controllers first (a feedforward's G_out_hat is the loop it runs in), then the rest."""
     return sorted(run.specs, key=lambda n: (not run.specs[n].in_loop, list(run.specs).index(n)))
-
-
-def linear_loop_decays(run: RunConfig, controllers, seconds: float = 0.2) -> tuple[bool, float]:
-    """Whether the run's loop with ``controllers``, linearized, is stable: its impulse response
-    must die out.
-
-    Returns ``(stable, ratio)``, ratio = the largest |response| in the last tenth of ``seconds``
-    over the largest overall (a stable loop here decays by many decades in 0.2 s).
-    """
-    h = np.abs(closed_loop_impulse(run, controllers, 1, seconds))
-    tail = h[int(0.9 * h.size):]
-    ratio = float(np.max(tail) / np.max(h)) if np.max(h) > 0 else 0.0
-    return bool(np.isfinite(ratio) and ratio < 1e-3), ratio

@@ -28,8 +28,8 @@ from hdd_bench.analysis import (
     spectral_ratio,
     window,
 )
-from hdd_bench.core import parse_run_id, run_id_of, tag_of
-from hdd_bench.run import build_run, linear_loop_decays
+from hdd_bench.core import run_id_of, tag_of
+from hdd_bench.run import build_run, loop_verdict
 from hdd_bench.studies.fxlms import study as fxlms_study
 from hdd_bench.studies.shock import mount_mode, shock_peaks
 
@@ -63,7 +63,7 @@ def loop_ratio(params: dict):
 def designs_by_alignment(drive: str, seed: int) -> dict[int, dict]:
     """For each d: the largest modelled delay (``disturbance_observer.extra_delay_s``, at most the
     design's) whose design aligns by d samples, and what it does to this drive's loop (stable or
-    not by its impulse response, margins).  A shorter alignment needs a model with less delay than
+    not by its closed-loop poles, margins).  A shorter alignment needs a model with less delay than
     the plant has: that is the only way a causal eq. (5.15) gets one."""
     found: dict[int, dict] = {}
     for delay in MODEL_DELAYS_S:
@@ -73,7 +73,7 @@ def designs_by_alignment(drive: str, seed: int) -> dict[int, dict]:
         except Exception:        # a delay below the hold's half sample: not a design
             continue
         obs = cfg.params["disturbance_observer"]
-        stable, _ = linear_loop_decays(cfg, cfg.controllers)
+        stable = loop_verdict(cfg).stable
         m = ObserverOpenLoop(cfg.params["drive_plant"], cfg.params["servo"], obs).margins(MARGIN_POINTS).to_dict()
         found[int(obs["delay_samples"])] = {"extra_delay_s": delay, "rho": obs["rho"], "sigma": obs["sigma"],
                                             "stable": bool(stable), "phase_margin_deg": m["phase_margin_deg"],
@@ -83,7 +83,8 @@ def designs_by_alignment(drive: str, seed: int) -> dict[int, dict]:
 
 def alignment_study(bags: dict, tag: str, drive: str, seed: int) -> dict | None:
     """The d-sweep on this drive's feedback-only runs of the campaign (None without an observer run)."""
-    rid = next((r for r in sorted(bags) if tag_of(r) == tag and parse_run_id(r).controller_set == "dob"), None)
+    # the set and profile as the bags recorded them: a script's run ids need not say them
+    rid = next((r for r in sorted(bags) if tag_of(r) == tag and bags[r].config.get("controller_set") == "dob"), None)
     if rid is None:
         return None
     params = bags[rid].config["params"]

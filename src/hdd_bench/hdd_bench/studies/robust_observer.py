@@ -7,7 +7,7 @@ The observer is designed once, on the nominal drive (the population's practice,
 
 * stability: the eigenvalues of the closed loop composed from the plant's own sampled model
   (:meth:`hdd_plant.drive.DrivePlant.loop_model`), the servo, the observer's inverse, Q and the
-  ``z^-d`` delay -- the loop :func:`hdd_bench.run.design.linear_loop_decays` simulates when the bench
+  ``z^-d`` delay -- the loop :func:`hdd_bench.run.build.loop_verdict` checks from its poles when the bench
   decides whether to refuse a run.  That check (a few milliseconds) is run too: it also refuses a loop that is
   stable but rings too long (an arm-mode pole at |z| = 0.9999 has not decayed by 1e-3 after its
   0.2 s), and a drive the bench refuses is lost whatever its eigenvalues say;
@@ -151,8 +151,7 @@ class DriveAssessment:
     tag: str
     q_cutoff_hz: float
     spectral_radius: float               # largest |z| of the closed loop's poles
-    accepted: bool                       # the bench would run it: linear_loop_decays
-    impulse_tail_ratio: float            # linear_loop_decays' tail / peak of the impulse response
+    accepted: bool                       # the bench would run it: hdd_bench.run.loop_verdict
     stability_margin: float              # min |1 + L_dob| (of an unstable loop too: then it is no margin)
     stability_margin_hz: float
     phase_margin_deg: float | None       # the smallest in magnitude over the gain crossings; None: no crossing
@@ -172,7 +171,7 @@ class DriveAssessment:
     def to_dict(self) -> dict:
         return {"tag": self.tag, "q_cutoff_hz": self.q_cutoff_hz, "stable": self.stable,
                 "spectral_radius": self.spectral_radius, "accepted_by_the_bench": self.accepted,
-                "impulse_tail_ratio": self.impulse_tail_ratio, "stability_margin": self.stability_margin,
+                "stability_margin": self.stability_margin,
                 "stability_margin_hz": self.stability_margin_hz, "phase_margin_deg": self.phase_margin_deg,
                 "crossover_hz": self.crossover_hz,
                 "reduction": {f"{f:g}": r for f, r in self.reduction.items()},
@@ -192,10 +191,9 @@ def assess_drive(tag: str, run, q_list, sine_hz=SINE_HZ,
     :func:`hdd_bench.analysis.loop.margins` (python-control: every crossing) on that grid, min |1 + L|
     polished on the exact response (:func:`hdd_bench.analysis.loop.exact_stability_margin`).
     """
-    from hdd_bench.run import linear_loop_decays
+    from hdd_bench.run import loop_verdict
     from hdd_plant.drive import DrivePlant
     params = run.params
-    loop = [n for n, s in run.specs.items() if s.in_loop and not s.external]
     plant = DrivePlant(params["drive_plant"])
     fb = OpenLoop(params["drive_plant"], params["servo"], plant)
     f = margin_grid(fb.plant.ts, grid_points)
@@ -214,11 +212,12 @@ def assess_drive(tag: str, run, q_list, sine_hz=SINE_HZ,
         l_grid = -ol.controller_response(f) * p_grid
         m = _margins_or_none(lambda ff: l_grid if np.array_equal(ff, f) else ol.response(ff), f, grid_points)
         sm, sm_hz = (m.stability_margin, m.stability_margin_hz) if m else exact_stability_margin(ol.response, f, l_grid)
-        accepted, tail = linear_loop_decays(run.with_controllers(run.controllers, run.run_id, p), loop)
+        verdict = loop_verdict(run.with_controllers(run.controllers, run.run_id, p))
+        accepted = verdict is None or verdict.stable
         ratio = sensitivity_ratio(l_fb_sine, -ol.controller_response(fs) * p_sine)
         out.append(DriveAssessment(
             tag=tag, q_cutoff_hz=float(q), spectral_radius=spectral_radius(p, fb.plant_model),
-            accepted=accepted, impulse_tail_ratio=tail,
+            accepted=accepted,
             stability_margin=sm, stability_margin_hz=sm_hz,
             phase_margin_deg=m.phase_margin_deg if m else None, crossover_hz=m.crossover_hz if m else None,
             reduction={float(fr): float(1.0 - r) for fr, r in zip(fs, ratio)},
