@@ -28,6 +28,8 @@ class RunBag:
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     weights_stamps_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))   # snapshot x tap [V/(rad/s^2)]
+    # every /<controller>/weights topic's snapshots, in time order: topic -> (stamps [ns], snapshot x weight)
+    snapshots: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @property
     def ts(self) -> float:
@@ -116,12 +118,18 @@ def read_run_bag(path: Path | str, topics: set[str] | None = None) -> RunBag:
         bag.stamps_ns[name] = st
         for sig, (fld, _) in topic.signals.items():
             bag.signals[sig] = values[:, topic.layout.fields.index(fld)]
-    if len(raw.get(WEIGHTS_TOPIC, ())):
+    for name, conn in conns.items():
+        # each controller that records snapshots publishes them on /<controller>/weights
+        if not (name.endswith("/weights") and conn.msgtype == WEIGHTS_TYPE and len(raw.get(name, ()))):
+            continue
         try:
-            bag.weights = decode_weights(raw[WEIGHTS_TOPIC])
+            snaps = decode_weights(raw[name])
         except Exception as exc:
-            raise BagError(f"{path}: topic {WEIGHTS_TOPIC}: not {WEIGHTS_TYPE} weights ({exc})") from None
-        bag.set_weights(stamps[WEIGHTS_TOPIC], bag.weights)
+            raise BagError(f"{path}: topic {name}: not {WEIGHTS_TYPE} weights ({exc})") from None
+        order = np.argsort(stamps[name], kind="stable")     # a graph run's arrive interleaved with the chunks
+        bag.snapshots[name] = (np.asarray(stamps[name], dtype=np.int64)[order], np.asarray(snaps)[order])
+        if name == WEIGHTS_TOPIC:
+            bag.set_weights(stamps[name], snaps)
     missing = [t for t in config.get("topics", []) if t not in conns and t != WEIGHTS_TOPIC]
     if missing:
         raise BagError(f"{path}: topics {missing} listed in the configuration are missing from the bag")

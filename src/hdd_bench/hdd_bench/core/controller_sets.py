@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import difflib
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hdd_bench.core.files import config_dir, load_yaml
@@ -171,3 +171,75 @@ class Catalogue:
 
     def specs_of(self, cset: ControllerSet) -> dict[str, ControllerSpec]:
         return {n: self.specs[n] for n in cset.controllers}
+
+    def unnamed_set(self, names, where: str = "launcher script", name: str | None = None) -> ControllerSet:
+        """The ad-hoc set of the controllers ``names`` with their own defaults, named as its run id
+        writes it (``servo+iir_ff``), checked as a declared set is (:func:`parse_sets`)."""
+        names = list(names)
+        # parsed under a placeholder: parse_sets wants an identifier, and the unnamed set's name has '+'
+        try:
+            cset = parse_sets({"unnamed": {"controllers": names}}, where, self.specs)["unnamed"]
+        except ConfigError as exc:
+            raise ConfigError(str(exc).replace("controller set 'unnamed'", f"controllers {names}")) from None
+        return replace(cset, name=name or SET_JOIN.join(names))
+
+
+SET_JOIN = "+"      # between the controllers of an ad-hoc set: servo+iir_ff (its run id: sine100_servo+iir_ff)
+
+
+def resolve_controllers(controllers, catalogue: Catalogue, where: str = "") -> str | list[str]:
+    """What a user names as a run's controllers, checked: a named set (``fb``), or the controllers
+    of an ad-hoc set, joined by ``+`` (``servo+peak_filter``) or as a list.
+
+    Parameters
+    ----------
+    controllers : str or sequence of str
+        A set's name, controller names joined by ``+``, or a list of controller names.
+    catalogue : Catalogue
+        The controllers and sets known (registered, shipped, a campaign file's).
+    where : str
+        Where the names came from, for the messages (``--controllers``).
+
+    Returns
+    -------
+    str or list of str
+        The set's name, or the controllers in the order given: what :func:`hdd_bench.run.build_run`
+        and ``Bench.run`` take (a run of ``[a, b]`` has the run id ``<profile>_a+b``).
+
+    Raises
+    ------
+    ConfigError
+        An unknown set or controller, an empty or repeated name, controllers without the required
+        ones (the servo) or one that reads a signal none of them produces; the message lists the
+        known sets and controllers.
+    """
+    here = f"{where}: " if where else ""
+    required = [n for n, s in catalogue.specs.items() if s.required]
+    example = SET_JOIN.join(required + [next((n for n in catalogue.specs if n not in required), "my_ff")])
+    sets = f"known sets: {', '.join(catalogue.sets)}"
+    choices = (f"{sets}; or controllers joined by '{SET_JOIN}' (e.g. {example}) of: {', '.join(sorted(catalogue.specs))} "
+               "(hdd-bench controllers lists both)")
+    if isinstance(controllers, str) and SET_JOIN not in controllers:
+        name = controllers.strip()
+        if name in catalogue.sets:
+            return name
+        if name in catalogue.specs:
+            alone = SET_JOIN.join(dict.fromkeys(required + [name]))
+            raise ConfigError(f"{here}{name!r} is a controller, not a controller set: run it as {alone}; {choices}")
+        raise ConfigError(f"{here}controller set {name!r} unknown{did_you_mean([name], catalogue.sets)}; {choices}")
+    text = controllers if isinstance(controllers, str) else None
+    names = [n.strip() for n in text.split(SET_JOIN)] if text is not None else list(controllers)
+    shown = repr(text) if text is not None else str(names)
+    if not names or not all(isinstance(n, str) and n for n in names):
+        raise ConfigError(f"{here}controllers {shown}: expected controller names joined by '{SET_JOIN}' "
+                          f"(an empty one between two '{SET_JOIN}'?); {choices}")
+    unknown = [n for n in names if n not in catalogue.specs]
+    if unknown:
+        sets_named = [n for n in unknown if n in catalogue.sets]
+        hint = f" ({', '.join(sets_named)}: a set, not a controller)" if sets_named else did_you_mean(unknown, catalogue.specs)
+        raise ConfigError(f"{here}controllers {shown}: unknown controller(s) {', '.join(unknown)}{hint}; {choices}")
+    try:
+        catalogue.unnamed_set(names, where or "controllers")
+    except ConfigError as exc:
+        raise ConfigError(f"{exc}; {sets}".replace(f"controllers {names}", f"controllers {shown}")) from None
+    return names
