@@ -19,6 +19,9 @@ _EXPORTS = {
     "nominal_designs": "population_spec",
     "parse_spec": "population_spec",
     "read_population": "population_spec",
+    "MAX_POINTS": "sweeps",
+    "Sweep": "sweeps",
+    "parse_sweep": "sweeps",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

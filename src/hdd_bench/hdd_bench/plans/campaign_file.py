@@ -14,9 +14,13 @@
         controllers: [fb]
         drive: literal
         tag: literal          # run id sine40_fb@literal
+      - profiles: [sine100]
+        controllers: [dob]
+        sweep: {disturbance_observer.q_cutoff_hz: [1500, 3000]}   # sine100_dob~q_cutoff_hz=1500, ...
 
 Run ids are ``<profile>_<controller set>`` , with ``@<tag>``
-when a run entry carries a tag.
+when a run entry carries a tag and ``~<key>=<value>,...`` for a point of its sweep
+(:mod:`hdd_bench.plans.sweeps`).
 
 Frozen FxLMS runs (``fxlms``, ``fxlmsdob``) start from the final weights of the campaign's
 ``train_fxlmsad`` run with the same tag unless ``fxlms_ff.weights_from`` names another run or
@@ -27,13 +31,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from hdd_bench import __version__
-from hdd_bench.core import Catalogue, builtin_sets, config_hash, load_yaml, run_id_of
+from hdd_bench.core import Catalogue, builtin_sets, config_hash, load_yaml, parse_run_id, run_id_of
+from hdd_bench.plans.sweeps import SWEEP_KEYS, parse_sweep
 from hdd_bench.run import build_run, load_weights_from_bag
 from hdd_common.params import ConfigError
 
 TOP_KEYS = {"campaign", "description", "defaults", "runs", "controller_sets", "external_controllers"}
 DEFAULT_KEYS = {"drive", "bench", "params"}
-RUN_KEYS = {"profiles", "controllers", "drive", "tag", "bench", "params"}
+RUN_KEYS = {"profiles", "controllers", "drive", "tag", "bench", "params"} | SWEEP_KEYS
 
 
 def check_keys(d: dict, allowed: set, where: str) -> None:
@@ -86,27 +91,54 @@ def load_campaign(path: Path, controllers: dict | None = None) -> tuple[dict, li
             layers.append((f"{path}: {label}: params", params))
         bench = {**(defaults.get("bench") or {}), **(entry.get("bench") or {})}
         drive = entry.get("drive", defaults.get("drive"))
-        for profile in name_list(entry["profiles"], f"{where}: profiles"):
-            for name in name_list(entry["controllers"], f"{where}: controllers"):
-                cset = catalogue.get(name, f"{where}: controllers")
-                rid = run_id_of(profile, name, tag)
-                if rid in seen:
-                    raise ConfigError(f"{where}: run {rid} appears twice; give one of them a tag")
-                seen.add(rid)
-                run_layers = layers
-                if cset.weights_from_run:
-                    train = cset.weights_from_run + (f"@{tag}" if tag else "")
-                    run_layers = [(f"controller set {name}: loads the weights of {train}",
-                                   {"fxlms_ff": {"weights_from": train}})] + layers
-                try:
-                    runs.append(build_run(profile, cset, drive=drive, layers=run_layers, bench=bench, run_id=rid,
-                                          weights_loader=_defer_run_ids, catalogue=catalogue))
-                except ConfigError as exc:
-                    raise ConfigError(f"{where} ({rid}): {exc}") from None
+        profiles = name_list(entry["profiles"], f"{where}: profiles")
+        names = name_list(entry["controllers"], f"{where}: controllers")
+        sets = [catalogue.get(name, f"{where}: controllers") for name in names]
+        sweep = parse_sweep(entry, where, catalogue, sets)
+        for profile in profiles:
+            for cset in sets:
+                for point in (sweep.points if sweep else [None]):
+                    ids = sweep.id_point(point) if sweep else ()
+                    try:
+                        rid = run_id_of(profile, cset.name, tag, ids)
+                    except ConfigError as exc:
+                        raise ConfigError(f"{where}: {exc}") from None
+                    if rid in seen:
+                        raise ConfigError(f"{where}: run {rid} appears twice; give one of them a tag")
+                    seen.add(rid)
+                    run_layers, run_bench, run_drive = layers, bench, drive
+                    if sweep:
+                        # the point's values go on top of everything else the run is given
+                        run_layers = layers + [(f"{where}: sweep point {sweep.text(point)}", sweep.layer(point))]
+                        run_bench = {**bench, **sweep.bench(point)}
+                        run_drive = run_bench.get("drive", drive)
+                    if cset.weights_from_run:
+                        train = training_run(cset.weights_from_run, tag, ids, profiles, names)
+                        run_layers = [(f"controller set {cset.name}: loads the weights of {train}",
+                                       {"fxlms_ff": {"weights_from": train}})] + run_layers
+                    try:
+                        runs.append(build_run(profile, cset, drive=run_drive, layers=run_layers, bench=run_bench,
+                                              run_id=rid, weights_loader=_defer_run_ids, catalogue=catalogue))
+                    except ConfigError as exc:
+                        # a value's origin may be this entry already: say the place once
+                        text = str(exc).removeprefix(f"{where}: ")
+                        raise ConfigError(f"{where} ({rid}): {text}") from None
     runs = order_by_weights(runs, path)
     header = {"campaign": data.get("campaign", path.stem), "description": data.get("description", ""),
               "config_hash": config_hash([r.to_json() for r in runs]), "version": __version__}
     return header, runs
+
+
+def training_run(ref: str, tag: str | None, point: tuple, profiles: list[str], names: list[str]) -> str:
+    """The run a frozen set's runs load their weights from: ``ref`` (``train_fxlmsad``) with the
+    entry's tag, and at the same sweep point when the entry runs that training itself."""
+    try:
+        train = parse_run_id(ref)
+    except ValueError:
+        train = None
+    if point and train is not None and train.profile in profiles and train.controller_set in names:
+        return run_id_of(train.profile, train.controller_set, tag, point)
+    return ref + (f"@{tag}" if tag else "")
 
 
 def frozen_sets() -> set[str]:
