@@ -26,9 +26,10 @@ from hdd_bench.bags import (
     check_output_folder,
     read_run_bag,
     recover_run_bag,
+    run_bag_folders,
     unfinished_mcap,
 )
-from hdd_bench.core import load_yaml
+from hdd_bench.core import load_yaml, sweep_values
 from hdd_bench.plans import load_campaign, weights_ref
 from hdd_bench.reports import write_report
 from hdd_bench.run import Bench, check_controller_cores, load_weights_from_bag
@@ -272,6 +273,20 @@ class _Kept:
     status: str | None      # the run's status
 
 
+def _swept_values(out: Path, run_id: str, params: dict | None) -> dict:
+    """A sweep point's values under their full keys, from its run id and the parameters its bag
+    recorded (read here when its metrics came from elsewhere), so that the bags alone give them."""
+    if params is None:
+        try:
+            params = read_run_bag(Path(out) / run_id, topics=set()).config.get("params") or {}
+        except BagError:
+            params = {}
+    try:
+        return sweep_values(run_id, params)
+    except ValueError:        # a folder renamed by hand, not a sweep point's
+        return {}
+
+
 def summarize(out: Path, header: dict, bags_read: dict | None = None, metrics: dict | None = None) -> dict:
     """summary.json of the bags under ``out`` (read back from disk, not from memory).
 
@@ -283,24 +298,27 @@ def summarize(out: Path, header: dict, bags_read: dict | None = None, metrics: d
     metrics = metrics or {}
     runs = {}
     kept: dict[str, _Kept] = {}      # run id -> what is kept of its bag
-    for d in sorted(p for p in Path(out).iterdir() if (p / "metadata.yaml").exists() and ".failed-" not in p.name
-                    and p.name != "logs"):
+    for d in run_bag_folders(out):
         if d.name in metrics:
             m = dict(metrics[d.name])
             kept[d.name] = _Kept(params=None, status=m.get("status"))     # the parameters are read below if needed
         else:
             try:
                 bag = read_run_bag(d)
-            except BagError as exc:
-                text = f"failed: unreadable bag: {exc}"
+                m = analyze_run(bag)
+            except (BagError, KeyError, TypeError) as exc:
+                # a corrupt or foreign bag is listed with its reason, and the rest summarized
+                text = (f"failed: unreadable bag: {exc}" if isinstance(exc, BagError) else
+                        f"failed: unreadable bag: {d}: its record lacks what a run's has ({type(exc).__name__}: {exc})")
                 runs[d.name] = {"bag": d.name, "status": text,
                                 "run_status": RunStatus.of_record({"status": text}).to_json()}
                 continue
             if bags_read is not None:      # the report reads them again otherwise; a population need not hold them
                 bags_read[d.name] = bag
             kept[d.name] = _Kept(params=bag.config.get("params"), status=bag.status.get("status"))
-            m = analyze_run(bag)
         m["bag"] = d.name
+        if "~" in d.name:
+            m["sweep"] = _swept_values(out, d.name, kept[d.name].params)
         runs[d.name] = m
     pair_reductions(runs)
     # the open loop of the campaign's first drive, from the parameters its bag recorded

@@ -19,12 +19,13 @@ from hdd_bench.reports.plots import (
     alignment_sweep,
     bode_open_loop,
     convergence,
-    frequency_response,
     pes_psd,
     pes_traces,
     training_study,
 )
+from hdd_bench.reports.profile_sections import profile_sections
 from hdd_bench.reports.report_html import render
+from hdd_bench.reports.sweep_figures import sweep_section
 from hdd_bench.studies import (
     PAPER_DOB_RANDOM,
     PAPER_DOB_SHOCK,
@@ -36,7 +37,6 @@ from hdd_bench.studies import (
     campaign_studies,
     chapter_tables,
     drive_label,
-    fb_pes_model_um,
     markdown,
     paper_sine_reductions,
     run_tag,
@@ -113,6 +113,8 @@ def per_run_table(runs: dict, bags: dict, labels: dict[str, str]) -> list[str]:
             unit = "um/G" if key == "pes_per_g_um" else "um/V"
             metric = f"frequency response [{unit}], geometric mean over {len(m[key])} points"
             a, b = (float(np.exp(np.mean(np.log(x[key])))) for x in (fb, m))
+        elif m.get("pes_rro_um") is not None:       # runout: the repeatable PES at the spindle harmonics
+            metric, a, b = "repeatable PES RMS [um]", fb["pes_rro_um"], m["pes_rro_um"]
         elif m.get("pes_amp_um") is not None:
             metric, a, b = "PES amplitude [um]", fb["pes_amp_um"], m["pes_amp_um"]
         elif m["profile"].startswith("shock"):
@@ -203,8 +205,8 @@ def observer_dac_section(runs: dict, bags: dict) -> list[str]:
     quiet = [r for r in rows if r[0].startswith("quiet_")]
     if not ideal and not quiet:
         return []
-    profiles = {parse_run_id(r[0]).profile for r in ideal + quiet}
-    shown = [r for r in rows if parse_run_id(r[0]).profile in profiles and not tag_of(r[0])]
+    profiles = {bags[r[0]].config["profile"] for r in ideal + quiet}
+    shown = [r for r in rows if bags[r[0]].config["profile"] in profiles and not tag_of(r[0])]
     bits = next(iter(bags.values())).config["params"]["drive_plant"]["adc.bits"]
     def saturations(which):
         return sum(int(m.get("dac_saturations") or 0) for rid, q, quant, noise, m in shown if which(q, quant, noise))
@@ -220,7 +222,7 @@ def observer_dac_section(runs: dict, bags: dict) -> list[str]:
              "differentiators, which Q passes up to near Nyquist.", "",
              *header("run", "Q [Hz]", "servo ADC", "PES noise [um RMS]", "DAC saturations", "PES amplitude [um]",
                      "PES RMS [um]", "PES peak [um]")]
-    for rid, q, quant, noise, m in sorted(shown, key=lambda r: (parse_run_id(r[0]).profile, r[0])):
+    for rid, q, quant, noise, m in sorted(shown, key=lambda r: (bags[r[0]].config["profile"], r[0])):
         lines.append(row(rid, "-" if q is None else f"{q:g}", f"{bits} bit" if quant else "ideal", f"{noise * 1e6:g}",
                          m.get("dac_saturations", "-"), _fmt(m.get("pes_amp_um"), 3), _fmt(m.get("pes_rms_um"), 3),
                          _fmt(m.get("pes_peak_um"), 3)))
@@ -263,7 +265,7 @@ def fxlms_section(runs: dict, bags: dict, out: Path) -> list[str]:
 def alignment_figure(al: dict, runs: dict, bags: dict, tag: str, label: str, out: Path) -> Path:
     """1 - Q z^-d over frequency for each d, with Table 6.1, Fig. 6.1's band ends, and this campaign's
     observer runs (sines and the stepped sine)."""
-    rid = next(r for r in sorted(bags) if tag_of(r) == tag and parse_run_id(r).controller_set == "dob")
+    rid = next(r for r in sorted(bags) if tag_of(r) == tag and bags[r].config.get("controller_set") == "dob")
     obs = bags[rid].config["params"]["disturbance_observer"]
     f = np.geomspace(10.0, 2000.0, 300)
     curves = {f"1 - Q z^-{d}" + (" (the bench's design)" if d == al["design_d"] else ""):
@@ -440,9 +442,10 @@ def shock_section(studies: dict, labels: dict[str, str]) -> list[str]:
 
 
 def figures_section(runs: dict, bags: dict, labels: dict[str, str], out: Path) -> list[str]:
-    """Time traces, PSDs and frequency responses, per drive, with and without each controller."""
+    """The paper's figures the sections by profile do not draw, per drive: the feedback-only PES of
+    the four 1 G sines together, and the base acceleration's PSD on random."""
     fig_dir = out / "figures"
-    lines = ["## Figures", ""]
+    lines = []
     for tag, label in labels.items():
         name = tag or next(iter(label.split()))
         rids = [r for r in bags if run_tag(r) == tag]
@@ -451,52 +454,82 @@ def figures_section(runs: dict, bags: dict, labels: dict[str, str], out: Path) -
             return [r for r in rids if runs[r].get("profile") == profile
                     and (not fb_only or bags[r].config["controller_set"] == "fb")]
         sines = {r: (bags[r].signal("pes"), bags[r].ts) for p in SINES for r in pick(p, fb_only=True)}
-        if sines:
+        if len(sines) > 1:
             png = pes_traces(sines, f"PES, feedback only, 1 G sines ({label})", fig_dir / f"pes_sines_{name}.png",
                              last_s=0.05)
             lines += [f"![PES sines {label}]({png.relative_to(out)})", ""]
-        for prof in ("sine40", "sine200"):
-            group = {r: (bags[r].signal("pes"), bags[r].ts) for r in sorted(pick(prof))}
-            if len(group) > 1:
-                png = pes_traces(group, f"PES at {prof[4:]} Hz, 1 G, with and without each controller ({label})",
-                                 fig_dir / f"pes_{prof}_controllers_{name}.png", last_s=0.05)
-                lines += [f"![PES {prof} controllers {label}]({png.relative_to(out)})", ""]
         rnd = {r: bags[r] for r in sorted(pick("random"))}
         if rnd:
-            png = pes_psd({r: (b.signal("pes"), b.ts) for r, b in rnd.items()},
-                          f"PES PSD, random ({label})", fig_dir / f"psd_pes_random_{name}.png")
-            png2 = pes_psd({r: (b.signal("base_accel"), b.ts) for r, b in rnd.items()},
-                           f"Base angular acceleration PSD, random ({label})",
-                           fig_dir / f"psd_base_random_{name}.png", unit="(rad/s^2)")
-            lines += [f"![PES PSD]({png.relative_to(out)})", "", f"![base PSD]({png2.relative_to(out)})", ""]
-        fr = {r: (runs[r]["freq_hz"], runs[r]["pes_per_g_um"]) for r in sorted(pick("stepped"))
-              if runs[r].get("pes_per_g_um")}
-        if fr:
-            p = bags[next(iter(fr))].config["params"]
-            f_model = np.geomspace(p["shaker"]["profile.f_start_hz"], p["shaker"]["profile.f_stop_hz"], 200)
-            fr["model |S| l_h / w^2, feedback only"] = (f_model, [fb_pes_model_um(p, f) for f in f_model])
-            png = frequency_response(fr, "PES per base acceleration [um/G]",
-                                     f"Base acceleration to PES, each controller ({label})",
-                                     fig_dir / f"fr_stepped_{name}.png")
-            lines += [f"![frequency response]({png.relative_to(out)})", ""]
-        fr_in = {r: (runs[r]["freq_hz"], runs[r]["pes_per_v_um"]) for r in sorted(pick("inputfr"))
-                 if runs[r].get("pes_per_v_um")}
-        if fr_in:
-            png = frequency_response(fr_in, "PES per input voltage [um/V]",
-                                     f"Plant-input disturbance to PES (paper Fig. 6.15) ({label})",
-                                     fig_dir / f"fr_inputfr_{name}.png")
-            lines += [f"![input frequency response]({png.relative_to(out)})", ""]
-        shock = {r: (bags[r].signal("pes"), bags[r].ts) for r in sorted(pick("shock"))}
-        if shock:
-            png = pes_traces(shock, f"PES, 2 G 10 ms half-sine shock ({label})", fig_dir / f"pes_shock_{name}.png",
-                             last_s=None)
-            lines += [f"![PES shock]({png.relative_to(out)})", ""]
+            png = pes_psd({r: (b.signal("base_accel"), b.ts) for r, b in rnd.items()},
+                          f"Base angular acceleration PSD, random ({label})",
+                          fig_dir / f"psd_base_random_{name}.png", unit="(rad/s^2)")
+            lines += [f"![base PSD]({png.relative_to(out)})", ""]
+    return ["## Figures", "", "PES traces, PSDs and frequency responses of every run are in the sections by profile "
+            "above; these are the paper's figures beside them.", ""] + lines if lines else []
+
+
+def seconds_text(seconds: float) -> str:
+    """A wall time as a person reads it, short runs to the hundredth: ``0.24 s``, ``42.1 s``,
+    ``3 min 20 s``, ``5 h 07 min``."""
+    if seconds < 10:
+        return f"{seconds:.2f} s"
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    s = int(round(seconds))
+    return f"{s // 60} min {s % 60:02d} s" if s < 3600 else f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+def wall_time_text(runs: dict, wall: dict) -> str:
+    """The header's wall time: the runs' own, as their bags record it, and the last campaign's."""
+    recorded = [m["wall_s"] for m in runs.values() if m.get("wall_s") is not None]
+    text = "Wall time: " + (f"runs {seconds_text(sum(recorded))} in all (from their bags"
+                            + (f"; {len(recorded)} of {len(runs)} record one" if len(recorded) < len(runs) else "")
+                            + ")" if recorded else "not in these bags")
+    if wall.get("campaign_runs") is not None:
+        text += f"; the last campaign invocation {seconds_text(wall['campaign_runs'])} in `{wall.get('mode', '?')}` mode"
+    return text + "."
+
+
+def paper_chapter(runs: dict, bags: dict, labels: dict[str, str], params: dict, open_loops: dict, out: Path,
+                  log=None) -> list[str]:
+    """The comparison with the dissertation and its studies, where the folder holds the paper's
+    runs (those :func:`hdd_bench.studies.chapter_tables` compares: ``sine40_fb``, ``random_dob``,
+    ...); ``[]`` for a folder of other runs."""
+    if not chapter_tables(runs, bags, {}, {}):       # the open loop aside, nothing the paper has
+        return []
+    studies = campaign_studies(bags, params, log=log)
+    (out / "studies.json").write_text(json.dumps(studies, indent=1, default=float) + "\n")
+    lines = ["## Paper against bench", "",
+             "The paper's published value, the bench's from this folder's bags, the difference, what the "
+             "bench's own model predicts, and the interpretation in force. The verdict says whether the bench "
+             "reproduces the paper (within 15 % or 5 points), falls short for a reason the bench shows (the "
+             "studies below), or differs for a reason the printed dissertation cannot settle. Only the paper's "
+             "runs found here are compared.", ""]
+    tables = chapter_tables(runs, bags, open_loops, studies)
+    lines += verdict_summary(tables) + markdown(tables)
+    lines += ["## Reduction against feedback only", "",
+              "Sines: amplitude at the drive frequency; random: RMS per base RMS; shock: peak; stepped and "
+              "inputfr: geometric mean of the frequency-response ratio over the grid.", ""]
+    lines += reduction_matrix(runs, labels) + beyond_the_paper(bags) + ["Per run:", ""] + \
+        per_run_table(runs, bags, labels)
+    lines += observer_dac_section(runs, bags)
+    lines += alignment_section(studies, labels, runs, bags, out)
+    lines += fxlms_section(runs, bags, out)
+    lines += fxlms_study_section(studies, labels, runs, out)
+    lines += shock_section(studies, labels)
+    lines += figures_section(runs, bags, labels, out)
     return lines
 
 
 def write_report(out: Path, bags_read: dict | None = None, log=None) -> Path:
     """Write ``out/report.md`` and ``out/report.html`` from ``out/summary.json`` and the bags
-    (``bags_read``: bags already read, by run id)."""
+    (``bags_read``: bags already read, by run id).
+
+    The report holds, for any folder of runs: the failed runs and refused bags, a section per
+    profile (:mod:`hdd_bench.reports.profile_sections`), the open loop of each drive, the observer
+    designs run, the sweeps (:mod:`hdd_bench.reports.sweep_figures`) and every run's metrics; and
+    where the paper's runs are there, the comparison with the paper and its studies
+    (:func:`paper_chapter`)."""
     out = Path(out)
     summary = json.loads((out / "summary.json").read_text())
     runs = summary["runs"]
@@ -504,46 +537,33 @@ def write_report(out: Path, bags_read: dict | None = None, log=None) -> Path:
     bags = {rid: cache.get(m["bag"]) or read_run_bag(out / m["bag"]) for rid, m in runs.items()
             if m.get("status") == "ok"}
     failed = {rid: m for rid, m in runs.items() if m.get("status") != "ok"}
-    wall = summary.get("wall_s") or {}
-    run_wall = sum(m.get("wall_s") or 0.0 for m in runs.values())
+    refused = [rid for rid, m in failed.items() if (m.get("run_status") or {}).get("cause") == "unreadable"]
     lines = [f"# Campaign `{summary['campaign']}`", "", summary.get("description", "").strip(), "",
-             f"bench version {summary['version']}, configuration hash `{summary['config_hash']}`, "
-             f"{len(runs)} runs, {len(runs) - len(failed)} ok, {len(failed)} failed. Wall time: "
-             + (f"runs {run_wall:.0f} s in all (from their bags)" if run_wall else "not in these bags")
-             + (f"; the last invocation {wall['campaign_runs']:.0f} s in `{wall['mode']}` mode" if wall else "")
-             + ".", ""]
+             f"bench version {summary.get('version', '?')}, configuration hash `{summary.get('config_hash', '-')}`, "
+             f"{len(runs)} runs, {len(runs) - len(failed)} ok, {len(failed)} failed"
+             + (f" ({len(refused)} of them bags that could not be read)" if refused else "") + ". "
+             + wall_time_text(runs, summary.get("wall_s") or {}), ""]
     if failed:
-        lines += ["## Failed runs", "", "The rest of the report leaves them out.", "",
+        lines += ["## Failed runs and refused bags", "",
+                  "The rest of the report leaves them out; a refused bag's status says why it could not be read.", "",
                   *header("run", "status", "samples")] + [row(rid, m.get("status"), m.get("samples", "-"))
                                                           for rid, m in failed.items()] + [""]
     tags = sorted({run_tag(r) for r in bags}, key=lambda t: (t != "", t))
     params = {t: next(bags[r].config["params"] for r in sorted(bags) if run_tag(r) == t) for t in tags}
     labels = {t: drive_label(t, params[t]) for t in tags}
+    paper = []
     if not bags:
         lines += ["No run finished ok, so there is nothing to compare.", ""]
-    else:
+    lines += profile_sections(runs, bags, out)
+    if bags:
         ol_lines, open_loops = open_loop_section(params, labels, out / "figures")
-        studies = campaign_studies(bags, params, log=log)
-        (out / "studies.json").write_text(json.dumps(studies, indent=1, default=float) + "\n")
-        lines += ["## Paper against bench", "",
-                  "The paper's published value, the bench's from this campaign's bags, the difference, what the "
-                  "bench's own model predicts, and the interpretation in force. The verdict says whether the bench "
-                  "reproduces the paper (within 15 % or 5 points), falls short for a reason the bench shows (the "
-                  "studies below), or differs for a reason the printed dissertation cannot settle.", ""]
-        tables = chapter_tables(runs, bags, open_loops, studies)
-        lines += verdict_summary(tables) + markdown(tables)
+        paper = paper_chapter(runs, bags, labels, params, open_loops, out, log=log)
+        if paper:
+            lines[6:6] = ["The paper's runs are among these: *Paper against bench* below sets them against the "
+                          "published values.", ""]
         lines += ol_lines
-        lines += ["## Reduction against feedback only", "",
-                  "Sines: amplitude at the drive frequency; random: RMS per base RMS; shock: peak; stepped and "
-                  "inputfr: geometric mean of the frequency-response ratio over the grid.", ""]
-        lines += reduction_matrix(runs, labels) + beyond_the_paper(bags) + ["Per run:", ""] + \
-            per_run_table(runs, bags, labels)
         lines += observer_section(bags, labels, out)
-        lines += observer_dac_section(runs, bags)
-        lines += alignment_section(studies, labels, runs, bags, out)
-        lines += fxlms_section(runs, bags, out)
-        lines += fxlms_study_section(studies, labels, runs, out)
-        lines += shock_section(studies, labels)
+    lines += sweep_section(runs, out)
     lines += ["## All runs", "", *header("run", "status", "samples", "PES amp [um]", "RMS [um]", "peak [um]",
                                          "3-sigma [um]", "base RMS [G]", "reduction vs fb", "DAC saturations",
                                          "wall [s]")]
@@ -552,12 +572,10 @@ def write_report(out: Path, bags_read: dict | None = None, log=None) -> Path:
         lines.append(row(rid, status, m.get("samples", "-"), _fmt(m.get("pes_amp_um")), _fmt(m.get("pes_rms_um")),
                          _fmt(m.get("pes_peak_um")), _fmt(m.get("pes_3sigma_um")),
                          _fmt(m.get("base_accel_rms_g"), 3), _pct(m.get("reduction_pct")),
-                         m.get("dac_saturations", "-"), _fmt(m.get("wall_s"), 1)))
+                         m.get("dac_saturations", "-"), _fmt(m.get("wall_s"), 3)))
     lines.append("")
-    if bags:
-        lines += figures_section(runs, bags, labels, out)
+    lines += paper
     md = "\n".join(lines) + "\n"
     (out / "report.md").write_text(md, encoding="utf-8")
     (out / "report.html").write_text(render(md, f"Campaign {summary['campaign']}"), encoding="utf-8")
     return out / "report.md"
-

@@ -16,7 +16,7 @@ REGENERATE = "hdd-bench params --docs"
 
 # the distributions of this repository: the generated tables show their controllers only, whatever
 # else a user has installed
-PROJECT_DISTRIBUTIONS = ("hdd_controllers", "hdd-compensated-ff")
+PROJECT_DISTRIBUTIONS = ("hdd_controllers", "hdd-compensated-ff", "hdd-peak-filter")
 PACKAGE = {"shaker": "hdd_shaker", "drive_plant": "hdd_plant", "accel_pair": "hdd_plant"}
 
 
@@ -34,14 +34,14 @@ def _package(name: str, spec) -> str:
 
 def node_table(specs: dict) -> str:
     """The node graph as the wiring declares it, every controller of ``specs`` active."""
-    from hdd_common.wiring import blocks
+    from hdd_common.wiring import EXCITATION_SIGNALS, blocks
     rows = header("node (how to start it alone)", "package", "reads (signal [sample])", "publishes")
     for b in blocks(specs):
         spec = specs.get(b.name)
         pkg = _package(b.name, spec)
         start = f"`{b.name}_node`" if spec is None or pkg == "hdd_controllers" else f"`controller_node {b.name}`"
         ins = ", ".join(f"{i.signal} [k{'-' + str(i.lag) if i.lag else ''}]" for i in b.inputs
-                        if b.name != "drive_plant" or i.signal in ("table_accel", "injection_v")) or "`/clock`"
+                        if b.name != "drive_plant" or i.signal in EXCITATION_SIGNALS) or "`/clock`"
         if b.name == "drive_plant":
             ins += ", the command of every active controller [k], `/clock`"
         if b.name == "shaker":
@@ -86,6 +86,10 @@ def _excitation(shaker: dict) -> str:
     kind = shaker["profile.kind"]
     if kind == "sine" and shaker["profile.target"] == "base" and shaker["profile.amplitude_g"] == 0:
         return "no disturbance: the table stands still (the loop on its converters and noise alone)"
+    if kind == "runout":
+        amps = ", ".join(f"{a * 1e6:g}" for a in shaker["profile.runout_amplitudes_m"])
+        return (f"track runout at {shaker['profile.spindle_hz']:g} Hz (the spindle) and its harmonics, "
+                f"{amps} um 0-to-peak; the table stands still")
     if shaker["profile.target"] == "plant_input":
         where = f"{shaker['profile.amplitude_v']:g} V at the plant input"
     else:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.lines
 import matplotlib.ticker
 
 matplotlib.use("Agg")
@@ -14,10 +15,13 @@ import numpy as np
 from hdd_bench.analysis import UM, psd
 
 
-def save_figure(fig, path: Path) -> Path:
+def save_figure(fig, path: Path, rect: tuple[float, float, float, float] | None = None) -> Path:
+    """Write ``fig`` as a PNG (folders made as needed) and close it; ``rect`` is the part of the
+    figure (left, bottom, right, top, as fractions) the axes are laid out in, the rest left to a
+    figure legend or title."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -295,3 +299,106 @@ def training_study(series: dict[str, tuple], ceilings: dict[str, float], title: 
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     return save_figure(fig, path)
+
+
+# a trace longer than this is drawn as its min-max envelope (a stepped sine's whole run)
+ENVELOPE_POINTS = 20000
+# the PSD panel shows 12 decades below its highest point (the converters' floor lies far under it)
+PSD_DECADES = 1e-12
+
+
+def envelope(t: np.ndarray, y: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, min, max)`` of ``y`` over ``bins`` equal runs of samples: what a long trace looks like
+    at a figure's resolution, every peak kept (a stride would alias them away)."""
+    k = max(1, y.size // bins)
+    n = (y.size // k) * k
+    blocks = y[:n].reshape(-1, k)
+    return t[:n].reshape(-1, k).mean(axis=1), blocks.min(axis=1), blocks.max(axis=1)
+
+
+def profile_comparison(curves: dict[str, dict], title: str, trace_title: str, path: Path,
+                       response_ylabel: str | None = None, model: tuple | None = None) -> Path:
+    """Every run of one profile in one figure: PES against time over a representative window, its
+    Welch PSD, and for a frequency-response profile (``response_ylabel`` given) the PES per unit of
+    the disturbance over frequency and its ratio to feedback alone in dB.
+
+    Parameters
+    ----------
+    curves : dict
+        label -> ``{"t_s": time [s], "pes_um": PES [um] over the window, "psd": (f [Hz], PSD
+        [um^2/Hz]), "response": (f [Hz], gain) or None, "ratio_db": (f [Hz], 20 log10 |PES /
+        PES_fb| [dB]) or None, "color": a colour, "ls": a line style}``.
+    title, trace_title : str
+        The figure's title; the trace panel's (which says the window).
+    path : Path
+        The PNG.
+    response_ylabel : str, optional
+        The response panel's axis label (with its unit); None: no response panels.
+    model : (label, f [Hz], gain), optional
+        A prediction drawn dashed black on the response panel.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    fr = response_ylabel is not None
+    fig, axes = plt.subplots(2 if fr else 1, 2, figsize=(12.0, 7.8 if fr else 4.4), squeeze=False)
+    ax_t, ax_p = axes[0]
+    handles = []
+    for label, c in curves.items():
+        style = dict(color=c["color"], ls=c["ls"], lw=0.9)
+        t, y = np.asarray(c["t_s"]), np.asarray(c["pes_um"])
+        if y.size > ENVELOPE_POINTS:
+            tb, lo, hi = envelope(t, y, ENVELOPE_POINTS // 4)
+            ax_t.fill_between(tb, lo, hi, color=c["color"], alpha=0.35, lw=0)
+            ax_t.plot(tb, 0.5 * (lo + hi), **{**style, "lw": 0.5})
+        else:
+            ax_t.plot(t, y, **style)
+        f, p = (np.asarray(v) for v in c["psd"])
+        keep = (f > 0) & (p > 0)              # a log axis takes neither 0 Hz nor a zero PSD
+        ax_p.loglog(f[keep], p[keep], **style)
+        handles.append(matplotlib.lines.Line2D([], [], **{**style, "lw": 1.6}, label=label))
+    top = max((line.get_ydata().max() for line in ax_p.get_lines() if len(line.get_ydata())), default=None)
+    if top is not None:
+        ax_p.set_ylim(bottom=max(ax_p.get_ylim()[0], top * PSD_DECADES))     # the range a reader compares
+    ax_t.set_xlabel("time [s]")
+    ax_t.set_ylabel("PES [um]")
+    ax_t.set_title(trace_title, fontsize=10)
+    ax_p.set_xlabel("frequency [Hz]")
+    ax_p.set_ylabel("PES PSD [um^2/Hz]")
+    ax_p.set_title("PES PSD (Welch, the analysed window)", fontsize=10)
+    if fr:
+        ax_r, ax_d = axes[1]
+        compared = False
+        for label, c in curves.items():
+            # a stepped sine's few dwells as points; a sweep's dense grid as a line
+            dense = len((c.get("response") or ((),))[0]) > 60
+            style = dict(color=c["color"], ls=c["ls"], lw=0.9, marker="" if dense else "o", ms=3)
+            if c.get("response"):
+                ax_r.loglog(*c["response"], **style)
+            if c.get("ratio_db"):
+                ax_d.semilogx(*c["ratio_db"], **style)
+                compared = True
+        if model is not None:
+            ax_r.loglog(model[1], model[2], ls="--", color="k", lw=1.0)
+            handles.append(matplotlib.lines.Line2D([], [], ls="--", color="k", lw=1.0, label=model[0]))
+        ax_d.axhline(0.0, color="k", lw=0.7)
+        if not compared:
+            ax_d.text(0.5, 0.5, "no run here to set against feedback only", ha="center", va="center",
+                      transform=ax_d.transAxes, fontsize=9)
+        ax_r.set_xlabel("frequency [Hz]")
+        ax_r.set_ylabel(response_ylabel)
+        ax_r.set_title("Frequency response of PES", fontsize=10)
+        ax_d.set_xlabel("frequency [Hz]")
+        ax_d.set_ylabel("|PES / PES_fb| [dB]")
+        ax_d.set_title("Against feedback only (below 0 dB: less PES)", fontsize=10)
+    for ax in axes.flat:
+        ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle(title, fontsize=11)
+    ncol = min(4, max(1, len(handles)))
+    rows = -(-len(handles) // ncol)
+    height = fig.get_figheight()
+    legend_frac = min(0.45, (0.22 * rows + 0.25) / height)        # inches of legend, as a fraction
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    return save_figure(fig, path, rect=(0.0, legend_frac, 1.0, 0.96))

@@ -46,6 +46,10 @@ def metrics_lines(m: dict) -> list[str]:
     if m.get("pes_amp_um") is not None:
         lines.append(f"  PES amplitude at {m['drive_freq_hz']:g} Hz: {m['pes_amp_um']:.3f} um "
                      f"(base {m['base_accel_amp_g']:.3f} G)")
+    if m.get("pes_harmonics_um") is not None:      # a runout run: the PES at each spindle harmonic
+        at = ", ".join(f"{a:.3f}" for a in m["pes_harmonics_um"])
+        lines.append(f"  PES at {m['spindle_hz']:g} Hz x 1..{len(m['pes_harmonics_um'])} (the runout's harmonics): "
+                     f"{at} um; repeatable RMS {m['pes_rro_um']:.3f} um")
     if m.get("pes_rms_um") is None:
         return lines
     lines.append(f"  PES RMS {m['pes_rms_um']:.3f} um, peak {m['pes_peak_um']:.3f} um, 3-sigma "
@@ -88,7 +92,8 @@ def analysis_lines(results: dict[str, dict]) -> list[str]:
         lines.append(name)
         lines += metrics_lines(m)
         if m.get("reduction_pct") is not None:
-            lines.append(f"  reduction against {fb_run_id(name, m['profile'])}: {m['reduction_pct']:.1f} %")
+            against = m.get("reduction_against") or fb_run_id(name, m["profile"], results)
+            lines.append(f"  reduction against {against}: {m['reduction_pct']:.1f} %")
         if m.get("fxlms_weights"):
             c = m["fxlms_weights"]
             lines.append(f"  FxLMS weights: {c['snapshots']} snapshots, final |w| = {c['final_norm']:.4g} V/(rad/s^2), "
@@ -119,6 +124,33 @@ def open_loop_lines(rep: dict, drive: str, png: Path) -> list[str]:
             + crossing_lines(rep) + [f"  Bode plot     {png}"])
 
 
+def set_loop_lines(rep: dict, label: str, drive: str, png: Path, notes: list[str], exported: list[str]) -> list[str]:
+    """A controller set's linear loop (``hdd-bench loop --controllers``): margins at every crossing,
+    the closed loop's poles, the |S| and |T| peaks, the closed-form reductions, the files."""
+    w = rep["poles"]["worst"]
+    lines = [f"linear loop of {label} ({', '.join(rep['controllers'])}), drive {drive}:",
+             f"  closed loop   {'stable' if rep['stable'] else 'UNSTABLE'}: {rep['poles']['count']} poles, the largest "
+             f"|z| = {rep['poles']['max_radius']:.6f} at {w['freq_hz']:.1f} Hz",
+             f"  crossover     {rep['crossover_hz']:8.1f} Hz, phase margin {rep['phase_margin_deg']:.1f} deg",
+             f"  gain margin   {rep['gain_margin_db']:8.2f} dB at {rep['phase_crossover_hz']:.0f} Hz (upper "
+             f"{_db(rep['upper_gain_margin_db'])}, lower {_db(rep['lower_gain_margin_db'])})"]
+    lines += crossing_lines(rep)
+    lines.append(f"  |T| peak      {rep['complementary_peak_db']:.1f} dB at {rep['complementary_peak_hz']:.0f} Hz")
+    red = rep.get("reduction_vs_fb_pct")
+    if red:
+        for source, words in (("table_accel", "base vibration"), ("runout_m", "track runout")):
+            lines.append(f"  PES reduction against fb, {words} (closed form): "
+                         + ", ".join(f"{f} Hz {v:.1f} %" for f, v in red[source].items()))
+    lines += [f"  note: {n}" for n in notes]
+    lines.append(f"  figure        {png}")
+    lines += [f"  exported      {e}" for e in exported]
+    return lines
+
+
+def _db(value) -> str:
+    return "none" if value is None else f"{value:+.2f} dB"
+
+
 def iir_design_lines(design, drive: str, png: Path) -> list[str]:
     """The IIR feedforward's fit to G_ref (``hdd-bench iir-design``): its coefficients and errors."""
     import numpy as np
@@ -137,7 +169,7 @@ def _roots(zs) -> str:
     return ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-12 else f"{z.real:.4g}" for z in zs)
 
 
-def observer_design_lines(drive: str, obs: dict, design, reports: dict, stable: bool, ratio: float,
+def observer_design_lines(drive: str, obs: dict, design, reports: dict, stable: bool, verdict: str,
                           plots: list) -> list[str]:
     """The disturbance observer designed for one drive (``hdd-bench dob-design``): its delays and
     zeros, each open loop's margins and crossings, the linear loop's decay, the plots."""
@@ -151,7 +183,7 @@ def observer_design_lines(drive: str, obs: dict, design, reports: dict, stable: 
                      f"GM {r['gain_margin_db']:.2f} dB at {r['phase_crossover_hz']:.0f} Hz (the smallest over every "
                      f"crossing)")
         lines += crossing_lines(r, indent="    ")
-    lines.append(f"  linear loop {'stable' if stable else 'UNSTABLE'} (impulse response tail/peak {ratio:.1e})")
+    lines.append(f"  linear loop {'stable' if stable else 'UNSTABLE'} ({verdict})")
     lines.append(f"  plots {', '.join(str(p) for p in plots)}")
     return lines
 
@@ -245,7 +277,8 @@ def controllers_lines(listing: dict, campaign: str | None = None) -> list[str]:
         period = c["update_period_s"]
         period = f"{period * 1e6:g} us" if isinstance(period, float) else period
         lines.append(f"  {name:22s} {ins} -> {c['command']} on {c['command_topic']}; {kind}; update {period}"
-                     + ("; in the loop" if c["in_loop"] else "") + ("; required" if c["required"] else ""))
+                     + ("; in the loop" if c["in_loop"] else "") + ("; required" if c["required"] else "")
+                     + ("; linear model" if c.get("linear_model") else ""))
         lines.append(f"  {'':22s} {c['description']}  [{c['source']}]")
     lines.append("signals a controller may read (smallest lag in samples):")
     lines.append("  " + ", ".join(f"{sig} ({lag})" for sig, lag in listing["readable_signals"].items()))

@@ -8,9 +8,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hdd_bench.analysis import analyze_run, reduction_pct
+from hdd_bench.analysis import analyze_run, pair_reductions
 from hdd_bench.bags import OutputLock, RunStatus, check_disk, check_output_folder, read_run_bag
-from hdd_bench.core import MODES, Catalogue, ControllerSet, fb_run_id
+from hdd_bench.core import MODES, Catalogue, ControllerSet
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import RunResult, run_direct
 from hdd_common.env import localhost_env
@@ -34,6 +34,7 @@ class RunOutcome:
     wall_s: float
     metrics: dict = field(default_factory=dict)
     reduction_pct: float | None = None      # against this bench's feedback-only run of the profile
+    reduction_against: str | None = None    # the run id of that run (pair_reductions' choice)
     run_status: RunStatus | None = None
 
     @property
@@ -45,23 +46,14 @@ class RunOutcome:
         return {"run_id": self.run_id, "bag": str(self.bag), "status": self.status,
                 "run_status": self.run_status.to_json() if self.run_status is not None else None,
                 "samples": self.samples, "wall_s": self.wall_s, "metrics": self.metrics,
-                "reduction_pct": self.reduction_pct}
+                "reduction_pct": self.reduction_pct, "reduction_against": self.reduction_against}
 
 
 def controller_set(controllers, catalogue: Catalogue, name: str | None = None) -> ControllerSet | str:
     """A set's name, a set, or a list of controller names (an unnamed set ``+``-joined)."""
     if isinstance(controllers, (str, ControllerSet)):
-        return controllers
-    names = list(controllers)
-    from dataclasses import replace
-
-    from hdd_bench.core import parse_sets
-    # parsed under a placeholder: parse_sets wants an identifier, and the unnamed set's name has '+'
-    try:
-        cset = parse_sets({"unnamed": {"controllers": names}}, "launcher script", catalogue.specs)["unnamed"]
-    except ConfigError as exc:
-        raise ConfigError(str(exc).replace("controller set 'unnamed'", f"controllers {names}")) from None
-    return replace(cset, name=name or "+".join(names))
+        return controllers          # a name (``fb``, ``servo+iir_ff``): build_run resolves it
+    return catalogue.unnamed_set(controllers, "launcher script", name)
 
 
 class Bench:
@@ -176,12 +168,15 @@ class Bench:
         res = self.run_config(cfg)
         bag = read_run_bag(res.bag)
         m = analyze_run(bag)
-        out = RunOutcome(cfg.run_id, res.bag, res.status, res.samples, round(time.perf_counter() - t0, 3), m,
-                         run_status=bag.run_status)
-        fb = self.results.get(fb_run_id(cfg.run_id, profile))
-        if cfg.controller_set != "fb" and fb is not None and fb.samples and res.samples:
-            out.reduction_pct = reduction_pct(m, fb.metrics)
+        # the wall time the bag records, as the report reads it back (this one's own only for an older writer)
+        wall_s = bag.status.get("wall_s", round(time.perf_counter() - t0, 3))
+        out = RunOutcome(cfg.run_id, res.bag, res.status, res.samples, wall_s, m, run_status=bag.run_status)
         self.results[cfg.run_id] = out
+        # the pairing the report makes: the fb run of the profile and tag, else the profile's only one
+        metrics = {rid: o.metrics for rid, o in self.results.items() if o.samples}
+        if res.samples:
+            pair_reductions(metrics)
+            out.reduction_pct, out.reduction_against = m.get("reduction_pct"), m.get("reduction_against")
         return out
 
 
