@@ -136,7 +136,7 @@ def test_run_ids_format_and_parse_back(profile, cset, tag, sweep, text, tmp_path
 
 def test_run_ids_refuse_what_a_folder_name_cannot_hold():
     with pytest.raises(ConfigError, match="cannot be part of a run id"):
-        run_id_of("sine40", "fb", "", (("drive", "config/drives/x.yaml"),))
+        run_id_of("sine40", "fb", "", (("drive", "my/drives/x.yaml"),))
     with pytest.raises(ConfigError, match="longer than a folder name"):
         run_id_of("sine40", "fb", "", tuple((f"k{i}", 1234.5678) for i in range(30)))
     assert RunId("sine40", "fb", "", (("a", "1"),)).sweep == (("a", "1"),)

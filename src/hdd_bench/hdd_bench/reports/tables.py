@@ -140,7 +140,8 @@ def set_loop_lines(rep: dict, label: str, drive: str, png: Path, notes: list[str
     if red:
         for source, words in (("table_accel", "base vibration"), ("runout_m", "track runout")):
             lines.append(f"  PES reduction against fb, {words} (closed form): "
-                         + ", ".join(f"{f} Hz {v:.1f} %" for f, v in red[source].items()))
+                         # + 0.0: a feedforward's runout reduction is -1e-13, not "-0.0 %"
+                         + ", ".join(f"{f} Hz {round(v, 1) + 0.0:.1f} %" for f, v in red[source].items()))
     lines += [f"  note: {n}" for n in notes]
     lines.append(f"  figure        {png}")
     lines += [f"  exported      {e}" for e in exported]
