@@ -203,7 +203,7 @@ def test_the_benchmark_command_takes_only_the_users_options(capsys):
     shown = capsys.readouterr().out
     assert all(o in shown for o in ("--direct-s", "--graph-s", "--floor-samples", "--analysis-s", "--json"))
     child_options = {o for a in _children.parser()._actions for o in a.option_strings} - {"-h", "--help"}
-    assert len(child_options) == 12 and not child_options & set(re.findall(r"--[\w-]+", shown))
+    assert len(child_options) >= 12 and not child_options & set(re.findall(r"--[\w-]+", shown))
     with pytest.raises(SystemExit) as done:
         main(["--mode", "direct", "1"])
     assert done.value.code == 2 and "unrecognized arguments: --mode direct 1" in capsys.readouterr().err

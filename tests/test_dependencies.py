@@ -33,6 +33,8 @@ DISTRIBUTIONS: dict[str, tuple[str | None, tuple[str, ...]]] = {
     "control": ("control", ("python3-control-pip",)),
     "markdown_it": ("markdown-it-py", ("python3-markdown-it",)),
     "dask": ("dask", ("python3-dask",)),
+    "websockets": ("websockets", ("python3-websockets",)),
+    "fsspec": ("fsspec", ("python3-fsspec",)),
     "dask.distributed": ("dask[distributed]", ("python3-dask", "python3-distributed")),
     **{ros: (None, (ros,)) for ros in (
         "rclpy", "ament_index_python", "std_msgs", "geometry_msgs", "sensor_msgs", "rosgraph_msgs",

@@ -26,7 +26,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <!-- no rosdep key for these yet: pip's mcap and control, and Debian's dask, distributed, lz4, zstandard -->
+  <!-- the keys rosdep's default database may lack (the -pip ones, ...) are in config/rosdep/hdd_bench.yaml -->
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-control-pip</exec_depend>
   <exec_depend>python3-dask</exec_depend>
@@ -34,6 +34,9 @@
   <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-markdown-it</exec_depend>
+  <exec_depend>python3-websockets</exec_depend>
+  <exec_depend>python3-fsspec</exec_depend>
+  <exec_depend>python3-s3fs</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -18,6 +18,7 @@ _EXPORTS = {
     "recorded_signals": "arrays",
     "DiskFull": "writer",
     "RunBagWriter": "writer",
+    "MemoryRecorder": "memory",
     "SYNCS": "writer",
     "disk_full_reason": "writer",
     "fsync_path": "writer",
@@ -30,6 +31,13 @@ _EXPORTS = {
     "check_output_folder": "outputs",
     "taken_back_if_refused": "outputs",
     "reopen_uncached": "uncached",
+    "OutputStore": "store",
+    "StoreError": "store",
+    "StoreURL": "store",
+    "is_store_url": "store",
+    "output_path": "store",
+    "output_store": "store",
+    "staged_store": "store",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -74,10 +74,17 @@ class RunBagWriter:
     ``compression``: the samples' chunks as written (``none``), or compressed with ``lz4`` or
     ``zstd`` (the MCAP format's own chunk compression, which rosbags, the ``mcap`` library and
     MCAP viewers read): ``bench.bag_compression``.
+
+    ``tap``: an observer of what the bag records (a live viewer's server,
+    :class:`hdd_bench.run.live.LiveServer`), told on the writer's thread, after each write:
+    ``begin(topics, {topic: msgtype}, config)``, ``samples(stamps_ns, signals)`` per block,
+    ``message(topic, stamp_ns, cdr)`` and ``messages(topic, stamps_ns, payloads)`` for the other
+    topics' messages, ``end()`` at the close.  It must return at once and never raise; the bag
+    is the same with or without it.
     """
 
     def __init__(self, path: Path, topics: list[Topic], config: dict, weights: list[str] = (),
-                 keep: frozenset[str] | set[str] = frozenset(), compression: str = "none"):
+                 keep: frozenset[str] | set[str] = frozenset(), compression: str = "none", tap=None):
         if compression != "none" and compression not in CHUNK_COMPRESSIONS:
             raise BagError(f"bag compression {compression!r}; use none or one of {', '.join(CHUNK_COMPRESSIONS)}")
         self.path = Path(path)
@@ -97,6 +104,11 @@ class RunBagWriter:
         self._writer.set_custom_data("hdd_bench.config", text)
         self._writer.write(self._conn[CONFIG_TOPIC], 0, string_msg(text))
         self._texts = {CONFIG_TOPIC: text}
+        self._tap = tap
+        if tap is not None:
+            tap.begin(list(topics), {CONFIG_TOPIC: STRING, STATUS_TOPIC: STRING, **{w: WEIGHTS_TYPE for w in weights}},
+                      {"format": BAG_FORMAT, **config})
+            tap.message(CONFIG_TOPIC, 0, string_msg(text))
         self._controllers = tuple(config.get("controllers", ()))     # the names a status string may give
         self._keep = frozenset(keep)
         self._kept: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []     # per block: stamps, signals
@@ -148,6 +160,8 @@ class RunBagWriter:
         self.samples += stamps_ns.size
         if stamps_ns.size:
             self.last_stamp_ns = int(stamps_ns[-1])
+        if self._tap is not None:
+            self._tap.samples(stamps_ns, signals)
 
     def write_weights_block(self, topic: str, stamps_ns: np.ndarray, weights: np.ndarray) -> None:
         """Snapshots ``weights[i]`` at ``stamps_ns[i]`` on ``topic`` as one chunk (the direct mode's, per block)."""
@@ -161,12 +175,16 @@ class RunBagWriter:
                       new_block=False)
         if self._keep and topic == WEIGHTS_TOPIC:
             self._kept_weights.append((stamps_ns.copy(), np.array(weights, dtype=float)))
+        if self._tap is not None:
+            self._tap.messages(topic, stamps_ns, payloads)
 
     def write_weights(self, topic: str, stamp_ns: int, data: bytes | np.ndarray) -> None:
         """One snapshot on ``topic``: the CDR a node sent, or the array itself."""
         if not isinstance(data, (bytes, bytearray, memoryview)):
             data = weights_msg(stamp_ns, data, topic.strip("/").split("/")[0])
         self._writer.write(self._conn[topic], int(stamp_ns), bytes(data))
+        if self._tap is not None:
+            self._tap.message(topic, int(stamp_ns), bytes(data))
         if self._keep and topic == WEIGHTS_TOPIC:
             self._kept_weights.append((np.array([stamp_ns], dtype=np.int64), decode_weights([bytes(data)])))
 
@@ -239,6 +257,9 @@ class RunBagWriter:
         self._writer.set_custom_data("hdd_bench.status", text)
         self._writer.write(self._conn[STATUS_TOPIC], self.last_stamp_ns, string_msg(text))
         self._writer.close()
+        if self._tap is not None:
+            self._tap.message(STATUS_TOPIC, self.last_stamp_ns, string_msg(text))
+            self._tap.end()
         sync_bag(self.path)
         self.closed = True
         for rec in self._records.values():
@@ -251,18 +272,25 @@ class RunBagWriter:
         bag keeps: a block the disk did not take is not among them) and the FxLMS weights."""
         if not self.closed:
             raise RuntimeError(f"{self.path}: close the bag before asking what it keeps")
-        bag = RunBag(self.path, json.loads(self._texts[CONFIG_TOPIC]), json.loads(self._texts[STATUS_TOPIC]))
-        for t in self.topics:
-            names = [s for s in t.signals if s in self._keep]
-            if not names:
-                continue
-            bag.stamps_ns[t.name] = np.concatenate([np.zeros(0, dtype=np.int64)] + [st for st, _ in self._kept])
-            for s in names:
-                bag.signals[s] = np.concatenate([np.zeros(0)] + [v[s] for _, v in self._kept])
-        if self._kept_weights:
-            bag.set_weights(np.concatenate([st for st, _ in self._kept_weights]),
-                            np.concatenate([w for _, w in self._kept_weights]))
-        return bag
+        return kept_bag(self.path, self._texts[CONFIG_TOPIC], self._texts[STATUS_TOPIC], self.topics, self._keep,
+                        self._kept, self._kept_weights)
+
+
+def kept_bag(path: Path, config_text: str, status_text: str, topics, keep, kept: list, kept_weights: list) -> RunBag:
+    """A :class:`RunBag` of the kept signals from their blocks: ``kept`` holds ``(stamps_ns,
+    {signal: samples})`` per block, ``kept_weights`` ``(stamps_ns, weights)`` per snapshot block
+    (what a writer, or a recorder that writes nothing, kept of a run)."""
+    bag = RunBag(path, json.loads(config_text), json.loads(status_text))
+    for t in topics:
+        names = [s for s in t.signals if s in keep]
+        if not names:
+            continue
+        bag.stamps_ns[t.name] = np.concatenate([np.zeros(0, dtype=np.int64)] + [st for st, _ in kept])
+        for s in names:
+            bag.signals[s] = np.concatenate([np.zeros(0)] + [v[s] for _, v in kept])
+    if kept_weights:
+        bag.set_weights(np.concatenate([st for st, _ in kept_weights]), np.concatenate([w for _, w in kept_weights]))
+    return bag
 
 
 def disk_full_reason(exc: DiskFull, t_s: float) -> str:

@@ -28,7 +28,7 @@ _EXPORTS = {
     "summarize_population": "population.statistics",
     "run_summary": "population.tasks",
     "run_task": "population.tasks",
-    "run_tasks": "population.tasks",
+    "run_tasks": "population.store_tasks",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

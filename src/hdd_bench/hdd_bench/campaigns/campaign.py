@@ -24,9 +24,11 @@ from hdd_bench.bags import (
     bag_megabytes,
     check_disk,
     check_output_folder,
+    output_store,
     read_run_bag,
     recover_run_bag,
     run_bag_folders,
+    staged_store,
     unfinished_mcap,
 )
 from hdd_bench.core import load_yaml, sweep_values
@@ -158,37 +160,56 @@ def runs_to_run(runs: list, out: Path, resume: bool, quiet: bool = False) -> lis
 
 def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = False, mode: str = "direct",
                  window: int = DEFAULT_WINDOW, controller_processes: str = "campaign", bench=None,
-                 controllers: dict | None = None) -> dict:
+                 controllers: dict | None = None, live=None) -> dict:
     """Validate, run every run into ``out/<run id>``, write ``out/summary.json`` and the report.
 
     The runs go through a :class:`hdd_bench.run.session.Bench` in ``mode`` (or ``bench``, one of the
     caller's, whose graph is then reused, and whose ``controllers`` the campaign knows too).
     ``controllers``: declarations to use besides the registered ones, as :class:`Bench` takes.
+    ``live``: a :class:`hdd_bench.run.LiveServer` every run is served on as it is recorded (not with ``bench``: its own).
     With ``resume``, runs whose bag is finished and ok with the same configuration are kept and
-    skipped; an unfinished or failed bag is moved to ``<run id>.failed-N``.
+    skipped; an unfinished or failed bag is moved to ``<run id>.failed-N``.  ``out`` may be an
+    object store's URL (``s3://bucket/prefix``, :class:`hdd_bench.bags.OutputStore`): the campaign
+    runs in a local staging folder mirroring it, each bag uploaded whole as its run ends, the summary
+    and report after them.
 
     Every run is validated first (a refusal raises ConfigError and nothing runs); a run that fails
     is recorded with its status, and the campaign goes on (``bench.on_failure``).  Returns the
     summary (``summary.json``).
     """
+    store = output_store(out)
+    if store is not None:         # an object store's URL: the campaign runs in a staging folder that mirrors it
+        with store.staged() as local:
+            return run_campaign(path, local, quiet, resume, mode, window, controller_processes, bench, controllers,
+                                live)
     t0 = time.perf_counter()
     path = Path(path)
     extra = {**getattr(bench, "extra_controllers", {}), **(controllers or {})}
     header, runs = load_campaign(path, extra)
     out = Path(out)
     session = bench or Bench(mode, out, window, campaign=load_yaml(path), controller_processes=controller_processes,
-                             where=str(path), controllers=extra)
+                             where=str(path), controllers=extra, live=live)
     for cfg in runs:
         session.refuse_mode(cfg)         # before anything runs
     check_output_folder(out)
     with OutputLock(out):
         runs = runs_to_run(runs, out, resume, quiet)
         session.out = out
+        runner = session.run_config
+        store = staged_store(out)
+        if store is not None:
+            store.push(out)           # bags moved aside by resume
+
+            def runner(cfg, progress, run=session.run_config):
+                """A run, then its bag uploaded whole to the store."""
+                res = run(cfg, progress=progress)
+                store.push(out)
+                return res
         if bench is None:
             with session:
-                execute(runs, session.run_config, out, quiet)
+                execute(runs, runner, out, quiet)
         else:
-            execute(runs, session.run_config, out, quiet)
+            execute(runs, runner, out, quiet)
         bags: dict = {}
         # this invocation only: with --resume, the kept runs' own wall times are in their bags
         header = {**header, "wall_s": {"campaign_runs": round(time.perf_counter() - t0, 1), "mode": session.mode}}

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hdd_bench import __version__
-from hdd_bench.bags import BAG_FOLDER_TEXT, BagError, OutputLock, run_bag_folders
+from hdd_bench.bags import BAG_FOLDER_TEXT, BagError, OutputLock, StoreURL, output_store, run_bag_folders
 from hdd_bench.campaigns.campaign import summarize, write_atomically
 from hdd_bench.core import config_hash
 from hdd_bench.reports import write_report
@@ -76,8 +76,9 @@ def report_folder(out: Path | str, log=None) -> FolderReport:
 
     Parameters
     ----------
-    out : path
-        A folder of run bags (:func:`hdd_bench.bags.run_bag_folders`).
+    out : path or str
+        A folder of run bags (:func:`hdd_bench.bags.run_bag_folders`), or an object store's URL
+        (``s3://bucket/prefix``: :class:`hdd_bench.bags.OutputStore`).
     log : callable, optional
         Receives progress lines (the studies the report runs).
 
@@ -93,6 +94,11 @@ def report_folder(out: Path | str, log=None) -> FolderReport:
         ``out`` holds no run bag.  A bag that cannot be read does not raise: it is listed as
         refused, with its reason, and the rest are reported.
     """
+    store = output_store(out)
+    if store is not None:         # an object store's URL: its bags downloaded, summary.json and the report uploaded
+        with store.staged() as local:
+            done = report_folder(local, log)
+        return FolderReport(StoreURL(store.url) / done.report.relative_to(local).as_posix(), done.summary, done.refused)
     out = Path(out)
     if not out.is_dir():
         raise ConfigError(f"{out}: no such folder; give the folder the runs were written into ({BAG_FOLDER_TEXT})")

@@ -216,14 +216,52 @@ def cmd_dob_design(args) -> int:
     return 0
 
 
+class _NoLive:
+    """No live server (no --live): what :func:`_live` gives then."""
+
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _live(args):
+    """``--live [PORT]``: a :class:`hdd_bench.run.LiveServer` as a context manager (served until
+    the command ends); without it, None.  ``--live-wait``: the runs start once a viewer subscribed
+    to /drive/pes."""
+    if getattr(args, "live", None) is None:
+        return _NoLive()
+    from hdd_bench.run import LiveServer
+    try:
+        live = LiveServer(port=args.live, host=args.live_host, rate_hz=args.live_rate)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    print(f"hdd-bench: live on {live.url} (Foxglove or Lichtblick: Open connection, Foxglove WebSocket; "
+          "layout config/foxglove/hdd_bench_layout.json)", file=sys.stderr)
+    if args.live_wait:
+        print("hdd-bench: waiting for a viewer to subscribe to /drive/pes (Ctrl-C to stop)", file=sys.stderr)
+        live.wait_for_subscriber("/drive/pes")
+    return live
+
+
 def cmd_run(args) -> int:
+    with _live(args) as live:
+        return _run(args, live)
+
+
+def _run(args, live) -> int:
     from hdd_bench.analysis import analyze_run
-    from hdd_bench.bags import read_run_bag
+    from hdd_bench.bags import is_store_url, read_run_bag
     from hdd_bench.run import Bench, build_run
+    from hdd_common.params import ConfigError
+    if is_store_url(args.out):        # not a local folder named "s3:"
+        raise ConfigError(f"--out {args.out}: `hdd-bench run` writes its bag to a local folder; give one, or run it "
+                          "as a campaign (`hdd-bench campaign FILE --out URL`), which writes to an object store")
     bench = {"seed": args.seed} if args.seed is not None else {}
     if args.duration is not None:
         bench["duration_s"] = args.duration
-    session = Bench(args.mode, Path(args.out), window=args.window)
+    session = Bench(args.mode, Path(args.out), window=args.window, live=live)
     from hdd_bench.core import resolve_controllers
     controllers = resolve_controllers(args.controllers, session.catalogue, "--controllers")
     cfg = build_run(args.profile, controllers, drive=args.drive, layers=_layers(args), bench=bench,
@@ -289,33 +327,39 @@ def cmd_controllers(args) -> int:
 
 
 def cmd_campaign(args) -> int:
-    from hdd_bench.bags import taken_back_if_refused
+    import contextlib
+
+    from hdd_bench.bags import output_path, taken_back_if_refused
     from hdd_bench.campaigns import run_campaign
     from hdd_bench.core import campaign_file
-    with taken_back_if_refused(Path(args.out)):
-        summary = run_campaign(campaign_file(args.file), Path(args.out), quiet=args.quiet, resume=args.resume,
-                               mode=args.mode, window=args.window)
+    out = output_path(args.out)           # a local folder, or an object store's URL
+    with taken_back_if_refused(out) if isinstance(out, Path) else contextlib.nullcontext(), _live(args) as live:
+        summary = run_campaign(campaign_file(args.file), out, quiet=args.quiet, resume=args.resume,
+                               mode=args.mode, window=args.window, live=live)
     from hdd_bench.reports import campaign_lines, failed_runs
-    _print_lines(campaign_lines(summary, Path(args.out)))      # run_campaign wrote its summary and report
+    _print_lines(campaign_lines(summary, out))      # run_campaign wrote its summary and report
     return 0 if not failed_runs(summary) else 1
 
 
 def cmd_population(args) -> int:
+    from hdd_bench.bags import output_path
     from hdd_bench.campaigns import run_population
     from hdd_bench.core import campaign_file
     workers = args.workers or os.cpu_count() or 1
-    summary = run_population(campaign_file(args.file), Path(args.out), mode=args.mode, workers=workers,
+    out = output_path(args.out)           # a local folder, or an object store's URL
+    summary = run_population(campaign_file(args.file), out, mode=args.mode, workers=workers,
                              scheduler=args.scheduler, quiet=args.quiet, resume=args.resume,
                              runs_per_task=args.runs_per_task)
     from hdd_bench.reports import population_lines
-    _print_lines(population_lines(summary, Path(args.out)))
+    _print_lines(population_lines(summary, out))
     return 0
 
 
 def cmd_report(args) -> int:
+    from hdd_bench.bags import output_path
     from hdd_bench.campaigns import report_folder
     # the bags are the record: summary.json is rebuilt from them (a campaign's header kept)
-    done = report_folder(Path(args.dir))
+    done = report_folder(output_path(args.dir))
     for name, why in done.refused.items():
         print(f"hdd-bench: refused {name}: {why}", file=sys.stderr)
     print(done.report)
@@ -335,6 +379,17 @@ def cmd_recover(args) -> int:
 
 
 def cmd_replay(args) -> int:
+    if args.live is not None:
+        # to Foxglove's viewers, not onto the ROS graph: no rclpy
+        from hdd_bench.run import serve_bag
+        try:
+            with _live(args) as live:
+                serve_bag(Path(args.bag), live, rate=args.rate, loop=args.loop,
+                          log=lambda text: print(text, file=sys.stderr))
+                live.flush()
+        except KeyboardInterrupt:
+            return 130
+        return 0
     from hdd_bench.run import ReplayIncomplete, ReplayRefused, replay_bag
     try:
         summary = replay_bag(Path(args.bag), rate=args.rate, loop=args.loop, wait_subscribers=args.wait_subscribers,
@@ -445,6 +500,19 @@ def build_parser() -> argparse.ArgumentParser:
                        help="graph modes: samples a node may run ahead of the bench's /clock (default 16; the "
                             "samples are the same for any window, 1 puts the clock on every sample's critical path)")
 
+    def live_args(p, what="the run's recording"):
+        from hdd_bench.run.live import LIVE_HOST, LIVE_PORT, LIVE_RATE_HZ
+        p.add_argument("--live", type=int, nargs="?", const=LIVE_PORT, default=None, metavar="PORT",
+                       help=f"serve {what} to Foxglove or Lichtblick on the Foxglove WebSocket protocol, "
+                            f"ws://{LIVE_HOST}:PORT (default port {LIVE_PORT}; docs/live.md)")
+        p.add_argument("--live-rate", type=float, default=LIVE_RATE_HZ, metavar="HZ",
+                       help=f"with --live: samples per simulated second on each sample topic (default {LIVE_RATE_HZ:g}; "
+                            "the bag keeps every sample)")
+        p.add_argument("--live-host", default=LIVE_HOST, metavar="HOST",
+                       help=f"with --live: the address to listen on (default {LIVE_HOST}, this machine only)")
+        p.add_argument("--live-wait", action="store_true",
+                       help="with --live: start once a viewer has subscribed to /drive/pes")
+
     def config_args(p):
         p.add_argument("--drive", help="named drive configuration (config/drives/<name>.yaml) or a YAML path")
         p.add_argument("--params", action="append", metavar="FILE", help="ROS 2 parameter file (repeatable)")
@@ -504,6 +572,7 @@ def build_parser() -> argparse.ArgumentParser:
     mode_args(p)
     p.add_argument("--out", default="bags", help="folder; the bag is OUT/<run id>")
     p.add_argument("--json", action="store_true")
+    live_args(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("campaign", help="run a campaign file: bags, summary.json, report")
@@ -513,6 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
     mode_args(p)
     p.add_argument("--resume", action="store_true",
                    help="keep finished runs already in --out, redo unfinished ones (moved aside), then report")
+    live_args(p, "each run's recording")
     p.set_defaults(func=cmd_campaign)
 
     p = sub.add_parser("population", help="run a population campaign (drives drawn from distributions) on "
@@ -564,6 +634,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-lossy-readers", action="store_true",
                    help="with --lossless, replay even to readers it cannot vouch for (named; it is then "
                         "lossless for the others only)")
+    live_args(p, "the bag (instead of the ROS graph; --rate and --loop apply)")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("benchmark", help="every execution mode with the full node set, beside the middleware "

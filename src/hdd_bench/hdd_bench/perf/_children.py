@@ -21,6 +21,8 @@ def parser() -> argparse.ArgumentParser:
     kind.add_argument("--simulation", nargs=2, metavar=("MODE", "SECONDS"), help="the fused loop alone, no bag")
     kind.add_argument("--population", nargs=2, metavar=("MODE", "WORKERS"),
                       help="the benchmark's population on WORKERS local workers")
+    kind.add_argument("--bagless", nargs=2, metavar=("MODE", "WORKERS"),
+                      help="the population without bags on WORKERS local workers")
     kind.add_argument("--plugin", nargs=2, metavar=("MODE", "SECONDS"), help="servo and the example plugin in MODE")
     kind.add_argument("--compressed", nargs=2, metavar=("COMPRESSION", "SECONDS"),
                       help="a direct run with bench.bag_compression COMPRESSION")
@@ -57,6 +59,8 @@ def measure(args: argparse.Namespace):
         return bm.measure_plugin(args.plugin[0], float(args.plugin[1]), args.python_step)
     if args.compressed:
         return bm.measure_compressed(args.compressed[0], float(args.compressed[1]))
+    if args.bagless:
+        return bm.measure_bagless_population(int(float(args.bagless[1])))
     if args.population:
         return bm.measure_population(int(float(args.population[1])), compression=args.bag_compression)
     if args.simulation:

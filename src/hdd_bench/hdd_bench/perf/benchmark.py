@@ -312,6 +312,60 @@ def measure_compressed(compression: str, duration_s: float) -> dict:
             "cpu_ms_per_sim_s": cpu / sim_s * 1e3}
 
 
+# ---- --live (issue 38, F1): the direct mode with and without a viewer on the live server ----
+
+_LIVE_VIEWER = """
+import json, sys
+from websockets.sync.client import connect
+frames = 0
+with connect(sys.argv[1], subprotocols=["foxglove.websocket.v1"], max_size=None) as ws:
+    try:
+        for frame in ws:
+            if isinstance(frame, str) and json.loads(frame).get("op") == "advertise":
+                ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": c["id"], "channelId": c["id"]} for c in json.loads(frame)["channels"]]}))
+            elif not isinstance(frame, str):
+                frames += 1
+    except Exception:
+        pass
+print(frames)
+"""
+
+
+def measure_live(duration_s: float, pairs: int = 2) -> dict:
+    """The direct mode's speed without and with ``--live`` (a :class:`hdd_bench.run.LiveServer` on
+    a free loopback port, one viewer in another process subscribed to every channel and reading),
+    in turn ``pairs`` times; the median of each, their ratio, and what was sent, received and
+    dropped."""
+    import statistics
+
+    from hdd_bench.run import LiveServer, run_direct
+    walls = {"off": [], "on": []}
+    with tempfile.TemporaryDirectory() as tmp, LiveServer(port=0) as live:
+        viewer = subprocess.Popen([sys.executable, "-c", _LIVE_VIEWER, live.url], stdout=subprocess.PIPE, text=True)
+        with live._subscribed:
+            live._subscribed.wait_for(lambda: live.subscriptions["/drive/pes"] > 0, 30)
+        run_direct(full_run_config(0.01), Path(tmp) / "warm-up")
+        for i in range(pairs):
+            for key in ("off", "on"):
+                cfg = full_run_config(duration_s)
+                t0 = time.perf_counter()
+                res = run_direct(cfg, Path(tmp) / f"{key}{i}", live=live if key == "on" else None)
+                walls[key].append(time.perf_counter() - t0)
+                if res.status != "ok":
+                    raise RuntimeError(f"live benchmark: {res.status}")
+        live.flush()
+        sent, dropped = live.sent, live.dropped_blocks
+        dropped_frames = sum(c.dropped for c in list(live._server.clients))
+        live.close()           # the viewer's connection closes with it
+        received = int((viewer.communicate(timeout=30)[0].strip() or "0"))
+    off, on = statistics.median(walls["off"]), statistics.median(walls["on"])
+    sim_s = res.samples * cfg.ts
+    return {"sim_s": sim_s, "rate_hz": live.rate_hz, "rtf_off": sim_s / off, "rtf_on": sim_s / on,
+            "slowdown": on / off, "messages_sent": sent, "frames_received": received,
+            "frames_dropped": dropped_frames, "blocks_dropped": dropped}
+
+
 # ---- the floor: a ring of forwarding nodes with no work in the callbacks ----
 
 def _ring_node(i: int, path: list[tuple[str, str]], context=None):
@@ -442,6 +496,128 @@ POPULATION_DRIVES = 48
 # the compressed population: its bench.bag_compression, and its pairs after the five uncompressed ones
 COMPRESSED_POPULATION = "lz4"
 COMPRESSED_POPULATION_PAIRS = 3
+
+
+# the population at scale: no bags (keep_bags: none, the metrics computed as the runs run), the
+# sets of config/campaigns/population_10k.yaml, its drives' spreads; drives per measurement
+BAGLESS_POPULATION = """campaign: benchmark_population_bagless
+defaults: {{drive: rigid_once, bench: {{duration_s: {duration}, settle_s: 0.2, seed: 1}}}}
+population:
+  drives: {drives}
+  seed: 1
+  vary:
+    drive_plant.actuator.l_gy: {{normal: [0.096e-3, 0.05e-3]}}
+    drive_plant.actuator.k_h: {{relative: 0.1}}
+    drive_plant.actuator.k_s: {{relative: 0.1}}
+  profiles: [random]
+  controllers: [fb, dobrobust]
+  keep_bags: none
+"""
+BAGLESS_DRIVES = 1500
+BAGLESS_PAIRS = 3
+
+
+def measure_loop_alone(cfgs: list, repeats: int = 3) -> dict:
+    """The fused loop alone (no bag, no metrics) of each run configuration in ``cfgs``, each run
+    ``repeats`` times on fresh cores, compiled before timing: simulated seconds per wall second
+    over all of them (``sim_s_per_s``)."""
+    from hdd_bench.run import DIRECT_BLOCK, Cores, next_block
+    sim, wall = 0.0, 0.0
+    for cfg in cfgs:
+        target = cfg.params["shaker"]["profile.target"]
+        for _ in range(repeats):
+            cores = Cores(cfg)
+            next_block(cores, 10, target, 0, cfg.samples)
+            t0 = time.perf_counter()
+            done = 10
+            while done < cfg.samples:
+                done += next_block(cores, min(DIRECT_BLOCK, cfg.samples - done), target, done, cfg.samples, {})[1]
+            wall += time.perf_counter() - t0
+            sim += (done - 10) * cfg.ts
+    return {"sim_s": sim, "wall_s": wall, "sim_s_per_s": sim / wall}
+
+
+def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, duration_s: float = 1.0) -> dict:
+    """Runs per minute of a population that writes no bags (fb and dobrobust on random), on
+    ``workers`` local workers, beside the fused loop alone of its runs measured in the same process
+    just before (:func:`measure_loop_alone`): ``per_worker_of_loop`` is each worker's simulated
+    seconds per second over the loop's.  The design of every run in the main process is timed
+    apart (``design_s``; per run ``design_ms_per_run``), as are the cluster's start and the
+    workers' warm-up; the throughput is from the first run submitted to the last result."""
+    from hdd_bench.campaigns import execute, summarize_population
+    from hdd_bench.plans import load_population
+    with tempfile.TemporaryDirectory() as tmp:
+        f = Path(tmp) / "population.yaml"
+        f.write_text(BAGLESS_POPULATION.format(drives=drives, duration=duration_s))
+        t0 = time.perf_counter()
+        pop = load_population(f)
+        design = time.perf_counter() - t0
+        one_per_set = list({cfg.controller_set: cfg for cfg in pop.runs}.values())
+        loop = measure_loop_alone(one_per_set)
+        cluster, client, startup = None, None, 0.0
+        try:
+            if workers > 1:
+                from dask.distributed import Client
+
+                from hdd_bench.campaigns import local_cluster
+                t0 = time.perf_counter()
+                cluster = local_cluster(workers)
+                client = Client(cluster)
+                startup = time.perf_counter() - t0
+                client.gather([client.submit(warm_worker, one_per_set, workers=[w], pure=False)
+                               for w in client.scheduler_info()["workers"]])
+            else:
+                warm_worker(one_per_set)
+            steal0 = cpu_steal()
+            t0 = time.perf_counter()
+            results = execute(pop.runs, Path(tmp) / "out", "direct", workers, client=client,
+                              summary_threshold_m=pop.spec.threshold_m, bags=set())
+            wall = time.perf_counter() - t0
+            steal = steal_fraction(steal0, cpu_steal())
+        finally:
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
+        t0 = time.perf_counter()
+        summarize_population(Path(tmp) / "out", pop.header, pop.spec, results)
+        summary_s = time.perf_counter() - t0
+    per_worker = len(results) * duration_s / wall / workers
+    return {"workers": workers, "runs": len(results), "failed": sum(r["status"] != "ok" for r in results),
+            "sim_s_per_run": duration_s, "wall_s": wall, "runs_per_min": 60 * len(results) / wall,
+            "sim_s_per_s_per_worker": per_worker, "loop_alone": loop, "per_worker_of_loop": per_worker / loop["sim_s_per_s"],
+            "design_s": design, "design_ms_per_run": 1e3 * design / len(pop.runs), "cluster_start_s": startup,
+            "summary_s": summary_s, "steal_fraction": steal,
+            "per_worker": worker_breakdown(results, wall)}
+
+
+def measure_bagless_scaling(pairs: int = BAGLESS_PAIRS) -> dict:
+    """:func:`measure_bagless_population` on 1 and 2 workers, ``pairs`` pairs back to back in
+    alternating order, each in a fresh process (``pairs``: [1 worker, 2 workers] each); the
+    speed-up is the median pair's."""
+    import statistics
+    done = []
+    for i in range(pairs):
+        order = (1, 2) if i % 2 == 0 else (2, 1)
+        pair = {w: run_child("bagless", "direct", w) for w in order}
+        done.append([pair[1], pair[2]])
+    ratios = [two["runs_per_min"] / one["runs_per_min"] for one, two in done]
+    return {"pairs": done, "speedup_pairs": ratios, "speedup": statistics.median(ratios),
+            "per_worker_of_loop": {str(w): [p[w - 1]["per_worker_of_loop"] for p in done] for w in (1, 2)}}
+
+
+def _print_bagless(b: dict) -> None:
+    """The bagless population's lines of :func:`print_table`."""
+    for p in b["pairs"]:          # [1 worker, 2 workers]
+        print("  population, no bags: " + "; ".join(
+            f"{r['workers']} worker(s) {r['runs_per_min']:.0f} runs/min, {r['sim_s_per_s_per_worker']:.0f} "
+            f"simulated s/s each = {r['per_worker_of_loop']:.2f} of the loop alone "
+            f"({r['loop_alone']['sim_s_per_s']:.0f} s/s)" for r in p)
+            + f"; 2 / 1 = {p[1]['runs_per_min'] / p[0]['runs_per_min']:.2f}x")
+    one = b["pairs"][0][0]
+    print(f"  population, no bags: 2 workers / 1 = {b['speedup']:.2f}x (median of "
+          f"{', '.join(f'{v:.2f}' for v in b['speedup_pairs'])}); {one['runs']} runs of {one['sim_s_per_run']:g} s, "
+          f"designed in the main process at {one['design_ms_per_run']:.1f} ms a run before they run")
 
 
 def warm_worker(cfgs: list) -> dict:
@@ -685,6 +861,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
         os.sync()
         d["analysis_60s"] = run_child("analyse-bag", str(long_bag), analysis_s)
     population, speedup = measure_population_scaling()
+    bagless = measure_bagless_scaling()
     # the same population with its bags compressed: less disk for more CPU, so where the
     # disk holds two workers back, this shows how far they go when it does not
     compressed_population, compressed_speedup = measure_population_scaling(COMPRESSED_POPULATION_PAIRS,
@@ -694,6 +871,7 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
                                   ("single", graph_s, False), ("processes", graph_s, False))]
     # the bag compressed as bench.bag_compression offers, each in turn with an uncompressed run
     compressed = [run_child("compressed", c, direct_s) for c in ("none", "lz4", "zstd")]
+    live = measure_live(min(direct_s, 5.0))        # --live (issue 38, F1)
     # the loop's two messages alone across processes: what the critical path's latency costs
     ring = run_child("floor", "processes", floor_samples, "--layout", "ring")
     rows["processes"]["loop_ring_us_per_sample"] = ring["us_per_sample"]
@@ -701,11 +879,12 @@ def run_benchmark(direct_s: float = 10.0, graph_s: float = 0.2, floor_samples: i
     return {"full_set": FULL_SET, "loop_path": [t for t, _ in loop_path()],
             "deliveries_per_sample": len(deliveries_per_sample()),
             "rows": list(rows.values()), "floors": list(floors.values()), "population": population,
-            "population_speedup": speedup,
+            "population_speedup": speedup, "population_bagless": bagless,
             "population_compressed": {"bag_compression": COMPRESSED_POPULATION, "population": compressed_population,
                                       "population_speedup": compressed_speedup},
             "plugin": {"controller": PLUGIN, "set": ["servo", PLUGIN], "rows": plugin},
             "bag_compression": compressed,
+            "live": live,
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
@@ -815,6 +994,8 @@ def print_table(result: dict) -> None:
               f"{p['loop_ring_us_per_sample']:.0f} us per sample (the critical path's latency)")
     cpus = result.get("machine", {}).get("cpus")
     _print_population(result.get("population", []), result.get("population_speedup"), cpus)
+    if result.get("population_bagless"):
+        _print_bagless(result["population_bagless"])
     pc = result.get("population_compressed")
     if pc:
         print(f"  the same population, its bags compressed (bench.bag_compression {pc['bag_compression']}):")
@@ -824,6 +1005,11 @@ def print_table(result: dict) -> None:
     for c in result.get("bag_compression", []):
         print(f"  direct, bench.bag_compression {c['compression']:<4}: {c['rtf']:5.1f}x real time, "
               f"{c['bag_mb_per_sim_s']:5.2f} MB of bag and {c['cpu_ms_per_sim_s']:3.0f} ms of CPU per simulated second")
+    lv = result.get("live")        # --live (issue 38, F1)
+    if lv:
+        print(f"  direct, --live (one viewer reading, {lv['rate_hz']:g} Hz per topic): {lv['rtf_on']:5.1f}x real time "
+              f"against {lv['rtf_off']:5.1f}x without, {lv['slowdown']:.2f}x the wall time; {lv['messages_sent']} messages "
+              f"sent, {lv['frames_received']} received by the viewer (another process)")
     plug = result.get("plugin")
     if plug:
         print(f"the example plugin: {' + '.join(plug['set'])}, sine100, every topic recorded")
@@ -841,7 +1027,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--analysis-s", type=float, default=60.0,
                     help="simulated seconds of the bag whose analysis is measured (default 60: about 1 GB, deleted after)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--population-only", action="store_true",
+                    help="only the population without bags on 1 and 2 workers, beside the fused loop alone")
     args = ap.parse_args(argv)
+    if args.population_only:
+        result = {"population_bagless": measure_bagless_scaling()}
+        if args.json:
+            print(json.dumps(result, indent=1))
+        else:
+            _print_bagless(result["population_bagless"])
+        return 0
     result = run_benchmark(args.direct_s, args.graph_s, args.floor_samples, args.analysis_s)
     if args.json:
         print(json.dumps(result, indent=1))

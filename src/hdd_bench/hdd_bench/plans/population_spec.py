@@ -21,6 +21,7 @@ drive x profile x controller set a run, every run built (validated) before anyth
         key: drive_plant.actuator.l_gy
         offsets: [-0.2e-3, -0.1e-3, 0.0, 0.1e-3, 0.2e-3]
         controllers: [fb, iir, fxlms]
+      keep_bags: [failed, {worst: 3, best: 1, metric: pes_3sigma_um}]    # default: all
 
 Drive ``i`` draws from ``numpy.random.default_rng([seed, i])``, keys in sorted order, so a drive's
 values depend on the seed and its index only (not on N, nor on which worker runs it).  The fixed
@@ -42,7 +43,12 @@ from hdd_bench.run import build_run
 from hdd_common.params import ConfigError
 
 TOP_KEYS = {"campaign", "description", "defaults", "population"}
-POPULATION_KEYS = {"drives", "seed", "vary", "fixed", "profiles", "controllers", "fxlms", "off_track", "sweep"}
+POPULATION_KEYS = {"drives", "seed", "vary", "fixed", "profiles", "controllers", "fxlms", "off_track", "sweep",
+                   "keep_bags"}
+# the metrics keep_bags' worst and best rank by: summary.json's, and the time off track; True: higher is worse
+RANKED_METRICS = {"pes_rms_um": True, "pes_3sigma_um": True, "pes_peak_um": True, "pes_amp_um": True,
+                  "pes_rro_um": True, "dac_saturations": True, "off_track_fraction": True, "off_track_events": True,
+                  "reduction_pct": False}
 SWEEP_KEYS = {"key", "offsets", "values", "controllers", "profiles"}
 DISTRIBUTIONS = ("normal", "uniform", "relative")
 TRACK_PITCH_M = 25.4e-3 / 2000        # 2000 tracks per inch
@@ -61,6 +67,8 @@ class PopulationSpec:
     write_inhibit_fraction: float = 0.15
     sweep: dict | None = None
     nominal: dict[str, dict] = field(default_factory=dict)    # node -> key -> nominal value of every varied key
+    # which runs keep their bag (parse_keep_bags): [] none, [{"all": True}] every run's
+    keep_bags: list[dict] = field(default_factory=lambda: [{"all": True}])
 
     @property
     def threshold_m(self) -> float:
@@ -108,14 +116,54 @@ def parse_spec(pop: dict, where: str) -> PopulationSpec:
         if "key" not in sweep or ("offsets" in sweep) == ("values" in sweep):
             raise ConfigError(f"{where}: sweep needs a key and either offsets (from the nominal) or values")
         _split(sweep["key"], f"{where}: sweep")
+    keep_bags = parse_keep_bags(pop.get("keep_bags", "all"), f"{where}: keep_bags")
     spec = PopulationSpec(drives=drives, seed=int(pop.get("seed", 0)), vary=vary, fixed=pop.get("fixed") or {},
                           profiles=name_list(pop["profiles"], f"{where}: profiles"),
                           controllers=name_list(pop["controllers"], f"{where}: controllers"), fxlms=fxlms,
                           track_pitch_m=float(off.get("track_pitch_m", TRACK_PITCH_M)),
-                          write_inhibit_fraction=float(off.get("write_inhibit_fraction", 0.15)), sweep=sweep)
+                          write_inhibit_fraction=float(off.get("write_inhibit_fraction", 0.15)), sweep=sweep,
+                          keep_bags=keep_bags)
     if not 0 < spec.write_inhibit_fraction < 1 or spec.track_pitch_m <= 0:
         raise ConfigError(f"{where}: off_track: write_inhibit_fraction must lie in (0, 1) and track_pitch_m be > 0")
     return spec
+
+
+KEEP_BAGS_HELP = ("all (every run's bag), none, failed, {worst: k, best: k, metric: NAME} (per profile and "
+                  "controller set), {sample: n, seed: s}, or a list of these")
+
+
+def parse_keep_bags(value, where: str) -> list[dict]:
+    """``keep_bags`` as a list of rules: ``[]`` (none), ``[{"all": True}]``, or any of
+    ``{"failed": True}``, ``{"worst": k, "best": k, "metric": name}``, ``{"sample": n, "seed": s}``."""
+    items = value if isinstance(value, list) else [value]
+    rules: list[dict] = []
+    for item in items:
+        if item == "none":
+            continue
+        if item in ("all", "failed"):
+            rules.append({item: True})
+            continue
+        if not isinstance(item, dict):
+            raise ConfigError(f"{where} = {item!r}; give {KEEP_BAGS_HELP}")
+        if "sample" in item:
+            check_keys(item, {"sample", "seed"}, where)
+            n, seed = item["sample"], item.get("seed", 0)
+            if not isinstance(n, int) or n < 0 or not isinstance(seed, int) or seed < 0:
+                raise ConfigError(f"{where}: sample = {n!r}, seed = {seed!r}; give whole numbers >= 0")
+            rules.append({"sample": n, "seed": seed})
+            continue
+        check_keys(item, {"worst", "best", "metric"}, where)
+        metric = item.get("metric")
+        if metric not in RANKED_METRICS:
+            raise ConfigError(f"{where}: metric = {metric!r}; give one of {', '.join(RANKED_METRICS)}")
+        k = {side: item.get(side, 0) for side in ("worst", "best")}
+        if any(not isinstance(v, int) or v < 0 for v in k.values()) or not any(k.values()):
+            raise ConfigError(f"{where}: worst = {k['worst']!r}, best = {k['best']!r}; give whole numbers >= 0, "
+                              "at least one of them above 0")
+        rules.append({**k, "metric": metric})
+    if any("all" in r for r in rules):
+        return [{"all": True}]
+    return rules
 
 
 def draw_drive(spec: PopulationSpec, i: int) -> dict[str, dict]:
@@ -212,6 +260,7 @@ def load_population(path: Path) -> Population:
         sweep_profiles = name_list(spec.sweep.get("profiles", spec.profiles), f"{where}: sweep: profiles")
         entries += [(f"s{j:03d}", {node: {name: float(v)}}, sweep_profiles, sweep_sets) for j, v in enumerate(values)]
     runs, refused, drives = [], [], {}
+    cache = DesignCache()
     for tag, varied, profiles, csets in entries:
         drives[tag] = varied
         layers = pf.layers(designs, tag, varied)
@@ -224,19 +273,56 @@ def load_population(path: Path) -> Population:
             if cset in FROZEN_SETS:
                 run_layers = [("population: frozen runs load the drive's training run",
                                {"fxlms_ff": {"weights_from": run_id_of("train", "fxlmsad", tag)}})] + layers
+            key = cache.key(cset, varied)
+            if cache.designs.get(key):
+                run_layers = run_layers + [("population: the design of an earlier drive with the same inputs",
+                                            cache.designs[key])]
             try:
                 runs.append(build_run(profile, cset, drive=drive, layers=run_layers, bench=bench, run_id=rid,
                                       weights_loader=lambda ref: None))
             except ConfigError as exc:
                 refused.append((rid, profile, cset, str(exc)))
+                continue
+            cache.keep(key, runs[-1], designs)
     train = [r for r in runs if r.controller_set == "fxlmsad" and r.profile == "train"]
     runs = train + [r for r in runs if r not in train]
     header = {"campaign": data.get("campaign", path.stem), "description": data.get("description", ""),
               "config_hash": config_hash([r.to_json() for r in runs] + [r[0] for r in refused]),
               "population": {"drives": spec.drives, "seed": spec.seed, "vary": spec.vary, "fixed": spec.fixed,
                              "fxlms": spec.fxlms, "track_pitch_m": spec.track_pitch_m,
-                             "write_inhibit_fraction": spec.write_inhibit_fraction, "sweep": spec.sweep}}
+                             "write_inhibit_fraction": spec.write_inhibit_fraction, "sweep": spec.sweep,
+                             "keep_bags": spec.keep_bags}}
     return Population(header, spec, runs, refused, drives)
+
+
+class DesignCache:
+    """Per-drive designs reused where drives share their inputs: the disturbance observer's inverse
+    and delay (:func:`hdd_controllers.designs.design_disturbance_observer`, about 2 ms a run) depend
+    on the run's ``drive_plant`` and ``disturbance_observer`` parameters and the sample time only.
+    Within a population every layer but the drive's drawn values is the same for a controller set,
+    so the key is the set and the drive's drawn values of those nodes: two drives that differ in
+    their accelerometers only share the design.  A design given as a layer is the design the hook
+    would have made (the same inputs, the same floats), so the run's parameters and its
+    configuration hash are the same either way."""
+
+    NODES = ("drive_plant", "disturbance_observer", "bench")
+    DESIGNED = {"disturbance_observer": ("inverse.b", "inverse.a", "delay_samples", "rho", "sigma")}   # ObserverDesign.to_params
+
+    def __init__(self):
+        self.designs: dict[tuple, dict] = {}
+        self.hits = 0
+
+    def key(self, cset: str, varied: dict[str, dict]) -> tuple:
+        import json
+        return (cset, json.dumps({n: varied.get(n) for n in self.NODES}, sort_keys=True))
+
+    def keep(self, key: tuple, cfg, designs: dict[str, dict]) -> None:
+        """Keep the designs ``cfg``'s hooks made (not those the population gave: ``designs``)."""
+        if key in self.designs:
+            self.hits += 1
+            return
+        self.designs[key] = {node: {k: cfg.params[node][k] for k in keys}
+                             for node, keys in self.DESIGNED.items() if node in cfg.params and node not in designs}
 
 
 def nominal_designs(spec: PopulationSpec, drive, base: dict, bench: dict, where: str) -> dict[str, dict]:

@@ -110,6 +110,17 @@ def write_population_report(out: Path, summary: dict) -> Path:
     failed = [f for s in list(st["drives"].values()) + list(st["sweep"].values()) for f in s["failed_runs"]]
     if failed:
         lines += ["## Failed runs", ""] + [f"- {f['run']}: {f['status']}" for f in failed] + [""]
+    kept = pop.get("bags_kept")
+    if isinstance(kept, dict):         # keep_bags other than all: the bags there are, and why
+        rule = ", ".join(", ".join(f"{k} {v}" if v is not True else k for k, v in r.items())
+                         for r in pop.get("keep_bags", [])) or "none"
+        lines += ["## Bags kept", "",
+                  f"keep_bags: {rule}. Every other run computed its metrics as it ran and left its record "
+                  "(`records/<run id>.json`) only; the failed, worst and best runs' bags were made by simulating "
+                  "them again.", ""]
+        lines += [f"- {rid}: {', '.join(v['why'])}" + (f" (simulated again it ended {v['status_again']})"
+                                                       if "status_again" in v else "")
+                  for rid, v in sorted(kept.items())] + [""]
     deaths, cut = pop.get("worker_deaths") or [], pop.get("interrupted_attempts") or []
     if deaths or cut:
         lines += ["## Workers that died", "",

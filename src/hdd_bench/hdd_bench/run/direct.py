@@ -17,7 +17,7 @@ import numba
 import numpy as np
 from numba.core.errors import NumbaError
 
-from hdd_bench.bags import DiskFull, RunBagWriter, disk_full_reason
+from hdd_bench.bags import DiskFull, MemoryRecorder, RunBagWriter, disk_full_reason
 from hdd_bench.core import RunConfig
 from hdd_bench.run.fused import NOT_FAILED, PLANT_SIGNALS, SENSOR_SIGNALS, Composition
 from hdd_common.controller import failure_reason, fault_text, raised_reason
@@ -310,18 +310,24 @@ class BlockRecorder:
     block-by-block loop would have written.
     """
 
-    def __init__(self, bag: RunBagWriter, watch: RunWatch, ts_ns: int):
+    def __init__(self, bag: RunBagWriter, watch: RunWatch, ts_ns: int, threaded: bool = True):
         import queue
         import threading
         self.bag, self.watch, self.ts_ns = bag, watch, ts_ns
         self.status = "ok"
         self.error: BaseException | None = None
         self._queue = queue.Queue(maxsize=2)      # bounds the blocks in memory
-        self._thread = threading.Thread(target=self._run, name="direct-recorder", daemon=True)
-        self._thread.start()
+        self._thread = None
+        if threaded:           # not for a MemoryRecorder: copying a block is quicker than a thread's start
+            self._thread = threading.Thread(target=self._run, name="direct-recorder", daemon=True)
+            self._thread.start()
 
     def put(self, k0: int, signals: dict[str, np.ndarray], snapshots: dict, status: str) -> None:
         """Block of samples ``k0 ...`` (as many as the arrays hold); ``status`` is the simulation's."""
+        if self._thread is None:
+            if self.status == "ok" and self.error is None:
+                self._take(k0, signals, snapshots, status)
+            return
         self._queue.put((k0, signals, snapshots, status))
 
     @property
@@ -341,38 +347,50 @@ class BlockRecorder:
                 return
             if self.status != "ok" or self.error is not None:
                 continue
-            k0, signals, snapshots, status = item
-            try:
-                if status == "ok":
-                    status = self.watch.block(signals, k0)
-                m = len(next(iter(signals.values())))
-                if self.watch.failed_at is not None:
-                    # the run ends with the sample that failed it
-                    m = self.watch.failed_at - k0 + 1
-                    signals = {name: v[:m] for name, v in signals.items()}
-                    snapshots = {t: [(k, w) for k, w in snaps if k < k0 + m] for t, snaps in snapshots.items()}
-                self.bag.write_samples((k0 + np.arange(m, dtype=np.int64)) * self.ts_ns, signals)
-                for topic, snaps in snapshots.items():
-                    if snaps:
-                        self.bag.write_weights_block(topic, np.array([k for k, _ in snaps], dtype=np.int64) * self.ts_ns,
-                                                     np.array([w for _, w in snaps]))
-                self.status = status
-            except BaseException as exc:      # handed to the simulating thread in close()
-                self.error = exc
+            self._take(*item)
+
+    def _take(self, k0: int, signals: dict[str, np.ndarray], snapshots: dict, status: str) -> None:
+        """Check and write one block (on the recorder's thread, or in :meth:`put`)."""
+        try:
+            if status == "ok":
+                status = self.watch.block(signals, k0)
+            m = len(next(iter(signals.values())))
+            if self.watch.failed_at is not None:
+                # the run ends with the sample that failed it
+                m = self.watch.failed_at - k0 + 1
+                signals = {name: v[:m] for name, v in signals.items()}
+                snapshots = {t: [(k, w) for k, w in snaps if k < k0 + m] for t, snaps in snapshots.items()}
+            self.bag.write_samples((k0 + np.arange(m, dtype=np.int64)) * self.ts_ns, signals)
+            for topic, snaps in snapshots.items():
+                if snaps:
+                    self.bag.write_weights_block(topic, np.array([k for k, _ in snaps], dtype=np.int64) * self.ts_ns,
+                                                 np.array([w for _, w in snaps]))
+            self.status = status
+        except BaseException as exc:      # handed to the simulating thread in close()
+            self.error = exc
 
     def close(self) -> None:
         """Wait for every block put so far; re-raise what went wrong in the thread."""
-        self._queue.put(None)
-        self._thread.join()
+        if self._thread is None:
+            if self.error is None:
+                self.bag.settle()
+        else:
+            self._queue.put(None)
+            self._thread.join()
         if self.error is not None:
             raise self.error
 
 
-def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[str] = frozenset()) -> RunResult:
+def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[str] = frozenset(),
+               write_bag: bool = True, live=None) -> RunResult:
     """Simulate one run and record it; returns how it went.
 
     ``progress(samples_done, samples_total, wall_s)`` is called after each block.  ``keep``: signals
     the result also carries as the bag holds them (``kept``, :meth:`RunBagWriter.kept`).
+    ``write_bag = False``: no bag is written; ``kept`` is what the bag would have held of ``keep``
+    (:class:`hdd_bench.bags.MemoryRecorder`: the metrics of a population run, computed as it goes).
+    ``live``: a :class:`hdd_bench.run.live.LiveServer` the bag writer also hands what it records
+    to (its ``tap``: hdd-bench run --live).
     """
     t0 = time.perf_counter()
     cores = Cores(cfg)
@@ -389,11 +407,13 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
         notes.append(f"direct mode per sample in Python: {', '.join(slow)} has no compiled step (kernel_step); "
                      "the samples are the same, the run is slower")
         print(f"{cfg.run_id}: {notes[-1]}", file=sys.stderr)
-    bag = RunBagWriter(bag_path, topics, config, weights=[cfg.specs[n_].weights_topic for n_ in cores.layout.snapshotting],
-                      keep=keep, compression=cfg.bench["bag_compression"])
+    writer = RunBagWriter if write_bag else MemoryRecorder
+    bag = writer(bag_path, topics, config, weights=[cfg.specs[n_].weights_topic for n_ in cores.layout.snapshotting],
+                      keep=keep, compression=cfg.bench["bag_compression"],
+                      **({"tap": live} if live is not None else {}))      # live (F1, issue 38)
     status = "ok"
     watch = RunWatch(cfg)
-    recorder = BlockRecorder(bag, watch, ts_ns)
+    recorder = BlockRecorder(bag, watch, ts_ns, threaded=write_bag)
     simulated = 0
     try:
         try:

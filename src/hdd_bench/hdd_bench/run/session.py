@@ -76,6 +76,9 @@ class Bench:
     controller_processes : {'campaign', 'run'}
         ``processes`` mode: keep the controller processes up between runs, or start and stop them
         around each run.
+    live : LiveServer, optional
+        Serve every run's recording on the Foxglove WebSocket protocol as it is recorded
+        (:class:`hdd_bench.run.live.LiveServer`).
 
     A run that fails returns its outcome (``ok`` False); a run refused before it starts raises
     :class:`ConfigError`, a run id whose bag exists already included (a bag is never overwritten).
@@ -83,7 +86,7 @@ class Bench:
 
     def __init__(self, mode: str = "direct", out: Path | str = "bags", window: int = DEFAULT_WINDOW,
                  campaign: dict | None = None, controller_processes: str = "campaign", where: str = "",
-                 controllers: dict | None = None):
+                 controllers: dict | None = None, live=None):
         if mode not in MODES:
             raise ConfigError(f"mode {mode!r}: use one of {', '.join(MODES)}")
         localhost_env()
@@ -93,6 +96,7 @@ class Bench:
         self.controller_processes = controller_processes
         self.graph = None
         self.results: dict[str, RunOutcome] = {}
+        self.live = live          # a LiveServer every run's recording is also served on (--live)
 
     def __enter__(self) -> "Bench":
         if self.mode != "direct":
@@ -154,8 +158,8 @@ class Bench:
         with OutputLock(self.out):
             check_disk(self.out, [cfg])
             if self.graph is None:
-                return run_direct(cfg, path, progress=progress)
-            return self.graph.run(cfg, path, progress=progress)
+                return run_direct(cfg, path, progress=progress, live=self.live)
+            return self.graph.run(cfg, path, progress=progress, live=self.live)
 
     def run(self, profile: str, controllers="fb", **options) -> RunOutcome:
         """Configure, run and analyse one run; options as :meth:`configure`.

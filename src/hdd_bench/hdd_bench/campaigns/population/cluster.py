@@ -6,16 +6,20 @@ import sys
 import time
 from pathlib import Path
 
+from hdd_bench.bags import staged_store
 from hdd_bench.campaigns.population.deaths import failed_records
-from hdd_bench.campaigns.population.tasks import failed_record, run_task, run_tasks
+from hdd_bench.campaigns.population.store_tasks import run_task_at, run_tasks
+from hdd_bench.campaigns.population.tasks import failed_record
 from hdd_bench.core import tag_of
 from hdd_common.params import ConfigError
 
 MAX_RUNS_PER_TASK = 8                 # a Dask task's runs, at most (task_groups)
+# ... where the runs keep no bag: a 1 s run then takes 4-10 ms, less than Dask's cost of a task
+MAX_BAGLESS_RUNS_PER_TASK = 64
 TASKS_PER_SLOT = 8                    # Dask tasks per worker thread, at least, where runs allow (task_groups)
 
 
-def task_groups(runs: list, slots: int, runs_per_task: int | None = None) -> list[list]:
+def task_groups(runs: list, slots: int, runs_per_task: int | None = None, span_drives: bool = False) -> list[list]:
     """The runs cut into Dask tasks: each drive's runs (one run-id tag) in their order, training
     run first, in tasks of at most ``runs_per_task`` consecutive runs.
 
@@ -23,13 +27,21 @@ def task_groups(runs: list, slots: int, runs_per_task: int | None = None) -> lis
     of a short run's own (docs/performance.md); a task of several runs shares it.  By default a
     task takes up to ``MAX_RUNS_PER_TASK`` runs, and fewer where the population would then have
     less than ``TASKS_PER_SLOT`` tasks per worker thread (``slots``), which keeps the last tasks
-    short enough to balance the workers."""
+    short enough to balance the workers.
+
+    ``span_drives`` (a population whose runs keep no bag, each a few ms): a task takes the next
+    runs whichever drives they are of, up to ``MAX_BAGLESS_RUNS_PER_TASK``, each drive's runs still
+    consecutive and in order (a frozen run in a later task than its training run waits for it)."""
+    cap = MAX_BAGLESS_RUNS_PER_TASK if span_drives else MAX_RUNS_PER_TASK
     if runs_per_task is None:
-        runs_per_task = min(MAX_RUNS_PER_TASK, -(-len(runs) // (TASKS_PER_SLOT * max(1, slots))))
+        runs_per_task = min(cap, -(-len(runs) // (TASKS_PER_SLOT * max(1, slots))))
     check_runs_per_task(runs_per_task)
     drives: dict[str, list] = {}
     for cfg in runs:
         drives.setdefault(tag_of(cfg.run_id), []).append(cfg)
+    if span_drives:
+        ordered = [cfg for d in drives.values() for cfg in d]
+        return [ordered[i:i + runs_per_task] for i in range(0, len(ordered), runs_per_task)]
     return [d[i:i + runs_per_task] for d in drives.values() for i in range(0, len(d), runs_per_task)]
 
 
@@ -55,7 +67,8 @@ def local_cluster(workers: int):
 
 def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
             progress=None, deaths: list | None = None, summary_threshold_m: float | None = None,
-            client=None, runs_per_task: int | None = None, tasks: dict | None = None) -> list[dict]:
+            client=None, runs_per_task: int | None = None, tasks: dict | None = None,
+            bags: set | None = None) -> list[dict]:
     """Run every run; training runs before the runs that load them.
 
     ``workers = 1`` and no scheduler: one after another in this process.  Otherwise on Dask: a
@@ -68,14 +81,27 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
     given, receives the scheduler's ``remove-worker`` events ``(time, message)``, and ``tasks``
     each task's key and run ids.  With ``summary_threshold_m``, each task also summarizes its runs
     for the summary (:func:`hdd_bench.campaigns.population.tasks.run_task`).  ``client``: a
-    connected Dask client to submit to instead (left open).
+    connected Dask client to submit to instead (left open).  ``bags``: the run ids whose bag is
+    written (None: every run's); the others' metrics are computed as they run and their record is
+    ``out/records/<run id>.json`` (:func:`hdd_bench.campaigns.population.tasks.run_task`, ``bag``);
+    mostly such runs go to Dask in tasks across drives (:func:`task_groups`, ``span_drives``).
     """
     progress = progress or (lambda result: None)
     results = []
+    # issue 37, object store (P2): ``out`` the staging folder of a store (hdd_bench.bags.staged_store):
+    # the bench's own records go up first (bags moved aside, refused drives), the tasks write to
+    # the store, and what they wrote comes down after
+    store = staged_store(out)
+    target = store.url if store is not None else str(out)
+    if store is not None:
+        store.push(out)
     if scheduler is None and workers == 1 and client is None:
         for cfg in runs:
-            results.append(run_task(cfg, str(out), mode, summary_threshold_m=summary_threshold_m))
+            results.append(run_task_at(cfg, target, mode, summary_threshold_m=summary_threshold_m,
+                                    bag=bags is None or cfg.run_id in bags))
             progress(results[-1])
+        if store is not None:
+            store.pull(out)
         return results
     from dask.distributed import Client, as_completed
     cluster, own_client = None, client is None
@@ -85,13 +111,15 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
         client = Client(scheduler or cluster)
     try:
         t_start = time.time()
-        groups = task_groups(runs, sum(client.nthreads().values()) or workers, runs_per_task)
+        groups = task_groups(runs, sum(client.nthreads().values()) or workers, runs_per_task,
+                             span_drives=bags is not None and len(bags) * 2 < len(runs))
         futures, trainer, by_key = [], {}, {}
         for cfgs in groups:
             refs = {cfg.params["fxlms_ff"]["weights_from"] for cfg in cfgs if "fxlms_ff" in cfg.controllers}
             after = [trainer[r] for r in sorted(refs) if r in trainer]
-            fut = client.submit(run_tasks, cfgs, str(out), mode, after=after, own_domain=True,
-                                summary_threshold_m=summary_threshold_m, key=task_key(cfgs), pure=False)
+            fut = client.submit(run_tasks, cfgs, target, mode, after=after, own_domain=True,
+                                summary_threshold_m=summary_threshold_m, key=task_key(cfgs), pure=False,
+                                bags=None if bags is None else {c.run_id for c in cfgs if c.run_id in bags})
             trainer.update({cfg.run_id: fut for cfg in cfgs if cfg.controller_set == "fxlmsad" and cfg.profile == "train"})
             futures.append(fut)
             by_key[fut.key] = cfgs
@@ -122,4 +150,6 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
             client.close()
         if cluster is not None:
             cluster.close()
+    if store is not None:
+        store.pull(out)
     return results

@@ -6,19 +6,25 @@ import json
 import time
 from pathlib import Path
 
-from hdd_bench.campaigns.population.tasks import ATTEMPTS, failed_record, result_of
+from hdd_bench.campaigns.population.tasks import ATTEMPTS, failed_record, read_record, result_of
 
 
 def failed_records(cfgs: list, out: Path, exc: BaseException, key: str) -> list[dict]:
     """The records of the runs of a Dask task that erred (its workers died, or the task of a
-    training run it waits for did): a run whose bag is finished keeps that bag and its status (it
-    ended before the worker died); every other run gets a bag saying why."""
+    training run it waits for did): a run whose bag (or record, a run that keeps no bag) is
+    finished keeps it and its status (it ended before the worker died); every other run gets a
+    bag saying why."""
     from dask.distributed import KilledWorker
 
     from hdd_bench.bags import BagError
     records = []
     for cfg in cfgs:
         final = out / cfg.run_id
+        rec = read_record(out, cfg) if not final.exists() else None
+        if rec is not None:        # a run that kept no bag and finished before the worker died
+            records.append({"run_id": cfg.run_id, "status": rec["status"], "samples": rec["samples"],
+                            "summary": rec["summary"], "bag_kept": False, "kept_after_death": True})
+            continue
         if (final / "metadata.yaml").exists():
             try:
                 records.append(result_of(final, cfg.run_id, time.perf_counter(), kept_after_death=True))

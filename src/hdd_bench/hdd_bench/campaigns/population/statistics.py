@@ -15,9 +15,28 @@ def summarize_population(out: Path, header: dict, spec: PopulationSpec, results:
     """summary.json's runs (:func:`hdd_bench.campaigns.campaign.summarize`) and the statistics across drives
     (:func:`population_statistics`) of the bags in ``out``.  What the tasks of ``results`` summarized
     already (their ``summary``, :func:`hdd_bench.campaigns.population.tasks.run_summary`) is taken
-    as it is: only the other bags (of earlier invocations, or unreadable in the worker) are read here."""
+    as it is: only the other bags (of earlier invocations, or unreadable in the worker) are read here.
+
+    The runs that kept no bag have their record only (``out/records``,
+    :func:`hdd_bench.campaigns.population.tasks.write_record`): their metrics are the ones they
+    computed as they ran, and the reductions against the same drive's fb run are paired again
+    over every run; every run of summary.json has ``bag_kept``."""
+    from hdd_bench.analysis import pair_reductions
+    from hdd_bench.campaigns.population.records import read_records
     read = {r["run_id"]: r["summary"] for r in results if "summary" in r and (Path(out) / r["run_id"]).is_dir()}
     summary = summarize(out, header, metrics={rid: v["metrics"] for rid, v in read.items()})
+    records = {r["run_id"]: r["summary"] for r in results if r.get("bag_kept") is False and "summary" in r}
+    records.update({rid: r["summary"] for rid, r in read_records(out, skip=set(records)).items()})
+    runs = summary["runs"]
+    for rid, m in runs.items():
+        m["bag_kept"] = True
+    for rid, rec in records.items():
+        if rid not in runs:
+            runs[rid] = {**rec["metrics"], "bag": None, "bag_kept": False}
+            read[rid] = rec
+    if records:
+        summary["runs"] = runs = dict(sorted(runs.items()))
+        pair_reductions(runs)
     statistics = population_statistics(summary["runs"], out, spec,
                                        off_track_of={rid: v["off_track"] for rid, v in read.items() if "off_track" in v})
     return summary, statistics

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from hdd_bench.bags import RunBag
 from hdd_bench.campaigns.campaign import not_run_bag, resolve_weights
+from hdd_bench.campaigns.population.records import RECORDS, read_records, record_path, write_record  # noqa: F401
 from hdd_bench.campaigns.population.statistics import off_track
 from hdd_common.params import ConfigError
 
@@ -37,7 +38,7 @@ def aside(path: Path, place: Path | None = None) -> Path:
     return target
 
 
-def _worker_address() -> str | None:
+def worker_address() -> str | None:
     """The Dask worker this task runs on, or None (run in this process: Dask is not imported
     for it: a serial population would wait for an import it has no use for)."""
     if "distributed" not in sys.modules:
@@ -59,7 +60,8 @@ def result_of(path: Path, run_id: str, t0: float, **extra) -> dict:
 def run_summary(bag: RunBag | Path, threshold_m: float) -> dict:
     """What the population's summary needs of one finished bag: its metrics
     (:func:`hdd_bench.analysis.metrics.analyze_run`, as summary.json has them) and, for a run that ended ok,
-    the time off track beyond ``threshold_m`` [m] in the analysis window (fraction, excursions).
+    the time off track beyond ``threshold_m`` [m] in the analysis window (fraction, excursions;
+    not with ``threshold_m`` None).
 
     Run in the worker that wrote the bag, so the population's summary reads no bag of its own.
     ``bag``: what the writer kept of the metrics' signals (:meth:`RunBagWriter.kept`, the run this
@@ -71,14 +73,14 @@ def run_summary(bag: RunBag | Path, threshold_m: float) -> dict:
         bag = read_run_bag(bag, topics=metric_topics())
     metrics = analyze_run(bag)
     out = {"metrics": metrics}
-    if metrics.get("status") == "ok" and "pes" in bag.signals:
+    if threshold_m is not None and metrics.get("status") == "ok" and "pes" in bag.signals:
         frac, events = off_track(bag.signal("pes")[window(bag)], threshold_m)
         out["off_track"] = [frac, events]
     return out
 
 
 def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool = False,
-             summary_threshold_m: float | None = None) -> dict:
+             summary_threshold_m: float | None = None, bag: bool = True) -> dict:
     """Run one run into ``out/<run id>`` (in a worker process); ``after`` only orders it after its
     training run.  Returns what the progress line needs, where the task's time went
     (``timings``, seconds of wall time: ``config`` before the run, ``simulate`` and ``write`` of a
@@ -96,7 +98,16 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     Dask rerunning a task whose result it lost with its worker: the bag is the result, it is kept.
 
     ``own_domain``: runs on other workers run at the same time, so a graph run claims a free ROS
-    domain even if ``ROS_DOMAIN_ID`` names one (they cannot all have it)."""
+    domain even if ``ROS_DOMAIN_ID`` names one (they cannot all have it).
+
+    ``bag = False`` (direct mode; the graph modes always write the bag): no bag is written; the
+    run's metrics are computed as it runs (``run_direct(..., write_bag=False)``: the same numbers
+    as its bag's) and its record is ``out/records/<run id>.json`` (:func:`write_record`); the
+    result says ``bag_kept: False``.  A record of this configuration there already (Dask rerunning
+    a task whose result it lost) is the result.
+
+    ``out`` an object store's URL (:func:`hdd_bench.bags.is_store_url`): the run runs into a local
+    temporary folder and its bag is uploaded whole (:mod:`hdd_bench.campaigns.population.store_tasks`)."""
     import os
     import tempfile
 
@@ -116,13 +127,15 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         mark[0] = now
 
     def result(path: Path, status: str | None = None, samples: int | None = None, kept: RunBag | None = None,
-               **extra) -> dict:
+               summarized: dict | None = None, **extra) -> dict:
         if status is None:         # a bag this task did not write: its status is in the bag
             r = result_of(path, cfg.run_id, t0, **extra)
         else:
             r = {"run_id": cfg.run_id, "status": status, "samples": int(samples), **extra}
         phase("other")
-        if summary_threshold_m is not None:
+        if summarized is not None:             # computed as the run ran (no bag)
+            r["summary"] = summarized
+        elif summary_threshold_m is not None:
             try:
                 r["summary"] = run_summary(kept if kept is not None else path, summary_threshold_m)
             except BagError:
@@ -132,7 +145,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         r["timings"] = timings
         r["cpu_s"] = time.process_time() - cpu0
         r["pid"] = os.getpid()
-        r["worker"] = _worker_address()
+        r["worker"] = worker_address()
         return r
 
     try:
@@ -140,6 +153,8 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         weights_error = None
     except ConfigError as exc:
         weights_error = exc
+    if not bag and mode == "direct" and weights_error is None:
+        return _bagless(cfg, out_path, summary_threshold_m, result, phase)
     if final.exists():
         try:
             if read_run_bag(final, topics=set()).config.get("config_hash") == cfg.to_json()["config_hash"]:
@@ -153,7 +168,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     attempts.mkdir(parents=True, exist_ok=True)
     attempt = Path(tempfile.mkdtemp(prefix=f"{cfg.run_id}.{os.getpid()}.", dir=attempts))
     (attempt / "attempt.json").write_text(json.dumps(
-        {"run_id": cfg.run_id, "pid": os.getpid(), "worker": _worker_address(), "started": time.time(),
+        {"run_id": cfg.run_id, "pid": os.getpid(), "worker": worker_address(), "started": time.time(),
          "samples_planned": cfg.samples}))
     bag_path = attempt / cfg.run_id
     keep = METRIC_SIGNALS if summary_threshold_m is not None else frozenset()
@@ -193,6 +208,34 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
         return result(final)
     # the run's own result: what its bag's status says, without reading the bag back
     return result(final, res.status, res.samples, res.kept)
+
+
+def _bagless(cfg, out: Path, threshold_m: float | None, result, phase) -> dict:
+    """:func:`run_task` of a run that keeps no bag: simulated with its metrics computed as it
+    runs, its record written (or an earlier record of this configuration taken as the result)."""
+    from hdd_bench.analysis import METRIC_SIGNALS
+    from hdd_bench.run import run_direct
+    earlier = read_record(out, cfg)
+    if earlier is not None:
+        phase("config")
+        return result(None, earlier["status"], earlier["samples"], summarized=earlier["summary"], bag_kept=False,
+                      reused=True)
+    phase("config")
+    res = run_direct(cfg, out / cfg.run_id, keep=METRIC_SIGNALS, write_bag=False)
+    phase("simulate")
+    summary = run_summary(res.kept, threshold_m)
+    write_record(out, cfg, res.status, res.samples, summary, res.kept.config["config_hash"])
+    phase("write")
+    return result(None, res.status, res.samples, summarized=summary, bag_kept=False)
+
+
+def read_record(out: Path, cfg) -> dict | None:
+    """The record of ``cfg``'s run under ``out`` if it is whole and of this configuration, else None."""
+    try:
+        r = json.loads(record_path(out, cfg.run_id).read_text())
+    except (OSError, ValueError):
+        return None
+    return r if isinstance(r, dict) and r.get("config_hash") == cfg.to_json()["config_hash"] and "summary" in r else None
 
 
 def collect_attempts(out: Path) -> list[dict]:
@@ -239,22 +282,6 @@ def collect_attempts(out: Path) -> list[dict]:
     except OSError:
         pass
     return found
-
-
-def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,
-              summary_threshold_m: float | None = None) -> list[dict]:
-    """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task` for each);
-    ``after`` only orders the task after the tasks of the training runs it loads.
-
-    A run that raises does not stop the others: its entry is ``{"run_id": ..., "raised": "<type>: <why>"}``
-    and the main process records it (:func:`hdd_bench.campaigns.population.deaths.failed_records`)."""
-    results = []
-    for cfg in cfgs:
-        try:
-            results.append(run_task(cfg, out, mode, own_domain=own_domain, summary_threshold_m=summary_threshold_m))
-        except Exception as exc:  # one run's failure is its record, not its task's end
-            results.append({"run_id": cfg.run_id, "raised": f"{type(exc).__name__}: {exc}"})
-    return results
 
 
 def failed_record(cfg, out: Path, status: str) -> dict:

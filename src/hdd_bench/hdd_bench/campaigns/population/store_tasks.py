@@ -1,0 +1,100 @@
+"""A population's run on a worker that shares no filesystem with the client: its bag is written in
+a local temporary folder of the worker's and uploaded whole to the output store
+(:class:`hdd_bench.bags.store.OutputStore`) when it is finalized, then removed.
+
+While the run runs, ``.attempts/<run id>.<pid>.<random>/attempt.json`` on the store says which
+worker and process runs it (as a local population's attempt folder does): a worker that dies
+mid-run leaves it, and the population's bookkeeping reads it back as an interrupted attempt.
+
+Dask pickles the task functions by their module path: a worker imports this module to run them.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+from hdd_bench.bags.store import OutputStore
+from hdd_bench.plans import weights_ref
+
+
+def run_task_on_store(cfg, url: str, mode: str = "direct", **options) -> dict:
+    """Run one run (:func:`hdd_bench.campaigns.population.tasks.run_task`, with its ``options``)
+    into a local temporary folder and upload its bag to ``url/<run id>`` (or its record, a run
+    that keeps no bag, to ``url/records/<run id>.json``); returns the run's result.
+
+    The training run a frozen run loads its weights from is downloaded first; a bag or record of
+    this run already whole on the store (Dask rerunning a task whose result it lost) is
+    downloaded, and :func:`run_task` keeps it.  A bag that another attempt uploaded first is left
+    as it is."""
+    from hdd_bench.campaigns.population.tasks import record_path, run_task, worker_address
+    store = OutputStore(url)
+    with tempfile.TemporaryDirectory(prefix=f"hdd-bench-{cfg.run_id}-") as tmp:
+        local = Path(tmp) / "out"
+        local.mkdir()
+        record = record_path(local, cfg.run_id).relative_to(local).as_posix()
+        marker = f".attempts/{cfg.run_id}.{os.getpid()}.{uuid.uuid4().hex[:8]}/attempt.json"
+        with _store_call(store, f"fetching what run {cfg.run_id} starts from"):
+            ref = weights_ref(cfg)
+            if ref and "/" not in ref and store.has_bag(ref):
+                store.get_bag(ref, local)
+            had = store.has_bag(cfg.run_id)
+            if had:
+                store.get_bag(cfg.run_id, local)
+            if store.fs.exists(store.key(record)):
+                (local / record).parent.mkdir(parents=True, exist_ok=True)
+                store.fs.get_file(store.key(record), str(local / record))
+            store.put_text(marker, json.dumps({"run_id": cfg.run_id, "pid": os.getpid(), "worker": worker_address(),
+                                               "started": time.time(), "samples_planned": cfg.samples,
+                                               "store": store.url}))
+        result = run_task(cfg, str(local), mode, **options)
+        with _store_call(store, f"uploading the bag of run {cfg.run_id}"):
+            if (local / cfg.run_id).is_dir() and not (result.get("reused") and had) and not store.has_bag(cfg.run_id):
+                store.put_bag(local / cfg.run_id)
+            if (local / record).is_file() and not result.get("reused"):
+                store.fs.put_file(str(local / record), store.key(record))      # one object: whole or absent
+            store.remove(marker)
+    return result
+
+
+@contextlib.contextmanager
+def _store_call(store: OutputStore, doing: str):
+    """Calls to ``store``: any failure of theirs is a :class:`hdd_bench.bags.StoreError` naming the
+    store and what was being done."""
+    from hdd_bench.bags import StoreError
+    try:
+        yield
+    except StoreError:
+        raise
+    except Exception as exc:  # fsspec backends raise their own types (botocore's, aiohttp's)
+        raise store.lost(exc, doing) from None
+
+
+def run_task_at(cfg, out: str, mode: str = "direct", **options) -> dict:
+    """:func:`hdd_bench.campaigns.population.tasks.run_task` into a local folder ``out``, or
+    :func:`run_task_on_store` when ``out`` is an object store's URL."""
+    from hdd_bench.bags import is_store_url
+    from hdd_bench.campaigns.population.tasks import run_task
+    return (run_task_on_store if is_store_url(out) else run_task)(cfg, out, mode, **options)
+
+
+def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,
+              summary_threshold_m: float | None = None, bags=None) -> list[dict]:
+    """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task` for each);
+    ``after`` only orders the task after the tasks of the training runs it loads.  ``bags``: the
+    run ids among them whose bag is written (None: every run's; the rest record their metrics only).
+
+    A run that raises does not stop the others: its entry is ``{"run_id": ..., "raised": "<type>: <why>"}``
+    and the main process records it (:func:`hdd_bench.campaigns.population.deaths.failed_records`)."""
+    results = []
+    for cfg in cfgs:
+        try:
+            results.append(run_task_at(cfg, out, mode, own_domain=own_domain, summary_threshold_m=summary_threshold_m,
+                                    bag=bags is None or cfg.run_id in bags))
+        except Exception as exc:  # one run's failure is its record, not its task's end
+            results.append({"run_id": cfg.run_id, "raised": f"{type(exc).__name__}: {exc}"})
+    return results
