@@ -111,12 +111,25 @@ def controller_main(ref: str, args=None) -> int:
     if error is not None:
         print(f"controller_node: error: {error}", file=sys.stderr)
         return 2
-    return spin_main(lambda **kw: ControllerNode(spec, **kw), args)
+    return spin_main(lambda **kw: ControllerNode(spec, **kw), args, schema=spec.schema)
+
+
+def controller_node_help(prog: str) -> str:
+    """``controller_node --help``: the usage with the controllers it can run."""
+    from .node_help import SAMPLE_NODE_AFTER, node_help
+    return node_help(prog, "NAME", "the node of any controller: its declared inputs of sample k in, its command of "
+                     f"sample k out; NAME is a registered controller ({', '.join(registered())}) or module:ATTR "
+                     "of a ControllerSpec, and `controller_node NAME --help` tells that controller's",
+                     usage="NAME [--ros-args [-r __node:=NAME] [-p NAME:=VALUE ...] [--params-file FILE]]",
+                     after=SAMPLE_NODE_AFTER)
 
 
 def main(args=None) -> int:
     """``controller_node NAME|module:ATTR [--ros-args ...]``: the node of a controller."""
     argv = sys.argv[1:] if args is None else list(args)
+    if argv and argv[0] in ("-h", "--help"):
+        print(controller_node_help("controller_node"), end="")
+        return 0
     if not argv or argv[0].startswith("-"):
         print(f"controller_node: give a controller first (a registered name, or module:ATTR of a "
               f"ControllerSpec); registered: {', '.join(registered())}", file=sys.stderr)

@@ -372,8 +372,12 @@ def spin_until_shutdown(executor, context=None, keep_going=lambda: True) -> None
         return
 
 
-def spin_main(node_class, args=None) -> int:
+def spin_main(node_class, args=None, schema: Schema | None = None) -> int:
     """``main()`` of a node console script: init, spin, shut down cleanly (ros2/examples).
+
+    ``-h``/``--help`` before ``--ros-args`` prints the node's usage (what it is, from ``schema``,
+    by default ``node_class.schema``; its ROS arguments; its parameter file) and returns 0
+    without starting rclpy.
 
     Returns the process's exit status: 130 after a Ctrl-C (SIGINT), 0 after SIGTERM, wherever
     it comes: while rclpy starts, the node is made, a lifecycle transition builds and compiles
@@ -393,6 +397,13 @@ def spin_main(node_class, args=None) -> int:
 
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, NameValidationException
     from rclpy.signals import SignalHandlerOptions
+
+    from .node_help import SAMPLE_NODE_AFTER, node_help, print_help_if_asked, prog_name
+    schema = getattr(node_class, "schema", None) if schema is None else schema
+    argv = sys.argv if args is None else list(args)
+    if schema is not None and print_help_if_asked(
+            lambda: node_help(prog_name(argv), schema.node, schema.description, after=SAMPLE_NODE_AFTER), argv):
+        return 0
     prog = Path(sys.argv[0]).stem
     stops = []
 

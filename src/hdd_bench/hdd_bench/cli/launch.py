@@ -157,11 +157,30 @@ def keep_up(mode: str, names: list[str], log_dir: Path) -> int:
 def bench_main(args=None) -> int:
     """``bench_node --ros-args -p campaign:=FILE -p out:=DIR [-p window:=16]``: a campaign on nodes
     running in ``$ROS_DOMAIN_ID`` (kept up by hdd-launch, a script, or started one by one)."""
+    from hdd_common.node_help import print_help_if_asked
+    if print_help_if_asked(bench_node_help, sys.argv if args is None else args):     # args: rclpy's, argv[0] first
+        return 0
     try:
         return bench(args)
     except KeyboardInterrupt:
         print("bench_node: stopped", file=sys.stderr)
         return 130
+
+
+def bench_node_help() -> str:
+    """``bench_node --help``: its three parameters, and the nodes it needs."""
+    from hdd_common.node_help import node_help
+    parameters = "; ".join(f"{name}, {what}" + (f" (default {default})" if default != "" else " (required)")
+                           for name, default, what in BENCH_PARAMETERS)
+    return node_help("bench_node", "bench_node", "runs a campaign on the nodes running in $ROS_DOMAIN_ID: sequences "
+                     "its runs, owns the simulated /clock, records the bags",
+                     usage="--ros-args -p campaign:=FILE -p out:=DIR [-p window:=16]",
+                     ros_args=(("-p NAME:=VALUE", "one of the parameters below"),), params_file=False,
+                     parameters=parameters,
+                     after="The nodes come from hdd-launch (it prints their ROS_DOMAIN_ID), from their own console "
+                           "scripts (shaker_node, drive_plant_node, accel_pair_node, servo_node, ...) or are nodes of "
+                           "your own. Exit status: 0 when every run is ok, 1 when a run failed, 2 for arguments or a "
+                           "campaign it refuses, 130 after Ctrl-C.")
 
 
 def bench(args=None) -> int:

@@ -21,6 +21,8 @@ _EXPORTS = {
     "impulse_check": "stability",
     "linear_loop_decays": "stability",
     "pole_check": "stability",
+    "LiveServer": "live",
+    "serve_bag": "live",
     "ReplayIncomplete": "replay",
     "ReplayRefused": "replay",
     "replay_bag": "replay",

@@ -3,6 +3,7 @@ process table (``processes`` mode), and what /proc says of a process (stopped or
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import os
 import signal
 import subprocess
@@ -17,13 +18,37 @@ BASE_NODE_CLASSES = {"shaker": ("hdd_shaker.shaker_node", "ShakerNode"),
                      "accel_pair": ("hdd_plant.accel_pair_node", "AccelPairNode")}
 
 
+def installed_executable(module: str) -> str | None:
+    """The console script of node module ``module`` (``hdd_shaker.shaker_node``: executable
+    ``shaker_node`` of package ``hdd_shaker``) as a colcon install has it, what ``ros2 run`` would
+    start: ``<prefix>/lib/<package>/<executable>`` in the first prefix of ``AMENT_PREFIX_PATH``
+    holding it.  Only when the package this process imports lives in that same prefix, so that the
+    node runs the bench's own code (a copy install, merged or not); else None (a pip or editable
+    install, or a symlink install, whose code is the source folder): ``python -m`` then."""
+    package, executable = module.split(".")[0], module.split(".")[-1]
+    found = importlib.util.find_spec(package)
+    if found is None or not found.origin:
+        return None
+    origin = Path(os.path.abspath(found.origin))
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        exe = Path(prefix) / "lib" / package / executable
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return str(exe) if origin.is_relative_to(os.path.abspath(prefix)) else None
+    return None
+
+
 def node_command(name: str, spec=None) -> list[str]:
-    """The command that starts a node's process (a controller's: ``controller_node NAME``, or its
-    declaration's ``module:ATTR`` when it is not registered)."""
+    """The command that starts a node's process: its installed executable in a colcon install
+    (:func:`installed_executable`), else ``python -m`` its module; a controller's is the generic
+    node's, ``controller_node NAME`` (or its declaration's ``module:ATTR`` when it is not
+    registered)."""
     if name in BASE_NODE_CLASSES:
-        return [sys.executable, "-m", BASE_NODE_CLASSES[name][0]]
-    ref = name if name in registered() or spec is None or not spec.locator else spec.locator
-    return [sys.executable, "-m", "hdd_common.controller_node", ref]
+        module, args = BASE_NODE_CLASSES[name][0], []
+    else:
+        module = "hdd_common.controller_node"
+        args = [name if name in registered() or spec is None or not spec.locator else spec.locator]
+    exe = installed_executable(module)
+    return ([exe] if exe else [sys.executable, "-m", module]) + args
 
 
 def node_names() -> list[str]:

@@ -232,8 +232,10 @@ class GraphRunner:
             first = f"{exc} ({self.procs.describe(name)})"
         self._restart(name, params, restarts, first, transitions)
 
-    def run(self, cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[str] = frozenset()) -> RunResult:
-        """Run ``cfg`` on the graph into ``bag_path``; ``keep`` as for :func:`hdd_bench.run.direct.run_direct`."""
+    def run(self, cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[str] = frozenset(),
+            live=None) -> RunResult:
+        """Run ``cfg`` on the graph into ``bag_path``; ``keep`` and ``live`` as for
+        :func:`hdd_bench.run.direct.run_direct`."""
         t0 = time.perf_counter()
         nodes = list(BASE_NODES) + list(cfg.controllers)
         external = [n for n, s in cfg.specs.items() if s.external]
@@ -246,7 +248,7 @@ class GraphRunner:
                   "window": self.window}
         weights = [s.weights_topic for s in cfg.specs.values() if s.snapshots]
         bag = RunBagWriter(bag_path, topics, config, weights=weights, keep=keep,
-                           compression=cfg.bench["bag_compression"])
+                           compression=cfg.bench["bag_compression"], tap=live)
         rec = Recorder(topics, n, ts_ns, bag, lambda k: self.bench.publish_clock(k, ts_ns), self.window,
                        weights=weights, watch=RunWatch(cfg), consumers=readers)
         r = GraphRun(cfg, nodes, external, topics, readers, ts_ns, bag, rec, t0, pids)

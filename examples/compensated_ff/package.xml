@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>compensated_ff</name>
+  <version>0.1.0</version>
+  <description>Example controller plugin: acceleration feedforward fitted to the whole base-to-PES path</description>
+  <maintainer email="bench@example.invalid">Virtual drive bench developers</maintainer>
+  <license>Apache-2.0</license>
+  <!-- the same dependencies as pyproject.toml's; a controller plugin needs no ROS package of its own -->
+  <exec_depend>hdd_common</exec_depend>
+  <exec_depend>hdd_controllers</exec_depend>
+  <exec_depend>hdd_plant</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
