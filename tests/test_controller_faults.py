@@ -183,20 +183,8 @@ def test_the_api_documents_and_exports_every_exception_it_raises():
     assert "does not raise" in api.__doc__ and "ok``\nFalse" in api.__doc__
 
 
-def _installed_plugins(tmp_path: Path) -> dict:
-    """The environment of a process where the test controllers are installed as a plugin would be
-    (an entry point in a dist-info folder on the path)."""
-    site = tmp_path / "site"
-    info = site / "user_controllers_test-0.0.dist-info"
-    info.mkdir(parents=True)
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: user-controllers-test\nVersion: 0.0\n")
-    (info / "entry_points.txt").write_text("[hdd_bench.controllers]\n" + "".join(
-        f"{n} = user_controllers:{n.upper()}\n" for n in ("raises_compiled", "loop_raises")))
-    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), str(HERE), os.environ.get("PYTHONPATH", "")])}
-
-
 def test_the_command_line_reports_a_controller_fault_and_a_refused_check_without_a_traceback(tmp_path):
-    env = _installed_plugins(tmp_path)
+    env = uc.installed_env(tmp_path, ("raises_compiled", "loop_raises"))
 
     def campaign(bad_set, out):
         return subprocess.run([sys.executable, "-m", "hdd_bench.cli", "campaign", str(_campaign(tmp_path, bad_set)),

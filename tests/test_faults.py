@@ -1,12 +1,14 @@
 """Faults provoked on purpose, and what the bench keeps: a node killed or stalled mid-run, the
 bench itself killed, a campaign told to stop at the first failure, numerical faults named in the
 run's status, isolation from other benches and the network, and determinism under load."""
+import json
 import multiprocessing
 import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +18,9 @@ from hdd_bench.bags.reader import read_run_bag
 from hdd_bench.campaigns.campaign import run_campaign, summarize
 from hdd_bench.run.build import build_run
 from hdd_bench.run.direct import run_direct
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import user_controllers as uc
 
 SHORT = {"duration_s": 0.1, "settle_s": 0.01}
 
@@ -239,32 +244,40 @@ def test_the_same_run_is_bit_identical_with_both_cores_busy(graph, tmp_path):
 
 
 def test_killing_the_bench_keeps_finished_bags_and_resume_recovers_the_rest(tmp_path):
+    # the middle run's feedforward stops it at sample PAUSE_AT, after two whole blocks were simulated:
+    # the kill comes mid-run on any machine, and leaves a complete chunk set to recover
     camp = tmp_path / "c.yaml"
-    camp.write_text("campaign: k\nruns:\n  - profiles: [sine100, sine200, sine40]\n    controllers: [fb]\n"
-                    "    bench: {duration_s: 4.0, settle_s: 0.1}\n")
-    out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-m", "hdd_bench.cli", "campaign", str(camp), "--out", str(out), "--quiet"])
+    camp.write_text("campaign: k\ncontroller_sets:\n  paused: {controllers: [servo, pause_once]}\n"
+                    "defaults:\n  bench: {duration_s: 4.0, settle_s: 0.1}\nruns:\n"
+                    "  - profiles: [sine100]\n    controllers: [fb]\n"
+                    "  - profiles: [sine200]\n    controllers: [paused]\n"
+                    "  - profiles: [sine40]\n    controllers: [fb]\n")
+    out, marker = tmp_path / "out", tmp_path / "paused-here"
+    env = uc.installed_env(tmp_path, ("pause_once",), HDD_TEST_PAUSE_MARKER=str(marker))
+    command = [sys.executable, "-m", "hdd_bench.cli", "campaign", str(camp), "--out", str(out), "--quiet"]
+    p = subprocess.Popen(command, env=env)
     deadline = time.monotonic() + 300
-    while time.monotonic() < deadline:
-        mcaps = list((out / "sine200_fb").glob("*.mcap")) if (out / "sine200_fb").exists() else []
-        # past one whole 10 000-sample block (about 9 MB of the 4 s run's 70 MB): the kill then
-        # leaves a complete chunk set to recover, and comes long before the run's end
+    while time.monotonic() < deadline and p.poll() is None:
+        mcaps = list((out / "sine200_paused").glob("*.mcap")) if marker.exists() else []
+        # the recorder writes the two blocks simulated before the pause (about 9 MB each)
         if mcaps and mcaps[0].stat().st_size > 12_000_000:
             break
-        time.sleep(0.02)
+        time.sleep(0.05)
+    assert p.poll() is None, "the campaign ended before its pause"
     p.send_signal(signal.SIGKILL)
     p.wait()
     first = read_run_bag(out / "sine100_fb")            # finished before the kill: intact
     assert first.status["status"] == "ok" and first.status["samples"] == 80000
-    assert not (out / "sine200_fb" / "metadata.yaml").exists()
-    summary = run_campaign(camp, out, quiet=True, resume=True)
+    assert not (out / "sine200_paused" / "metadata.yaml").exists()
+    subprocess.run(command + ["--resume"], env=env, check=True, timeout=600)
+    summary = json.loads((out / "summary.json").read_text())
     assert all(m["status"] == "ok" for m in summary["runs"].values() if "failed-" not in m["bag"])
-    recovered = read_run_bag(out / "sine200_fb.failed-1")
+    recovered = read_run_bag(out / "sine200_paused.failed-1")
     assert recovered.status["status"].startswith("failed: the bench stopped while writing this bag; recovered")
     n = recovered.status["samples"]
-    assert n > 1000
-    np.testing.assert_array_equal(recovered.signal("pes"), read_run_bag(out / "sine200_fb").signal("pes")[:n])
-    assert (out / "sine200_fb.failed-1" / "sine200_fb.mcap.unfinished").exists()
+    assert n in (10_000, 20_000) and n <= uc.PAUSE_AT
+    np.testing.assert_array_equal(recovered.signal("pes"), read_run_bag(out / "sine200_paused").signal("pes")[:n])
+    assert (out / "sine200_paused.failed-1" / "sine200_paused.mcap.unfinished").exists()
     # the finished run was kept, not rerun
     assert read_run_bag(out / "sine100_fb").status["wall_s"] == first.status["wall_s"]
 

@@ -9,10 +9,16 @@
   direct mode, inside ``step`` in the graph modes);
 - ``LOOP_RAISES``, ``LOOP_RAISES_COMPILED``: an in-loop controller (feedback from ``pes_adc``, a
   negligible gain) that raises at ``FAIL_AT``, so inside the stability check before a run (0.2 s);
-- ``UNTYPABLE``: one whose compiled step numba cannot compile.
+- ``UNTYPABLE``: one whose compiled step numba cannot compile;
+- ``PAUSE_ONCE``: a gain feedforward that stops at sample ``PAUSE_AT`` until killed, once: the
+  test that kills the bench mid-run kills it at a known sample, however fast the machine.
+
+:func:`installed_env` is the environment of a process where some of them are installed as plugins.
 """
 import math
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -21,6 +27,8 @@ from hdd_common.jit import njit
 from hdd_common.params import Param, Schema
 
 FAIL_AT = 40
+PAUSE_AT = 25_000          # in the third 10 000-sample block of a direct run
+HERE = Path(__file__).resolve().parent
 
 
 def _schema(name: str) -> Schema:
@@ -140,3 +148,31 @@ class UnloadableGain(Gain):
 
 
 UNLOADABLE = _spec("unloadable", UnloadableGain)
+
+
+class PauseOnce(Gain):
+    """:class:`Gain` that, at sample PAUSE_AT, creates the file ``HDD_TEST_PAUSE_MARKER`` names and
+    sleeps until killed; not if that file exists already, so a resumed campaign runs through."""
+
+    def step(self, base_accel_meas):
+        marker = os.environ.get("HDD_TEST_PAUSE_MARKER")
+        if self.k == PAUSE_AT and marker and not os.path.exists(marker):
+            Path(marker).touch()
+            time.sleep(3600)
+        return super().step(base_accel_meas)
+
+
+PAUSE_ONCE = _spec("pause_once", PauseOnce)
+
+
+def installed_env(tmp_path: Path, names, **extra) -> dict:
+    """The environment of a process where the test controllers ``names`` are installed as a plugin
+    would be (an entry point in a dist-info folder on the path), with ``extra`` variables."""
+    site = tmp_path / "site"
+    info = site / "user_controllers_test-0.0.dist-info"
+    info.mkdir(parents=True, exist_ok=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: user-controllers-test\nVersion: 0.0\n")
+    (info / "entry_points.txt").write_text("[hdd_bench.controllers]\n" + "".join(
+        f"{n} = user_controllers:{n.upper()}\n" for n in names))
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), str(HERE), os.environ.get("PYTHONPATH", "")]),
+            **extra}
