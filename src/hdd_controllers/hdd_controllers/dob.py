@@ -21,6 +21,7 @@ observer's extra delay, discretized with a zero-order hold: no notches and no fl
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -186,8 +187,15 @@ def q_filter(cutoff_hz: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
     nyq = 0.5 / ts
     if not 0 < cutoff_hz < nyq:
         raise ValueError(f"disturbance_observer: q_cutoff_hz = {cutoff_hz} Hz must lie below Nyquist ({nyq:.0f} Hz)")
-    b, a = signal.butter(2, cutoff_hz, fs=1.0 / ts)
-    return b, a
+    b, a = _butter_q(float(cutoff_hz), float(ts))
+    return b.copy(), a.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _butter_q(cutoff_hz: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    # designed once per process and cut-off: a population's every observer run asks for it three
+    # times (its design, its core checked, its core), each costing scipy more than a short run's loop
+    return signal.butter(2, cutoff_hz, fs=1.0 / ts)
 
 
 @njit

@@ -282,6 +282,12 @@ class DrivePlant:
     def n_states(self) -> int:
         return self.analog.n_states
 
+    @property
+    def update_matrix(self) -> np.ndarray:
+        """``M`` of ``x[k+1] = M @ [x[k], v_now, v_prev, table_accel[k]]``: the analog chain's
+        zero-order-hold image with the fractional delay (read only: the steps run on it)."""
+        return self._m
+
     def reset(self) -> None:
         """Zero state, empty delay line, noise generator re-seeded."""
         self._z = np.zeros(self.analog.n_states + 3)

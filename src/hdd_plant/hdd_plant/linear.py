@@ -27,7 +27,7 @@ SENSOR_OUTPUTS = ("accel_a", "accel_b", "base_accel_meas")
 TABLE_STATES = 2        # the table's angle and rate: the last two states of the analog model
 
 
-def plant_model(p: dict, table: bool = True) -> StateSpace:
+def plant_model(p: dict, table: bool = True, plant=None) -> StateSpace:
     """The drive plant of validated ``drive_plant`` parameters ``p`` as one discrete system
     (inputs :data:`PLANT_INPUTS`, outputs :data:`PLANT_OUTPUTS`).
 
@@ -39,12 +39,20 @@ def plant_model(p: dict, table: bool = True) -> StateSpace:
 
     States: the analog states, the delay line ``v[k-1] ... v[k-d-1]`` and the runout held from
     the previous sample.
+
+    ``plant``: the :class:`hdd_plant.drive.DrivePlant` of ``p`` if one is at hand: its
+    discretization is this model's (the same matrices, not computed again).
     """
     ts = p["sample_time_s"]
-    analog = analog_model(p)
-    d, frac = delay_split(p)
-    phi, g0, g1 = zoh_with_delay(analog.A, analog.B[:, :1], ts, frac)
-    _, ga, _ = zoh_with_delay(analog.A, analog.B[:, 1:], ts, 0.0)
+    if plant is not None:
+        analog, d, full = plant.analog, plant.whole_delay, plant.analog.n_states
+        m = plant.update_matrix
+        phi, g0, g1, ga = m[:, :full], m[:, full:full + 1], m[:, full + 1:full + 2], m[:, full + 2:full + 3]
+    else:
+        analog = analog_model(p)
+        d, frac = delay_split(p)
+        phi, g0, g1 = zoh_with_delay(analog.A, analog.B[:, :1], ts, frac)
+        _, ga, _ = zoh_with_delay(analog.A, analog.B[:, 1:], ts, 0.0)
     n = analog.n_states - (0 if table else TABLE_STATES)
     phi, g0, g1, ga = phi[:n, :n], g0[:n], g1[:n], ga[:n]
     loop_a, loop_b = with_dac_delay_line(phi, g0, g1, d)

@@ -21,6 +21,7 @@ z = 1 is the shaker's, :func:`hdd_plant.linear.plant_model`).
 from __future__ import annotations
 
 import csv
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -294,9 +295,12 @@ class LinearLoop:
         The run's validated ``{node: {parameter: value}}`` after design (``RunConfig.params``).
     specs : dict of ControllerSpec
         The run's controllers; every one needs a ``linear_model``.
+    plant : DrivePlant, optional
+        The :class:`hdd_plant.drive.DrivePlant` of ``params["drive_plant"]`` if one is at hand:
+        its discretization is the loop's plant (:func:`hdd_plant.linear.plant_model`).
     """
 
-    def __init__(self, params: dict, specs: dict[str, ControllerSpec]):
+    def __init__(self, params: dict, specs: dict[str, ControllerSpec], plant=None):
         missing = [n for n, s in specs.items() if s.linear_model is None]
         if missing:
             raise ConfigError(f"{', '.join(missing)} declares no linear model (ControllerSpec.linear_model), so the "
@@ -305,14 +309,30 @@ class LinearLoop:
         self.params, self.specs = params, dict(specs)
         self.ts = params["drive_plant"]["sample_time_s"]
         self.commands = [s.command for s in specs.values()]
-        ctrl = {n: controller_state_space(s, params[n], self.ts) for n, s in specs.items()}
-        sensors = accel_pair_model(params["accel_pair"])
-        self._with_table = _Blocks(plant_model(params["drive_plant"], table=True), sensors, ctrl, self.specs)
-        self._loop = _Blocks(plant_model(params["drive_plant"], table=False), sensors, ctrl, self.specs)
+        self._ctrl = {n: controller_state_space(s, params[n], self.ts) for n, s in specs.items()}
+        self._sensors = accel_pair_model(params["accel_pair"])
+        self._plant = plant
+        self._loop = _Blocks(plant_model(params["drive_plant"], table=False, plant=plant), self._sensors, self._ctrl,
+                             self.specs)
         self.outputs = ["pes", "u_cmd", "dac_v", "base_accel_meas", *self.commands]
-        self.closed, _ = assemble(self._with_table, CLOSED_INPUTS, self.outputs, opened=False)
-        self.opened, _ = assemble(self._loop, OPEN_INPUTS, ["u_cmd", "pes"], opened=True)
         self._loop_closed, _ = assemble(self._loop, ("runout_m", "injection_v"), ["pes"], opened=False)
+
+    # the closed loop with the table and the loop opened are made when first asked for: the
+    # pre-run stability check, once a run, needs the poles only (docs/performance.md)
+    @functools.cached_property
+    def _with_table(self) -> "_Blocks":
+        return _Blocks(plant_model(self.params["drive_plant"], table=True, plant=self._plant), self._sensors, self._ctrl,
+                       self.specs)
+
+    @functools.cached_property
+    def closed(self) -> StateSpace:
+        """The closed loop, inputs :data:`CLOSED_INPUTS`, outputs :attr:`outputs`."""
+        return assemble(self._with_table, CLOSED_INPUTS, self.outputs, opened=False)[0]
+
+    @functools.cached_property
+    def opened(self) -> StateSpace:
+        """The loop opened at the plant input, inputs :data:`OPEN_INPUTS`, outputs ``u_cmd``, ``pes``."""
+        return assemble(self._loop, OPEN_INPUTS, ["u_cmd", "pes"], opened=True)[0]
 
     # --- poles and responses -------------------------------------------------------------
     @property

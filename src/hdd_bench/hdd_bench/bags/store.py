@@ -21,6 +21,7 @@ import contextlib
 import os
 import shutil
 import tempfile
+import time
 import uuid
 from pathlib import Path
 
@@ -29,6 +30,8 @@ from hdd_common.params import ConfigError
 METADATA = "metadata.yaml"
 # local artifacts of a staging folder, never uploaded (the lock of the folder, its disk reserve)
 LOCAL_ONLY = frozenset({".hdd-bench.lock", ".hdd-bench.reserve"})
+# the object that says a bench writes under a prefix (OutputStore.locked): never downloaded or uploaded
+STORE_LOCK = ".hdd-bench.store-lock"
 # a failed store call is retried this often by botocore before the bench reports the store as lost
 S3_ATTEMPTS = 3
 FIX = ("check the URL, that the bucket exists, and the credentials in the environment "
@@ -201,7 +204,7 @@ class OutputStore:
                     del self.synced[rel]
             for rel, size in sorted(files.items()):
                 top = rel.split("/")[0]
-                if not new(rel) or rel.startswith(".hdd-bench-write-probe-"):
+                if not new(rel) or rel.startswith(".hdd-bench-write-probe-") or rel == STORE_LOCK:
                     continue
                 if "/" in rel and not top.startswith(".") and top not in whole and _bag_like(rel, files):
                     continue           # an upload that stopped before its metadata.yaml
@@ -225,7 +228,7 @@ class OutputStore:
         here = {}
         for p in local.rglob("*"):
             rel = p.relative_to(local).as_posix()
-            if p.is_file() and rel.split("/")[0] not in LOCAL_ONLY:
+            if p.is_file() and rel.split("/")[0] not in LOCAL_ONLY and rel != STORE_LOCK:
                 st = p.stat()
                 here[rel] = (st.st_size, st.st_mtime_ns)
         changed = sorted((r for r, s in here.items() if self.synced.get(r) != s),
@@ -247,6 +250,58 @@ class OutputStore:
         finally:
             self.fs.invalidate_cache()
         return changed
+
+    @contextlib.contextmanager
+    def locked(self, what: str):
+        """One bench at a time under this prefix: the object ``STORE_LOCK`` names the holder (host,
+        process, ``what`` it runs, since when) while the body runs, and is removed after.
+
+        A prefix another bench holds is refused (:class:`StoreError` naming the holder) before
+        anything is written; one whose holder was a process of this host that is gone (killed)
+        is taken over.  Two benches that start within the same moment could both write the
+        object: each reads it back and the one whose token it does not hold refuses."""
+        import json
+        import socket
+        host, token = socket.gethostname(), uuid.uuid4().hex
+        key = self.key(STORE_LOCK)
+        try:
+            if self.fs.exists(key):
+                held = self._lock_holder(key)
+                if not (held.get("host") == host and held.get("pid") and not _alive(int(held["pid"]))):
+                    raise self._locked_by(held)
+            self.fs.pipe_file(key, json.dumps({"host": host, "pid": os.getpid(), "what": what, "token": token,
+                                               "since": time.time()}).encode())
+            self.fs.invalidate_cache()
+            held = self._lock_holder(key)
+        except StoreError:
+            raise
+        except Exception as exc:  # fsspec backends raise their own types
+            raise self.lost(exc, "taking the prefix for this bench") from None
+        if held.get("token") != token:
+            raise self._locked_by(held)
+        try:
+            yield
+        finally:
+            try:
+                self.fs.invalidate_cache()
+                if self.fs.exists(key) and self._lock_holder(key).get("token") == token:
+                    self.fs.rm_file(key)
+            except Exception:  # the store gone: its lock names a process that is gone too, the next bench takes it
+                pass
+
+    def _lock_holder(self, key: str) -> dict:
+        import json
+        try:
+            held = json.loads(self.fs.cat_file(key).decode())
+        except (ValueError, UnicodeDecodeError):
+            return {}
+        return held if isinstance(held, dict) else {}
+
+    def _locked_by(self, held: dict) -> StoreError:
+        since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(held["since"])) if held.get("since") else "?"
+        return StoreError(f"--out {self.url}: another bench is writing there ({held.get('what', '?')}, process "
+                          f"{held.get('pid', '?')} on {held.get('host', '?')}, since {since}); wait for it to end or "
+                          f"choose another prefix; if that process is gone, remove {self.url}/{STORE_LOCK}")
 
     @contextlib.contextmanager
     def staged(self):
@@ -289,6 +344,17 @@ def staged_store(folder) -> OutputStore | None:
         return _STAGED.get(str(Path(folder).resolve()))
     except (OSError, TypeError):
         return None
+
+
+def _alive(pid: int) -> bool:
+    """True if process ``pid`` of this host exists."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _bag_like(rel: str, files: dict[str, int]) -> bool:

@@ -102,6 +102,13 @@ def report_folder(out: Path | str, log=None) -> FolderReport:
     out = Path(out)
     if not out.is_dir():
         raise ConfigError(f"{out}: no such folder; give the folder the runs were written into ({BAG_FOLDER_TEXT})")
+    from hdd_bench.campaigns.population.folder import population_summary, report_population_folder
+    population = population_summary(out)
+    if population is not None:     # a population's: its records (records/) too, and its statistics across drives
+        with OutputLock(out):
+            summary, report = report_population_folder(out, population)
+        return FolderReport(report, summary, {rid: m["status"] for rid, m in summary["runs"].items()
+                                              if (m.get("run_status") or {}).get("cause") == "unreadable"})
     if not run_bag_folders(out):
         raise BagError(f"{out}: no run bag in this folder; {BAG_FOLDER_TEXT}")
     with OutputLock(out):          # not while a bench writes a bag here

@@ -1,7 +1,6 @@
 """A run's configuration, validated and complete: what the runners take and the bag records."""
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -64,13 +63,15 @@ class RunConfig:
                 "params": {n: self.params[n] for n in ("bench",) + BASE_NODES + self.controllers if n in self.params}}
         # weights loaded from another run are that run's result, not this run's configuration:
         # the hash names their source, so resuming a campaign recognises the run before it loads them
-        view = copy.deepcopy(body)
+        # (the view shares the values it does not change: a deep copy of the parameters cost more
+        # than the hash; docs/performance.md)
+        view = {k: v for k, v in body.items() if k != "controller_set_source"}
+        view["params"] = dict(body["params"])
         ff = view["params"].get("fxlms_ff")
         if ff and ff.get("weights_from"):
-            ff["weights"] = f"from {ff['weights_from']}"
-        view.pop("controller_set_source")
-        for d in view["controller_declarations"].values():
-            d.pop("source", None)
+            view["params"]["fxlms_ff"] = {**ff, "weights": f"from {ff['weights_from']}"}
+        view["controller_declarations"] = {n: {k: v for k, v in d.items() if k != "source"}
+                                           for n, d in body["controller_declarations"].items()}
         body["config_hash"] = config_hash(view)
         return body
 

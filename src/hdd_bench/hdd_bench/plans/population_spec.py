@@ -1,5 +1,7 @@
 """Population files: N drives drawn (seeded) from distributions over named parameters, every
-drive x profile x controller set a run, every run built (validated) before anything runs.
+drive x profile x controller set a run, planned before anything runs and built (designed,
+validated) where it runs (:func:`plan_population`, :class:`PlannedRun`), or every run built here
+(:func:`load_population`).
 
 ::
 
@@ -28,18 +30,22 @@ values depend on the seed and its index only (not on N, nor on which worker runs
 IIR and the observer are designed once, on the nominal drive (the paper's practice); the FxLMS
 estimates its secondary path and trains on each drive.  Run ids carry the drive as a tag:
 ``random_iir@d007``, ``random_fxlms@s002`` (sweep value 2).  A run the bench refuses (an unstable
-loop) is kept with its reason (:attr:`Population.refused`), not raised.
+loop) is kept with its reason (:attr:`Population.refused` once built here; a planned run's
+refusal is its worker's), not raised.
 """
 from __future__ import annotations
 
+import json
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from hdd_bench.core import config_hash, load_yaml, run_id_of
+from hdd_bench import __version__
+from hdd_bench.core import Catalogue, all_schemas, config_hash, load_yaml, run_id_of
 from hdd_bench.plans.campaign_file import check_keys, frozen_sets, name_list
-from hdd_bench.run import build_run
+from hdd_bench.run import build_run, drive_file, load_param_file
 from hdd_common.params import ConfigError
 
 TOP_KEYS = {"campaign", "description", "defaults", "population"}
@@ -195,9 +201,24 @@ def _merge(*layers: dict[str, dict]) -> dict[str, dict]:
 class Population:
     header: dict
     spec: PopulationSpec
-    runs: list                      # RunConfig, training runs first
+    runs: list                      # RunConfig (or PlannedRun, not built yet), training runs first
     refused: list[tuple]            # (run id, profile, controller set, reason): runs the bench refused
     drives: dict[str, dict]         # tag -> varied values
+    plan: "PopulationPlan | None" = None     # what its runs are built from
+
+    def built(self) -> "Population":
+        """This population with every planned run built here (:meth:`PlannedRun.build`) and the
+        runs the bench refuses in :attr:`refused`, not raised."""
+        runs, refused = [], list(self.refused)
+        for r in self.runs:
+            if not isinstance(r, PlannedRun):
+                runs.append(r)
+                continue
+            try:
+                runs.append(r.build())
+            except ConfigError as exc:
+                refused.append((r.run_id, r.profile, r.controller_set, str(exc)))
+        return Population(self.header, self.spec, runs, refused, self.drives, self.plan)
 
 
 @dataclass
@@ -246,6 +267,14 @@ def read_population(path: Path) -> PopulationFile:
 
 def load_population(path: Path) -> Population:
     """Parse a population campaign and build (validate) every run before anything runs."""
+    return plan_population(path).built()
+
+
+def plan_population(path: Path) -> Population:
+    """Parse a population campaign and plan its runs (:class:`PlannedRun`), building none but the
+    nominal drive's: each run is built where it runs (:meth:`PlannedRun.build`, on a worker), from
+    the inputs its plan carries (:class:`PopulationPlan`).  A run the bench refuses is found then,
+    so :attr:`Population.refused` is empty until :meth:`Population.built` builds every run here."""
     pf = read_population(path)
     path, data, spec, drive, bench, base, where = pf.path, pf.data, pf.spec, pf.drive, pf.bench, pf.base, pf.where
     designs = nominal_designs(spec, drive, base, bench, where)
@@ -259,40 +288,116 @@ def load_population(path: Path) -> Population:
                       for c in name_list(spec.sweep.get("controllers", spec.controllers), f"{where}: sweep: controllers")]
         sweep_profiles = name_list(spec.sweep.get("profiles", spec.profiles), f"{where}: sweep: profiles")
         entries += [(f"s{j:03d}", {node: {name: float(v)}}, sweep_profiles, sweep_sets) for j, v in enumerate(values)]
-    runs, refused, drives = [], [], {}
-    cache = DesignCache()
+    catalogue = Catalogue.load()
+    dfile = drive_file(pf.nominal["bench"]["drive"])
+    plan = PopulationPlan(pf.nominal["bench"]["drive"], (str(dfile), load_param_file(dfile, all_schemas(catalogue.specs))),
+                          bench, base, where, designs, frozenset(FROZEN_SETS), catalogue, uuid.uuid4().hex)
+    runs, drives = [], {}
     for tag, varied, profiles, csets in entries:
         drives[tag] = varied
-        layers = pf.layers(designs, tag, varied)
         wanted = [(p, c) for p in profiles for c in csets]
         if any(c in FROZEN_SETS for _, c in wanted):
             wanted = [("train", "fxlmsad")] + wanted
-        for profile, cset in wanted:
-            rid = run_id_of(profile, cset, tag)
-            run_layers = layers
-            if cset in FROZEN_SETS:
-                run_layers = [("population: frozen runs load the drive's training run",
-                               {"fxlms_ff": {"weights_from": run_id_of("train", "fxlmsad", tag)}})] + layers
-            key = cache.key(cset, varied)
-            if cache.designs.get(key):
-                run_layers = run_layers + [("population: the design of an earlier drive with the same inputs",
-                                            cache.designs[key])]
-            try:
-                runs.append(build_run(profile, cset, drive=drive, layers=run_layers, bench=bench, run_id=rid,
-                                      weights_loader=lambda ref: None))
-            except ConfigError as exc:
-                refused.append((rid, profile, cset, str(exc)))
-                continue
-            cache.keep(key, runs[-1], designs)
+        runs += [PlannedRun(run_id_of(profile, cset, tag), profile, cset, tag, varied, plan) for profile, cset in wanted]
     train = [r for r in runs if r.controller_set == "fxlmsad" and r.profile == "train"]
-    runs = train + [r for r in runs if r not in train]
+    trained = {r.run_id for r in train}
+    runs = train + [r for r in runs if r.run_id not in trained]
+    catalogue_sets = sorted({r.controller_set for r in runs})
+    # the population's configuration: what its runs are built from (the runs themselves are
+    # built where they run); a drive file, set or design edited changes it
+    inputs = {"file": data, "drive": plan.drive_layer, "designs": designs, "bench": bench,
+              "sets": {c: [list(catalogue.get(c).controllers), catalogue.get(c).params] for c in catalogue_sets},
+              "runs": [r.run_id for r in runs], "version": __version__}
     header = {"campaign": data.get("campaign", path.stem), "description": data.get("description", ""),
-              "config_hash": config_hash([r.to_json() for r in runs] + [r[0] for r in refused]),
+              "config_hash": config_hash(json.loads(json.dumps(inputs, default=repr))),
               "population": {"drives": spec.drives, "seed": spec.seed, "vary": spec.vary, "fixed": spec.fixed,
                              "fxlms": spec.fxlms, "track_pitch_m": spec.track_pitch_m,
                              "write_inhibit_fraction": spec.write_inhibit_fraction, "sweep": spec.sweep,
                              "keep_bags": spec.keep_bags}}
-    return Population(header, spec, runs, refused, drives)
+    return Population(header, spec, runs, [], drives, plan)
+
+
+@dataclass
+class PopulationPlan:
+    """What every run of a population is built from, whichever process builds it: the drive
+    configuration's name (``drive_name``: the file's, or the bench's default, as the nominal drive
+    found it) and its file read once (``drive_layer``), the bench options, the fixed
+    values, the nominal designs, the sets whose runs load a training run, and the controllers and
+    sets (``catalogue``) of the process that planned it.  ``token`` names the plan, so a worker
+    keeps one design cache (:class:`DesignCache`) per plan however many tasks bring it."""
+
+    drive_name: str                 # the drive configuration every run starts from (the nominal's)
+    drive_layer: tuple[str, dict]
+    bench: dict
+    base: dict[str, dict]
+    where: str
+    designs: dict[str, dict]
+    frozen: frozenset
+    catalogue: object
+    token: str
+
+    def layers(self, tag: str, varied: dict[str, dict]) -> list[tuple[str, dict]]:
+        """The parameter layers of drive ``tag`` (:meth:`PopulationFile.layers`)."""
+        return [(f"{self.where}: fixed", self.base), (f"{self.where}: nominal designs", self.designs),
+                (f"{self.where}: drive {tag}", varied)]
+
+    def design_cache(self) -> "DesignCache":
+        """This process's design cache of this plan (the last few plans' are kept)."""
+        cache = _DESIGN_CACHES.pop(self.token, None) or DesignCache()
+        _DESIGN_CACHES[self.token] = cache
+        while len(_DESIGN_CACHES) > 4:
+            del _DESIGN_CACHES[next(iter(_DESIGN_CACHES))]
+        return cache
+
+
+_DESIGN_CACHES: dict[str, "DesignCache"] = {}       # plan token -> its design cache, in this process
+
+
+@dataclass
+class PlannedRun:
+    """One run of a population before it is built: its id, profile, set, drive (``tag``, the
+    drive's drawn ``varied`` values) and its population's :class:`PopulationPlan`.  Small to send
+    to a worker (the plan is shared by the runs of a task), which builds it (:meth:`build`)."""
+
+    run_id: str
+    profile: str
+    controller_set: str
+    tag: str
+    varied: dict[str, dict]
+    plan: PopulationPlan
+
+    @property
+    def weights_from(self) -> str:
+        """The training run whose weights this run loads (a frozen FxLMS set), or ``""``."""
+        return run_id_of("train", "fxlmsad", self.tag) if self.controller_set in self.plan.frozen else ""
+
+    def stub(self) -> dict:
+        """What a record of the run needs before it is built (:func:`hdd_bench.campaigns.campaign.not_run_bag`)."""
+        return {"run_id": self.run_id, "profile": self.profile, "controller_set": self.controller_set}
+
+    def build(self, reused: list | None = None):
+        """Build the run (:func:`hdd_bench.run.build_run`): its :class:`RunConfig`, the same wherever
+        it is built; a design an earlier drive of this plan made from the same inputs is given
+        instead of made again (:class:`DesignCache`; ``reused``, if given, receives whether it was).
+        Raises ConfigError for a run the bench refuses."""
+        plan = self.plan
+        cache = plan.design_cache()
+        layers = plan.layers(self.tag, self.varied)
+        if self.weights_from:
+            layers = [("population: frozen runs load the drive's training run",
+                       {"fxlms_ff": {"weights_from": self.weights_from}})] + layers
+        key = cache.key(self.controller_set, self.varied)
+        given = bool(cache.designs.get(key))
+        if reused is not None:
+            reused.append(given)
+        if given:
+            cache.hits += 1
+            layers = layers + [("population: the design of an earlier drive with the same inputs", cache.designs[key])]
+        cfg = build_run(self.profile, self.controller_set, drive=plan.drive_name, layers=layers, bench=plan.bench,
+                        run_id=self.run_id, weights_loader=lambda ref: None, catalogue=plan.catalogue,
+                        drive_layer=plan.drive_layer)
+        cache.keep(key, cfg, plan.designs)
+        return cfg
 
 
 class DesignCache:
@@ -310,7 +415,7 @@ class DesignCache:
 
     def __init__(self):
         self.designs: dict[tuple, dict] = {}
-        self.hits = 0
+        self.hits = 0           # runs given an earlier drive's design
 
     def key(self, cset: str, varied: dict[str, dict]) -> tuple:
         import json
@@ -319,7 +424,6 @@ class DesignCache:
     def keep(self, key: tuple, cfg, designs: dict[str, dict]) -> None:
         """Keep the designs ``cfg``'s hooks made (not those the population gave: ``designs``)."""
         if key in self.designs:
-            self.hits += 1
             return
         self.designs[key] = {node: {k: cfg.params[node][k] for k in keys}
                              for node, keys in self.DESIGNED.items() if node in cfg.params and node not in designs}

@@ -6,12 +6,16 @@ from hdd_bench._exports import lazy_exports
 
 _EXPORTS = {
     "build_run": "build",
+    "build_seconds": "build",
     "check_controller_cores": "build",
+    "drive_file": "build",
     "load_param_file": "build",
     "load_weights_from_bag": "build",
     "loop_verdict": "build",
+    "impulse_counts": "design",
     "Cores": "direct",
     "DIRECT_BLOCK": "direct",
+    "FixedBlocks": "direct",
     "next_block": "direct",
     "run_direct": "direct",
     "simulate_block": "direct",

@@ -12,16 +12,16 @@ Nothing runs until every layer of every run has passed.
 """
 from __future__ import annotations
 
-import copy
 import json
 import re
+import time
 from pathlib import Path
 
 import numpy as np
 
 from hdd_bench.core import BASE_NODES, Catalogue, ControllerSet, RunConfig, all_schemas, config_dir, load_yaml, run_id_of
 from hdd_bench.run.design import BenchDesignContext, design_order
-from hdd_bench.run.direct import ControllerFailed
+from hdd_bench.run.direct import ControllerFailed, FixedBlocks, copy_params
 from hdd_bench.run.stability import PoleCheck, impulse_check, modelled_controllers, pole_check
 from hdd_common.params import ConfigError, Schema, flatten
 from hdd_plant.accelerometer import AccelerometerPair
@@ -32,9 +32,29 @@ from hdd_shaker.shaker import Shaker
 SEED_STREAMS = {"shaker": 1, "drive_plant": 2, "accel_pair": 3}
 
 
+_PARSED: dict[tuple, dict] = {}      # (path, mtime, size) -> a parameter file's text parsed, for load_param_file
+
+
 def load_param_file(path: Path, schemas: dict[str, Schema] | None = None) -> dict[str, dict]:
-    """A ROS 2 parameter file -> ``{node: {flat params}}`` (not yet merged)."""
-    data = load_yaml(path)
+    """A ROS 2 parameter file -> ``{node: {flat params}}`` (not yet merged).
+
+    A file is parsed once per process while it is unchanged (its path, modification time and
+    size): a population builds every run on the same drive file, and parsing its YAML took a
+    third of a run's build (docs/performance.md); each call gets its own copy."""
+    try:
+        st = Path(path).stat()
+        key = (str(path), st.st_mtime_ns, st.st_size)
+    except OSError:
+        key = None            # load_yaml says what is wrong with it
+    if key is None or key not in _PARSED:
+        data = load_yaml(path)
+        if key is not None:
+            if len(_PARSED) > 16:
+                _PARSED.clear()
+            _PARSED[key] = data
+    else:
+        data = _PARSED[key]
+    data = copy_params(data)
     schemas = schemas or all_schemas()
     out = {}
     for node, body in data.items():
@@ -96,10 +116,10 @@ def check_cores(params: dict[str, dict]) -> float | None:
     """Build the fixed blocks' cores once, so a value the schemas cannot judge alone (a hold period
     that is not a whole number of samples, a band above Nyquist) is refused before any run; returns
     the profile's own duration, if it has one."""
-    try:
-        shaker = Shaker(params["shaker"])
-        DrivePlant(params["drive_plant"])
-        AccelerometerPair(params["accel_pair"])
+    try:       # the designs the run's cores take again (FixedBlocks: made once per parameter values)
+        shaker = FixedBlocks.make(Shaker, params["shaker"])
+        FixedBlocks.make(DrivePlant, params["drive_plant"])
+        FixedBlocks.make(AccelerometerPair, params["accel_pair"])
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     return shaker.natural_duration_s()
@@ -123,7 +143,8 @@ def check_controller_cores(run: RunConfig) -> None:
 
 def build_run(profile: str, controller_set, *, drive: str | None = None,
               layers: list[tuple[str, dict[str, dict]]] = (), bench: dict | None = None,
-              run_id: str | None = None, weights_loader=None, catalogue: Catalogue | None = None) -> RunConfig:
+              run_id: str | None = None, weights_loader=None, catalogue: Catalogue | None = None,
+              drive_layer: tuple[str, dict[str, dict]] | None = None) -> RunConfig:
     """Assemble, design and validate one run.
 
     Parameters
@@ -145,6 +166,10 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
     catalogue : Catalogue, optional
         The controllers and sets to resolve names in (default: the registered controllers and
         ``config/controller_sets.yaml``).
+    drive_layer : (str, {node: params}), optional
+        The drive configuration's file and its parameters (:func:`load_param_file`), read already
+        by the caller (a population's runs, built where they run, all take the one its main
+        process read); default: read from ``drive``'s file.
     """
     weights_loader = weights_loader or load_weights_from_bag
     catalogue = catalogue or Catalogue.load()
@@ -163,11 +188,14 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
     default_duration = preset["bench"]["duration_s"]
     bench_layer = dict(bench or {})
     layers = [("profile " + profile, {"shaker": preset["shaker"], "bench": preset_bench})] + list(layers)
-    pre = merge_layers(layers + [("bench options", {"bench": bench_layer})], schemas)
-    drive_name = drive or pre["bench"]["drive"]
-    dfile = drive_file(drive_name)
+    if not drive:         # the layers name it (each is validated again below, with the drive's own)
+        drive = merge_layers(layers + [("bench options", {"bench": bench_layer})], schemas)["bench"]["drive"]
+    drive_name = drive
+    if drive_layer is None:
+        dfile = drive_file(drive_name)
+        drive_layer = (str(dfile), load_param_file(dfile, schemas))
     set_layer = [(f"controller set {cset.name} ({cset.source})", cset.params)] if cset.params else []
-    all_layers = [(str(dfile), load_param_file(dfile, schemas))] + set_layer + layers + [
+    all_layers = [drive_layer] + set_layer + layers + [
         ("bench options", {"bench": {**bench_layer, "drive": drive_name}})]
     params = merge_layers(all_layers, schemas)
     b = params["bench"]
@@ -196,15 +224,35 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
                           f"bench.settle_s = {b['settle_s']} s, or nothing is left to analyse; lower it, e.g. "
                           "--set bench.settle_s=0.01 (bench: {settle_s: 0.01} in a campaign file)")
     rid = run_id or run_id_of(profile, cset.name)
-    run = RunConfig(rid, profile, cset.name, copy.deepcopy(params), specs, cset.source)
-    check_feedback_stable(run, origins)
+    run = RunConfig(rid, profile, cset.name, copy_params(params), specs, cset.source)
+    marks = [time.perf_counter()]       # feedback check, designs, loop check: each one's end
     try:
-        design_controllers(run, weights_loader)
-        check_controller_cores(run)
-    except ConfigError as exc:
-        raise _name_origin(exc, origins) from None
-    check_loop_stable(run)
+        check_feedback_stable(run, origins)
+        marks.append(time.perf_counter())
+        try:
+            design_controllers(run, weights_loader)
+            check_controller_cores(run)
+        except ConfigError as exc:
+            raise _name_origin(exc, origins) from None
+        marks.append(time.perf_counter())
+        check_loop_stable(run)
+    finally:
+        marks.append(time.perf_counter())
+        spans = [b - a for a, b in zip(marks, marks[1:])]        # the stages reached, the last cut short
+        BUILD_SECONDS["stability"] += sum(spans[0::2])
+        BUILD_SECONDS["design"] += sum(spans[1::2])
     return run
+
+
+# wall time this process spent in build_run's controller designs (the hooks, each core checked) and
+# its stability checks, over every build: a population's worker reports each run's share
+BUILD_SECONDS = {"design": 0.0, "stability": 0.0}
+
+
+def build_seconds() -> dict[str, float]:
+    """This process's total wall time [s] in :func:`build_run`'s ``design`` (the controllers' design
+    hooks and core checks) and ``stability`` (the feedback and loop stability checks) so far."""
+    return dict(BUILD_SECONDS)
 
 
 def _unstable(run: RunConfig, what: str, detail: str) -> ConfigError:
@@ -213,18 +261,27 @@ def _unstable(run: RunConfig, what: str, detail: str) -> ConfigError:
                        "and let bench.pes_limit_m stop it")
 
 
+_FEEDBACK_POLE: dict[str, complex] = {}    # the feedback loop's largest pole, by its plant and servo values
+
+
 def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
-    """Refuse a drive and servo whose feedback loop, linearized, has a pole on or outside |z| = 1."""
+    """Refuse a drive and servo whose feedback loop, linearized, has a pole on or outside |z| = 1
+    (found once per process for the same drive_plant and servo values)."""
     from hdd_bench.analysis import OpenLoop
     p = run.params
     if p["bench"]["allow_unstable"]:
         return
-    try:
-        ol = OpenLoop(p["drive_plant"], p["servo"])
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    poles = ol.closed_loop_poles()
-    z = poles[np.argmax(np.abs(poles))]
+    key = json.dumps([p["drive_plant"], p["servo"]], sort_keys=True, default=repr)
+    if key not in _FEEDBACK_POLE:          # a drive's runs share its plant and servo
+        try:
+            ol = OpenLoop(p["drive_plant"], p["servo"], plant=FixedBlocks.make(DrivePlant, p["drive_plant"]))
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        poles = ol.closed_loop_poles()
+        if len(_FEEDBACK_POLE) > 256:
+            _FEEDBACK_POLE.clear()
+        _FEEDBACK_POLE[key] = poles[np.argmax(np.abs(poles))]
+    z = _FEEDBACK_POLE[key]
     if abs(z) >= 1.0:
         f = abs(np.angle(z)) / (2 * np.pi * p["bench"]["sample_time_s"])
         wheres = sorted({w for (node, _), w in (origins or {}).items() if node in ("drive_plant", "servo")})

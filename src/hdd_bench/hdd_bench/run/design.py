@@ -22,6 +22,12 @@ def linearized(params: dict[str, dict]) -> dict[str, dict]:
     return lin
 
 
+# the impulse responses made in this process, by their inputs (closed_loop_impulse), and how many
+# were asked for and found there: a drive's FxLMS training run and its frozen runs share one
+_IMPULSES: dict[str, np.ndarray] = {}
+IMPULSE_COUNTS = {"asked": 0, "reused": 0}
+
+
 def closed_loop_impulse(run: RunConfig, controllers, update_every: int, length_s: float) -> np.ndarray:
     """The PES [m] answer of the linearized loop closed by ``controllers`` to a 1 V command pulse held
     over ``update_every`` samples at the DAC input, sampled every ``update_every`` samples [m/V].
@@ -29,8 +35,36 @@ def closed_loop_impulse(run: RunConfig, controllers, update_every: int, length_s
     It comes from the run's own cores (ideal converters, no noise, no excitation), so it is the
     actual closed loop of eq. (3.2) for whichever feedback controllers are named, with every delay
     and mode of the plant model.
+
+    Simulated once per process for the same inputs (the linearized plant, the accelerometers, the
+    named controllers' parameters, ``update_every``, ``length_s``): the FxLMS's secondary path of
+    a population's drive is the same for its training run and its frozen runs; each caller gets
+    its own copy (``IMPULSE_COUNTS`` counts those asked for and those reused).
     """
+    import json
     lin = run.with_controllers(controllers, run.run_id + ".impulse", linearized(run.params))
+    names = list(lin.specs)
+    key = json.dumps([names, [lin.params[n] for n in names], lin.params["drive_plant"], lin.params["accel_pair"],
+                      int(update_every), float(length_s)], sort_keys=True, default=repr)
+    IMPULSE_COUNTS["asked"] += 1
+    if key in _IMPULSES:
+        IMPULSE_COUNTS["reused"] += 1
+        return _IMPULSES[key].copy()
+    h = _simulated_impulse(lin, update_every, length_s)
+    if len(_IMPULSES) >= 64:
+        _IMPULSES.pop(next(iter(_IMPULSES)))
+    _IMPULSES[key] = h
+    return h.copy()
+
+
+def impulse_counts() -> dict[str, int]:
+    """How many closed-loop impulse responses this process was asked for so far, and how many of
+    them it had made already (:func:`closed_loop_impulse`)."""
+    return dict(IMPULSE_COUNTS)
+
+
+def _simulated_impulse(lin: RunConfig, update_every: int, length_s: float) -> np.ndarray:
+    """:func:`closed_loop_impulse` of the linearized run ``lin``, simulated."""
     cores = Cores(lin)
     ts = lin.params["drive_plant"]["sample_time_s"]
     n_slow = max(2, int(round(length_s / (update_every * ts))))

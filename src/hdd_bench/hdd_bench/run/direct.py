@@ -55,14 +55,74 @@ class ControllerFailed(RuntimeError):
         super().__init__(fault_text(name, reason, self.t_s))
 
 
+_SCALARS = (float, int, str, bool, type(None))
+
+
+def copy_params(values: dict) -> dict:
+    """A deep copy of a node's (or every node's) parameters, as ``copy.deepcopy`` makes it: numbers,
+    strings and lists of numbers, the values a schema passes, copied without its memo (which
+    costs more than the copy: docs/performance.md); anything else by ``copy.deepcopy``."""
+    import copy
+    out = {}
+    for k, v in values.items():
+        if isinstance(v, _SCALARS):
+            out[k] = v
+        elif isinstance(v, dict):
+            out[k] = copy_params(v)
+        elif isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v):
+            out[k] = list(v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+class FixedBlocks:
+    """The fixed blocks' cores (shaker, drive plant, accelerometer pair) built from parameters,
+    each design made once per process for its exact parameter values.
+
+    A block's design (the shaker's washout, the plant's discretized analog chain, the sensors'
+    low-pass: scipy's filter designs and matrix exponentials) depends on its parameters only, and
+    costs more than a short run's loop (docs/performance.md); a population's runs of one drive share
+    it, as do the build's check (:func:`hdd_bench.run.build.check_cores`) and the run.
+
+    Each block is built once as a template that never runs; a run gets a copy of it, ``reset()``:
+    a block's reset makes every state it runs on anew (zero states, its noise re-seeded from its
+    parameters), so the copy is the block a fresh build gives, to the last bit, and the design's
+    arrays, which no step writes, are shared.  The key is the parameters' JSON text (floats as
+    their shortest repr: equal text, equal values)."""
+
+    SIZE = 64             # templates kept (all kinds): a drive's runs come one after another
+    _built: dict[tuple, object] = {}
+    hits = misses = 0
+
+    @classmethod
+    def make(cls, kind, params: dict):
+        """A fresh ``kind`` (Shaker, DrivePlant or AccelerometerPair) of ``params``."""
+        import copy
+        import json
+        key = (kind.__name__, json.dumps(params, sort_keys=True, default=repr))
+        template = cls._built.pop(key, None)
+        if template is None:
+            cls.misses += 1
+            template = kind(copy_params(params))     # its own parameters: a caller's later edit is not its
+        else:
+            cls.hits += 1
+        cls._built[key] = template      # the most recent last
+        while len(cls._built) > cls.SIZE:
+            del cls._built[next(iter(cls._built))]
+        fresh = copy.copy(template)
+        fresh.reset()
+        return fresh
+
+
 class Cores:
     """The cores of one run, built from its validated parameters and controller declarations."""
 
     def __init__(self, cfg: RunConfig):
         p = cfg.params
-        self.shaker = Shaker(p["shaker"])
-        self.plant = DrivePlant(p["drive_plant"])
-        self.accel = AccelerometerPair(p["accel_pair"])
+        self.shaker = FixedBlocks.make(Shaker, p["shaker"])
+        self.plant = FixedBlocks.make(DrivePlant, p["drive_plant"])
+        self.accel = FixedBlocks.make(AccelerometerPair, p["accel_pair"])
         self.specs = cfg.specs
         self.ts = cfg.ts
         self.controllers = {name: spec.make_core(p[name]) for name, spec in cfg.specs.items()}
@@ -250,6 +310,9 @@ class RunWatch:
         p = cfg.params["drive_plant"]
         self.ts, self.limit_m = cfg.ts, cfg.bench["pes_limit_m"]
         self.dac = Converter(p["dac.bits"], p["dac.span_v"])
+        lo, hi = self.dac.limits_v
+        # the range Converter.saturated allows: a command within it saturates nothing
+        self.dac_lo, self.dac_hi = lo - 0.5 * self.dac.lsb_v, hi + 0.5 * self.dac.lsb_v
         self.fail_on_saturation = cfg.bench["dac_saturation"] == "fail"
         self.saturated, self.first_saturated_k = 0, None
         self.window = max(1, int(round(self.RAILED_WINDOW_S / self.ts)))
@@ -260,13 +323,23 @@ class RunWatch:
     def block(self, signals: dict[str, np.ndarray], k0: int) -> str:
         """'ok', or the failed status of the first bad sample of this block."""
         pes = signals["pes"]
-        bad = ~np.isfinite(pes) | (np.abs(np.nan_to_num(pes, nan=np.inf)) > self.limit_m)
-        if bad.any():
-            i = int(np.argmax(bad))
+        # the common block is within the limit: its peak says so (a NaN makes the peak NaN, which
+        # compares false, and the sample is then found)
+        peak = np.max(np.abs(pes)) if pes.size else 0.0
+        if not (peak <= self.limit_m and np.isfinite(peak)):
+            i = int(np.argmax(~(np.isfinite(pes) & (np.abs(pes) <= self.limit_m))))    # beyond, or not finite
             self.failed_at = k0 + i
             what = "not finite" if not np.isfinite(pes[i]) else f"|PES| = {abs(pes[i]) * 1e6:.1f} um > bench.pes_limit_m"
             return f"failed: diverged: {what} at t={(k0 + i) * self.ts:.6f} s"
-        sat = self.dac.saturated(signals["u_cmd"])
+        u = signals["u_cmd"]
+        if u.size and self.dac_lo <= u.min() and u.max() <= self.dac_hi:
+            # the common block: no command beyond the range, so no flag is set (the flags a
+            # saturated block's would be, in fewer passes)
+            tail = self.window - 1
+            self.recent = (np.zeros(tail, dtype=bool) if u.size >= tail else
+                           np.concatenate([self.recent, np.zeros(u.size, dtype=bool)])[-tail:]) if tail else self.recent[:0]
+            return "ok"
+        sat = self.dac.saturated(u)
         flags = np.concatenate([self.recent, sat])
         if flags.size >= self.window and sat.any():
             c = np.concatenate([[0], np.cumsum(flags)])

@@ -121,21 +121,18 @@ class Composition:
 
     def plugin_sources_hash(self) -> str:
         """A hash of every source file of the packages that hold the controllers' compiled steps (the
-        compiled loop inlines them, so an edit to any must compile it anew)."""
-        h = hashlib.sha256()
-        roots = sorted({fn.py_func.__module__.split(".")[0] for s in self.specs.values()
-                        for fn in (s.kernel_step, s.kernel_snapshot) if fn is not None})
-        for root in roots:
-            spec = importlib.util.find_spec(root)
-            folder = Path(spec.origin).parent if spec and spec.origin else None
-            for path in sorted(folder.rglob("*.py")) if folder else ():
-                h.update(path.read_bytes())
-        return h.hexdigest()[:16]
+        compiled loop inlines them, so an edit to any must compile it anew).
+
+        Hashed once per process for each set of packages (:func:`sources_hash`), as the numba cache's
+        own folder is (:func:`hdd_common.jit.cache_dir`): the steps a process imported are the ones
+        it runs, so an edit takes effect in the next process."""
+        return sources_hash(tuple(sorted({fn.py_func.__module__.split(".")[0] for s in self.specs.values()
+                                          for fn in (s.kernel_step, s.kernel_snapshot) if fn is not None})))
 
     def compiled_loop(self):
         """The compiled ``lockstep_block`` of this composition (written and imported once)."""
-        # the sources are hashed once per composition (once per run), not once per block: reading
-        # and hashing the packages' files is a measurable share of a direct run (docs/performance.md)
+        # the sources are hashed once per process, not once per run: reading and hashing the
+        # packages' files is a measurable share of a short population run (docs/performance.md)
         if self._key is None:
             self._key = (tuple(self.names), self.plugin_sources_hash())
         key = self._key
@@ -160,3 +157,18 @@ class Composition:
 
 
 _LOADED: dict[tuple, object] = {}
+_HASHED: dict[tuple, str] = {}      # package roots -> the hash of their sources, this process's
+
+
+def sources_hash(roots: tuple[str, ...]) -> str:
+    """A hash of every ``*.py`` file of the packages ``roots`` (top-level names), computed once per
+    process and set of packages."""
+    if roots not in _HASHED:
+        h = hashlib.sha256()
+        for root in roots:
+            spec = importlib.util.find_spec(root)
+            folder = Path(spec.origin).parent if spec and spec.origin else None
+            for path in sorted(folder.rglob("*.py")) if folder else ():
+                h.update(path.read_bytes())
+        _HASHED[roots] = h.hexdigest()[:16]
+    return _HASHED[roots]

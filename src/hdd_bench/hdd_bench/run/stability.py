@@ -86,8 +86,12 @@ def modelled_controllers(run: RunConfig) -> list[str]:
 def pole_check(run: RunConfig, controllers) -> PoleCheck:
     """The poles of the run's linear loop with ``controllers`` (every one modelled)."""
     from hdd_bench.analysis import LinearLoop
+    from hdd_bench.run.direct import FixedBlocks
+    from hdd_plant.drive import DrivePlant
     specs = {n: run.specs[n] for n in controllers}
-    loop = LinearLoop(run.params, specs)
+    # the run's plant, discretized once for its build's checks and its run (FixedBlocks)
+    plant = FixedBlocks.make(DrivePlant, run.params["drive_plant"])
+    loop = LinearLoop(run.params, specs, plant=plant)
     z, radius, f = loop.worst_pole()
     culprit = None
     if radius >= 1.0:
@@ -95,7 +99,7 @@ def pole_check(run: RunConfig, controllers) -> PoleCheck:
             if run.specs[name].required:
                 continue
             rest = {n: s for n, s in specs.items() if n != name}
-            if LinearLoop(run.params, rest).stable:
+            if LinearLoop(run.params, rest, plant=plant).stable:
                 culprit = name
                 break
     return PoleCheck(radius < 1.0, z, radius, f, tuple(controllers), culprit)

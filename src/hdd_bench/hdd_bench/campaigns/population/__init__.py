@@ -1,9 +1,13 @@
 """Drive populations run: every run of a population file (:mod:`hdd_bench.plans.population_spec`)
 fanned out over workers, summarized across drives and reported.
 
-Graph-mode runs on parallel workers each claim a free ROS domain.  A drive the bench refuses (an
-unstable loop) gets a bag per run that records why; failed runs are left out of the statistics and
-counted.  Nothing about a population stops it.
+The runs are planned here and built where they run (:class:`hdd_bench.plans.PlannedRun`): a task
+carries each run's drive, profile and set, not its built configuration, so the workers build in
+parallel what the main process would build one run after another (``--resume`` builds them here:
+it compares each bag with its run's configuration).  Graph-mode runs on parallel workers each
+claim a free ROS domain.  A drive the bench refuses (an unstable loop) gets a bag per run that
+records why; failed runs are left out of the statistics and counted.  Nothing about a population
+stops it.
 """
 from __future__ import annotations
 
@@ -19,7 +23,7 @@ from hdd_bench.campaigns.population.deaths import worker_deaths
 from hdd_bench.campaigns.population.keep import bags_as_they_run, bags_to_keep
 from hdd_bench.campaigns.population.statistics import summarize_population
 from hdd_bench.campaigns.population.tasks import aside, collect_attempts, failed_record, read_record, record_path
-from hdd_bench.plans import load_population
+from hdd_bench.plans import PlannedRun, plan_population
 from hdd_common.params import ConfigError
 
 
@@ -35,10 +39,13 @@ def run_population(path: Path, out: Path, mode: str = "direct", workers: int = 1
     whole, and the summary and report are made in a local staging folder mirroring it."""
     t0 = time.perf_counter()
     check_runs_per_task(runs_per_task)
-    pop = load_population(path)
+    pop = plan_population(path)
     store = output_store(out)
     if store is not None:         # issue 37, object store (P2): a staging folder mirrors it; the tasks write to it
-        with store.staged() as local, OutputLock(local):
+        # one population at a time under a prefix (two would take each other's bags for their own),
+        # held until its summary and report are up there too
+        store.check()             # a store it cannot write to is refused as such, before its lock is asked for
+        with store.locked(f"population {Path(path).name}"), store.staged() as local, OutputLock(local):
             return _run_population(pop, local, mode, workers, scheduler, quiet, resume, t0, runs_per_task)
     out = check_output_folder(Path(out))
     with OutputLock(out):
@@ -48,8 +55,12 @@ def run_population(path: Path, out: Path, mode: str = "direct", workers: int = 1
 def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | None, quiet: bool, resume: bool,
                     t0: float, runs_per_task: int | None = None) -> dict:
     earlier = collect_attempts(out) if out.exists() else []      # a population killed as a whole
+    if resume:            # each bag and record is compared with its run's configuration: built here
+        pop = pop.built()
     rules = pop.spec.keep_bags
-    run_ids = [r.run_id for r in pop.runs]
+    # every run the file plans, refused or not (a planned run's refusal is found where it is built):
+    # the same sample of bags whichever builds them
+    run_ids = [r.run_id for r in pop.runs] + [r[0] for r in pop.refused]
     # graph modes record through the bench's recorder: every run's bag
     bags = bags_as_they_run(rules, run_ids) if mode == "direct" else None
     runs = _runs_to_run(pop, out, resume, quiet, bags)
@@ -66,13 +77,15 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
     results = execute(runs, out, mode, workers, scheduler, progress, deaths=events,
                       summary_threshold_m=pop.spec.threshold_m, runs_per_task=runs_per_task, tasks=tasks, bags=bags)
     interrupted = collect_attempts(out)
+    hashes = {r["run_id"]: r.get("config_hash") for r in results}
+    refused_now = {r["run_id"] for r in results if r.get("refused")}     # found where they were built
     for cfg in runs:          # every run has its record, whatever happened to its task
-        if bags is None or cfg.run_id in bags or read_record(out, cfg) is None:
+        if bags is None or cfg.run_id in bags or read_record(out, cfg, hashes.get(cfg.run_id)) is None:
             failed_record(cfg, out, "failed: not run: its task ended without a bag")
     header = {**pop.header, "wall_s": {"population_runs": round(time.perf_counter() - t0, 1), "mode": mode,
                                         "workers": workers if scheduler is None else scheduler}}
     summary, statistics = summarize_population(out, header, pop.spec, results)
-    kept = _keep_bags(pop, out, mode, workers, scheduler, quiet, summary, statistics, runs_per_task)
+    kept = _keep_bags(pop, out, mode, workers, scheduler, quiet, summary, statistics, runs_per_task, run_ids)
     reran = {}
     for a in interrupted:
         reran[a["run_id"]] = reran.get(a["run_id"], 0) + 1
@@ -82,7 +95,7 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
     summary["population"] = {**pop.header["population"],
                              "statistics": statistics,
                              "drives_drawn": pop.drives,
-                             "runs_this_invocation": sorted(r.run_id for r in runs),
+                             "runs_this_invocation": sorted(r.run_id for r in runs if r.run_id not in refused_now),
                              "bags_kept": kept,
                              "worker_deaths": worker_deaths(events, interrupted, tasks, results),
                              "interrupted_attempts": interrupted + [{**a, "earlier": True} for a in earlier]}
@@ -128,12 +141,40 @@ def _runs_to_run(pop, out: Path, resume: bool, quiet: bool, bags: set | None) ->
         ranked = sum(r.get("worst", 0) + r.get("best", 0) for r in pop.spec.keep_bags)
         groups = {(r.profile, r.controller_set) for r in runs}
         written += [r for r in runs if bags is not None and r.run_id not in bags][:ranked * len(groups)]
-        check_disk(out, written)
+        check_disk(out, _disk_estimates(pop, written))
     return runs
 
 
+def _disk_estimates(pop, runs: list) -> list:
+    """Built runs whose bags weigh what those of ``runs`` will (:func:`hdd_bench.bags.check_disk`):
+    a planned run is stood for by one built run of its profile and set (a bag's size depends on
+    its length, topics and compression, which the drawn values leave alone), or is built itself
+    where the file varies a bench key."""
+    keys = list(pop.spec.vary) + ([pop.spec.sweep["key"]] if pop.spec.sweep else [])
+    if any(k.startswith("bench.") for k in keys):
+        return [r.build() if isinstance(r, PlannedRun) else r for r in runs]
+    built: dict[tuple, object] = {}
+    out = []
+    for r in runs:
+        if not isinstance(r, PlannedRun):
+            out.append(r)
+            continue
+        group = (r.profile, r.controller_set)
+        if group not in built:
+            built[group] = None
+            for other in [x for x in pop.runs if isinstance(x, PlannedRun) and (x.profile, x.controller_set) == group][:5]:
+                try:
+                    built[group] = other.build()
+                    break
+                except ConfigError:
+                    continue          # a refused drive: its bag says why, a few kB
+        if built[group] is not None:
+            out.append(built[group])
+    return out
+
+
 def _keep_bags(pop, out: Path, mode: str, workers: int, scheduler: str | None, quiet: bool, summary: dict,
-               statistics: dict, runs_per_task: int | None) -> dict | str:
+               statistics: dict, runs_per_task: int | None, run_ids: list[str]) -> dict | str:
     """The bags ``keep_bags`` names that are records only, made by simulating their runs again
     (:mod:`hdd_bench.campaigns.population.keep`); returns ``{run id: why}`` of every bag kept
     (``"all"`` for ``keep_bags: all``), and
@@ -141,7 +182,7 @@ def _keep_bags(pop, out: Path, mode: str, workers: int, scheduler: str | None, q
     (it should not: the runs are deterministic) is said on stderr and in ``status_again``."""
     if any("all" in r for r in pop.spec.keep_bags):
         return "all"
-    why = bags_to_keep(pop.spec.keep_bags, summary["runs"], statistics, [r.run_id for r in pop.runs])
+    why = bags_to_keep(pop.spec.keep_bags, summary["runs"], statistics, run_ids)
     again = [cfg for cfg in pop.runs if cfg.run_id in why and summary["runs"].get(cfg.run_id, {}).get("bag_kept") is False]
     if again and not quiet:
         print(f"population: keep_bags: simulating {len(again)} run(s) again for their bags", file=sys.stderr)

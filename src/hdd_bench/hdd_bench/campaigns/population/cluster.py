@@ -52,6 +52,13 @@ def check_runs_per_task(runs_per_task: int | None) -> None:
                           "give a whole number, 1 or more")
 
 
+def weights_source(cfg) -> str:
+    """The run a run loads its FxLMS weights from (``fxlms_ff.weights_from``), or ``""``; a planned
+    run (:class:`hdd_bench.plans.PlannedRun`, not built yet) knows it from its set."""
+    from hdd_bench.plans import PlannedRun, weights_ref
+    return cfg.weights_from if isinstance(cfg, PlannedRun) else weights_ref(cfg)
+
+
 def task_key(cfgs: list) -> str:
     """A task's Dask key: ``run-<run id>``, or ``runs-<first>..<last>`` for several runs."""
     return f"run-{cfgs[0].run_id}" if len(cfgs) == 1 else f"runs-{cfgs[0].run_id}..{cfgs[-1].run_id}"
@@ -115,7 +122,7 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
                              span_drives=bags is not None and len(bags) * 2 < len(runs))
         futures, trainer, by_key = [], {}, {}
         for cfgs in groups:
-            refs = {cfg.params["fxlms_ff"]["weights_from"] for cfg in cfgs if "fxlms_ff" in cfg.controllers}
+            refs = {weights_source(cfg) for cfg in cfgs}
             after = [trainer[r] for r in sorted(refs) if r in trainer]
             fut = client.submit(run_tasks, cfgs, target, mode, after=after, own_domain=True,
                                 summary_threshold_m=summary_threshold_m, key=task_key(cfgs), pure=False,

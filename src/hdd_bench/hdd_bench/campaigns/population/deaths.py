@@ -23,7 +23,8 @@ def failed_records(cfgs: list, out: Path, exc: BaseException, key: str) -> list[
         rec = read_record(out, cfg) if not final.exists() else None
         if rec is not None:        # a run that kept no bag and finished before the worker died
             records.append({"run_id": cfg.run_id, "status": rec["status"], "samples": rec["samples"],
-                            "summary": rec["summary"], "bag_kept": False, "kept_after_death": True})
+                            "summary": rec["summary"], "bag_kept": False, "kept_after_death": True,
+                            "config_hash": rec["config_hash"]})
             continue
         if (final / "metadata.yaml").exists():
             try:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from hdd_bench.bags.store import OutputStore
 from hdd_bench.plans import weights_ref
+from hdd_common.params import ConfigError
 
 
 def run_task_on_store(cfg, url: str, mode: str = "direct", **options) -> dict:
@@ -76,10 +77,69 @@ def _store_call(store: OutputStore, doing: str):
 
 def run_task_at(cfg, out: str, mode: str = "direct", **options) -> dict:
     """:func:`hdd_bench.campaigns.population.tasks.run_task` into a local folder ``out``, or
-    :func:`run_task_on_store` when ``out`` is an object store's URL."""
+    :func:`run_task_on_store` when ``out`` is an object store's URL.
+
+    ``cfg`` a :class:`hdd_bench.plans.PlannedRun` is built here first (in the worker that runs
+    it): the result's ``timings`` then have its build [s], within ``wall_s``: ``design`` (the
+    controllers' design hooks: the observer, the FxLMS secondary path), ``stability`` (the checks
+    before the run) and ``build`` (the rest: layers merged and validated, the fixed blocks' cores);
+    ``designs`` says which per-drive designs it asked for and which were reused (made before from
+    the same inputs): ``observer`` (None: not one of its set's) and ``impulses``, the FxLMS
+    secondary paths ([asked, reused]).  A run the bench refuses gets the bag that says why
+    (``failed: not run: ...``) and the result ``refused: True``."""
     from hdd_bench.bags import is_store_url
     from hdd_bench.campaigns.population.tasks import run_task
-    return (run_task_on_store if is_store_url(out) else run_task)(cfg, out, mode, **options)
+    from hdd_bench.plans import PlannedRun
+    from hdd_bench.run import build_seconds, impulse_counts
+    if not isinstance(cfg, PlannedRun):
+        return (run_task_on_store if is_store_url(out) else run_task)(cfg, out, mode, **options)
+    t0, cpu0, before, asked = time.perf_counter(), time.process_time(), build_seconds(), impulse_counts()
+    reused: list[bool] = []
+    built, refusal = None, None
+    try:
+        built = cfg.build(reused)
+    except ConfigError as exc:
+        refusal = f"failed: not run: {exc}"
+    build_s, build_cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    after, answered = build_seconds(), impulse_counts()
+    spent = {k: after[k] - before[k] for k in after}
+    timings = {"build": build_s - sum(spent.values()), **spent}
+    if refusal is not None:
+        result = refused_task(cfg, out, refusal)
+        result.update(timings=timings, wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - cpu0)
+        return result
+    result = (run_task_on_store if is_store_url(out) else run_task)(built, out, mode, **options)
+    result["timings"] = {**timings, **result.get("timings", {})}
+    result["wall_s"] = result.get("wall_s", 0.0) + build_s
+    result["cpu_s"] = result.get("cpu_s", 0.0) + build_cpu
+    observer = "disturbance_observer" in built.specs
+    result["designs"] = {"observer": bool(reused and reused[0]) if observer else None,
+                         "impulses": [answered["asked"] - asked["asked"], answered["reused"] - asked["reused"]]}
+    return result
+
+
+def refused_task(planned, out: str, status: str) -> dict:
+    """The record of a planned run the bench refused when it was built: a bag saying why (``status``)
+    at ``out/<run id>`` (an unfinished folder there moved aside; one whole there already, Dask
+    rerunning the task, kept), uploaded whole to a store's URL; returns the run's result."""
+    from hdd_bench.bags import is_store_url
+    from hdd_bench.campaigns.campaign import not_run_bag
+    from hdd_bench.campaigns.population.tasks import aside
+    result = {"run_id": planned.run_id, "status": status, "samples": 0, "refused": True, "pid": os.getpid()}
+    if is_store_url(out):
+        store = OutputStore(out)
+        with _store_call(store, f"uploading the record of refused run {planned.run_id}"):
+            if not store.has_bag(planned.run_id):
+                with tempfile.TemporaryDirectory(prefix=f"hdd-bench-{planned.run_id}-") as tmp:
+                    not_run_bag(planned.stub(), Path(tmp), status)
+                    store.put_bag(Path(tmp) / planned.run_id)
+        return result
+    final = Path(out) / planned.run_id
+    if not (final / "metadata.yaml").exists():
+        if final.exists():
+            aside(final)
+        not_run_bag(planned.stub(), Path(out), status)
+    return result
 
 
 def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,

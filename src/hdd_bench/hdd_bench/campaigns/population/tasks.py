@@ -219,23 +219,39 @@ def _bagless(cfg, out: Path, threshold_m: float | None, result, phase) -> dict:
     if earlier is not None:
         phase("config")
         return result(None, earlier["status"], earlier["samples"], summarized=earlier["summary"], bag_kept=False,
-                      reused=True)
+                      reused=True, config_hash=earlier["config_hash"])
     phase("config")
     res = run_direct(cfg, out / cfg.run_id, keep=METRIC_SIGNALS, write_bag=False)
     phase("simulate")
     summary = run_summary(res.kept, threshold_m)
     write_record(out, cfg, res.status, res.samples, summary, res.kept.config["config_hash"])
     phase("write")
-    return result(None, res.status, res.samples, summarized=summary, bag_kept=False)
+    return result(None, res.status, res.samples, summarized=summary, bag_kept=False,
+                  config_hash=res.kept.config["config_hash"])
 
 
-def read_record(out: Path, cfg) -> dict | None:
-    """The record of ``cfg``'s run under ``out`` if it is whole and of this configuration, else None."""
+def config_hash_of(cfg) -> str | None:
+    """A run's configuration hash; a planned run (:class:`hdd_bench.plans.PlannedRun`) is built here
+    for it (None: the bench refuses it)."""
+    from hdd_bench.plans import PlannedRun
+    if isinstance(cfg, PlannedRun):
+        try:
+            cfg = cfg.build()
+        except ConfigError:
+            return None
+    return cfg.to_json()["config_hash"]
+
+
+def read_record(out: Path, cfg, config_hash: str | None = None) -> dict | None:
+    """The record of ``cfg``'s run under ``out`` if it is whole and of this configuration (its hash
+    ``config_hash`` when the caller has it, else :func:`config_hash_of`), else None."""
     try:
         r = json.loads(record_path(out, cfg.run_id).read_text())
     except (OSError, ValueError):
         return None
-    return r if isinstance(r, dict) and r.get("config_hash") == cfg.to_json()["config_hash"] and "summary" in r else None
+    if not isinstance(r, dict) or "summary" not in r:
+        return None
+    return r if r.get("config_hash") == (config_hash or config_hash_of(cfg)) else None
 
 
 def collect_attempts(out: Path) -> list[dict]:
@@ -290,5 +306,5 @@ def failed_record(cfg, out: Path, status: str) -> dict:
     if not (out / cfg.run_id / "metadata.yaml").exists():
         if (out / cfg.run_id).exists():
             aside(out / cfg.run_id)
-        not_run_bag(cfg, out, status)
+        not_run_bag(cfg if hasattr(cfg, "to_json") else cfg.stub(), out, status)     # a planned run: its stub
     return {"run_id": cfg.run_id, "status": status, "samples": 0, "wall_s": 0.0}

@@ -1,0 +1,186 @@
+"""What makes a population's runs cheap changes none of their numbers: runs planned in the main
+process and built where they run are the runs built there, the fixed blocks' designs made once
+and copied give the samples fresh ones give, the run watch's quick checks agree with the sample
+by sample ones; ``hdd-bench report`` on a population's folder reads its records; a second
+population on a store prefix another holds is refused."""
+import json
+import os
+import pickle
+
+import numpy as np
+import pytest
+
+from hdd_bench.campaigns.population import run_population
+from hdd_bench.plans import PlannedRun, load_population, plan_population
+
+POP = """campaign: throughput_test
+defaults: {{drive: rigid_once, bench: {{duration_s: 0.05, settle_s: 0.01, seed: 3}}}}
+population:
+  drives: 3
+  seed: 11
+  vary:
+    drive_plant.actuator.l_gy: {{normal: [0.096e-3, 0.1e-3]}}
+    drive_plant.actuator.k_h: {{relative: 0.1}}
+  profiles: [random]
+  controllers: [fb, fxlms, dobrobust]
+  sweep: {{key: servo.gain_scale, values: [2.0, 40.0], controllers: [fb]}}
+  keep_bags: {keep}
+"""
+
+
+def population_file(tmp_path, keep="none"):
+    f = tmp_path / "pop.yaml"
+    f.write_text(POP.format(keep=keep))
+    return f
+
+
+def without_wall_times(summary: dict) -> dict:
+    runs = {rid: {k: v for k, v in m.items() if k not in ("wall_s",)} for rid, m in summary["runs"].items()}
+    pop = {k: v for k, v in summary["population"].items() if k != "interrupted_attempts"}
+    return {"runs": runs, "population": pop}
+
+
+def test_a_planned_run_built_elsewhere_is_the_run_built_here(tmp_path):
+    f = population_file(tmp_path)
+    built = load_population(f)
+    planned = plan_population(f)
+    assert all(isinstance(r, PlannedRun) for r in planned.runs) and not planned.refused
+    # what a task carries: the plan once, and each run's drive, profile and set
+    shipped = pickle.loads(pickle.dumps(planned.runs))
+    here = {c.run_id: c.to_json() for c in built.runs}
+    refused = {rid for rid, *_ in built.refused}
+    assert refused == {"random_fb@s001"}          # the servo's gain scaled 40 times: unstable
+    for r in shipped:
+        if r.run_id in refused:
+            with pytest.raises(Exception, match="unstable"):
+                r.build()
+            continue
+        assert r.build().to_json() == here[r.run_id]
+    assert [r.run_id for r in planned.runs if r.run_id not in refused] == [c.run_id for c in built.runs]
+
+
+def test_a_bagless_population_is_the_same_serially_and_on_two_workers_its_refused_drive_recorded(tmp_path):
+    f = population_file(tmp_path, "none")
+    serial = run_population(f, tmp_path / "serial", workers=1, quiet=True)
+    cluster = run_population(f, tmp_path / "cluster", workers=2, quiet=True)
+    assert without_wall_times(serial) == without_wall_times(cluster)
+    st = serial["population"]["statistics"]
+    assert st["sweep"]["random_fb"]["failed"] == 1 and st["drives"]["random_dobrobust"]["drives"] == 3
+    # the refused run has the bag saying why (built in the worker), and did not run
+    assert serial["runs"]["random_fb@s001"]["status"].startswith("failed: not run: run random_fb@s001:")
+    assert (tmp_path / "cluster" / "random_fb@s001" / "metadata.yaml").exists()
+    assert "random_fb@s001" not in serial["population"]["runs_this_invocation"]
+    records = sorted(p.stem for p in (tmp_path / "cluster" / "records").glob("*.json"))
+    assert records == sorted(rid for rid, m in cluster["runs"].items() if not m["bag_kept"])
+
+
+def test_fixed_blocks_made_once_give_the_samples_of_fresh_ones(tmp_path):
+    from hdd_bench.run import build_run, run_direct
+    from hdd_bench.run.direct import FixedBlocks
+    cfg = build_run("random", "dobrobust", bench={"duration_s": 0.05, "settle_s": 0.0})
+    FixedBlocks._built.clear()
+    FixedBlocks.hits = FixedBlocks.misses = 0
+    first = run_direct(cfg, tmp_path / "a", keep=frozenset({"pes", "u_cmd", "accel_a"}), write_bag=False).kept
+    assert FixedBlocks.misses == 3 and FixedBlocks.hits == 0
+    second = run_direct(cfg, tmp_path / "b", keep=frozenset({"pes", "u_cmd", "accel_a"}), write_bag=False).kept
+    assert FixedBlocks.hits == 3             # the same parameters: the designs copied, reset
+    for s in ("pes", "u_cmd", "accel_a"):
+        assert np.array_equal(first.signal(s), second.signal(s)), s
+    # another seed is another noise stream: not the cached block
+    other = build_run("random", "dobrobust", bench={"duration_s": 0.05, "settle_s": 0.0, "seed": 4})
+    third = run_direct(other, tmp_path / "c", keep=frozenset({"pes"}), write_bag=False).kept
+    assert not np.array_equal(first.signal("pes"), third.signal("pes"))
+
+
+def reference_watch(pes, u, limit, lo, hi):
+    """The watch's verdict sample by sample: the first sample beyond the limit or not finite, and
+    the samples of the command beyond the DAC's range by more than half a count."""
+    for i, x in enumerate(pes):
+        if not np.isfinite(x) or abs(x) > limit:
+            return i, None
+    return None, [bool(v < lo or v > hi) for v in u]
+
+
+@pytest.mark.parametrize("case", ["quiet", "railed", "nan", "beyond", "short", "inf"])
+def test_the_run_watch_s_quick_checks_agree_with_the_sample_by_sample_ones(case):
+    from hdd_bench.run import build_run
+    from hdd_bench.run.direct import RunWatch
+    cfg = build_run("random", "fb", bench={"duration_s": 0.05, "settle_s": 0.0})
+    rng = np.random.default_rng(7)
+    n = 37 if case == "short" else 3000
+    pes = rng.normal(0.0, 1e-8, n)
+    watch = RunWatch(cfg)
+    lo, hi = watch.dac.limits_v
+    half = 0.5 * watch.dac.lsb_v
+    u = rng.uniform(lo * 0.5, hi * 0.5, n)
+    if case == "railed":
+        u[100:200] = hi + 1.0
+        u[2990:] = lo - 1.0
+    if case == "nan":
+        pes[1234] = np.nan
+    if case == "beyond":
+        pes[17] = 2 * watch.limit_m
+    if case == "inf":
+        pes[5] = -np.inf
+    blocks = [(0, slice(0, n // 2)), (n // 2, slice(n // 2, n))]
+    ref_watch_recent = np.zeros(0, dtype=bool)
+    for k0, sl in blocks:
+        status = watch.block({"pes": pes[sl], "u_cmd": u[sl]}, k0)
+        bad, sat = reference_watch(pes[sl], u[sl], watch.limit_m, lo - half, hi + half)
+        if bad is not None:
+            assert status.startswith("failed: diverged") and watch.failed_at == k0 + bad
+            return
+        assert status == "ok"
+        flags = np.concatenate([ref_watch_recent, np.array(sat, dtype=bool)])
+        ref_watch_recent = flags[-(watch.window - 1):]
+        assert np.array_equal(watch.recent, ref_watch_recent)
+    assert watch.saturated == int(np.count_nonzero((u < lo - half) | (u > hi + half)))
+
+
+def test_hdd_bench_report_on_a_population_folder_reads_its_records(tmp_path):
+    from hdd_bench.cli.commands import build_parser
+    f = population_file(tmp_path, "[failed, {worst: 1, best: 1, metric: pes_rms_um}]")
+    out = tmp_path / "out"
+    first = run_population(f, out, workers=1, quiet=True)
+    assert (out / "records").is_dir() and any(not m["bag_kept"] for m in first["runs"].values())
+    (out / "population.md").unlink()
+    args = build_parser().parse_args(["report", str(out)])
+    assert args.func(args) == 0
+    again = json.loads((out / "summary.json").read_text())
+    assert without_wall_times(again) == without_wall_times(first)
+    assert {k: v for k, v in again.items() if k not in ("runs", "population", "wall_s")} == \
+        {k: v for k, v in first.items() if k not in ("runs", "population", "wall_s")}
+    assert (out / "population.md").exists()
+    # every run but the refused one keeps no bag: the records alone are the population
+    bare = tmp_path / "bare"
+    f = population_file(tmp_path, "none")
+    first = run_population(f, bare, workers=1, quiet=True)
+    args = build_parser().parse_args(["report", str(bare)])
+    assert args.func(args) == 0
+    assert without_wall_times(json.loads((bare / "summary.json").read_text())) == without_wall_times(first)
+
+
+def test_a_second_population_on_a_store_prefix_another_holds_is_refused(tmp_path):
+    import socket
+
+    from hdd_bench.bags import OutputStore, StoreError
+    pytest.importorskip("fsspec")
+    url = f"memory://bench-{os.getpid()}/pop"
+    store = OutputStore(url)
+    f = population_file(tmp_path, "none")
+    with store.locked("population elsewhere.yaml"):
+        with pytest.raises(StoreError, match=r"another bench is writing there \(population elsewhere.yaml, process "
+                                             rf"{os.getpid()} on {socket.gethostname()}"):
+            run_population(f, url, workers=1, quiet=True)
+    assert not store.fs.exists(store.key("summary.json"))         # refused before anything was written
+    # a holder of this host that is gone (killed): its lock is taken over, and released after
+    store.put_text(".hdd-bench.store-lock", json.dumps({"host": socket.gethostname(), "pid": 2 ** 22 + 12345,
+                                                        "what": "population killed.yaml", "token": "old"}))
+    summary = run_population(f, url, workers=1, quiet=True)
+    assert summary["population"]["statistics"]["drives"]["random_fb"]["drives"] == 3
+    assert not store.fs.exists(store.key(".hdd-bench.store-lock"))
+    # one of another host is not this host's to judge: refused
+    store.put_text(".hdd-bench.store-lock", json.dumps({"host": "elsewhere", "pid": 1, "what": "population x.yaml",
+                                                        "token": "theirs", "since": 0}))
+    with pytest.raises(StoreError, match="on elsewhere, since .*remove memory://.*/.hdd-bench.store-lock"):
+        run_population(f, url, workers=1, quiet=True, resume=True)
