@@ -93,5 +93,12 @@ def test_the_readme_opens_with_the_two_commands_and_ci_runs_the_second():
 def test_the_readme_is_an_introduction_not_a_reference():
     lines = (ROOT / "README.md").read_text().splitlines()
     assert len(lines) <= 175, len(lines)
+    # and the length is not kept by joining lines: prose wraps as a reader's editor would show it
+    prose, in_code = [], False
+    for n, line in enumerate(lines, 1):
+        in_code ^= line.startswith("```")
+        if not in_code and not line.startswith(("|", "```", "<!--")) and len(line) > 110:
+            prose.append(f"line {n}: {len(line)} characters")
+    assert not prose, prose
     # the reference tables live in docs/
     assert not any(line.startswith("#### `") for line in lines)

@@ -29,6 +29,13 @@ _EXPORTS = {
     "run_summary": "population.tasks",
     "run_task": "population.tasks",
     "run_tasks": "population.store_tasks",
+    "SCORECARD_SCHEMA": "score.card",
+    "compared_part": "score.card",
+    "scorecard_digest": "score.card",
+    "score_sets": "score.engine",
+    "check_mergeable": "score.leaderboard",
+    "merge_scorecards": "score.leaderboard",
+    "read_scorecards": "score.leaderboard",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

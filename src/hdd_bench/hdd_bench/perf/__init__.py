@@ -6,6 +6,7 @@ from hdd_bench._exports import lazy_exports
 
 _EXPORTS = {
     "main": "benchmark",
+    "measure_score_time": "score_time",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

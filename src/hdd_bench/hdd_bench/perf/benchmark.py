@@ -488,7 +488,8 @@ population:
 """
 
 
-PHASES = ("config", "simulate", "write", "summarize", "other")     # of a population task (population.tasks.run_task)
+# of a population task (population.tasks.run_task; a planned run's build, design and stability checks first)
+PHASES = ("build", "design", "stability", "config", "simulate", "write", "summarize", "other")
 # drives of the benchmark's population, 4 runs each (192 runs of 1 s): enough that a stall of the
 # disk or a worker's idle start and end moves a measurement by a few per cent, where a third of
 # them left it moved by much more (docs/performance.md)
@@ -515,6 +516,9 @@ population:
 """
 BAGLESS_DRIVES = 1500
 BAGLESS_PAIRS = 3
+# the loop alone's runs of each set (measure_loop_alone): ten 1 s runs a set, 40 ms of loop, where
+# three (12 ms) moved the reference by 15 % between measurements
+LOOP_REPEATS = 10
 
 
 def measure_loop_alone(cfgs: list, repeats: int = 3) -> dict:
@@ -539,21 +543,32 @@ def measure_loop_alone(cfgs: list, repeats: int = 3) -> dict:
 
 def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, duration_s: float = 1.0) -> dict:
     """Runs per minute of a population that writes no bags (fb and dobrobust on random), on
-    ``workers`` local workers, beside the fused loop alone of its runs measured in the same process
-    just before (:func:`measure_loop_alone`): ``per_worker_of_loop`` is each worker's simulated
-    seconds per second over the loop's.  The design of every run in the main process is timed
-    apart (``design_s``; per run ``design_ms_per_run``), as are the cluster's start and the
-    workers' warm-up; the throughput is from the first run submitted to the last result."""
+    ``workers`` local workers, run as :func:`hdd_bench.campaigns.run_population` runs it: planned
+    in the main process (``plan_s``), each run built where it runs (its designs and stability
+    checks included), beside the fused loop alone of its runs measured in the same process just
+    before (:func:`measure_loop_alone`): ``per_worker_of_loop`` is each worker's simulated seconds
+    per second over the loop's.
+
+    The throughput is from the first run submitted to the last result, the workers' builds within
+    it; apart, their share (``build_ms_per_run``: ``design_ms_per_run``, the observer's design,
+    ``stability_ms_per_run``, the checks), the designs reused (``designs_reused`` of
+    ``designs_asked``: drives that share a design's inputs), what the runs took besides
+    (``run_ms_per_run``), the main process's CPU meanwhile (``main_cpu_s``: with 2 workers, Dask's
+    scheduler and client), the cluster's start and the workers' warm-up."""
     from hdd_bench.campaigns import execute, summarize_population
-    from hdd_bench.plans import load_population
+    from hdd_bench.plans import plan_population
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "population.yaml"
         f.write_text(BAGLESS_POPULATION.format(drives=drives, duration=duration_s))
         t0 = time.perf_counter()
-        pop = load_population(f)
-        design = time.perf_counter() - t0
-        one_per_set = list({cfg.controller_set: cfg for cfg in pop.runs}.values())
-        loop = measure_loop_alone(one_per_set)
+        pop = plan_population(f)
+        plan_s = time.perf_counter() - t0
+        # a run of each set, built here (on a plan of their own: the population's design cache in
+        # this process stays empty): the loop alone's runs and the workers' warm-up
+        import dataclasses
+        apart = dataclasses.replace(pop.plan, token="benchmark: the loop alone's runs")
+        one_per_set = [dataclasses.replace(r, plan=apart).build() for r in {r.controller_set: r for r in pop.runs}.values()]
+        loop = measure_loop_alone(one_per_set, repeats=LOOP_REPEATS)
         cluster, client, startup = None, None, 0.0
         try:
             if workers > 1:
@@ -569,10 +584,12 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
             else:
                 warm_worker(one_per_set)
             steal0 = cpu_steal()
+            cpu0 = time.process_time()
             t0 = time.perf_counter()
             results = execute(pop.runs, Path(tmp) / "out", "direct", workers, client=client,
                               summary_threshold_m=pop.spec.threshold_m, bags=set())
             wall = time.perf_counter() - t0
+            main_cpu = time.process_time() - cpu0
             steal = steal_fraction(steal0, cpu_steal())
         finally:
             if client is not None:
@@ -583,41 +600,95 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
         summarize_population(Path(tmp) / "out", pop.header, pop.spec, results)
         summary_s = time.perf_counter() - t0
     per_worker = len(results) * duration_s / wall / workers
-    return {"workers": workers, "runs": len(results), "failed": sum(r["status"] != "ok" for r in results),
-            "sim_s_per_run": duration_s, "wall_s": wall, "runs_per_min": 60 * len(results) / wall,
+    n = len(results)
+
+    def ms(phases) -> float:
+        return 1e3 * sum(r.get("timings", {}).get(k, 0.0) for r in results for k in phases) / n
+    observers = [r["designs"]["observer"] for r in results if (r.get("designs") or {}).get("observer") is not None]
+    impulses = [r["designs"]["impulses"] for r in results if r.get("designs")]
+    return {"workers": workers, "runs": n, "failed": sum(r["status"] != "ok" for r in results),
+            "sim_s_per_run": duration_s, "wall_s": wall, "runs_per_min": 60 * n / wall,
             "sim_s_per_s_per_worker": per_worker, "loop_alone": loop, "per_worker_of_loop": per_worker / loop["sim_s_per_s"],
-            "design_s": design, "design_ms_per_run": 1e3 * design / len(pop.runs), "cluster_start_s": startup,
-            "summary_s": summary_s, "steal_fraction": steal,
+            "plan_s": plan_s, "build_ms_per_run": ms(("build", "design", "stability")),
+            "design_ms_per_run": ms(("design",)), "stability_ms_per_run": ms(("stability",)),
+            "run_ms_per_run": ms(("config", "simulate", "write", "summarize", "other")),
+            # the per-drive designs the runs asked for, and those reused (made before from the same inputs)
+            "designs_asked": len(observers) + sum(a for a, _ in impulses),
+            "designs_reused": sum(observers) + sum(u for _, u in impulses),
+            "cluster_start_s": startup, "main_cpu_s": main_cpu,
+            "summary_s": summary_s, "steal_fraction": steal, "loadavg": load_average(),
             "per_worker": worker_breakdown(results, wall)}
+
+
+def load_average() -> list[float] | None:
+    """The machine's load average over 1, 5 and 15 minutes (``/proc/loadavg``), None where there is none."""
+    try:
+        return [float(v) for v in Path("/proc/loadavg").read_text().split()[:3]]
+    except (OSError, ValueError):
+        return None
+
+
+# the fused loop alone of the bagless population's observer runs, 1 s each, over and over in a
+# process of its own: what two of them at once get on this machine against one
+# (measure_parallel_cpu), the most two workers can get past one whatever the code around the loop
+LOOP_PAIR = """import time
+from hdd_bench.run import DIRECT_BLOCK, Cores, build_run, next_block
+cfg = build_run("random", "dobrobust", bench={"duration_s": 1.0, "settle_s": 0.2})
+target = cfg.params["shaker"]["profile.target"]
+cores = Cores(cfg)
+next_block(cores, 10, target, 0, cfg.samples)
+t = time.perf_counter()
+for _ in range(%d):
+    cores, done = Cores(cfg), 0
+    while done < cfg.samples:
+        done += next_block(cores, min(DIRECT_BLOCK, cfg.samples - done), target, done, cfg.samples, {})[1]
+print(time.perf_counter() - t)
+"""
+LOOP_PAIR_RUNS = 1000
 
 
 def measure_bagless_scaling(pairs: int = BAGLESS_PAIRS) -> dict:
     """:func:`measure_bagless_population` on 1 and 2 workers, ``pairs`` pairs back to back in
     alternating order, each in a fresh process (``pairs``: [1 worker, 2 workers] each); the
-    speed-up is the median pair's."""
+    speed-up is the median pair's.  After each pair, what this machine gives two fused loops at
+    once against one (``machine_pairs``: :data:`LOOP_PAIR` in :func:`measure_parallel_cpu`): where
+    it is below 2, something else has a core, and two workers can go no further past one."""
     import statistics
-    done = []
+    done, machine = [], []
     for i in range(pairs):
         order = (1, 2) if i % 2 == 0 else (2, 1)
         pair = {w: run_child("bagless", "direct", w) for w in order}
         done.append([pair[1], pair[2]])
+        machine.append(measure_parallel_cpu(code=LOOP_PAIR % LOOP_PAIR_RUNS))
     ratios = [two["runs_per_min"] / one["runs_per_min"] for one, two in done]
     return {"pairs": done, "speedup_pairs": ratios, "speedup": statistics.median(ratios),
+            "machine_pairs": [m["speedup"] for m in machine], "machine": machine,
             "per_worker_of_loop": {str(w): [p[w - 1]["per_worker_of_loop"] for p in done] for w in (1, 2)}}
 
 
 def _print_bagless(b: dict) -> None:
     """The bagless population's lines of :func:`print_table`."""
     for p in b["pairs"]:          # [1 worker, 2 workers]
+        load = p[0].get("loadavg")
         print("  population, no bags: " + "; ".join(
             f"{r['workers']} worker(s) {r['runs_per_min']:.0f} runs/min, {r['sim_s_per_s_per_worker']:.0f} "
             f"simulated s/s each = {r['per_worker_of_loop']:.2f} of the loop alone "
             f"({r['loop_alone']['sim_s_per_s']:.0f} s/s)" for r in p)
-            + f"; 2 / 1 = {p[1]['runs_per_min'] / p[0]['runs_per_min']:.2f}x")
+            + f"; 2 / 1 = {p[1]['runs_per_min'] / p[0]['runs_per_min']:.2f}x"
+            + (f" (load average {load[0]:.2f})" if load else ""))
     one = b["pairs"][0][0]
     print(f"  population, no bags: 2 workers / 1 = {b['speedup']:.2f}x (median of "
           f"{', '.join(f'{v:.2f}' for v in b['speedup_pairs'])}); {one['runs']} runs of {one['sim_s_per_run']:g} s, "
-          f"designed in the main process at {one['design_ms_per_run']:.1f} ms a run before they run")
+          f"planned in the main process in {one['plan_s']:.1f} s, each built where it runs")
+    if b.get("machine_pairs"):
+        print("  population, no bags: this machine gave two fused loops at once "
+              f"{', '.join(f'{v:.2f}' for v in b['machine_pairs'])}x of one, after each pair (2: two free cores)")
+    for p in b["pairs"]:
+        print("  population, no bags, a run's time a worker: " + "; ".join(
+            f"{r['workers']} worker(s): build {r['build_ms_per_run']:.2f} ms (designs {r['design_ms_per_run']:.2f}, "
+            f"stability checks {r['stability_ms_per_run']:.2f}), the run {r['run_ms_per_run']:.2f} ms; "
+            f"{r['designs_reused']} of {r['designs_asked']} per-drive designs reused; main process CPU "
+            f"{r['main_cpu_s']:.1f} s of {r['wall_s']:.1f}" for r in p))
 
 
 def warm_worker(cfgs: list) -> dict:
@@ -657,8 +728,9 @@ def worker_breakdown(results: list[dict], wall_s: float, started: dict | None = 
         # the share of its busy time the worker had a core for (the rest, another process had it)
         w["cpu_per_busy"] = w["cpu_s"] / w["busy_s"] if w["busy_s"] > 0 else None
         w["process_start_s"] = (started or {}).get(pid)
-        if not w["run_s"]:
-            del w["run_s"]        # direct runs have simulate and write instead
+        for k in ("run", "build", "design", "stability"):
+            if not w[f"{k}_s"]:
+                del w[f"{k}_s"]   # direct runs have simulate and write instead; runs built here, no build
         rows.append(w)
     return rows
 
@@ -1029,7 +1101,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--population-only", action="store_true",
                     help="only the population without bags on 1 and 2 workers, beside the fused loop alone")
+    # the time to score one set (issue 36): perf/score_time.py
+    ap.add_argument("--score-only", action="store_true",
+                    help="only the time to score controller sets on the shipped suite (hdd-bench score, cold)")
+    ap.add_argument("--score-sets", default="fxlms", metavar="SET[,SET...]",
+                    help="with --score-only: the sets scored (default fxlms: training, frozen runs, the largest loop)")
+    ap.add_argument("--score-workers", type=int, default=1, metavar="N", help="with --score-only: --workers")
     args = ap.parse_args(argv)
+    if args.score_only:
+        from hdd_bench.perf.score_time import measure_score_time, print_score_time
+        result = {"score_time": measure_score_time(tuple(args.score_sets.split(",")), args.score_workers)}
+        if args.json:
+            print(json.dumps(result, indent=1))
+        else:
+            print_score_time(result["score_time"])
+        return 0
     if args.population_only:
         result = {"population_bagless": measure_bagless_scaling()}
         if args.json:
