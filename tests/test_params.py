@@ -105,7 +105,7 @@ def test_every_shipped_controller_set_builds_with_what_it_sets():
 def test_unknown_profile_and_drive():
     with pytest.raises(ConfigError, match="sine45.*known: sine40"):
         build_run("sine45", "fb")
-    with pytest.raises(ConfigError, match="named drive configurations: literal, rigid_once"):
+    with pytest.raises(ConfigError, match="named drive configurations: joint_fit, literal, rigid_once"):
         build_run("sine40", "fb", drive="rigid_twice")
 
 

@@ -355,6 +355,82 @@ def cmd_population(args) -> int:
     return 0
 
 
+# ---- hdd-bench score, hdd-bench leaderboard (issue 36; docs/scoring.md) ----------------------
+def cmd_score(args) -> int:
+    """``score SET [SET ...] --out DIR``: each set's scorecard on the scoring suite, and their page."""
+    from hdd_bench.campaigns import score_sets
+    from hdd_bench.core import MODES, config_dir
+    from hdd_bench.reports import leaderboard_lines
+    if args.mode not in MODES or args.mode == "external":
+        raise ConfigError(f"--mode {args.mode}: score runs direct, or the nominal drive on the node graph "
+                          "(single, processes)")
+    graph = () if args.graph_check == "none" else tuple(m.strip() for m in args.graph_check.split(",") if m.strip())
+    bad = [m for m in graph if m not in ("single", "processes")]
+    if bad:
+        raise ConfigError(f"--graph-check {args.graph_check}: {', '.join(bad)} is no graph mode; give single, "
+                          "processes, single,processes or none")
+    suite = Path(args.suite) if args.suite else config_dir() / "score" / "suite-v1.yaml"
+    from hdd_bench.core import campaign_file
+    cards = score_sets(suite, args.sets, Path(args.out), layers=_layers(args), mode=args.mode,
+                       workers=args.workers, scheduler=args.scheduler, quiet=args.quiet, graph_modes=graph,
+                       measure_cost=not args.no_cost, campaign=campaign_file(args.campaign) if args.campaign else None)
+    from hdd_bench.campaigns import merge_scorecards
+    board = merge_scorecards([(f"{c['set']['name']}.scorecard.json", c) for c in cards])
+    _print_lines(leaderboard_lines(board, Path(args.out) / "scorecard.md"))
+    return 0
+
+
+def cmd_leaderboard(args) -> int:
+    """``leaderboard DIR [DIR ...]``: scorecards made anywhere, merged into one ranked table."""
+    from hdd_bench.campaigns import merge_scorecards, read_scorecards
+    from hdd_bench.reports import leaderboard_lines, write_scorecard_report
+    board = merge_scorecards(read_scorecards([Path(d) for d in args.dirs]))
+    page = None
+    if args.out:
+        from hdd_bench.bags import check_output_folder
+        out = check_output_folder(Path(args.out))
+        out.mkdir(parents=True, exist_ok=True)
+        page = write_scorecard_report(out, board, name="leaderboard",
+                                      title=f"Leaderboard on {board['suite']['name']} v{board['suite']['version']}",
+                                      note=f"Merged by `hdd-bench leaderboard` from {', '.join(args.dirs)}.")
+        (out / "leaderboard.json").write_text(json.dumps({k: v for k, v in board.items() if k != "cards"},
+                                                         indent=1, sort_keys=True) + "\n")
+    if args.json:
+        print(json.dumps({k: v for k, v in board.items() if k != "cards"}, indent=1, sort_keys=True))
+    else:
+        _print_lines(leaderboard_lines(board, page))
+    return 0
+# ---- end of score, leaderboard ----------------------------------------------------------------
+
+
+# ---- hdd-bench consistency (issue 39; docs/model.md, section 9) ------------------------------
+def cmd_consistency(args) -> int:
+    """The joint search of the interpretation keys: the best readings, the Pareto front, each key's
+    contribution and the margins; ``consistency.json`` and the Pareto figure in ``--out``."""
+    from hdd_bench.reports import consistency_lines, pareto_figure
+    from hdd_bench.studies import consistency_study, drive_yaml
+    if args.workers < 1:
+        raise ConfigError(f"--workers {args.workers}: give 1 or more processes")
+    log = None if args.json else (lambda m: print(m, file=sys.stderr, flush=True))
+    result = consistency_study(quick=args.quick, seed=args.seed, workers=args.workers, log=log)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "consistency.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
+    png = pareto_figure(result, out / "figures" / "consistency_pareto.png")
+    drive = None
+    if args.write_drive:
+        drive = Path(args.write_drive)
+        drive.parent.mkdir(parents=True, exist_ok=True)
+        drive.write_text(drive_yaml(result["overall"], drive.stem, result["named"]["rigid_once"]["groups"]["all"]))
+    if args.json:
+        print(json.dumps(result, indent=1, default=float))
+        return 0
+    _print_lines(consistency_lines(result, png, drive))
+    print(f"study: {out / 'consistency.json'}")
+    return 0
+# ---- end of consistency -----------------------------------------------------------------------
+
+
 def cmd_report(args) -> int:
     from hdd_bench.bags import output_path
     from hdd_bench.campaigns import report_folder
@@ -602,6 +678,57 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on Dask, how many of a drive's runs one task runs in turn (default: up to 8, fewer "
                         "where that leaves under 8 tasks per worker; 1: a task per run)")
     p.set_defaults(func=cmd_population)
+
+    # ---- score, leaderboard (issue 36) ----
+    p = sub.add_parser("score", help="score controller sets on the versioned scoring suite beside White's methods: "
+                                     "a scorecard each (JSON), and one page comparing them (Markdown, HTML, figures)")
+    p.add_argument("sets", nargs="+", metavar="SET",
+                   help="controller sets: a named one (fb, dob, ...) or controllers joined by '+' (servo+peak_filter)")
+    p.add_argument("--out", required=True, help="folder for <set>.scorecard.json, scorecard.md/.html, figures/")
+    p.add_argument("--suite", metavar="FILE", help="the scoring suite (default <config folder>/score/suite-v1.yaml)")
+    p.add_argument("--campaign", metavar="FILE", help="a campaign file whose controller_sets the SETs may name")
+    p.add_argument("--params", action="append", metavar="FILE",
+                   help="ROS 2 parameter file for the scored sets (repeatable); a plant, profile or bench value makes "
+                        "the scorecard open")
+    p.add_argument("--set", action="append", metavar="NODE.KEY=VALUE",
+                   help="one parameter of the scored sets (recorded on the scorecard); a plant, profile or bench value "
+                        "makes it open")
+    p.add_argument("--mode", default="direct", help="direct (default), or single/processes: the nominal drive's runs "
+                                                   "on the node graph (slow; the same scorecard)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="local Dask worker processes for the runs (default 1: one after another, here)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler (tcp://host:8786) whose workers run the runs")
+    p.add_argument("--graph-check", default="single", metavar="MODES",
+                   help="graph modes the cost section checks each set in with a short run: single (default), "
+                        "processes, single,processes, or none")
+    p.add_argument("--no-cost", action="store_true", help="leave out the time per sample (the cost section's timing)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_score)
+
+    p = sub.add_parser("leaderboard", help="merge scorecards (hdd-bench score's --out folders, from any machine) into "
+                                           "one ranked table; refuses scorecards of different suite versions")
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="folders of *.scorecard.json (or the files)")
+    p.add_argument("--out", metavar="DIR", help="also write leaderboard.md/.html/.json and the figures there")
+    p.add_argument("--json", action="store_true", help="print the ranked table as JSON")
+    p.set_defaults(func=cmd_leaderboard)
+    # ---- end of score, leaderboard ----
+
+    # ---- consistency (issue 39) ----
+    p = sub.add_parser("consistency", help="search the interpretation keys jointly against every published simulation "
+                                           "figure: the best readings, the Pareto front between the open loop and the "
+                                           "observer, each key's contribution, the margins")
+    p.add_argument("--quick", action="store_true", help="coarse grids and one refinement (about 20 s on two idle "
+                                                        "cores; the full study about 30 s)")
+    p.add_argument("--out", default="bags/consistency",
+                   help="folder for consistency.json and figures/consistency_pareto.png (default bags/consistency; "
+                        "a campaign's folder, and its report shows the Pareto front)")
+    p.add_argument("--write-drive", metavar="FILE",
+                   help="write the proposed reading as a named drive configuration, e.g. config/drives/joint_fit.yaml")
+    p.add_argument("--workers", type=int, default=2, help="processes evaluating readings (default 2)")
+    p.add_argument("--seed", type=int, default=1, help="bench seed of every run (default 1, the paper campaign's)")
+    p.add_argument("--json", action="store_true", help="print the study as JSON")
+    p.set_defaults(func=cmd_consistency)
+    # ---- end of consistency ----
 
     p = sub.add_parser("report", help="summary.json and report.md/.html of any folder of run bags (a campaign's, "
                                       "hdd-bench run --out's, a script's), rebuilt from the bags")

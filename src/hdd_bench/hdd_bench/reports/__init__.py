@@ -7,6 +7,9 @@ from hdd_bench._exports import lazy_exports
 
 _EXPORTS = {
     "write_report": "campaign_report",
+    "consistency_lines": "consistency_report",
+    "consistency_section": "consistency_report",
+    "pareto_figure": "consistency_report",
     "generated_blocks": "docs_gen",
     "write_docs": "docs_gen",
     "draw_observer_figures": "observer_figures",
@@ -15,6 +18,9 @@ _EXPORTS = {
     "frequency_response_with_phase": "plots",
     "observer_tradeoff": "plots",
     "write_population_report": "population_report",
+    "leaderboard_lines": "scorecard_report",
+    "scorecard_markdown": "scorecard_report",
+    "write_scorecard_report": "scorecard_report",
     "sweep_figure": "sweep_figures",
     "sweep_groups": "sweep_figures",
     "sweep_section": "sweep_figures",

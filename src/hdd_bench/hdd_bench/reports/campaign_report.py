@@ -14,6 +14,7 @@ import numpy as np
 from hdd_bench.analysis import OpenLoop, leftover, open_loop_reports
 from hdd_bench.bags import read_run_bag
 from hdd_bench.core import fb_run_id, parse_run_id, run_id_of, tag_of
+from hdd_bench.reports.consistency_report import consistency_section
 from hdd_bench.reports.observer_figures import draw_observer_figures
 from hdd_bench.reports.plots import (
     alignment_sweep,
@@ -316,8 +317,7 @@ def alignment_section(studies: dict, labels: dict[str, str], runs: dict, bags: d
                 return (al["sines"][c] if c in al["sines"] else al[c])["closed_form_pct"][d]
             lines.append(row(name, *cells(closed),
                              f"{des['extra_delay_s'] * 1e6:.0f} us ({des['rho']} + {des['sigma']})" if des else "-",
-                             ("stable" if des["stable"] else "unstable") + f", PM {des['phase_margin_deg']:.1f} deg, "
-                             f"min |1+L| {des['stability_margin']:.3f}" if des else "-"))
+                             design_loop_text(des) if des else "-"))
         lines.append(row(f"the bench's loop, exact (d = {al['design_d']})",
                          *cells(lambda c: al["sines"][c]["loop_pct"] if c in al["sines"] else al[c]["loop_pct"]), "-", "-"))
         lines.append(row("the paper", *cells(lambda c: al["sines"][c]["paper_pct"] if c in al["sines"] else
@@ -327,8 +327,8 @@ def alignment_section(studies: dict, labels: dict[str, str], runs: dict, bags: d
         lines += ["", f"The paper's Table 6.1 matches d = {imp['d']} ({imp['alignment_us']:.0f} us) to within "
                   f"{imp['worst_points']:.1f} points at all four frequencies. The bench's causal design of eq. (5.15) "
                   f"needs d = rho + sigma = {al['rho']} + {al['sigma']} = {al['design_d']}; an observer aligned by fewer "
-                  "samples must model less delay than the plant has, and the table shows what that does to this loop. "
-                  "The default design stays causal; `disturbance_observer.alignment_extra_samples` (off at 0) runs a "
+                  "samples must model less delay than the plant has. " + causes_text(designs, al["design_d"])
+                  + " The default design stays causal; `disturbance_observer.alignment_extra_samples` (off at 0) runs a "
                   "longer alignment as a what-if, and a shorter one cannot be offered.", "",
                   f"![observer alignment {label}]({png.relative_to(out)})", ""]
     if lines:
@@ -339,6 +339,60 @@ def alignment_section(studies: dict, labels: dict[str, str], runs: dict, bags: d
                  "filtered by 1 - Q z^-d. The exact loop ratio (1 + L_fb) / (1 + L_dob) of the bench's design is "
                  "the row below the sweep; the tests check both against simulated runs.", ""] + lines
     return lines
+
+
+CAUSE_WORDS = {"arm_mode": "the arm-bending mode as read", "stated_delays": "the delays the paper states",
+               "flexible_modes": "the flexible modes (pivot and arm bending together)",
+               "unexplained": "none of the readings tried"}
+
+
+def pole_cause_text(p: dict) -> str:
+    """One unstable closed-loop pole and its cause, from :func:`hdd_bench.studies.report_studies.instability_causes`."""
+    pole = f"pole |z| {p['radius']:.4f} at {p['freq_hz']:.0f} Hz"
+    if p["cause"] == "arm_mode":
+        return (f"{pole}: {CAUSE_WORDS['arm_mode']} (x{p['arm_mode_scale']:g}); stable with x{p['stable_with']:g}")
+    if p["cause"] == "stated_delays":
+        w = p["without_modes"]
+        sets = " or ".join(" and ".join(s) for s in p["removed_by"])
+        return (f"{pole}: {CAUSE_WORDS['stated_delays']} (the notches, the VCM low-pass, the 40 us): without the "
+                f"flexible modes it stays (|z| {w['radius']:.4f} at {w['freq_hz']:.0f} Hz), and goes once {sets} "
+                "are taken out")
+    return f"{pole}: {CAUSE_WORDS[p['cause']]}"
+
+
+def design_loop_text(des: dict) -> str:
+    """A design's loop on this drive: stable with its margins, or unstable with each pole's cause."""
+    text = ("stable" if des["stable"] else "unstable") + (f", PM {des['phase_margin_deg']:.1f} deg, "
+                                                          f"min |1+L| {des['stability_margin']:.3f}")
+    poles = des.get("unstable_poles") or []
+    if not des["stable"] and not poles:
+        text += "; refused by the bench's check: its slowest poles do not decay within the horizon"
+    return text + "".join(f"; {pole_cause_text(p)}" for p in poles)
+
+
+def causes_text(designs: dict, design_d: int) -> str:
+    """What makes each shorter alignment unstable, said from the computed causes: per cause, the d it
+    holds for and the pole's frequencies."""
+    by: dict[str, list] = {}
+    for d, des in sorted(designs.items()):
+        if d < design_d and not des["stable"]:
+            for p in des.get("unstable_poles") or []:
+                by.setdefault(p["cause"], []).append((d, p))
+    if not by:
+        return ""
+    parts = []
+    for cause, found in by.items():
+        ds = sorted({d for d, _ in found})
+        freqs = sorted({round(p["freq_hz"], -1) for _, p in found})
+        what = CAUSE_WORDS[cause]
+        if cause == "arm_mode":
+            what += (f" (x{found[0][1]['arm_mode_scale']:g}; stable at "
+                     + ", ".join(f"x{p['stable_with']:g} for d = {d}" for d, p in sorted(found, key=lambda x: x[0])) + ")")
+        parts.append(f"{what}: d = {', '.join(str(d) for d in ds)} (closed-loop poles near "
+                     + " and ".join(f"{f:.0f}" for f in freqs) + " Hz)")
+    return ("What makes each shorter alignment unstable on this plant: " + "; ".join(parts)
+            + ". Each cause is found by changing the plant until that pole is stable, the observer as designed "
+            "(the last column).")
 
 
 def fxlms_study_section(studies: dict, labels: dict[str, str], runs: dict, out: Path) -> list[str]:
@@ -517,6 +571,7 @@ def paper_chapter(runs: dict, bags: dict, labels: dict[str, str], params: dict, 
     lines += fxlms_section(runs, bags, out)
     lines += fxlms_study_section(studies, labels, runs, out)
     lines += shock_section(studies, labels)
+    lines += consistency_section(runs, bags, labels, params, open_loops, out, log=log)
     lines += figures_section(runs, bags, labels, out)
     return lines
 

@@ -35,6 +35,8 @@ NOT_PUBLISHED = "not given"
 # within this the bench counts as reproducing a published value: amplitudes [relative], reductions [points]
 REPRODUCED_REL = 0.15
 REPRODUCED_POINTS = 5.0
+# a stepped-sine band's end falls short by more than this [dB]
+REPRODUCED_DB = 3.0
 
 
 @dataclass
@@ -284,7 +286,7 @@ def _fxlms_rows(tags, label, params, ok, bags, studies) -> list[Row]:
     return rows
 
 
-def _stepped_band(runs, t, band) -> tuple[float, float] | None:
+def stepped_band(runs, t, band) -> tuple[float, float] | None:
     """The observer's stepped-sine reduction [dB] at the two ends of ``band`` [Hz]."""
     a, b = runs.get(run_id_of("stepped", "dob", t), {}), runs.get(run_id_of("stepped", "fb", t), {})
     if not a.get("pes_per_g_um") or not b.get("pes_per_g_um"):
@@ -358,7 +360,7 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
                             "falls short, shown: the 10-bit PES through the inverse rails the DAC (the ideal-ADC run "
                             "matches the closed form), and the alignment d = 5 where the paper's matches d = 2"))
         for band, (hi_db, lo_db) in PAPER_DOB_STEPPED:
-            got = _stepped_band(runs, t, band)
+            got = stepped_band(runs, t, band)
             if got is None:
                 continue
             al = (studies.get(t) or {}).get("alignment") or {}
@@ -367,7 +369,7 @@ def _observer_rows(tags, label, params, ok, runs, bags, studies) -> list[Row]:
                               f"{-20 * np.log10(abs(leftover(obs, band[1], d)[0])):.0f} dB"
                               for d in sorted({2, obs["delay_samples"]}))
             to_pct = lambda db: 100 * (1 - 10 ** (-db / 20))
-            short = got[0] < hi_db - 3 or got[1] < lo_db - 3
+            short = got[0] < hi_db - REPRODUCED_DB or got[1] < lo_db - REPRODUCED_DB
             rows.append(Row(f"observer, stepped sines {band[0]:g}-{band[1]:g} Hz: reduction [dB] (Fig. 6.1)", label[t],
                             f"{hi_db:g} to {lo_db:g} dB ({to_pct(hi_db):.0f}-{to_pct(lo_db):.0f} %)",
                             f"{got[0]:.0f} to {got[1]:.0f} dB ({to_pct(got[0]):.0f}-{to_pct(got[1]):.0f} %)",

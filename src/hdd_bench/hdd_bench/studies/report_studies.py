@@ -12,6 +12,8 @@ the campaign's bags or from runs simulated in memory with the campaign's drive a
 """
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from hdd_bench.analysis import (
@@ -31,6 +33,7 @@ from hdd_bench.analysis import (
 from hdd_bench.core import run_id_of, tag_of
 from hdd_bench.run import build_run, loop_verdict
 from hdd_bench.studies.fxlms import study as fxlms_study
+from hdd_bench.studies.robust_observer import closed_loop
 from hdd_bench.studies.shock import mount_mode, shock_peaks
 
 # Table 6.1: feedback only and with the observer at Q 5 kHz [um], 1 G sines
@@ -60,12 +63,95 @@ def loop_ratio(params: dict):
     return ratio
 
 
+# What an unstable design's plant is tried with, to name the cause of each unstable closed-loop pole
+# (the observer stays as designed).  The arm-bending mode's scale times these factors, smallest first:
+ARM_MODE_FACTORS = (3.0, 10.0)
+# the plant without its flexible modes: the arm-bending mode's gain gone, the pivot infinitely stiff
+# (G_r is then the rigid body)
+WITHOUT_FLEXIBLE_MODES = {"actuator.arm_mode_scale": 1e6, "actuator.k_r": 1e12}
+# the lags the paper states (Sec. 2.4), each taken out of that plant: the notches, the VCM low-pass
+# (moved to 1 MHz), the 40 us (the DAC updating at the sample, only the hold's own Ts/2 left)
+STATED_DELAYS = (("the notches", lambda p: {"notch.freqs_hz": []}),
+                 ("the VCM low-pass", lambda p: {"vcm_lpf.freq_hz": 1e6}),
+                 ("the 40 us", lambda p: {"loop.delay_s": 0.5 * p["sample_time_s"], "loop.delay_includes_hold": True}))
+# an unstable pole counts as the same one after a change to the plant within this much of its frequency
+SAME_POLE = 0.15
+
+
+def unstable_poles(params: dict) -> list[tuple[float, float]]:
+    """The closed loop's poles outside the unit circle, one per complex pair: ``(|z|, frequency [Hz])``,
+    the largest first, from the linearized loop of plant, servo and observer
+    (:func:`hdd_bench.studies.robust_observer.closed_loop`)."""
+    ts = params["drive_plant"]["sample_time_s"]
+    z = np.linalg.eigvals(closed_loop(params).A)
+    z = z[(np.abs(z) > 1.0) & (z.imag >= 0.0)]
+    return sorted(((float(abs(p)), float(abs(np.angle(p)) / (2 * np.pi * ts))) for p in z), reverse=True)
+
+
+def _with_plant(params: dict, change: dict) -> dict:
+    return {**params, "drive_plant": {**params["drive_plant"], **change}}
+
+
+def _keeps(pole: tuple[float, float], poles: list[tuple[float, float]]) -> tuple[float, float] | None:
+    """The pole of ``poles`` that is ``pole`` after a change (the nearest within :data:`SAME_POLE` of
+    its frequency, or 100 Hz), or None: the change made it stable."""
+    near = [p for p in poles if abs(p[1] - pole[1]) <= max(SAME_POLE * pole[1], 100.0)]
+    return min(near, key=lambda p: abs(p[1] - pole[1])) if near else None
+
+
+def instability_causes(params: dict) -> list[dict]:
+    """Each unstable closed-loop pole of a run's loop with its cause, found by changing the plant (the
+    observer as designed) until that pole is stable:
+
+    - ``arm_mode``: the arm-bending mode as read (``actuator.arm_mode_scale``); the smallest of the
+      scales :data:`ARM_MODE_FACTORS` times it that makes the pole stable is ``stable_with``;
+    - ``stated_delays``: the pole stays on the plant without its flexible modes
+      (:data:`WITHOUT_FLEXIBLE_MODES`, its pole there is ``without_modes``), and that loop is stable
+      once some of the lags the paper states (:data:`STATED_DELAYS`) are taken out: ``removed_by`` lists
+      the smallest such sets;
+    - ``flexible_modes``: it goes without the flexible modes, not with the arm mode's scale alone;
+    - ``unexplained``: none of these makes it stable.
+    """
+    poles = unstable_poles(params)
+    plant = params["drive_plant"]
+    out = []
+    for pole in poles:
+        entry = {"radius": pole[0], "freq_hz": pole[1], "arm_mode_scale": plant["actuator.arm_mode_scale"]}
+        for factor in ARM_MODE_FACTORS:
+            scale = plant["actuator.arm_mode_scale"] * factor
+            if _keeps(pole, unstable_poles(_with_plant(params, {"actuator.arm_mode_scale": scale}))) is None:
+                out.append({**entry, "cause": "arm_mode", "stable_with": scale})
+                break
+        else:
+            free = _with_plant(params, WITHOUT_FLEXIBLE_MODES)
+            still = _keeps(pole, unstable_poles(free))
+            if still is None:
+                out.append({**entry, "cause": "flexible_modes"})
+                continue
+            removed: list[list[str]] = []
+            names = [n for n, _ in STATED_DELAYS]
+            for size in range(1, len(STATED_DELAYS) + 1):
+                for combo in itertools.combinations(range(len(STATED_DELAYS)), size):
+                    if any(set(r) <= {names[i] for i in combo} for r in removed):
+                        continue            # a smaller set does it already
+                    change = {}
+                    for i in combo:
+                        change.update(STATED_DELAYS[i][1](plant))
+                    if not unstable_poles(_with_plant(free, change)):      # that loop stable: every pole
+                        removed.append([names[i] for i in combo])
+            out.append({**entry, "cause": "stated_delays" if removed else "unexplained",
+                        "without_modes": {"radius": still[0], "freq_hz": still[1]}, "removed_by": removed})
+    return out
+
+
 def designs_by_alignment(drive: str, seed: int) -> dict[int, dict]:
     """For each d: the largest modelled delay (``disturbance_observer.extra_delay_s``, at most the
     design's) whose design aligns by d samples, and what it does to this drive's loop (stable or
-    not by its closed-loop poles, margins).  A shorter alignment needs a model with less delay than
-    the plant has: that is the only way a causal eq. (5.15) gets one."""
+    not by its closed-loop poles, margins; for an unstable one, each unstable pole and its cause,
+    :func:`instability_causes`).  A shorter alignment needs a model with less delay than the plant
+    has: that is the only way a causal eq. (5.15) gets one."""
     found: dict[int, dict] = {}
+    built = {}
     for delay in MODEL_DELAYS_S:
         try:
             cfg = build_run("sine100", "dob", drive=drive, bench={"seed": seed, "allow_unstable": True},
@@ -78,6 +164,9 @@ def designs_by_alignment(drive: str, seed: int) -> dict[int, dict]:
         found[int(obs["delay_samples"])] = {"extra_delay_s": delay, "rho": obs["rho"], "sigma": obs["sigma"],
                                             "stable": bool(stable), "phase_margin_deg": m["phase_margin_deg"],
                                             "stability_margin": m["stability_margin"]}
+        built[int(obs["delay_samples"])] = cfg
+    for d, row in found.items():
+        row["unstable_poles"] = [] if row["stable"] else instability_causes(built[d].params)
     return found
 
 
