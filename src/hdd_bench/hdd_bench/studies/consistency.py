@@ -61,7 +61,7 @@ from hdd_bench.studies.paper import (
     stepped_band,
 )
 from hdd_bench.studies.robust_observer import MIN_PHASE_MARGIN_DEG, MIN_STABILITY_MARGIN, spectral_radius
-from hdd_common.params import ConfigError
+from hdd_common.params import ConfigError, nest
 from hdd_plant.schema import DRIVE_PLANT
 
 TS = DRIVE_PLANT["sample_time_s"].default    # the servo's sample period [s] (the hold is a multiple of it)
@@ -840,7 +840,7 @@ def drive_yaml(e: dict, name: str, default_total: float | None = None) -> str:
     for node, params in (reading_layer(r) or {}).items():
         flat.setdefault(node, {}).update(params)
     import yaml
-    body = {node: {"ros__parameters": _nested(params)} for node, params in flat.items()}
+    body = {node: {"ros__parameters": nest(params)} for node, params in flat.items()}
     return "\n".join(lines) + "\n" + yaml.safe_dump(body, sort_keys=False, default_flow_style=False)
 
 
@@ -848,15 +848,3 @@ def reading_layer(reading: Reading) -> dict[str, dict] | None:
     """The one parameter layer of ``reading`` beside its named drive (None: the drive as it is)."""
     layers = reading.layers()
     return layers[0][1] if layers else None
-
-
-def _nested(flat: dict) -> dict:
-    """``{"a.b": v}`` -> ``{"a": {"b": v}}``, as a parameter file writes it."""
-    out: dict = {}
-    for dotted, v in flat.items():
-        *heads, last = dotted.split(".")
-        d = out
-        for h in heads:
-            d = d.setdefault(h, {})
-        d[last] = v
-    return out
