@@ -185,8 +185,9 @@ def verdict_text(v: dict, default: dict, proposed: dict) -> str:
     head = (f"The proposal ({proposed['label']}) has a residual of {g1['all']:.2f} against the default's "
             f"{g0['all']:.2f} ({proposed['reproduced']} figures within the tolerance against {default['reproduced']}); ")
     if v["replace_default"]:
-        return head + ("it fits every group at least as well and keeps the margins: a candidate for the default, "
-                       "for the lead to decide (the default stays rigid_once until then).")
+        return head + ("it fits every group at least as well and keeps the margins: a candidate for the default. "
+                       "The default stays rigid_once, which moves no key to the edge of what the text allows "
+                       "(docs/model.md, section 9); --drive joint_fit runs the fitted reading.")
     why = []
     if not v["better_overall"]:
         why.append("it does not fit better overall")
