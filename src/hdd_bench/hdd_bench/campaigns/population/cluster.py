@@ -64,12 +64,27 @@ def task_key(cfgs: list) -> str:
     return f"run-{cfgs[0].run_id}" if len(cfgs) == 1 else f"runs-{cfgs[0].run_id}..{cfgs[-1].run_id}"
 
 
+# the local cluster's Dask settings (its scheduler's, and its workers': a nanny hands its worker the
+# configuration it was made with).  Without a dashboard nothing reads the workers' statistical
+# profile (a stack sample of the task's thread every 10 ms), and the event loops' health ticks
+# (every 20 ms) and system monitors (every 0.5 s) wake each process, scheduler included, while the
+# workers' runs want both cores: fewer wake-ups leave the runs more of them (docs/performance.md)
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 def local_cluster(workers: int):
     """A Dask ``LocalCluster`` of ``workers`` single-threaded worker processes on 127.0.0.1 (the
-    one :func:`execute` starts, and the benchmark's)."""
+    one :func:`execute` starts, and the benchmark's), with :data:`LOCAL_CLUSTER_CONFIG`."""
+    import dask
     from dask.distributed import LocalCluster
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, silence_logs=40)
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            dashboard_address=None, silence_logs=40)
 
 
 def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
