@@ -92,6 +92,42 @@ def test_fixed_blocks_made_once_give_the_samples_of_fresh_ones(tmp_path):
     assert not np.array_equal(first.signal("pes"), third.signal("pes"))
 
 
+def test_the_build_s_checks_read_the_shared_templates_and_leave_the_runs_samples_alone(tmp_path):
+    from hdd_bench.run import build_run, run_direct
+    from hdd_bench.run.direct import FixedBlocks
+    from hdd_plant.drive import DrivePlant
+    keep = frozenset({"pes", "u_cmd", "accel_a", "accel_b"})
+    FixedBlocks._built.clear()
+    cfg = build_run("random", "dobrobust", bench={"duration_s": 0.05, "settle_s": 0.0})
+    # the checks (the blocks' designs, the feedback loop's and the observer loop's poles) took
+    # the templates: the plant's is the one kept, and the run copies it
+    plant = FixedBlocks.template(DrivePlant, cfg.params["drive_plant"])
+    assert FixedBlocks.template(DrivePlant, cfg.params["drive_plant"]) is plant
+    after_checks = run_direct(cfg, tmp_path / "a", keep=keep, write_bag=False)
+    FixedBlocks._built.clear()               # blocks built afresh for the same run
+    fresh = run_direct(cfg, tmp_path / "b", keep=keep, write_bag=False)
+    for s in keep:
+        assert np.array_equal(after_checks.kept.signal(s), fresh.kept.signal(s)), s
+    # the time in the fused loop is within the run's and counted for every block
+    assert 0.0 < after_checks.loop_s < after_checks.wall_s
+
+
+def test_the_local_cluster_s_workers_keep_glibc_s_adaptive_malloc_and_single_thread_blas():
+    from dask.distributed import Client
+
+    from hdd_bench.campaigns import local_cluster
+
+    def environment():
+        import os
+        return {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        (env,) = client.run(environment).values()
+    # Dask's default MALLOC_TRIM_THRESHOLD_ turns glibc's adaptive mmap threshold off: a run's
+    # block arrays are then mapped and faulted in afresh each time (11 % slower runs)
+    assert env == {"MALLOC_TRIM_THRESHOLD_": os.environ.get("MALLOC_TRIM_THRESHOLD_"), "OMP_NUM_THREADS": "1",
+                   "OPENBLAS_NUM_THREADS": "1"}
+
+
 def reference_watch(pes, u, limit, lo, hi):
     """The watch's verdict sample by sample: the first sample beyond the limit or not finite, and
     the samples of the command beyond the DAC's range by more than half a count."""

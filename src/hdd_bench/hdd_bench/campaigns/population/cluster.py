@@ -68,8 +68,13 @@ def task_key(cfgs: list) -> str:
 # configuration it was made with).  Without a dashboard nothing reads the workers' statistical
 # profile (a stack sample of the task's thread every 10 ms), and the event loops' health ticks
 # (every 20 ms) and system monitors (every 0.5 s) wake each process, scheduler included, while the
-# workers' runs want both cores: fewer wake-ups leave the runs more of them (docs/performance.md)
+# workers' runs want both cores: fewer wake-ups leave the runs more of them (docs/performance.md).
+# Dask's nannies also set MALLOC_TRIM_THRESHOLD_ in their workers by default, which turns off
+# glibc's adaptive mmap threshold: each block's arrays (a few hundred kB) are then mapped and
+# unmapped afresh, their pages faulted in each time, and a run took 11 % longer than in a plain
+# process beside it.  The workers keep Dask's single-thread BLAS settings without it.
 LOCAL_CLUSTER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1},
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "2s",
