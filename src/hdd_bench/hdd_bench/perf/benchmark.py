@@ -546,8 +546,12 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
     ``workers`` local workers, run as :func:`hdd_bench.campaigns.run_population` runs it: planned
     in the main process (``plan_s``), each run built where it runs (its designs and stability
     checks included), beside the fused loop alone of its runs measured in the same process just
-    before (:func:`measure_loop_alone`): ``per_worker_of_loop`` is each worker's simulated seconds
-    per second over the loop's.
+    before and just after (:func:`measure_loop_alone`, their mean): ``per_worker_of_loop`` is each
+    worker's simulated seconds per second over the loop's.  The host's speed drifts by up to 2x
+    within seconds, so that ratio compares moments; each worker's ``loop_share`` (in
+    ``loop_share_per_worker``) is the same ratio measured in the same moments: the share of its
+    wall time spent in the fused loop (``loop_s`` of each run), the loop's speed there
+    (``loop_in_runs_sim_s_per_s``) beside the loop alone's.
 
     The throughput is from the first run submitted to the last result, the workers' builds within
     it; apart, their share (``build_ms_per_run``: ``design_ms_per_run``, the observer's design,
@@ -596,11 +600,19 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
                 client.close()
             if cluster is not None:
                 cluster.close()
+        # the loop alone again, the workers gone: the host's speed drifts over seconds, and the
+        # reference is the mean of before and after (each worker's loop_share needs neither)
+        after = measure_loop_alone(one_per_set, repeats=LOOP_REPEATS)
+        loop = {"sim_s": loop["sim_s"] + after["sim_s"], "wall_s": loop["wall_s"] + after["wall_s"],
+                "sim_s_per_s": (loop["sim_s"] + after["sim_s"]) / (loop["wall_s"] + after["wall_s"]),
+                "before_sim_s_per_s": loop["sim_s_per_s"], "after_sim_s_per_s": after["sim_s_per_s"]}
         t0 = time.perf_counter()
         summarize_population(Path(tmp) / "out", pop.header, pop.spec, results)
         summary_s = time.perf_counter() - t0
     per_worker = len(results) * duration_s / wall / workers
     n = len(results)
+    in_loop = sum(r.get("loop_s") or 0.0 for r in results)
+    breakdown = worker_breakdown(results, wall)
 
     def ms(phases) -> float:
         return 1e3 * sum(r.get("timings", {}).get(k, 0.0) for r in results for k in phases) / n
@@ -617,7 +629,12 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
             "designs_reused": sum(observers) + sum(u for _, u in impulses),
             "cluster_start_s": startup, "main_cpu_s": main_cpu,
             "summary_s": summary_s, "steal_fraction": steal, "loadavg": load_average(),
-            "per_worker": worker_breakdown(results, wall)}
+            # the fused loop within the runs: its speed there, and each worker's share of the wall
+            # time in it (its throughput over the loop's speed, measured in the same moments)
+            "loop_in_runs_sim_s_per_s": sum(r.get("samples", 0) for r in results) * one_per_set[0].ts / in_loop
+            if in_loop else None,
+            "loop_share_per_worker": [w["loop_share"] for w in breakdown],
+            "per_worker": breakdown}
 
 
 def load_average() -> list[float] | None:
@@ -663,7 +680,8 @@ def measure_bagless_scaling(pairs: int = BAGLESS_PAIRS) -> dict:
     ratios = [two["runs_per_min"] / one["runs_per_min"] for one, two in done]
     return {"pairs": done, "speedup_pairs": ratios, "speedup": statistics.median(ratios),
             "machine_pairs": [m["speedup"] for m in machine], "machine": machine,
-            "per_worker_of_loop": {str(w): [p[w - 1]["per_worker_of_loop"] for p in done] for w in (1, 2)}}
+            "per_worker_of_loop": {str(w): [p[w - 1]["per_worker_of_loop"] for p in done] for w in (1, 2)},
+            "loop_share_per_worker": {str(w): [p[w - 1]["loop_share_per_worker"] for p in done] for w in (1, 2)}}
 
 
 def _print_bagless(b: dict) -> None:
@@ -680,6 +698,12 @@ def _print_bagless(b: dict) -> None:
     print(f"  population, no bags: 2 workers / 1 = {b['speedup']:.2f}x (median of "
           f"{', '.join(f'{v:.2f}' for v in b['speedup_pairs'])}); {one['runs']} runs of {one['sim_s_per_run']:g} s, "
           f"planned in the main process in {one['plan_s']:.1f} s, each built where it runs")
+    for p in b["pairs"]:
+        print("  population, no bags, each worker's wall time in the fused loop (its throughput over the loop's "
+              "in the same moments): " + "; ".join(
+                  f"{r['workers']} worker(s) {', '.join(f'{v:.2f}' for v in r['loop_share_per_worker'])} "
+                  f"(the loop at {r['loop_in_runs_sim_s_per_s']:.0f} s/s in the runs, {r['loop_alone']['before_sim_s_per_s']:.0f}"
+                  f" and {r['loop_alone']['after_sim_s_per_s']:.0f} s/s alone before and after)" for r in p))
     if b.get("machine_pairs"):
         print("  population, no bags: this machine gave two fused loops at once "
               f"{', '.join(f'{v:.2f}' for v in b['machine_pairs'])}x of one, after each pair (2: two free cores)")
@@ -719,12 +743,16 @@ def worker_breakdown(results: list[dict], wall_s: float, started: dict | None = 
                                           "cpu_s": 0.0, **{f"{k}_s": 0.0 for k in PHASES + ("run",)}})
         w["tasks"] += 1
         w["busy_s"] += r.get("wall_s", 0.0)
+        w["loop_s"] = w.get("loop_s", 0.0) + (r.get("loop_s") or 0.0)
         w["cpu_s"] += r.get("cpu_s", 0.0)
         for k, v in r.get("timings", {}).items():
             w[f"{k}_s"] = w.get(f"{k}_s", 0.0) + v
     rows = []
     for pid, w in sorted(out.items(), key=lambda kv: str(kv[0])):
         w["idle_s"] = wall_s - w["busy_s"]
+        # the share of the wall time the worker spent in the fused loop itself: its throughput over
+        # the loop's speed, both measured in the same moments (the host's speed comes and goes)
+        w["loop_share"] = w["loop_s"] / wall_s if wall_s > 0 else None
         # the share of its busy time the worker had a core for (the rest, another process had it)
         w["cpu_per_busy"] = w["cpu_s"] / w["busy_s"] if w["busy_s"] > 0 else None
         w["process_start_s"] = (started or {}).get(pid)

@@ -117,9 +117,9 @@ def check_cores(params: dict[str, dict]) -> float | None:
     that is not a whole number of samples, a band above Nyquist) is refused before any run; returns
     the profile's own duration, if it has one."""
     try:       # the designs the run's cores take again (FixedBlocks: made once per parameter values)
-        shaker = FixedBlocks.make(Shaker, params["shaker"])
-        FixedBlocks.make(DrivePlant, params["drive_plant"])
-        FixedBlocks.make(AccelerometerPair, params["accel_pair"])
+        shaker = FixedBlocks.template(Shaker, params["shaker"])
+        FixedBlocks.template(DrivePlant, params["drive_plant"])
+        FixedBlocks.template(AccelerometerPair, params["accel_pair"])
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     return shaker.natural_duration_s()
@@ -274,7 +274,7 @@ def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
     key = json.dumps([p["drive_plant"], p["servo"]], sort_keys=True, default=repr)
     if key not in _FEEDBACK_POLE:          # a drive's runs share its plant and servo
         try:
-            ol = OpenLoop(p["drive_plant"], p["servo"], plant=FixedBlocks.make(DrivePlant, p["drive_plant"]))
+            ol = OpenLoop(p["drive_plant"], p["servo"], plant=FixedBlocks.template(DrivePlant, p["drive_plant"]))
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
         poles = ol.closed_loop_poles()

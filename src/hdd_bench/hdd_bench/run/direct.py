@@ -43,6 +43,9 @@ class RunResult:
     status: str
     wall_s: float
     kept: RunBag | None = None     # what the bag holds of the signals asked for (RunBagWriter.kept)
+    # wall time [s] in the fused loop (next_block: the shaker's samples, the noise, the lockstep
+    # loop), the rest of wall_s being the run's setup and recording (direct mode; None: a graph run)
+    loop_s: float | None = None
 
 
 class ControllerFailed(RuntimeError):
@@ -99,6 +102,17 @@ class FixedBlocks:
     def make(cls, kind, params: dict):
         """A fresh ``kind`` (Shaker, DrivePlant or AccelerometerPair) of ``params``."""
         import copy
+        fresh = copy.copy(cls.template(kind, params))
+        fresh.reset()
+        return fresh
+
+    @classmethod
+    def template(cls, kind, params: dict):
+        """The shared template of ``kind`` for ``params``, built if it is not kept: for what only
+        reads its design (the build's checks: a block's design refuses bad values, the linear
+        loop takes the plant's discretization), never to run (:meth:`make` gives a block to run).
+        A check that took a fresh block paid for a copy and a reset (a profile made anew, the
+        noise re-seeded) it never used."""
         import json
         key = (kind.__name__, json.dumps(params, sort_keys=True, default=repr))
         template = cls._built.pop(key, None)
@@ -110,9 +124,7 @@ class FixedBlocks:
         cls._built[key] = template      # the most recent last
         while len(cls._built) > cls.SIZE:
             del cls._built[next(iter(cls._built))]
-        fresh = copy.copy(template)
-        fresh.reset()
-        return fresh
+        return template
 
 
 class Cores:
@@ -487,7 +499,7 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
     status = "ok"
     watch = RunWatch(cfg)
     recorder = BlockRecorder(bag, watch, ts_ns, threaded=write_bag)
-    simulated = 0
+    simulated, loop_s = 0, 0.0
     try:
         try:
             for k0 in range(0, n, DIRECT_BLOCK):
@@ -495,7 +507,9 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
                     break
                 m = min(DIRECT_BLOCK, n - k0)
                 snapshots = {}
+                t_block = time.perf_counter()
                 block, m_done, failure = next_block(cores, m, target, k0, n, snapshots)
+                loop_s += time.perf_counter() - t_block
                 sim_status = "ok"
                 if failure is not None:
                     # the samples before the one that failed are valid: keep them
@@ -521,4 +535,5 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
         record["warnings"] = notes + record["warnings"]
         bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct",
                    "wall_s": round(time.perf_counter() - t0, 3), **record})
-    return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0, bag.kept() if keep else None)
+    return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0, bag.kept() if keep else None,
+                     loop_s)

@@ -90,7 +90,7 @@ def pole_check(run: RunConfig, controllers) -> PoleCheck:
     from hdd_plant.drive import DrivePlant
     specs = {n: run.specs[n] for n in controllers}
     # the run's plant, discretized once for its build's checks and its run (FixedBlocks)
-    plant = FixedBlocks.make(DrivePlant, run.params["drive_plant"])
+    plant = FixedBlocks.template(DrivePlant, run.params["drive_plant"])
     loop = LinearLoop(run.params, specs, plant=plant)
     z, radius, f = loop.worst_pole()
     culprit = None

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 RECORDS = "records"          # out/records/<run id>.json: the runs that kept no bag
+_MADE: set[Path] = set()     # the records folders this process made (write_record)
 
 
 def record_path(out: Path, run_id: str) -> Path:
@@ -20,7 +21,9 @@ def write_record(out: Path, cfg, status: str, samples: int, summary: dict, confi
     run that ``--resume`` runs again."""
     import os
     path = record_path(out, cfg.run_id)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.parent not in _MADE or not path.parent.is_dir():     # one mkdir a folder, not one a run
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _MADE.add(path.parent)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     config_hash = config_hash or cfg.to_json()["config_hash"]
     tmp.write_text(json.dumps({"run_id": cfg.run_id, "config_hash": config_hash, "status": status,

@@ -85,7 +85,8 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     training run.  Returns what the progress line needs, where the task's time went
     (``timings``, seconds of wall time: ``config`` before the run, ``simulate`` and ``write`` of a
     direct run, ``run`` of a graph run, ``summarize``, ``other``; their sum is ``wall_s``) and the
-    CPU time of the worker process meanwhile (``cpu_s``, every thread's); the bag is the record.
+    CPU time of the worker process meanwhile (``cpu_s``, every thread's), and of a direct run the
+    wall time within ``simulate`` in the fused loop itself (``loop_s``); the bag is the record.
 
     With ``summary_threshold_m`` [m] the worker also summarizes the run for the population's
     summary (:func:`run_summary`: ``summary`` in the result), so that runs in parallel on the
@@ -207,7 +208,7 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
     if res is None:
         return result(final)
     # the run's own result: what its bag's status says, without reading the bag back
-    return result(final, res.status, res.samples, res.kept)
+    return result(final, res.status, res.samples, res.kept, **({"loop_s": res.loop_s} if res.loop_s is not None else {}))
 
 
 def _bagless(cfg, out: Path, threshold_m: float | None, result, phase) -> dict:
@@ -227,7 +228,7 @@ def _bagless(cfg, out: Path, threshold_m: float | None, result, phase) -> dict:
     write_record(out, cfg, res.status, res.samples, summary, res.kept.config["config_hash"])
     phase("write")
     return result(None, res.status, res.samples, summarized=summary, bag_kept=False,
-                  config_hash=res.kept.config["config_hash"])
+                  config_hash=res.kept.config["config_hash"], loop_s=res.loop_s)
 
 
 def config_hash_of(cfg) -> str | None:
