@@ -112,6 +112,25 @@ def test_the_build_s_checks_read_the_shared_templates_and_leave_the_runs_samples
     assert 0.0 < after_checks.loop_s < after_checks.wall_s
 
 
+def test_a_fixed_block_s_key_tells_apart_what_its_design_would():
+    import numpy as np
+
+    from hdd_bench.run.direct import block_key
+    from hdd_plant.drive import DrivePlant
+    from hdd_shaker.shaker import Shaker
+    base = {"a": 1.0, "b": [1.0, 2.0], "c": "x", "d": True, "e": 3}
+    assert block_key(Shaker, base) == block_key(Shaker, dict(reversed(list(base.items()))))    # order: no matter
+    assert block_key(Shaker, base) != block_key(DrivePlant, base)                              # another kind
+    for key, other in [("a", 1), ("a", 1.0000000000000002), ("b", [1.0, 2.0, 3.0]), ("b", (1.0, 2.0)),
+                       ("d", 1), ("e", 3.0), ("c", "y")]:
+        assert block_key(Shaker, base) != block_key(Shaker, {**base, key: other}), (key, other)
+    # values a tuple cannot hold: their JSON text, still equal for equal values
+    nested = {**base, "b": [[1.0, 2.0], [3.0]]}
+    assert block_key(Shaker, nested) == block_key(Shaker, {**nested, "b": [[1.0, 2.0], [3.0]]})
+    assert block_key(Shaker, nested) != block_key(Shaker, {**nested, "b": [[1.0, 2.0], [4.0]]})
+    assert isinstance(block_key(Shaker, {**base, "f": np.zeros(2)})[1], str)
+
+
 def test_the_local_cluster_s_workers_keep_glibc_s_adaptive_malloc_and_single_thread_blas():
     from dask.distributed import Client
 

@@ -12,7 +12,6 @@ Nothing runs until every layer of every run has passed.
 """
 from __future__ import annotations
 
-import json
 import re
 import time
 from pathlib import Path
@@ -21,7 +20,7 @@ import numpy as np
 
 from hdd_bench.core import BASE_NODES, Catalogue, ControllerSet, RunConfig, all_schemas, config_dir, load_yaml, run_id_of
 from hdd_bench.run.design import BenchDesignContext, design_order
-from hdd_bench.run.direct import ControllerFailed, FixedBlocks, copy_params
+from hdd_bench.run.direct import ControllerFailed, FixedBlocks, copy_params, params_key
 from hdd_bench.run.stability import PoleCheck, impulse_check, modelled_controllers, pole_check
 from hdd_common.params import ConfigError, Schema, flatten
 from hdd_plant.accelerometer import AccelerometerPair
@@ -261,7 +260,7 @@ def _unstable(run: RunConfig, what: str, detail: str) -> ConfigError:
                        "and let bench.pes_limit_m stop it")
 
 
-_FEEDBACK_POLE: dict[str, complex] = {}    # the feedback loop's largest pole, by its plant and servo values
+_FEEDBACK_POLE: dict[tuple, complex] = {}    # the feedback loop's largest pole, by its plant and servo values
 
 
 def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
@@ -271,7 +270,7 @@ def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
     p = run.params
     if p["bench"]["allow_unstable"]:
         return
-    key = json.dumps([p["drive_plant"], p["servo"]], sort_keys=True, default=repr)
+    key = (params_key(p["drive_plant"]), params_key(p["servo"]))
     if key not in _FEEDBACK_POLE:          # a drive's runs share its plant and servo
         try:
             ol = OpenLoop(p["drive_plant"], p["servo"], plant=FixedBlocks.template(DrivePlant, p["drive_plant"]))
@@ -289,7 +288,7 @@ def check_feedback_stable(run: RunConfig, origins: dict | None = None) -> None:
                         f"closed-loop pole at |z| = {abs(z):.4f}, {f:.0f} Hz; values from {', '.join(wheres)}")
 
 
-_LOOP_CHECKED: dict[str, object] = {}   # the verdicts, by the keys the linear loop depends on
+_LOOP_CHECKED: dict[tuple, object] = {}   # the verdicts, by the keys the linear loop depends on
 
 
 def loop_verdict(run: RunConfig):
@@ -307,8 +306,8 @@ def loop_verdict(run: RunConfig):
     else:
         return None
     horizon = p["bench"]["stability_horizon_s"]
-    key = json.dumps([method, horizon, p["bench"]["sample_time_s"], p["drive_plant"], p["accel_pair"],
-                      *[[n, p[n]] for n in names]], sort_keys=True, default=str)
+    key = (method, horizon, p["bench"]["sample_time_s"], params_key(p["drive_plant"]), params_key(p["accel_pair"]),
+           *[(n, params_key(p[n])) for n in names])
     if key not in _LOOP_CHECKED:
         _LOOP_CHECKED[key] = pole_check(run, names) if method == "poles" else impulse_check(run, names, horizon)
     return _LOOP_CHECKED[key]

@@ -79,6 +79,26 @@ def copy_params(values: dict) -> dict:
     return out
 
 
+def params_key(params: dict) -> tuple:
+    """A key of a node's parameters for what is designed from them: the parameters, sorted, each
+    with its type (an int is not its float, a bool not its int); a list as a tuple of its items.
+    Equal keys, equal values, to the sign of a zero (0.0 and -0.0 share a design: every design
+    takes them alike).  Values of other kinds (an array, a list of lists) make it their JSON
+    text.  A tuple costs half of the JSON text, and a run asks for nine (docs/performance.md)."""
+    try:
+        key = tuple(sorted((k, v.__class__, tuple(v) if v.__class__ is list else v) for k, v in params.items()))
+        hash(key)
+        return key
+    except TypeError:               # an unhashable value: an array, a list of lists
+        import json
+        return (json.dumps(params, sort_keys=True, default=repr),)
+
+
+def block_key(kind, params: dict) -> tuple:
+    """The key of a fixed block's design: its kind and :func:`params_key` of its parameters."""
+    return (kind.__name__,) + params_key(params)
+
+
 class FixedBlocks:
     """The fixed blocks' cores (shaker, drive plant, accelerometer pair) built from parameters,
     each design made once per process for its exact parameter values.
@@ -91,8 +111,8 @@ class FixedBlocks:
     Each block is built once as a template that never runs; a run gets a copy of it, ``reset()``:
     a block's reset makes every state it runs on anew (zero states, its noise re-seeded from its
     parameters), so the copy is the block a fresh build gives, to the last bit, and the design's
-    arrays, which no step writes, are shared.  The key is the parameters' JSON text (floats as
-    their shortest repr: equal text, equal values)."""
+    arrays, which no step writes, are shared.  The key is the parameters themselves, each value
+    with its type (:func:`block_key`)."""
 
     SIZE = 64             # templates kept (all kinds): a drive's runs come one after another
     _built: dict[tuple, object] = {}
@@ -113,8 +133,7 @@ class FixedBlocks:
         loop takes the plant's discretization), never to run (:meth:`make` gives a block to run).
         A check that took a fresh block paid for a copy and a reset (a profile made anew, the
         noise re-seeded) it never used."""
-        import json
-        key = (kind.__name__, json.dumps(params, sort_keys=True, default=repr))
+        key = block_key(kind, params)
         template = cls._built.pop(key, None)
         if template is None:
             cls.misses += 1
