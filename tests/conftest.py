@@ -37,7 +37,7 @@ def spin_node():
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from hdd_common.ros_node import make_executor, spin_for
+    from hdd_common.ros_node import close_context, make_executor, spin_for
     started = []
 
     def start(make_node, domain: int):
@@ -66,4 +66,4 @@ def spin_node():
         rclpy.try_shutdown(context=ctx)
         thread.join(timeout=5.0)
         executor.shutdown()
-        node.destroy_node()
+        close_context(ctx, [node])

@@ -54,9 +54,11 @@ def ros_context():
     yield ctx
     # a node left alive keeps its transient-local writers in the domain: a later test's graph
     # would receive their samples (test_foreign_node saw "sample 0 arrived while 1 was expected")
+    from hdd_common.ros_node import close_context
+    nodes = []
     while _CREATED:
-        _CREATED.pop().node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+        nodes.append(_CREATED.pop().node)
+    close_context(ctx, nodes)
 
 
 def _node(specs, name, ctx, samples=100, window=4):
@@ -140,7 +142,7 @@ def test_a_spin_slice_ends_at_its_future_at_its_timeout_or_at_shutdown():
     from rclpy.node import Node
     from rclpy.task import Future
 
-    from hdd_common.ros_node import make_executor, spin_for
+    from hdd_common.ros_node import close_context, make_executor, spin_for
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
     node = Node("spin_slice", context=ctx, start_parameter_services=False, enable_rosout=False)
@@ -158,5 +160,4 @@ def test_a_spin_slice_ends_at_its_future_at_its_timeout_or_at_shutdown():
             spin_for(executor, 30.0)
     finally:
         executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        close_context(ctx, [node])

@@ -279,6 +279,25 @@ def test_in_one_process_every_node_keeps_sim_time_from_the_bench_clock_not_a_sub
         assert abs(plant.get_clock().now().nanoseconds - time.time_ns()) < 5e9
 
 
+def test_a_graph_that_ends_leaves_no_dds_participant_behind(tmp_path):
+    """A single-mode graph's participant (its threads and UDP sockets) closes when the runner
+    exits, not when the garbage collector next runs: a scorecard runs graph after graph in one
+    process, and a dozen leftover participants hid a new graph's own services for 20-60 s."""
+    from hdd_bench.run.build import build_run
+    from hdd_bench.run.graph.runner import GraphRunner
+    me = psutil.Process()
+    cfg = build_run("sine100", "fb", bench={"duration_s": 0.01, "settle_s": 0.0})
+    with GraphRunner("single", tmp_path / "logs") as graph:     # the first one loads what stays loaded
+        assert graph.run(cfg, tmp_path / "run0").status == "ok"
+    before = (me.num_threads(), len(me.net_connections(kind="udp")))
+    for i in range(3):
+        with GraphRunner("single", tmp_path / "logs") as graph:
+            assert graph.run(cfg, tmp_path / f"run{i + 1}").status == "ok"
+            during = (me.num_threads(), len(me.net_connections(kind="udp")))
+        assert (me.num_threads(), len(me.net_connections(kind="udp"))) == before, (before, during)
+    assert during[0] > before[0] and during[1] > before[1]     # a graph that runs has a participant
+
+
 def test_what_a_graph_runs_writer_keeps_is_what_its_bag_reads_back(tmp_path):
     """A population's worker summarizes a graph run from what the recorder's writer kept: the
     blocks and the weights the nodes sent, as the bag holds them."""

@@ -85,6 +85,8 @@ def ros():
     """A probe node in the test's ROS domain, to ask the nodes for their lifecycle state."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+
+    from hdd_common.ros_node import close_context
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("startup_probe", context=ctx)
@@ -92,8 +94,7 @@ def ros():
     executor.add_node(node)
     yield node, executor
     executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+    close_context(ctx, [node])
 
 
 def wait_ready(ros, node: NodeProcess) -> None:

@@ -349,6 +349,23 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
+def close_context(context, nodes=()) -> None:
+    """Destroy ``nodes``, shut ``context`` down and close its DDS participant now.
+
+    ``try_shutdown`` alone leaves the participant up: it closes when the context's last user is
+    gone, and rclpy's nodes hold reference cycles (a node and its parameter service, its time
+    source) that only the garbage collector breaks.  A process that ran graph after graph in
+    fresh contexts (a scorecard's nominal runs) kept every earlier participant, eight threads and
+    five sockets each, and after a dozen a new graph's own services went unseen for 20-60 s.
+    """
+    import gc
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    context.destroy()
+    gc.collect()
+
+
 def spin_for(executor, timeout_sec: float, until=None) -> None:
     """Run ``executor``'s callbacks for ``timeout_sec`` [s], or until the future ``until`` is done.
 

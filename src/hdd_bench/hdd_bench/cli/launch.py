@@ -229,6 +229,7 @@ def bench_arguments(args=None) -> dict:
 
     from hdd_common.params import ConfigError
     from hdd_common.rclpy_compat import RCLError
+    from hdd_common.ros_node import close_context
     context = rclpy.Context()
     try:
         rclpy.init(args=args, context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -246,7 +247,7 @@ def bench_arguments(args=None) -> dict:
         finally:
             probe.destroy_node()
     finally:
-        rclpy.try_shutdown(context=context)
+        close_context(context)
     if values["window"] < 1:
         raise ConfigError(f"-p window:={values['window']}: give {BENCH_PARAMETERS[2][2]} (default 16)")
     return values

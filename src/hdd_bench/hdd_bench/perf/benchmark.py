@@ -418,7 +418,7 @@ def measure_floor(mode: str, samples: int) -> dict:
         die_with_parent,  # the launcher's own: children end with their parent
         release_domain,
     )
-    from hdd_common.ros_node import localhost_env, make_executor, sample_qos, spin_for
+    from hdd_common.ros_node import close_context, localhost_env, make_executor, sample_qos, spin_for
     localhost_env()
     path = floor_path(mode)
     hops = len(path)
@@ -469,7 +469,7 @@ def measure_floor(mode: str, samples: int) -> dict:
     finally:
         from hdd_bench.perf.floor import stop_processes
         stop_processes(procs)
-        rclpy.try_shutdown(context=ctx)
+        close_context(ctx, ring + ([bench] if "bench" in locals() else []))
         release_domain(domain)
     return {"mode": mode, "layout": "ring", "samples": samples, "messages_per_sample": hops,
             "path": [t for t, _ in path], "wall_s": wall, "us_per_sample": wall / samples * 1e6}

@@ -270,7 +270,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
         processes_cpu_s,
         release_domain,
     )
-    from hdd_common.ros_node import localhost_env, make_executor, spin_for
+    from hdd_common.ros_node import close_context, localhost_env, make_executor, spin_for
     localhost_env()
     fb, topics = floor_layout(specs, target)
     domain = claim_domain()
@@ -313,9 +313,7 @@ def measure(mode: str, samples: int, specs: dict, window: int, ts_ns: int, targe
         stop_processes(procs)
         # destroyed, not only left to the context's shutdown: a transient-local writer that outlives
         # this call would hand its samples to the next graph in the domain (a run saw "sample 0" twice)
-        for n in nodes + ([bench] if "bench" in locals() else []):
-            n.node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        close_context(ctx, [n.node for n in nodes + ([bench] if "bench" in locals() else [])])
         release_domain(domain)
     return {"mode": mode, "layout": "graph", "samples": samples, "window": window,
             "messages_per_sample": len(deliveries(target, specs)), "nodes": [b.name for b in fb] + ["bench"],

@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hdd_bench.bags import BagError, bag_topics, read_run_bag
-from hdd_common.ros_node import localhost_env
+from hdd_common.ros_node import close_context, localhost_env
 from hdd_common.topics import clock_cdr, msgtype_class
 
 MIN_AUTO_WINDOW = 5000         # the least a publisher keeps by default [messages]
@@ -752,5 +752,4 @@ def replay_bag(path: Path | str, rate: float = 1.0, loop: bool = False, wait_sub
             counts = r.publish(path)
             return r.finish(path, counts)
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        close_context(context, [node])

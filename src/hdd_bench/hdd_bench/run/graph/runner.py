@@ -29,7 +29,7 @@ from hdd_bench.run.graph.recorder import Recorder
 from hdd_common.controller_node import ControllerNode
 from hdd_common.lockstep import DEFAULT_WINDOW
 from hdd_common.registry import registered
-from hdd_common.ros_node import LOCKSTEP_QOS_TEXT, localhost_env, lockstep_qos_problem, make_executor, spin_for
+from hdd_common.ros_node import LOCKSTEP_QOS_TEXT, close_context, localhost_env, lockstep_qos_problem, make_executor, spin_for
 from hdd_common.wiring import consumers, run_topics
 
 localhost_env()
@@ -392,6 +392,7 @@ class GraphRunner:
         rclpy.try_shutdown(context=self.context)   # wakes and ends the executor's spin
         self.thread.join(timeout=5.0)
         self.executor.shutdown()
-        for node in list(self.nodes.values()) + [self.bench]:
-            node.destroy_node()
+        nodes = list(self.nodes.values()) + [self.bench]
+        self.nodes, self.bench, self.executor = {}, None, None    # the runner holds none of them on
+        close_context(self.context, nodes)
         release_domain(self.domain)
