@@ -138,6 +138,25 @@ def test_the_population_report_has_its_html_page_beside_it(tmp_path):
     assert images and all((tmp_path / src).is_file() for src in images)
 
 
+def test_a_yield_of_zero_is_explained_where_every_drive_left_the_track(tmp_path):
+    from hdd_bench.campaigns.population.statistics import _stats
+    from hdd_bench.reports.population_report import write_population_report, zero_yield_note
+    crossed, clean = _stat("fb", [2.0, 2.1]), _stat("iir", [0.1, 0.12])
+    crossed.update({"yield": 0.0, "off_track_events": _stats([3.0, 5.0])})
+    clean.update({"off_track_events": _stats([0.0, 0.0])})
+    note = zero_yield_note({"random_fb": crossed, "random_iir": clean}, 1.905)
+    assert note.startswith("Yield 0 % (sine100 fb): every drive ran, and each crossed 1.905 um")
+    assert zero_yield_note({"random_iir": clean}, 1.905) is None
+    # a set whose runs all failed has no events counted: its 0 % is the failures' (the table says so)
+    failed = {**_stat("dob", [0.1]), "yield": 0.0, "failed": 1, "off_track_events": _stats([])}
+    assert zero_yield_note({"random_dob": failed}, 1.905) is None
+    summary = {"campaign": "pop", "population": {
+        "drives": 2, "seed": 1, "fxlms": "adapting", "track_pitch_m": 12.7e-6, "write_inhibit_fraction": 0.15,
+        "vary": {}, "drives_drawn": {},
+        "statistics": {"threshold_um": 1.905, "sweep": {}, "drives": {"random_fb": crossed, "random_iir": clean}}}}
+    assert note in write_population_report(tmp_path, summary).read_text()
+
+
 def test_the_benchmark_reports_the_close_fsync_of_the_direct_run(tmp_path, capsys):
     from hdd_bench.perf.benchmark import measure_mode, print_table
     row = measure_mode("direct", 0.02, tmp_path)

@@ -36,6 +36,19 @@ def table(stats: dict) -> list[str]:
     return rows
 
 
+def zero_yield_note(stats: dict, threshold_um: float) -> str | None:
+    """A sentence for the sets whose every drive ran and left the track at least once (a yield
+    of 0 % reads like a failure, but at a strong profile every drive can cross the threshold):
+    None when no such set."""
+    zero = [s for s in stats.values() if s["yield"] == 0.0 and s["off_track_events"].get("n")]
+    if not zero:
+        return None
+    names = ", ".join(f"{s['profile']} {s['controller_set']}" for s in zero)
+    return (f"Yield 0 % ({names}): every drive ran, and each crossed {threshold_um:.3f} um at least once. "
+            "The yield counts drives with no excursion at all; at this profile the time off track and the "
+            "events per drive tell the sets apart.")
+
+
 def box_and_histograms(stats: dict, path: Path) -> Path:
     # a set whose every run failed has no value to draw: it is left out (the table says so)
     data = {n: [d["pes_rms_um"] for d in s["per_drive"].values() if d.get("pes_rms_um") is not None]
@@ -95,6 +108,8 @@ def write_population_report(out: Path, summary: dict) -> Path:
              "Varied: " + ", ".join(f"`{k}` {v}" for k, v in pop["vary"].items()), ""]
     if st["drives"]:
         lines += ["## Across the drives", ""] + table(st["drives"]) + [""]
+        note = zero_yield_note(st["drives"], st["threshold_um"])
+        lines += [note, ""] if note else []
         fig = box_and_histograms(st["drives"], out / "figures" / "population_pes.png")
         lines += [f"![PES across drives]({fig.relative_to(out)})", ""]
     if st["sweep"] and pop.get("sweep"):
