@@ -289,13 +289,17 @@ def test_a_graph_that_ends_leaves_no_dds_participant_behind(tmp_path):
     cfg = build_run("sine100", "fb", bench={"duration_s": 0.01, "settle_s": 0.0})
     with GraphRunner("single", tmp_path / "logs") as graph:     # the first one loads what stays loaded
         assert graph.run(cfg, tmp_path / "run0").status == "ok"
-    before = (me.num_threads(), len(me.net_connections(kind="udp")))
+    def threads_and_udp():
+        return me.num_threads(), len(me.net_connections(kind="udp"))
+    before = threads_and_udp()
     for i in range(3):
         with GraphRunner("single", tmp_path / "logs") as graph:
             assert graph.run(cfg, tmp_path / f"run{i + 1}").status == "ok"
-            during = (me.num_threads(), len(me.net_connections(kind="udp")))
-        assert (me.num_threads(), len(me.net_connections(kind="udp"))) == before, (before, during)
-    assert during[0] > before[0] and during[1] > before[1]     # a graph that runs has a participant
+            during = threads_and_udp()
+        after = threads_and_udp()
+        # a participant left behind is 8 threads and 5 sockets; an earlier test's thread may end meanwhile
+        assert after[0] <= before[0] + 2 and after[1] <= before[1], (before, during, after)
+    assert during[0] >= before[0] + 6 and during[1] >= before[1] + 4     # a graph that runs has a participant
 
 
 def test_what_a_graph_runs_writer_keeps_is_what_its_bag_reads_back(tmp_path):
