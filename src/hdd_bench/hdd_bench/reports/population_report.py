@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from hdd_bench.reports.plots import save_figure
 from hdd_bench.reports.report_html import render
@@ -71,6 +72,7 @@ def box_and_histograms(stats: dict, path: Path) -> Path:
             ax_h.hist(red, bins=bins, alpha=0.6, label=stats[n]["controller_set"])
     ax_h.set_xlabel("PES RMS reduction against feedback only, same drive [%]")
     ax_h.set_ylabel("drives")
+    ax_h.yaxis.set_major_locator(MaxNLocator(integer=True))     # a count of drives has no half drive
     ax_h.set_title("Distribution of reductions")
     if ax_h.get_legend_handles_labels()[0]:
         ax_h.legend()
