@@ -60,6 +60,15 @@ def test_metrics_in_the_loop_are_the_bags_metrics_bit_for_bit(tmp_path, profile,
     assert run_summary(bag, threshold).get("off_track") == run_summary(loop.kept, threshold).get("off_track")
 
 
+def test_the_accelerometers_noise_is_drawn_only_where_their_outputs_are_read():
+    from hdd_bench.run import Cores
+    fb, ad = (build_run("random", c, drive="rigid_once", bench={"duration_s": 0.01, "settle_s": 0.0}) for c in ("fb", "fxlmsad"))
+    assert Cores(fb).sensors_read                                      # a bag records the sensors
+    assert not Cores(fb, observed=METRIC_SIGNALS).sensors_read          # the metrics read none of them
+    assert Cores(fb, observed=METRIC_SIGNALS | {"accel_a"}).sensors_read
+    assert Cores(ad, observed=METRIC_SIGNALS).sensors_read              # the FxLMS reads base_accel_meas
+
+
 def test_keep_bags_rules_and_their_errors():
     assert parse_keep_bags("all", "k") == [{"all": True}]
     assert parse_keep_bags("none", "k") == []

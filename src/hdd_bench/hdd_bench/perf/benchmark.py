@@ -521,16 +521,17 @@ BAGLESS_PAIRS = 3
 LOOP_REPEATS = 10
 
 
-def measure_loop_alone(cfgs: list, repeats: int = 3) -> dict:
+def measure_loop_alone(cfgs: list, repeats: int = 3, observed: frozenset[str] | None = None) -> dict:
     """The fused loop alone (no bag, no metrics) of each run configuration in ``cfgs``, each run
     ``repeats`` times on fresh cores, compiled before timing: simulated seconds per wall second
-    over all of them (``sim_s_per_s``)."""
+    over all of them (``sim_s_per_s``).  ``observed``: the signals the runs it stands for read
+    (:class:`hdd_bench.run.Cores`; None, every one), so that it does the work they do, no more."""
     from hdd_bench.run import DIRECT_BLOCK, Cores, next_block
     sim, wall = 0.0, 0.0
     for cfg in cfgs:
         target = cfg.params["shaker"]["profile.target"]
         for _ in range(repeats):
-            cores = Cores(cfg)
+            cores = Cores(cfg, observed)
             next_block(cores, 10, target, 0, cfg.samples)
             t0 = time.perf_counter()
             done = 10
@@ -559,6 +560,7 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
     ``designs_asked``: drives that share a design's inputs), what the runs took besides
     (``run_ms_per_run``), the main process's CPU meanwhile (``main_cpu_s``: with 2 workers, Dask's
     scheduler and client), the cluster's start and the workers' warm-up."""
+    from hdd_bench.analysis import METRIC_SIGNALS
     from hdd_bench.campaigns import execute, summarize_population
     from hdd_bench.plans import plan_population
     with tempfile.TemporaryDirectory() as tmp:
@@ -572,7 +574,7 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
         import dataclasses
         apart = dataclasses.replace(pop.plan, token="benchmark: the loop alone's runs")
         one_per_set = [dataclasses.replace(r, plan=apart).build() for r in {r.controller_set: r for r in pop.runs}.values()]
-        loop = measure_loop_alone(one_per_set, repeats=LOOP_REPEATS)
+        loop = measure_loop_alone(one_per_set, repeats=LOOP_REPEATS, observed=METRIC_SIGNALS)
         cluster, client, startup = None, None, 0.0
         try:
             if workers > 1:
@@ -602,7 +604,7 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
                 cluster.close()
         # the loop alone again, the workers gone: the host's speed drifts over seconds, and the
         # reference is the mean of before and after (each worker's loop_share needs neither)
-        after = measure_loop_alone(one_per_set, repeats=LOOP_REPEATS)
+        after = measure_loop_alone(one_per_set, repeats=LOOP_REPEATS, observed=METRIC_SIGNALS)
         loop = {"sim_s": loop["sim_s"] + after["sim_s"], "wall_s": loop["wall_s"] + after["wall_s"],
                 "sim_s_per_s": (loop["sim_s"] + after["sim_s"]) / (loop["wall_s"] + after["wall_s"]),
                 "before_sim_s_per_s": loop["sim_s_per_s"], "after_sim_s_per_s": after["sim_s_per_s"]}
@@ -649,14 +651,15 @@ def load_average() -> list[float] | None:
 # process of its own: what two of them at once get on this machine against one
 # (measure_parallel_cpu), the most two workers can get past one whatever the code around the loop
 LOOP_PAIR = """import time
+from hdd_bench.analysis import METRIC_SIGNALS
 from hdd_bench.run import DIRECT_BLOCK, Cores, build_run, next_block
 cfg = build_run("random", "dobrobust", bench={"duration_s": 1.0, "settle_s": 0.2})
 target = cfg.params["shaker"]["profile.target"]
-cores = Cores(cfg)
+cores = Cores(cfg, METRIC_SIGNALS)
 next_block(cores, 10, target, 0, cfg.samples)
 t = time.perf_counter()
 for _ in range(%d):
-    cores, done = Cores(cfg), 0
+    cores, done = Cores(cfg, METRIC_SIGNALS), 0
     while done < cfg.samples:
         done += next_block(cores, min(DIRECT_BLOCK, cfg.samples - done), target, done, cfg.samples, {})[1]
 print(time.perf_counter() - t)

@@ -147,9 +147,15 @@ class FixedBlocks:
 
 
 class Cores:
-    """The cores of one run, built from its validated parameters and controller declarations."""
+    """The cores of one run, built from its validated parameters and controller declarations.
 
-    def __init__(self, cfg: RunConfig):
+    ``observed``: the signals read outside the loop (what a recorder keeps); None, every one (a bag
+    records them all).  The accelerometer pair's noise is drawn only where its outputs are read,
+    by a controller or from outside: in a population run that keeps no bag, the feedback-only and
+    observer sets read neither, and its two streams cost a fifth of the loop's time
+    (docs/performance.md).  An output nobody reads feeds nothing back, so the rest is the same."""
+
+    def __init__(self, cfg: RunConfig, observed: frozenset[str] | None = None):
         p = cfg.params
         self.shaker = FixedBlocks.make(Shaker, p["shaker"])
         self.plant = FixedBlocks.make(DrivePlant, p["drive_plant"])
@@ -161,6 +167,8 @@ class Cores:
         # the lagged inputs: row = signal, column = lag - 1 (carried from block to block)
         self.history = np.zeros((max(1, len(self.layout.history_signals)), self.layout.history_len))
         self.snapshots_every = {n: self.controllers[n].snapshot_every for n in self.layout.snapshotting}
+        read = {inp.signal for spec in cfg.specs.values() for inp in spec.inputs}
+        self.sensors_read = observed is None or bool((read | set(observed)) & set(SENSOR_SIGNALS))
 
     @property
     def compiled(self) -> bool:
@@ -182,7 +190,8 @@ def simulate_rows(cores: Cores, excitation: np.ndarray, target: str, k0: int = 0
     layout = cores.layout
     rows = np.empty((len(layout.signals), m))        # the loop writes every row of each sample it does
     excitation = np.ascontiguousarray(excitation, dtype=float)
-    pes_noise, accel_noise = cores.plant.pes_noise(m), cores.accel.noise(m)
+    pes_noise = cores.plant.pes_noise(m)
+    accel_noise = cores.accel.noise(m) if cores.sensors_read else np.zeros((m, 2))
     snaps = {n: (np.zeros(m // cores.snapshots_every[n] + 2, dtype=np.int64),
                  np.zeros((m // cores.snapshots_every[n] + 2, cores.controllers[n].snapshot().size)))
              for n in layout.snapshotting}
@@ -497,7 +506,8 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
     to (its ``tap``: hdd-bench run --live).
     """
     t0 = time.perf_counter()
-    cores = Cores(cfg)
+    # a bag, or the live view, reads every signal; a recorder that writes nothing, the kept ones
+    cores = Cores(cfg, observed=None if write_bag or live is not None else frozenset(keep))
     target = cfg.params["shaker"]["profile.target"]
     topics = run_topics(target, cfg.specs)
     # every topic's signals, and what the watch reads
