@@ -207,7 +207,12 @@ def test_a_population_keeping_its_worst_bag_leaves_records_and_that_bag_on_the_s
     assert on_store["population"]["bags_kept"] == here["population"]["bags_kept"]
     ids = sorted(c.run_id for c in load_population(f).runs)
     keys = set(s3.keys(bucket, "k/"))
-    assert {f"k/records/{rid}.json" for rid in ids} <= keys
+    # the runs that kept no bag: their records in one object a task, each run in exactly one
+    from hdd_bench.campaigns.population.records import parse_records
+    record_keys = [k for k in keys if k.startswith("k/records/")]
+    found = [r["run_id"] for k in record_keys for r in parse_records(s3.text(bucket, k))]
+    assert sorted(found) == sorted(set(found)) and set(ids) - set(found) <= set(on_store["population"]["bags_kept"])
+    assert len(record_keys) < len(found)
     kept = sorted(on_store["population"]["bags_kept"])
     assert len(kept) == 1
     assert sorted(bags_on_store(s3, bucket, "k", tmp_path / "dl")) == kept

@@ -10,6 +10,7 @@ import pytest
 from hdd_bench.analysis import METRIC_SIGNALS, analyze_run
 from hdd_bench.bags import read_run_bag
 from hdd_bench.campaigns.population import run_population
+from hdd_bench.campaigns.population.records import read_records
 from hdd_bench.campaigns.population.tasks import run_summary
 from hdd_bench.plans import load_population, parse_keep_bags, read_population
 from hdd_bench.run import build_run, run_direct
@@ -116,6 +117,7 @@ def test_kept_bags_are_the_full_populations_bags(tmp_path):
                 want |= {max(group, key=group.get), min(group, key=group.get)}
     kept = some["population"]["bags_kept"]
     assert want <= set(kept) and len(set(kept) - want) <= 1           # the sample's run
+    records = read_records(tmp_path / "some")
     for rid in runs_all:
         assert runs_some[rid]["bag_kept"] == (rid in kept)
         if rid in kept:
@@ -124,11 +126,36 @@ def test_kept_bags_are_the_full_populations_bags(tmp_path):
             assert {k: v for k, v in full.status.items() if k != "wall_s"} == \
                 {k: v for k, v in other.status.items() if k != "wall_s"}
         else:
-            assert not (tmp_path / "some" / rid).exists() and (tmp_path / "some" / "records" / f"{rid}.json").exists()
+            assert not (tmp_path / "some" / rid).exists() and rid in records
         a = {k: v for k, v in runs_all[rid].items() if k not in ("wall_s", "bag_kept", "bag")}
         b = {k: v for k, v in runs_some[rid].items() if k not in ("wall_s", "bag_kept", "bag")}
         assert a == b, rid
     assert everything["population"]["statistics"] == some["population"]["statistics"]
+
+
+def test_a_tasks_records_go_into_one_file_that_a_rerun_of_the_task_takes(tmp_path, monkeypatch):
+    import hdd_bench.campaigns.population.store_tasks as store_tasks
+    pop = load_population(population_file(tmp_path, "none"))
+    cfgs = [r for r in pop.runs if r.controller_set == "fb"][:3]
+    out = tmp_path / "out"
+    first = store_tasks.run_tasks(cfgs, str(out), "direct", summary_threshold_m=pop.spec.threshold_m, bags=set())
+    assert len(list((out / "records").glob("*.json"))) == 1                # one file for the task's three runs
+    written = read_records(out)
+    assert sorted(written) == sorted(c.run_id for c in cfgs)
+    assert [written[r["run_id"]]["summary"] for r in first] == [r["summary"] for r in first]
+    assert all("record" not in r for r in first)
+    # Dask rerunning the task after its result was lost with its worker: the file is its result
+    monkeypatch.setattr(store_tasks, "run_task_at", lambda *a, **k: pytest.fail("a run ran again"))
+    again = store_tasks.run_tasks(cfgs, str(out), "direct", summary_threshold_m=pop.spec.threshold_m, bags=set())
+    assert [r["summary"] for r in again] == [r["summary"] for r in first] and all(r["reused"] for r in again)
+    # a task of only some of those runs (another grouping) has a file of its own, not that one
+    from hdd_bench.campaigns.population.records import read_task_records
+    assert read_task_records(out, [c.run_id for c in cfgs[:2]]) == {}
+    assert sorted(read_task_records(out, [c.run_id for c in cfgs])) == sorted(written)
+    # a folder of an earlier version, one record a file, reads alike; a torn file gives nothing
+    (out / "records" / "old@d009.json").write_text(json.dumps({**written[cfgs[0].run_id], "run_id": "old@d009"}))
+    (out / "records" / "torn.json").write_text('{"records": [{"run_id": "x"')
+    assert set(read_records(out)) == set(written) | {"old@d009"}
 
 
 def test_records_resume_and_summarize_as_they_ran(tmp_path):

@@ -70,7 +70,10 @@ def test_a_bagless_population_is_the_same_serially_and_on_two_workers_its_refuse
     assert serial["runs"]["random_fb@s001"]["status"].startswith("failed: not run: run random_fb@s001:")
     assert (tmp_path / "cluster" / "random_fb@s001" / "metadata.yaml").exists()
     assert "random_fb@s001" not in serial["population"]["runs_this_invocation"]
-    records = sorted(p.stem for p in (tmp_path / "cluster" / "records").glob("*.json"))
+    # each run that kept no bag has exactly one record, in one of the files its tasks wrote
+    from hdd_bench.campaigns.population.records import parse_records
+    files = sorted((tmp_path / "cluster" / "records").glob("*.json"))
+    records = sorted(r["run_id"] for f in files for r in parse_records(f.read_text()))
     assert records == sorted(rid for rid, m in cluster["runs"].items() if not m["bag_kept"])
 
 

@@ -179,6 +179,13 @@ class OutputStore:
     def put_text(self, rel: str, text: str) -> None:
         self.fs.pipe_file(self.key(rel), text.encode())
 
+    def get_text(self, rel: str) -> str | None:
+        """The text of the object ``rel``, or None where there is none."""
+        try:
+            return self.fs.cat_file(self.key(rel)).decode()
+        except FileNotFoundError:
+            return None
+
     def remove(self, rel: str) -> None:
         with contextlib.suppress(FileNotFoundError):
             self.fs.rm_file(self.key(rel))

@@ -133,7 +133,7 @@ def write_population_report(out: Path, summary: dict) -> Path:
                          for r in pop.get("keep_bags", [])) or "none"
         lines += ["## Bags kept", "",
                   f"keep_bags: {rule}. Every other run computed its metrics as it ran and left its record "
-                  "(`records/<run id>.json`) only; the failed, worst and best runs' bags were made by simulating "
+                  "(in `records/`, one file a task) only; the failed, worst and best runs' bags were made by simulating "
                   "them again.", ""]
         lines += [f"- {rid}: {', '.join(v['why'])}" + (f" (simulated again it ended {v['status_again']})"
                                                        if "status_again" in v else "")

@@ -21,8 +21,9 @@ from hdd_bench.campaigns.campaign import not_run_bag, plan_resume, write_atomica
 from hdd_bench.campaigns.population.cluster import check_runs_per_task, execute
 from hdd_bench.campaigns.population.deaths import worker_deaths
 from hdd_bench.campaigns.population.keep import bags_as_they_run, bags_to_keep
+from hdd_bench.campaigns.population.records import read_records, record_of
 from hdd_bench.campaigns.population.statistics import summarize_population
-from hdd_bench.campaigns.population.tasks import aside, collect_attempts, failed_record, read_record, record_path
+from hdd_bench.campaigns.population.tasks import aside, collect_attempts, config_hash_of, failed_record
 from hdd_bench.plans import PlannedRun, plan_population
 from hdd_common.params import ConfigError
 
@@ -79,8 +80,10 @@ def _run_population(pop, out: Path, mode: str, workers: int, scheduler: str | No
     interrupted = collect_attempts(out)
     hashes = {r["run_id"]: r.get("config_hash") for r in results}
     refused_now = {r["run_id"] for r in results if r.get("refused")}     # found where they were built
+    records = read_records(out) if bags is not None else {}
     for cfg in runs:          # every run has its record, whatever happened to its task
-        if bags is None or cfg.run_id in bags or read_record(out, cfg, hashes.get(cfg.run_id)) is None:
+        if bags is None or cfg.run_id in bags or record_of(records, cfg.run_id, hashes.get(cfg.run_id)
+                                                          or config_hash_of(cfg)) is None:
             failed_record(cfg, out, "failed: not run: its task ended without a bag")
     header = {**pop.header, "wall_s": {"population_runs": round(time.perf_counter() - t0, 1), "mode": mode,
                                         "workers": workers if scheduler is None else scheduler}}
@@ -122,8 +125,10 @@ def _runs_to_run(pop, out: Path, resume: bool, quiet: bool, bags: set | None) ->
     if resume:
         recorded = []              # runs that kept no bag and ended ok: their record stands
         if bags is not None and out.exists():
+            records = read_records(out)
             for r in runs:
-                rec = read_record(out, r) if r.run_id not in bags else None
+                rec = record_of(records, r.run_id, config_hash_of(r)) if r.run_id in records and r.run_id not in bags \
+                    else None
                 if rec is not None and rec["status"] == "ok" and not (out / r.run_id).exists():
                     recorded.append(r)
             ids = {r.run_id for r in recorded}
@@ -132,7 +137,8 @@ def _runs_to_run(pop, out: Path, resume: bool, quiet: bool, bags: set | None) ->
         if not quiet:
             print(f"resume: {len(done) + len(recorded)} finished run(s) kept, {len(runs)} to run", file=sys.stderr)
     else:
-        clash = [r.run_id for r in runs if (out / r.run_id).exists() or record_path(out, r.run_id).exists()]
+        records = read_records(out)
+        clash = [r.run_id for r in runs if (out / r.run_id).exists() or r.run_id in records]
         if clash:
             raise ConfigError(f"{out}: bags {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''} exist already; "
                               "choose another --out, remove them, or add --resume to keep finished runs")

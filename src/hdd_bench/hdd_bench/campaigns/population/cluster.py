@@ -8,7 +8,7 @@ from pathlib import Path
 
 from hdd_bench.bags import staged_store
 from hdd_bench.campaigns.population.deaths import failed_records
-from hdd_bench.campaigns.population.store_tasks import run_task_at, run_tasks
+from hdd_bench.campaigns.population.store_tasks import run_tasks
 from hdd_bench.campaigns.population.tasks import failed_record
 from hdd_bench.core import tag_of
 from hdd_common.params import ConfigError
@@ -109,8 +109,8 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
     each task's key and run ids.  With ``summary_threshold_m``, each task also summarizes its runs
     for the summary (:func:`hdd_bench.campaigns.population.tasks.run_task`).  ``client``: a
     connected Dask client to submit to instead (left open).  ``bags``: the run ids whose bag is
-    written (None: every run's); the others' metrics are computed as they run and their record is
-    ``out/records/<run id>.json`` (:func:`hdd_bench.campaigns.population.tasks.run_task`, ``bag``);
+    written (None: every run's); the others' metrics are computed as they run and their records go
+    into ``out/records``, one file a task (:func:`hdd_bench.campaigns.population.store_tasks.run_tasks`);
     mostly such runs go to Dask in tasks across drives (:func:`task_groups`, ``span_drives``).
     """
     progress = progress or (lambda result: None)
@@ -123,10 +123,19 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
     if store is not None:
         store.push(out)
     if scheduler is None and workers == 1 and client is None:
-        for cfg in runs:
-            results.append(run_task_at(cfg, target, mode, summary_threshold_m=summary_threshold_m,
-                                    bag=bags is None or cfg.run_id in bags))
-            progress(results[-1])
+        # in their order; where runs keep no bag, in tasks as on a cluster (their records in one
+        # file a task: run_tasks), else one at a time (a progress line each)
+        check_runs_per_task(runs_per_task)
+        size = (runs_per_task or MAX_BAGLESS_RUNS_PER_TASK) if bags is not None else 1
+        groups = [runs[i:i + size] for i in range(0, len(runs), size)]
+        for cfgs in groups:
+            records = run_tasks(cfgs, target, mode, summary_threshold_m=summary_threshold_m,
+                                bags=None if bags is None else {c.run_id for c in cfgs if c.run_id in bags})
+            for cfg, r in zip(cfgs, records):
+                if "raised" in r:
+                    r = failed_record(cfg, out, f"failed: the run raised: {r['raised']}")
+                results.append(r)
+                progress(r)
         if store is not None:
             store.pull(out)
         return results

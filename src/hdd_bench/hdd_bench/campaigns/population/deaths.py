@@ -6,7 +6,8 @@ import json
 import time
 from pathlib import Path
 
-from hdd_bench.campaigns.population.tasks import ATTEMPTS, failed_record, read_record, result_of
+from hdd_bench.campaigns.population.records import read_records, record_of
+from hdd_bench.campaigns.population.tasks import ATTEMPTS, config_hash_of, failed_record, result_of
 
 
 def failed_records(cfgs: list, out: Path, exc: BaseException, key: str) -> list[dict]:
@@ -17,10 +18,11 @@ def failed_records(cfgs: list, out: Path, exc: BaseException, key: str) -> list[
     from dask.distributed import KilledWorker
 
     from hdd_bench.bags import BagError
-    records = []
+    records, written = [], read_records(out)
     for cfg in cfgs:
         final = out / cfg.run_id
-        rec = read_record(out, cfg) if not final.exists() else None
+        rec = record_of(written, cfg.run_id, config_hash_of(cfg)) if cfg.run_id in written and not final.exists() \
+            else None
         if rec is not None:        # a run that kept no bag and finished before the worker died
             records.append({"run_id": cfg.run_id, "status": rec["status"], "samples": rec["samples"],
                             "summary": rec["summary"], "bag_kept": False, "kept_after_death": True,

@@ -2,7 +2,7 @@
 run again.
 
 A run that keeps no bag computes its metrics as it runs and leaves its record
-(:func:`hdd_bench.campaigns.population.tasks.write_record`).  The bags a rule names before
+(:mod:`hdd_bench.campaigns.population.records`).  The bags a rule names before
 anything runs (``all``, a seeded ``sample``, and every FxLMS training run, whose weights the
 frozen runs load) are written as the runs run.  The bags a rule names from the results (``failed``,
 the ``worst`` and ``best`` per profile, set and metric) are made afterwards by re-simulation: a

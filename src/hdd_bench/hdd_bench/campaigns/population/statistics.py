@@ -18,7 +18,7 @@ def summarize_population(out: Path, header: dict, spec: PopulationSpec, results:
     as it is: only the other bags (of earlier invocations, or unreadable in the worker) are read here.
 
     The runs that kept no bag have their record only (``out/records``,
-    :func:`hdd_bench.campaigns.population.tasks.write_record`): their metrics are the ones they
+    :mod:`hdd_bench.campaigns.population.records`): their metrics are the ones they
     computed as they ran, and the reductions against the same drive's fb run are paired again
     over every run; every run of summary.json has ``bag_kept``."""
     from hdd_bench.analysis import pair_reductions

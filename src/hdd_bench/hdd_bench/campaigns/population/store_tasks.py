@@ -19,25 +19,24 @@ import uuid
 from pathlib import Path
 
 from hdd_bench.bags.store import OutputStore
+from hdd_bench.campaigns.population.records import RECORDS
 from hdd_bench.plans import weights_ref
 from hdd_common.params import ConfigError
 
 
 def run_task_on_store(cfg, url: str, mode: str = "direct", **options) -> dict:
     """Run one run (:func:`hdd_bench.campaigns.population.tasks.run_task`, with its ``options``)
-    into a local temporary folder and upload its bag to ``url/<run id>`` (or its record, a run
-    that keeps no bag, to ``url/records/<run id>.json``); returns the run's result.
+    into a local temporary folder and upload its bag to ``url/<run id>``; returns the run's result
+    (a run that keeps no bag: its ``record``, which :func:`run_tasks` uploads with its task's).
 
-    The training run a frozen run loads its weights from is downloaded first; a bag or record of
-    this run already whole on the store (Dask rerunning a task whose result it lost) is
-    downloaded, and :func:`run_task` keeps it.  A bag that another attempt uploaded first is left
-    as it is."""
-    from hdd_bench.campaigns.population.tasks import record_path, run_task, worker_address
+    The training run a frozen run loads its weights from is downloaded first; a bag of this run
+    already whole on the store (Dask rerunning a task whose result it lost) is downloaded, and
+    :func:`run_task` keeps it.  A bag that another attempt uploaded first is left as it is."""
+    from hdd_bench.campaigns.population.tasks import run_task, worker_address
     store = OutputStore(url)
     with tempfile.TemporaryDirectory(prefix=f"hdd-bench-{cfg.run_id}-") as tmp:
         local = Path(tmp) / "out"
         local.mkdir()
-        record = record_path(local, cfg.run_id).relative_to(local).as_posix()
         marker = f".attempts/{cfg.run_id}.{os.getpid()}.{uuid.uuid4().hex[:8]}/attempt.json"
         with _store_call(store, f"fetching what run {cfg.run_id} starts from"):
             ref = weights_ref(cfg)
@@ -46,9 +45,6 @@ def run_task_on_store(cfg, url: str, mode: str = "direct", **options) -> dict:
             had = store.has_bag(cfg.run_id)
             if had:
                 store.get_bag(cfg.run_id, local)
-            if store.fs.exists(store.key(record)):
-                (local / record).parent.mkdir(parents=True, exist_ok=True)
-                store.fs.get_file(store.key(record), str(local / record))
             store.put_text(marker, json.dumps({"run_id": cfg.run_id, "pid": os.getpid(), "worker": worker_address(),
                                                "started": time.time(), "samples_planned": cfg.samples,
                                                "store": store.url}))
@@ -56,8 +52,6 @@ def run_task_on_store(cfg, url: str, mode: str = "direct", **options) -> dict:
         with _store_call(store, f"uploading the bag of run {cfg.run_id}"):
             if (local / cfg.run_id).is_dir() and not (result.get("reused") and had) and not store.has_bag(cfg.run_id):
                 store.put_bag(local / cfg.run_id)
-            if (local / record).is_file() and not result.get("reused"):
-                store.fs.put_file(str(local / record), store.key(record))      # one object: whole or absent
             store.remove(marker)
     return result
 
@@ -144,17 +138,47 @@ def refused_task(planned, out: str, status: str) -> dict:
 
 def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,
               summary_threshold_m: float | None = None, bags=None) -> list[dict]:
-    """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task` for each);
+    """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task_at` for each);
     ``after`` only orders the task after the tasks of the training runs it loads.  ``bags``: the
     run ids among them whose bag is written (None: every run's; the rest record their metrics only).
 
+    The records of the runs that keep no bag go into one file when the last run ends
+    (:mod:`hdd_bench.campaigns.population.records`), on the store for a store's URL; a task that
+    finds its file (Dask rerunning it after its result was lost) takes the records of this
+    configuration from it instead of running those runs again.
+
     A run that raises does not stop the others: its entry is ``{"run_id": ..., "raised": "<type>: <why>"}``
     and the main process records it (:func:`hdd_bench.campaigns.population.deaths.failed_records`)."""
+    from hdd_bench.bags import is_store_url
+    from hdd_bench.campaigns.population.records import parse_records, read_task_records, records_name, records_text, write_records
+    from hdd_bench.campaigns.population.tasks import config_hash_of, reused_record
+    bagless = [c.run_id for c in cfgs if bags is not None and c.run_id not in bags and mode == "direct"]
+    store = OutputStore(out) if bagless and is_store_url(out) else None
+    rel = f"{RECORDS}/{records_name(bagless)}" if bagless else None
+    earlier: dict[str, dict] = {}
+    if store is not None:
+        with _store_call(store, "fetching the records of a task run before"):
+            earlier = {r["run_id"]: r for r in parse_records(store.get_text(rel) or "")}
+    elif bagless:
+        earlier = read_task_records(Path(out), bagless)
     results = []
     for cfg in cfgs:
+        rec = earlier.get(cfg.run_id)
+        if rec is not None and rec.get("config_hash") == config_hash_of(cfg):
+            results.append(reused_record(rec, reused=True, pid=os.getpid()))
+            continue
         try:
             results.append(run_task_at(cfg, out, mode, own_domain=own_domain, summary_threshold_m=summary_threshold_m,
                                     bag=bags is None or cfg.run_id in bags))
         except Exception as exc:  # one run's failure is its record, not its task's end
             results.append({"run_id": cfg.run_id, "raised": f"{type(exc).__name__}: {exc}"})
+    entries = [r["record"] for r in results if "record" in r]
+    if entries and not all(r.get("reused") for r in results if "record" in r):
+        if store is not None:
+            with _store_call(store, f"uploading the records of {len(entries)} runs"):
+                store.put_text(rel, records_text(entries))
+        else:
+            write_records(Path(out), bagless, entries)
+    for r in results:
+        r.pop("record", None)
     return results

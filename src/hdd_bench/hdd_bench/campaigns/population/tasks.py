@@ -19,7 +19,7 @@ from pathlib import Path
 
 from hdd_bench.bags import RunBag
 from hdd_bench.campaigns.campaign import not_run_bag, resolve_weights
-from hdd_bench.campaigns.population.records import RECORDS, read_records, record_path, write_record  # noqa: F401
+from hdd_bench.campaigns.population.records import record
 from hdd_bench.campaigns.population.statistics import off_track
 from hdd_common.params import ConfigError
 
@@ -103,9 +103,9 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
 
     ``bag = False`` (direct mode; the graph modes always write the bag): no bag is written; the
     run's metrics are computed as it runs (``run_direct(..., write_bag=False)``: the same numbers
-    as its bag's) and its record is ``out/records/<run id>.json`` (:func:`write_record`); the
-    result says ``bag_kept: False``.  A record of this configuration there already (Dask rerunning
-    a task whose result it lost) is the result.
+    as its bag's) and its record is the result's ``record``, which the task writes with its other
+    runs' (:func:`hdd_bench.campaigns.population.store_tasks.run_tasks`, one file a task under
+    ``out/records``); the result says ``bag_kept: False``.
 
     ``out`` an object store's URL (:func:`hdd_bench.bags.is_store_url`): the run runs into a local
     temporary folder and its bag is uploaded whole (:mod:`hdd_bench.campaigns.population.store_tasks`)."""
@@ -212,23 +212,26 @@ def run_task(cfg, out: str, mode: str = "direct", after=None, own_domain: bool =
 
 
 def _bagless(cfg, out: Path, threshold_m: float | None, result, phase) -> dict:
-    """:func:`run_task` of a run that keeps no bag: simulated with its metrics computed as it
-    runs, its record written (or an earlier record of this configuration taken as the result)."""
+    """:func:`run_task` of a run that keeps no bag: simulated with its metrics computed as it runs;
+    its record is the result's ``record``, which the task writes with its other runs' records
+    (:func:`hdd_bench.campaigns.population.store_tasks.run_tasks`)."""
     from hdd_bench.analysis import METRIC_SIGNALS
     from hdd_bench.run import run_direct
-    earlier = read_record(out, cfg)
-    if earlier is not None:
-        phase("config")
-        return result(None, earlier["status"], earlier["samples"], summarized=earlier["summary"], bag_kept=False,
-                      reused=True, config_hash=earlier["config_hash"])
     phase("config")
     res = run_direct(cfg, out / cfg.run_id, keep=METRIC_SIGNALS, write_bag=False)
     phase("simulate")
     summary = run_summary(res.kept, threshold_m)
-    write_record(out, cfg, res.status, res.samples, summary, res.kept.config["config_hash"])
+    config_hash = res.kept.config["config_hash"]
     phase("write")
-    return result(None, res.status, res.samples, summarized=summary, bag_kept=False,
-                  config_hash=res.kept.config["config_hash"], loop_s=res.loop_s)
+    return result(None, res.status, res.samples, summarized=summary, bag_kept=False, config_hash=config_hash,
+                  loop_s=res.loop_s, record=record(cfg.run_id, config_hash, res.status, res.samples, summary))
+
+
+def reused_record(rec: dict, **extra) -> dict:
+    """The result of a run that kept no bag, from its record (written before: a task's rerun, or
+    a run that finished before its worker died)."""
+    return {"run_id": rec["run_id"], "status": rec["status"], "samples": rec["samples"], "summary": rec["summary"],
+            "bag_kept": False, "config_hash": rec["config_hash"], "record": rec, **extra}
 
 
 def config_hash_of(cfg) -> str | None:
@@ -241,18 +244,6 @@ def config_hash_of(cfg) -> str | None:
         except ConfigError:
             return None
     return cfg.to_json()["config_hash"]
-
-
-def read_record(out: Path, cfg, config_hash: str | None = None) -> dict | None:
-    """The record of ``cfg``'s run under ``out`` if it is whole and of this configuration (its hash
-    ``config_hash`` when the caller has it, else :func:`config_hash_of`), else None."""
-    try:
-        r = json.loads(record_path(out, cfg.run_id).read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(r, dict) or "summary" not in r:
-        return None
-    return r if r.get("config_hash") == (config_hash or config_hash_of(cfg)) else None
 
 
 def collect_attempts(out: Path) -> list[dict]:
