@@ -152,6 +152,12 @@ def test_a_tasks_records_go_into_one_file_that_a_rerun_of_the_task_takes(tmp_pat
     from hdd_bench.campaigns.population.records import read_task_records
     assert read_task_records(out, [c.run_id for c in cfgs[:2]]) == {}
     assert sorted(read_task_records(out, [c.run_id for c in cfgs])) == sorted(written)
+    # a run recorded again later (resumed after it failed, in a task of another grouping): the
+    # latest record is the run's, whichever file's name sorts first
+    rerun = {**written[cfgs[1].run_id], "status": "ok, again", "written": 0}
+    (out / "records" / "0-first.json").write_text(json.dumps({"written": 4e9, "records": [rerun]}))
+    assert read_records(out)[cfgs[1].run_id]["status"] == "ok, again"
+    (out / "records" / "0-first.json").unlink()
     # a folder of an earlier version, one record a file, reads alike; a torn file gives nothing
     (out / "records" / "old@d009.json").write_text(json.dumps({**written[cfgs[0].run_id], "run_id": "old@d009"}))
     (out / "records" / "torn.json").write_text('{"records": [{"run_id": "x"')

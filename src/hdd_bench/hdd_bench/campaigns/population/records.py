@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
 from pathlib import Path
 
 RECORDS = "records"          # out/records/: the records of the runs that kept no bag
@@ -39,21 +40,25 @@ def record(run_id: str, config_hash: str, status: str, samples: int, summary: di
 
 
 def records_text(entries: list[dict]) -> str:
-    """The text of a task's records file."""
-    return json.dumps({"records": entries})
+    """The text of a task's records file, with when it was written (``written``, Unix time [s])."""
+    return json.dumps({"written": time.time(), "records": entries})
 
 
 def parse_records(text: str) -> list[dict]:
-    """The records in a file's ``text``: a task's (``{"records": [...]}``) or one run's (an earlier
-    version's); a record without its id or summary, or text that is not JSON, gives none."""
+    """The records in a file's ``text``: a task's (``{"written": ..., "records": [...]}``) or one
+    run's (an earlier version's, written 0); each record with its file's ``written``.  A record
+    without its id or summary, or text that is not JSON, gives none."""
     try:
         doc = json.loads(text)
     except ValueError:
         return []
-    entries = doc.get("records") if isinstance(doc, dict) and "records" in doc else [doc]
-    if not isinstance(entries, list):
+    task = isinstance(doc, dict) and "records" in doc
+    entries = doc["records"] if task else [doc]
+    written = doc.get("written", 0.0) if task else 0.0
+    if not isinstance(entries, list) or not isinstance(written, (int, float)):
         return []
-    return [r for r in entries if isinstance(r, dict) and isinstance(r.get("run_id"), str) and "summary" in r]
+    return [{**r, "written": written} for r in entries
+            if isinstance(r, dict) and isinstance(r.get("run_id"), str) and "summary" in r]
 
 
 def write_records(out: Path, run_ids: list[str], entries: list[dict]) -> Path:
@@ -80,15 +85,19 @@ def read_task_records(out: Path, run_ids: list[str]) -> dict[str, dict]:
 
 
 def read_records(out: Path, skip=frozenset()) -> dict[str, dict]:
-    """Every whole record under ``out/records`` by run id, but those of the run ids in ``skip``."""
-    found = {}
+    """Every whole record under ``out/records`` by run id, but those of the run ids in ``skip``.
+    A run recorded twice (it failed, and ``--resume`` ran it again in a task of another grouping)
+    is its latest record."""
+    found: dict[str, dict] = {}
     folder = Path(out) / RECORDS
     for f in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         try:
             entries = parse_records(f.read_text())
         except OSError:
             continue           # not readable: its runs run again
-        found.update({r["run_id"]: r for r in entries if r["run_id"] not in skip})
+        for r in entries:
+            if r["run_id"] not in skip and r["written"] >= found.get(r["run_id"], {}).get("written", -1.0):
+                found[r["run_id"]] = r
     return found
 
 
