@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from hdd_bench.campaigns.population.records import read_records, record_of
-from hdd_bench.campaigns.population.tasks import ATTEMPTS, config_hash_of, failed_record, result_of
+from hdd_bench.campaigns.population.tasks import ATTEMPTS, config_hash_of, failed_record, result_of, reused_record
 
 
 def failed_records(cfgs: list, out: Path, exc: BaseException, key: str) -> list[dict]:
@@ -24,9 +24,7 @@ def failed_records(cfgs: list, out: Path, exc: BaseException, key: str) -> list[
         rec = record_of(written, cfg.run_id, config_hash_of(cfg)) if cfg.run_id in written and not final.exists() \
             else None
         if rec is not None:        # a run that kept no bag and finished before the worker died
-            records.append({"run_id": cfg.run_id, "status": rec["status"], "samples": rec["samples"],
-                            "summary": rec["summary"], "bag_kept": False, "kept_after_death": True,
-                            "config_hash": rec["config_hash"]})
+            records.append(reused_record(rec, kept_after_death=True))
             continue
         if (final / "metadata.yaml").exists():
             try:

@@ -165,7 +165,7 @@ def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain
     for cfg in cfgs:
         rec = earlier.get(cfg.run_id)
         if rec is not None and rec.get("config_hash") == config_hash_of(cfg):
-            results.append(reused_record(rec, reused=True, pid=os.getpid()))
+            results.append({**reused_record(rec, reused=True, pid=os.getpid()), "record": rec})
             continue
         try:
             results.append(run_task_at(cfg, out, mode, own_domain=own_domain, summary_threshold_m=summary_threshold_m,

@@ -231,7 +231,7 @@ def reused_record(rec: dict, **extra) -> dict:
     """The result of a run that kept no bag, from its record (written before: a task's rerun, or
     a run that finished before its worker died)."""
     return {"run_id": rec["run_id"], "status": rec["status"], "samples": rec["samples"], "summary": rec["summary"],
-            "bag_kept": False, "config_hash": rec["config_hash"], "record": rec, **extra}
+            "bag_kept": False, "config_hash": rec["config_hash"], **extra}
 
 
 def config_hash_of(cfg) -> str | None:
