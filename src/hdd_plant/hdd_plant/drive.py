@@ -28,6 +28,7 @@ import numpy as np
 
 from hdd_common.jit import njit, precompile
 from hdd_common.lanes import LANES, lane_blocks, matvec_lanes
+from hdd_common.memo import DesignMemo, subset_key
 from hdd_common.wiring import EXCITATIONS, summation_order
 
 from .actuator import ActuatorParams, actuator_ss
@@ -45,12 +46,20 @@ def actuator_params(p: dict) -> ActuatorParams:
                           reading=p["actuator.reading"])
 
 
+# the parameters the force chain is made of: its design is kept by them (FORCE_CHAINS), so the
+# drives of a population, which share their electronics, share it
+FORCE_CHAIN_KEYS = ("amp.", "vcm_lpf.", "notch.")
+FORCE_CHAINS = DesignMemo("force chain")
+
+
 def force_chain(p: dict) -> StateSpace:
-    """DAC output voltage [V] to coil force [N]: K_2 K_3, VCM LPF, notches, K_a K_F."""
-    return series(gain(p["amp.k_2"] * p["amp.k_3"]),
-                  lowpass(p["vcm_lpf.freq_hz"], p["vcm_lpf.zeta"], p["vcm_lpf.order"]),
-                  notch_bank(p["notch.freqs_hz"], p["notch.zeta"]),
-                  gain(p["amp.k_a"] * p["amp.k_f"]))
+    """DAC output voltage [V] to coil force [N]: K_2 K_3, VCM LPF, notches, K_a K_F (made once per
+    process for the same :data:`FORCE_CHAIN_KEYS` values; read-only)."""
+    return FORCE_CHAINS.get(subset_key(p, FORCE_CHAIN_KEYS), lambda: series(
+        gain(p["amp.k_2"] * p["amp.k_3"]),
+        lowpass(p["vcm_lpf.freq_hz"], p["vcm_lpf.zeta"], p["vcm_lpf.order"]),
+        notch_bank(p["notch.freqs_hz"], p["notch.zeta"]),
+        gain(p["amp.k_a"] * p["amp.k_f"])))
 
 
 # output rows of the analog model

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hdd_common.memo import DesignMemo, params_key
+
 from .drive import ACCEL_BASE, FORCE, THETA_BASE, X_HEAD, analog_model, delay_split, with_dac_delay_line
 from .electronics import lowpass
 from .lti import StateSpace, zoh_integrals, zoh_with_delay
@@ -77,10 +79,19 @@ def plant_model(p: dict, table: bool = True, plant=None) -> StateSpace:
     return StateSpace(A, B, C, np.zeros((len(PLANT_OUTPUTS), 3)), ts)
 
 
+SENSOR_MODELS = DesignMemo("accelerometer pair model")
+
+
 def accel_pair_model(p: dict) -> StateSpace:
     """The accelerometer pair of validated ``accel_pair`` parameters (input
     :data:`SENSOR_INPUTS`, outputs :data:`SENSOR_OUTPUTS`): each sensor's low-pass on its gain
-    ``r_i (1 + gain_error_i)`` times the base acceleration, read before it takes this sample's."""
+    ``r_i (1 + gain_error_i)`` times the base acceleration, read before it takes this sample's.
+    Made once per process for the same parameters (a population's drives share their sensors);
+    read-only."""
+    return SENSOR_MODELS.get(params_key(p), lambda: _accel_pair_model(p))
+
+
+def _accel_pair_model(p: dict) -> StateSpace:
     ts = p["sample_time_s"]
     r = np.array([p["radius_a_m"], p["radius_b_m"]])
     gains = r * (1.0 + np.array([p["gain_error_a"], p["gain_error_b"]]))

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from hdd_common.controller import ControllerSpec
+from hdd_common.memo import DesignMemo, params_key
 from hdd_common.params import ConfigError
 from hdd_plant.linear import PLANT_INPUTS, PLANT_OUTPUTS, SENSOR_OUTPUTS, accel_pair_model, plant_model
 from hdd_plant.lti import StateSpace
@@ -143,9 +144,23 @@ def with_lags(core: StateSpace, lags: list[int], ts: float) -> StateSpace:
     return StateSpace(A, B, C, D, ts)
 
 
+# the controllers' models by their declaration and parameters: a population's drives share the
+# servo's, and the stability check before each run asks for it (docs/performance.md)
+CONTROLLER_MODELS = DesignMemo("controller models")
+
+
 def controller_state_space(spec: ControllerSpec, params: dict, ts: float) -> StateSpace:
     """The declared model of ``spec`` at ``params``, its inputs (in declaration order) lagged as
-    declared: one state space from the raw input signals to the command [V]."""
+    declared: one state space from the raw input signals to the command [V].
+
+    A declared model is a function of the controller's parameters alone, so it is made once per
+    process for the same declaration, parameters and sample time (read-only)."""
+    key = (spec.name, spec.source, spec.linear_model, tuple((i.signal, i.lag) for i in spec.inputs),
+           params_key(params), ts)
+    return CONTROLLER_MODELS.get(key, lambda: _controller_state_space(spec, params, ts))
+
+
+def _controller_state_space(spec: ControllerSpec, params: dict, ts: float) -> StateSpace:
     where = f"{spec.name} ({spec.source or 'declared here'}): its linear_model"
     try:
         model = spec.linear_model(params)

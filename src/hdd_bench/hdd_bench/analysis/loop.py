@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdd_common.memo import DesignMemo, params_key
 from hdd_controllers.lead_lag import LeadLagServo
 from hdd_plant.drive import DrivePlant, dac_update_delay_s
 
@@ -154,6 +155,10 @@ def margins(freq_fn, f_lo: float, f_hi: float, n: int = 20000) -> Margins:
         stability_margin=smin, stability_margin_hz=f_sm, sensitivity_peak_db=float(-20 * np.log10(smin)))
 
 
+# the servo's realization by its parameters: a population's drives share it
+SERVO_REALIZATIONS = DesignMemo("servo realization")
+
+
 class OpenLoop:
     """Open loop of one configured drive (validated ``drive_plant`` and ``servo`` params).
 
@@ -182,7 +187,8 @@ class OpenLoop:
         """Poles (z-plane) of the loop closed through the servo: plant ``y = P u``, servo ``u = C y``."""
         from scipy import signal
         pm = self.plant_model
-        sa, sb, sc, sd = signal.tf2ss(self.servo.input_gain * self.servo.filter.b, self.servo.filter.a)
+        sa, sb, sc, sd = SERVO_REALIZATIONS.get(params_key(self.servo_params), lambda: signal.tf2ss(
+            self.servo.input_gain * self.servo.filter.b, self.servo.filter.a))
         A = np.block([[pm.A + pm.B @ (sd * pm.C), pm.B @ sc], [sb @ pm.C, sa]])
         return np.linalg.eigvals(A)
 

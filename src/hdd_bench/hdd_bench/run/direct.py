@@ -21,6 +21,7 @@ from hdd_bench.bags import DiskFull, MemoryRecorder, RunBagWriter, disk_full_rea
 from hdd_bench.core import RunConfig
 from hdd_bench.run.fused import NOT_FAILED, PLANT_SIGNALS, SENSOR_SIGNALS, Composition
 from hdd_common.controller import failure_reason, fault_text, raised_reason
+from hdd_common.memo import params_key
 from hdd_common.wiring import excitation_signal, run_topics
 from hdd_plant.accelerometer import AccelerometerPair, accel_step
 from hdd_plant.drive import DrivePlant, plant_excite, plant_output, target_code
@@ -77,21 +78,6 @@ def copy_params(values: dict) -> dict:
         else:
             out[k] = copy.deepcopy(v)
     return out
-
-
-def params_key(params: dict) -> tuple:
-    """A key of a node's parameters for what is designed from them: the parameters, sorted, each
-    with its type (an int is not its float, a bool not its int); a list as a tuple of its items.
-    Equal keys, equal values, to the sign of a zero (0.0 and -0.0 share a design: every design
-    takes them alike).  Values of other kinds (an array, a list of lists) make it their JSON
-    text.  A tuple costs half of the JSON text, and a run asks for nine (docs/performance.md)."""
-    try:
-        key = tuple(sorted((k, v.__class__, tuple(v) if v.__class__ is list else v) for k, v in params.items()))
-        hash(key)
-        return key
-    except TypeError:               # an unhashable value: an array, a list of lists
-        import json
-        return (json.dumps(params, sort_keys=True, default=repr),)
 
 
 def block_key(kind, params: dict) -> tuple:
