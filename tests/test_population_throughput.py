@@ -2,7 +2,7 @@
 process and built where they run are the runs built there, the fixed blocks' designs made once
 and copied give the samples fresh ones give, the run watch's quick checks agree with the sample
 by sample ones; ``hdd-bench report`` on a population's folder reads its records; a second
-population on a store prefix another holds is refused."""
+population on a store prefix another holds is refused; a task builds its runs ahead, in order."""
 import json
 import os
 import pickle
@@ -242,3 +242,36 @@ def test_a_second_population_on_a_store_prefix_another_holds_is_refused(tmp_path
                                                         "token": "theirs", "since": 0}))
     with pytest.raises(StoreError, match="on elsewhere, since .*remove memory://.*/.hdd-bench.store-lock"):
         run_population(f, url, workers=1, quiet=True, resume=True)
+
+
+def test_a_task_builds_its_runs_ahead_in_order_and_a_build_that_raises_is_that_runs_entry(tmp_path, monkeypatch):
+    from hdd_bench.campaigns.population import store_tasks
+    pop = plan_population(population_file(tmp_path))
+    runs = [r for r in pop.runs if r.controller_set in ("fb", "dobrobust")][:6]     # none loads a training run
+    broken = runs[2].run_id
+    events = []
+    build, run_task = PlannedRun.build, store_tasks.run_task_at
+
+    def traced_build(self, reused=None):
+        events.append(("build", self.run_id))
+        if self.run_id == broken:
+            raise RuntimeError("a bug in the build")
+        return build(self, reused)
+
+    def traced_run(cfg, *args, **kwargs):
+        events.append(("run", cfg.planned.run_id))
+        return run_task(cfg, *args, **kwargs)
+    monkeypatch.setattr(PlannedRun, "build", traced_build)
+    monkeypatch.setattr(store_tasks, "run_task_at", traced_run)
+    monkeypatch.setattr(store_tasks, "BUILD_AHEAD", 4)
+    out = tmp_path / "out"
+    out.mkdir()
+    results = store_tasks.run_tasks(runs, str(out), "direct", summary_threshold_m=pop.spec.threshold_m,
+                                    bags=set())
+    ids = [r.run_id for r in runs]
+    # four built, their three runs (the broken one raises in its place), then the next two
+    assert events == ([("build", i) for i in ids[:4]] + [("run", i) for i in ids[:4] if i != broken]
+                      + [("build", i) for i in ids[4:]] + [("run", i) for i in ids[4:]])
+    assert [r["run_id"] for r in results] == ids
+    assert results[2] == {"run_id": broken, "raised": "RuntimeError: a bug in the build"}
+    assert all(r["status"] == "ok" and r["samples"] > 0 for i, r in enumerate(results) if i != 2)

@@ -16,6 +16,7 @@ import os
 import tempfile
 import time
 import uuid
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from hdd_bench.bags.store import OutputStore
@@ -69,46 +70,81 @@ def _store_call(store: OutputStore, doing: str):
         raise store.lost(exc, doing) from None
 
 
+# the planned runs a task builds before it runs them: building drives one after another, not
+# between their loops, keeps the designs' code and data in the cache and takes a quarter off the
+# builds (docs/performance.md); a few at a time, so that the fixed blocks' templates they make
+# are still kept (FixedBlocks.SIZE) when their runs start
+BUILD_AHEAD = 16
+
+
+@dataclass
+class BuiltRun:
+    """A planned run built in the worker (:func:`build_planned`): its :class:`RunConfig` (None: the
+    bench refused it, ``refusal`` says why), where the build's time went, and which designs it
+    asked for."""
+
+    planned: object
+    built: object = None
+    refusal: str | None = None
+    timings: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+    designs: dict = field(default_factory=dict)
+
+
+def build_planned(cfg) -> BuiltRun:
+    """Build a :class:`hdd_bench.plans.PlannedRun` here, in the worker that runs it (see
+    :func:`run_task_at` for what the timings and designs say)."""
+    from hdd_bench.run import build_seconds, impulse_counts
+    t0, cpu0, before, asked = time.perf_counter(), time.process_time(), build_seconds(), impulse_counts()
+    reused: list[bool] = []
+    out = BuiltRun(cfg)
+    try:
+        out.built = cfg.build(reused)
+    except ConfigError as exc:
+        out.refusal = f"failed: not run: {exc}"
+    out.wall_s, out.cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
+    after, answered = build_seconds(), impulse_counts()
+    spent = {k: after[k] - before[k] for k in after}
+    out.timings = {"build": out.wall_s - sum(spent.values()), **spent}
+    if out.built is not None:
+        observer = "disturbance_observer" in out.built.specs
+        out.designs = {"observer": bool(reused and reused[0]) if observer else None,
+                       "impulses": [answered["asked"] - asked["asked"], answered["reused"] - asked["reused"]]}
+    return out
+
+
 def run_task_at(cfg, out: str, mode: str = "direct", **options) -> dict:
     """:func:`hdd_bench.campaigns.population.tasks.run_task` into a local folder ``out``, or
     :func:`run_task_on_store` when ``out`` is an object store's URL.
 
     ``cfg`` a :class:`hdd_bench.plans.PlannedRun` is built here first (in the worker that runs
-    it): the result's ``timings`` then have its build [s], within ``wall_s``: ``design`` (the
-    controllers' design hooks: the observer, the FxLMS secondary path), ``stability`` (the checks
-    before the run) and ``build`` (the rest: layers merged and validated, the fixed blocks' cores);
-    ``designs`` says which per-drive designs it asked for and which were reused (made before from
-    the same inputs): ``observer`` (None: not one of its set's) and ``impulses``, the FxLMS
-    secondary paths ([asked, reused]).  A run the bench refuses gets the bag that says why
-    (``failed: not run: ...``) and the result ``refused: True``."""
+    it), or a :class:`BuiltRun` was built before: the result's ``timings`` then have its build
+    [s], within ``wall_s``: ``design`` (the controllers' design hooks: the observer, the FxLMS
+    secondary path), ``stability`` (the checks before the run) and ``build`` (the rest: layers
+    merged and validated, the fixed blocks' cores); ``designs`` says which per-drive designs it
+    asked for and which were reused (made before from the same inputs): ``observer`` (None: not
+    one of its set's) and ``impulses``, the FxLMS secondary paths ([asked, reused]).  A run the
+    bench refuses gets the bag that says why (``failed: not run: ...``) and the result
+    ``refused: True``."""
     from hdd_bench.bags import is_store_url
     from hdd_bench.campaigns.population.tasks import run_task
     from hdd_bench.plans import PlannedRun
-    from hdd_bench.run import build_seconds, impulse_counts
-    if not isinstance(cfg, PlannedRun):
+    if isinstance(cfg, PlannedRun):
+        cfg = build_planned(cfg)
+    if not isinstance(cfg, BuiltRun):
         return (run_task_on_store if is_store_url(out) else run_task)(cfg, out, mode, **options)
-    t0, cpu0, before, asked = time.perf_counter(), time.process_time(), build_seconds(), impulse_counts()
-    reused: list[bool] = []
-    built, refusal = None, None
-    try:
-        built = cfg.build(reused)
-    except ConfigError as exc:
-        refusal = f"failed: not run: {exc}"
-    build_s, build_cpu = time.perf_counter() - t0, time.process_time() - cpu0
-    after, answered = build_seconds(), impulse_counts()
-    spent = {k: after[k] - before[k] for k in after}
-    timings = {"build": build_s - sum(spent.values()), **spent}
-    if refusal is not None:
-        result = refused_task(cfg, out, refusal)
-        result.update(timings=timings, wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - cpu0)
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    if cfg.refusal is not None:
+        result = refused_task(cfg.planned, out, cfg.refusal)
+        result.update(timings=dict(cfg.timings), wall_s=time.perf_counter() - t0 + cfg.wall_s,
+                      cpu_s=time.process_time() - cpu0 + cfg.cpu_s)
         return result
-    result = (run_task_on_store if is_store_url(out) else run_task)(built, out, mode, **options)
-    result["timings"] = {**timings, **result.get("timings", {})}
-    result["wall_s"] = result.get("wall_s", 0.0) + build_s
-    result["cpu_s"] = result.get("cpu_s", 0.0) + build_cpu
-    observer = "disturbance_observer" in built.specs
-    result["designs"] = {"observer": bool(reused and reused[0]) if observer else None,
-                         "impulses": [answered["asked"] - asked["asked"], answered["reused"] - asked["reused"]]}
+    result = (run_task_on_store if is_store_url(out) else run_task)(cfg.built, out, mode, **options)
+    result["timings"] = {**cfg.timings, **result.get("timings", {})}
+    result["wall_s"] = result.get("wall_s", 0.0) + cfg.wall_s
+    result["cpu_s"] = result.get("cpu_s", 0.0) + cfg.cpu_s
+    result["designs"] = cfg.designs
     return result
 
 
@@ -136,6 +172,22 @@ def refused_task(planned, out: str, status: str) -> dict:
     return result
 
 
+def _build_ahead(cfgs: list, start: int, earlier: dict) -> dict:
+    """The planned runs of ``cfgs[start:]``, up to :data:`BUILD_AHEAD`, built in their order: index ->
+    its :class:`BuiltRun`, or the exception its build raised (its run's, raised when it runs).
+    A run recorded before (``earlier``) is left to the check that takes its record."""
+    from hdd_bench.plans import PlannedRun
+    ahead = {}
+    for j in range(start, min(len(cfgs), start + BUILD_AHEAD)):
+        if not isinstance(cfgs[j], PlannedRun) or cfgs[j].run_id in earlier:
+            continue
+        try:
+            ahead[j] = build_planned(cfgs[j])
+        except Exception as exc:  # a bug's exception: that run's entry says it, the others run
+            ahead[j] = exc
+    return ahead
+
+
 def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,
               summary_threshold_m: float | None = None, bags=None) -> list[dict]:
     """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task_at` for each);
@@ -152,6 +204,7 @@ def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain
     from hdd_bench.bags import is_store_url
     from hdd_bench.campaigns.population.records import parse_records, read_task_records, records_name, records_text, write_records
     from hdd_bench.campaigns.population.tasks import config_hash_of, reused_record
+    from hdd_bench.plans import PlannedRun
     bagless = [c.run_id for c in cfgs if bags is not None and c.run_id not in bags and mode == "direct"]
     store = OutputStore(out) if bagless and is_store_url(out) else None
     rel = f"{RECORDS}/{records_name(bagless)}" if bagless else None
@@ -161,15 +214,20 @@ def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain
             earlier = {r["run_id"]: r for r in parse_records(store.get_text(rel) or "")}
     elif bagless:
         earlier = read_task_records(Path(out), bagless)
-    results = []
-    for cfg in cfgs:
+    results, ahead = [], {}
+    for i, cfg in enumerate(cfgs):
         rec = earlier.get(cfg.run_id)
         if rec is not None and rec.get("config_hash") == config_hash_of(cfg):
             results.append({**reused_record(rec, reused=True, pid=os.getpid()), "record": rec})
             continue
+        if isinstance(cfg, PlannedRun) and i not in ahead and cfg.run_id not in earlier:
+            ahead = _build_ahead(cfgs, i, earlier)
         try:
-            results.append(run_task_at(cfg, out, mode, own_domain=own_domain, summary_threshold_m=summary_threshold_m,
-                                    bag=bags is None or cfg.run_id in bags))
+            todo = ahead.pop(i, cfg)
+            if isinstance(todo, Exception):
+                raise todo
+            results.append(run_task_at(todo, out, mode, own_domain=own_domain, summary_threshold_m=summary_threshold_m,
+                                       bag=bags is None or cfg.run_id in bags))
         except Exception as exc:  # one run's failure is its record, not its task's end
             results.append({"run_id": cfg.run_id, "raised": f"{type(exc).__name__}: {exc}"})
     entries = [r["record"] for r in results if "record" in r]
