@@ -2,7 +2,8 @@
 process and built where they run are the runs built there, the fixed blocks' designs made once
 and copied give the samples fresh ones give, the run watch's quick checks agree with the sample
 by sample ones; ``hdd-bench report`` on a population's folder reads its records; a second
-population on a store prefix another holds is refused; a task builds its runs ahead, in order."""
+population on a store prefix another holds is refused; a task builds its runs ahead, in order, and
+runs them together as each alone."""
 import json
 import os
 import pickle
@@ -244,13 +245,15 @@ def test_a_second_population_on_a_store_prefix_another_holds_is_refused(tmp_path
         run_population(f, url, workers=1, quiet=True, resume=True)
 
 
-def test_a_task_builds_its_runs_ahead_in_order_and_a_build_that_raises_is_that_runs_entry(tmp_path, monkeypatch):
-    from hdd_bench.campaigns.population import store_tasks
+def test_a_task_builds_its_runs_ahead_then_runs_them_together_as_each_alone(tmp_path, monkeypatch):
+    # a build that raises is that run's entry in its place; the runs that keep no bag go through
+    # their steps together (run_bagless), and each gives what it gives run alone, bit for bit
+    from hdd_bench.campaigns.population import store_tasks, tasks
     pop = plan_population(population_file(tmp_path))
     runs = [r for r in pop.runs if r.controller_set in ("fb", "dobrobust")][:6]     # none loads a training run
     broken = runs[2].run_id
     events = []
-    build, run_task = PlannedRun.build, store_tasks.run_task_at
+    build, run_bagless = PlannedRun.build, tasks.run_bagless
 
     def traced_build(self, reused=None):
         events.append(("build", self.run_id))
@@ -258,20 +261,29 @@ def test_a_task_builds_its_runs_ahead_in_order_and_a_build_that_raises_is_that_r
             raise RuntimeError("a bug in the build")
         return build(self, reused)
 
-    def traced_run(cfg, *args, **kwargs):
-        events.append(("run", cfg.planned.run_id))
-        return run_task(cfg, *args, **kwargs)
+    def traced_run(cfgs, *args, **kwargs):
+        events.append(("run", *[c.run_id for c in cfgs]))
+        return run_bagless(cfgs, *args, **kwargs)
     monkeypatch.setattr(PlannedRun, "build", traced_build)
-    monkeypatch.setattr(store_tasks, "run_task_at", traced_run)
+    monkeypatch.setattr(tasks, "run_bagless", traced_run)
     monkeypatch.setattr(store_tasks, "BUILD_AHEAD", 4)
     out = tmp_path / "out"
     out.mkdir()
     results = store_tasks.run_tasks(runs, str(out), "direct", summary_threshold_m=pop.spec.threshold_m,
                                     bags=set())
     ids = [r.run_id for r in runs]
-    # four built, their three runs (the broken one raises in its place), then the next two
-    assert events == ([("build", i) for i in ids[:4]] + [("run", i) for i in ids[:4] if i != broken]
-                      + [("build", i) for i in ids[4:]] + [("run", i) for i in ids[4:]])
+    assert events == ([("build", i) for i in ids[:4]] + [("run", *[i for i in ids[:4] if i != broken])]
+                      + [("build", i) for i in ids[4:]] + [("run", *ids[4:])])
     assert [r["run_id"] for r in results] == ids
     assert results[2] == {"run_id": broken, "raised": "RuntimeError: a bug in the build"}
-    assert all(r["status"] == "ok" and r["samples"] > 0 for i, r in enumerate(results) if i != 2)
+    monkeypatch.undo()
+    for planned, together in zip(runs, results):
+        if planned.run_id == broken:
+            continue
+        alone = tasks.run_task(planned.build(), str(tmp_path / "alone"), "direct",
+                               summary_threshold_m=pop.spec.threshold_m, bag=False)
+        assert together["status"] == alone["status"] == "ok" and together["samples"] == alone["samples"] > 0
+        assert together["config_hash"] == alone["config_hash"]
+        strip = lambda summary: {**summary, "metrics": {k: v for k, v in summary["metrics"].items() if k != "wall_s"}}
+        assert strip(together["summary"]) == strip(alone["summary"])
+        assert together["wall_s"] > together["timings"]["simulate"] > together["loop_s"] > 0

@@ -15,6 +15,7 @@ _EXPORTS = {
     "impulse_counts": "design",
     "Cores": "direct",
     "DIRECT_BLOCK": "direct",
+    "DirectRun": "direct",
     "FixedBlocks": "direct",
     "next_block": "direct",
     "run_direct": "direct",

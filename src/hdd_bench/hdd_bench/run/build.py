@@ -12,6 +12,7 @@ Nothing runs until every layer of every run has passed.
 """
 from __future__ import annotations
 
+import functools
 import re
 import time
 from pathlib import Path
@@ -106,8 +107,10 @@ def _name_origin(exc: ConfigError, origins: dict[tuple[str, str], str]) -> Confi
     return ConfigError(f"{where}: {exc}") if where else exc
 
 
+@functools.lru_cache(maxsize=256)
 def node_seed(run_seed: int, node: str) -> int:
-    """A node's generator seed, derived from the run seed (independent streams)."""
+    """A node's generator seed, derived from the run seed (independent streams); a population's
+    runs mostly share their run seed, so it is derived once per process."""
     return int(np.random.SeedSequence([run_seed, SEED_STREAMS[node]]).generate_state(1)[0])
 
 

@@ -489,66 +489,102 @@ def run_direct(cfg: RunConfig, bag_path: Path, progress=None, keep: frozenset[st
     ``write_bag = False``: no bag is written; ``kept`` is what the bag would have held of ``keep``
     (:class:`hdd_bench.bags.MemoryRecorder`: the metrics of a population run, computed as it goes).
     ``live``: a :class:`hdd_bench.run.live.LiveServer` the bag writer also hands what it records
-    to (its ``tap``: hdd-bench run --live).
+    to (its ``tap``: hdd-bench run --live).  The three steps of :class:`DirectRun`, in turn.
     """
-    t0 = time.perf_counter()
-    # a bag, or the live view, reads every signal; a recorder that writes nothing, the kept ones
-    cores = Cores(cfg, observed=None if write_bag or live is not None else frozenset(keep))
-    target = cfg.params["shaker"]["profile.target"]
-    topics = run_topics(target, cfg.specs)
-    # every topic's signals, and what the watch reads
-    recorded = list(dict.fromkeys([s for t in topics for s in t.signals] + ["u_cmd", "dac_v", "force"]))
-    n = cfg.samples
-    ts_ns = int(round(cfg.ts * 1e9))
-    config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": "direct", "samples": n}
-    notes = []
-    if not cores.compiled:
-        slow = [name for name, s in cfg.specs.items() if s.kernel_step is None]
-        notes.append(f"direct mode per sample in Python: {', '.join(slow)} has no compiled step (kernel_step); "
-                     "the samples are the same, the run is slower")
-        print(f"{cfg.run_id}: {notes[-1]}", file=sys.stderr)
-    writer = RunBagWriter if write_bag else MemoryRecorder
-    bag = writer(bag_path, topics, config, weights=[cfg.specs[n_].weights_topic for n_ in cores.layout.snapshotting],
-                      keep=keep, compression=cfg.bench["bag_compression"],
-                      **({"tap": live} if live is not None else {}))      # live (F1, issue 38)
-    status = "ok"
-    watch = RunWatch(cfg)
-    recorder = BlockRecorder(bag, watch, ts_ns, threaded=write_bag)
-    simulated, loop_s = 0, 0.0
+    run = DirectRun(cfg, bag_path, keep, write_bag, live)
     try:
-        try:
-            for k0 in range(0, n, DIRECT_BLOCK):
-                if recorder.status != "ok" or recorder.error is not None:
-                    break
-                m = min(DIRECT_BLOCK, n - k0)
-                snapshots = {}
-                t_block = time.perf_counter()
-                block, m_done, failure = next_block(cores, m, target, k0, n, snapshots)
-                loop_s += time.perf_counter() - t_block
-                sim_status = "ok"
-                if failure is not None:
-                    # the samples before the one that failed are valid: keep them
-                    sim_status = f"failed: {failure}"
-                recorder.put(k0, {s: block[s] if s in block else np.zeros(m_done) for s in recorded},
-                             {cfg.specs[name].weights_topic: snaps for name, snaps in snapshots.items()}, sim_status)
-                simulated += m_done
-                if progress:
-                    progress(simulated, n, time.perf_counter() - t0)
-                if sim_status != "ok":
-                    break
-        finally:
-            recorder.close()
-        status = recorder.status
-    except DiskFull as exc:
-        status = f"failed: {disk_full_reason(exc, recorder.samples * cfg.ts)}"
-    except BaseException as exc:
-        status = f"failed: {type(exc).__name__}: {exc}" if not isinstance(exc, KeyboardInterrupt) else "failed: interrupted"
-        raise
+        run.simulate(progress)
     finally:
-        done = recorder.samples
-        record = watch.record()
-        record["warnings"] = notes + record["warnings"]
-        bag.close({"status": status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct",
-                   "wall_s": round(time.perf_counter() - t0, 3), **record})
-    return RunResult(cfg.run_id, bag_path, done, status, time.perf_counter() - t0, bag.kept() if keep else None,
-                     loop_s)
+        result = run.finish()
+    return result
+
+
+class DirectRun:
+    """One direct run in three steps: made (its cores, topics and recorder), :meth:`simulate`
+    (the blocks, recorded as they come) and :meth:`finish` (the bag closed with its status).
+
+    :func:`run_direct` takes the three in turn.  A population task that keeps no bags takes each
+    step for several runs before the next (:func:`hdd_bench.campaigns.population.tasks.run_bagless`):
+    the setups and the metrics then run one after another, not each after a loop that left the
+    caches cold, and they cost a third less (docs/performance.md).  ``wall_s`` counts this run's
+    own steps only."""
+
+    def __init__(self, cfg: RunConfig, bag_path: Path, keep: frozenset[str] = frozenset(), write_bag: bool = True,
+                 live=None):
+        t0 = time.perf_counter()
+        self.cfg, self.bag_path, self.keep = cfg, bag_path, keep
+        # a bag, or the live view, reads every signal; a recorder that writes nothing, the kept ones
+        self.cores = Cores(cfg, observed=None if write_bag or live is not None else frozenset(keep))
+        self.target = cfg.params["shaker"]["profile.target"]
+        topics = run_topics(self.target, cfg.specs)
+        # every topic's signals, and what the watch reads
+        self.recorded = list(dict.fromkeys([s for t in topics for s in t.signals] + ["u_cmd", "dac_v", "force"]))
+        self.samples = cfg.samples
+        ts_ns = int(round(cfg.ts * 1e9))
+        config = {**cfg.to_json(), "topics": [t.name for t in topics], "mode": "direct", "samples": self.samples}
+        self.notes = []
+        if not self.cores.compiled:
+            slow = [name for name, s in cfg.specs.items() if s.kernel_step is None]
+            self.notes.append(f"direct mode per sample in Python: {', '.join(slow)} has no compiled step "
+                              "(kernel_step); the samples are the same, the run is slower")
+            print(f"{cfg.run_id}: {self.notes[-1]}", file=sys.stderr)
+        writer = RunBagWriter if write_bag else MemoryRecorder
+        weights = [cfg.specs[name].weights_topic for name in self.cores.layout.snapshotting]
+        self.bag = writer(bag_path, topics, config, weights=weights, keep=keep, compression=cfg.bench["bag_compression"],
+                          **({"tap": live} if live is not None else {}))      # live (F1, issue 38)
+        self.status = "ok"
+        self.watch = RunWatch(cfg)
+        self.recorder = BlockRecorder(self.bag, self.watch, ts_ns, threaded=write_bag)
+        self.loop_s = 0.0
+        self.wall_s = time.perf_counter() - t0
+
+    def simulate(self, progress=None) -> None:
+        """Every block of the run, each handed to the recorder; ``progress`` as :func:`run_direct`'s."""
+        t0 = time.perf_counter()
+        cfg, cores, recorder, n = self.cfg, self.cores, self.recorder, self.samples
+        simulated = 0
+        try:
+            try:
+                for k0 in range(0, n, DIRECT_BLOCK):
+                    if recorder.status != "ok" or recorder.error is not None:
+                        break
+                    m = min(DIRECT_BLOCK, n - k0)
+                    snapshots = {}
+                    t_block = time.perf_counter()
+                    block, m_done, failure = next_block(cores, m, self.target, k0, n, snapshots)
+                    self.loop_s += time.perf_counter() - t_block
+                    sim_status = "ok"
+                    if failure is not None:
+                        # the samples before the one that failed are valid: keep them
+                        sim_status = f"failed: {failure}"
+                    recorder.put(k0, {s: block[s] if s in block else np.zeros(m_done) for s in self.recorded},
+                                 {cfg.specs[name].weights_topic: snaps for name, snaps in snapshots.items()}, sim_status)
+                    simulated += m_done
+                    if progress:
+                        progress(simulated, n, self.wall_s + time.perf_counter() - t0)
+                    if sim_status != "ok":
+                        break
+            finally:
+                recorder.close()
+            self.status = recorder.status
+        except DiskFull as exc:
+            self.status = f"failed: {disk_full_reason(exc, recorder.samples * cfg.ts)}"
+        except BaseException as exc:
+            self.status = (f"failed: {type(exc).__name__}: {exc}" if not isinstance(exc, KeyboardInterrupt)
+                           else "failed: interrupted")
+            raise
+        finally:
+            self.wall_s += time.perf_counter() - t0
+
+    def finish(self) -> RunResult:
+        """Close the bag with the run's status (what was recorded stays, whatever ended it)."""
+        t0 = time.perf_counter()
+        cfg = self.cfg
+        done = self.recorder.samples
+        record = self.watch.record()
+        record["warnings"] = self.notes + record["warnings"]
+        self.bag.close({"status": self.status, "samples": done, "sim_time_s": done * cfg.ts, "mode": "direct",
+                        "wall_s": round(self.wall_s + time.perf_counter() - t0, 3), **record})
+        kept = self.bag.kept() if self.keep else None
+        self.wall_s += time.perf_counter() - t0
+        return RunResult(cfg.run_id, self.bag_path, done, self.status, self.wall_s, kept, self.loop_s)

@@ -188,6 +188,28 @@ def _build_ahead(cfgs: list, start: int, earlier: dict) -> dict:
     return ahead
 
 
+def _run_grouped(ahead: dict, out: str, bags: set, summary_threshold_m: float | None) -> dict:
+    """Run the built runs of ``ahead`` that keep no bag and load no weights, together
+    (:func:`hdd_bench.campaigns.population.tasks.run_bagless`): index -> its result, as
+    :func:`run_task_at` gives it."""
+    from hdd_bench.campaigns.population.tasks import bagless_groups, run_bagless
+    plain = {j: b for j, b in ahead.items() if isinstance(b, BuiltRun) and b.built is not None
+             and b.built.run_id not in bags and not weights_ref(b.built)}
+    index = {id(b.built): j for j, b in plain.items()}
+    done = {}
+    for group in bagless_groups([b.built for b in plain.values()]):
+        for cfg, result in zip(group, run_bagless(group, out, summary_threshold_m)):
+            j = index[id(cfg)]
+            b = ahead.pop(j)
+            if "raised" not in result:
+                result["timings"] = {**b.timings, **result["timings"]}
+                result["wall_s"] += b.wall_s
+                result["cpu_s"] += b.cpu_s
+                result["designs"] = b.designs
+            done[j] = result
+    return done
+
+
 def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,
               summary_threshold_m: float | None = None, bags=None) -> list[dict]:
     """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task_at` for each);
@@ -214,14 +236,21 @@ def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain
             earlier = {r["run_id"]: r for r in parse_records(store.get_text(rel) or "")}
     elif bagless:
         earlier = read_task_records(Path(out), bagless)
-    results, ahead = [], {}
+    results, ahead, grouped = [], {}, {}
+    # runs that keep no bag into a local folder go through their steps together (run_bagless)
+    together = mode == "direct" and bags is not None and not is_store_url(out)
     for i, cfg in enumerate(cfgs):
         rec = earlier.get(cfg.run_id)
-        if rec is not None and rec.get("config_hash") == config_hash_of(cfg):
+        if i not in grouped and rec is not None and rec.get("config_hash") == config_hash_of(cfg):
             results.append({**reused_record(rec, reused=True, pid=os.getpid()), "record": rec})
             continue
-        if isinstance(cfg, PlannedRun) and i not in ahead and cfg.run_id not in earlier:
+        if isinstance(cfg, PlannedRun) and i not in ahead and i not in grouped and cfg.run_id not in earlier:
             ahead = _build_ahead(cfgs, i, earlier)
+            if together:
+                grouped.update(_run_grouped(ahead, out, bags, summary_threshold_m))
+        if i in grouped:
+            results.append(grouped.pop(i))
+            continue
         try:
             todo = ahead.pop(i, cfg)
             if isinstance(todo, Exception):

@@ -227,6 +227,84 @@ def _bagless(cfg, out: Path, threshold_m: float | None, result, phase) -> dict:
                   loop_s=res.loop_s, record=record(cfg.run_id, config_hash, res.status, res.samples, summary))
 
 
+# the kept samples (every kept signal's) a group of bagless runs may hold at once (run_bagless):
+# sixteen 1 s runs of the metrics' signals, a few tens of MB
+BAGLESS_GROUP_SAMPLES = 400_000
+
+
+def bagless_groups(cfgs: list) -> list[list]:
+    """``cfgs`` (built runs) in consecutive groups for :func:`run_bagless`, each holding at most
+    :data:`BAGLESS_GROUP_SAMPLES` samples (one run at least, however long)."""
+    groups, size = [], 0
+    for cfg in cfgs:
+        if groups and size + cfg.samples <= BAGLESS_GROUP_SAMPLES:
+            groups[-1].append(cfg)
+            size += cfg.samples
+        else:
+            groups.append([cfg])
+            size = cfg.samples
+    return groups
+
+
+def run_bagless(cfgs: list, out: str, summary_threshold_m: float | None = None) -> list[dict]:
+    """:func:`run_task` of several direct runs that keep no bag and load no weights, into a local
+    folder ``out``, one step at a time for all of them (:class:`hdd_bench.run.DirectRun`): each
+    run set up, then each simulated, then each finished, summarized and recorded.
+
+    The results are :func:`run_task`'s, in order, their times each run's own.  A run that raises
+    in a step is that run's entry ``{"run_id": ..., "raised": "<type>: <why>"}`` (as
+    :func:`hdd_bench.campaigns.population.store_tasks.run_tasks` gives one), and the others go on."""
+    import os
+
+    from hdd_bench.analysis import METRIC_SIGNALS
+    from hdd_bench.run import DirectRun
+    out_path = Path(out)
+    steps = [{"cfg": cfg, "cpu_s": 0.0} for cfg in cfgs]
+
+    def step(s: dict, name: str, do) -> None:
+        if "error" in s and name != "finish":
+            return
+        c0 = time.process_time()
+        try:
+            do(s)
+        except Exception as exc:  # the run's entry says it, the others go on
+            s.setdefault("error", exc)
+        finally:
+            s["cpu_s"] += time.process_time() - c0
+
+    def setup(s):
+        s["run"] = DirectRun(s["cfg"], out_path / s["cfg"].run_id, METRIC_SIGNALS, write_bag=False)
+
+    def finish(s):
+        if "run" not in s:
+            return
+        res = s["run"].finish()         # the bag closed, whatever ended the run
+        if "error" in s:
+            return
+        t0 = time.perf_counter()
+        summary = run_summary(res.kept, summary_threshold_m)
+        config_hash = res.kept.config["config_hash"]
+        rec = record(s["cfg"].run_id, config_hash, res.status, res.samples, summary)
+        write_s = time.perf_counter() - t0
+        s["result"] = {"run_id": s["cfg"].run_id, "status": res.status, "samples": int(res.samples),
+                       "summary": summary, "bag_kept": False, "config_hash": config_hash, "loop_s": res.loop_s,
+                       "record": rec, "wall_s": res.wall_s + write_s,
+                       "timings": {"simulate": res.wall_s, "write": write_s}}
+    for s in steps:
+        step(s, "setup", setup)
+    for s in steps:
+        step(s, "simulate", lambda s: s["run"].simulate())
+    for s in steps:
+        step(s, "finish", finish)
+    results = []
+    for s in steps:
+        if "error" in s:
+            results.append({"run_id": s["cfg"].run_id, "raised": f"{type(s['error']).__name__}: {s['error']}"})
+        else:
+            results.append({**s["result"], "cpu_s": s["cpu_s"], "pid": os.getpid(), "worker": worker_address()})
+    return results
+
+
 def reused_record(rec: dict, **extra) -> dict:
     """The result of a run that kept no bag, from its record (written before: a task's rerun, or
     a run that finished before its worker died)."""
