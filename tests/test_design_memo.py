@@ -8,6 +8,7 @@ import pytest
 from hdd_bench.analysis.linear_loop import CONTROLLER_MODELS, controller_state_space
 from hdd_bench.core import Catalogue
 from hdd_common.memo import DesignMemo, params_key, read_only
+from hdd_controllers.dob import NOMINAL_ELECTRONICS, nominal_continuous
 from hdd_plant.drive import FORCE_CHAINS, force_chain
 from hdd_plant.linear import SENSOR_MODELS, accel_pair_model
 
@@ -27,26 +28,28 @@ def _changed(value):
     return None
 
 
-def test_the_force_chains_key_holds_every_drive_value_it_is_made_of(defaults, literal):
-    # a value the key leaves out would give a later drive an earlier drive's force chain: for every
-    # drive_plant value in turn, the kept answer must be what a fresh design of the changed values is
+@pytest.mark.parametrize("memo, design", [(FORCE_CHAINS, force_chain), (NOMINAL_ELECTRONICS, nominal_continuous)],
+                         ids=["force chain", "observer's nominal plant"])
+def test_a_kept_drive_designs_key_holds_every_drive_value_it_is_made_of(defaults, literal, memo, design):
+    # a value the key leaves out would give a later drive an earlier drive's design: for every
+    # drive_plant value in turn, the answer with the memo kept must be a fresh design's
     for base in (defaults["drive_plant"], literal["drive_plant"]):
         for key, value in base.items():
             new = _changed(value)
             if new is None:
                 continue
             p = {**copy.deepcopy(base), key: new}
-            FORCE_CHAINS.clear()
-            force_chain(base)               # kept, under the base values' key
+            memo.clear()
+            design(base)                    # kept, under the base values' key
             try:
-                given = force_chain(p)
+                given = design(p)
             except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
-                continue                    # a value the chain refuses: nothing is kept for it
-            FORCE_CHAINS.clear()
-            fresh = force_chain(p)
+                continue                    # a value the design refuses: nothing is kept for it
+            memo.clear()
+            fresh = design(p)
             for a, b in zip(_arrays(given), _arrays(fresh)):
                 assert a.shape == b.shape and np.array_equal(a, b), key
-    FORCE_CHAINS.clear()
+    memo.clear()
 
 
 def test_drives_that_share_their_electronics_share_one_force_chain(defaults):

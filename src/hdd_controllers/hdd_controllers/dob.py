@@ -29,6 +29,7 @@ import numpy as np
 from scipy import signal
 
 from hdd_common.jit import njit, precompile
+from hdd_common.memo import DesignMemo, subset_key
 from hdd_plant.actuator import bearing_tf, quadratic_mode, rigid_body
 from hdd_plant.drive import actuator_params
 from hdd_plant.electronics import lowpass
@@ -50,9 +51,21 @@ def nominal_continuous(drive: dict) -> StateSpace:
     body = rigid_body(act)
     if act.reading == "literal":
         body = parallel(quadratic_mode(*bearing_tf(act)), body)
-    return series(gain(drive["amp.k_2"] * drive["amp.k_3"]),
-                  lowpass(drive["vcm_lpf.freq_hz"], drive["vcm_lpf.zeta"], drive["vcm_lpf.order"]),
-                  gain(drive["amp.k_a"] * drive["amp.k_f"]), body)
+    return series(nominal_electronics(drive), body)
+
+
+# the electronics of the nominal plant by their values: a population's drives share them
+NOMINAL_ELECTRONICS = DesignMemo("observer's nominal electronics")
+NOMINAL_ELECTRONICS_KEYS = ("amp.", "vcm_lpf.")
+
+
+def nominal_electronics(drive: dict) -> StateSpace:
+    """``K_2 K_3``, the VCM low-pass and ``K_a K_F`` in series: DAC volts [V] to force [N] without
+    the notches (made once per process for the same :data:`NOMINAL_ELECTRONICS_KEYS` values)."""
+    return NOMINAL_ELECTRONICS.get(subset_key(drive, NOMINAL_ELECTRONICS_KEYS), lambda: series(
+        gain(drive["amp.k_2"] * drive["amp.k_3"]),
+        lowpass(drive["vcm_lpf.freq_hz"], drive["vcm_lpf.zeta"], drive["vcm_lpf.order"]),
+        gain(drive["amp.k_a"] * drive["amp.k_f"])))
 
 
 def discretize_with_delay(sys: StateSpace, ts: float, delay_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +81,9 @@ def discretize_with_delay(sys: StateSpace, ts: float, delay_s: float) -> tuple[n
     phi, g0, g1 = zoh_with_delay(sys.A, sys.B, ts, frac)
     n = sys.n_states
     # x[k+1] = phi x + g0 u[k] + g1 u[k-1]: one extra state holds u[k-1]
-    A = np.block([[phi, g1], [np.zeros((1, n)), np.zeros((1, 1))]])
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = phi
+    A[:n, n:] = g1
     B = np.vstack([g0, [[1.0]]])
     C = np.hstack([sys.C, np.zeros((1, 1))])
     num, den = signal.ss2tf(A, B, C, sys.D)

@@ -121,10 +121,12 @@ def series(*systems: StateSpace) -> StateSpace:
     """Cascade ``systems[0] -> systems[1] -> ...`` (signal flows left to right)."""
     out = systems[0]
     for nxt in systems[1:]:
-        A = np.block([
-            [out.A, np.zeros((out.n_states, nxt.n_states))],
-            [nxt.B @ out.C, nxt.A],
-        ])
+        # [[A1, 0], [B2 C1, A2]], placed by slices: np.block's checks cost more than the product
+        n1 = out.n_states
+        A = np.zeros((n1 + nxt.n_states, n1 + nxt.n_states))
+        A[:n1, :n1] = out.A
+        A[n1:, :n1] = nxt.B @ out.C
+        A[n1:, n1:] = nxt.A
         B = np.vstack([out.B, nxt.B @ out.D])
         C = np.hstack([nxt.D @ out.C, nxt.C])
         D = nxt.D @ out.D
