@@ -221,6 +221,10 @@ def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain
     finds its file (Dask rerunning it after its result was lost) takes the records of this
     configuration from it instead of running those runs again.
 
+    Planned runs are built :data:`BUILD_AHEAD` at a time, in order, before they run; those of them
+    that keep no bag, into a local folder, then go through their steps together
+    (:func:`hdd_bench.campaigns.population.tasks.run_bagless`), the others one by one.
+
     A run that raises does not stop the others: its entry is ``{"run_id": ..., "raised": "<type>: <why>"}``
     and the main process records it (:func:`hdd_bench.campaigns.population.deaths.failed_records`)."""
     from hdd_bench.bags import is_store_url
