@@ -227,8 +227,9 @@ def _bagless(cfg, out: Path, threshold_m: float | None, result, phase) -> dict:
                   loop_s=res.loop_s, record=record(cfg.run_id, config_hash, res.status, res.samples, summary))
 
 
-# the kept samples (every kept signal's) a group of bagless runs may hold at once (run_bagless):
-# sixteen 1 s runs of the metrics' signals, a few tens of MB
+# the simulated samples of the runs a group of bagless runs holds at once (run_bagless keeps the
+# metrics' signals of each, with their stamps, about 32 bytes a sample): 13 MB at most, more than
+# sixteen 1 s runs (a task builds no more ahead)
 BAGLESS_GROUP_SAMPLES = 400_000
 
 
