@@ -220,11 +220,19 @@ def _bagless(cfg, out: Path, threshold_m: float | None, result, phase) -> dict:
     phase("config")
     res = run_direct(cfg, out / cfg.run_id, keep=METRIC_SIGNALS, write_bag=False)
     phase("simulate")
+    done = bagless_outcome(cfg, res, threshold_m)
+    phase("write")
+    return result(None, res.status, res.samples, summarized=done["summary"], bag_kept=False,
+                  config_hash=done["config_hash"], loop_s=res.loop_s, record=done["record"])
+
+
+def bagless_outcome(cfg, res, threshold_m: float | None) -> dict:
+    """What a run that kept no bag leaves (``res``, its :class:`hdd_bench.run.direct.RunResult`):
+    its ``summary`` (:func:`run_summary` of what it kept), its ``config_hash`` and its ``record``."""
     summary = run_summary(res.kept, threshold_m)
     config_hash = res.kept.config["config_hash"]
-    phase("write")
-    return result(None, res.status, res.samples, summarized=summary, bag_kept=False, config_hash=config_hash,
-                  loop_s=res.loop_s, record=record(cfg.run_id, config_hash, res.status, res.samples, summary))
+    return {"summary": summary, "config_hash": config_hash,
+            "record": record(cfg.run_id, config_hash, res.status, res.samples, summary)}
 
 
 # the simulated samples of the runs a group of bagless runs holds at once (run_bagless keeps the
@@ -283,13 +291,10 @@ def run_bagless(cfgs: list, out: str, summary_threshold_m: float | None = None) 
         if "error" in s:
             return
         t0 = time.perf_counter()
-        summary = run_summary(res.kept, summary_threshold_m)
-        config_hash = res.kept.config["config_hash"]
-        rec = record(s["cfg"].run_id, config_hash, res.status, res.samples, summary)
+        done = bagless_outcome(s["cfg"], res, summary_threshold_m)
         write_s = time.perf_counter() - t0
         s["result"] = {"run_id": s["cfg"].run_id, "status": res.status, "samples": int(res.samples),
-                       "summary": summary, "bag_kept": False, "config_hash": config_hash, "loop_s": res.loop_s,
-                       "record": rec, "wall_s": res.wall_s + write_s,
+                       "bag_kept": False, "loop_s": res.loop_s, **done, "wall_s": res.wall_s + write_s,
                        "timings": {"simulate": res.wall_s, "write": write_s}}
     for s in steps:
         step(s, "setup", setup)
