@@ -246,25 +246,39 @@ def test_a_second_population_on_a_store_prefix_another_holds_is_refused(tmp_path
 
 
 def test_a_task_builds_its_runs_ahead_then_runs_them_together_as_each_alone(tmp_path, monkeypatch):
-    # a build that raises is that run's entry in its place; the runs that keep no bag go through
-    # their steps together (run_bagless), and each gives what it gives run alone, bit for bit
+    # the runs ahead are built stage by stage (each stage of every run before the next); a build
+    # that raises is that run's entry in its place; the runs that keep no bag go through their
+    # steps together (run_bagless), and each gives what it gives run alone, bit for bit
     from hdd_bench.campaigns.population import store_tasks, tasks
     pop = plan_population(population_file(tmp_path))
     runs = [r for r in pop.runs if r.controller_set in ("fb", "dobrobust")][:6]     # none loads a training run
     broken = runs[2].run_id
     events = []
-    build, run_bagless = PlannedRun.build, tasks.run_bagless
+    build_stages, run_bagless = PlannedRun.build_stages, tasks.run_bagless
 
-    def traced_build(self, reused=None):
-        events.append(("build", self.run_id))
-        if self.run_id == broken:
-            raise RuntimeError("a bug in the build")
-        return build(self, reused)
+    def traced_stages(self, reused=None):
+        stages, stage = build_stages(self, reused), "build"
+        while True:
+            events.append((stage, self.run_id))
+            if self.run_id == broken and stage == "design":
+                raise RuntimeError("a bug in the design")
+            try:
+                stage = next(stages)
+            except StopIteration as stop:
+                return stop.value
+            yield stage
 
     def traced_run(cfgs, *args, **kwargs):
         events.append(("run", *[c.run_id for c in cfgs]))
         return run_bagless(cfgs, *args, **kwargs)
-    monkeypatch.setattr(PlannedRun, "build", traced_build)
+
+    def rounds(ids):
+        out = []
+        for stage in ("build", "build", "stability", "design", "stability"):
+            out += [(stage, i) for i in ids]
+            ids = [i for i in ids if not (stage == "design" and i == broken)]
+        return out
+    monkeypatch.setattr(PlannedRun, "build_stages", traced_stages)
     monkeypatch.setattr(tasks, "run_bagless", traced_run)
     monkeypatch.setattr(store_tasks, "BUILD_AHEAD", 4)
     out = tmp_path / "out"
@@ -272,10 +286,10 @@ def test_a_task_builds_its_runs_ahead_then_runs_them_together_as_each_alone(tmp_
     results = store_tasks.run_tasks(runs, str(out), "direct", summary_threshold_m=pop.spec.threshold_m,
                                     bags=set())
     ids = [r.run_id for r in runs]
-    assert events == ([("build", i) for i in ids[:4]] + [("run", *[i for i in ids[:4] if i != broken])]
-                      + [("build", i) for i in ids[4:]] + [("run", *ids[4:])])
+    assert events == (rounds(ids[:4]) + [("run", *[i for i in ids[:4] if i != broken])]
+                      + rounds(ids[4:]) + [("run", *ids[4:])])
     assert [r["run_id"] for r in results] == ids
-    assert results[2] == {"run_id": broken, "raised": "RuntimeError: a bug in the build"}
+    assert results[2] == {"run_id": broken, "raised": "RuntimeError: a bug in the design"}
     monkeypatch.undo()
     for planned, together in zip(runs, results):
         if planned.run_id == broken:
@@ -287,3 +301,37 @@ def test_a_task_builds_its_runs_ahead_then_runs_them_together_as_each_alone(tmp_
         strip = lambda summary: {**summary, "metrics": {k: v for k, v in summary["metrics"].items() if k != "wall_s"}}
         assert strip(together["summary"]) == strip(alone["summary"])
         assert together["wall_s"] > together["timings"]["simulate"] > together["loop_s"] > 0
+
+
+def test_runs_built_stage_by_stage_are_the_runs_built_one_by_one(tmp_path):
+    # every run of a population with a refused one and an FxLMS set (its pilot run in the design),
+    # built together and one at a time: the same configuration, the same refusal
+    from hdd_bench.campaigns.population.store_tasks import BuiltRun, build_planned_together
+    planned = plan_population(population_file(tmp_path)).runs
+    together = build_planned_together(planned)
+    assert all(isinstance(b, BuiltRun) for b in together)
+    for r, b in zip(planned, together):
+        try:
+            alone = r.build()
+        except Exception as exc:
+            assert b.built is None and b.refusal == f"failed: not run: {exc}" and "unstable" in b.refusal
+            continue
+        assert b.refusal is None and b.built.to_json() == alone.to_json()
+        assert b.wall_s >= sum(b.timings.values()) * (1 - 1e-9) and b.timings["design"] > 0 < b.timings["stability"]
+
+
+def test_drives_that_share_a_design_are_built_in_waves_and_reuse_it(tmp_path):
+    # drives that differ in their accelerometers only share the observer's design: built together,
+    # the first designs it and the others, each in a later wave, are given it (the same floats)
+    from hdd_bench.campaigns.population.store_tasks import build_planned_together
+    f = tmp_path / "accel.yaml"
+    f.write_text(POP.format(keep="none").replace("drive_plant.actuator.l_gy: {normal: [0.096e-3, 0.1e-3]}",
+                                                 "accel_pair.sensitivity_v_per_mps2: {relative: 0.05}")
+                 .replace("    drive_plant.actuator.k_h: {relative: 0.1}\n", "")
+                 .replace("  sweep: {key: servo.gain_scale, values: [2.0, 40.0], controllers: [fb]}\n", ""))
+    planned = [r for r in plan_population(f).runs if r.controller_set == "dobrobust"]
+    assert len(planned) == 3 and len({r.design_key() for r in planned}) == 1
+    together = build_planned_together(planned)
+    assert [b.designs["observer"] for b in together] == [False, True, True]
+    for r, b in zip(planned, together):
+        assert b.built.to_json() == r.build().to_json()

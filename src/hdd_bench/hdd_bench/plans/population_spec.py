@@ -45,7 +45,7 @@ import numpy as np
 from hdd_bench import __version__
 from hdd_bench.core import Catalogue, all_schemas, config_hash, load_yaml, run_id_of
 from hdd_bench.plans.campaign_file import check_keys, frozen_sets, name_list
-from hdd_bench.run import build_run, drive_file, load_param_file
+from hdd_bench.run import build_run, build_stages, drive_file, load_param_file, run_stages
 from hdd_common.params import ConfigError
 
 TOP_KEYS = {"campaign", "description", "defaults", "population"}
@@ -380,6 +380,16 @@ class PlannedRun:
         it is built; a design an earlier drive of this plan made from the same inputs is given
         instead of made again (:class:`DesignCache`; ``reused``, if given, receives whether it was).
         Raises ConfigError for a run the bench refuses."""
+        return run_stages(self.build_stages(reused))
+
+    def design_key(self) -> tuple:
+        """The key of this run's per-drive designs in its plan's :class:`DesignCache`: runs of equal
+        keys share them."""
+        return self.plan.design_cache().key(self.controller_set, self.varied)
+
+    def build_stages(self, reused: list | None = None):
+        """:meth:`build` as a generator of its stages (:func:`hdd_bench.run.build_stages`), for
+        :func:`hdd_bench.run.run_together`; the design cache is read as it starts."""
         plan = self.plan
         cache = plan.design_cache()
         layers = plan.layers(self.tag, self.varied)
@@ -393,9 +403,9 @@ class PlannedRun:
         if given:
             cache.hits += 1
             layers = layers + [("population: the design of an earlier drive with the same inputs", cache.designs[key])]
-        cfg = build_run(self.profile, self.controller_set, drive=plan.drive_name, layers=layers, bench=plan.bench,
-                        run_id=self.run_id, weights_loader=lambda ref: None, catalogue=plan.catalogue,
-                        drive_layer=plan.drive_layer)
+        cfg = yield from build_stages(self.profile, self.controller_set, drive=plan.drive_name, layers=layers,
+                                      bench=plan.bench, run_id=self.run_id, weights_loader=lambda ref: None,
+                                      catalogue=plan.catalogue, drive_layer=plan.drive_layer)
         cache.keep(key, cfg, plan.designs)
         return cfg
 

@@ -7,6 +7,7 @@ from hdd_bench._exports import lazy_exports
 _EXPORTS = {
     "build_run": "build",
     "build_seconds": "build",
+    "build_stages": "build",
     "check_controller_cores": "build",
     "drive_file": "build",
     "load_param_file": "build",
@@ -26,6 +27,9 @@ _EXPORTS = {
     "impulse_check": "stability",
     "linear_loop_decays": "stability",
     "pole_check": "stability",
+    "StagedBuild": "stages",
+    "run_stages": "stages",
+    "run_together": "stages",
     "LiveServer": "live",
     "serve_bag": "live",
     "ReplayIncomplete": "replay",

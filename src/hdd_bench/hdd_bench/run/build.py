@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import functools
 import re
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from hdd_bench.core import BASE_NODES, Catalogue, ControllerSet, RunConfig, all_
 from hdd_bench.run.design import BenchDesignContext, design_order
 from hdd_bench.run.direct import ControllerFailed, FixedBlocks, copy_params, params_key
 from hdd_bench.run.stability import PoleCheck, impulse_check, modelled_controllers, pole_check
+from hdd_bench.run.stages import STAGE_SECONDS, run_stages
 from hdd_common.params import ConfigError, Schema, flatten
 from hdd_plant.accelerometer import AccelerometerPair
 from hdd_plant.drive import DrivePlant
@@ -147,7 +147,7 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
               layers: list[tuple[str, dict[str, dict]]] = (), bench: dict | None = None,
               run_id: str | None = None, weights_loader=None, catalogue: Catalogue | None = None,
               drive_layer: tuple[str, dict[str, dict]] | None = None) -> RunConfig:
-    """Assemble, design and validate one run.
+    """Assemble, design and validate one run (:func:`build_stages`, taken to its end).
 
     Parameters
     ----------
@@ -173,6 +173,19 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
         by the caller (a population's runs, built where they run, all take the one its main
         process read); default: read from ``drive``'s file.
     """
+    return run_stages(build_stages(profile, controller_set, drive=drive, layers=layers, bench=bench, run_id=run_id,
+                                   weights_loader=weights_loader, catalogue=catalogue, drive_layer=drive_layer))
+
+
+def build_stages(profile: str, controller_set, *, drive: str | None = None,
+                 layers: list[tuple[str, dict[str, dict]]] = (), bench: dict | None = None,
+                 run_id: str | None = None, weights_loader=None, catalogue: Catalogue | None = None,
+                 drive_layer: tuple[str, dict[str, dict]] | None = None):
+    """:func:`build_run` as a generator of its stages (:mod:`hdd_bench.run.stages`): it yields the
+    name of each stage before it starts it and returns the :class:`RunConfig`.  The layers are
+    merged and validated, then the fixed blocks' cores built (``build``), the feedback loop
+    checked (``stability``), the controllers designed (``design``) and the loop with them
+    checked (``stability``); the parameters are :func:`build_run`'s."""
     weights_loader = weights_loader or load_weights_from_bag
     catalogue = catalogue or Catalogue.load()
     if profile not in PROFILES:
@@ -215,6 +228,7 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
         params[node]["sample_time_s"] = ts
     for node in SEED_STREAMS:
         params[node]["seed"] = node_seed(b["seed"], node)
+    yield "build"
     try:
         natural = check_cores(params)
     except ConfigError as exc:
@@ -227,34 +241,23 @@ def build_run(profile: str, controller_set, *, drive: str | None = None,
                           "--set bench.settle_s=0.01 (bench: {settle_s: 0.01} in a campaign file)")
     rid = run_id or run_id_of(profile, cset.name)
     run = RunConfig(rid, profile, cset.name, copy_params(params), specs, cset.source)
-    marks = [time.perf_counter()]       # feedback check, designs, loop check: each one's end
+    yield "stability"
+    check_feedback_stable(run, origins)
+    yield "design"
     try:
-        check_feedback_stable(run, origins)
-        marks.append(time.perf_counter())
-        try:
-            design_controllers(run, weights_loader)
-            check_controller_cores(run)
-        except ConfigError as exc:
-            raise _name_origin(exc, origins) from None
-        marks.append(time.perf_counter())
-        check_loop_stable(run)
-    finally:
-        marks.append(time.perf_counter())
-        spans = [b - a for a, b in zip(marks, marks[1:])]        # the stages reached, the last cut short
-        BUILD_SECONDS["stability"] += sum(spans[0::2])
-        BUILD_SECONDS["design"] += sum(spans[1::2])
+        design_controllers(run, weights_loader)
+        check_controller_cores(run)
+    except ConfigError as exc:
+        raise _name_origin(exc, origins) from None
+    yield "stability"
+    check_loop_stable(run)
     return run
 
 
-# wall time this process spent in build_run's controller designs (the hooks, each core checked) and
-# its stability checks, over every build: a population's worker reports each run's share
-BUILD_SECONDS = {"design": 0.0, "stability": 0.0}
-
-
 def build_seconds() -> dict[str, float]:
-    """This process's total wall time [s] in :func:`build_run`'s ``design`` (the controllers' design
-    hooks and core checks) and ``stability`` (the feedback and loop stability checks) so far."""
-    return dict(BUILD_SECONDS)
+    """This process's total wall time [s] in the builds' ``design`` (the controllers' design hooks
+    and core checks) and ``stability`` (the feedback and loop stability checks) so far."""
+    return {stage: STAGE_SECONDS[stage] for stage in ("design", "stability")}
 
 
 def _unstable(run: RunConfig, what: str, detail: str) -> ConfigError:

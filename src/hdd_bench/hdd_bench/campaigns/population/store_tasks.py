@@ -70,10 +70,11 @@ def _store_call(store: OutputStore, doing: str):
         raise store.lost(exc, doing) from None
 
 
-# the planned runs a task builds before it runs them: building drives one after another, not
-# between their loops, keeps the designs' code and data in the cache and takes a quarter off the
-# builds (docs/performance.md); a few at a time, so that the fixed blocks' templates they make
-# are still kept (FixedBlocks.SIZE) when their runs start
+# the planned runs a task builds before it runs them, stage by stage (build_planned_together):
+# building drives one after another, not between their loops, keeps the designs' code and data
+# in the cache and takes a quarter off the builds, and each stage for every drive in turn takes
+# another fifth (docs/performance.md); a few at a time, so that the fixed blocks' templates they
+# make are still kept (FixedBlocks.SIZE) when their runs start
 BUILD_AHEAD = 16
 
 
@@ -94,23 +95,53 @@ class BuiltRun:
 
 def build_planned(cfg) -> BuiltRun:
     """Build a :class:`hdd_bench.plans.PlannedRun` here, in the worker that runs it (see
-    :func:`run_task_at` for what the timings and designs say)."""
-    from hdd_bench.run import build_seconds, impulse_counts
-    t0, cpu0, before, asked = time.perf_counter(), time.process_time(), build_seconds(), impulse_counts()
-    reused: list[bool] = []
-    out = BuiltRun(cfg)
-    try:
-        out.built = cfg.build(reused)
-    except ConfigError as exc:
-        out.refusal = f"failed: not run: {exc}"
-    out.wall_s, out.cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
-    after, answered = build_seconds(), impulse_counts()
-    spent = {k: after[k] - before[k] for k in after}
-    out.timings = {"build": out.wall_s - sum(spent.values()), **spent}
-    if out.built is not None:
-        observer = "disturbance_observer" in out.built.specs
-        out.designs = {"observer": bool(reused and reused[0]) if observer else None,
-                       "impulses": [answered["asked"] - asked["asked"], answered["reused"] - asked["reused"]]}
+    :func:`run_task_at` for what the timings and designs say); an exception other than the
+    bench's refusal (a bug) is raised."""
+    built = build_planned_together([cfg])[0]
+    if isinstance(built, Exception):
+        raise built
+    return built
+
+
+def build_planned_together(cfgs: list) -> list:
+    """Build planned runs here stage by stage (:func:`hdd_bench.run.run_together`: every run's
+    layers, then every run's fixed blocks, checks and designs), each as :func:`build_planned` would
+    alone: its :class:`BuiltRun`, or the exception other than a refusal that its build raised.
+
+    Runs that share their per-drive designs (:meth:`hdd_bench.plans.PlannedRun.design_key`) go in
+    later waves, each after the wave before has ended, so that the first of them designs and the
+    others reuse its design as they would one after another."""
+    from hdd_bench.run import run_together
+    waves: list[list[int]] = []
+    seen: dict[tuple, int] = {}
+    for i, cfg in enumerate(cfgs):
+        key = cfg.design_key()
+        seen[key] = n = seen.get(key, -1) + 1          # the n-th run of its key goes in wave n
+        if n == len(waves):
+            waves.append([])
+        waves[n].append(i)
+    out: list = [None] * len(cfgs)
+    for wave in waves:
+        reused = {i: [] for i in wave}
+        for i, staged in zip(wave, run_together([cfgs[i].build_stages(reused[i]) for i in wave])):
+            out[i] = _built(cfgs[i], staged, reused[i])
+    return out
+
+
+def _built(cfg, staged, reused: list):
+    """The :class:`BuiltRun` of ``cfg`` from its build taken in stages (a
+    :class:`hdd_bench.run.StagedBuild`), or the exception other than a refusal that it raised."""
+    if staged.error is not None and not isinstance(staged.error, ConfigError):
+        return staged.error
+    t = staged.times
+    out = BuiltRun(cfg, wall_s=t.wall_s, cpu_s=t.cpu_s,
+                   timings={stage: t.stages.get(stage, 0.0) for stage in ("build", "design", "stability")})
+    if staged.error is not None:
+        out.refusal = f"failed: not run: {staged.error}"
+        return out
+    out.built = staged.value
+    observer = "disturbance_observer" in out.built.specs
+    out.designs = {"observer": bool(reused and reused[0]) if observer else None, "impulses": list(t.impulses)}
     return out
 
 
@@ -177,15 +208,10 @@ def _build_ahead(cfgs: list, start: int, earlier: dict) -> dict:
     its :class:`BuiltRun`, or the exception its build raised (its run's, raised when it runs).
     A run recorded before (``earlier``) is left to the check that takes its record."""
     from hdd_bench.plans import PlannedRun
-    ahead = {}
-    for j in range(start, min(len(cfgs), start + BUILD_AHEAD)):
-        if not isinstance(cfgs[j], PlannedRun) or cfgs[j].run_id in earlier:
-            continue
-        try:
-            ahead[j] = build_planned(cfgs[j])
-        except Exception as exc:  # a bug's exception: that run's entry says it, the others run
-            ahead[j] = exc
-    return ahead
+    todo = [j for j in range(start, min(len(cfgs), start + BUILD_AHEAD))
+            if isinstance(cfgs[j], PlannedRun) and cfgs[j].run_id not in earlier]
+    # a bug's exception is that run's entry, raised when it runs; the others run
+    return dict(zip(todo, build_planned_together([cfgs[j] for j in todo])))
 
 
 def _run_grouped(ahead: dict, out: str, bags: set, summary_threshold_m: float | None) -> dict:
