@@ -59,6 +59,19 @@ def test_zero_delay_matches_scipy_zoh(defaults):
     np.testing.assert_allclose(got[:, 2], y[:, FORCE], rtol=1e-8, atol=1e-12)
 
 
+def test_the_plain_hold_is_the_general_formula_at_no_delay_to_the_bit(defaults):
+    # one exponential at no delay where the modified z-transform takes three: the same floats
+    from hdd_plant.lti import zoh_integrals, zoh_with_delay
+    plant = _plant(defaults)
+    a, b, ts = plant.analog.A, plant.analog.B, plant.ts
+    phi, gamma0, gamma1 = zoh_with_delay(a, b, ts, 0.0)
+    e_rest, g0 = zoh_integrals(a, b, ts - 0.0)
+    assert (phi == zoh_integrals(a, b, ts)[0]).all() and (gamma0 == g0).all()
+    assert (gamma1 == e_rest @ zoh_integrals(a, b, 0.0)[1]).all() and not gamma1.any()
+    sysd = signal.cont2discrete((a, b, plant.analog.C, plant.analog.D), ts, method="zoh")
+    np.testing.assert_allclose(gamma0, sysd[1], rtol=1e-9, atol=1e-12 * np.abs(sysd[1]).max())
+
+
 def test_fractional_delay_matches_a_fine_zoh(defaults):
     """u[k] applied at k Ts + 15 us: a 5 us ZOH grid reproduces it exactly."""
     plant = _plant(defaults)

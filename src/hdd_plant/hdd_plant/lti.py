@@ -179,6 +179,11 @@ def zoh_with_delay(A: np.ndarray, B: np.ndarray, ts: float, delay: float):
     """
     if not 0.0 <= delay <= ts:
         raise ValueError(f"fractional delay {delay} s must lie in [0, {ts}] s")
+    if delay == 0.0:
+        # the plain hold: Gamma0 is the exponential's own block and Gamma1 = 0, one exponential
+        # where the general case takes three (the same floats: the other two are this one and I)
+        phi, gamma0 = zoh_integrals(A, B, ts)
+        return phi, gamma0, np.zeros_like(gamma0)
     phi, _ = zoh_integrals(A, B, ts)
     e_rest, gamma0 = zoh_integrals(A, B, ts - delay)
     _, g_delay = zoh_integrals(A, B, delay)
