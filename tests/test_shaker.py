@@ -100,6 +100,56 @@ def test_blocks_do_not_change_the_samples(kind):
     np.testing.assert_array_equal(whole, parts)
 
 
+def _copy_of(shaker):
+    """A copy the way a run gets its shaker (hdd_bench.run.FixedBlocks.make)."""
+    import copy
+    fresh = copy.copy(shaker)
+    fresh.reset()
+    return fresh
+
+
+def _in_blocks(shaker, sizes):
+    return np.concatenate([shaker.block(n) for n in sizes])
+
+
+@pytest.mark.parametrize("kind", ["random_uniform", "random_band", "sine"])
+def test_copies_hand_out_the_profile_through_the_washout_in_any_blocks(kind):
+    # the reference is the profile alone through scipy's washout, not the shaker: the replayed
+    # chunks, the chunks made after them and a copy that asks in other sizes all give it
+    from hdd_shaker.shaker import REPLAY_SAMPLES
+    p = params(profile__kind=kind, seed=5)
+    n = REPLAY_SAMPLES + 30_000           # past what is kept, so copies make the rest themselves
+    sos = signal.butter(2, p["washout_hz"], btype="highpass", fs=1.0 / TS, output="sos")
+    expected = signal.sosfilt(sos, make_profile(p, 5).block(n))
+    template = Shaker(p)
+    runs = [(10_000,) * (n // 10_000) + (n % 10_000,),      # the first fills what is kept
+            (10_000,) * (n // 10_000) + (n % 10_000,),      # the same sizes: replayed, then made
+            (1, 7, 992, 3000, 20_000, n - 24_000),          # other sizes: made from the start
+            (10_000, 10_000, 2_000, n - 22_000)]            # replayed, then other sizes
+    for sizes in runs:
+        np.testing.assert_allclose(_in_blocks(_copy_of(template), sizes), expected, rtol=1e-12, atol=1e-12 * RAD_PER_G)
+    a, b = _copy_of(template), _copy_of(template)
+    # two copies at once, interleaved, and the same floats as a shaker that shares nothing
+    got_a, got_b = [], []
+    for _ in range(n // 10_000):
+        got_a.append(a.block(10_000))
+        got_b.append(b.block(10_000))
+    alone = Shaker(p).block(10_000 * (n // 10_000))
+    np.testing.assert_array_equal(np.concatenate(got_a), alone)
+    np.testing.assert_array_equal(np.concatenate(got_b), alone)
+
+
+def test_a_copy_that_writes_in_its_samples_changes_no_other():
+    template = Shaker(params(profile__kind="random_uniform", seed=3))
+    first = _copy_of(template).block(10_000)
+    kept = first.copy()
+    first[:] = 0.0
+    again = _copy_of(template).block(10_000)
+    np.testing.assert_array_equal(again, kept)
+    again[:] = 1.0
+    np.testing.assert_array_equal(_copy_of(template).block(10_000), kept)
+
+
 def test_seeded_and_reproducible():
     p = params(profile__kind="random_uniform", seed=11)
     a, b = Shaker(p).block(5000), Shaker(p).block(5000)
