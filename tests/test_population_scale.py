@@ -217,5 +217,23 @@ def test_bagless_tasks_span_drives_each_drives_runs_in_order():
                                                                                   "random_fxlms")]
     groups = task_groups(runs, 2, span_drives=True)
     assert [r for g in groups for r in g] == runs                      # every run once, in order
-    assert max(map(len, groups)) == MAX_BAGLESS_RUNS_PER_TASK and len(groups) == -(-3000 // MAX_BAGLESS_RUNS_PER_TASK)
+    assert max(map(len, groups)) == MAX_BAGLESS_RUNS_PER_TASK
     assert len(task_groups(runs[:60], 2, span_drives=True)) == 15      # 8 tasks a thread where runs allow: 4 runs a task
+    given = task_groups(runs, 2, runs_per_task=50, span_drives=True)   # a size given is each task's
+    assert [len(g) for g in given] == [50] * 60 and [r for g in given for r in g] == runs
+
+
+@pytest.mark.parametrize("n, slots", [(3000, 2), (20000, 2), (3000, 8), (301, 1)])
+def test_the_last_bagless_tasks_are_smaller_so_the_workers_end_together(n, slots):
+    from types import SimpleNamespace
+
+    from hdd_bench.campaigns.population.cluster import MIN_TAIL_RUNS_PER_TASK, task_groups
+    runs = [SimpleNamespace(run_id=f"random_fb@d{d:05d}") for d in range(n)]
+    sizes = [len(g) for g in task_groups(runs, slots, span_drives=True)]
+    assert sum(sizes) == n and sizes == sorted(sizes, reverse=True)
+    # a task takes at most a (2 slots)-th of the runs left from it, or the smallest size: when the
+    # last one starts, every other thread is at most one small task from its end
+    left = n - np.cumsum([0] + sizes[:-1])
+    assert all(k <= max(MIN_TAIL_RUNS_PER_TASK, -(-r // (2 * slots))) for k, r in zip(sizes, left))
+    assert sizes[-1] <= MIN_TAIL_RUNS_PER_TASK < sizes[0]
+    assert len(sizes) <= -(-n // sizes[0]) + 2 * slots * 4      # a few more tasks than untapered, not many

@@ -17,6 +17,9 @@ MAX_RUNS_PER_TASK = 8                 # a Dask task's runs, at most (task_groups
 # ... where the runs keep no bag: a 1 s run then takes 4-10 ms, less than Dask's cost of a task
 MAX_BAGLESS_RUNS_PER_TASK = 64
 TASKS_PER_SLOT = 8                    # Dask tasks per worker thread, at least, where runs allow (task_groups)
+# where tasks span drives, the last ones get smaller, down to this many runs, so that the workers
+# end together: one left with a last task of 64 runs (a third of a second) kept the other idle
+MIN_TAIL_RUNS_PER_TASK = 8
 
 
 def task_groups(runs: list, slots: int, runs_per_task: int | None = None, span_drives: bool = False) -> list[list]:
@@ -31,8 +34,11 @@ def task_groups(runs: list, slots: int, runs_per_task: int | None = None, span_d
 
     ``span_drives`` (a population whose runs keep no bag, each a few ms): a task takes the next
     runs whichever drives they are of, up to ``MAX_BAGLESS_RUNS_PER_TASK``, each drive's runs still
-    consecutive and in order (a frozen run in a later task than its training run waits for it)."""
+    consecutive and in order (a frozen run in a later task than its training run waits for it).
+    By default the last of these tasks are smaller (:func:`tapered`), so that the workers end
+    together; a ``runs_per_task`` given is each task's size."""
     cap = MAX_BAGLESS_RUNS_PER_TASK if span_drives else MAX_RUNS_PER_TASK
+    taper = runs_per_task is None
     if runs_per_task is None:
         runs_per_task = min(cap, -(-len(runs) // (TASKS_PER_SLOT * max(1, slots))))
     check_runs_per_task(runs_per_task)
@@ -41,8 +47,24 @@ def task_groups(runs: list, slots: int, runs_per_task: int | None = None, span_d
         drives.setdefault(tag_of(cfg.run_id), []).append(cfg)
     if span_drives:
         ordered = [cfg for d in drives.values() for cfg in d]
+        if taper:
+            return tapered(ordered, runs_per_task, slots)
         return [ordered[i:i + runs_per_task] for i in range(0, len(ordered), runs_per_task)]
     return [d[i:i + runs_per_task] for d in drives.values() for i in range(0, len(d), runs_per_task)]
+
+
+def tapered(runs: list, size: int, slots: int) -> list[list]:
+    """``runs`` cut into consecutive tasks of ``size`` runs, the last ones smaller: a task takes at
+    most a ``2 * slots``-th of the runs left from it, and no fewer than
+    :data:`MIN_TAIL_RUNS_PER_TASK` (the last, what is left).  Dask hands each worker thread its
+    next task as it ends one, so when the last task starts, every other thread is at most one
+    small task from its end."""
+    groups, i = [], 0
+    while i < len(runs):
+        k = min(size, max(MIN_TAIL_RUNS_PER_TASK, -(-(len(runs) - i) // (2 * max(1, slots)))))
+        groups.append(runs[i:i + k])
+        i += k
+    return groups
 
 
 def check_runs_per_task(runs_per_task: int | None) -> None:
