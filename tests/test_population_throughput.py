@@ -335,3 +335,45 @@ def test_drives_that_share_a_design_are_built_in_waves_and_reuse_it(tmp_path):
     assert [b.designs["observer"] for b in together] == [False, True, True]
     for r, b in zip(planned, together):
         assert b.built.to_json() == r.build().to_json()
+
+
+def test_the_collector_runs_with_the_populations_thresholds_within_and_as_before_after():
+    import gc
+
+    from hdd_bench.campaigns.population.collector import POPULATION_THRESHOLDS, population_collector
+    before = gc.get_threshold()
+    try:
+        gc.set_threshold(700, 10, 10)
+        with population_collector():
+            assert gc.get_threshold() == POPULATION_THRESHOLDS
+            gc.set_threshold(10 ** 6, 10, 10)          # a caller's higher threshold stays inside
+            with population_collector():
+                assert gc.get_threshold() == (10 ** 6, 10, 10)
+        assert gc.get_threshold() == (700, 10, 10)
+        with pytest.raises(RuntimeError), population_collector():
+            raise RuntimeError("a run's bug")
+        assert gc.get_threshold() == (700, 10, 10)
+    finally:
+        gc.set_threshold(*before)
+
+
+def test_a_populations_tasks_and_its_execution_run_under_the_collectors_thresholds(tmp_path, monkeypatch):
+    import gc
+    from types import SimpleNamespace
+
+    import hdd_bench.campaigns.population.cluster as cluster
+    import hdd_bench.campaigns.population.store_tasks as store_tasks
+    from hdd_bench.campaigns.population.collector import POPULATION_THRESHOLDS
+    seen = []
+    monkeypatch.setattr(store_tasks, "run_task_at", lambda cfg, *a, **k: seen.append(gc.get_threshold()) or
+                        {"run_id": cfg.run_id, "status": "ok"})
+    before = gc.get_threshold()
+    runs = [SimpleNamespace(run_id=f"random_fb@d{d}") for d in range(3)]
+    assert [r["run_id"] for r in store_tasks.run_tasks(runs, str(tmp_path))] == [r.run_id for r in runs]
+    assert seen == [POPULATION_THRESHOLDS] * 3 and gc.get_threshold() == before
+    # the main process too (a local cluster's scheduler is there): execute's own calls see it
+    seen.clear()
+    monkeypatch.setattr(cluster, "run_tasks", lambda cfgs, *a, **k: seen.append(gc.get_threshold()) or
+                        [{"run_id": c.run_id, "status": "ok"} for c in cfgs])
+    cluster.execute(runs, tmp_path, workers=1)
+    assert seen == [POPULATION_THRESHOLDS] * 3 and gc.get_threshold() == before

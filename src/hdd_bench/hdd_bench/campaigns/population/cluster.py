@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from hdd_bench.bags import staged_store
+from hdd_bench.campaigns.population.collector import population_collector
 from hdd_bench.campaigns.population.deaths import failed_records
 from hdd_bench.campaigns.population.store_tasks import run_tasks
 from hdd_bench.campaigns.population.tasks import failed_record
@@ -114,6 +115,7 @@ def local_cluster(workers: int):
                             dashboard_address=None, silence_logs=40)
 
 
+@population_collector()
 def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, scheduler: str | None = None,
             progress=None, deaths: list | None = None, summary_threshold_m: float | None = None,
             client=None, runs_per_task: int | None = None, tasks: dict | None = None,
@@ -134,6 +136,8 @@ def execute(runs: list, out: Path, mode: str = "direct", workers: int = 1, sched
     written (None: every run's); the others' metrics are computed as they run and their records go
     into ``out/records``, one file a task (:func:`hdd_bench.campaigns.population.store_tasks.run_tasks`);
     mostly such runs go to Dask in tasks across drives (:func:`task_groups`, ``span_drives``).
+    Python's collector runs meanwhile as :mod:`hdd_bench.campaigns.population.collector` sets it
+    (in this process: a local cluster's scheduler is here, a serial population's runs too).
     """
     progress = progress or (lambda result: None)
     results = []
