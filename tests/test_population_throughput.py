@@ -369,9 +369,13 @@ def test_a_populations_tasks_and_its_execution_run_under_the_collectors_threshol
                         {"run_id": cfg.run_id, "status": "ok"})
     before = gc.get_threshold()
     runs = [SimpleNamespace(run_id=f"random_fb@d{d}") for d in range(3)]
-    assert [r["run_id"] for r in store_tasks.run_tasks(runs, str(tmp_path))] == [r.run_id for r in runs]
-    assert seen == [POPULATION_THRESHOLDS] * 3 and gc.get_threshold() == before
-    # the main process too (a local cluster's scheduler is there): execute's own calls see it
+    try:
+        assert [r["run_id"] for r in store_tasks.run_tasks(runs, str(tmp_path))] == [r.run_id for r in runs]
+        # a worker keeps them after its task: put back, the collections put off fell between tasks
+        assert seen == [POPULATION_THRESHOLDS] * 3 and gc.get_threshold() == POPULATION_THRESHOLDS
+    finally:
+        gc.set_threshold(*before)
+    # the main process too (a local cluster's scheduler is there), and as before after execute
     seen.clear()
     monkeypatch.setattr(cluster, "run_tasks", lambda cfgs, *a, **k: seen.append(gc.get_threshold()) or
                         [{"run_id": c.run_id, "status": "ok"} for c in cfgs])

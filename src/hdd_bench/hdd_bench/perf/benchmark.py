@@ -591,10 +591,12 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
                 warm_worker(one_per_set)
             steal0 = cpu_steal()
             cpu0 = time.process_time()
+            last = [0.0]         # when the last result came (execute's own clean-up after it is not the runs')
             t0 = time.perf_counter()
             results = execute(pop.runs, Path(tmp) / "out", "direct", workers, client=client,
-                              summary_threshold_m=pop.spec.threshold_m, bags=set())
-            wall = time.perf_counter() - t0
+                              summary_threshold_m=pop.spec.threshold_m, bags=set(),
+                              progress=lambda _result: last.__setitem__(0, time.perf_counter()))
+            wall = last[0] - t0
             main_cpu = time.process_time() - cpu0
             steal = steal_fraction(steal0, cpu_steal())
         finally:

@@ -21,13 +21,25 @@ import gc
 POPULATION_THRESHOLDS = (50_000, 10, 10)
 
 
-@contextlib.contextmanager
-def population_collector():
-    """Within the block, the collector runs with :data:`POPULATION_THRESHOLDS`, unless its youngest
-    threshold is higher already (a caller's choice, or an outer block); after it, as before."""
+def set_population_collector() -> tuple[int, int, int]:
+    """Set the collector's thresholds to :data:`POPULATION_THRESHOLDS`, unless its youngest one is
+    higher already (a caller's choice); returns the thresholds before.
+
+    A population's task sets them in its worker and leaves them (a worker that runs a
+    population's tasks is the population's): put back between tasks, they let the collections a
+    task had put off fall between tasks, and a worker still collected its oldest generation whole
+    once in 8 s (0.16-0.18 s)."""
     before = gc.get_threshold()
     if before[0] < POPULATION_THRESHOLDS[0]:
         gc.set_threshold(*POPULATION_THRESHOLDS)
+    return before
+
+
+@contextlib.contextmanager
+def population_collector():
+    """Within the block, the collector runs as :func:`set_population_collector` sets it; after it,
+    as before (the process that starts a population is the user's)."""
+    before = set_population_collector()
     try:
         yield
     finally:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hdd_bench.bags.store import OutputStore
-from hdd_bench.campaigns.population.collector import population_collector
+from hdd_bench.campaigns.population.collector import set_population_collector
 from hdd_bench.campaigns.population.records import RECORDS
 from hdd_bench.plans import weights_ref
 from hdd_common.params import ConfigError
@@ -237,7 +237,6 @@ def _run_grouped(ahead: dict, out: str, bags: set, summary_threshold_m: float | 
     return done
 
 
-@population_collector()
 def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain: bool = False,
               summary_threshold_m: float | None = None, bags=None) -> list[dict]:
     """Run ``cfgs`` one after another in this worker (one Dask task: :func:`run_task_at` for each);
@@ -255,11 +254,13 @@ def run_tasks(cfgs: list, out: str, mode: str = "direct", after=None, own_domain
 
     A run that raises does not stop the others: its entry is ``{"run_id": ..., "raised": "<type>: <why>"}``
     and the main process records it (:func:`hdd_bench.campaigns.population.deaths.failed_records`).
-    Python's collector runs meanwhile as :mod:`hdd_bench.campaigns.population.collector` sets it."""
+    Python's collector runs as :func:`hdd_bench.campaigns.population.collector.set_population_collector`
+    sets it, in this process from now on."""
     from hdd_bench.bags import is_store_url
     from hdd_bench.campaigns.population.records import parse_records, read_task_records, records_name, records_text, write_records
     from hdd_bench.campaigns.population.tasks import config_hash_of, reused_record
     from hdd_bench.plans import PlannedRun
+    set_population_collector()
     bagless = [c.run_id for c in cfgs if bags is not None and c.run_id not in bags and mode == "direct"]
     store = OutputStore(out) if bagless and is_store_url(out) else None
     rel = f"{RECORDS}/{records_name(bagless)}" if bagless else None
