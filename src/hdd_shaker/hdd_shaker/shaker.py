@@ -17,7 +17,7 @@ copies (``copy.copy`` then ``reset()``: how a run gets its blocks) share what th
 made: a copy hands out the same chunks again (a copy of each: a taker may write in it; a read-only
 array would also be a second signature of each compiled loop), as long as it asks for them in the same
 sizes, and makes its own from where they end (``REPLAY_SAMPLES`` are kept).  A population's runs
-share their shaker's parameters; its random profile took a twentieth of a 1 s run.
+share their shaker's parameters; its random profile took a fifteenth of a 1 s run.
 """
 from __future__ import annotations
 

@@ -6,7 +6,6 @@ from hdd_bench._exports import lazy_exports
 
 _EXPORTS = {
     "build_run": "build",
-    "build_seconds": "build",
     "build_stages": "build",
     "check_controller_cores": "build",
     "drive_file": "build",

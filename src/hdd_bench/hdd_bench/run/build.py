@@ -22,7 +22,7 @@ from hdd_bench.core import BASE_NODES, Catalogue, ControllerSet, RunConfig, all_
 from hdd_bench.run.design import BenchDesignContext, design_order
 from hdd_bench.run.direct import ControllerFailed, FixedBlocks, copy_params, params_key
 from hdd_bench.run.stability import PoleCheck, impulse_check, modelled_controllers, pole_check
-from hdd_bench.run.stages import STAGE_SECONDS, run_stages
+from hdd_bench.run.stages import run_stages
 from hdd_common.params import ConfigError, Schema, flatten
 from hdd_plant.accelerometer import AccelerometerPair
 from hdd_plant.drive import DrivePlant
@@ -252,12 +252,6 @@ def build_stages(profile: str, controller_set, *, drive: str | None = None,
     yield "stability"
     check_loop_stable(run)
     return run
-
-
-def build_seconds() -> dict[str, float]:
-    """This process's total wall time [s] in the builds' ``design`` (the controllers' design hooks
-    and core checks) and ``stability`` (the feedback and loop stability checks) so far."""
-    return {stage: STAGE_SECONDS[stage] for stage in ("design", "stability")}
 
 
 def _unstable(run: RunConfig, what: str, detail: str) -> ConfigError:

@@ -25,9 +25,6 @@ from hdd_bench.run.design import impulse_counts
 STAGES = ("build", "stability", "design")
 FIRST_STAGE = STAGES[0]
 
-# this process's wall time in each stage [s], over every build so far (build_seconds)
-STAGE_SECONDS = dict.fromkeys(STAGES, 0.0)
-
 
 @dataclass
 class StageTimes:
@@ -83,7 +80,6 @@ class StagedBuild:
             t.cpu_s += time.process_time() - cpu0
             t.impulses[0] += answered["asked"] - asked["asked"]
             t.impulses[1] += answered["reused"] - asked["reused"]
-            STAGE_SECONDS[stage] = STAGE_SECONDS.get(stage, 0.0) + wall
 
 
 def run_stages(build):

@@ -7,9 +7,9 @@ outlive two young collections and reach the oldest generation, which then fills 
 whole: 0.11-0.2 s each time in a worker that holds the numeric stack and Dask, twice or three
 times in a two-worker benchmark population of 8 s; the main process's, with the scheduler in it,
 held the first task back by 0.14 s.  Collected after every 50 000, the objects die of their
-reference counts first and none reaches the oldest generation: a worker's collections took 0.10-0.13 s in
-all, not 0.72-0.77 (docs/performance.md).  Reference cycles are still collected, 50 000
-allocations later at most.
+reference counts first and none reaches the oldest generation: a worker collects nothing whole
+during a population, and its collections after its first task took 0.09-0.30 s, not 0.35-0.40
+(docs/performance.md).  Reference cycles are still collected, 50 000 allocations later at most.
 """
 from __future__ import annotations
 
