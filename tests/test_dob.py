@@ -7,7 +7,7 @@ from hdd_bench.run.build import build_run
 from hdd_controllers.dob import DisturbanceObserver, design_observer, discretize_with_delay, q_filter
 from hdd_controllers.iir import DiscreteFilter
 from hdd_controllers.lead_lag import LeadLagServo
-from hdd_plant.lti import ss
+from hdd_plant.lti import ss, ss2tf_siso
 
 TS = 50e-6
 
@@ -31,6 +31,18 @@ def test_discretization_matches_scipy_zoh_with_a_whole_sample_delay():
     ours = np.polyval(num[::-1], 1 / zz) / np.polyval(den[::-1], 1 / zz)
     np.testing.assert_allclose(ours, ref, rtol=1e-6)
     assert np.flatnonzero(num)[0] == 4          # rho: 3 samples + the hold's own
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 8])
+def test_the_siso_transfer_function_is_scipys_to_the_last_bit(n):
+    rng = np.random.default_rng(n)
+    for d in (0.0, 0.37):
+        A, B, C = rng.standard_normal((n, n)), rng.standard_normal((n, 1)), rng.standard_normal((1, n))
+        D = np.array([[d]])
+        num, den = ss2tf_siso(A, B, C, D)
+        ref_num, ref_den = signal.ss2tf(A, B, C, D)
+        assert num.shape == ref_num.shape and den.shape == ref_den.shape
+        assert np.array_equal(num, ref_num) and np.array_equal(den, ref_den)     # equal, not close
 
 
 def test_rho_follows_the_delay_reading(run):

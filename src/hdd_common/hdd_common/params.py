@@ -123,6 +123,8 @@ class Schema:
             raise ValueError(f"schema {self.node}: duplicate parameters {sorted(dup)}")
         for p in self.params:
             p.check(p.default, f"schema {self.node}")
+        # looked up by every validation: a population run validates a dozen layers and nodes
+        object.__setattr__(self, "_known", {p.name: p for p in self.params})
 
     def __getitem__(self, name: str) -> Param:
         for p in self.params:
@@ -143,14 +145,27 @@ class Schema:
             For an unknown key (with the nearest known names), a wrong type or
             a value out of range.
         """
-        flat = flatten(values)
-        known = {p.name: p for p in self.params}
         out = self.defaults()
-        for key, value in flat.items():
+        out.update(self.check_values(values, where))
+        return out
+
+    def check_values(self, values: dict[str, Any], where: str) -> dict[str, Any]:
+        """``values`` (flat or nested) as flat ``{dotted name: value}``, every value checked and
+        coerced, no defaults added: :meth:`validate` of a layer that sets a few keys.
+
+        Raises
+        ------
+        ConfigError
+            As :meth:`validate`.
+        """
+        known = self._known
+        at = f"{where}: {self.node}"
+        out = {}
+        for key, value in flatten(values).items():
             if key not in known:
                 raise ConfigError(f"{where}: unknown parameter {self.node}.{key}; "
                                   f"known: {_closest(key, known)}. Fix the spelling or remove it.")
-            out[key] = known[key].check(value, f"{where}: {self.node}")
+            out[key] = known[key].check(value, at)
         return out
 
 

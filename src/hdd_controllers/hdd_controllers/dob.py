@@ -33,7 +33,7 @@ from hdd_common.memo import DesignMemo, subset_key
 from hdd_plant.actuator import bearing_tf, quadratic_mode, rigid_body
 from hdd_plant.drive import actuator_params
 from hdd_plant.electronics import lowpass
-from hdd_plant.lti import StateSpace, gain, parallel, series, zoh_with_delay
+from hdd_plant.lti import StateSpace, gain, parallel, series, ss2tf_siso, zoh_with_delay
 
 from .iir import DiscreteFilter, tdf2_step
 
@@ -86,7 +86,7 @@ def discretize_with_delay(sys: StateSpace, ts: float, delay_s: float) -> tuple[n
     A[:n, n:] = g1
     B = np.vstack([g0, [[1.0]]])
     C = np.hstack([sys.C, np.zeros((1, 1))])
-    num, den = signal.ss2tf(A, B, C, sys.D)
+    num, den = ss2tf_siso(A, B, C, sys.D)
     num, den = np.atleast_1d(num[0]), np.atleast_1d(den)
     # coefficients of z^(n+1) ... z^0 are those of z^0 ... z^-(n+1) after dividing by z^(n+1)
     num = np.concatenate([np.zeros(whole), num])

@@ -108,6 +108,19 @@ def tf2ss(num, den) -> StateSpace:
     return ss(A, b.reshape(n, 1), np.eye(1, n), [[d]])
 
 
+def ss2tf_siso(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(num, den)`` of a single-input single-output state space, as ``scipy.signal.ss2tf`` gives
+    them to the last bit (``num`` of shape ``(1, n + 1)``): ``den`` the characteristic polynomial
+    of ``A``, ``num`` that of ``A - B C`` plus ``(D - 1) den``.
+
+    The same floats without scipy's normalization of the arguments, which cost more than the
+    polynomials for the observer's five states (a population designs one per drive)."""
+    den = np.poly(A)
+    num = np.empty((1, A.shape[0] + 1))
+    num[0] = np.poly(A - np.dot(B, np.atleast_2d(C[0, :]))) + (D[0] - 1) * den
+    return num, den
+
+
 def second_order(k: float, m: float, b: float, kk: float) -> StateSpace:
     """``k / (m s^2 + b s + kk)`` as a mass-spring-damper, states (position, velocity).
 

@@ -7,10 +7,15 @@ A population that keeps no bag of a run computes the run's metrics from it as th
 writer copies them, the same configuration and status records), so
 :func:`hdd_bench.analysis.analyze_run` of it gives the metrics of the bag the run would have
 written, to the last bit.
+
+The records are kept as the dicts they are, not as the JSON text a bag holds: a JSON round trip
+gives back the values it was given (a float prints exactly), and in a population run that keeps no
+bag, the round trip of a 4 kB configuration cost about 70 us, 4 % of what the run does besides its
+loop (docs/performance.md).  The test of the metrics against the bag's, bit for bit, is what holds
+the two the same.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -40,9 +45,8 @@ class MemoryRecorder:
     def __init__(self, path: Path, topics: list[Topic], config: dict, weights=(), keep=frozenset(), compression="none"):
         self.path = Path(path)
         self.topics = topics
-        # the writer's configuration record is this JSON text: the same round trip, the same values
-        self._config_text = json.dumps({"format": BAG_FORMAT, **config}, sort_keys=True)
-        self._status_text: str | None = None
+        self._config = {"format": BAG_FORMAT, **config}      # the writer's configuration record
+        self._status: dict | None = None
         self._controllers = tuple(config.get("controllers", ()))
         self._keep = frozenset(keep)
         self._kept: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
@@ -73,7 +77,7 @@ class MemoryRecorder:
         """The status record as the writer would write it (with its ``run_status``)."""
         if self.closed:
             return
-        self._status_text = json.dumps(with_run_status(status, self._controllers), sort_keys=True)
+        self._status = with_run_status(status, self._controllers)
         self.closed = True
 
     def kept(self) -> RunBag:
@@ -81,5 +85,5 @@ class MemoryRecorder:
         their topics' stamps, the FxLMS weights."""
         if not self.closed:
             raise RuntimeError(f"{self.path}: close the recorder before asking what it keeps")
-        return kept_bag(self.path, self._config_text, self._status_text, self.topics, self._keep, self._kept,
+        return kept_bag(self.path, self._config, self._status, self.topics, self._keep, self._kept,
                         self._kept_weights)

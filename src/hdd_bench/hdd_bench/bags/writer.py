@@ -272,15 +272,17 @@ class RunBagWriter:
         bag keeps: a block the disk did not take is not among them) and the FxLMS weights."""
         if not self.closed:
             raise RuntimeError(f"{self.path}: close the bag before asking what it keeps")
-        return kept_bag(self.path, self._texts[CONFIG_TOPIC], self._texts[STATUS_TOPIC], self.topics, self._keep,
+        records = json.loads(self._texts[CONFIG_TOPIC]), json.loads(self._texts[STATUS_TOPIC])
+        return kept_bag(self.path, *records, self.topics, self._keep,
                         self._kept, self._kept_weights)
 
 
-def kept_bag(path: Path, config_text: str, status_text: str, topics, keep, kept: list, kept_weights: list) -> RunBag:
-    """A :class:`RunBag` of the kept signals from their blocks: ``kept`` holds ``(stamps_ns,
+def kept_bag(path: Path, config: dict, status: dict, topics, keep, kept: list, kept_weights: list) -> RunBag:
+    """A :class:`RunBag` of the configuration and status records and the kept signals from their
+    blocks (the RunBag holds the records themselves, not copies): ``kept`` holds ``(stamps_ns,
     {signal: samples})`` per block, ``kept_weights`` ``(stamps_ns, weights)`` per snapshot block
     (what a writer, or a recorder that writes nothing, kept of a run)."""
-    bag = RunBag(path, json.loads(config_text), json.loads(status_text))
+    bag = RunBag(path, config, status)
     for t in topics:
         names = [s for s in t.signals if s in keep]
         if not names:

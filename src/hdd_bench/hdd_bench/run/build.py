@@ -85,7 +85,7 @@ def merge_layers(layers: list[tuple[str, dict[str, dict]]], schemas: dict[str, S
         for node, flat in layer.items():
             if node not in schemas:
                 raise ConfigError(f"{where}: unknown node {node!r}; known: {', '.join(schemas)}")
-            schemas[node].validate(flat, where)   # checks keys and values of this layer alone
+            schemas[node].check_values(flat, where)   # keys and values of this layer alone, no defaults
             values[node].update(flatten(flat))
     return {node: schemas[node].validate(v, "merged configuration") for node, v in values.items()}
 
