@@ -33,7 +33,6 @@ from hdd_bench.bags import (
 )
 from hdd_bench.core import load_yaml, sweep_values
 from hdd_bench.plans import load_campaign, weights_ref
-from hdd_bench.reports import write_report
 from hdd_bench.run import Bench, check_controller_cores, load_weights_from_bag
 from hdd_common.lockstep import DEFAULT_WINDOW
 from hdd_common.params import ConfigError
@@ -215,6 +214,9 @@ def run_campaign(path: Path, out: Path, quiet: bool = False, resume: bool = Fals
         header = {**header, "wall_s": {"campaign_runs": round(time.perf_counter() - t0, 1), "mode": session.mode}}
         summary = summarize(out, header, bags)
         write_atomically(out / "summary.json", json.dumps(summary, indent=1))
+        # imported here: the report's figures bring matplotlib (0.6 s), and a population's worker,
+        # which takes this module's run helpers, never writes a report
+        from hdd_bench.reports import write_report
         try:
             write_report(out, bags, log=None if quiet else print)
         except OSError as exc:        # a full disk: the bags and summary.json are the record
