@@ -725,13 +725,13 @@ def warm_worker(cfgs: list) -> dict:
     configuration in ``cfgs`` (one per controller set) from numba's cache, so the first run on
     the worker costs what the others do; returns the worker's pid and the wall time it took [s].
 
-    The population task's module is among them: its package brings the campaign and report
-    modules, 0.45-0.66 s of imports that a worker's first task paid inside the measurement,
-    with 2 workers only (1 runs in the main process, which has them)."""
+    The population task's module is among them: a worker's first task would otherwise pay for its
+    imports inside the measurement, with 2 workers only (1 runs in the main process, which has
+    them).  They were 0.45-0.66 s while they brought the report modules, 0.04-0.05 s since."""
     t0 = time.perf_counter()
     from hdd_bench.analysis import metrics as analysis  # noqa: F401 - the task's module, the recording's and the summary's
     from hdd_bench.bags import RunBagWriter, read_run_bag  # noqa: F401 - the bag writer's and reader's modules
-    from hdd_bench.campaigns.population import store_tasks  # noqa: F401 - the task's (0.45-0.66 s)
+    from hdd_bench.campaigns.population import store_tasks  # noqa: F401 - the task's
     from hdd_bench.run import Cores, simulate_block
     for cfg in cfgs:
         try:
