@@ -356,3 +356,18 @@ def test_a_compressed_bag_is_measured_with_its_size_and_cpu():
     assert plain["rtf"] > 0 and packed["rtf"] > 0 and packed["cpu_ms_per_sim_s"] > 0
     # the full node set: 17.5 MB per simulated second as written, under half of it with lz4
     assert 16 < plain["bag_mb_per_sim_s"] < 19 and packed["bag_mb_per_sim_s"] < 0.5 * plain["bag_mb_per_sim_s"]
+
+
+def test_the_bagless_population_is_judged_against_its_targets_pair_by_pair(capsys):
+    """Each pair counts as met for a worker count when its workers reach half the loop alone's
+    simulated seconds per second; the speed-up is judged on its median."""
+    from hdd_bench.perf.benchmark import _print_bagless_targets, bagless_targets
+    b = {"per_worker_of_loop": {"1": [0.52, 0.49, 0.5], "2": [0.41, 0.5, 0.38]}, "speedup_pairs": [1.9, 1.7, 1.75],
+         "speedup": 1.75}
+    t = bagless_targets(b)
+    assert t["per_worker_met"] == {"1": 2, "2": 1} and t["pairs"] == 3 and not t["speedup_met"]
+    assert bagless_targets({**b, "speedup": 1.8})["speedup_met"]
+    _print_bagless_targets({**b, "targets": t})
+    out = capsys.readouterr().out
+    assert "each worker 0.49-0.52 with 1 worker (met in 2 of 3 pairs), 0.38-0.50 with 2 (met in 1 of 3)" in out
+    assert "2 / 1 = 1.75x, the median: not met" in out

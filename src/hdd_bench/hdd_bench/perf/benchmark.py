@@ -683,10 +683,40 @@ def measure_bagless_scaling(pairs: int = BAGLESS_PAIRS) -> dict:
         done.append([pair[1], pair[2]])
         machine.append(measure_parallel_cpu(code=LOOP_PAIR % LOOP_PAIR_RUNS))
     ratios = [two["runs_per_min"] / one["runs_per_min"] for one, two in done]
-    return {"pairs": done, "speedup_pairs": ratios, "speedup": statistics.median(ratios),
-            "machine_pairs": [m["speedup"] for m in machine], "machine": machine,
-            "per_worker_of_loop": {str(w): [p[w - 1]["per_worker_of_loop"] for p in done] for w in (1, 2)},
-            "loop_share_per_worker": {str(w): [p[w - 1]["loop_share_per_worker"] for p in done] for w in (1, 2)}}
+    out = {"pairs": done, "speedup_pairs": ratios, "speedup": statistics.median(ratios),
+           "machine_pairs": [m["speedup"] for m in machine], "machine": machine,
+           "per_worker_of_loop": {str(w): [p[w - 1]["per_worker_of_loop"] for p in done] for w in (1, 2)},
+           "loop_share_per_worker": {str(w): [p[w - 1]["loop_share_per_worker"] for p in done] for w in (1, 2)}}
+    return {**out, "targets": bagless_targets(out)}
+
+
+# what a population that keeps no bags should reach on two cores, so that the cores, not the disk,
+# are its limit: each worker at least half the fused loop's simulated seconds per second (the loop
+# alone's, measured in the same invocation), and two workers at least 1.8 times one
+TARGET_PER_WORKER_OF_LOOP = 0.5
+TARGET_SPEEDUP = 1.8
+
+
+def bagless_targets(b: dict) -> dict:
+    """Where :func:`measure_bagless_scaling`'s figures ``b`` stand against the targets: for 1 and
+    2 workers, how many of the pairs had every worker at :data:`TARGET_PER_WORKER_OF_LOOP` or more
+    (``per_worker_met``, of ``pairs``), and whether the median speed-up reached
+    :data:`TARGET_SPEEDUP` (``speedup_met``)."""
+    met = {w: sum(v >= TARGET_PER_WORKER_OF_LOOP for v in b["per_worker_of_loop"][w]) for w in ("1", "2")}
+    return {"per_worker_of_loop": TARGET_PER_WORKER_OF_LOOP, "speedup": TARGET_SPEEDUP, "pairs": len(b["speedup_pairs"]),
+            "per_worker_met": met, "speedup_met": b["speedup"] >= TARGET_SPEEDUP}
+
+
+def _print_bagless_targets(b: dict) -> None:
+    """The line of :func:`_print_bagless` that sets its figures against :func:`bagless_targets`."""
+    def span(v):
+        return f"{min(v):.2f}-{max(v):.2f}" if len(v) > 1 else f"{v[0]:.2f}"
+    t, pw = b["targets"], b["per_worker_of_loop"]
+    print(f"  population, no bags, against its targets (each worker >= {t['per_worker_of_loop']:g} of the loop alone, "
+          f"2 workers >= {t['speedup']:g}x of 1): each worker {span(pw['1'])} with 1 worker (met in "
+          f"{t['per_worker_met']['1']} of {t['pairs']} pairs), {span(pw['2'])} with 2 (met in "
+          f"{t['per_worker_met']['2']} of {t['pairs']}); 2 / 1 = {b['speedup']:.2f}x, the median: "
+          f"{'met' if t['speedup_met'] else 'not met'}")
 
 
 def _print_bagless(b: dict) -> None:
@@ -709,6 +739,8 @@ def _print_bagless(b: dict) -> None:
                   f"{r['workers']} worker(s) {', '.join(f'{v:.2f}' for v in r['loop_share_per_worker'])} "
                   f"(the loop at {r['loop_in_runs_sim_s_per_s']:.0f} s/s in the runs, {r['loop_alone']['before_sim_s_per_s']:.0f}"
                   f" and {r['loop_alone']['after_sim_s_per_s']:.0f} s/s alone before and after)" for r in p))
+    if b.get("targets"):
+        _print_bagless_targets(b)
     if b.get("machine_pairs"):
         print("  population, no bags: this machine gave two fused loops at once "
               f"{', '.join(f'{v:.2f}' for v in b['machine_pairs'])}x of one, after each pair (2: two free cores)")
