@@ -596,7 +596,7 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
             results = execute(pop.runs, Path(tmp) / "out", "direct", workers, client=client,
                               summary_threshold_m=pop.spec.threshold_m, bags=set(),
                               progress=lambda _result: last.__setitem__(0, time.perf_counter()))
-            wall = last[0] - t0
+            wall = (last[0] or time.perf_counter()) - t0       # no result at all: the whole call
             main_cpu = time.process_time() - cpu0
             steal = steal_fraction(steal0, cpu_steal())
         finally:
@@ -699,7 +699,8 @@ TARGET_SPEEDUP = 1.8
 
 def bagless_targets(b: dict) -> dict:
     """Where :func:`measure_bagless_scaling`'s figures ``b`` stand against the targets: for 1 and
-    2 workers, how many of the pairs had every worker at :data:`TARGET_PER_WORKER_OF_LOOP` or more
+    2 workers, in how many of the pairs a worker's simulated seconds per second (the population's
+    over its workers) reached :data:`TARGET_PER_WORKER_OF_LOOP` of the loop alone's
     (``per_worker_met``, of ``pairs``), and whether the median speed-up reached
     :data:`TARGET_SPEEDUP` (``speedup_met``)."""
     met = {w: sum(v >= TARGET_PER_WORKER_OF_LOOP for v in b["per_worker_of_loop"][w]) for w in ("1", "2")}
