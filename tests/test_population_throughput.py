@@ -151,6 +151,38 @@ def test_the_local_cluster_s_workers_keep_glibc_s_adaptive_malloc_and_single_thr
                    "OPENBLAS_NUM_THREADS": "1"}
 
 
+def test_the_local_cluster_s_workers_drop_only_a_closing_worker_s_failed_heartbeat():
+    """A worker closing as its population's cluster closes may log its last heartbeat's failure,
+    with tracebacks, on the bench's stderr: its filter drops that error then, and only then."""
+    import logging
+    from types import SimpleNamespace
+
+    from dask.distributed import Client
+    from distributed.core import Status
+
+    from hdd_bench.campaigns import local_cluster
+    from hdd_bench.campaigns.worker_logs import HEARTBEAT_FAILED, ClosingHeartbeatFilter
+
+    def record(msg):
+        return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, msg, None, None)
+    for status, kept in [(Status.running, True), (Status.paused, True), (Status.closing_gracefully, True),
+                         (Status.closing, False), (Status.closed, False)]:
+        f = ClosingHeartbeatFilter(SimpleNamespace(status=status))
+        assert f.filter(record(HEARTBEAT_FAILED)) is kept, status
+        assert f.filter(record("Unexpected exception during heartbeat. Closing worker.")), status
+
+    def probe(dask_worker):
+        import logging
+
+        from hdd_bench.campaigns.worker_logs import HEARTBEAT_FAILED, ClosingHeartbeatFilter
+        filters = [f for f in logging.getLogger("distributed.worker").filters if isinstance(f, ClosingHeartbeatFilter)]
+        rec = logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, HEARTBEAT_FAILED, None, None)
+        return [(f.worker is dask_worker, f.filter(rec)) for f in filters]
+    with local_cluster(2) as cluster, Client(cluster) as client:
+        seen = client.run(probe)
+    # each worker has one filter, on itself, and keeps the error while it runs
+    assert list(seen.values()) == [[(True, True)]] * 2, seen
+
 def reference_watch(pes, u, limit, lo, hi):
     """The watch's verdict sample by sample: the first sample beyond the limit or not finite, and
     the samples of the command beyond the DAC's range by more than half a count."""

@@ -107,12 +107,14 @@ LOCAL_CLUSTER_CONFIG = {
 
 def local_cluster(workers: int):
     """A Dask ``LocalCluster`` of ``workers`` single-threaded worker processes on 127.0.0.1 (the
-    one :func:`execute` starts, and the benchmark's), with :data:`LOCAL_CLUSTER_CONFIG`."""
+    one :func:`execute` starts, and the benchmark's), with :data:`LOCAL_CLUSTER_CONFIG`; each
+    worker's logging set up by :mod:`hdd_bench.campaigns.worker_logs`."""
     import dask
     from dask.distributed import LocalCluster
     with dask.config.set(LOCAL_CLUSTER_CONFIG):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                            dashboard_address=None, silence_logs=40)
+                            dashboard_address=None, silence_logs=40,
+                            preload=["hdd_bench.campaigns.worker_logs"])
 
 
 @population_collector()
