@@ -371,3 +371,26 @@ def test_the_bagless_population_is_judged_against_its_targets_pair_by_pair(capsy
     out = capsys.readouterr().out
     assert "each worker 0.49-0.52 with 1 worker (met in 2 of 3 pairs), 0.38-0.50 with 2 (met in 1 of 3)" in out
     assert "2 / 1 = 1.75x, the median: not met" in out
+
+
+def test_the_bagless_population_says_what_limits_it_from_what_it_measured(tmp_path, capsys):
+    """Each worker's CPU time over the wall time, the size of what the runs wrote (the files
+    themselves) and the disk's busy share, measured in a small population of its own."""
+    from hdd_bench.perf.benchmark import _print_bagless_limit, folder_megabytes, measure_bagless_population
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "records-1.jsonl").write_bytes(b"x" * 1500)
+    (tmp_path / "b.json").write_bytes(b"y" * 500)
+    assert folder_megabytes(tmp_path) == pytest.approx(2000 / 1e6)
+    assert folder_megabytes(tmp_path / "none") == 0.0
+    r = measure_bagless_population(1, drives=2, duration_s=0.3)
+    assert r["runs"] == 4 and r["failed"] == 0
+    # the runs ran in this process, on its core, nearly all of the wall time; a bagless run's record
+    # is a line of JSON, a few kB, not the 17.5 MB a simulated second's bag is
+    (cpu,) = r["cpu_per_wall_per_worker"]
+    assert 0.3 < cpu <= 1.05
+    assert 0 < r["written_mb"] < 0.1
+    assert r["written_kb_per_sim_s"] == pytest.approx(1e3 * r["written_mb"] / 1.2)
+    _print_bagless_limit([r, {**r, "workers": 2, "cpu_per_wall_per_worker": [0.9, 0.8], "disk_busy_fraction": 0.004}])
+    out = capsys.readouterr().out
+    assert f"1 worker(s) on a core {cpu:.2f} of the wall time, {r['written_mb']:.2f} MB written" in out
+    assert "2 worker(s) on a core 0.90, 0.80 of the wall time" in out and "the disk busy 0.004 of it" in out

@@ -559,7 +559,10 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
     ``stability_ms_per_run``, the checks), the designs reused (``designs_reused`` of
     ``designs_asked``: drives that share a design's inputs), what the runs took besides
     (``run_ms_per_run``), the main process's CPU meanwhile (``main_cpu_s``: with 2 workers, Dask's
-    scheduler and client), the cluster's start and the workers' warm-up."""
+    scheduler and client), the cluster's start and the workers' warm-up.  What limits it: each
+    worker's CPU time over the wall time (``cpu_per_wall_per_worker``), against what the runs
+    wrote (``written_mb``, ``written_kb_per_sim_s``) and the disk's traffic meanwhile
+    (:func:`hdd_bench.perf.probes.disk_traffic`: ``disk_busy_fraction`` among them)."""
     from hdd_bench.analysis import METRIC_SIGNALS
     from hdd_bench.campaigns import execute, summarize_population
     from hdd_bench.plans import plan_population
@@ -589,7 +592,7 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
                                for w in client.scheduler_info()["workers"]])
             else:
                 warm_worker(one_per_set)
-            steal0 = cpu_steal()
+            steal0, disk0 = cpu_steal(), disk_counters(Path(tmp))
             cpu0 = time.process_time()
             last = [0.0]         # when the last result came (execute's own clean-up after it is not the runs')
             t0 = time.perf_counter()
@@ -598,7 +601,7 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
                               progress=lambda _result: last.__setitem__(0, time.perf_counter()))
             wall = (last[0] or time.perf_counter()) - t0       # no result at all: the whole call
             main_cpu = time.process_time() - cpu0
-            steal = steal_fraction(steal0, cpu_steal())
+            steal, disk = steal_fraction(steal0, cpu_steal()), disk_traffic(disk0, disk_counters(Path(tmp)), wall)
         finally:
             if client is not None:
                 client.close()
@@ -610,6 +613,7 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
         loop = {"sim_s": loop["sim_s"] + after["sim_s"], "wall_s": loop["wall_s"] + after["wall_s"],
                 "sim_s_per_s": (loop["sim_s"] + after["sim_s"]) / (loop["wall_s"] + after["wall_s"]),
                 "before_sim_s_per_s": loop["sim_s_per_s"], "after_sim_s_per_s": after["sim_s_per_s"]}
+        written_mb = folder_megabytes(Path(tmp) / "out")        # the runs' records, before the summary's files
         t0 = time.perf_counter()
         summarize_population(Path(tmp) / "out", pop.header, pop.spec, results)
         summary_s = time.perf_counter() - t0
@@ -638,7 +642,16 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
             "loop_in_runs_sim_s_per_s": sum(r.get("samples", 0) for r in results) * one_per_set[0].ts / in_loop
             if in_loop else None,
             "loop_share_per_worker": [w["loop_share"] for w in breakdown],
-            "per_worker": breakdown}
+            # what limits the population: each worker's CPU time over the wall time (1: a core all
+            # along), against what the runs wrote and the disk's share of the wall time busy
+            "cpu_per_wall_per_worker": [w["cpu_s"] / wall if wall > 0 else None for w in breakdown],
+            "written_mb": written_mb, "written_kb_per_sim_s": 1e3 * written_mb / (n * duration_s) if n else None,
+            **disk, "per_worker": breakdown}
+
+
+def folder_megabytes(folder: Path) -> float:
+    """The size of the files under ``folder`` [MB], 0 where there is no such folder."""
+    return sum(f.stat().st_size for f in Path(folder).rglob("*") if f.is_file()) / 1e6
 
 
 def load_average() -> list[float] | None:
@@ -746,11 +759,27 @@ def _print_bagless(b: dict) -> None:
         print("  population, no bags: this machine gave two fused loops at once "
               f"{', '.join(f'{v:.2f}' for v in b['machine_pairs'])}x of one, after each pair (2: two free cores)")
     for p in b["pairs"]:
+        if all("cpu_per_wall_per_worker" in r for r in p):     # a result saved before these figures has none
+            _print_bagless_limit(p)
+    for p in b["pairs"]:
         print("  population, no bags, a run's time a worker: " + "; ".join(
             f"{r['workers']} worker(s): build {r['build_ms_per_run']:.2f} ms (designs {r['design_ms_per_run']:.2f}, "
             f"stability checks {r['stability_ms_per_run']:.2f}), the run {r['run_ms_per_run']:.2f} ms; "
             f"{r['designs_reused']} of {r['designs_asked']} per-drive designs reused; main process CPU "
             f"{r['main_cpu_s']:.1f} s of {r['wall_s']:.1f}" for r in p))
+
+
+def _print_bagless_limit(pair: list[dict]) -> None:
+    """The line of :func:`_print_bagless` that says what limits one pair's populations: the
+    cores (each worker's CPU time over the wall time) or the disk (what the runs wrote, and the
+    share of the wall time the device was busy, every process's I/O included)."""
+    def one(r):
+        cpu = ", ".join(f"{v:.2f}" for v in r["cpu_per_wall_per_worker"] if v is not None)
+        busy = r.get("disk_busy_fraction")
+        return (f"{r['workers']} worker(s) on a core {cpu} of the wall time, {r['written_mb']:.2f} MB written "
+                f"({r['written_kb_per_sim_s']:.1f} kB per simulated second)"
+                + (f", the disk busy {busy:.3f} of it" if busy is not None else ""))
+    print("  population, no bags, its limit: " + "; ".join(one(r) for r in pair))
 
 
 def warm_worker(cfgs: list) -> dict:
