@@ -1,10 +1,10 @@
 """The logging of a local cluster's worker processes: a Dask preload (``dask_setup``) that
 :func:`hdd_bench.campaigns.population.cluster.local_cluster` gives each worker.
 
-A worker that closes sets its status to ``closing``, then closes its connections, and only later
-stops its heartbeat.  A heartbeat still waiting for the scheduler's answer then fails, and Dask
-logs the failure as an error, with two tracebacks, on the bench's stderr (seen once, on a loaded
-CI machine, as a population's cluster closed).  Nothing is lost: the cluster closes because every
+A worker that closes sets its status to ``closing``, stops its periodic heartbeat and then
+closes its connections, but a heartbeat already waiting for the scheduler's answer goes on
+waiting.  It then fails, and Dask logs the failure as an error, with two tracebacks, on the
+bench's stderr (seen once, on a loaded CI machine, as a population's cluster closed).  Nothing is lost: the cluster closes because every
 task has ended.  So a closing worker's failed heartbeat is not logged; a running worker's still
 is, since then its scheduler is gone.
 
