@@ -4,9 +4,9 @@
 A worker that closes sets its status to ``closing``, stops its periodic heartbeat and then
 closes its connections, but a heartbeat already waiting for the scheduler's answer goes on
 waiting.  It then fails, and Dask logs the failure as an error, with two tracebacks, on the
-bench's stderr (seen once, on a loaded CI machine, as a population's cluster closed).  Nothing is lost: the cluster closes because every
-task has ended.  So a closing worker's failed heartbeat is not logged; a running worker's still
-is, since then its scheduler is gone.
+bench's stderr (seen once, on a loaded CI machine, as a population's cluster closed).  Nothing
+is lost: the cluster closes because every task has ended.  So a closing worker's failed
+heartbeat is not logged; a running worker's still is, since then its scheduler is gone.
 
 The module imports nothing but ``logging`` (its packages load their names lazily), so a worker
 starts as fast as without it.
