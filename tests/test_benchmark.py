@@ -376,7 +376,8 @@ def test_the_bagless_population_is_judged_against_its_targets_pair_by_pair(capsy
 def test_the_bagless_population_says_what_limits_it_from_what_it_measured(tmp_path, capsys):
     """Each worker's CPU time over the wall time, the size of what the runs wrote (the files
     themselves) and the disk's busy share, measured in a small population of its own."""
-    from hdd_bench.perf.benchmark import _print_bagless_limit, folder_megabytes, measure_bagless_population
+    from hdd_bench.perf.benchmark import _print_bagless_limit, measure_bagless_population
+    from hdd_bench.perf.probes import folder_megabytes
     (tmp_path / "a").mkdir()
     (tmp_path / "a" / "records-1.jsonl").write_bytes(b"x" * 1500)
     (tmp_path / "b.json").write_bytes(b"y" * 500)

@@ -41,6 +41,7 @@ from hdd_bench.perf.probes import (
     cpu_steal,
     disk_counters,
     disk_traffic,
+    folder_megabytes,
     measure_disk,
     measure_disk_writers,
     measure_parallel_cpu,
@@ -647,11 +648,6 @@ def measure_bagless_population(workers: int, drives: int = BAGLESS_DRIVES, durat
             "cpu_per_wall_per_worker": [w["cpu_s"] / wall if wall > 0 else None for w in breakdown],
             "written_mb": written_mb, "written_kb_per_sim_s": 1e3 * written_mb / (n * duration_s) if n else None,
             **disk, "per_worker": breakdown}
-
-
-def folder_megabytes(folder: Path) -> float:
-    """The size of the files under ``folder`` [MB], 0 where there is no such folder."""
-    return sum(f.stat().st_size for f in Path(folder).rglob("*") if f.is_file()) / 1e6
 
 
 def load_average() -> list[float] | None:

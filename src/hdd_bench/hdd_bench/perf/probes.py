@@ -86,6 +86,12 @@ def disk_counters(folder: Path) -> tuple[int, int, int] | None:
     return None
 
 
+def folder_megabytes(folder: Path) -> float:
+    """The size of the files under ``folder`` [MB], 0 where there is no such folder (what a run
+    wrote there, against the device's own counters, :func:`disk_traffic`)."""
+    return sum(f.stat().st_size for f in Path(folder).rglob("*") if f.is_file()) / 1e6
+
+
 def disk_traffic(before, after, wall_s: float) -> dict:
     """What the device did between two :func:`disk_counters`: MB read and written (every process
     on the machine, and the filesystem's journal, besides the runs) and the share of the wall
