@@ -190,7 +190,10 @@ def _controller_state_space(spec: ControllerSpec, params: dict, ts: float) -> St
     if all(p is not None for p in pairs):
         coeffs = [_coefficients(p, f"{where}[{s!r}]") for p, s in zip(pairs, inputs)]
         a0 = coeffs[0][1]
-        if all(a.size == a0.size and np.allclose(a, a0, rtol=1e-12, atol=0.0) for _, a in coeffs):
+        # one denominator for every input: the same to 1e-12 (np.allclose, 15-20 us a call, only
+        # where the floats are not equal outright, as a design that shares them gives them)
+        if all(a.size == a0.size and (np.array_equal(a, a0) or np.allclose(a, a0, rtol=1e-12, atol=0.0))
+               for _, a in coeffs[1:]):
             core = tdf2_realization([b for b, _ in coeffs], a0, ts)
             return with_lags(core, [i.lag for i in spec.inputs], ts)
     parts = [_as_state_space(model.get(s, 0.0), ts, f"{where}[{s!r}]") for s in inputs]
