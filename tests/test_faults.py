@@ -206,33 +206,6 @@ def test_nodes_run_with_localhost_discovery_and_the_bench_domain(graph, tmp_path
         assert env["ROS_DOMAIN_ID"] == str(graph.domain), name
 
 
-def _shared_memory_ports(domain: int) -> set[str]:
-    """Fast DDS's shared-memory port files of ``domain`` under /dev/shm: a participant's ports are
-    its domain's UDP ports, 7400 + 250 * domain + 10 and up (the RTPS port mapping)."""
-    base = 7400 + 250 * domain
-    found = set()
-    for entry in os.listdir("/dev/shm"):
-        digits = entry.removeprefix("sem.").removeprefix("fastrtps_port").split("_")[0]
-        if "fastrtps_port" in entry and digits.isdigit() and base + 10 <= int(digits) < base + 250:
-            found.add(entry)
-    return found
-
-
-def test_the_graph_uses_no_shared_memory_so_a_killed_node_leaves_none_behind(graph, tmp_path):
-    # Fast DDS's default transports put each participant's ports in /dev/shm, and a process killed
-    # by a signal leaves them there for good; over UDP on loopback (hdd_common.env) nothing is left
-    before = _shared_memory_ports(graph.domain)
-    progress, state = _kill_when(graph, "drive_plant", signal.SIGKILL, 300)
-    res = graph.run(build_run("sine100", "fb", bench=SHORT), tmp_path / "killed", progress=progress)
-    assert res.status.startswith("failed: drive_plant stopped at t="), res.status
-    assert graph.run(build_run("sine100", "fb", bench=SHORT), tmp_path / "next").status == "ok"
-    # the nodes are up (the killed one afresh) and none has a port in shared memory, live or left
-    for name, pid in graph.procs.pids().items():
-        env = dict(line.split("=", 1) for line in open(f"/proc/{pid}/environ").read().split("\0") if "=" in line)
-        assert env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4", name
-    assert _shared_memory_ports(graph.domain) - before == set()
-
-
 def _multicast_sent():
     lines = open("/proc/net/netstat").read().splitlines()
     names, values = (line.split() for line in lines if line.startswith("IpExt:"))

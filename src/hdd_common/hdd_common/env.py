@@ -1,25 +1,13 @@
 """Process-wide defaults the bench's entry points set before anything else is imported: the ROS
-graph kept on loopback over UDP (no rclpy import here: it must run before any rclpy context exists),
+graph kept on loopback (no rclpy import here: it must run before any rclpy context exists),
 one BLAS thread (it must run before numpy is imported), and a Ctrl-C during a node program's
 imports without a traceback."""
 import os
 
 
 def localhost_env() -> None:
-    """Default ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the user set a range, and Fast
-    DDS's built-in transports to UDPv4 alone (``FASTDDS_BUILTIN_TRANSPORTS``) unless the user
-    chose them.
-
-    Why not Fast DDS's default, shared memory beside UDP: each participant maps segments and a
-    port semaphore under ``/dev/shm``, and a process killed by a signal (the bench kills a dead or
-    stalled node's process, the tests do so on purpose) leaves them there for good, about 0.6 MB
-    each; a later participant then has to tell them from live ones.  Over UDP on loopback a killed
-    node leaves nothing behind, and the graph's messages (a few hundred bytes a sample) gain
-    nothing from shared memory (docs/performance.md).  A Fast DDS XML profile that turns off the
-    built-in transports still has the last word: the variable then has no effect.
-    """
+    """Default ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the user set a range."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
 
 
 def single_thread_blas() -> None:
