@@ -120,6 +120,53 @@ def test_a_stopped_process_is_told_from_a_waiting_one():
             p.wait()
 
 
+STUCK_AT_START = """from hdd_common.env import stacks_on_request
+stacks_on_request()
+import time
+def waiting_for_the_middleware():
+    time.sleep(120)
+waiting_for_the_middleware()
+"""
+
+
+@pytest.mark.parametrize("handler", [True, False])
+def test_a_node_process_that_never_answers_is_described_by_where_it_is(tmp_path, monkeypatch, handler):
+    # the one-off a fresh clone's suite once met: a node process running, its log empty, its
+    # services never there; the description now says where its threads are, and the process
+    # goes on (the bench kills it itself); a process with no handler is not sent the signal
+    import hdd_bench.run.graph.processes as processes
+    code = STUCK_AT_START if handler else STUCK_AT_START.replace("stacks_on_request()\n", "")
+    monkeypatch.setattr(processes, "node_command", lambda name, spec=None: [sys.executable, "-c", code])
+    procs = processes.NodeProcesses(tmp_path)
+    procs.start("drive_plant")
+    try:
+        deadline = time.monotonic() + 60
+        while handler and not processes.catches_signal(procs.procs["drive_plant"].pid, signal.SIGUSR1):
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        time.sleep(0.5)                       # into its sleep
+        words = procs.describe("drive_plant")
+        assert procs.alive("drive_plant"), words
+        if handler:
+            assert ", at <string>:5 in waiting_for_the_middleware;" in words, words
+            assert words.endswith("(its stacks at the end) has nothing else"), words
+            assert "most recent call first" in (tmp_path / "drive_plant.log").read_text()
+        else:
+            assert words == f"process {procs.procs['drive_plant'].pid} running; log {tmp_path / 'drive_plant.log'} is empty"
+    finally:
+        procs.kill("drive_plant")
+
+
+def test_every_node_program_gives_its_stacks_and_runs_on(graph, tmp_path):
+    assert graph.run(build_run("sine100", "iir", bench=SHORT), tmp_path / "first").status == "ok"
+    for name in ("shaker", "drive_plant", "accel_pair", "servo", "iir_ff"):
+        frames = graph.procs.stacks(name)
+        # idle between runs: the main thread in the executor's spin (hdd_common.ros_node)
+        assert any(f.startswith("hdd_common/ros_node.py:") for f in frames), (name, frames)
+        assert graph.procs.alive(name), name
+    assert graph.run(build_run("sine100", "iir", bench=SHORT), tmp_path / "after").status == "ok"
+
+
 def test_a_bench_node_refuses_a_transition_its_state_has_not_and_stays_up(graph, spin_node):
     """Asked by id for a transition its current state has not (ACTIVATE or CLEANUP while
     unconfigured; a client's repeated request is the same case), a node of ours answers

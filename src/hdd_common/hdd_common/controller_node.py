@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 import sys
 
-from .env import hold_interrupt
+from .env import hold_interrupt, stacks_on_request
 
+stacks_on_request()         # SIGUSR1: this process's stacks to its log, for a bench that finds it deaf
 _held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
 
 from .controller import ControllerSpec, failure_reason

@@ -1,7 +1,7 @@
 """Process-wide defaults the bench's entry points set before anything else is imported: the ROS
 graph kept on loopback (no rclpy import here: it must run before any rclpy context exists),
-one BLAS thread (it must run before numpy is imported), and a Ctrl-C during a node program's
-imports without a traceback."""
+one BLAS thread (it must run before numpy is imported), a Ctrl-C during a node program's
+imports without a traceback, and a node program's stacks on request (SIGUSR1)."""
 import os
 
 
@@ -114,6 +114,26 @@ def rclpy_handles_signals() -> bool:
     import sys
     signals = sys.modules.get("rclpy.signals")
     return signals is not None and signals.get_current_signal_handlers_options() != signals.SignalHandlerOptions.NO
+
+
+def stacks_on_request() -> bool:
+    """Have SIGUSR1 write every Python thread's stack to stderr (a node process's log), where
+    nothing else handles SIGUSR1 yet; returns whether it does now.
+
+    A node program calls it first, before its imports: a node that never answers (stuck in an
+    import, in rclpy's start or in its middleware) shows where when the bench asks
+    (:meth:`hdd_bench.run.graph.processes.NodeProcesses.stacks`), and the process goes on.
+    ``faulthandler`` writes from its signal handler, so a thread blocked in C code answers too.
+    """
+    import faulthandler
+    import signal
+    if signal.getsignal(signal.SIGUSR1) not in (signal.SIG_DFL, None):      # a program's own handler
+        return False
+    try:
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+    except (ValueError, RuntimeError, OSError):     # no usable stderr (a closed one)
+        return False
+    return True
 
 
 def hold_interrupt() -> HeldInterrupt:

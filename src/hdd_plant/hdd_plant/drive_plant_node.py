@@ -7,8 +7,9 @@ excitation of k and the command of k of every active controller have arrived.
 import functools
 import sys
 
-from hdd_common.env import hold_interrupt
+from hdd_common.env import hold_interrupt, stacks_on_request
 
+stacks_on_request()         # SIGUSR1: this process's stacks to its log, for a bench that finds it deaf
 _held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
 
 from hdd_common.ros_node import SampleNode, spin_main

@@ -1,8 +1,9 @@
 """Shaker node: publishes the excitation, ``run.window`` samples ahead of ``/clock``."""
 import sys
 
-from hdd_common.env import hold_interrupt
+from hdd_common.env import hold_interrupt, stacks_on_request
 
+stacks_on_request()         # SIGUSR1: this process's stacks to its log, for a bench that finds it deaf
 _held = hold_interrupt()     # a Ctrl-C while the modules below import: raised once they have
 
 from hdd_common import wiring

@@ -1,13 +1,16 @@
 """The nodes a graph can run and their processes: each node's class or command, the launcher's
-process table (``processes`` mode), and what /proc says of a process (stopped or not, CPU time)."""
+process table (``processes`` mode), what /proc says of a process (stopped or not, CPU time, its
+signal handlers), and where a running node process is (its stacks, on request)."""
 from __future__ import annotations
 
 import ctypes
 import importlib.util
 import os
+import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from hdd_common.registry import registered
@@ -64,6 +67,46 @@ def die_with_parent() -> None:
         pass
 
 
+# a node program writes its Python stacks to its log on this signal (hdd_common.env.stacks_on_request)
+STACKS_SIGNAL = signal.SIGUSR1
+_FRAME = re.compile(r'^\s*File "(?P<file>[^"]*)", line (?P<line>\d+) in (?P<func>.*)$')
+
+
+def catches_signal(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (``SigCgt`` in ``/proc/<pid>/status``):
+    sent to one without, most signals end the process."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            caught = next((int(line.split()[1], 16) for line in f if line.startswith("SigCgt:")), 0)
+    except (OSError, ValueError):
+        return False
+    return bool(caught >> (sig - 1) & 1)
+
+
+def innermost_frames(dump: str) -> list[str]:
+    """Each thread's innermost frame of code in a file in a ``faulthandler`` dump (the import
+    machinery's frozen frames passed over: a thread in an import shows the ``import`` line), as
+    ``package/module.py:line in function`` (the file's last two path parts), in the dump's order
+    (the thread that took the signal is marked "Current thread"; at a node's start it is the
+    only one)."""
+    frames, looking = [], False
+    for line in dump.splitlines():
+        if line.rstrip().endswith("(most recent call first):"):
+            looking = True
+            continue
+        m = _FRAME.match(line)
+        if looking and m and not m["file"].startswith("<frozen"):
+            where = "/".join(Path(m["file"]).parts[-2:])
+            frames.append(f"{where}:{m['line']} in {m['func'].strip()}")
+            looking = False
+    return frames
+
+
+def _dump_line(line: str) -> bool:
+    """Whether a log line is part of a stacks dump (:func:`innermost_frames`)."""
+    return bool(_FRAME.match(line)) or line.rstrip().endswith("(most recent call first):")
+
+
 class NodeProcesses:
     """The launcher's process table: one OS process per node, logs under ``log_dir``."""
 
@@ -85,16 +128,47 @@ class NodeProcesses:
         return name in self.procs and self.procs[name].poll() is None
 
     def describe(self, name: str) -> str:
-        """The node process's state and the last line of its log, for an error message."""
+        """The node process's state and the last line of its log, for an error message; a process
+        that runs also says where its threads are (:meth:`stacks`: a node that never answers
+        shows whether it is stuck in an import, in rclpy's start or in its middleware)."""
         p = self.procs.get(name)
         state = ("not started" if p is None else f"process {p.pid} running" if p.poll() is None
                  else f"process {p.pid} ended with {p.returncode}")
         log = self.log_dir / f"{name}.log"
         try:
-            lines = log.read_text(errors="replace").strip().splitlines()
+            lines = [line for line in log.read_text(errors="replace").strip().splitlines() if not _dump_line(line)]
         except OSError:
             lines = []
-        return f"{state}; log {log}" + (f": {lines[-1][-200:]}" if lines else " is empty")
+        frames = self.stacks(name) if p is not None and p.poll() is None else []
+        if frames:
+            state += f", at {'; '.join(frames)}"
+        where = f"log {log}" + (" (its stacks at the end)" if frames else "")
+        return f"{state}; {where}" + (f": {lines[-1][-200:]}" if lines else " has nothing else" if frames else " is empty")
+
+    def stacks(self, name: str, wait_s: float = 2.0) -> list[str]:
+        """Where the threads of ``name``'s running process are: each one's innermost frame
+        (:func:`innermost_frames`), from the stacks it writes to its log on :data:`STACKS_SIGNAL`
+        (the process goes on).  Empty when it has no handler for that signal (it is then not
+        sent) or writes nothing within ``wait_s`` [s]."""
+        p = self.procs.get(name)
+        log = self.log_dir / f"{name}.log"
+        if p is None or p.poll() is not None or not catches_signal(p.pid, STACKS_SIGNAL):
+            return []
+        try:
+            start = log.stat().st_size
+            os.kill(p.pid, STACKS_SIGNAL)
+        except (OSError, ProcessLookupError):
+            return []
+        deadline, seen = time.monotonic() + wait_s, start
+        while time.monotonic() < deadline:
+            time.sleep(0.05)
+            size = log.stat().st_size
+            if start < size == seen:         # written, and done writing
+                break
+            seen = size
+        with open(log, "rb") as f:
+            f.seek(start)
+            return innermost_frames(f.read().decode(errors="replace"))
 
     def pids(self) -> dict[str, int]:
         return {n: p.pid for n, p in self.procs.items() if p.poll() is None}
