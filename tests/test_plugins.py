@@ -3,6 +3,7 @@ direct, single and processes, compiled or as a Python step; a plugin that raises
 that is not finite, or never answers fails its run with its name and the reason, leaves a readable
 bag of what was recorded, and the campaign goes on."""
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -89,6 +90,8 @@ def test_a_plugin_that_never_answers_is_named_as_stalled(tmp_path):
         out = bench.run("sine100", ["servo", "silent"], bench={"settle_s": 0.0, "stall_timeout_s": 2.0},
                         duration_s=0.02)
         assert out.status.startswith("failed: silent stalled at t=") and "/silent/command" in out.status
+        # and where the node is: in the plugin's own step (its process's stacks, taken before the kill)
+        assert re.search(r"; silent at .*tests/user_controllers\.py:\d+ in step", out.status), out.status
         bag = read_run_bag(out.bag)
         assert 0 < bag.status["samples"] <= uc.FAIL_AT + 16       # what was recorded, up to the window
         assert bench.run("sine100", "fb", **RUN).ok

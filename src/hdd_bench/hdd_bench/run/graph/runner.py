@@ -324,9 +324,22 @@ class GraphRunner:
                 who, r.status = self._diagnose_stall(r, stall_s)
                 r.detected = time.monotonic() - last_t
                 if self.procs is not None:
+                    r.status += self._stalled_stacks(r, who)
                     for name in who:       # alive but not answering: the next run starts it afresh
                         self.procs.kill(name)
                 return
+
+    def _stalled_stacks(self, r: GraphRun, who: list[str]) -> str:
+        """Where the threads of the stalled nodes' running processes are, for the run's status
+        (``; <node> at <frame>; ...``): a node stuck in its own step names the step.  A process
+        the kernel shows stopped cannot answer, and is not asked."""
+        stopped = set(stopped_processes({p: pid for p, pid in self.procs.pids().items() if p in who}))
+        words = []
+        for name in who:
+            frames = [] if name in stopped else self.procs.stacks(name)
+            if frames:
+                words.append(f"{name} at {'; '.join(frames)}")
+        return "".join(f"; {w}" for w in words)
 
     def _diagnose_stall(self, r: GraphRun, stall_s: float) -> tuple[list[str], str]:
         """The nodes that stalled the lockstep, and the run's status naming them and the topics
