@@ -91,7 +91,7 @@ def test_a_plugin_that_never_answers_is_named_as_stalled(tmp_path):
                         duration_s=0.02)
         assert out.status.startswith("failed: silent stalled at t=") and "/silent/command" in out.status
         # and where the node is: in the plugin's own step (its process's stacks, taken before the kill)
-        assert re.search(r"; silent at .*tests/user_controllers\.py:\d+ in step", out.status), out.status
+        assert re.search(r"; silent at \S*user_controllers[.]py:\d+ in step", out.status), out.status
         bag = read_run_bag(out.bag)
         assert 0 < bag.status["samples"] <= uc.FAIL_AT + 16       # what was recorded, up to the window
         assert bench.run("sine100", "fb", **RUN).ok
