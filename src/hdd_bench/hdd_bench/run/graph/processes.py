@@ -157,18 +157,18 @@ class NodeProcesses:
         try:
             start = log.stat().st_size
             os.kill(p.pid, STACKS_SIGNAL)
-        except (OSError, ProcessLookupError):
+            deadline, seen = time.monotonic() + wait_s, start
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
+                size = log.stat().st_size
+                if start < size == seen:         # written, and done writing
+                    break
+                seen = size
+            with open(log, "rb") as f:
+                f.seek(start)
+                return innermost_frames(f.read().decode(errors="replace"))
+        except OSError:         # the process gone meanwhile (ProcessLookupError), its log removed
             return []
-        deadline, seen = time.monotonic() + wait_s, start
-        while time.monotonic() < deadline:
-            time.sleep(0.05)
-            size = log.stat().st_size
-            if start < size == seen:         # written, and done writing
-                break
-            seen = size
-        with open(log, "rb") as f:
-            f.seek(start)
-            return innermost_frames(f.read().decode(errors="replace"))
 
     def pids(self) -> dict[str, int]:
         return {n: p.pid for n, p in self.procs.items() if p.poll() is None}
