@@ -151,6 +151,14 @@ def test_a_node_process_that_never_answers_is_described_by_where_it_is(tmp_path,
             assert ", at <string>:5 in waiting_for_the_middleware;" in words, words
             assert words.endswith("(its stacks at the end) has nothing else"), words
             assert "most recent call first" in (tmp_path / "drive_plant.log").read_text()
+            # a stopped process cannot answer: not asked, nothing waited for
+            os.kill(procs.procs["drive_plant"].pid, signal.SIGSTOP)
+            deadline = time.monotonic() + 30
+            while not processes.stopped_processes({"drive_plant": procs.procs["drive_plant"].pid}):
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+            t0 = time.monotonic()
+            assert procs.stacks("drive_plant") == [] and time.monotonic() - t0 < 1.0
         else:
             assert words == f"process {procs.procs['drive_plant'].pid} running; log {tmp_path / 'drive_plant.log'} is empty"
     finally:

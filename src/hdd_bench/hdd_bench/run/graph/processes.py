@@ -91,7 +91,7 @@ def innermost_frames(dump: str) -> list[str]:
     only one)."""
     frames, looking = [], False
     for line in dump.splitlines():
-        if line.rstrip().endswith("(most recent call first):"):
+        if _thread_header(line):
             looking = True
             continue
         m = _FRAME.match(line)
@@ -102,9 +102,14 @@ def innermost_frames(dump: str) -> list[str]:
     return frames
 
 
+def _thread_header(line: str) -> bool:
+    """Whether a line of a ``faulthandler`` dump starts a thread's stack."""
+    return line.rstrip().endswith("(most recent call first):")
+
+
 def _dump_line(line: str) -> bool:
     """Whether a log line is part of a stacks dump (:func:`innermost_frames`)."""
-    return bool(_FRAME.match(line)) or line.rstrip().endswith("(most recent call first):")
+    return bool(_FRAME.match(line)) or _thread_header(line)
 
 
 class NodeProcesses:
@@ -148,11 +153,13 @@ class NodeProcesses:
     def stacks(self, name: str, wait_s: float = 2.0) -> list[str]:
         """Where the threads of ``name``'s running process are: each one's innermost frame
         (:func:`innermost_frames`), from the stacks it writes to its log on :data:`STACKS_SIGNAL`
-        (the process goes on).  Empty when it has no handler for that signal (it is then not
-        sent) or writes nothing within ``wait_s`` [s]."""
+        (the process goes on).  Empty when it has no handler for that signal or the kernel shows
+        it stopped (SIGSTOP, a debugger: it cannot answer), neither then sent the signal, or when
+        it writes nothing within ``wait_s`` [s]."""
         p = self.procs.get(name)
         log = self.log_dir / f"{name}.log"
-        if p is None or p.poll() is not None or not catches_signal(p.pid, STACKS_SIGNAL):
+        if p is None or p.poll() is not None or not catches_signal(p.pid, STACKS_SIGNAL) \
+                or stopped_processes({name: p.pid}):
             return []
         try:
             start = log.stat().st_size

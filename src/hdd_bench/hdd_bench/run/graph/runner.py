@@ -331,12 +331,11 @@ class GraphRunner:
 
     def _stalled_stacks(self, r: GraphRun, who: list[str]) -> str:
         """Where the threads of the stalled nodes' running processes are, for the run's status
-        (``; <node> at <frame>; ...``): a node stuck in its own step names the step.  A process
-        the kernel shows stopped cannot answer, and is not asked."""
-        stopped = set(stopped_processes({p: pid for p, pid in self.procs.pids().items() if p in who}))
+        (``; <node> at <frame>; ...``): a node stuck in its own step names the step (a stopped
+        one gives nothing: :meth:`NodeProcesses.stacks`)."""
         words = []
         for name in who:
-            frames = [] if name in stopped else self.procs.stacks(name)
+            frames = self.procs.stacks(name)
             if frames:
                 words.append(f"{name} at {'; '.join(frames)}")
         return "".join(f"; {w}" for w in words)
